@@ -1,0 +1,204 @@
+"""The TOML configuration: defaults, validation and the one place datasheet units become SI.
+
+Keys of INTERFACE.md, and their defaults (datasheet units, as in the file):
+
+    [imu]
+    gyro_arw = 0.3                 deg/sqrt(h)   angle random walk
+    accel_vrw = 0.1                m/s/sqrt(h)   velocity random walk
+    gyro_bias_std = 10.0           deg/h         initial 1-sigma gyro bias
+    accel_bias_std = 3.0           mg            initial 1-sigma accelerometer bias
+    gyro_bias_instability = 3.0    deg/h         first-order Gauss-Markov 1-sigma
+    accel_bias_instability = 0.2   mg            first-order Gauss-Markov 1-sigma
+    bias_corr_time = 1000.0        s             Gauss-Markov correlation time (both sensors)
+    [gnss]
+    lever_arm = [0, 0, 0]          m, body FRD, IMU to antenna
+    [initial]
+    attitude                       deg roll, pitch, yaw at the first IMU row (required for now)
+    attitude_std = [1.0, 1.0, 5.0] deg
+    velocity                       m/s local NED; absent -> from the GNSS fixes
+    velocity_std = [0.1, 0.1, 0.1] m/s (used only with velocity)
+    origin                         deg, deg, m; absent -> the first GNSS fix
+
+Extensions (ours):
+
+    [gnss]
+    sigma_horizontal = 2.0         m    1-sigma of a fix without sigma columns (north, east)
+    sigma_vertical = 4.0           m    1-sigma of a fix without sigma columns (down)
+    sigma_velocity = 0.2           m/s  1-sigma of a GNSS velocity without sigma columns
+    use_velocity = true            use the velocity columns when the file has them
+    [filter]
+    covariance_interval = 0.1      s    covariance propagation interval (IMU samples accumulated)
+    position_std = 0 (unset)       m    initial position 1-sigma; unset -> the first fix's sigma
+"""
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:                                            # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+DEG = math.pi / 180.0                            # rad per deg
+DEG_PER_HOUR = math.pi / 180.0 / 3600.0          # rad/s per deg/h
+DEG_PER_ROOT_HOUR = math.pi / 180.0 / 60.0       # rad/sqrt(s) per deg/sqrt(h)
+M_PER_S_PER_ROOT_HOUR = 1.0 / 60.0               # m/s/sqrt(s) per m/s/sqrt(h)
+MILLI_G = 9.80665e-3                             # m/s^2 per mg
+
+_SCHEMA = {
+    "imu": {"gyro_arw": 0.3, "accel_vrw": 0.1, "gyro_bias_std": 10.0, "accel_bias_std": 3.0,
+            "gyro_bias_instability": 3.0, "accel_bias_instability": 0.2,
+            "bias_corr_time": 1000.0},
+    "gnss": {"lever_arm": [0.0, 0.0, 0.0], "sigma_horizontal": 2.0, "sigma_vertical": 4.0,
+             "sigma_velocity": 0.2, "use_velocity": True},
+    "initial": {"attitude": None, "attitude_std": [1.0, 1.0, 5.0], "velocity": None,
+                "velocity_std": [0.1, 0.1, 0.1], "origin": None},
+    "filter": {"covariance_interval": 0.1, "position_std": 0.0},
+}
+_VECTORS = {"lever_arm", "attitude", "attitude_std", "velocity", "velocity_std", "origin"}
+_NON_NEGATIVE = {"gyro_arw", "accel_vrw", "gyro_bias_std", "accel_bias_std",
+                 "gyro_bias_instability", "accel_bias_instability", "position_std"}
+_POSITIVE = {"bias_corr_time", "sigma_horizontal", "sigma_vertical", "sigma_velocity",
+             "covariance_interval"}
+
+
+@dataclass(frozen=True)
+class ImuNoise:
+    """IMU error model in SI: white-noise PSDs, initial bias sigmas, Gauss-Markov parameters."""
+    gyro_psd: float            # rad^2/s     (ARW [rad/sqrt(s)])^2
+    accel_psd: float           # (m/s)^2/s   (VRW [m/s/sqrt(s)])^2
+    gyro_bias_std: float       # rad/s
+    accel_bias_std: float      # m/s^2
+    gyro_bias_markov_std: float    # rad/s
+    accel_bias_markov_std: float   # m/s^2
+    bias_corr_time: float      # s
+
+    @property
+    def gyro_bias_psd(self):
+        """Gauss-Markov driving PSD 2 sigma^2 / tau ((rad/s)^2/s)."""
+        return 2.0 * self.gyro_bias_markov_std ** 2 / self.bias_corr_time
+
+    @property
+    def accel_bias_psd(self):
+        """Gauss-Markov driving PSD 2 sigma^2 / tau ((m/s^2)^2/s)."""
+        return 2.0 * self.accel_bias_markov_std ** 2 / self.bias_corr_time
+
+
+@dataclass(frozen=True)
+class Config:
+    """A validated configuration, SI inside. Angles in rad, positions of the origin in deg/m."""
+    imu: ImuNoise
+    lever_arm_b: np.ndarray            # m, body FRD
+    sigma_horizontal: float            # m
+    sigma_vertical: float              # m
+    sigma_velocity: float              # m/s
+    use_gnss_velocity: bool
+    attitude: np.ndarray | None        # rad roll, pitch, yaw
+    attitude_std: np.ndarray           # rad
+    velocity_n: np.ndarray | None      # m/s local NED
+    velocity_std: np.ndarray           # m/s
+    origin: tuple | None               # (lat deg, lon deg, h m)
+    covariance_interval: float         # s
+    position_std: float                # m; 0 -> from the first fix
+
+    def __hash__(self):
+        return id(self)
+
+
+def _number(value, where):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InputError(f"{where}: expected a finite number, got {value!r}")
+    return float(value)
+
+
+def _validate(section: str, key: str, value, where: str):
+    default = _SCHEMA[section][key]
+    if key in _VECTORS:
+        if not isinstance(value, list) or len(value) != 3:
+            raise InputError(f"{where}: expected a list of 3 numbers, got {value!r}")
+        vec = np.array([_number(v, where) for v in value])
+        if key.endswith("_std") and np.any(vec <= 0):
+            raise InputError(f"{where}: standard deviations must be > 0, got {value!r}")
+        if key == "origin" and not (-90.0 <= vec[0] <= 90.0 and -180.0 <= vec[1] <= 360.0):
+            raise InputError(f"{where}: latitude/longitude out of range (degrees?), got {value!r}")
+        return vec
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise InputError(f"{where}: expected true or false, got {value!r}")
+        return value
+    number = _number(value, where)
+    if key in _NON_NEGATIVE and number < 0:
+        raise InputError(f"{where}: must be >= 0, got {value!r}")
+    if key in _POSITIVE and number <= 0:
+        raise InputError(f"{where}: must be > 0, got {value!r}")
+    return number
+
+
+def parse_config(document: dict, source: str = "config") -> Config:
+    """Validate a parsed TOML document (unknown sections/keys are errors) and convert to SI."""
+    values = {s: dict(keys) for s, keys in _SCHEMA.items()}
+    for section, table in document.items():
+        if section not in _SCHEMA:
+            raise InputError(f"{source}: unknown section [{section}] "
+                             f"(known: {', '.join('[' + s + ']' for s in _SCHEMA)})")
+        if not isinstance(table, dict):
+            raise InputError(f"{source}: {section} must be a table [{section}]")
+        for key, value in table.items():
+            if key not in _SCHEMA[section]:
+                raise InputError(f"{source}: unknown key {key!r} in [{section}] "
+                                 f"(known: {', '.join(_SCHEMA[section])})")
+            values[section][key] = _validate(section, key, value, f"{source}: [{section}] {key}")
+    imu, gnss, initial, filt = values["imu"], values["gnss"], values["initial"], values["filter"]
+    noise = ImuNoise(
+        gyro_psd=(imu["gyro_arw"] * DEG_PER_ROOT_HOUR) ** 2,
+        accel_psd=(imu["accel_vrw"] * M_PER_S_PER_ROOT_HOUR) ** 2,
+        gyro_bias_std=imu["gyro_bias_std"] * DEG_PER_HOUR,
+        accel_bias_std=imu["accel_bias_std"] * MILLI_G,
+        gyro_bias_markov_std=imu["gyro_bias_instability"] * DEG_PER_HOUR,
+        accel_bias_markov_std=imu["accel_bias_instability"] * MILLI_G,
+        bias_corr_time=imu["bias_corr_time"])
+    attitude = initial["attitude"]
+    velocity = initial["velocity"]
+    origin = initial["origin"]
+    return Config(
+        imu=noise,
+        lever_arm_b=np.asarray(gnss["lever_arm"], float),
+        sigma_horizontal=gnss["sigma_horizontal"], sigma_vertical=gnss["sigma_vertical"],
+        sigma_velocity=gnss["sigma_velocity"], use_gnss_velocity=gnss["use_velocity"],
+        attitude=None if attitude is None else np.asarray(attitude, float) * DEG,
+        attitude_std=np.asarray(initial["attitude_std"], float) * DEG,
+        velocity_n=None if velocity is None else np.asarray(velocity, float),
+        velocity_std=np.asarray(initial["velocity_std"], float),
+        origin=None if origin is None else tuple(float(v) for v in origin),
+        covariance_interval=filt["covariance_interval"],
+        position_std=filt["position_std"])
+
+
+def load_config(path=None) -> Config:
+    """Read and validate a TOML file; None gives the documented defaults."""
+    if path is None:
+        return parse_config({}, "defaults")
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{path}: config file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: cannot be read ({exc.__class__.__name__})") from None
+    try:
+        document = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML ({exc})".replace("\n", " ")) from None
+    return parse_config(document, str(path))
+
+
+def default_document() -> dict:
+    """A copy of the schema's defaults (datasheet units), e.g. to write a config file."""
+    return {s: {k: v for k, v in keys.items() if v is not None} for s, keys in _SCHEMA.items()}

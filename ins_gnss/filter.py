@@ -1,0 +1,51 @@
+"""The closed-loop error-state filter: filterpy's KalmanFilter on the 15-state error model.
+
+Between updates the error state is zero (it has been fed back), so only the covariance moves:
+P <- Phi P Phi^T + Q_d. At an update, x^ = K dz; the caller feeds x^ back into the nominal state
+(NavState.corrected: attitude by Eq. 25, velocity, position, biases, Eq. 26-27) and the error
+state is reset to zero, as the closed loop requires.
+"""
+from __future__ import annotations
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from .error_model import N_STATES
+
+
+class ClosedLoopFilter:
+    """filterpy KalmanFilter holding P; x is kept at zero outside `update`."""
+
+    def __init__(self, P0):
+        self.kf = KalmanFilter(dim_x=N_STATES, dim_z=3)
+        self.kf.x = np.zeros((N_STATES, 1))
+        self.kf.P = np.array(P0, dtype=float)
+
+    @property
+    def P(self):
+        return self.kf.P
+
+    @P.setter
+    def P(self, value):
+        self.kf.P = np.array(value, dtype=float)
+
+    def predict(self, Phi, Q_d):
+        """P <- Phi P Phi^T + Q_d (x stays zero); symmetrized against rounding drift."""
+        self.kf.predict(F=Phi, Q=Q_d)
+        P = self.kf.P
+        self.kf.P = 0.5 * (P + P.T)
+
+    def update(self, dz, H, R):
+        """One measurement update; returns the error estimate x^ (15,) and resets x to zero.
+
+        filterpy does not reshape z when H is passed, so z must be a column like x
+        (otherwise x silently broadcasts to (15, m)).
+        """
+        dz = np.asarray(dz, dtype=float).reshape(-1, 1)
+        self.kf.dim_z = dz.shape[0]
+        self.kf.update(dz, R=np.asarray(R, dtype=float), H=np.asarray(H, dtype=float))
+        dx = self.kf.x.ravel().copy()
+        self.kf.x = np.zeros((N_STATES, 1))
+        P = self.kf.P
+        self.kf.P = 0.5 * (P + P.T)
+        return dx

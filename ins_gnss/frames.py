@@ -1,0 +1,168 @@
+"""Frames and rotations: skew matrices, rotation vectors, Euler angles, the tangential frame.
+
+Names read like Groves: C_b_t is C_b^t (body to tangential), r_tb_t is the position of b with
+respect to the t origin, resolved in t. Angles are radians inside the package.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pymap3d
+
+from . import earth
+
+DEG = math.pi / 180.0                    # rad per degree
+
+
+def skew(v):
+    """[v x]: the matrix with [v x] w = v x w."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def unskew(S):
+    """The vector v of the skew-symmetric part of S ([v x] = (S - S^T) / 2)."""
+    return 0.5 * np.array([S[2, 1] - S[1, 2], S[0, 2] - S[2, 0], S[1, 0] - S[0, 1]])
+
+
+def rotation_matrix(phi):
+    """exp([phi x]) by Rodrigues: I + sin|phi|/|phi| [phi x] + (1 - cos|phi|)/|phi|^2 [phi x]^2."""
+    angle2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
+    K = skew(phi)
+    if angle2 < 1e-16:
+        return np.eye(3) + K + 0.5 * K @ K
+    angle = math.sqrt(angle2)
+    return np.eye(3) + (math.sin(angle) / angle) * K + ((1.0 - math.cos(angle)) / angle2) * K @ K
+
+
+def rotation_vector(C):
+    """The rotation vector phi with exp([phi x]) = C (|phi| < pi)."""
+    cos_angle = max(-1.0, min(1.0, 0.5 * (np.trace(C) - 1.0)))
+    angle = math.acos(cos_angle)
+    v = np.array([C[2, 1] - C[1, 2], C[0, 2] - C[2, 0], C[1, 0] - C[0, 1]])
+    if angle < 1e-6:
+        return 0.5 * v
+    if math.pi - angle < 1e-6:        # near pi: axis from the symmetric part
+        B = 0.5 * (C + np.eye(3))
+        axis = B[np.argmax(np.diag(B))]
+        axis = axis / np.linalg.norm(axis)
+        return angle * axis * (1.0 if axis @ v >= 0 else -1.0)
+    return angle / (2.0 * math.sin(angle)) * v
+
+
+def orthonormalize(C):
+    """The nearest rotation matrix to C (polar decomposition by one symmetric correction step)."""
+    return C @ (1.5 * np.eye(3) - 0.5 * C.T @ C)
+
+
+def euler_to_dcm(roll, pitch, yaw):
+    """C_b^n = Rz(yaw) Ry(pitch) Rx(roll) for ZYX Euler angles (rad): body to local NED."""
+    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
+                              math.cos(yaw), math.sin(yaw))
+    return np.array([[cp * cy, -cr * sy + sr * sp * cy, sr * sy + cr * sp * cy],
+                     [cp * sy, cr * cy + sr * sp * sy, -sr * cy + cr * sp * sy],
+                     [-sp, sr * cp, cr * cp]])
+
+
+def dcm_to_euler(C_b_n):
+    """(roll, pitch, yaw) in rad, yaw in (-pi, pi], of C_b^n; works on (..., 3, 3) stacks."""
+    C = np.asarray(C_b_n)
+    roll = np.arctan2(C[..., 2, 1], C[..., 2, 2])
+    pitch = -np.arcsin(np.clip(C[..., 2, 0], -1.0, 1.0))
+    yaw = np.arctan2(C[..., 1, 0], C[..., 0, 0])
+    return roll, pitch, yaw
+
+
+def euler_error_jacobian(roll, pitch, yaw):
+    """E with delta_psi^n = E (d roll, d pitch, d yaw) for C_b^n = (I + [delta_psi^n x]) C^_b^n.
+
+    For C = Rz(yaw) Ry(pitch) Rx(roll) a left perturbation is the sum of the three elementary
+    rotations, each about its own axis expressed in n: z, Rz y, Rz Ry x.
+    """
+    cp, sp, cy, sy = math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw)
+    return np.array([[cp * cy, -sy, 0.0],
+                     [cp * sy, cy, 0.0],
+                     [-sp, 0.0, 1.0]])
+
+
+def C_n_e(lat_rad, lon_rad):
+    """C_n^e: local NED at geodetic (lat, lon) to ECEF."""
+    sl, cl, so, co = math.sin(lat_rad), math.cos(lat_rad), math.sin(lon_rad), math.cos(lon_rad)
+    return np.array([[-sl * co, -so, -cl * co],
+                     [-sl * so, co, -cl * so],
+                     [cl, 0.0, -sl]])
+
+
+def C_n_e_many(lat_rad, lon_rad):
+    """C_n^e for arrays of latitude and longitude (rad): shape (N, 3, 3)."""
+    sl, cl, so, co = np.sin(lat_rad), np.cos(lat_rad), np.sin(lon_rad), np.cos(lon_rad)
+    z = np.zeros_like(sl)
+    return np.stack([np.stack([-sl * co, -so, -cl * co], -1),
+                     np.stack([-sl * so, co, -cl * so], -1),
+                     np.stack([cl, z, -sl], -1)], -2)
+
+
+@dataclass(frozen=True)
+class TangentialFrame:
+    """The t frame: Earth-fixed, origin at (lat0, lon0, h0), axes north-east-down at the origin.
+
+    r_et_e is the origin in ECEF (m); C_e_t rotates ECEF vectors into t. Conversions use pymap3d
+    on the WGS-84 ellipsoid. Angles in degrees at this boundary (lat0_deg, lon0_deg).
+    """
+    lat0_deg: float
+    lon0_deg: float
+    h0: float
+    r_et_e: np.ndarray = field(init=False, repr=False, compare=False)
+    C_e_t: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        r_et_e = np.array(pymap3d.geodetic2ecef(self.lat0_deg, self.lon0_deg, self.h0))
+        object.__setattr__(self, "r_et_e", r_et_e)
+        object.__setattr__(self, "C_e_t", C_n_e(self.lat0_deg * DEG, self.lon0_deg * DEG).T)
+
+    @property
+    def C_t_e(self):
+        return self.C_e_t.T
+
+    @property
+    def omega_ie_t(self):
+        """omega_ie^t = C_e^t omega_ie^e (rad/s)."""
+        return self.C_e_t @ earth.OMEGA_IE_E
+
+    def r_eb_e(self, r_tb_t):
+        """r_eb^e = r_et^e + C_t^e r_tb^t (m); r_tb_t may be (3,) or (N, 3)."""
+        return self.r_et_e + np.asarray(r_tb_t) @ self.C_e_t
+
+    def r_tb_t(self, r_eb_e):
+        """r_tb^t = C_e^t (r_eb^e - r_et^e) (m)."""
+        return (np.asarray(r_eb_e) - self.r_et_e) @ self.C_e_t.T
+
+    def from_geodetic(self, lat_deg, lon_deg, h):
+        """r_tb^t (m) of geodetic points (deg, deg, m), scalars or arrays (shape (..., 3))."""
+        n, e, d = pymap3d.geodetic2ned(lat_deg, lon_deg, h, self.lat0_deg, self.lon0_deg, self.h0)
+        return np.stack([np.asarray(n, float), np.asarray(e, float), np.asarray(d, float)], -1)
+
+    def to_geodetic(self, r_tb_t):
+        """(lat_deg, lon_deg, h) of points r_tb^t (m), shape (3,) or (N, 3)."""
+        r = np.asarray(r_tb_t, dtype=float)
+        lat, lon, h = pymap3d.ned2geodetic(r[..., 0], r[..., 1], r[..., 2],
+                                           self.lat0_deg, self.lon0_deg, self.h0)
+        return np.asarray(lat, float), np.asarray(lon, float), np.asarray(h, float)
+
+    def C_t_n(self, lat_deg, lon_deg):
+        """C_t^n = C_e^n(L, lambda) C_t^e for one position (deg)."""
+        return C_n_e(lat_deg * DEG, lon_deg * DEG).T @ self.C_t_e
+
+    def C_t_n_many(self, lat_deg, lon_deg):
+        """C_t^n for arrays of positions (deg): shape (N, 3, 3)."""
+        C_n_e_arr = C_n_e_many(np.asarray(lat_deg) * DEG, np.asarray(lon_deg) * DEG)
+        return np.swapaxes(C_n_e_arr, -1, -2) @ self.C_t_e
+
+    def gravity_t(self, r_tb_t):
+        """g_b^t = C_e^t g_b^e(r_et^e + C_t^e r_tb^t) (m/s^2)."""
+        return self.C_e_t @ earth.gravity_ecef(self.r_eb_e(r_tb_t))
+
+    def gravity_gradient_t(self, r_tb_t):
+        """Gamma = C_e^t (d g^e / d r^e) C_t^e (1/s^2): d g_b^t / d r_tb^t."""
+        return self.C_e_t @ earth.gravity_gradient_ecef(self.r_eb_e(r_tb_t)) @ self.C_t_e

@@ -1,0 +1,134 @@
+"""Starting the navigation from logged data: where, when and in which state it begins.
+
+The navigation starts at the first GNSS fix inside the IMU time range (the position is only known
+from there). The attitude of `[initial] attitude` holds at the first IMU row; it is carried to
+the start by mechanizing the IMU samples in between (and so is `[initial] velocity` when given).
+Otherwise the start velocity comes from the first fix's velocity or, without velocity columns,
+from a least-squares line through the fixes of the first seconds.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import frames
+from .config import Config
+from .errors import InputError
+from .io import GnssData, ImuData
+from .navigator import InitialState
+from .strapdown import NavState, Strapdown, end_state
+
+VELOCITY_FIT_SPAN = 2.0          # s of fixes for the least-squares start velocity
+ASSUMED_ACCELERATION = 1.0       # m/s^2, 1-sigma allowance for acceleration over that span
+
+
+@dataclass(frozen=True)
+class Start:
+    """The navigation's start: the initial state, the index of the first IMU sample to push
+    (its interval straddles or begins at the start time), that sample's interval start, the
+    tangential frame and the index of the first fix to push after the start fix."""
+    initial: InitialState
+    first_imu: int
+    previous_imu_time: float
+    frame: frames.TangentialFrame
+    next_fix: int
+
+
+def fix_sigmas(config: Config, gnss: GnssData, k: int):
+    """(sigma_ned (3,), velocity (3,) or None, sigma_vel (3,) or None) of fix k, with defaults."""
+    sigma = (gnss.sigma_ned[k] if gnss.sigma_ned is not None else
+             np.array([config.sigma_horizontal, config.sigma_horizontal, config.sigma_vertical]))
+    if gnss.vel_ned is None or not config.use_gnss_velocity:
+        return sigma, None, None
+    sigma_v = gnss.sigma_vel[k] if gnss.sigma_vel is not None else np.full(3, config.sigma_velocity)
+    return sigma, gnss.vel_ned[k], sigma_v
+
+
+def _fit_velocity(frame, gnss: GnssData, config: Config, k0: int):
+    """Least-squares velocity (local NED, m/s) and its 1-sigma from the fixes of the first seconds."""
+    t0 = gnss.time[k0]
+    sel = np.flatnonzero((gnss.time >= t0) & (gnss.time <= t0 + VELOCITY_FIT_SPAN))
+    if sel.size < 2:
+        sel = np.arange(k0, min(k0 + 2, len(gnss)))
+    if sel.size < 2:
+        raise InputError(f"{gnss.path}: one GNSS fix only: the start velocity is unknown; "
+                         "set [initial] velocity")
+    r = frame.from_geodetic(gnss.lat[sel], gnss.lon[sel], gnss.height[sel])
+    tau = gnss.time[sel] - t0
+    A = np.column_stack((np.ones_like(tau), tau))
+    coef, *_ = np.linalg.lstsq(A, r, rcond=None)
+    sigma_p = np.array([fix_sigmas(config, gnss, k)[0] for k in sel]).max(axis=0)
+    var_slope = np.linalg.inv(A.T @ A)[1, 1]
+    span = tau[-1]
+    sigma_v = np.sqrt(sigma_p ** 2 * var_slope + (ASSUMED_ACCELERATION * span) ** 2)
+    C_t_n = frame.C_t_n(gnss.lat[k0], gnss.lon[k0])
+    return C_t_n @ coef[1], sigma_v
+
+
+def find_start(config: Config, imu: ImuData, gnss: GnssData) -> Start:
+    """Choose the start epoch and build the initial state (see the module docstring)."""
+    if config.attitude is None:
+        raise InputError(f"{imu.path}: [initial] attitude is required: self-alignment "
+                         "(levelling and gyrocompassing) is not available yet")
+    t_first, t_last = imu.time[0], imu.time[-1]
+    inside = np.flatnonzero((gnss.time >= t_first) & (gnss.time < t_last))
+    if inside.size == 0:
+        raise InputError(f"{gnss.path}: no GNSS fix inside the IMU time range "
+                         f"{t_first!r}..{t_last!r} of {imu.path} (the files do not overlap)")
+    k0 = int(inside[0])
+    t_start = float(gnss.time[k0])
+    origin = config.origin or (float(gnss.lat[0]), float(gnss.lon[0]), float(gnss.height[0]))
+    frame = frames.TangentialFrame(*origin)
+    r_ta_t = frame.from_geodetic(gnss.lat[k0], gnss.lon[k0], gnss.height[k0])
+    C_n_t0 = frame.C_t_n(gnss.lat[k0], gnss.lon[k0]).T
+
+    # Carry the attitude (and a configured velocity) from the first IMU row to the start.
+    C_b_n_first = frames.euler_to_dcm(*config.attitude)
+    v_first_n = config.velocity_n if config.velocity_n is not None else np.zeros(3)
+    state = NavState(float(t_first), C_n_t0 @ C_b_n_first, C_n_t0 @ v_first_n, r_ta_t.copy())
+    j = int(np.searchsorted(imu.time, t_start, side="right"))  # time[j-1] <= t_start < time[j]
+    elapsed = t_start - t_first
+    times, dth, dv = imu.time[1:j], imu.dtheta_b[1:j], imu.dv_b[1:j]
+    if imu.time[j - 1] < t_start:                          # the straddling sample's first part
+        fraction = (t_start - imu.time[j - 1]) / (imu.time[j] - imu.time[j - 1])
+        times = np.append(times, t_start)
+        dth = np.vstack((dth, fraction * imu.dtheta_b[j]))
+        dv = np.vstack((dv, fraction * imu.dv_b[j]))
+    if len(times):
+        state = end_state(state, Strapdown(frame).mechanize(state, times, dth, dv))
+
+    noise = config.imu
+    att_var = (config.attitude_std ** 2 + (noise.gyro_bias_std * elapsed) ** 2
+               + noise.gyro_psd * elapsed)
+    C_b_n = C_n_t0.T @ state.C_b_t
+    roll, pitch, yaw = (float(a) for a in frames.dcm_to_euler(C_b_n))
+    sigma, vel, sigma_vel = fix_sigmas(config, gnss, k0)
+    if config.velocity_n is not None:
+        velocity_n = C_n_t0.T @ state.v_tb_t
+        velocity_std = np.sqrt(config.velocity_std ** 2 + (noise.accel_bias_std * elapsed) ** 2
+                               + (9.81 * np.sqrt(att_var.max()) * elapsed) ** 2
+                               + noise.accel_psd * elapsed)
+    elif vel is not None:
+        velocity_n, velocity_std = vel, sigma_vel     # antenna velocity; lever-arm rate ignored
+    else:
+        velocity_n, velocity_std = _fit_velocity(frame, gnss, config, k0)
+    r_tb_t = r_ta_t - state.C_b_t @ config.lever_arm_b
+    lat, lon, h = frame.to_geodetic(r_tb_t)
+    position_std = np.full(3, config.position_std) if config.position_std > 0 else sigma
+    initial = InitialState(
+        time=t_start, lat_deg=float(lat), lon_deg=float(lon), height=float(h),
+        velocity_n=np.asarray(velocity_n, float), attitude=np.array([roll, pitch, yaw]),
+        position_std=np.asarray(position_std, float), velocity_std=np.asarray(velocity_std, float),
+        attitude_std=np.sqrt(att_var))
+    return Start(initial, j, float(imu.time[j - 1]), frame, next_fix=k0 + 1)
+
+
+def describe(start: Start) -> str:
+    """One line on how the navigation starts (for the log)."""
+    i = start.initial
+    r, p, y = (math.degrees(a) for a in i.attitude)
+    return (f"start at t={i.time:.3f} s: lat {i.lat_deg:.8f} lon {i.lon_deg:.8f} h {i.height:.2f} m, "
+            f"v_ned {np.round(i.velocity_n, 3).tolist()} m/s, roll/pitch/yaw "
+            f"{r:.3f}/{p:.3f}/{y % 360:.3f} deg")

@@ -1,0 +1,192 @@
+"""Strapdown mechanization in the tangential frame t (seed Eq. 1, 4, 8), discretized for increments.
+
+Truth equations (MATH.md):
+    Cdot_b_t = C_b_t [omega_ib_b x] - [omega_ie_t x] C_b_t                      (Eq. 1)
+    vdot_tb_t = C_b_t f_ib_b + g_b_t(r) - 2 omega_ie_t x v_tb_t                 (Eq. 4)
+    rdot_tb_t = v_tb_t                                                          (Eq. 8)
+
+Discretization over an IMU interval (t_{k-1}, t_k] of length dt, with bias-corrected increments
+dtheta_k = dtheta~_k - b_g dt and dv_k = dv~_k - b_a dt (Eq. 26-27):
+    phi_k  = dtheta_k + dtheta_{k-1} x dtheta_k / 12                       (two-sample coning)
+    dv_b_k = dv_k + dtheta_k x dv_k / 2                                    (rotation of dv)
+             + (dtheta_{k-1} x dv_k + dv_{k-1} x dtheta_k) / 12            (two-sample sculling)
+    C_k    = exp(-[omega_ie_t x] dt) C_{k-1} exp([phi_k x])                (exact, Earth rate in t)
+    dv_t_k = exp(-[omega_ie_t x] dt / 2) C_{k-1} dv_b_k                    (specific force in t)
+    v_k    = v_{k-1} + dv_t_k + (g(r_mid) - 2 omega_ie_t x v_mid) dt
+    r_k    = r_{k-1} + (v_{k-1} + v_k) dt / 2
+Gravity is linearized about the chunk's first position, g(r) = g(r0) + Gamma (r - r0), Gamma the
+exact gradient of the gravity model: over a chunk of a few seconds the neglected second-order term
+is below 1e-9 m/s^2.
+
+A chunk of samples is processed at once with numpy: the body rotations are multiplied by a
+prefix (scan) product, and the linear, weakly coupled velocity/position recursion is solved by a
+fixed-point iteration on its small Coriolis and gravity-gradient terms (each pass gains a factor
+~ 2 |omega_ie| T, i.e. 1e-3 for T = 10 s), so there is no per-sample Python loop.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import frames
+
+_FIXED_POINT_PASSES = 3
+
+
+@dataclass
+class NavState:
+    """The nominal (whole-value) navigation state at `time`.
+
+    C_b_t: body-to-t rotation; v_tb_t (m/s), r_tb_t (m) in t; b_a (m/s^2), b_g (rad/s): the
+    current bias estimates subtracted from the IMU (Eq. 26-27).
+    """
+    time: float
+    C_b_t: np.ndarray
+    v_tb_t: np.ndarray
+    r_tb_t: np.ndarray
+    b_a: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    b_g: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def copy(self) -> "NavState":
+        return NavState(self.time, self.C_b_t.copy(), self.v_tb_t.copy(), self.r_tb_t.copy(),
+                        self.b_a.copy(), self.b_g.copy())
+
+    def corrected(self, dx) -> "NavState":
+        """The closed-loop correction with an error estimate dx = [dpsi, dv, dr, db_a, db_g]:
+
+        C_b_t <- exp([dpsi x]) C_b_t (Eq. 25, exact rotation so C stays orthonormal),
+        v += dv, r += dr, b_a += db_a, b_g += db_g  (errors are truth minus estimate).
+        """
+        dx = np.asarray(dx, dtype=float).ravel()
+        return NavState(self.time, frames.rotation_matrix(dx[0:3]) @ self.C_b_t,
+                        self.v_tb_t + dx[3:6], self.r_tb_t + dx[6:9],
+                        self.b_a + dx[9:12], self.b_g + dx[12:15])
+
+
+@dataclass
+class ChunkResult:
+    """Per-sample outputs of a mechanized chunk (n samples) plus the previous-sample memory."""
+    time: np.ndarray          # (n,) s
+    C_b_t: np.ndarray         # (n, 3, 3) at the end of each interval
+    v_tb_t: np.ndarray        # (n, 3)
+    r_tb_t: np.ndarray        # (n, 3)
+    dv_t: np.ndarray          # (n, 3) specific-force velocity increment in t, C f dt (m/s)
+    omega_ib_b: np.ndarray    # (n, 3) bias-corrected mean angular rate per interval (rad/s)
+
+
+def _rodrigues_many(phi):
+    """exp([phi x]) for an (n, 3) array of rotation vectors: (n, 3, 3)."""
+    angle2 = np.einsum("ij,ij->i", phi, phi)
+    angle = np.sqrt(angle2)
+    small = angle2 < 1e-12
+    safe = np.where(small, 1.0, angle)
+    a = np.where(small, 1.0 - angle2 / 6.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5 - angle2 / 24.0, (1.0 - np.cos(safe)) / (safe * safe))
+    K = np.zeros((phi.shape[0], 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -phi[:, 2], phi[:, 1], -phi[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = phi[:, 2], -phi[:, 1], phi[:, 0]
+    return np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)
+
+
+def _prefix_products(M):
+    """Inclusive prefix products P_k = M_0 M_1 ... M_k for an (n, 3, 3) stack (Hillis-Steele scan)."""
+    P = M.copy()
+    shift = 1
+    n = P.shape[0]
+    while shift < n:
+        P[shift:] = P[:-shift] @ P[shift:]
+        shift *= 2
+    return P
+
+
+def _earth_rotations(omega_ie_t, tau):
+    """exp(-[omega_ie_t x] tau) for an array of durations tau (s): (n, 3, 3)."""
+    return _rodrigues_many(-np.outer(tau, omega_ie_t))
+
+
+class Strapdown:
+    """Mechanizes chunks of IMU increments in the t frame of `frame` (a frames.TangentialFrame).
+
+    Keeps the previous bias-corrected increments for the coning and sculling terms across chunks.
+    """
+
+    def __init__(self, frame: frames.TangentialFrame):
+        self.frame = frame
+        self.omega_ie_t = frame.omega_ie_t
+        self._Omega_ie_t = frames.skew(self.omega_ie_t)
+        self.prev_dtheta_b = None
+        self.prev_dv_b = None
+
+    def reset_history(self):
+        """Forget the previous increments (after a gap, coning/sculling must not span it)."""
+        self.prev_dtheta_b = None
+        self.prev_dv_b = None
+
+    def mechanize(self, state: NavState, time, dtheta_b, dv_b, gravity=None) -> ChunkResult:
+        """Propagate `state` through n IMU intervals ending at `time` (n,), increments (n, 3).
+
+        `gravity` = (r_ref, g_ref, Gamma) linearization; computed at state.r_tb_t if None.
+        Returns the per-sample states; `state` itself is not modified.
+        """
+        time = np.asarray(time, dtype=float)
+        n = time.shape[0]
+        dt = np.diff(np.concatenate(([state.time], time)))
+        dtheta = np.asarray(dtheta_b, dtype=float) - np.outer(dt, state.b_g)
+        dv = np.asarray(dv_b, dtype=float) - np.outer(dt, state.b_a)
+
+        prev_dtheta = np.empty_like(dtheta)
+        prev_dv = np.empty_like(dv)
+        if self.prev_dtheta_b is None:
+            prev_dtheta[0], prev_dv[0] = dtheta[0], dv[0]     # no history: no coning/sculling
+        else:
+            prev_dtheta[0], prev_dv[0] = self.prev_dtheta_b, self.prev_dv_b
+        prev_dtheta[1:], prev_dv[1:] = dtheta[:-1], dv[:-1]
+
+        phi = dtheta + np.cross(prev_dtheta, dtheta) / 12.0
+        dv_body = (dv + 0.5 * np.cross(dtheta, dv)
+                   + (np.cross(prev_dtheta, dv) + np.cross(prev_dv, dtheta)) / 12.0)
+
+        # Attitude: C_k = E(t_k - t_0) C_0 B_k with B_k the prefix product of body rotations.
+        B = _prefix_products(_rodrigues_many(phi))
+        elapsed = time - state.time
+        E_end = _earth_rotations(self.omega_ie_t, elapsed)
+        C_end = E_end @ (state.C_b_t @ B)
+        C_start = np.empty_like(C_end)
+        C_start[0] = state.C_b_t
+        C_start[1:] = C_end[:-1]
+        E_half = _earth_rotations(self.omega_ie_t, 0.5 * dt)
+        dv_t = np.einsum("nij,nj->ni", E_half @ C_start, dv_body)
+
+        # Velocity and position: fixed-point iteration on the Coriolis and gravity-gradient terms.
+        if gravity is None:
+            gravity = self.gravity_linearization(state.r_tb_t)
+        r_ref, g_ref, Gamma = gravity
+        v0, r0 = state.v_tb_t, state.r_tb_t
+        v = v0 + np.cumsum(dv_t + np.outer(dt, g_ref), axis=0)
+        for _ in range(_FIXED_POINT_PASSES):
+            v_prev = np.vstack((v0, v[:-1]))
+            r = r0 + np.cumsum(0.5 * (v_prev + v) * dt[:, None], axis=0)
+            r_prev = np.vstack((r0, r[:-1]))
+            v_mid = 0.5 * (v_prev + v)
+            r_mid = 0.5 * (r_prev + r)
+            accel = g_ref + (r_mid - r_ref) @ Gamma.T - 2.0 * np.cross(self.omega_ie_t, v_mid)
+            v = v0 + np.cumsum(dv_t + accel * dt[:, None], axis=0)
+        v_prev = np.vstack((v0, v[:-1]))
+        r = r0 + np.cumsum(0.5 * (v_prev + v) * dt[:, None], axis=0)
+
+        self.prev_dtheta_b, self.prev_dv_b = dtheta[-1].copy(), dv[-1].copy()
+        return ChunkResult(time=time, C_b_t=C_end, v_tb_t=v, r_tb_t=r, dv_t=dv_t,
+                           omega_ib_b=dtheta / dt[:, None])
+
+    def gravity_linearization(self, r_tb_t):
+        """(r_ref, g_b_t(r_ref), Gamma(r_ref)) for the chunk's gravity model (m, m/s^2, 1/s^2)."""
+        r_ref = np.array(r_tb_t, dtype=float)
+        return r_ref, self.frame.gravity_t(r_ref), self.frame.gravity_gradient_t(r_ref)
+
+
+def end_state(state: NavState, chunk: ChunkResult) -> NavState:
+    """The NavState at the last sample of a chunk (biases unchanged)."""
+    return NavState(float(chunk.time[-1]), frames.orthonormalize(chunk.C_b_t[-1]),
+                    chunk.v_tb_t[-1].copy(), chunk.r_tb_t[-1].copy(),
+                    state.b_a.copy(), state.b_g.copy())

@@ -1,0 +1,131 @@
+"""F and G against central finite differences of the nonlinear model (MATH.md, seed Eq. 1-10)."""
+import numpy as np
+import pytest
+
+from ins_gnss import error_model as em
+from ins_gnss import frames
+from ins_gnss.config import load_config
+from ins_gnss.strapdown import NavState
+
+from helpers import random_rotation
+
+TAU = 500.0
+
+
+def derivatives(state: NavState, frame, f_meas_b, omega_meas_b):
+    """Truth-model derivatives (Eq. 1, 4, 8 and Gauss-Markov biases) of a whole-value state whose
+    biases are the ones the IMU suffers: f = f~ - b_a, omega = omega~ - b_g."""
+    C = state.C_b_t
+    f_b = f_meas_b - state.b_a
+    omega_b = omega_meas_b - state.b_g
+    omega_ie_t = frame.omega_ie_t
+    C_dot = C @ frames.skew(omega_b) - frames.skew(omega_ie_t) @ C
+    v_dot = C @ f_b + frame.gravity_t(state.r_tb_t) - 2.0 * np.cross(omega_ie_t, state.v_tb_t)
+    return C_dot, v_dot, state.v_tb_t, -state.b_a / TAU, -state.b_g / TAU
+
+
+def error_derivative(est: NavState, dx, frame, f_meas_b, omega_meas_b):
+    """d/dt of the error (truth minus estimate) for truth = est.corrected(dx)."""
+    truth = est.corrected(dx)
+    Ct, vt, rt, bat, bgt = derivatives(truth, frame, f_meas_b, omega_meas_b)
+    Ce, ve, re, bae, bge = derivatives(est, frame, f_meas_b, omega_meas_b)
+    # C C^T_hat = exp([dpsi x]); its derivative's skew part is [dpsi_dot x] to first order
+    dpsi_dot = frames.unskew(Ct @ est.C_b_t.T + truth.C_b_t @ Ce.T)
+    return np.concatenate((dpsi_dot, vt - ve, rt - re, bat - bae, bgt - bge))
+
+
+def random_estimate(rng, frame):
+    return NavState(0.0, random_rotation(rng), rng.normal(0, 20, 3),
+                    rng.normal(0, 2000, 3) + np.array([0, 0, -500.0]),
+                    rng.normal(0, 0.03, 3), rng.normal(0, 1e-4, 3))
+
+
+@pytest.mark.parametrize("trial", range(5))
+@pytest.mark.parametrize("block", ["PSI", "VEL", "POS", "BA", "BG"])
+def test_every_block_of_F_matches_finite_differences(rng, frame, trial, block):
+    est = random_estimate(rng, frame)
+    f_meas = rng.normal(0, 3, 3) + np.array([0, 0, -9.8])
+    omega_meas = rng.normal(0, 0.5, 3)
+    f_ib_t = est.C_b_t @ (f_meas - est.b_a)
+    Gamma = frame.gravity_gradient_t(est.r_tb_t)
+    F = em.system_matrix(est.C_b_t, f_ib_t, frame.omega_ie_t, Gamma, TAU)
+    columns = getattr(em, block)
+    scale = {"PSI": 1e-6, "VEL": 1e-4, "POS": 1e-1, "BA": 1e-5, "BG": 1e-8}[block]
+    for j in range(columns.start, columns.stop):
+        dx = np.zeros(15)
+        dx[j] = scale
+        numeric = (error_derivative(est, dx, frame, f_meas, omega_meas)
+                   - error_derivative(est, -dx, frame, f_meas, omega_meas)) / 2.0
+        analytic = F @ dx
+        np.testing.assert_allclose(numeric, analytic, rtol=1e-5,
+                                   atol=1e-5 * np.abs(analytic).max())
+
+
+def test_gravity_block_is_eq7_radially_and_adds_horizontal_terms(frame):
+    """Gamma's radial-radial part equals seed Eq. 7 (to the J2/centrifugal share, < 1 %),
+    its horizontal part is the -g/r Schuler term that Eq. 7 omits."""
+    from ins_gnss import earth
+    r_tb_t = np.zeros(3)
+    r_e = frame.r_eb_e(r_tb_t)
+    up = r_e / np.linalg.norm(r_e)
+    full = earth.gravity_gradient_ecef(r_e)
+    eq7 = earth.gravity_gradient_eq7(r_e, np.radians(frame.lat0_deg))
+    assert up @ full @ up == pytest.approx(up @ eq7 @ up, rel=1e-2)
+    east = np.cross([0, 0, 1.0], up)
+    east /= np.linalg.norm(east)
+    g_over_r = np.linalg.norm(earth.gravity_ecef(r_e)) / np.linalg.norm(r_e)
+    assert east @ full @ east == pytest.approx(-g_over_r, rel=1e-2)
+    assert abs(east @ eq7 @ east) < 1e-6 * g_over_r
+
+
+def test_gravity_gradient_matches_finite_differences(frame):
+    r = np.array([100.0, -300.0, -2000.0])
+    G = frame.gravity_gradient_t(r)
+    h = 1.0
+    for j in range(3):
+        e = np.zeros(3)
+        e[j] = h
+        numeric = (frame.gravity_t(r + e) - frame.gravity_t(r - e)) / (2 * h)
+        np.testing.assert_allclose(numeric, G[:, j], rtol=1e-5, atol=1e-12)
+
+
+def test_noise_matrix_maps_white_noise_like_biases(rng):
+    C = random_rotation(rng)
+    F = em.system_matrix(C, np.zeros(3), np.zeros(3), np.zeros((3, 3)), TAU)
+    G = em.noise_matrix(C)
+    # w_a enters delta_v exactly as delta_b_a does, w_g enters delta_psi as delta_b_g does
+    np.testing.assert_array_equal(G[em.VEL, em.W_A], F[em.VEL, em.BA])
+    np.testing.assert_array_equal(G[em.PSI, em.W_G], F[em.PSI, em.BG])
+
+
+def test_discretization_against_fine_integration(rng, frame):
+    """Phi and Q_d over 1 s equal the product/sum of 1000 small steps (to 1e-6 relative)."""
+    C = random_rotation(rng)
+    F = em.system_matrix(C, C @ np.array([1.0, 0.5, -9.8]), frame.omega_ie_t,
+                         frame.gravity_gradient_t(np.zeros(3)), TAU)
+    G = em.noise_matrix(C)
+    q = em.noise_psd(load_config().imu)
+    Phi, Q_d = em.discretize(F, G, q, 1.0)
+    n = 1000
+    dt = 1.0 / n
+    Phi_fine = np.eye(15)
+    Q_fine = np.zeros((15, 15))
+    GQG = (G * q) @ G.T
+    step = np.eye(15) + F * dt + F @ F * dt ** 2 / 2 + F @ F @ F * dt ** 3 / 6
+    half = np.eye(15) + F * dt / 2 + F @ F * dt ** 2 / 8
+    noise_step = half @ GQG @ half.T * dt          # midpoint rule: O(dt^2) per unit time
+    for _ in range(n):
+        Q_fine = step @ Q_fine @ step.T + noise_step
+        Phi_fine = step @ Phi_fine
+    np.testing.assert_allclose(Phi, Phi_fine, rtol=1e-5, atol=1e-9)
+    d = np.sqrt(np.diag(Q_fine))
+    np.testing.assert_allclose(Q_d / np.outer(d, d), Q_fine / np.outer(d, d), atol=1e-5)
+
+
+def test_noise_psd_from_datasheet_units():
+    noise = load_config().imu          # defaults: 0.3 deg/sqrt(h), 0.1 m/s/sqrt(h)
+    q = em.noise_psd(noise)
+    assert q[em.W_G][0] == pytest.approx((0.3 * np.pi / 180 / 60) ** 2)
+    assert q[em.W_A][0] == pytest.approx((0.1 / 60) ** 2)
+    assert q[em.W_BG][0] == pytest.approx(2 * (3.0 * np.pi / 180 / 3600) ** 2 / 1000.0)
+    assert q[em.W_BA][0] == pytest.approx(2 * (0.2 * 9.80665e-3) ** 2 / 1000.0)
