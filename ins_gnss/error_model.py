@@ -77,10 +77,10 @@ def expm(A):
     return result
 
 
-def discretize(F, G, q_diag, T):
-    """(Phi, Q_d) over T seconds, exactly for constant F, G, Q (Van Loan):
-    exp([[-F, G Q G^T], [0, F^T]] T) = [[., Phi^-1 Q_d], [0, Phi^T]],
-    Phi = exp(F T), Q_d = int_0^T Phi(s) G Q G^T Phi(s)^T ds."""
+def discretize_van_loan(F, G, q_diag, T):
+    """(Phi, Q_d) over T seconds, exactly for constant F, G, Q (Van Loan, 1978):
+    exp([[-F, G Q G^T], [0, F^T]] T) = [[., Phi^-1 Q_d], [0, Phi^T]]. The reference for
+    `discretize`; ~10x slower."""
     n = F.shape[0]
     GQG = (G * q_diag) @ G.T
     M = np.zeros((2 * n, 2 * n))
@@ -90,4 +90,35 @@ def discretize(F, G, q_diag, T):
     E = expm(M)
     Phi = E[n:, n:].T
     Q_d = Phi @ E[:n, n:]
+    return Phi, 0.5 * (Q_d + Q_d.T)
+
+
+TAYLOR_STEP = 0.025    # s: longest step of the series in `discretize` (then doubled up to T)
+
+
+def discretize(F, G, q_diag, T):
+    """(Phi, Q_d) over T seconds: Phi = exp(F T), Q_d = int_0^T Phi(s) G Q G^T Phi(s)^T ds.
+
+    For a step h <= TAYLOR_STEP both are 4th-order Taylor series in h (Q_d's terms are
+    h^k/k! sum_j binom(k-1, j) F^j GQG F^T^(k-1-j)); longer intervals double the step:
+    Phi(2h) = Phi(h)^2, Q_d(2h) = Phi(h) Q_d(h) Phi(h)^T + Q_d(h). Agrees with the exact Van
+    Loan result to 1e-5 of each variance (tests/test_error_model.py).
+    """
+    doublings = max(0, int(np.ceil(np.log2(T / TAYLOR_STEP)))) if T > TAYLOR_STEP else 0
+    h = T / 2.0 ** doublings
+    GQG = (G * q_diag) @ G.T
+    Fh = F * h
+    Fh2 = Fh @ Fh
+    Fh3 = Fh2 @ Fh
+    Phi = np.eye(F.shape[0]) + Fh + Fh2 / 2.0 + Fh3 / 6.0 + Fh2 @ Fh2 / 24.0
+    FQ = Fh @ GQG                     # F Q h
+    FFQ = Fh @ FQ                     # F^2 Q h^2
+    FQF = FQ @ Fh.T                   # F Q F^T h^2
+    FFFQ = Fh @ FFQ
+    FFQF = Fh @ FQF
+    Q_d = h * (GQG + (FQ + FQ.T) / 2.0 + (FFQ + FFQ.T + 2.0 * FQF) / 6.0
+               + (FFFQ + FFFQ.T + 3.0 * (FFQF + FFQF.T)) / 24.0)
+    for _ in range(doublings):
+        Q_d = Phi @ Q_d @ Phi.T + Q_d
+        Phi = Phi @ Phi
     return Phi, 0.5 * (Q_d + Q_d.T)

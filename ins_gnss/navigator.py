@@ -258,7 +258,7 @@ class Navigator:
         """Mechanize one chunk, propagate P at the covariance epochs inside it, record outputs."""
         state = self.state
         chunk = self.strapdown.mechanize(state, time, dtheta_b, dv_b)
-        Gamma = self.strapdown.gravity_linearization(state.r_tb_t)[2]
+        Gamma = self.strapdown.gravity_near(state.r_tb_t)[2]
         interval = self.config.covariance_interval
         # covariance epochs: the first sample at or past each multiple of the interval, and the
         # chunk's end (P is always brought to the state's time, so a fix sees the right prior)

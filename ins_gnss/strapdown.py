@@ -32,6 +32,15 @@ import numpy as np
 from . import frames
 
 _FIXED_POINT_PASSES = 3
+GRAVITY_RELINEARIZE_DISTANCE = 100.0   # m: beyond this from r_ref the quadratic term of the
+                                       # gravity linearization would exceed ~1e-8 m/s^2
+
+
+def _cross(a, b):
+    """Row-wise a x b for (n, 3) arrays (or a (3,) vector against (n, 3)); np.cross is slow."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
 
 
 @dataclass
@@ -117,6 +126,7 @@ class Strapdown:
         self._Omega_ie_t = frames.skew(self.omega_ie_t)
         self.prev_dtheta_b = None
         self.prev_dv_b = None
+        self._gravity = None
 
     def reset_history(self):
         """Forget the previous increments (after a gap, coning/sculling must not span it)."""
@@ -126,7 +136,8 @@ class Strapdown:
     def mechanize(self, state: NavState, time, dtheta_b, dv_b, gravity=None) -> ChunkResult:
         """Propagate `state` through n IMU intervals ending at `time` (n,), increments (n, 3).
 
-        `gravity` = (r_ref, g_ref, Gamma) linearization; computed at state.r_tb_t if None.
+        `gravity` = (r_ref, g_ref, Gamma) linearization; by default the cached one, renewed
+        when the state is more than GRAVITY_RELINEARIZE_DISTANCE from its r_ref.
         Returns the per-sample states; `state` itself is not modified.
         """
         time = np.asarray(time, dtype=float)
@@ -143,9 +154,9 @@ class Strapdown:
             prev_dtheta[0], prev_dv[0] = self.prev_dtheta_b, self.prev_dv_b
         prev_dtheta[1:], prev_dv[1:] = dtheta[:-1], dv[:-1]
 
-        phi = dtheta + np.cross(prev_dtheta, dtheta) / 12.0
-        dv_body = (dv + 0.5 * np.cross(dtheta, dv)
-                   + (np.cross(prev_dtheta, dv) + np.cross(prev_dv, dtheta)) / 12.0)
+        phi = dtheta + _cross(prev_dtheta, dtheta) / 12.0
+        dv_body = (dv + 0.5 * _cross(dtheta, dv)
+                   + (_cross(prev_dtheta, dv) + _cross(prev_dv, dtheta)) / 12.0)
 
         # Attitude: C_k = E(t_k - t_0) C_0 B_k with B_k the prefix product of body rotations.
         B = _prefix_products(_rodrigues_many(phi))
@@ -160,7 +171,7 @@ class Strapdown:
 
         # Velocity and position: fixed-point iteration on the Coriolis and gravity-gradient terms.
         if gravity is None:
-            gravity = self.gravity_linearization(state.r_tb_t)
+            gravity = self.gravity_near(state.r_tb_t)
         r_ref, g_ref, Gamma = gravity
         v0, r0 = state.v_tb_t, state.r_tb_t
         v = v0 + np.cumsum(dv_t + np.outer(dt, g_ref), axis=0)
@@ -170,7 +181,7 @@ class Strapdown:
             r_prev = np.vstack((r0, r[:-1]))
             v_mid = 0.5 * (v_prev + v)
             r_mid = 0.5 * (r_prev + r)
-            accel = g_ref + (r_mid - r_ref) @ Gamma.T - 2.0 * np.cross(self.omega_ie_t, v_mid)
+            accel = g_ref + (r_mid - r_ref) @ Gamma.T - 2.0 * _cross(self.omega_ie_t, v_mid)
             v = v0 + np.cumsum(dv_t + accel * dt[:, None], axis=0)
         v_prev = np.vstack((v0, v[:-1]))
         r = r0 + np.cumsum(0.5 * (v_prev + v) * dt[:, None], axis=0)
@@ -178,6 +189,13 @@ class Strapdown:
         self.prev_dtheta_b, self.prev_dv_b = dtheta[-1].copy(), dv[-1].copy()
         return ChunkResult(time=time, C_b_t=C_end, v_tb_t=v, r_tb_t=r, dv_t=dv_t,
                            omega_ib_b=dtheta / dt[:, None])
+
+    def gravity_near(self, r_tb_t):
+        """The cached gravity linearization, renewed if r_tb_t is far from its reference."""
+        cached = self._gravity
+        if cached is None or np.sum((r_tb_t - cached[0]) ** 2) > GRAVITY_RELINEARIZE_DISTANCE ** 2:
+            cached = self._gravity = self.gravity_linearization(r_tb_t)
+        return cached
 
     def gravity_linearization(self, r_tb_t):
         """(r_ref, g_b_t(r_ref), Gamma(r_ref)) for the chunk's gravity model (m, m/s^2, 1/s^2)."""

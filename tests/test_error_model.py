@@ -105,7 +105,7 @@ def test_discretization_against_fine_integration(rng, frame):
                          frame.gravity_gradient_t(np.zeros(3)), TAU)
     G = em.noise_matrix(C)
     q = em.noise_psd(load_config().imu)
-    Phi, Q_d = em.discretize(F, G, q, 1.0)
+    Phi, Q_d = em.discretize_van_loan(F, G, q, 1.0)
     n = 1000
     dt = 1.0 / n
     Phi_fine = np.eye(15)
@@ -120,6 +120,20 @@ def test_discretization_against_fine_integration(rng, frame):
     np.testing.assert_allclose(Phi, Phi_fine, rtol=1e-5, atol=1e-9)
     d = np.sqrt(np.diag(Q_fine))
     np.testing.assert_allclose(Q_d / np.outer(d, d), Q_fine / np.outer(d, d), atol=1e-5)
+
+
+@pytest.mark.parametrize("T", [0.005, 0.1, 0.37, 1.0, 2.0])
+def test_fast_discretization_matches_van_loan(rng, frame, T):
+    C = random_rotation(rng)
+    F = em.system_matrix(C, C @ np.array([3.0, 2.0, -9.8]), frame.omega_ie_t,
+                         frame.gravity_gradient_t(np.zeros(3)), TAU)
+    G = em.noise_matrix(C)
+    q = em.noise_psd(load_config().imu)
+    Phi, Q_d = em.discretize(F, G, q, T)
+    Phi_ref, Q_ref = em.discretize_van_loan(F, G, q, T)
+    np.testing.assert_allclose(Phi, Phi_ref, rtol=1e-9, atol=1e-12)
+    d = np.sqrt(np.diag(Q_ref))
+    np.testing.assert_allclose(Q_d / np.outer(d, d), Q_ref / np.outer(d, d), atol=1e-5)
 
 
 def test_noise_psd_from_datasheet_units():
