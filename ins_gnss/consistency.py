@@ -1,0 +1,43 @@
+"""Filter consistency: the true error state, NEES, and chi-square bounds for Monte-Carlo tests.
+
+For a consistent filter the normalized estimation error squared
+    NEES = dx^T P^-1 dx,   dx = truth - estimate (15 states: psi, v, r, b_a, b_g)
+is chi-square with n degrees of freedom; its average over N independent runs, times N, is
+chi-square with N n degrees of freedom (Bar-Shalom, Li, Kirubarajan, 2001, sec. 5.4).
+"""
+from __future__ import annotations
+
+import math
+from statistics import NormalDist
+
+import numpy as np
+
+from . import frames
+
+
+def error_state(C_b_t, v_tb_t, r_tb_t, accel_bias, gyro_bias, estimate):
+    """dx (15,) truth minus estimate: dpsi from C_true = exp([dpsi x]) C^ (Eq. 25), dv, dr,
+    db_a, db_g; `estimate` is a strapdown.NavState; all SI, in t."""
+    dpsi = frames.rotation_vector(C_b_t @ estimate.C_b_t.T)
+    return np.concatenate((dpsi, v_tb_t - estimate.v_tb_t, r_tb_t - estimate.r_tb_t,
+                           accel_bias - estimate.b_a, gyro_bias - estimate.b_g))
+
+
+def nees(dx, P):
+    """dx^T P^-1 dx for one epoch (any matching sub-vector and sub-matrix)."""
+    return float(dx @ np.linalg.solve(P, dx))
+
+
+def chi_square_quantile(p, dof):
+    """Quantile of chi-square with dof degrees of freedom, Wilson-Hilferty approximation
+    (relative error 2.5e-3 at 10 dof, < 3e-4 from 100 dof on; no scipy needed)."""
+    z = NormalDist().inv_cdf(p)
+    h = 2.0 / (9.0 * dof)
+    return dof * (1.0 - h + z * math.sqrt(h)) ** 3
+
+
+def average_nees_bounds(dof, runs, probability=0.99):
+    """Two-sided interval that the run-average NEES falls in with `probability`."""
+    tail = 0.5 * (1.0 - probability)
+    return (chi_square_quantile(tail, dof * runs) / runs,
+            chi_square_quantile(1.0 - tail, dof * runs) / runs)

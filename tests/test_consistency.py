@@ -1,0 +1,110 @@
+"""Monte-Carlo consistency: the covariance tells the truth (issue 3, part 3).
+
+20 seeded independent runs of a simulated MEMS car drive. At every fix epoch the 15-state error
+(truth minus estimate) and the filter's P give a NEES; its average over the runs must lie inside
+the two-sided 99 % chi-square interval on >= 90 % of epochs, for all 15 states and for the six
+bias states alone. The same test fails when Q or R is mis-scaled by 4x.
+"""
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from ins_gnss import consistency, io, simulate
+from ins_gnss.config import parse_config
+from ins_gnss.initialization import find_start
+from ins_gnss.navigator import Navigator
+from ins_gnss.pipeline import observations
+
+RUNS = 20
+SCENARIO = dict(profile="car", duration=240.0, imu_rate=50.0, gnss_rate=1.0, imu_errors="mems",
+                gnss_sigma_h=1.5, gnss_sigma_v=1.5, gnss_sigma_vel=0.1, perturb_initial=True,
+                align_gnss=True)
+
+
+def as_inputs(result):
+    imu = io.ImuData("sim", result.imu.time, result.imu.dtheta_b, result.imu.dv_b, "increments")
+    g = result.gnss
+    gnss = io.GnssData("sim", g.time, g.lat, g.lon, g.height, g.sigma_ned, g.vel_n, g.sigma_vel)
+    return imu, gnss, parse_config(result.config, "sim")
+
+
+def run_errors(result, q_scale=1.0, r_scale=1.0):
+    """(times, dx (m, 15), P (m, 15, 15)) at every fix after the start, Q and R scaled."""
+    imu, gnss, config = as_inputs(result)
+    noise = config.imu
+    # P propagated once per fix interval: shown not to change accuracy (test_navigation.py)
+    config = replace(config, covariance_interval=1.0, imu=replace(
+        noise, gyro_psd=noise.gyro_psd * q_scale, accel_psd=noise.accel_psd * q_scale,
+        gyro_bias_markov_std=noise.gyro_bias_markov_std * np.sqrt(q_scale),
+        accel_bias_markov_std=noise.accel_bias_markov_std * np.sqrt(q_scale)))
+    start = find_start(config, imu, gnss)
+    nav = Navigator(config, start.initial, frame=start.frame,
+                    previous_imu_time=start.previous_imu_time)
+    truth, states = result.truth, result.truth.states
+    times, dxs, Ps = [], [], []
+    first = start.first_imu
+    for obs in observations(config, gnss, range(start.next_fix, len(gnss))):
+        obs = replace(obs, sigma_ned=obs.sigma_ned * np.sqrt(r_scale),
+                      sigma_velocity_ned=obs.sigma_velocity_ned * np.sqrt(r_scale))
+        last = int(np.searchsorted(imu.time, obs.time + 1e-9))
+        nav.push_gnss(obs)
+        nav.push_imu_array(imu.time[first:last], imu.dtheta_b[first:last], imu.dv_b[first:last])
+        nav.flush()
+        first = last
+        k = int(np.searchsorted(truth.time, nav.state.time - 1e-9))
+        assert abs(truth.time[k] - nav.state.time) < 1e-6
+        dx = consistency.error_state(states.C_b_t[k], states.v_tb_t[k], states.r_tb_t[k],
+                                     truth.accel_bias[k], truth.gyro_bias[k], nav.state)
+        times.append(nav.state.time)
+        dxs.append(dx)
+        Ps.append(nav.covariance)
+    return np.array(times), np.array(dxs), np.array(Ps)
+
+
+@pytest.fixture(scope="module")
+def scenarios():
+    return [simulate.simulate(seed=100 + k, **SCENARIO) for k in range(RUNS)]
+
+
+def fraction_inside_bounds(scenarios, q_scale=1.0, r_scale=1.0, states=slice(0, 15)):
+    nees = []
+    for result in scenarios:
+        _, dx, P = run_errors(result, q_scale, r_scale)
+        d, Pb = dx[:, states], P[:, states, states]
+        nees.append(np.einsum("ni,ni->n", d, np.linalg.solve(Pb, d[..., None])[..., 0]))
+    dof = d.shape[1]
+    average = np.mean(nees, axis=0)
+    low, high = consistency.average_nees_bounds(dof, len(scenarios), 0.99)
+    return np.mean((average >= low) & (average <= high)), average, (low, high)
+
+
+def test_chi_square_quantile_against_tables():
+    # scipy.stats.chi2.ppf values
+    assert consistency.chi_square_quantile(0.995, 10) == pytest.approx(25.1882, rel=3e-3)
+    assert consistency.chi_square_quantile(0.995, 120) == pytest.approx(163.6482, rel=3e-4)
+    assert consistency.chi_square_quantile(0.005, 300) == pytest.approx(240.6634, rel=3e-4)
+
+
+def test_error_state_round_trip(rng):
+    from ins_gnss.strapdown import NavState
+    from helpers import random_rotation
+    est = NavState(0.0, random_rotation(rng), rng.normal(size=3), rng.normal(size=3),
+                   rng.normal(size=3), rng.normal(size=3))
+    dx = rng.normal(0, 1e-2, 15)
+    truth = est.corrected(dx)
+    np.testing.assert_allclose(consistency.error_state(truth.C_b_t, truth.v_tb_t, truth.r_tb_t,
+                                                       truth.b_a, truth.b_g, est), dx, atol=1e-12)
+
+
+def test_monte_carlo_nees_inside_chi_square_bounds(scenarios):
+    inside, average, bounds = fraction_inside_bounds(scenarios)
+    assert inside >= 0.90, (inside, bounds, average.mean())
+    inside_bias, avg_b, bounds_b = fraction_inside_bounds(scenarios, states=slice(9, 15))
+    assert inside_bias >= 0.90, (inside_bias, bounds_b, avg_b.mean())
+
+
+@pytest.mark.parametrize("q_scale, r_scale", [(4.0, 1.0), (1.0, 4.0), (0.25, 1.0), (1.0, 0.25)])
+def test_monte_carlo_nees_catches_mis_scaled_noise(scenarios, q_scale, r_scale):
+    inside, average, bounds = fraction_inside_bounds(scenarios, q_scale, r_scale)
+    assert inside < 0.90, (inside, bounds, average.mean())
