@@ -3,6 +3,7 @@
 Keys of INTERFACE.md, and their defaults (datasheet units, as in the file):
 
     [imu]
+    mounting = [0, 0, 0]           deg roll, pitch, yaw of the IMU axes in the body frame (ours)
     gyro_arw = 0.3                 deg/sqrt(h)   angle random walk
     accel_vrw = 0.1                m/s/sqrt(h)   velocity random walk
     gyro_bias_std = 10.0           deg/h         initial 1-sigma gyro bias
@@ -13,7 +14,7 @@ Keys of INTERFACE.md, and their defaults (datasheet units, as in the file):
     [gnss]
     lever_arm = [0, 0, 0]          m, body FRD, IMU to antenna
     [initial]
-    attitude                       deg roll, pitch, yaw at the first IMU row (required for now)
+    attitude                       deg roll, pitch, yaw at the first IMU row; absent -> aligns
     attitude_std = [1.0, 1.0, 5.0] deg
     velocity                       m/s local NED; absent -> from the GNSS fixes
     velocity_std = [0.1, 0.1, 0.1] m/s (used only with velocity)
@@ -26,6 +27,10 @@ Extensions (ours):
     sigma_vertical = 4.0           m    1-sigma of a fix without sigma columns (down)
     sigma_velocity = 0.2           m/s  1-sigma of a GNSS velocity without sigma columns
     use_velocity = true            use the velocity columns when the file has them
+    gate_probability = 0.9999      chi-square gate on each fix's NIS (1 = accept every fix)
+    gate_max_rejections = 5        rejections in a row before P is widened to re-admit fixes
+    adaptive_noise = false         scale the fixes' R by the recent median NIS/dof when it
+                                   exceeds 1.5 (for files whose sigmas are optimistic)
     [filter]
     covariance_interval = 0.1      s    covariance propagation interval (IMU samples accumulated)
     position_std = 0 (unset)       m    initial position 1-sigma; unset -> the first fix's sigma
@@ -53,19 +58,20 @@ M_PER_S_PER_ROOT_HOUR = 1.0 / 60.0               # m/s/sqrt(s) per m/s/sqrt(h)
 MILLI_G = 9.80665e-3                             # m/s^2 per mg
 
 _SCHEMA = {
-    "imu": {"gyro_arw": 0.3, "accel_vrw": 0.1, "gyro_bias_std": 10.0, "accel_bias_std": 3.0,
+    "imu": {"mounting": [0.0, 0.0, 0.0], "gyro_arw": 0.3, "accel_vrw": 0.1, "gyro_bias_std": 10.0, "accel_bias_std": 3.0,
             "gyro_bias_instability": 3.0, "accel_bias_instability": 0.2,
             "bias_corr_time": 1000.0},
     "gnss": {"lever_arm": [0.0, 0.0, 0.0], "sigma_horizontal": 2.0, "sigma_vertical": 4.0,
-             "sigma_velocity": 0.2, "use_velocity": True},
+             "sigma_velocity": 0.2, "use_velocity": True, "gate_probability": 0.9999,
+             "gate_max_rejections": 5, "adaptive_noise": False},
     "initial": {"attitude": None, "attitude_std": [1.0, 1.0, 5.0], "velocity": None,
                 "velocity_std": [0.1, 0.1, 0.1], "origin": None},
     "filter": {"covariance_interval": 0.1, "position_std": 0.0},
 }
-_VECTORS = {"lever_arm", "attitude", "attitude_std", "velocity", "velocity_std", "origin"}
+_VECTORS = {"mounting", "lever_arm", "attitude", "attitude_std", "velocity", "velocity_std", "origin"}
 _NON_NEGATIVE = {"gyro_arw", "accel_vrw", "gyro_bias_std", "accel_bias_std",
                  "gyro_bias_instability", "accel_bias_instability", "position_std"}
-_POSITIVE = {"bias_corr_time", "sigma_horizontal", "sigma_vertical", "sigma_velocity",
+_POSITIVE = {"gate_probability", "bias_corr_time", "sigma_horizontal", "sigma_vertical", "sigma_velocity",
              "covariance_interval"}
 
 
@@ -100,6 +106,10 @@ class Config:
     sigma_vertical: float              # m
     sigma_velocity: float              # m/s
     use_gnss_velocity: bool
+    gate_probability: float            # chi-square gate on each fix's NIS (1 = no gating)
+    gate_max_rejections: int           # rejections in a row before the filter re-admits fixes
+    adaptive_noise: bool               # scale R by the recent median NIS when fixes prove optimistic
+    mounting: np.ndarray               # rad roll, pitch, yaw of the IMU axes in the body frame
     attitude: np.ndarray | None        # rad roll, pitch, yaw
     attitude_std: np.ndarray           # rad
     velocity_n: np.ndarray | None      # m/s local NED
@@ -134,6 +144,12 @@ def _validate(section: str, key: str, value, where: str):
             raise InputError(f"{where}: expected true or false, got {value!r}")
         return value
     number = _number(value, where)
+    if key == "gate_probability" and number > 1.0:
+        raise InputError(f"{where}: a probability in (0, 1], got {value!r}")
+    if key == "gate_max_rejections":
+        if number != int(number) or number < 0:
+            raise InputError(f"{where}: a whole number >= 0, got {value!r}")
+        return int(number)
     if key in _NON_NEGATIVE and number < 0:
         raise InputError(f"{where}: must be >= 0, got {value!r}")
     if key in _POSITIVE and number <= 0:
@@ -172,6 +188,10 @@ def parse_config(document: dict, source: str = "config") -> Config:
         lever_arm_b=np.asarray(gnss["lever_arm"], float),
         sigma_horizontal=gnss["sigma_horizontal"], sigma_vertical=gnss["sigma_vertical"],
         sigma_velocity=gnss["sigma_velocity"], use_gnss_velocity=gnss["use_velocity"],
+        gate_probability=gnss["gate_probability"],
+        gate_max_rejections=gnss["gate_max_rejections"],
+        adaptive_noise=gnss["adaptive_noise"],
+        mounting=np.asarray(imu["mounting"], float) * DEG,
         attitude=None if attitude is None else np.asarray(attitude, float) * DEG,
         attitude_std=np.asarray(initial["attitude_std"], float) * DEG,
         velocity_n=None if velocity is None else np.asarray(velocity, float),

@@ -1,8 +1,11 @@
 """Starting the navigation from logged data: where, when and in which state it begins.
 
-The navigation starts at the first GNSS fix inside the IMU time range (the position is only known
-from there). The attitude of `[initial] attitude` holds at the first IMU row; it is carried to
-the start by mechanizing the IMU samples in between (and so is `[initial] velocity` when given).
+The navigation starts at the first GNSS fix inside the IMU time range at or after the epoch where
+the attitude is known (the position is only known from a fix). The attitude of
+`[initial] attitude` holds at the first IMU row; without it the package aligns itself
+(alignment.py: levelling over an initial stationary period, gyrocompassing or GNSS course, or
+levelling in motion). Either way it is carried to the start by mechanizing the IMU samples in
+between (and so is `[initial] velocity` when given).
 Otherwise the start velocity comes from the first fix's velocity or, without velocity columns,
 from a least-squares line through the fixes of the first seconds.
 """
@@ -13,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import frames
+from . import alignment, frames
 from .config import Config
 from .errors import InputError
 from .io import GnssData, ImuData
@@ -28,12 +31,14 @@ ASSUMED_ACCELERATION = 1.0       # m/s^2, 1-sigma allowance for acceleration ove
 class Start:
     """The navigation's start: the initial state, the index of the first IMU sample to push
     (its interval straddles or begins at the start time), that sample's interval start, the
-    tangential frame and the index of the first fix to push after the start fix."""
+    tangential frame, the index of the first fix to push after the start fix, and the
+    self-alignment result when the attitude was not configured."""
     initial: InitialState
     first_imu: int
     previous_imu_time: float
     frame: frames.TangentialFrame
     next_fix: int
+    alignment: alignment.AlignmentResult | None = None
 
 
 def fix_sigmas(config: Config, gnss: GnssData, k: int):
@@ -67,47 +72,95 @@ def _fit_velocity(frame, gnss: GnssData, config: Config, k0: int):
     return C_t_n @ coef[1], sigma_v
 
 
+def _mechanize_between(state: NavState, imu: ImuData, frame, t_end) -> NavState:
+    """Carry `state` (at an IMU row time) to t_end with the IMU samples in between, the last one
+    cut at t_end (constant rate within an interval)."""
+    if t_end <= state.time:
+        return state
+    i = int(np.searchsorted(imu.time, state.time, side="right"))   # first interval after
+    j = int(np.searchsorted(imu.time, t_end, side="right"))        # time[j-1] <= t_end < time[j]
+    times, dth, dv = imu.time[i:j], imu.dtheta_b[i:j], imu.dv_b[i:j]
+    if imu.time[j - 1] < t_end and j < len(imu):
+        fraction = (t_end - imu.time[j - 1]) / (imu.time[j] - imu.time[j - 1])
+        times = np.append(times, t_end)
+        dth = np.vstack((dth, fraction * imu.dtheta_b[j]))
+        dv = np.vstack((dv, fraction * imu.dv_b[j]))
+    if not len(times):
+        return state
+    return end_state(state, Strapdown(frame).mechanize(state, times, dth, dv))
+
+
+def _self_align(config: Config, imu: ImuData, gnss: GnssData, frame, C_n_t):
+    """Attitude (C_b_t at an IMU row time t_ref), its 1-sigma (rad), bias estimates and the
+    AlignmentResult, without [initial] attitude: alignment.align, with a GNSS-course yaw carried
+    back from its own epoch to t_ref through the (bias-corrected) gyro increments."""
+    found = alignment.align(imu, gnss, config.imu)
+    t_ref = float(found.roll_pitch_time)
+    roll, pitch, yaw = found.attitude
+    b_g = found.gyro_bias_b if found.gyro_bias_b is not None else np.zeros(3)
+    b_a = found.accel_bias_b if found.accel_bias_b is not None else np.zeros(3)
+    std = np.array(found.attitude_std, float)
+    C_b_t = C_n_t @ frames.euler_to_dcm(roll, pitch, yaw)
+    if found.yaw_time > t_ref + _TIME_EPS:
+        probe = NavState(t_ref, C_b_t, np.zeros(3), np.zeros(3), np.zeros(3), b_g)
+        carried = _mechanize_between(probe, imu, frame, found.yaw_time)
+        yaw_carried = frames.dcm_to_euler(C_n_t.T @ carried.C_b_t)[2]
+        delta = (yaw - yaw_carried + np.pi) % (2.0 * np.pi) - np.pi
+        C_b_t = C_n_t @ frames.euler_to_dcm(0.0, 0.0, delta) @ C_n_t.T @ C_b_t
+        gyro_std = (found.gyro_bias_std if found.gyro_bias_std is not None
+                    else np.full(3, config.imu.gyro_bias_std))
+        std[2] = np.hypot(std[2], gyro_std.max() * (found.yaw_time - t_ref))
+    biases = (b_a, found.accel_bias_std, b_g, found.gyro_bias_std)
+    return t_ref, C_b_t, std, biases, found
+
+
+_TIME_EPS = 1e-9
+
+
 def find_start(config: Config, imu: ImuData, gnss: GnssData) -> Start:
     """Choose the start epoch and build the initial state (see the module docstring)."""
-    if config.attitude is None:
-        raise InputError(f"{imu.path}: [initial] attitude is required: self-alignment "
-                         "(levelling and gyrocompassing) is not available yet")
     t_first, t_last = imu.time[0], imu.time[-1]
-    inside = np.flatnonzero((gnss.time >= t_first) & (gnss.time < t_last))
-    if inside.size == 0:
+    if not np.any((gnss.time >= t_first) & (gnss.time < t_last)):
         raise InputError(f"{gnss.path}: no GNSS fix inside the IMU time range "
                          f"{t_first!r}..{t_last!r} of {imu.path} (the files do not overlap)")
-    k0 = int(inside[0])
-    t_start = float(gnss.time[k0])
     origin = config.origin or (float(gnss.lat[0]), float(gnss.lon[0]), float(gnss.height[0]))
     frame = frames.TangentialFrame(*origin)
+    k_any = int(np.argmax(gnss.time >= t_first))
+    C_n_t0 = frame.C_t_n(gnss.lat[k_any], gnss.lon[k_any]).T
+
+    found = None
+    b_a, b_g = np.zeros(3), np.zeros(3)
+    sigma_ba = sigma_bg = None
+    if config.attitude is None:
+        t_ref, C_ref, attitude_std, (b_a, sigma_ba, b_g, sigma_bg), found = _self_align(
+            config, imu, gnss, frame, C_n_t0)
+    else:
+        t_ref, C_ref, attitude_std = float(t_first), C_n_t0 @ frames.euler_to_dcm(*config.attitude), \
+            np.asarray(config.attitude_std, float)
+    inside = np.flatnonzero((gnss.time >= t_ref) & (gnss.time < t_last))
+    if inside.size == 0:
+        raise InputError(f"{gnss.path}: no GNSS fix after t={t_ref!r}, where the attitude is "
+                         "known: nothing to start from")
+    k0 = int(inside[0])
+    t_start = float(gnss.time[k0])
     r_ta_t = frame.from_geodetic(gnss.lat[k0], gnss.lon[k0], gnss.height[k0])
     C_n_t0 = frame.C_t_n(gnss.lat[k0], gnss.lon[k0]).T
 
-    # Carry the attitude (and a configured velocity) from the first IMU row to the start.
-    C_b_n_first = frames.euler_to_dcm(*config.attitude)
-    v_first_n = config.velocity_n if config.velocity_n is not None else np.zeros(3)
-    state = NavState(float(t_first), C_n_t0 @ C_b_n_first, C_n_t0 @ v_first_n, r_ta_t.copy())
-    j = int(np.searchsorted(imu.time, t_start, side="right"))  # time[j-1] <= t_start < time[j]
-    elapsed = t_start - t_first
-    times, dth, dv = imu.time[1:j], imu.dtheta_b[1:j], imu.dv_b[1:j]
-    if imu.time[j - 1] < t_start:                          # the straddling sample's first part
-        fraction = (t_start - imu.time[j - 1]) / (imu.time[j] - imu.time[j - 1])
-        times = np.append(times, t_start)
-        dth = np.vstack((dth, fraction * imu.dtheta_b[j]))
-        dv = np.vstack((dv, fraction * imu.dv_b[j]))
-    if len(times):
-        state = end_state(state, Strapdown(frame).mechanize(state, times, dth, dv))
+    # Carry the attitude (and a configured velocity) from t_ref to the start fix.
+    v_ref_n = config.velocity_n if config.velocity_n is not None else np.zeros(3)
+    state = NavState(t_ref, C_ref, C_n_t0 @ v_ref_n, r_ta_t.copy(), b_a, b_g)
+    state = _mechanize_between(state, imu, frame, t_start)
+    elapsed = t_start - t_ref
 
     noise = config.imu
-    att_var = (config.attitude_std ** 2 + (noise.gyro_bias_std * elapsed) ** 2
-               + noise.gyro_psd * elapsed)
-    C_b_n = C_n_t0.T @ state.C_b_t
-    roll, pitch, yaw = (float(a) for a in frames.dcm_to_euler(C_b_n))
+    gyro_sigma = noise.gyro_bias_std if sigma_bg is None else float(np.max(sigma_bg))
+    att_var = attitude_std ** 2 + (gyro_sigma * elapsed) ** 2 + noise.gyro_psd * elapsed
+    roll, pitch, yaw = (float(a) for a in frames.dcm_to_euler(C_n_t0.T @ state.C_b_t))
     sigma, vel, sigma_vel = fix_sigmas(config, gnss, k0)
     if config.velocity_n is not None:
         velocity_n = C_n_t0.T @ state.v_tb_t
-        velocity_std = np.sqrt(config.velocity_std ** 2 + (noise.accel_bias_std * elapsed) ** 2
+        accel_sigma = noise.accel_bias_std if sigma_ba is None else float(np.max(sigma_ba))
+        velocity_std = np.sqrt(config.velocity_std ** 2 + (accel_sigma * elapsed) ** 2
                                + (9.81 * np.sqrt(att_var.max()) * elapsed) ** 2
                                + noise.accel_psd * elapsed)
     elif vel is not None:
@@ -121,14 +174,20 @@ def find_start(config: Config, imu: ImuData, gnss: GnssData) -> Start:
         time=t_start, lat_deg=float(lat), lon_deg=float(lon), height=float(h),
         velocity_n=np.asarray(velocity_n, float), attitude=np.array([roll, pitch, yaw]),
         position_std=np.asarray(position_std, float), velocity_std=np.asarray(velocity_std, float),
-        attitude_std=np.sqrt(att_var))
-    return Start(initial, j, float(imu.time[j - 1]), frame, next_fix=k0 + 1)
+        attitude_std=np.sqrt(att_var), gyro_bias=b_g, accel_bias=b_a,
+        gyro_bias_std=sigma_bg, accel_bias_std=sigma_ba)
+    j = int(np.searchsorted(imu.time, t_start, side="right"))  # time[j-1] <= t_start < time[j]
+    return Start(initial, j, float(imu.time[j - 1]), frame, next_fix=k0 + 1, alignment=found)
 
 
 def describe(start: Start) -> str:
-    """One line on how the navigation starts (for the log)."""
+    """One line on how the navigation starts (for the log), with the alignment if there was one."""
     i = start.initial
     r, p, y = (math.degrees(a) for a in i.attitude)
-    return (f"start at t={i.time:.3f} s: lat {i.lat_deg:.8f} lon {i.lon_deg:.8f} h {i.height:.2f} m, "
+    sr, sp, sy = (math.degrees(a) for a in i.attitude_std)
+    text = (f"start at t={i.time:.3f} s: lat {i.lat_deg:.8f} lon {i.lon_deg:.8f} h {i.height:.2f} m, "
             f"v_ned {np.round(i.velocity_n, 3).tolist()} m/s, roll/pitch/yaw "
-            f"{r:.3f}/{p:.3f}/{y % 360:.3f} deg")
+            f"{r:.3f}/{p:.3f}/{y % 360:.3f} +- {sr:.2f}/{sp:.2f}/{sy:.2f} deg")
+    if start.alignment is not None:
+        text += "; " + start.alignment.describe()
+    return text

@@ -14,6 +14,7 @@ After each update the error estimate is fed back (NavState.corrected) and reset 
 """
 from __future__ import annotations
 
+import collections
 import math
 from dataclasses import dataclass, field
 
@@ -22,10 +23,23 @@ import numpy as np
 from . import error_model as em
 from . import frames, gnss
 from .config import Config
+from .consistency import chi_square_quantile
 from .filter import ClosedLoopFilter
 from .strapdown import NavState, Strapdown, end_state
 
 MAX_CHUNK_SAMPLES = 4096       # bounds memory and the span of one gravity linearization
+GAP_FACTOR = 5.0               # an IMU interval longer than this many nominal ones is a gap
+HELD_RATE_FRACTION = 0.5       # |dv| below this share of g dt over a gap: a dropped-samples row
+RATE_MEMORY = 100              # IMU samples whose rate scatter sizes a gap's added uncertainty
+GATE_GAP = 2.0                 # s: the first fix after a longer gap in the fixes is not gated
+NOISE_WINDOW = 30              # fixes in the median of the adaptive measurement-noise scale
+NOISE_ADAPT_THRESHOLD = 1.5    # median NIS/dof ratio above which R is scaled (a consistent
+                               # filter exceeds it over 30 fixes with probability < 1e-3)
+
+
+def _chi2_median_per_dof(dof):
+    """median(chi-square(dof)) / dof, Wilson-Hilferty: (1 - 2 / (9 dof))^3."""
+    return (1.0 - 2.0 / (9.0 * dof)) ** 3
 _TIME_EPS = 1e-9               # s: times closer than this are the same epoch
 
 
@@ -44,6 +58,8 @@ class InitialState:
     attitude_std: np.ndarray
     gyro_bias: np.ndarray = field(default_factory=lambda: np.zeros(3))     # rad/s
     accel_bias: np.ndarray = field(default_factory=lambda: np.zeros(3))    # m/s^2
+    gyro_bias_std: np.ndarray | None = None     # rad/s; None -> [imu] gyro_bias_std
+    accel_bias_std: np.ndarray | None = None    # m/s^2; None -> [imu] accel_bias_std
 
 
 @dataclass(frozen=True)
@@ -69,6 +85,8 @@ class UpdateRecord:
     dof: int
     innovation: np.ndarray
     accepted: bool = True
+    recovery: bool = False        # applied after a run of rejections, with P inflated
+    noise_scale: float = 1.0      # R used = noise_scale * R of the file (adaptive noise)
 
 
 def _compact_covariance(P):
@@ -90,7 +108,10 @@ class Recorder:
                             np.broadcast_to(b_g, (n, 3)).copy(), P_compact))
 
     def replace_last(self, state: NavState, P_compact):
-        """Overwrite the last recorded epoch (a fix applied exactly at an IMU epoch)."""
+        """Overwrite the last recorded epoch if it is state.time (a fix applied exactly at an
+        IMU epoch: the solution there includes the fix)."""
+        if not self.chunks or abs(self.chunks[-1][0][-1] - state.time) > _TIME_EPS:
+            return
         time, C, v, r, ba, bg, Pc = self.chunks[-1]
         C[-1], v[-1], r[-1], ba[-1], bg[-1], Pc[-1] = (state.C_b_t, state.v_tb_t, state.r_tb_t,
                                                         state.b_a, state.b_g, P_compact)
@@ -115,7 +136,7 @@ class Navigator:
     """
 
     def __init__(self, config: Config, initial: InitialState, frame=None,
-                 previous_imu_time=None, record=False):
+                 previous_imu_time=None, record=False, output_interval=None):
         self.config = config
         if frame is None:
             origin = config.origin or (initial.lat_deg, initial.lon_deg, initial.height)
@@ -139,7 +160,18 @@ class Navigator:
         self._buffer = []
         self._pending_fixes = []
         self.recorder = Recorder() if record else None
+        self.output_interval = output_interval
+        self._output_origin = float(initial.time)
+        self._last_output_slot = -1.0
+        self._nominal_dt = None
+        self.gaps: list[tuple[float, float]] = []
+        self._gap_inflation = []
+        self._recent_rates = (np.zeros((0, 3)), np.zeros((0, 3)))
         self.updates: list[UpdateRecord] = []
+        self._rejected_in_a_row = 0
+        self.recoveries = 0
+        self._nis_window = collections.deque(maxlen=NOISE_WINDOW)
+        self._last_fix_time = float(initial.time)
 
     def _initial_covariance(self, initial: InitialState, C_n_t):
         noise = self.config.imu
@@ -149,8 +181,12 @@ class Navigator:
         P0[em.PSI, em.PSI] = C_n_t @ P_psi_n @ C_n_t.T
         P0[em.VEL, em.VEL] = C_n_t @ np.diag(np.asarray(initial.velocity_std) ** 2) @ C_n_t.T
         P0[em.POS, em.POS] = C_n_t @ np.diag(np.asarray(initial.position_std) ** 2) @ C_n_t.T
-        P0[em.BA, em.BA] = np.eye(3) * noise.accel_bias_std ** 2
-        P0[em.BG, em.BG] = np.eye(3) * noise.gyro_bias_std ** 2
+        ba_std = (np.full(3, noise.accel_bias_std) if initial.accel_bias_std is None
+                  else np.asarray(initial.accel_bias_std, float))
+        bg_std = (np.full(3, noise.gyro_bias_std) if initial.gyro_bias_std is None
+                  else np.asarray(initial.gyro_bias_std, float))
+        P0[em.BA, em.BA] = np.diag(ba_std ** 2)
+        P0[em.BG, em.BG] = np.diag(bg_std ** 2)
         return P0
 
     # ---------------------------------------------------------------- input
@@ -219,43 +255,136 @@ class Navigator:
         # A first interval that begins before the state's time is cut to the part after it.
         start = self._last_imu_time
         if start < self.state.time - _TIME_EPS:
-            keep = time > self.state.time + _TIME_EPS
-            if not keep.any():
+            after = time > self.state.time + _TIME_EPS
+            if not after.any():
                 self._last_imu_time = float(time[-1])
                 return
-            k = int(np.argmax(keep))
+            k = int(np.argmax(after))
             prior = start if k == 0 else time[k - 1]
             fraction = (time[k] - self.state.time) / (time[k] - prior)
             time, dtheta, dv = time[k:], dtheta[k:].copy(), dv[k:].copy()
             dtheta[0] *= fraction
             dv[0] *= fraction
         self._last_imu_time = float(time[-1])
+        time, dtheta, dv, keep = self._bridge_gaps(time, dtheta, dv)
+        keep &= self._output_mask(time)
         self._apply_fixes_at_current_time()
         i, n = 0, len(time)
         while i < n:
             t_fix = self._pending_fixes[0].time if self._pending_fixes else math.inf
             end = min(int(np.searchsorted(time, t_fix - _TIME_EPS, side="left")),
                       i + MAX_CHUNK_SAMPLES, n)
+            if self._gap_inflation:     # end the chunk at a bridged gap's end, to widen P there
+                end = min(end, int(np.searchsorted(time, self._gap_inflation[0][0] + _TIME_EPS)))
             if end > i:
-                self._advance(time[i:end], dtheta[i:end], dv[i:end], record=True)
+                self._advance(time[i:end], dtheta[i:end], dv[i:end], keep[i:end])
                 i = end
                 continue
             # time[i] >= t_fix - eps: the fix lies in (state.time, time[i]]
             if abs(time[i] - t_fix) <= _TIME_EPS:
-                self._advance(time[i:i + 1], dtheta[i:i + 1], dv[i:i + 1], record=True)
+                self._advance(time[i:i + 1], dtheta[i:i + 1], dv[i:i + 1], keep[i:i + 1])
                 i += 1
                 self._apply_fixes_at_current_time(replace_recorded=True)
             else:
                 fraction = (t_fix - self.state.time) / (time[i] - self.state.time)
                 self._advance(np.array([t_fix]), dtheta[i:i + 1] * fraction,
-                              dv[i:i + 1] * fraction, record=False)
+                              dv[i:i + 1] * fraction, np.zeros(1, bool))
                 dtheta[i] *= 1.0 - fraction
                 dv[i] *= 1.0 - fraction
                 self._apply_fixes_at_current_time()
         self._apply_fixes_at_current_time()
 
-    def _advance(self, time, dtheta_b, dv_b, record):
-        """Mechanize one chunk, propagate P at the covariance epochs inside it, record outputs."""
+    def _bridge_gaps(self, time, dtheta, dv):
+        """Split intervals longer than GAP_FACTOR nominal intervals into nominal sub-steps.
+
+        By INTERFACE.md the increments of such an interval cover the whole gap; but a logger that
+        drops samples leaves increments of one nominal interval. The two are told apart by the
+        velocity increment: over a gap of dt it must be near g dt unless in free fall, so one
+        below HELD_RATE_FRACTION g dt is taken as a nominal-interval sample whose rate is held
+        over the gap. Either way the rate is constant over the gap, the coning/sculling memory
+        is reset, and the uncertainty of that constant-rate assumption (the scatter of the rates
+        before the gap times its length) is added to P at the gap's end. Each gap is reported in
+        `self.gaps` as (start, end) s. Returns (time, dtheta, dv, keep) with keep False on the
+        inserted sub-steps (they are not IMU epochs).
+        """
+        dt = np.diff(np.concatenate(([self.state.time], time)))
+        if self._nominal_dt is None:
+            self._nominal_dt = float(np.median(dt)) if len(dt) >= 3 else None
+        keep = np.ones(len(time), bool)
+        if self._nominal_dt is None:
+            return time, dtheta, dv, keep
+        nominal = self._nominal_dt
+        gaps = np.flatnonzero(dt > GAP_FACTOR * nominal)
+        if gaps.size == 0:
+            self._remember_rates(dtheta[-RATE_MEMORY:], dv[-RATE_MEMORY:], dt[-RATE_MEMORY:])
+            return time, dtheta, dv, keep
+        pieces_t, pieces_th, pieces_v, pieces_k = [], [], [], []
+        begin = 0
+        for g in gaps:
+            self._remember_rates(dtheta[max(begin, g - RATE_MEMORY):g], dv[max(begin, g - RATE_MEMORY):g],
+                                 dt[max(begin, g - RATE_MEMORY):g])
+            m = int(np.ceil(dt[g] / nominal))
+            t_start = time[g] - dt[g]
+            held = np.linalg.norm(dv[g]) < HELD_RATE_FRACTION * 9.8 * dt[g]
+            share = (dt[g] / m) / nominal if held else 1.0 / m
+            self.gaps.append((float(t_start), float(time[g])))
+            omega_std, f_std = self._rate_scatter()
+            self._gap_inflation.append((float(time[g]), (dt[g] * omega_std, dt[g] * f_std)))
+            pieces_t += [time[begin:g], t_start + dt[g] * np.arange(1, m + 1) / m]
+            pieces_th += [dtheta[begin:g], np.repeat(dtheta[g:g + 1] * share, m, axis=0)]
+            pieces_v += [dv[begin:g], np.repeat(dv[g:g + 1] * share, m, axis=0)]
+            sub_keep = np.zeros(m, bool)
+            sub_keep[-1] = True
+            pieces_k += [keep[begin:g], sub_keep]
+            begin = g + 1
+        pieces_t.append(time[begin:])
+        pieces_th.append(dtheta[begin:])
+        pieces_v.append(dv[begin:])
+        pieces_k.append(keep[begin:])
+        self.strapdown.reset_history()
+        return (np.concatenate(pieces_t), np.concatenate(pieces_th), np.concatenate(pieces_v),
+                np.concatenate(pieces_k))
+
+    def _remember_rates(self, dtheta, dv, dt):
+        if len(dt):
+            self._recent_rates = (np.concatenate((self._recent_rates[0], dtheta / dt[:, None]))[-RATE_MEMORY:],
+                                  np.concatenate((self._recent_rates[1], dv / dt[:, None]))[-RATE_MEMORY:])
+
+    def _rate_scatter(self):
+        """(std of angular rate rad/s, std of specific force m/s^2) per axis before a gap, with
+        floors for an unknown history."""
+        omega, f = self._recent_rates
+        if len(omega) < 3:
+            return np.full(3, 0.05), np.full(3, 1.0)
+        return omega.std(axis=0) + 1e-3, f.std(axis=0) + 0.05
+
+    def _inflate_for_gaps(self):
+        """Add the constant-rate uncertainty of each bridged gap the state has reached to P:
+        psi by sigma_omega T, v by sigma_f T, r by sigma_f T^2 / 2 (body axes, rotated to t)."""
+        while self._gap_inflation and self._gap_inflation[0][0] <= self.state.time + _TIME_EPS:
+            _, (omega_T, f_T) = self._gap_inflation.pop(0)
+            length = self.gaps[len(self.gaps) - len(self._gap_inflation) - 1]
+            T = length[1] - length[0]
+            C = self.state.C_b_t
+            P = self.filter.P.copy()
+            P[em.PSI, em.PSI] += C @ np.diag(omega_T ** 2) @ C.T
+            P[em.VEL, em.VEL] += C @ np.diag(f_T ** 2) @ C.T
+            P[em.POS, em.POS] += C @ np.diag((f_T * T / 2.0) ** 2) @ C.T
+            self.filter.P = P
+
+    def _output_mask(self, time):
+        """Which epochs to record: all, or with output_interval the first epoch at or after
+        each multiple of the interval (counted from the navigation's start)."""
+        if self.output_interval is None:
+            return np.ones(len(time), bool)
+        slot = np.floor((time - self._output_origin) / self.output_interval + 1e-9)
+        keep = np.diff(np.concatenate(([self._last_output_slot], slot))) > 0
+        self._last_output_slot = max(self._last_output_slot, float(slot[-1]))
+        return keep
+
+    def _advance(self, time, dtheta_b, dv_b, keep):
+        """Mechanize one chunk, propagate P at the covariance epochs inside it, record the
+        epochs where `keep` is True."""
         state = self.state
         chunk = self.strapdown.mechanize(state, time, dtheta_b, dv_b)
         Gamma = self.strapdown.gravity_near(state.r_tb_t)[2]
@@ -266,7 +395,8 @@ class Navigator:
         epoch_ends = list(np.flatnonzero(np.diff(np.concatenate(([0.0], completed))) > 0))
         if not epoch_ends or epoch_ends[-1] != len(time) - 1:
             epoch_ends.append(len(time) - 1)
-        P_compact = np.empty((len(time), 33)) if record and self.recorder is not None else None
+        record = self.recorder is not None and keep.any()
+        P_compact = np.empty((len(time), 33)) if record else None
         t_prev = state.time
         compact_prev = _compact_covariance(self.filter.P)
         first = 0
@@ -285,9 +415,11 @@ class Navigator:
             compact_prev, t_prev, first = compact_now, time[last], last + 1
         self.state = end_state(state, chunk)
         self._omega_ib_b = chunk.omega_ib_b[-1]
-        if P_compact is not None:
-            self.recorder.add(time, chunk.C_b_t, chunk.v_tb_t, chunk.r_tb_t,
-                              state.b_a, state.b_g, P_compact)
+        if self._gap_inflation:
+            self._inflate_for_gaps()
+        if record:
+            self.recorder.add(time[keep], chunk.C_b_t[keep], chunk.v_tb_t[keep],
+                              chunk.r_tb_t[keep], state.b_a, state.b_g, P_compact[keep])
 
     def _apply_fixes_at_current_time(self, replace_recorded=False):
         applied = False
@@ -295,10 +427,35 @@ class Navigator:
             fix = self._pending_fixes.pop(0)
             self._update(fix)
             applied = True
-        if applied and replace_recorded and self.recorder is not None and self.recorder.chunks:
+        if applied and replace_recorded and self.recorder is not None:
             self.recorder.replace_last(self.state, _compact_covariance(self.filter.P))
 
+    def _noise_scale(self, nis_unit):
+        """The recent innovation ratio s >= 1: how much larger the fixes' innovations are than
+        P and the file's R predict (used to scale the gate, and R with adaptive_noise).
+
+        m = median(NIS/dof) over the last NOISE_WINDOW fixes (NIS with the file's R), divided by
+        the median of chi-square/dof. A consistent filter gives m ~ 1; fixes whose sigmas are
+        optimistic (time-tag errors, multipath, receivers' optimistic accuracy estimates) give
+        m >> 1. s = m once m > NOISE_ADAPT_THRESHOLD (3-sigma evidence for the window length),
+        else 1, so a consistent filter is left as it is. The median ignores isolated outliers.
+        """
+        self._nis_window.append(nis_unit)
+        if len(self._nis_window) < NOISE_WINDOW // 2:
+            return 1.0
+        m = float(np.median(self._nis_window))
+        return m if m > NOISE_ADAPT_THRESHOLD else 1.0
+
     def _update(self, fix: gnss.GnssFix):
+        """Scale R, gate the fix on its NIS, apply it (closed loop) or count it as rejected.
+
+        A fix is rejected when its NIS (with the scaled R) exceeds the chi-square quantile
+        `gate_probability` for its degrees of freedom. After `gate_max_rejections` rejections in
+        a row the filter no longer trusts its own prediction: the position (and velocity)
+        variance is inflated by the squared innovation and the fix is applied, so a persistent step in the fixes is followed instead
+        of locking the filter out. The first fix after a gap of more than GATE_GAP s in the fixes
+        is not gated: the prediction has drifted and there is nothing recent to compare with.
+        """
         dz, H = gnss.position_innovation(self.state, fix.r_ta_t, self.lever_arm_b)
         R = fix.R_r
         if fix.v_ta_t is not None:
@@ -306,10 +463,38 @@ class Navigator:
                                                  self._omega_ib_b, self.strapdown.omega_ie_t)
             dz, H = np.concatenate((dz, dz_v)), np.vstack((H, H_v))
             R = np.block([[R, np.zeros((3, 3))], [np.zeros((3, 3)), fix.R_v]])
-        nis = gnss.normalized_innovation_squared(dz, H, self.filter.P, R)
+        P = self.filter.P
+        dof = len(dz)
+        nis_file = gnss.normalized_innovation_squared(dz, H, P, R)
+        cfg = self.config
+        ratio = self._noise_scale(nis_file / (dof * _chi2_median_per_dof(dof)))
+        scale = ratio if cfg.adaptive_noise else 1.0
+        R = R * scale
+        nis = nis_file if scale == 1.0 else gnss.normalized_innovation_squared(dz, H, P, R)
+        record = UpdateRecord(fix.time, fix.index, nis, dof, dz, noise_scale=scale)
+        # The gate is relative to the typical innovation of the recent fixes (ratio >= 1), so a
+        # filter that real data show to be optimistic does not reject good fixes wholesale; and
+        # the first fix after a gap in the fixes is not gated (the prediction has drifted).
+        gap = fix.time - self._last_fix_time
+        self._last_fix_time = fix.time
+        gated = cfg.gate_probability < 1.0 and gap <= GATE_GAP
+        if gated and nis > chi_square_quantile(cfg.gate_probability, dof) * ratio / scale:
+            self._rejected_in_a_row += 1
+            if self._rejected_in_a_row <= cfg.gate_max_rejections:
+                record.accepted = False
+                self.updates.append(record)
+                return
+            # recovery: widen the position variance to admit what the fixes keep saying, then
+            # apply this fix (a velocity error shows up through the following fixes)
+            P = P.copy()
+            P[em.POS, em.POS] += np.diag(dz[:3] ** 2)
+            self.filter.P = P
+            record.recovery = True
+            self.recoveries += 1
+        self._rejected_in_a_row = 0
         dx = self.filter.update(dz, H, R)
         self.state = self.state.corrected(dx)
-        self.updates.append(UpdateRecord(fix.time, fix.index, nis, len(dz), dz))
+        self.updates.append(record)
 
     # ---------------------------------------------------------------- output
     @property

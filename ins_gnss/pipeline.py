@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
-from . import io
+from . import frames, io
 from .config import Config, load_config
 from .initialization import describe, find_start, fix_sigmas
 from .navigator import GnssObservation, Navigator
@@ -20,15 +21,91 @@ BLOCK_SAMPLES = 20000          # IMU samples fed (and solution rows written) per
 SOLUTION_FORMATS = {"time": "%.6f", "lat": "%.10f", "lon": "%.10f", "height": "%.4f",
                     "vel_n": "%.5f", "vel_e": "%.5f", "vel_d": "%.5f",
                     "roll": "%.6f", "pitch": "%.6f", "yaw": "%.6f"}
+OTHER_FORMAT = "%.8e"          # sigmas and biases: 9 significant digits, as '%.9g' gave
+
+
+class SolutionWriter:
+    """The solution CSV sink: header from the first block's columns, then each block's rows
+    (io.CsvWriter: SOLUTION_FORMATS, OTHER_FORMAT for the other columns)."""
+
+    def __init__(self, fh):
+        self.fh = fh
+        self.writer = None
+
+    @property
+    def rows(self) -> int:
+        return 0 if self.writer is None else self.writer.rows
+
+    def __call__(self, block):
+        if self.writer is None:
+            self.writer = io.CsvWriter(self.fh, {n: SOLUTION_FORMATS.get(n, OTHER_FORMAT)
+                                                 for n in block})
+        self.writer.write(block)
 
 
 @dataclass
 class RunSummary:
-    """What a run did: epochs written, fixes used, and the start description."""
+    """What a run did: epochs written, fixes used and rejected, IMU gaps bridged, the start."""
     epochs: int
     fixes_used: int
     start: str
     navigator: Navigator
+    fixes_rejected: int = 0
+    fixes_skipped: int = 0          # outside the IMU time range, or before the start fix
+
+    def describe(self) -> str:
+        nav = self.navigator
+        gaps = nav.gaps
+        text = (f"{self.start}; {self.epochs} epochs, {self.fixes_used} GNSS fixes used, "
+                f"{self.fixes_rejected} rejected by the innovation gate "
+                f"({nav.recoveries} recoveries), {self.fixes_skipped} outside the run")
+        scales = [u.noise_scale for u in nav.updates]
+        if scales and max(scales) > 1.0:
+            text += (f"; fix sigmas scaled by the adaptive noise estimate on "
+                     f"{np.mean(np.array(scales) > 1.0) * 100:.0f} % of fixes (median "
+                     f"{np.median(scales):.2f}, max {max(scales):.1f})")
+        if gaps:
+            longest = max(gaps, key=lambda g: g[1] - g[0])
+            text += (f"; {len(gaps)} IMU gaps bridged, {sum(b - a for a, b in gaps):.3f} s in "
+                     f"all, longest {longest[1] - longest[0]:.3f} s at t={longest[0]:.3f}")
+        return text
+
+
+def mounted(imu: io.ImuData, mounting) -> io.ImuData:
+    """IMU samples rotated from the IMU axes into the body frame: x_b = C_imu_b x_imu with
+    C_imu_b = Rz(yaw) Ry(pitch) Rx(roll) of `mounting` (rad). Exact for increments (coning and
+    sculling cross products rotate with them)."""
+    if not np.any(mounting):
+        return imu
+    C_imu_b = frames.euler_to_dcm(*mounting)
+    return io.ImuData(imu.path, imu.time, imu.dtheta_b @ C_imu_b.T, imu.dv_b @ C_imu_b.T, imu.form)
+
+
+def gnss_quality(nav: Navigator) -> dict:
+    """Per-fix quality columns: time, row (file line), accepted (1/0), recovery (1/0), nis, dof,
+    and the innovation (measured minus predicted) in local NED at the origin of t (m, m/s)."""
+    records = nav.updates
+    n = len(records)
+    innovation = np.full((n, 6), np.nan)
+    for i, rec in enumerate(records):
+        innovation[i, :len(rec.innovation)] = rec.innovation
+    out = {"time": np.array([r.time for r in records]),
+           "row": np.array([r.index for r in records], float),
+           "accepted": np.array([r.accepted for r in records], float),
+           "recovery": np.array([r.recovery for r in records], float),
+           "nis": np.array([r.nis for r in records]),
+           "dof": np.array([r.dof for r in records], float),
+           "noise_scale": np.array([r.noise_scale for r in records])}
+    for k, name in enumerate(("innov_n", "innov_e", "innov_d", "innov_vn", "innov_ve", "innov_vd")):
+        if np.isfinite(innovation[:, k]).any():
+            out[name] = innovation[:, k]
+    return out
+
+
+def quality_path(solution_csv) -> Path:
+    """Where the per-fix quality file goes: beside the solution, `NAME.gnss.csv`."""
+    path = Path(solution_csv)
+    return path.with_name(path.stem + ".gnss.csv")
 
 
 def observations(config: Config, gnss: io.GnssData, indices):
@@ -39,11 +116,16 @@ def observations(config: Config, gnss: io.GnssData, indices):
                               float(gnss.height[k]), sigma, vel, sigma_vel, int(gnss.rows[k]))
 
 
-def navigate(config: Config, imu: io.ImuData, gnss: io.GnssData, sink=None) -> RunSummary:
-    """Run the filter over whole files; `sink(columns)` receives each block's solution rows."""
+def navigate(config: Config, imu: io.ImuData, gnss: io.GnssData, sink=None,
+             output_interval=None) -> RunSummary:
+    """Run the filter over whole files; `sink(columns)` receives each block's solution rows:
+    every IMU epoch, or with `output_interval` (s) the first IMU epoch at or after each
+    multiple of it from the start (Navigator's output_interval)."""
+    imu = mounted(imu, config.mounting)
     start = find_start(config, imu, gnss)
     nav = Navigator(config, start.initial, frame=start.frame,
-                    previous_imu_time=start.previous_imu_time, record=sink is not None)
+                    previous_imu_time=start.previous_imu_time, record=sink is not None,
+                    output_interval=output_interval)
     fix_times = gnss.time
     next_fix = start.next_fix
     epochs = 0
@@ -60,30 +142,28 @@ def navigate(config: Config, imu: io.ImuData, gnss: io.GnssData, sink=None) -> R
             if block is not None:
                 sink(block)
                 epochs += len(block["time"])
-    return RunSummary(epochs, len(nav.updates), describe(start), nav)
+    rejected = sum(not u.accepted for u in nav.updates)
+    return RunSummary(epochs, len(nav.updates) - rejected, describe(start), nav, rejected,
+                      len(gnss) - len(nav.updates) - 1)
 
 
-def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr) -> RunSummary:
-    """`ins-gnss run`: read and validate everything first, then write the solution atomically."""
+def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
+              output_rate=None) -> RunSummary:
+    """`ins-gnss run`: read and validate everything first, then write the solution atomically.
+    `output_rate` (Hz): write the first IMU epoch at or after each 1/output_rate s from the
+    start instead of every IMU epoch."""
     config = load_config(config_toml)
     imu = io.read_imu(imu_csv)
     gnss = io.read_gnss(gnss_csv)
+    interval = None if output_rate is None else 1.0 / float(output_rate)
     with io.atomic_output(solution_csv) as fh:
-        header_written = []
-
-        def sink(block):
-            names = list(block)
-            if not header_written:
-                fh.write(",".join(names) + "\n")
-                header_written.append(True)
-            data = np.column_stack([block[n] for n in names])
-            np.savetxt(fh, data, delimiter=",",
-                       fmt=[SOLUTION_FORMATS.get(n, "%.9g") for n in names])
-
-        summary = navigate(config, imu, gnss, sink)
-        if not header_written:
+        sink = SolutionWriter(fh)
+        summary = navigate(config, imu, gnss, sink, output_interval=interval)
+        if sink.writer is None:
             raise io.InputError(f"{imu_csv}: no IMU epoch after the first GNSS fix: nothing to write")
+        quality = gnss_quality(summary.navigator)
+        io.write_table(quality_path(solution_csv), quality,
+                       {"time": "%.6f", "row": "%d", "accepted": "%d", "recovery": "%d", "dof": "%d"})
     if log is not None:
-        print(f"ins-gnss: {summary.start}; {summary.epochs} epochs, {summary.fixes_used} GNSS "
-              f"updates -> {solution_csv}", file=log)
+        print(f"ins-gnss: {summary.describe()} -> {solution_csv}", file=log)
     return summary
