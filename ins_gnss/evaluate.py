@@ -1,0 +1,651 @@
+"""Error statistics of a navigation solution against a reference trajectory (`ins-gnss evaluate`).
+
+What is computed
+----------------
+Errors are **solution minus truth** (the estimate's error as a user sees it; note the filter's
+error *state* is truth minus estimate, MATH.md).
+
+* Alignment: the truth is interpolated linearly in time to each solution epoch. Angles are
+  unwrapped (period 360 deg) before interpolating, so a yaw going 359 -> 1 deg interpolates
+  through 0, not through 180. Solution epochs outside the truth's time span, or inside a gap of
+  the truth longer than `max_truth_gap` (default 3x the truth's median interval), are dropped;
+  the figures say how many epochs were scored (`epochs_scored`) and dropped.
+* Position error (m): north, east, down of the solution point in the local NED frame whose
+  origin is the interpolated truth point (pymap3d geodetic2ned on WGS-84, exact at any distance,
+  so no tangential-frame approximation enters). horizontal = sqrt(n^2 + e^2),
+  3D = sqrt(n^2 + e^2 + d^2).
+* Velocity error (m/s): difference of the local-NED velocities, per axis, horizontal and 3D.
+* Attitude error (deg): ZYX Euler-angle differences wrapped to (-180, 180] -- the same quantities
+  as the solution's `roll_std, pitch_std, yaw_std`, so the consistency figures compare like with
+  like. A 2 deg yaw offset gives yaw error 2; yaw 1 against a truth of 359 gives +2, not -358.
+  Also the total attitude error `att_angle` (deg): the angle of the rotation C_sol C_truth^T,
+  independent of the Euler convention and free of its singularity at pitch +-90 deg (where the
+  individual roll and yaw errors lose meaning).
+* Bias errors (when the truth has `gyro_bias_*` / `accel_bias_*`, as from our simulator):
+  solution estimate minus true bias, gyro in deg/h, accelerometer in mg.
+* Statistics per quantity: `mean` (signed components only), `rms` = sqrt(mean(e^2)),
+  `p95` = 95th percentile of |e| (numpy's linear interpolation between order statistics),
+  `max` = max |e|.
+* Consistency (where the solution has the state's 1-sigma column): fraction of epochs with
+  |e| <= k sigma, k = 1, 2, 3 (a Gaussian gives 0.683, 0.954, 0.997), and the normalised
+  estimation error squared per group, NEES = sum_i (e_i / sigma_i)^2 over the group's
+  components, averaged over the epochs. The solution file carries only the diagonal of the
+  covariance (no cross-covariances), so this NEES ignores correlations between the components;
+  its expected value for a consistent filter is the group's dimension (`nees_*_expected`).
+  Epochs with a sigma <= 0 are left out of that state's consistency figures.
+* GNSS outages: from `--outages START:END,...` (absolute times) or from the gaps of a GNSS file
+  longer than `gap_factor` x its median fix interval (the outage is the gap between the two
+  fixes). Epochs strictly inside an outage are scored again (`outage_*` figures) and per outage:
+  duration, max horizontal error, horizontal error at the last epoch before GNSS returns.
+  Growth of the max horizontal error m with outage length T: least-squares fits through the
+  origin, m = k1 T (`outage_growth_linear`, m/s) and m = k2 T^2 (`outage_growth_quadratic`,
+  m/s^2; k2 is half the equivalent constant acceleration error).
+
+Figure keys (JSON, and names for `--max NAME=VALUE` / `--min NAME=VALUE`)
+--------------------------------------------------------------------------
+Units: m, m/s, deg, deg/h (gyro bias), mg (accelerometer bias), s. A key is present only when
+the inputs allow it (a reference without attitude has no `roll_*`, `yaw_*`, ...).
+
+* counts: `epochs_solution`, `epochs_scored`, `epochs_outside_truth` (outside the truth span),
+  `epochs_in_truth_gaps`, `scored_span_s` (time from the first to the last scored epoch)
+* components `pos_n, pos_e, pos_d, vel_n, vel_e, vel_d, roll, pitch, yaw, gyro_bias_x..z,
+  accel_bias_x..z`: `<q>_mean`, `<q>_rms`, `<q>_p95`, `<q>_max`
+* magnitudes `horizontal, pos_3d, vel_horizontal, vel_3d, att_angle`: `<q>_rms`, `<q>_p95`,
+  `<q>_max`
+* consistency: `within_1sigma_<state>`, `within_2sigma_<state>`, `within_3sigma_<state>`
+  (fractions 0..1) for the component states above; `nees_<group>_mean` and
+  `nees_<group>_expected` for the groups `pos, vel, att, gyro_bias, accel_bias`
+* outages: `outage_count`, `outage_total_s`, `outage_epochs`, `outage_<key>` for the position,
+  velocity and attitude statistics above (e.g. `outage_horizontal_max`), `outage_growth_linear`,
+  `outage_growth_quadratic`
+* nested, not usable as thresholds: `outages` (list of {`start`, `end`, `duration`, `epochs`,
+  `max_horizontal`, `end_horizontal`, `rms_horizontal`, `max_pos_3d`}) and `info` (strings:
+  error convention, frames, units, files).
+"""
+from __future__ import annotations
+
+import argparse
+import difflib
+import json
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pymap3d
+
+from . import io
+from .errors import InputError
+from .frames import DEG
+
+DEG_PER_HOUR = DEG / 3600.0              # rad/s per deg/h
+MILLI_G = 9.80665e-3                     # m/s^2 per mg
+
+REQUIRED = ("time", "lat", "lon", "height")
+SIGMA_LEVELS = (1, 2, 3)
+GAUSSIAN_WITHIN = {1: 0.6827, 2: 0.9545, 3: 0.9973}   # P(|x| <= k sigma), x ~ N(0, sigma^2)
+
+# Component states: name -> (solution column, truth column, 1-sigma column, unit, file -> unit).
+# Position is special (geodetic -> NED); its columns are given for the sigma only.
+COMPONENTS = {
+    "pos_n": (None, None, "pos_std_n", "m", 1.0),
+    "pos_e": (None, None, "pos_std_e", "m", 1.0),
+    "pos_d": (None, None, "pos_std_d", "m", 1.0),
+    "vel_n": ("vel_n", "vel_n", "vel_std_n", "m/s", 1.0),
+    "vel_e": ("vel_e", "vel_e", "vel_std_e", "m/s", 1.0),
+    "vel_d": ("vel_d", "vel_d", "vel_std_d", "m/s", 1.0),
+    "roll": ("roll", "roll", "roll_std", "deg", 1.0),        # degrees in the files already
+    "pitch": ("pitch", "pitch", "pitch_std", "deg", 1.0),
+    "yaw": ("yaw", "yaw", "yaw_std", "deg", 1.0),
+    **{f"gyro_bias_{a}": (f"gyro_bias_{a}", f"gyro_bias_{a}", f"gyro_bias_std_{a}", "deg/h",
+                          1.0 / DEG_PER_HOUR) for a in "xyz"},
+    **{f"accel_bias_{a}": (f"accel_bias_{a}", f"accel_bias_{a}", f"accel_bias_std_{a}", "mg",
+                           1.0 / MILLI_G) for a in "xyz"},
+}
+_ANGLES = ("roll", "pitch", "yaw")
+_GROUPS = {
+    "pos": ("pos_n", "pos_e", "pos_d"),
+    "vel": ("vel_n", "vel_e", "vel_d"),
+    "att": ("roll", "pitch", "yaw"),
+    "gyro_bias": ("gyro_bias_x", "gyro_bias_y", "gyro_bias_z"),
+    "accel_bias": ("accel_bias_x", "accel_bias_y", "accel_bias_z"),
+}
+# Magnitudes: name -> (components, unit). att_angle is computed from the DCMs, not from these.
+_MAGNITUDES = {
+    "horizontal": (("pos_n", "pos_e"), "m"),
+    "pos_3d": (("pos_n", "pos_e", "pos_d"), "m"),
+    "vel_horizontal": (("vel_n", "vel_e"), "m/s"),
+    "vel_3d": (("vel_n", "vel_e", "vel_d"), "m/s"),
+    "att_angle": (("roll", "pitch", "yaw"), "deg"),
+}
+_OUTAGE_QUANTITIES = ("pos_n", "pos_e", "pos_d", "horizontal", "pos_3d", "vel_n", "vel_e",
+                      "vel_d", "vel_horizontal", "vel_3d", "roll", "pitch", "yaw", "att_angle")
+_COUNT_KEYS = ("epochs_solution", "epochs_scored", "epochs_outside_truth", "epochs_in_truth_gaps",
+               "scored_span_s")
+_OUTAGE_KEYS = ("outage_count", "outage_total_s", "outage_epochs", "outage_growth_linear",
+                "outage_growth_quadratic")
+
+
+def _stat_keys(name):
+    signed = name in COMPONENTS
+    return tuple(f"{name}_{s}" for s in (("mean",) if signed else ()) + ("rms", "p95", "max"))
+
+
+def figure_names() -> tuple[str, ...]:
+    """Every numeric figure key evaluate() can produce (the valid threshold names)."""
+    names = list(_COUNT_KEYS)
+    for q in list(COMPONENTS) + list(_MAGNITUDES):
+        names += _stat_keys(q)
+    for state in COMPONENTS:
+        names += [f"within_{k}sigma_{state}" for k in SIGMA_LEVELS]
+    for g in _GROUPS:
+        names += [f"nees_{g}_mean", f"nees_{g}_expected"]
+    names += _OUTAGE_KEYS
+    for q in _OUTAGE_QUANTITIES:
+        names += ["outage_" + k for k in _stat_keys(q)]
+    return tuple(names)
+
+
+def unit_of(name: str) -> str:
+    """The unit of a figure key ('' for counts and fractions)."""
+    base = name.removeprefix("outage_")
+    for q, spec in list(COMPONENTS.items()) + list(_MAGNITUDES.items()):
+        if base in _stat_keys(q):
+            return spec[3] if q in COMPONENTS else spec[1]
+    return {"scored_span_s": "s", "outage_total_s": "s", "outage_growth_linear": "m/s",
+            "outage_growth_quadratic": "m/s^2"}.get(name, "")
+
+
+# ----------------------------------------------------------------------------- helpers
+
+def wrap_deg(angle):
+    """Wrap angles (deg) to (-180, 180]."""
+    return 180.0 - np.mod(180.0 - np.asarray(angle, dtype=float), 360.0)
+
+
+def _dcm_many(roll, pitch, yaw):
+    """C_b^n = Rz(yaw) Ry(pitch) Rx(roll) for arrays of ZYX Euler angles (rad): (N, 3, 3).
+
+    frames.euler_to_dcm is the scalar version; this is its vectorised twin.
+    """
+    cr, sr, cp, sp, cy, sy = (np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch),
+                              np.cos(yaw), np.sin(yaw))
+    return np.stack([np.stack([cp * cy, -cr * sy + sr * sp * cy, sr * sy + cr * sp * cy], -1),
+                     np.stack([cp * sy, cr * cy + sr * sp * sy, -sr * cy + cr * sp * sy], -1),
+                     np.stack([-sp, sr * cp, cr * cp], -1)], -2)
+
+
+def rotation_angle_deg(C):
+    """Angle (deg) of rotation matrices (..., 3, 3): atan2(|vee(C - C^T)| / 2, (tr C - 1) / 2)."""
+    v = np.stack([C[..., 2, 1] - C[..., 1, 2], C[..., 0, 2] - C[..., 2, 0],
+                  C[..., 1, 0] - C[..., 0, 1]], -1)
+    trace = C[..., 0, 0] + C[..., 1, 1] + C[..., 2, 2]
+    return np.degrees(np.arctan2(0.5 * np.linalg.norm(v, axis=-1), 0.5 * (trace - 1.0)))
+
+
+def _interpolate(columns, idx, w, angle_columns):
+    """Linear interpolation x[idx] + w (x[idx + 1] - x[idx]) of each column (angles unwrapped
+    first, period 360 deg)."""
+    out = {}
+    for name, x in columns.items():
+        x = np.asarray(x, dtype=float)
+        if name in angle_columns:
+            x = np.unwrap(x, period=360.0)
+        out[name] = x[idx] + w * (x[idx + 1] - x[idx])
+    return out
+
+
+@dataclass
+class AlignedErrors:
+    """Solution errors at the scored epochs (solution minus truth), in the figures' units.
+
+    time: (N,) solution times (s); err[state] and sigma[state]: (N,) arrays in the state's unit
+    (m, m/s, deg, deg/h, mg); mag[name]: (N,) magnitudes (horizontal, pos_3d, ..., att_angle).
+    solution / truth: the solution rows kept and the truth interpolated to them (file units).
+    """
+    time: np.ndarray
+    err: dict = field(default_factory=dict)
+    sigma: dict = field(default_factory=dict)
+    mag: dict = field(default_factory=dict)
+    solution: dict = field(default_factory=dict)
+    truth: dict = field(default_factory=dict)
+    epochs_solution: int = 0
+    epochs_outside_truth: int = 0
+    epochs_in_truth_gaps: int = 0
+
+
+def align(solution: dict, truth: dict, max_truth_gap: float | None = None) -> AlignedErrors:
+    """Interpolate the truth to the solution epochs and form the errors (see module docstring).
+
+    solution and truth map CSV column names to arrays in file units (deg for lat/lon/angles,
+    m, m/s, rad/s and m/s^2 for biases); both need time, lat, lon, height with strictly increasing
+    time. Raises InputError if the truth has fewer than two rows or no solution epoch falls
+    inside it.
+    """
+    for what, table in (("solution", solution), ("truth", truth)):
+        missing = [c for c in REQUIRED if c not in table]
+        if missing:
+            raise InputError(f"{what}: missing column {missing[0]!r}")
+    t_sol = np.asarray(solution["time"], dtype=float)
+    t_tru = np.asarray(truth["time"], dtype=float)
+    if t_tru.size < 2:
+        raise InputError("truth: at least two rows are needed to interpolate")
+    if max_truth_gap is None:
+        max_truth_gap = 3.0 * float(np.median(np.diff(t_tru)))
+    inside = (t_sol >= t_tru[0]) & (t_sol <= t_tru[-1])
+    idx_all = np.clip(np.searchsorted(t_tru, t_sol, side="right") - 1, 0, t_tru.size - 2)
+    interval = t_tru[idx_all + 1] - t_tru[idx_all]
+    # an epoch that coincides with a truth sample is scored even at the edge of a long gap
+    gap = ((interval > max_truth_gap) & (t_sol != t_tru[idx_all])
+           & (t_sol != t_tru[idx_all + 1]))
+    keep = inside & ~gap
+    if not keep.any():
+        raise InputError(f"no solution epoch inside the truth time span "
+                         f"[{t_tru[0]!r}, {t_tru[-1]!r}] (solution: [{t_sol[0]!r}, "
+                         f"{t_sol[-1]!r}])")
+    t = t_sol[keep]
+    idx = idx_all[keep]
+    w = (t - t_tru[idx]) / (t_tru[idx + 1] - t_tru[idx])
+    sol = {k: np.asarray(v, dtype=float)[keep] for k, v in solution.items()}
+    angle_columns = set(_ANGLES) | {"lon"}
+    tru = _interpolate({k: v for k, v in truth.items() if k != "time"}, idx, w, angle_columns)
+    tru["time"] = t
+    tru["lon"] = wrap_deg(tru["lon"])
+    out = AlignedErrors(time=t, solution=sol, truth=tru, epochs_solution=int(t_sol.size),
+                        epochs_outside_truth=int((~inside).sum()),
+                        epochs_in_truth_gaps=int((inside & gap).sum()))
+
+    n, e, d = pymap3d.geodetic2ned(sol["lat"], sol["lon"], sol["height"],
+                                   tru["lat"], tru["lon"], tru["height"])
+    out.err.update(pos_n=np.asarray(n, float), pos_e=np.asarray(e, float),
+                   pos_d=np.asarray(d, float))
+    for state, (sol_col, tru_col, _, _, scale) in COMPONENTS.items():
+        if sol_col is None or sol_col not in sol or tru_col not in tru:
+            continue
+        diff = sol[sol_col] - tru[tru_col]
+        out.err[state] = wrap_deg(diff) if state in _ANGLES else diff * scale
+    for state, (_, _, std_col, _, scale) in COMPONENTS.items():
+        if state in out.err and std_col in sol:
+            out.sigma[state] = sol[std_col] * scale
+    for name, (parts, _) in _MAGNITUDES.items():
+        if name == "att_angle":
+            if all(a in sol and a in tru for a in _ANGLES):
+                C_sol = _dcm_many(*(np.radians(sol[a]) for a in _ANGLES))
+                C_tru = _dcm_many(*(np.radians(tru[a]) for a in _ANGLES))
+                out.mag[name] = rotation_angle_deg(C_sol @ np.swapaxes(C_tru, -1, -2))
+        elif all(p in out.err for p in parts):
+            out.mag[name] = np.sqrt(sum(out.err[p] ** 2 for p in parts))
+    return out
+
+
+def _statistics(figures, prefix, name, e):
+    a = np.abs(e)
+    if name in COMPONENTS:
+        figures[f"{prefix}{name}_mean"] = float(np.mean(e))
+    figures[f"{prefix}{name}_rms"] = float(np.sqrt(np.mean(e * e)))
+    figures[f"{prefix}{name}_p95"] = float(np.percentile(a, 95.0))
+    figures[f"{prefix}{name}_max"] = float(np.max(a))
+
+
+def _error_figures(figures, al: AlignedErrors, mask, prefix, quantities):
+    for q in quantities:
+        series = al.err.get(q, al.mag.get(q))
+        if series is not None and mask.any():
+            _statistics(figures, prefix, q, series[mask])
+
+
+def _consistency(figures, al: AlignedErrors):
+    for state, sigma in al.sigma.items():
+        valid = sigma > 0.0
+        if not valid.any():
+            continue
+        ratio = np.abs(al.err[state][valid]) / sigma[valid]
+        for k in SIGMA_LEVELS:
+            figures[f"within_{k}sigma_{state}"] = float(np.mean(ratio <= k))
+    for group, states in _GROUPS.items():
+        present = [s for s in states if s in al.sigma]
+        if not present:
+            continue
+        valid = np.logical_and.reduce([al.sigma[s] > 0.0 for s in present])
+        if not valid.any():
+            continue
+        nees = sum((al.err[s][valid] / al.sigma[s][valid]) ** 2 for s in present)
+        figures[f"nees_{group}_mean"] = float(np.mean(nees))
+        figures[f"nees_{group}_expected"] = len(present)
+
+
+# ----------------------------------------------------------------------------- outages
+
+def parse_outages(text, option: str = "--outages") -> list[tuple[float, float]]:
+    """'START:END,START:END' or [(start, end), ...] (absolute times, s) -> sorted
+    [(start, end)]; InputError naming option."""
+    items = [p.strip() for p in text.split(",")] if isinstance(text, str) else list(text)
+    spans = []
+    for item in items:
+        if isinstance(item, str) and not item:
+            continue
+        try:
+            a, b = item.split(":") if isinstance(item, str) else item
+            start, end = float(a), float(b)
+        except (TypeError, ValueError):
+            raise InputError(f"{option} {item!r}: expected START:END in seconds") from None
+        if not (math.isfinite(start) and math.isfinite(end)) or end <= start:
+            raise InputError(f"{option} {item!r}: END must be a number after START")
+        spans.append((start, end))
+    if not spans:
+        raise InputError(f"{option} {text!r}: no START:END pair")
+    return sorted(spans)
+
+
+def outages_from_gnss(time, gap_factor: float = 3.0) -> list[tuple[float, float]]:
+    """Gaps between GNSS fix times longer than gap_factor x the median fix interval (s)."""
+    t = np.asarray(time, dtype=float)
+    if t.size < 2:
+        return []
+    dt = np.diff(t)
+    threshold = gap_factor * float(np.median(dt))
+    return [(float(t[k]), float(t[k + 1])) for k in np.flatnonzero(dt > threshold)]
+
+
+def _outage_figures(figures, al: AlignedErrors, outages):
+    rows = []
+    union = np.zeros(al.time.size, dtype=bool)
+    for start, end in outages:
+        mask = (al.time > start) & (al.time < end)
+        union |= mask
+        row = {"start": float(start), "end": float(end), "duration": float(end - start),
+               "epochs": int(mask.sum())}
+        if mask.any():
+            h = al.mag["horizontal"][mask]
+            row.update(max_horizontal=float(h.max()), end_horizontal=float(h[-1]),
+                       rms_horizontal=float(np.sqrt(np.mean(h * h))),
+                       max_pos_3d=float(al.mag["pos_3d"][mask].max()))
+        rows.append(row)
+    figures["outages"] = rows
+    figures["outage_count"] = len(rows)
+    figures["outage_total_s"] = float(sum(r["duration"] for r in rows))
+    figures["outage_epochs"] = int(union.sum())
+    _error_figures(figures, al, union, "outage_", _OUTAGE_QUANTITIES)
+    scored = [r for r in rows if r["epochs"]]
+    if scored:
+        T = np.array([r["duration"] for r in scored])
+        m = np.array([r["max_horizontal"] for r in scored])
+        figures["outage_growth_linear"] = float(np.sum(T * m) / np.sum(T ** 2))
+        figures["outage_growth_quadratic"] = float(np.sum(T ** 2 * m) / np.sum(T ** 4))
+
+
+# ----------------------------------------------------------------------------- public API
+
+def evaluate(solution: dict, truth: dict, outages=None, max_truth_gap: float | None = None,
+             ) -> dict:
+    """Figures of the solution against the truth (keys and units: module docstring).
+
+    solution, truth: {CSV column: array} in file units. outages: [(start, end)] absolute times
+    (s) or None. Pure: reads nothing, writes nothing.
+    """
+    al = align(solution, truth, max_truth_gap)
+    figures: dict = {
+        "epochs_solution": al.epochs_solution,
+        "epochs_scored": int(al.time.size),
+        "epochs_outside_truth": al.epochs_outside_truth,
+        "epochs_in_truth_gaps": al.epochs_in_truth_gaps,
+        "scored_span_s": float(al.time[-1] - al.time[0]),
+    }
+    everything = np.ones(al.time.size, dtype=bool)
+    _error_figures(figures, al, everything, "", list(COMPONENTS) + list(_MAGNITUDES))
+    _consistency(figures, al)
+    if outages is not None:
+        _outage_figures(figures, al, outages)
+    figures["info"] = {
+        "error": "solution - truth",
+        "position": "north, east, down of the solution in the local NED frame at the "
+                    "interpolated truth point (WGS-84)",
+        "attitude": "ZYX Euler-angle differences wrapped to (-180, 180]; att_angle = angle "
+                    "of C_sol C_truth^T",
+        "nees": "diagonal sigma from the solution file (no cross-covariances)",
+        "units": "m, m/s, deg, gyro bias deg/h, accel bias mg, s",
+    }
+    return figures
+
+
+def read_solution(path):
+    table = io.read_table(path, REQUIRED, what="solution")
+    io.check_time(path, table["time"])
+    return table
+
+
+def read_truth(path):
+    table = io.read_table(path, REQUIRED, what="truth")
+    io.check_time(path, table["time"])
+    if table["time"].size < 2:
+        raise InputError(f"{path}: at least two rows are needed to interpolate the truth")
+    return table
+
+
+def read_gnss_outages(path, gap_factor: float = 3.0):
+    table = io.read_table(path, ("time",), what="GNSS")
+    io.check_time(path, table["time"])
+    return outages_from_gnss(table["time"], gap_factor)
+
+
+def evaluate_files(solution_csv, truth_csv, outages=None, gnss_csv=None, gap_factor: float = 3.0,
+                   max_truth_gap: float | None = None) -> dict:
+    """evaluate() on CSV files; outages: [(start, end)] or a 'START:END,...' string; gnss_csv:
+    outages from the gaps of that GNSS file (gap_factor x median interval). InputError on bad
+    files, naming the file."""
+    solution = read_solution(solution_csv)
+    truth = read_truth(truth_csv)
+    if outages is not None:
+        outages = parse_outages(outages)
+    if gnss_csv is not None:
+        outages = sorted((outages or []) + read_gnss_outages(gnss_csv, gap_factor))
+    try:
+        figures = evaluate(solution, truth, outages, max_truth_gap)
+    except InputError as exc:
+        raise InputError(f"{solution_csv} against {truth_csv}: {exc}") from None
+    figures["info"].update(solution=str(solution_csv), truth=str(truth_csv))
+    if gnss_csv is not None:
+        figures["info"]["gnss"] = str(gnss_csv)
+    return figures
+
+
+# ----------------------------------------------------------------------------- thresholds
+
+def parse_thresholds(items, option: str = "--max") -> dict[str, float]:
+    """['horizontal_rms=1.5', ...] (or a {name: value} mapping) -> {name: value}.
+
+    InputError for a malformed item, a non-numeric value or an unknown name (listing the
+    valid names, closest first)."""
+    if isinstance(items, dict):
+        pairs = list(items.items())
+    else:
+        pairs = []
+        for item in items or ():
+            name, sep, value = str(item).partition("=")
+            if not sep:
+                raise InputError(f"{option} {item!r}: expected NAME=VALUE, e.g. "
+                                 f"{option} horizontal_rms=1.5")
+            pairs.append((name.strip(), value.strip()))
+    valid = figure_names()
+    out = {}
+    for name, value in pairs:
+        if name not in valid:
+            close = difflib.get_close_matches(name, valid, n=3)
+            hint = f" (did you mean {', '.join(close)}?)" if close else ""
+            raise InputError(f"{option} {name}: unknown figure{hint}; valid names: "
+                             f"{', '.join(valid)}")
+        try:
+            x = float(value)
+        except (TypeError, ValueError):
+            raise InputError(f"{option} {name}={value!r}: the value is not a number") from None
+        if not math.isfinite(x):
+            raise InputError(f"{option} {name}={value!r}: the value is not finite")
+        out[name] = x
+    return out
+
+
+def check_thresholds(figures: dict, maxima=None, minima=None) -> list[str]:
+    """Violations of `figure <= max` and `figure >= min`, one message each ([] when all hold).
+
+    A threshold on a figure these inputs cannot give (e.g. yaw_rms against a reference without
+    attitude) is an InputError: the gate cannot be decided.
+    """
+    violations = []
+    for limits, option, worse in ((maxima or {}, "--max", lambda v, x: v > x),
+                                  (minima or {}, "--min", lambda v, x: v < x)):
+        for name, limit in limits.items():
+            if name not in figures:
+                raise InputError(f"{option} {name}: not computed for these inputs (missing "
+                                 "columns in the solution or truth, or no GNSS outage)")
+            value = figures[name]
+            if worse(value, limit):
+                sign = ">" if option == "--max" else "<"
+                unit = unit_of(name)
+                violations.append(f"{name} = {value:.6g}{' ' + unit if unit else ''} "
+                                  f"{sign} {limit:g} ({option})")
+    return violations
+
+
+# ----------------------------------------------------------------------------- text output
+
+_LABELS = {
+    "pos_n": "north", "pos_e": "east", "pos_d": "down", "horizontal": "horizontal",
+    "pos_3d": "3D", "vel_n": "vel north", "vel_e": "vel east", "vel_d": "vel down",
+    "vel_horizontal": "vel horizontal", "vel_3d": "vel 3D", "roll": "roll", "pitch": "pitch",
+    "yaw": "yaw", "att_angle": "attitude angle",
+    **{f"gyro_bias_{a}": f"gyro bias {a}" for a in "xyz"},
+    **{f"accel_bias_{a}": f"accel bias {a}" for a in "xyz"},
+}
+_TABLE_ORDER = ("pos_n", "pos_e", "pos_d", "horizontal", "pos_3d", "vel_n", "vel_e", "vel_d",
+                "vel_horizontal", "vel_3d", "roll", "pitch", "yaw", "att_angle",
+                *(f"gyro_bias_{a}" for a in "xyz"), *(f"accel_bias_{a}" for a in "xyz"))
+
+
+def _error_rows(figures, prefix, quantities):
+    lines = []
+    for q in quantities:
+        if f"{prefix}{q}_rms" not in figures:
+            continue
+        mean = figures.get(f"{prefix}{q}_mean")
+        cells = [f"{mean:10.3f}" if mean is not None else f"{'':>10}"]
+        cells += [f"{figures[f'{prefix}{q}_{s}']:10.3f}" for s in ("rms", "p95", "max")]
+        unit = COMPONENTS[q][3] if q in COMPONENTS else _MAGNITUDES[q][1]
+        lines.append(f"  {_LABELS[q]:<16}{unit:<7}" + "".join(cells))
+    return lines
+
+
+def format_table(figures: dict) -> str:
+    """A human-readable report of evaluate()'s figures."""
+    info = figures.get("info", {})
+    lines = []
+    if "solution" in info:
+        lines.append(f"{info['solution']} against {info['truth']}")
+    dropped = figures["epochs_solution"] - figures["epochs_scored"]
+    lines.append(f"scored {figures['epochs_scored']} of {figures['epochs_solution']} solution "
+                 f"epochs over {figures['scored_span_s']:.1f} s ({dropped} dropped: "
+                 f"{figures['epochs_outside_truth']} outside the truth span, "
+                 f"{figures['epochs_in_truth_gaps']} in truth gaps)")
+    lines.append("error = solution - truth; position in local NED at the truth point; angles "
+                 "wrapped to (-180, 180]")
+    header = f"  {'error':<16}{'unit':<7}" + "".join(f"{h:>10}" for h in
+                                                     ("mean", "rms", "p95", "max"))
+    lines += ["", header] + _error_rows(figures, "", _TABLE_ORDER)
+
+    states = [s for s in COMPONENTS if f"within_1sigma_{s}" in figures]
+    if states:
+        lines += ["", "consistency (diagonal 1-sigma of the solution file; no cross-covariances)",
+                  f"  {'state':<16}" + "".join(f"{f'<= {k} sigma':>12}" for k in SIGMA_LEVELS),
+                  f"  {'(Gaussian)':<16}" + "".join(f"{GAUSSIAN_WITHIN[k]:>12.1%}"
+                                                    for k in SIGMA_LEVELS)]
+        for s in states:
+            lines.append(f"  {_LABELS[s]:<16}" + "".join(
+                f"{figures[f'within_{k}sigma_{s}']:>12.1%}" for k in SIGMA_LEVELS))
+        groups = [g for g in _GROUPS if f"nees_{g}_mean" in figures]
+        if groups:
+            lines += ["", f"  {'NEES':<16}{'mean':>12}{'expected':>12}"]
+            for g in groups:
+                lines.append(f"  {g.replace('_', ' '):<16}{figures[f'nees_{g}_mean']:>12.3g}"
+                             f"{figures[f'nees_{g}_expected']:>12d}")
+
+    if "outages" in figures:
+        rows = figures["outages"]
+        lines += ["", f"GNSS outages: {len(rows)}, {figures['outage_total_s']:.1f} s in total, "
+                      f"{figures['outage_epochs']} epochs scored inside them"]
+        if rows:
+            lines.append(f"  {'#':>3}{'start':>14}{'end':>14}{'duration s':>12}{'epochs':>8}"
+                         f"{'max horiz m':>13}{'end horiz m':>13}")
+            for i, r in enumerate(rows, 1):
+                tail = (f"{r['max_horizontal']:>13.3f}{r['end_horizontal']:>13.3f}"
+                        if r["epochs"] else f"{'-':>13}{'-':>13}")
+                lines.append(f"  {i:>3}{r['start']:>14.3f}{r['end']:>14.3f}"
+                             f"{r['duration']:>12.2f}{r['epochs']:>8d}" + tail)
+        if "outage_growth_linear" in figures:
+            lines.append(f"  growth of the max horizontal error with outage length T: "
+                         f"{figures['outage_growth_linear']:.4g} m/s x T, or "
+                         f"{figures['outage_growth_quadratic']:.4g} m/s^2 x T^2")
+        if figures.get("outage_epochs"):
+            lines += ["", "  inside outages:", header] + _error_rows(
+                figures, "outage_", _OUTAGE_QUANTITIES)
+    return "\n".join(lines) + "\n"
+
+
+def to_json(figures: dict) -> str:
+    return json.dumps(figures, indent=2, allow_nan=False) + "\n"
+
+
+# ----------------------------------------------------------------------------- command line
+
+def add_subcommand(subparsers) -> argparse.ArgumentParser:
+    """Register `evaluate` on an argparse subparsers object; func=run_evaluate_command."""
+    p = subparsers.add_parser(
+        "evaluate", help="error statistics of a solution against a reference trajectory",
+        description="Interpolate the reference (truth) to the solution epochs and report "
+                    "position, velocity, attitude and bias errors (solution - truth), their "
+                    "consistency with the solution's 1-sigma, and drift in GNSS outages. "
+                    "Exit status 1 when a --max/--min threshold is violated.")
+    p.add_argument("solution", metavar="SOLUTION_CSV")
+    p.add_argument("truth", metavar="TRUTH_CSV")
+    p.add_argument("--json", action="store_true", help="print the figures as JSON")
+    p.add_argument("-o", "--output", metavar="FILE", help="also write the JSON figures to FILE")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--outages", metavar="START:END,...",
+                     help="GNSS outages, absolute times in s")
+    src.add_argument("--gnss", metavar="GNSS_CSV",
+                     help="take the outages from the gaps of this GNSS file")
+    p.add_argument("--gap-factor", type=float, default=3.0, metavar="X",
+                   help="with --gnss: an outage is a gap longer than X times the median fix "
+                        "interval (default 3)")
+    p.add_argument("--max-truth-gap", type=float, default=None, metavar="S",
+                   help="drop solution epochs inside truth gaps longer than S seconds "
+                        "(default 3x the truth's median interval)")
+    p.add_argument("--max", action="append", default=[], metavar="NAME=VALUE",
+                   help="fail (exit 1) if figure NAME exceeds VALUE, e.g. horizontal_rms=1.5; "
+                        "repeatable")
+    p.add_argument("--min", action="append", default=[], metavar="NAME=VALUE",
+                   help="fail (exit 1) if figure NAME is below VALUE, e.g. "
+                        "within_3sigma_pos_n=0.9; repeatable")
+    p.set_defaults(func=run_evaluate_command)
+    return p
+
+
+def run_evaluate_command(args) -> int:
+    """Run `ins-gnss evaluate`; 0 when every threshold holds, 1 otherwise; InputError on bad
+    input (the CLI turns it into exit status 2)."""
+    maxima = parse_thresholds(args.max, "--max")
+    minima = parse_thresholds(args.min, "--min")
+    if args.gap_factor is not None and not args.gap_factor > 1.0:
+        raise InputError(f"--gap-factor {args.gap_factor}: must be greater than 1")
+    if args.max_truth_gap is not None and not args.max_truth_gap > 0.0:
+        raise InputError(f"--max-truth-gap {args.max_truth_gap}: must be positive (s)")
+    figures = evaluate_files(args.solution, args.truth, outages=args.outages,
+                             gnss_csv=args.gnss, gap_factor=args.gap_factor,
+                             max_truth_gap=args.max_truth_gap)
+    violations = check_thresholds(figures, maxima, minima)
+    if args.output:
+        with io.atomic_output(Path(args.output)) as fh:
+            fh.write(to_json(figures))
+    sys.stdout.write(to_json(figures) if args.json else format_table(figures))
+    for v in violations:
+        print(f"ins-gnss evaluate: threshold violated: {v}", file=sys.stderr)
+    return 1 if violations else 0
