@@ -1,0 +1,82 @@
+"""The real logs in data/real (issue 4, part 5): accuracy against their references.
+
+Figures measured with the shipped configs (see README, "Accuracy on real logs"); the bounds
+leave room for numerical noise across machines, not for a worse filter.
+"""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ins_gnss import evaluate, io, pipeline
+from ins_gnss.config import load_config
+
+from helpers import solution_errors
+
+DATA = Path(__file__).resolve().parent.parent / "data" / "real"
+DEG_PER_HOUR = np.pi / 180 / 3600
+MILLI_G = 9.80665e-3
+
+
+def solve(name, gnss_file="gnss.csv", gnss=None):
+    folder = DATA / name
+    config = load_config(folder / "config.toml")
+    imu = io.read_imu(folder / "imu.csv")
+    gnss = gnss if gnss is not None else io.read_gnss(folder / gnss_file)
+    blocks = []
+    summary = pipeline.navigate(config, imu, gnss, sink=blocks.append)
+    return {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}, summary
+
+
+def test_psins_attitude_and_biases_against_the_fog_reference():
+    """MEMS against a FOG-INS reference: attitude RMS 0.08/0.10/0.92 deg (roll/pitch/yaw),
+    gyro biases within 3 deg/h (x, y) and 20 deg/h (z) of the source's reference eb0, accel
+    biases within 0.3 mg (y, z) of db0."""
+    sol, _ = solve("psins_fog_mems")
+    fig = evaluate.evaluate(sol, io.read_table(DATA / "psins_fog_mems" / "truth.csv"))
+    assert fig["roll_rms"] < 0.12 and fig["pitch_rms"] < 0.15 and fig["yaw_rms"] < 1.2
+    assert fig["horizontal_rms"] < 0.5
+    eb0 = np.array([158.9, -213.6, -84.5])          # deg/h, the source's reference (FRD)
+    db0 = np.array([-7.24, 2.89, 4.69])             # mg
+    b_g = np.array([sol[f"gyro_bias_{a}"][-1] for a in "xyz"]) / DEG_PER_HOUR
+    b_a = np.array([sol[f"accel_bias_{a}"][-1] for a in "xyz"]) / MILLI_G
+    assert np.all(np.abs(b_g - eb0)[:2] < 3.0) and abs(b_g[2] - eb0[2]) < 20.0, b_g
+    assert np.all(np.abs(b_a - db0)[1:] < 0.3), b_a
+
+
+def test_comma2k19_attitude_against_the_fused_pose():
+    """Phone IMU against comma's fused pose: roll/pitch RMS 0.23/0.21 deg, yaw 1.25 deg,
+    horizontal 0.64 m (the u-blox fixes are ~0.5 m off the pose per the dataset's README)."""
+    sol, _ = solve("comma2k19_example1")
+    fig = evaluate.evaluate(sol, io.read_table(DATA / "comma2k19_example1" / "truth.csv"))
+    assert fig["roll_rms"] < 0.3 and fig["pitch_rms"] < 0.3 and fig["yaw_rms"] < 1.6
+    assert fig["horizontal_rms"] < 0.8
+
+
+@pytest.mark.parametrize("length, median_max, worst_max", [(10.0, 3.0, 8.0), (30.0, 25.0, 80.0)])
+def test_rtklib_drift_in_withheld_windows(length, median_max, worst_max):
+    """GNSS withheld for 10 s or 30 s windows every 60 s: horizontal drift against the withheld
+    RTK fixes, median / worst window (measured 2.3 / 6.6 m for 10 s, 21 / 70 m for 30 s)."""
+    folder = DATA / "rtklibexplorer_drive"
+    g = io.read_gnss(folder / "gnss.csv")
+    starts = np.arange(g.time[0] + 60.0, g.time[-1] - length - 20.0, 60.0)
+    keep = np.ones(len(g), bool)
+    for s0 in starts:
+        keep &= ~((g.time > s0) & (g.time < s0 + length))
+    withheld = io.GnssData(g.path, g.time[keep], g.lat[keep], g.lon[keep], g.height[keep],
+                           g.sigma_ned[keep], g.vel_ned[keep], g.sigma_vel[keep])
+    sol, _ = solve("rtklibexplorer_drive", gnss=withheld)
+    err = solution_errors(sol, io.read_table(folder / "reference.csv"))
+    drift = []
+    for s0 in starts:
+        inside = (err["time"] > s0) & (err["time"] < s0 + length)
+        drift.append(np.hypot(err["pos_ned"][inside, 0], err["pos_ned"][inside, 1]).max())
+    assert np.median(drift) < median_max and max(drift) < worst_max, np.round(drift, 2)
+
+
+def test_rtklib_follows_the_rtk_fixes():
+    """With every fix: horizontal RMS against the RTK reference 0.12 m, vertical 0.02 m."""
+    sol, summary = solve("rtklibexplorer_drive")
+    fig = evaluate.evaluate(sol, io.read_table(DATA / "rtklibexplorer_drive" / "reference.csv"))
+    assert fig["horizontal_rms"] < 0.2 and fig["pos_d_rms"] < 0.05
+    assert summary.fixes_rejected < 0.05 * (summary.fixes_used + summary.fixes_rejected)
