@@ -22,6 +22,11 @@ Keys of INTERFACE.md, and their defaults (datasheet units, as in the file):
 
 Extensions (ours):
 
+    [imu]
+    accel_scale_factor_std = 0     ppm  initial 1-sigma accelerometer scale factor (per axis); with
+    gyro_scale_factor_std = 0      ppm  the gyro one: > 0 adds 6 scale-factor states (21 in all),
+                                        Gauss-Markov with bias_corr_time, stationary sigma = these;
+                                        0 (both) keeps the 15-state bias-only filter exactly
     [gnss]
     sigma_horizontal = 2.0         m    1-sigma of a fix without sigma columns (north, east)
     sigma_vertical = 4.0           m    1-sigma of a fix without sigma columns (down)
@@ -56,11 +61,12 @@ DEG_PER_HOUR = math.pi / 180.0 / 3600.0          # rad/s per deg/h
 DEG_PER_ROOT_HOUR = math.pi / 180.0 / 60.0       # rad/sqrt(s) per deg/sqrt(h)
 M_PER_S_PER_ROOT_HOUR = 1.0 / 60.0               # m/s/sqrt(s) per m/s/sqrt(h)
 MILLI_G = 9.80665e-3                             # m/s^2 per mg
+PPM = 1e-6                                       # dimensionless per ppm
 
 _SCHEMA = {
     "imu": {"mounting": [0.0, 0.0, 0.0], "gyro_arw": 0.3, "accel_vrw": 0.1, "gyro_bias_std": 10.0, "accel_bias_std": 3.0,
             "gyro_bias_instability": 3.0, "accel_bias_instability": 0.2,
-            "bias_corr_time": 1000.0},
+            "bias_corr_time": 1000.0, "accel_scale_factor_std": 0.0, "gyro_scale_factor_std": 0.0},
     "gnss": {"lever_arm": [0.0, 0.0, 0.0], "sigma_horizontal": 2.0, "sigma_vertical": 4.0,
              "sigma_velocity": 0.2, "use_velocity": True, "gate_probability": 0.9999,
              "gate_max_rejections": 5, "adaptive_noise": False},
@@ -70,7 +76,8 @@ _SCHEMA = {
 }
 _VECTORS = {"mounting", "lever_arm", "attitude", "attitude_std", "velocity", "velocity_std", "origin"}
 _NON_NEGATIVE = {"gyro_arw", "accel_vrw", "gyro_bias_std", "accel_bias_std",
-                 "gyro_bias_instability", "accel_bias_instability", "position_std"}
+                 "gyro_bias_instability", "accel_bias_instability", "position_std",
+                 "accel_scale_factor_std", "gyro_scale_factor_std"}
 _POSITIVE = {"gate_probability", "bias_corr_time", "sigma_horizontal", "sigma_vertical", "sigma_velocity",
              "covariance_interval"}
 
@@ -85,6 +92,17 @@ class ImuNoise:
     gyro_bias_markov_std: float    # rad/s
     accel_bias_markov_std: float   # m/s^2
     bias_corr_time: float      # s
+    accel_scale_factor_std: float = 0.0   # dimensionless (1e-6 per ppm); also the GM sigma
+    gyro_scale_factor_std: float = 0.0    # dimensionless
+
+    @property
+    def accel_scale_factor_psd(self):
+        """Gauss-Markov driving PSD 2 sigma^2 / tau (1/s) of a scale factor (same tau as the biases)."""
+        return 2.0 * self.accel_scale_factor_std ** 2 / self.bias_corr_time
+
+    @property
+    def gyro_scale_factor_psd(self):
+        return 2.0 * self.gyro_scale_factor_std ** 2 / self.bias_corr_time
 
     @property
     def gyro_bias_psd(self):
@@ -179,7 +197,9 @@ def parse_config(document: dict, source: str = "config") -> Config:
         accel_bias_std=imu["accel_bias_std"] * MILLI_G,
         gyro_bias_markov_std=imu["gyro_bias_instability"] * DEG_PER_HOUR,
         accel_bias_markov_std=imu["accel_bias_instability"] * MILLI_G,
-        bias_corr_time=imu["bias_corr_time"])
+        bias_corr_time=imu["bias_corr_time"],
+        accel_scale_factor_std=imu["accel_scale_factor_std"] * PPM,
+        gyro_scale_factor_std=imu["gyro_scale_factor_std"] * PPM)
     attitude = initial["attitude"]
     velocity = initial["velocity"]
     origin = initial["origin"]

@@ -1,7 +1,7 @@
 """Filter consistency: the true error state, NEES, and chi-square bounds for Monte-Carlo tests.
 
 For a consistent filter the normalized estimation error squared
-    NEES = dx^T P^-1 dx,   dx = truth - estimate (15 states: psi, v, r, b_a, b_g)
+    NEES = dx^T P^-1 dx,   dx = truth - estimate (15 states: psi, v, r, b_a, b_g; 21 with s_a, s_g)
 is chi-square with n degrees of freedom; its average over N independent runs, times N, is
 chi-square with N n degrees of freedom (Bar-Shalom, Li, Kirubarajan, 2001, sec. 5.4).
 """
@@ -15,12 +15,19 @@ import numpy as np
 from . import frames
 
 
-def error_state(C_b_t, v_tb_t, r_tb_t, accel_bias, gyro_bias, estimate):
-    """dx (15,) truth minus estimate: dpsi from C_true = exp([dpsi x]) C^ (Eq. 25), dv, dr,
-    db_a, db_g; `estimate` is a strapdown.NavState; all SI, in t."""
+def error_state(C_b_t, v_tb_t, r_tb_t, accel_bias, gyro_bias, estimate, n_states=15,
+                accel_scale=None, gyro_scale=None):
+    """dx (n_states,) truth minus estimate: dpsi from C_true = exp([dpsi x]) C^ (Eq. 25), dv, dr,
+    db_a, db_g, and with n_states = 21 ds_a, ds_g (true diagonal scale factors, dimensionless,
+    default zero); `estimate` is a strapdown.NavState; all SI, in t."""
     dpsi = frames.rotation_vector(C_b_t @ estimate.C_b_t.T)
-    return np.concatenate((dpsi, v_tb_t - estimate.v_tb_t, r_tb_t - estimate.r_tb_t,
-                           accel_bias - estimate.b_a, gyro_bias - estimate.b_g))
+    parts = [dpsi, v_tb_t - estimate.v_tb_t, r_tb_t - estimate.r_tb_t,
+             accel_bias - estimate.b_a, gyro_bias - estimate.b_g]
+    if n_states > 15:
+        s_a = np.zeros(3) if accel_scale is None else np.asarray(accel_scale, float)
+        s_g = np.zeros(3) if gyro_scale is None else np.asarray(gyro_scale, float)
+        parts += [s_a - estimate.s_a, s_g - estimate.s_g]
+    return np.concatenate(parts)
 
 
 def nees(dx, P):

@@ -1,7 +1,9 @@
-"""The 15-state error model: index map, F and G (seed Eq. 10 plus bias states), Phi and Q_d.
+"""The 15- (or 21-) state error model: index map, F and G (seed Eq. 10 plus bias and optional
+scale-factor states), Phi and Q_d.
 
 State x = [delta_psi_tb_t, delta_v_tb_t, delta_r_tb_t, delta_b_a, delta_b_g], truth minus
-estimate (MATH.md). Continuous-time dynamics, x_dot = F x + G w with w = [w_a, w_g, w_ba, w_bg]:
+estimate (MATH.md), optionally followed by [delta_s_a, delta_s_g] (N_STATES_SF = 21).
+Continuous-time dynamics, x_dot = F x + G w with w = [w_a, w_g, w_ba, w_bg(, w_sa, w_sg)]:
 
     delta_psi_dot = -Omega_ie_t delta_psi                                   - C delta_b_g - C w_g
     delta_v_dot   = -[C f x] delta_psi - 2 Omega_ie_t delta_v + Gamma delta_r - C delta_b_a - C w_a
@@ -11,6 +13,21 @@ estimate (MATH.md). Continuous-time dynamics, x_dot = F x + G w with w = [w_a, w
 C = C^_b_t, f = f^_ib_b (bias corrected, so C f = f^_ib_t), Gamma = d g_b_t / d r_tb_t. The seed's
 Eq. 7 gives Gamma's radial part 2 g0 / r_eS r r^T / |r|^2; we use the exact gradient of the gravity
 model (frames.TangentialFrame.gravity_gradient_t), which adds the horizontal -g/r terms (Schuler).
+
+Scale factors (optional, diagonal, dimensionless; MATH.md's "further states"). Sensor model
+f~ = (I + diag(s_a)) f + b_a + w_a, omega~ = (I + diag(s_g)) omega + b_g + w_g; the strapdown
+corrects f^ = (f~ - b^_a) / (1 + s^_a) elementwise (same for the gyro). With delta s = s - s^,
+to first order f - f^ = -D_a (delta_b_a + w_a) - D_a diag(f^) delta_s_a, D_a = diag(1 / (1 + s^_a)),
+so the 21-state F gets, exactly for the estimate's s^ (tests/test_error_model.py):
+
+    delta_psi_dot += -C D_g diag(omega^) delta_s_g      (and -C D_g delta_b_g, -C D_g w_g)
+    delta_v_dot   += -C D_a diag(f^) delta_s_a          (and -C D_a delta_b_a, -C D_a w_a)
+    delta_s_dot    = -delta_s / tau + w_s               (Gauss-Markov with the bias tau; the
+                                                         prior sigma is its stationary sigma)
+
+f^, omega^ are the corrected body-frame specific force and angular rate (mean over the
+covariance interval). With s^ = 0 (and 15 states) this is the bias-only model above.
+What the model still omits: misalignment (off-diagonal M), g-sensitivity, non-linearity.
 """
 from __future__ import annotations
 
@@ -20,45 +37,87 @@ from .config import ImuNoise
 from .frames import skew
 
 PSI, VEL, POS, BA, BG = (slice(3 * i, 3 * i + 3) for i in range(5))
-N_STATES = 15
-# noise vector w = [w_a, w_g, w_ba, w_bg]
-W_A, W_G, W_BA, W_BG = (slice(3 * i, 3 * i + 3) for i in range(4))
+SA, SG = slice(15, 18), slice(18, 21)
+N_STATES = 15                 # bias-only model (the default)
+N_STATES_SF = 21              # with accelerometer and gyro scale factors
+# noise vector w = [w_a, w_g, w_ba, w_bg(, w_sa, w_sg)]
+W_A, W_G, W_BA, W_BG, W_SA, W_SG = (slice(3 * i, 3 * i + 3) for i in range(6))
 N_NOISES = 12
-STATE_NAMES = tuple(f"{group}_{axis}" for group in ("psi", "v", "r", "b_a", "b_g")
+STATE_NAMES = tuple(f"{group}_{axis}" for group in ("psi", "v", "r", "b_a", "b_g", "s_a", "s_g")
                     for axis in ("x", "y", "z"))
 _I3 = np.eye(3)
 
 
-def system_matrix(C_b_t, f_ib_t, omega_ie_t, Gamma, tau_bias):
-    """F (15 x 15, SI) at the estimate: C_b_t, f_ib_t = C^ f^ (m/s^2), omega_ie_t (rad/s),
-    Gamma (1/s^2), bias correlation time tau_bias (s)."""
+def n_states_for(noise: ImuNoise):
+    """21 when either scale-factor prior is nonzero, else 15."""
+    return N_STATES_SF if (noise.accel_scale_factor_std > 0 or noise.gyro_scale_factor_std > 0) \
+        else N_STATES
+
+
+def n_noises(n_states):
+    return N_NOISES + (n_states - N_STATES)
+
+
+def system_matrix(C_b_t, f_ib_t, omega_ie_t, Gamma, tau_bias, n_states=N_STATES,
+                  f_ib_b=None, omega_ib_b=None, s_a=None, s_g=None):
+    """F (n x n, SI) at the estimate: C_b_t, f_ib_t = C^ f^ (m/s^2), omega_ie_t (rad/s),
+    Gamma (1/s^2), bias (and scale-factor) correlation time tau_bias (s). With
+    n_states = N_STATES_SF: f_ib_b, omega_ib_b the corrected body-frame specific force (m/s^2)
+    and angular rate (rad/s), s_a, s_g the current scale-factor estimates (default 0)."""
     Omega_ie = skew(omega_ie_t)
-    F = np.zeros((N_STATES, N_STATES))
+    F = np.zeros((n_states, n_states))
     F[PSI, PSI] = -Omega_ie
-    F[PSI, BG] = -C_b_t
     F[VEL, PSI] = -skew(f_ib_t)
     F[VEL, VEL] = -2.0 * Omega_ie
     F[VEL, POS] = Gamma
-    F[VEL, BA] = -C_b_t
     F[POS, VEL] = _I3
     F[BA, BA] = -_I3 / tau_bias
     F[BG, BG] = -_I3 / tau_bias
+    if n_states == N_STATES:
+        F[PSI, BG] = -C_b_t
+        F[VEL, BA] = -C_b_t
+        return F
+    CD_a, CD_g = _scaled_rotations(C_b_t, s_a, s_g)
+    F[PSI, BG] = -CD_g
+    F[VEL, BA] = -CD_a
+    F[VEL, SA] = -CD_a * np.asarray(f_ib_b, float)
+    F[PSI, SG] = -CD_g * np.asarray(omega_ib_b, float)
+    F[SA, SA] = -_I3 / tau_bias
+    F[SG, SG] = -_I3 / tau_bias
     return F
 
 
-def noise_matrix(C_b_t):
-    """G (15 x 12): maps w = [w_a, w_g, w_ba, w_bg] into the error-state derivative."""
-    G = np.zeros((N_STATES, N_NOISES))
-    G[PSI, W_G] = -C_b_t
-    G[VEL, W_A] = -C_b_t
+def _scaled_rotations(C_b_t, s_a, s_g):
+    """C diag(1 / (1 + s)) for the accelerometer and the gyro (C itself when s is None)."""
+    CD_a = C_b_t if s_a is None else C_b_t / (1.0 + np.asarray(s_a, float))
+    CD_g = C_b_t if s_g is None else C_b_t / (1.0 + np.asarray(s_g, float))
+    return CD_a, CD_g
+
+
+def noise_matrix(C_b_t, n_states=N_STATES, s_a=None, s_g=None):
+    """G (n x (n - 3)): maps w = [w_a, w_g, w_ba, w_bg(, w_sa, w_sg)] into the error-state
+    derivative (the white sensor noise is scaled by 1 / (1 + s^) as the bias is)."""
+    G = np.zeros((n_states, n_noises(n_states)))
+    if n_states == N_STATES:
+        s_a = s_g = None          # no scale-factor estimates in the bias-only model
+    CD_a, CD_g = _scaled_rotations(C_b_t, s_a, s_g)
+    G[PSI, W_G] = -CD_g
+    G[VEL, W_A] = -CD_a
     G[BA, W_BA] = _I3
     G[BG, W_BG] = _I3
+    if n_states == N_STATES_SF:
+        G[SA, W_SA] = _I3
+        G[SG, W_SG] = _I3
     return G
 
 
-def noise_psd(noise: ImuNoise):
-    """Diagonal of Q (12,): [accel white, gyro white, accel-bias drive, gyro-bias drive] PSDs."""
-    return np.repeat([noise.accel_psd, noise.gyro_psd, noise.accel_bias_psd, noise.gyro_bias_psd], 3)
+def noise_psd(noise: ImuNoise, n_states=N_STATES):
+    """Diagonal of Q (12,): [accel white, gyro white, accel-bias drive, gyro-bias drive] PSDs;
+    (18,) with the scale-factor Gauss-Markov drives 2 sigma^2 / tau appended."""
+    q = [noise.accel_psd, noise.gyro_psd, noise.accel_bias_psd, noise.gyro_bias_psd]
+    if n_states == N_STATES_SF:
+        q += [noise.accel_scale_factor_psd, noise.gyro_scale_factor_psd]
+    return np.repeat(q, 3)
 
 
 def expm(A):

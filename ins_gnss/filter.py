@@ -1,4 +1,4 @@
-"""The closed-loop error-state filter: filterpy's KalmanFilter on the 15-state error model.
+"""The closed-loop error-state filter: filterpy's KalmanFilter on the 15- (or 21-) state error model.
 
 Between updates the error state is zero (it has been fed back), so only the covariance moves:
 P <- Phi P Phi^T + Q_d. At an update, x^ = K dz; the caller feeds x^ back into the nominal state
@@ -10,15 +10,15 @@ from __future__ import annotations
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from .error_model import N_STATES
-
 
 class ClosedLoopFilter:
-    """filterpy KalmanFilter holding P; x is kept at zero outside `update`."""
+    """filterpy KalmanFilter holding P; x is kept at zero outside `update`. The state count
+    (15, or 21 with scale factors) is P0's dimension."""
 
     def __init__(self, P0):
-        self.kf = KalmanFilter(dim_x=N_STATES, dim_z=3)
-        self.kf.x = np.zeros((N_STATES, 1))
+        self.n = np.shape(P0)[0]
+        self.kf = KalmanFilter(dim_x=self.n, dim_z=3)
+        self.kf.x = np.zeros((self.n, 1))
         self.kf.P = np.array(P0, dtype=float)
 
     @property
@@ -36,7 +36,7 @@ class ClosedLoopFilter:
         self.kf.P = 0.5 * (P + P.T)
 
     def update(self, dz, H, R):
-        """One measurement update; returns the error estimate x^ (15,) and resets x to zero.
+        """One measurement update; returns the error estimate x^ (n,) and resets x to zero.
 
         filterpy does not reshape z when H is passed, so z must be a column like x
         (otherwise x silently broadcasts to (15, m)).
@@ -45,7 +45,7 @@ class ClosedLoopFilter:
         self.kf.dim_z = dz.shape[0]
         self.kf.update(dz, R=np.asarray(R, dtype=float), H=np.asarray(H, dtype=float))
         dx = self.kf.x.ravel().copy()
-        self.kf.x = np.zeros((N_STATES, 1))
+        self.kf.x = np.zeros((self.n, 1))
         P = self.kf.P
         self.kf.P = 0.5 * (P + P.T)
         return dx

@@ -9,7 +9,10 @@ IMU samples are buffered and mechanized in chunks (strapdown.Strapdown) up to th
 so pushing one sample at a time stays cheap unless the state is read after every sample. A fix is
 applied at its own time: the IMU interval that contains it is split in two (constant rate within
 the interval assumed). The covariance is propagated every `config.covariance_interval` seconds of
-IMU time and at every fix, with F built from the interval's mean specific force and attitude.
+IMU time and at every fix, with F built from the interval's mean specific force and attitude
+(and, with scale-factor states, its mean body-frame specific force and angular rate).
+The filter has 15 states, or 21 when [imu] accel/gyro_scale_factor_std is nonzero
+(error_model.n_states_for): the same code with a state count.
 After each update the error estimate is fed back (NavState.corrected) and reset (filter.py).
 """
 from __future__ import annotations
@@ -90,9 +93,10 @@ class UpdateRecord:
 
 
 def _compact_covariance(P):
-    """The parts of P the solution reports: the psi, v, r 3x3 blocks and the bias variances."""
+    """The parts of P the solution reports: the psi, v, r 3x3 blocks and the bias variances
+    (33 values), then the scale-factor variances s_a, s_g with 21 states (39)."""
     return np.concatenate((P[em.PSI, em.PSI].ravel(), P[em.VEL, em.VEL].ravel(),
-                           P[em.POS, em.POS].ravel(), np.diag(P)[9:15]))
+                           P[em.POS, em.POS].ravel(), np.diag(P)[9:]))
 
 
 class Recorder:
@@ -101,20 +105,25 @@ class Recorder:
     def __init__(self):
         self.chunks = []
 
-    def add(self, time, C_b_t, v_tb_t, r_tb_t, b_a, b_g, P_compact):
+    def add(self, time, C_b_t, v_tb_t, r_tb_t, b_a, b_g, P_compact, s_a=None, s_g=None):
+        """s_a, s_g: the scale-factor estimates, recorded only when given (21 states)."""
         n = len(time)
+        scales = (() if s_a is None else (np.broadcast_to(s_a, (n, 3)).copy(),
+                                          np.broadcast_to(s_g, (n, 3)).copy()))
         self.chunks.append((np.asarray(time), C_b_t, v_tb_t, r_tb_t,
                             np.broadcast_to(b_a, (n, 3)).copy(),
-                            np.broadcast_to(b_g, (n, 3)).copy(), P_compact))
+                            np.broadcast_to(b_g, (n, 3)).copy(), P_compact) + scales)
 
     def replace_last(self, state: NavState, P_compact):
         """Overwrite the last recorded epoch if it is state.time (a fix applied exactly at an
         IMU epoch: the solution there includes the fix)."""
         if not self.chunks or abs(self.chunks[-1][0][-1] - state.time) > _TIME_EPS:
             return
-        time, C, v, r, ba, bg, Pc = self.chunks[-1]
+        time, C, v, r, ba, bg, Pc = self.chunks[-1][:7]
         C[-1], v[-1], r[-1], ba[-1], bg[-1], Pc[-1] = (state.C_b_t, state.v_tb_t, state.r_tb_t,
                                                         state.b_a, state.b_g, P_compact)
+        if len(self.chunks[-1]) > 7:
+            self.chunks[-1][7][-1], self.chunks[-1][8][-1] = state.s_a, state.s_g
 
     def take(self):
         """All recorded epochs as arrays (and forget them): dict of t-frame quantities."""
@@ -122,7 +131,7 @@ class Recorder:
             return None
         parts = list(zip(*self.chunks))
         self.chunks = []
-        keys = ("time", "C_b_t", "v_tb_t", "r_tb_t", "b_a", "b_g", "P_compact")
+        keys = ("time", "C_b_t", "v_tb_t", "r_tb_t", "b_a", "b_g", "P_compact", "s_a", "s_g")
         return {k: np.concatenate(p) for k, p in zip(keys, parts)}
 
 
@@ -143,7 +152,8 @@ class Navigator:
             frame = frames.TangentialFrame(*origin)
         self.frame = frame
         self.strapdown = Strapdown(frame)
-        self._q_diag = em.noise_psd(config.imu)
+        self.n_states = em.n_states_for(config.imu)
+        self._q_diag = em.noise_psd(config.imu, self.n_states)
         self._tau = config.imu.bias_corr_time
         self.lever_arm_b = np.asarray(config.lever_arm_b, float)
 
@@ -176,7 +186,7 @@ class Navigator:
     def _initial_covariance(self, initial: InitialState, C_n_t):
         noise = self.config.imu
         E = frames.euler_error_jacobian(*initial.attitude)
-        P0 = np.zeros((em.N_STATES, em.N_STATES))
+        P0 = np.zeros((self.n_states, self.n_states))
         P_psi_n = E @ np.diag(np.asarray(initial.attitude_std) ** 2) @ E.T
         P0[em.PSI, em.PSI] = C_n_t @ P_psi_n @ C_n_t.T
         P0[em.VEL, em.VEL] = C_n_t @ np.diag(np.asarray(initial.velocity_std) ** 2) @ C_n_t.T
@@ -187,6 +197,9 @@ class Navigator:
                   else np.asarray(initial.gyro_bias_std, float))
         P0[em.BA, em.BA] = np.diag(ba_std ** 2)
         P0[em.BG, em.BG] = np.diag(bg_std ** 2)
+        if self.n_states == em.N_STATES_SF:
+            P0[em.SA, em.SA] = np.eye(3) * noise.accel_scale_factor_std ** 2
+            P0[em.SG, em.SG] = np.eye(3) * noise.gyro_scale_factor_std ** 2
         return P0
 
     # ---------------------------------------------------------------- input
@@ -396,17 +409,28 @@ class Navigator:
         if not epoch_ends or epoch_ends[-1] != len(time) - 1:
             epoch_ends.append(len(time) - 1)
         record = self.recorder is not None and keep.any()
-        P_compact = np.empty((len(time), 33)) if record else None
         t_prev = state.time
         compact_prev = _compact_covariance(self.filter.P)
+        P_compact = np.empty((len(time), len(compact_prev))) if record else None
+        n_states = self.n_states
+        if n_states == em.N_STATES_SF:
+            dt = np.diff(np.concatenate(([state.time], time)))[:, None]
+            dtheta_c, dv_c = chunk.omega_ib_b * dt, chunk.f_ib_b * dt     # corrected increments
         first = 0
         for last in epoch_ends:
             T = time[last] - t_prev
             sl = slice(first, last + 1)
             f_ib_t = chunk.dv_t[sl].sum(axis=0) / T
             C_mean = chunk.C_b_t[(first + last) // 2]
-            F = em.system_matrix(C_mean, f_ib_t, self.strapdown.omega_ie_t, Gamma, self._tau)
-            Phi, Q_d = em.discretize(F, em.noise_matrix(C_mean), self._q_diag, T)
+            if n_states == em.N_STATES:
+                F = em.system_matrix(C_mean, f_ib_t, self.strapdown.omega_ie_t, Gamma, self._tau)
+                G = em.noise_matrix(C_mean)
+            else:       # scale factors: mean body-frame f and omega over the interval
+                F = em.system_matrix(C_mean, f_ib_t, self.strapdown.omega_ie_t, Gamma, self._tau,
+                                     n_states, dv_c[sl].sum(axis=0) / T,
+                                     dtheta_c[sl].sum(axis=0) / T, state.s_a, state.s_g)
+                G = em.noise_matrix(C_mean, n_states, state.s_a, state.s_g)
+            Phi, Q_d = em.discretize(F, G, self._q_diag, T)
             self.filter.predict(Phi, Q_d)
             compact_now = _compact_covariance(self.filter.P)
             if P_compact is not None:
@@ -418,8 +442,9 @@ class Navigator:
         if self._gap_inflation:
             self._inflate_for_gaps()
         if record:
+            scales = (state.s_a, state.s_g) if n_states == em.N_STATES_SF else (None, None)
             self.recorder.add(time[keep], chunk.C_b_t[keep], chunk.v_tb_t[keep],
-                              chunk.r_tb_t[keep], state.b_a, state.b_g, P_compact[keep])
+                              chunk.r_tb_t[keep], state.b_a, state.b_g, P_compact[keep], *scales)
 
     def _apply_fixes_at_current_time(self, replace_recorded=False):
         applied = False
@@ -456,11 +481,12 @@ class Navigator:
         of locking the filter out. The first fix after a gap of more than GATE_GAP s in the fixes
         is not gated: the prediction has drifted and there is nothing recent to compare with.
         """
-        dz, H = gnss.position_innovation(self.state, fix.r_ta_t, self.lever_arm_b)
+        dz, H = gnss.position_innovation(self.state, fix.r_ta_t, self.lever_arm_b, self.n_states)
         R = fix.R_r
         if fix.v_ta_t is not None:
             dz_v, H_v = gnss.velocity_innovation(self.state, fix.v_ta_t, self.lever_arm_b,
-                                                 self._omega_ib_b, self.strapdown.omega_ie_t)
+                                                 self._omega_ib_b, self.strapdown.omega_ie_t,
+                                                 self.n_states)
             dz, H = np.concatenate((dz, dz_v)), np.vstack((H, H_v))
             R = np.block([[R, np.zeros((3, 3))], [np.zeros((3, 3)), fix.R_v]])
         P = self.filter.P
@@ -504,7 +530,7 @@ class Navigator:
 
     @property
     def covariance(self):
-        """P (15 x 15) of the error state [psi, v, r, b_a, b_g] in t (SI)."""
+        """P (n x n) of the error state [psi, v, r, b_a, b_g(, s_a, s_g)] in t (SI); n = self.n_states."""
         self._flush()
         return self.filter.P.copy()
 
@@ -541,15 +567,24 @@ class Navigator:
         return self.state.b_a.copy()
 
     @property
+    def scale_factors(self):
+        """Current (accelerometer, gyro) scale-factor estimates (dimensionless), body axes."""
+        self._flush()
+        return self.state.s_a.copy(), self.state.s_g.copy()
+
+    @property
     def std(self):
         """1-sigma values in user frames: dict of arrays (m NED, m/s NED, deg roll/pitch/yaw,
         rad/s and m/s^2 for the biases)."""
         self._flush()
-        sol = to_user_frames(self.frame, {
+        data = {
             "time": np.array([self.state.time]), "C_b_t": self.state.C_b_t[None],
             "v_tb_t": self.state.v_tb_t[None], "r_tb_t": self.state.r_tb_t[None],
             "b_a": self.state.b_a[None], "b_g": self.state.b_g[None],
-            "P_compact": _compact_covariance(self.filter.P)[None]})
+            "P_compact": _compact_covariance(self.filter.P)[None]}
+        if self.n_states == em.N_STATES_SF:
+            data["s_a"], data["s_g"] = self.state.s_a[None], self.state.s_g[None]
+        sol = to_user_frames(self.frame, data)
         return {k: sol[k][0] for k in sol if "std" in k}
 
     def take_solution(self):
@@ -567,6 +602,8 @@ def to_user_frames(frame: frames.TangentialFrame, data):
     Position -> geodetic (deg, m); v_tb_t -> local NED (m/s); C_b_t -> roll/pitch/yaw of C_b^n
     (deg, yaw in [0, 360)); sigmas: C_t^n P C_n^t for position/velocity, E^-1 C_t^n P_psi C_n^t
     E^-T for the Euler angles (E from frames.euler_error_jacobian), biases' sqrt of the diagonal.
+    With scale-factor states (data has s_a, s_g): gyro_scale_x..z, accel_scale_x..z and their
+    _std_ columns, in ppm.
     """
     lat, lon, h = frame.to_geodetic(data["r_tb_t"])
     C_t_n = frame.C_t_n_many(lat, lon)
@@ -610,6 +647,12 @@ def to_user_frames(frame: frames.TangentialFrame, data):
         out[f"gyro_bias_std_{axis}"] = np.sqrt(bg_var[:, k])
     for axis, k in zip("xyz", range(3)):
         out[f"accel_bias_std_{axis}"] = np.sqrt(ba_var[:, k])
+    if "s_a" in data:
+        for name, key, var in (("gyro_scale", "s_g", Pc[:, 36:39]), ("accel_scale", "s_a", Pc[:, 33:36])):
+            for axis, k in zip("xyz", range(3)):
+                out[f"{name}_{axis}"] = data[key][:, k] * 1e6
+            for axis, k in zip("xyz", range(3)):
+                out[f"{name}_std_{axis}"] = np.sqrt(np.maximum(var[:, k], 0.0)) * 1e6
     yaw_out = out["yaw"]
     out["yaw"] = np.where(yaw_out >= 360.0, 0.0, yaw_out)
     return out

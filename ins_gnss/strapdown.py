@@ -6,7 +6,9 @@ Truth equations (MATH.md):
     rdot_tb_t = v_tb_t                                                          (Eq. 8)
 
 Discretization over an IMU interval (t_{k-1}, t_k] of length dt, with bias-corrected increments
-dtheta_k = dtheta~_k - b_g dt and dv_k = dv~_k - b_a dt (Eq. 26-27):
+dtheta_k = dtheta~_k - b_g dt and dv_k = dv~_k - b_a dt (Eq. 26-27), divided elementwise by
+(1 + s_g) and (1 + s_a) when scale factors are estimated (increment form of
+omega^ = (omega~ - b_g) / (1 + s_g), f^ = (f~ - b_a) / (1 + s_a)):
     phi_k  = dtheta_k + dtheta_{k-1} x dtheta_k / 12                       (two-sample coning)
     dv_b_k = dv_k + dtheta_k x dv_k / 2                                    (rotation of dv)
              + (dtheta_{k-1} x dv_k + dv_{k-1} x dtheta_k) / 12            (two-sample sculling)
@@ -48,7 +50,9 @@ class NavState:
     """The nominal (whole-value) navigation state at `time`.
 
     C_b_t: body-to-t rotation; v_tb_t (m/s), r_tb_t (m) in t; b_a (m/s^2), b_g (rad/s): the
-    current bias estimates subtracted from the IMU (Eq. 26-27).
+    current bias estimates subtracted from the IMU (Eq. 26-27); s_a, s_g (dimensionless): the
+    scale-factor estimates the bias-corrected readings are divided by (1 + s), zero in the
+    15-state filter.
     """
     time: float
     C_b_t: np.ndarray
@@ -56,21 +60,27 @@ class NavState:
     r_tb_t: np.ndarray
     b_a: np.ndarray = field(default_factory=lambda: np.zeros(3))
     b_g: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    s_a: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    s_g: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def copy(self) -> "NavState":
         return NavState(self.time, self.C_b_t.copy(), self.v_tb_t.copy(), self.r_tb_t.copy(),
-                        self.b_a.copy(), self.b_g.copy())
+                        self.b_a.copy(), self.b_g.copy(), self.s_a.copy(), self.s_g.copy())
 
     def corrected(self, dx) -> "NavState":
-        """The closed-loop correction with an error estimate dx = [dpsi, dv, dr, db_a, db_g]:
+        """The closed-loop correction with an error estimate dx = [dpsi, dv, dr, db_a, db_g]
+        (15) or [..., ds_a, ds_g] (21):
 
         C_b_t <- exp([dpsi x]) C_b_t (Eq. 25, exact rotation so C stays orthonormal),
-        v += dv, r += dr, b_a += db_a, b_g += db_g  (errors are truth minus estimate).
+        v += dv, r += dr, b_a += db_a, b_g += db_g, s_a += ds_a, s_g += ds_g  (errors are
+        truth minus estimate).
         """
         dx = np.asarray(dx, dtype=float).ravel()
+        s_a, s_g = ((self.s_a + dx[15:18], self.s_g + dx[18:21]) if dx.size > 15
+                    else (self.s_a.copy(), self.s_g.copy()))
         return NavState(self.time, frames.rotation_matrix(dx[0:3]) @ self.C_b_t,
                         self.v_tb_t + dx[3:6], self.r_tb_t + dx[6:9],
-                        self.b_a + dx[9:12], self.b_g + dx[12:15])
+                        self.b_a + dx[9:12], self.b_g + dx[12:15], s_a, s_g)
 
 
 @dataclass
@@ -81,7 +91,8 @@ class ChunkResult:
     v_tb_t: np.ndarray        # (n, 3)
     r_tb_t: np.ndarray        # (n, 3)
     dv_t: np.ndarray          # (n, 3) specific-force velocity increment in t, C f dt (m/s)
-    omega_ib_b: np.ndarray    # (n, 3) bias-corrected mean angular rate per interval (rad/s)
+    omega_ib_b: np.ndarray    # (n, 3) corrected mean angular rate per interval (rad/s)
+    f_ib_b: np.ndarray | None = None   # (n, 3) corrected mean specific force per interval (m/s^2)
 
 
 def _rodrigues_many(phi):
@@ -145,6 +156,10 @@ class Strapdown:
         dt = np.diff(np.concatenate(([state.time], time)))
         dtheta = np.asarray(dtheta_b, dtype=float) - np.outer(dt, state.b_g)
         dv = np.asarray(dv_b, dtype=float) - np.outer(dt, state.b_a)
+        if state.s_g.any():
+            dtheta = dtheta / (1.0 + state.s_g)
+        if state.s_a.any():
+            dv = dv / (1.0 + state.s_a)
 
         prev_dtheta = np.empty_like(dtheta)
         prev_dv = np.empty_like(dv)
@@ -188,7 +203,7 @@ class Strapdown:
 
         self.prev_dtheta_b, self.prev_dv_b = dtheta[-1].copy(), dv[-1].copy()
         return ChunkResult(time=time, C_b_t=C_end, v_tb_t=v, r_tb_t=r, dv_t=dv_t,
-                           omega_ib_b=dtheta / dt[:, None])
+                           omega_ib_b=dtheta / dt[:, None], f_ib_b=dv / dt[:, None])
 
     def gravity_near(self, r_tb_t):
         """The cached gravity linearization, renewed if r_tb_t is far from its reference."""
@@ -204,7 +219,7 @@ class Strapdown:
 
 
 def end_state(state: NavState, chunk: ChunkResult) -> NavState:
-    """The NavState at the last sample of a chunk (biases unchanged)."""
+    """The NavState at the last sample of a chunk (biases and scale factors unchanged)."""
     return NavState(float(chunk.time[-1]), frames.orthonormalize(chunk.C_b_t[-1]),
                     chunk.v_tb_t[-1].copy(), chunk.r_tb_t[-1].copy(),
-                    state.b_a.copy(), state.b_g.copy())
+                    state.b_a.copy(), state.b_g.copy(), state.s_a.copy(), state.s_g.copy())

@@ -3,7 +3,9 @@
 20 seeded independent runs of a simulated MEMS car drive. At every fix epoch the 15-state error
 (truth minus estimate) and the filter's P give a NEES; its average over the runs must lie inside
 the two-sided 99 % chi-square interval on >= 90 % of epochs, for all 15 states and for the six
-bias states alone. The same test fails when Q or R is mis-scaled by 4x.
+bias states alone. The same test fails when Q or R is mis-scaled by 4x. With the optional
+scale-factor states switched on (a 3000 ppm prior; the truth's scale factors are zero, which the
+prior covers) the 21-state NEES must pass the same test.
 """
 from dataclasses import replace
 
@@ -29,15 +31,20 @@ def as_inputs(result):
     return imu, gnss, parse_config(result.config, "sim")
 
 
-def run_errors(result, q_scale=1.0, r_scale=1.0):
-    """(times, dx (m, 15), P (m, 15, 15)) at every fix after the start, Q and R scaled."""
+SCALE_FACTOR_PRIOR = 3000e-6     # 1-sigma of the optional scale-factor states (3000 ppm)
+
+
+def run_errors(result, q_scale=1.0, r_scale=1.0, scale_factor_std=0.0):
+    """(times, dx (m, n), P (m, n, n)) at every fix after the start, Q and R scaled; n = 15,
+    or 21 with scale-factor states of prior 1-sigma scale_factor_std (dimensionless)."""
     imu, gnss, config = as_inputs(result)
     noise = config.imu
     # P propagated once per fix interval: shown not to change accuracy (test_navigation.py)
     config = replace(config, covariance_interval=1.0, imu=replace(
         noise, gyro_psd=noise.gyro_psd * q_scale, accel_psd=noise.accel_psd * q_scale,
         gyro_bias_markov_std=noise.gyro_bias_markov_std * np.sqrt(q_scale),
-        accel_bias_markov_std=noise.accel_bias_markov_std * np.sqrt(q_scale)))
+        accel_bias_markov_std=noise.accel_bias_markov_std * np.sqrt(q_scale),
+        accel_scale_factor_std=scale_factor_std, gyro_scale_factor_std=scale_factor_std))
     start = find_start(config, imu, gnss)
     nav = Navigator(config, start.initial, frame=start.frame,
                     previous_imu_time=start.previous_imu_time)
@@ -54,8 +61,10 @@ def run_errors(result, q_scale=1.0, r_scale=1.0):
         first = last
         k = int(np.searchsorted(truth.time, nav.state.time - 1e-9))
         assert abs(truth.time[k] - nav.state.time) < 1e-6
+        real = result.imu_realization
         dx = consistency.error_state(states.C_b_t[k], states.v_tb_t[k], states.r_tb_t[k],
-                                     truth.accel_bias[k], truth.gyro_bias[k], nav.state)
+                                     truth.accel_bias[k], truth.gyro_bias[k], nav.state,
+                                     nav.n_states, np.diag(real.M_a), np.diag(real.M_g))
         times.append(nav.state.time)
         dxs.append(dx)
         Ps.append(nav.covariance)
@@ -67,10 +76,11 @@ def scenarios():
     return [simulate.simulate(seed=100 + k, **SCENARIO) for k in range(RUNS)]
 
 
-def fraction_inside_bounds(scenarios, q_scale=1.0, r_scale=1.0, states=slice(0, 15)):
+def fraction_inside_bounds(scenarios, q_scale=1.0, r_scale=1.0, states=slice(0, 15),
+                           scale_factor_std=0.0):
     nees = []
     for result in scenarios:
-        _, dx, P = run_errors(result, q_scale, r_scale)
+        _, dx, P = run_errors(result, q_scale, r_scale, scale_factor_std)
         d, Pb = dx[:, states], P[:, states, states]
         nees.append(np.einsum("ni,ni->n", d, np.linalg.solve(Pb, d[..., None])[..., 0]))
     dof = d.shape[1]
@@ -95,6 +105,11 @@ def test_error_state_round_trip(rng):
     truth = est.corrected(dx)
     np.testing.assert_allclose(consistency.error_state(truth.C_b_t, truth.v_tb_t, truth.r_tb_t,
                                                        truth.b_a, truth.b_g, est), dx, atol=1e-12)
+    dx21 = rng.normal(0, 1e-2, 21)
+    truth = est.corrected(dx21)
+    np.testing.assert_allclose(consistency.error_state(truth.C_b_t, truth.v_tb_t, truth.r_tb_t,
+                                                       truth.b_a, truth.b_g, est, 21,
+                                                       truth.s_a, truth.s_g), dx21, atol=1e-12)
 
 
 def test_monte_carlo_nees_inside_chi_square_bounds(scenarios):
@@ -102,6 +117,34 @@ def test_monte_carlo_nees_inside_chi_square_bounds(scenarios):
     assert inside >= 0.90, (inside, bounds, average.mean())
     inside_bias, avg_b, bounds_b = fraction_inside_bounds(scenarios, states=slice(9, 15))
     assert inside_bias >= 0.90, (inside_bias, bounds_b, avg_b.mean())
+
+
+@pytest.fixture(scope="module")
+def scale_factor_scenarios():
+    """The same drives with 3000 ppm scale factors drawn per axis (the 21-state prior)."""
+    errors = simulate.ImuErrorModel.preset("mems", gyro_scale_factor=SCALE_FACTOR_PRIOR * 1e6,
+                                           accel_scale_factor=SCALE_FACTOR_PRIOR * 1e6)
+    return [simulate.simulate(seed=100 + k, **dict(SCENARIO, imu_errors=errors))
+            for k in range(RUNS)]
+
+
+def test_monte_carlo_nees_with_scale_factor_states(scenarios, scale_factor_scenarios):
+    """Scale-factor states on (21 states, prior 3000 ppm). With zero true scale factors (the
+    default scenarios) the 15 navigation and bias states stay consistent, and the scale-factor
+    states are not optimistic (their NEES is below chi-square: zero is well inside the prior);
+    with true scale factors drawn from the prior all 21 states pass the chi-square test."""
+    inside, average, bounds = fraction_inside_bounds(scenarios, states=slice(0, 15),
+                                                     scale_factor_std=SCALE_FACTOR_PRIOR)
+    assert inside >= 0.90, (inside, bounds, average.mean())
+    _, avg_sf, bounds_sf = fraction_inside_bounds(scenarios, states=slice(15, 21),
+                                                  scale_factor_std=SCALE_FACTOR_PRIOR)
+    assert np.mean(avg_sf <= bounds_sf[1]) >= 0.99, (bounds_sf, avg_sf.mean())
+    inside, average, bounds = fraction_inside_bounds(scale_factor_scenarios, states=slice(0, 21),
+                                                     scale_factor_std=SCALE_FACTOR_PRIOR)
+    assert inside >= 0.90, (inside, bounds, average.mean())
+    inside, average, bounds = fraction_inside_bounds(scale_factor_scenarios, states=slice(15, 21),
+                                                     scale_factor_std=SCALE_FACTOR_PRIOR)
+    assert inside >= 0.90, (inside, bounds, average.mean())
 
 
 @pytest.mark.parametrize("q_scale, r_scale", [(4.0, 1.0), (1.0, 4.0), (0.25, 1.0), (1.0, 0.25)])

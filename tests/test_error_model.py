@@ -13,46 +13,66 @@ TAU = 500.0
 
 
 def derivatives(state: NavState, frame, f_meas_b, omega_meas_b):
-    """Truth-model derivatives (Eq. 1, 4, 8 and Gauss-Markov biases) of a whole-value state whose
-    biases are the ones the IMU suffers: f = f~ - b_a, omega = omega~ - b_g."""
+    """Truth-model derivatives (Eq. 1, 4, 8 and Gauss-Markov biases and scale factors) of a
+    whole-value state whose biases and scale factors are the ones the IMU suffers:
+    f~ = (1 + s_a) f + b_a, i.e. f = (f~ - b_a) / (1 + s_a), and the same for omega."""
     C = state.C_b_t
-    f_b = f_meas_b - state.b_a
-    omega_b = omega_meas_b - state.b_g
+    f_b = (f_meas_b - state.b_a) / (1.0 + state.s_a)
+    omega_b = (omega_meas_b - state.b_g) / (1.0 + state.s_g)
     omega_ie_t = frame.omega_ie_t
     C_dot = C @ frames.skew(omega_b) - frames.skew(omega_ie_t) @ C
     v_dot = C @ f_b + frame.gravity_t(state.r_tb_t) - 2.0 * np.cross(omega_ie_t, state.v_tb_t)
-    return C_dot, v_dot, state.v_tb_t, -state.b_a / TAU, -state.b_g / TAU
+    return (C_dot, v_dot, state.v_tb_t, -state.b_a / TAU, -state.b_g / TAU,
+            -state.s_a / TAU, -state.s_g / TAU)
 
 
 def error_derivative(est: NavState, dx, frame, f_meas_b, omega_meas_b):
-    """d/dt of the error (truth minus estimate) for truth = est.corrected(dx)."""
+    """d/dt of the error (truth minus estimate) for truth = est.corrected(dx) (15 or 21 states)."""
     truth = est.corrected(dx)
-    Ct, vt, rt, bat, bgt = derivatives(truth, frame, f_meas_b, omega_meas_b)
-    Ce, ve, re, bae, bge = derivatives(est, frame, f_meas_b, omega_meas_b)
+    Ct, vt, rt, bat, bgt, sat, sgt = derivatives(truth, frame, f_meas_b, omega_meas_b)
+    Ce, ve, re, bae, bge, sae, sge = derivatives(est, frame, f_meas_b, omega_meas_b)
     # C C^T_hat = exp([dpsi x]); its derivative's skew part is [dpsi_dot x] to first order
     dpsi_dot = frames.unskew(Ct @ est.C_b_t.T + truth.C_b_t @ Ce.T)
-    return np.concatenate((dpsi_dot, vt - ve, rt - re, bat - bae, bgt - bge))
+    parts = [dpsi_dot, vt - ve, rt - re, bat - bae, bgt - bge]
+    if len(dx) > 15:
+        parts += [sat - sae, sgt - sge]
+    return np.concatenate(parts)
 
 
-def random_estimate(rng, frame):
+def random_estimate(rng, frame, scale_factors=False):
+    s_a, s_g = ((rng.normal(0, 5e-3, 3), rng.normal(0, 5e-3, 3)) if scale_factors
+                else (np.zeros(3), np.zeros(3)))
     return NavState(0.0, random_rotation(rng), rng.normal(0, 20, 3),
                     rng.normal(0, 2000, 3) + np.array([0, 0, -500.0]),
-                    rng.normal(0, 0.03, 3), rng.normal(0, 1e-4, 3))
+                    rng.normal(0, 0.03, 3), rng.normal(0, 1e-4, 3), s_a, s_g)
+
+
+FD_STEP = {"PSI": 1e-6, "VEL": 1e-4, "POS": 1e-1, "BA": 1e-5, "BG": 1e-8, "SA": 1e-6, "SG": 1e-7}
 
 
 @pytest.mark.parametrize("trial", range(5))
-@pytest.mark.parametrize("block", ["PSI", "VEL", "POS", "BA", "BG"])
-def test_every_block_of_F_matches_finite_differences(rng, frame, trial, block):
-    est = random_estimate(rng, frame)
+@pytest.mark.parametrize("block, n_states", [(b, 15) for b in ("PSI", "VEL", "POS", "BA", "BG")]
+                         + [(b, 21) for b in ("PSI", "VEL", "POS", "BA", "BG", "SA", "SG")])
+def test_every_block_of_F_matches_finite_differences(rng, frame, trial, block, n_states):
+    """Each column of F (15 states, or 21 with scale factors at a nonzero estimate s^) equals
+    the central difference of the nonlinear error dynamics, relative 1e-5."""
+    est = random_estimate(rng, frame, scale_factors=n_states == 21)
     f_meas = rng.normal(0, 3, 3) + np.array([0, 0, -9.8])
     omega_meas = rng.normal(0, 0.5, 3)
-    f_ib_t = est.C_b_t @ (f_meas - est.b_a)
+    f_b = (f_meas - est.b_a) / (1.0 + est.s_a)
+    omega_b = (omega_meas - est.b_g) / (1.0 + est.s_g)
+    f_ib_t = est.C_b_t @ f_b
     Gamma = frame.gravity_gradient_t(est.r_tb_t)
-    F = em.system_matrix(est.C_b_t, f_ib_t, frame.omega_ie_t, Gamma, TAU)
+    if n_states == 15:
+        F = em.system_matrix(est.C_b_t, f_ib_t, frame.omega_ie_t, Gamma, TAU)
+    else:
+        F = em.system_matrix(est.C_b_t, f_ib_t, frame.omega_ie_t, Gamma, TAU, n_states,
+                             f_b, omega_b, est.s_a, est.s_g)
+    assert F.shape == (n_states, n_states)
     columns = getattr(em, block)
-    scale = {"PSI": 1e-6, "VEL": 1e-4, "POS": 1e-1, "BA": 1e-5, "BG": 1e-8}[block]
+    scale = FD_STEP[block]
     for j in range(columns.start, columns.stop):
-        dx = np.zeros(15)
+        dx = np.zeros(n_states)
         dx[j] = scale
         numeric = (error_derivative(est, dx, frame, f_meas, omega_meas)
                    - error_derivative(est, -dx, frame, f_meas, omega_meas)) / 2.0
@@ -89,13 +109,20 @@ def test_gravity_gradient_matches_finite_differences(frame):
         np.testing.assert_allclose(numeric, G[:, j], rtol=1e-5, atol=1e-12)
 
 
-def test_noise_matrix_maps_white_noise_like_biases(rng):
+@pytest.mark.parametrize("n_states", [15, 21])
+def test_noise_matrix_maps_white_noise_like_biases(rng, n_states):
     C = random_rotation(rng)
-    F = em.system_matrix(C, np.zeros(3), np.zeros(3), np.zeros((3, 3)), TAU)
-    G = em.noise_matrix(C)
+    s_a, s_g = rng.normal(0, 5e-3, 3), rng.normal(0, 5e-3, 3)
+    F = em.system_matrix(C, np.zeros(3), np.zeros(3), np.zeros((3, 3)), TAU, n_states,
+                         np.ones(3), np.ones(3), s_a, s_g)
+    G = em.noise_matrix(C, n_states, s_a, s_g)
+    assert G.shape == (n_states, em.n_noises(n_states))
     # w_a enters delta_v exactly as delta_b_a does, w_g enters delta_psi as delta_b_g does
     np.testing.assert_array_equal(G[em.VEL, em.W_A], F[em.VEL, em.BA])
     np.testing.assert_array_equal(G[em.PSI, em.W_G], F[em.PSI, em.BG])
+    if n_states == 21:
+        np.testing.assert_array_equal(G[em.SA, em.W_SA], np.eye(3))
+        np.testing.assert_array_equal(G[em.SG, em.W_SG], np.eye(3))
 
 
 def test_discretization_against_fine_integration(rng, frame):
@@ -131,6 +158,37 @@ def test_fast_discretization_matches_van_loan(rng, frame, T):
     q = em.noise_psd(load_config().imu)
     Phi, Q_d = em.discretize(F, G, q, T)
     Phi_ref, Q_ref = em.discretize_van_loan(F, G, q, T)
+    np.testing.assert_allclose(Phi, Phi_ref, rtol=1e-9, atol=1e-12)
+    d = np.sqrt(np.diag(Q_ref))
+    np.testing.assert_allclose(Q_d / np.outer(d, d), Q_ref / np.outer(d, d), atol=1e-5)
+
+
+def test_scale_factor_states_from_config():
+    """[imu] *_scale_factor_std (ppm) > 0 switch on 21 states; GM drive 2 sigma^2 / tau."""
+    from ins_gnss.config import parse_config
+    assert em.n_states_for(load_config().imu) == 15
+    noise = parse_config({"imu": {"gyro_scale_factor_std": 3000.0,
+                                  "accel_scale_factor_std": 5000.0}}).imu
+    assert em.n_states_for(noise) == 21
+    assert noise.gyro_scale_factor_std == pytest.approx(3e-3)
+    q = em.noise_psd(noise, 21)
+    assert q.shape == (18,)
+    assert q[em.W_SA][0] == pytest.approx(2 * 5e-3 ** 2 / 1000.0)
+    assert q[em.W_SG][0] == pytest.approx(2 * 3e-3 ** 2 / 1000.0)
+
+
+def test_fast_discretization_matches_van_loan_with_scale_factors(rng, frame):
+    C = random_rotation(rng)
+    from ins_gnss.config import parse_config
+    noise = parse_config({"imu": {"gyro_scale_factor_std": 3000.0,
+                                  "accel_scale_factor_std": 5000.0}}).imu
+    F = em.system_matrix(C, C @ np.array([3.0, 2.0, -9.8]), frame.omega_ie_t,
+                         frame.gravity_gradient_t(np.zeros(3)), TAU, 21,
+                         np.array([3.0, 2.0, -9.8]), np.array([0.1, -0.2, 0.5]))
+    G = em.noise_matrix(C, 21)
+    q = em.noise_psd(noise, 21)
+    Phi, Q_d = em.discretize(F, G, q, 0.37)
+    Phi_ref, Q_ref = em.discretize_van_loan(F, G, q, 0.37)
     np.testing.assert_allclose(Phi, Phi_ref, rtol=1e-9, atol=1e-12)
     d = np.sqrt(np.diag(Q_ref))
     np.testing.assert_allclose(Q_d / np.outer(d, d), Q_ref / np.outer(d, d), atol=1e-5)
