@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 from .errors import InputError
@@ -9,10 +10,23 @@ from .errors import InputError
 EXIT_BAD_INPUT = 2
 
 
+def _output_rate(text):
+    """--output-rate HZ: a finite number > 0 (None: every IMU epoch)."""
+    if text is None:
+        return None
+    try:
+        rate = float(text)
+    except ValueError:
+        rate = math.nan
+    if not math.isfinite(rate) or rate <= 0:
+        raise InputError(f"--output-rate: expected a rate in Hz > 0, got {text!r}")
+    return rate
+
+
 def _run(args) -> int:
     from .pipeline import run_files
     run_files(args.imu_csv, args.gnss_csv, args.config, args.output,
-              log=None if args.quiet else sys.stderr)
+              log=None if args.quiet else sys.stderr, output_rate=_output_rate(args.output_rate))
     return 0
 
 
@@ -26,6 +40,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("gnss_csv")
     run.add_argument("-c", "--config", help="TOML configuration (defaults if omitted)")
     run.add_argument("-o", "--output", required=True, help="solution CSV to write")
+    run.add_argument("--output-rate", metavar="HZ", default=None,
+                     help="solution rows per second: the first IMU epoch at or after each "
+                          "1/HZ s from the start (default: every IMU epoch)")
     run.add_argument("-q", "--quiet", action="store_true", help="no summary line on stderr")
     run.set_defaults(func=_run)
     for module in ("evaluate", "simulate", "plot", "batch"):
