@@ -181,3 +181,74 @@ def discretize(F, G, q_diag, T):
         Q_d = Phi @ Q_d @ Phi.T + Q_d
         Phi = Phi @ Phi
     return Phi, 0.5 * (Q_d + Q_d.T)
+
+
+# ------------------------------------------------------------------ stacked versions (m epochs)
+def _skew_many(v):
+    """[v x] for an (m, 3) array: (m, 3, 3)."""
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2], S[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    S[..., 1, 0], S[..., 2, 0], S[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
+    return S
+
+
+def system_matrix_many(C_b_t, f_ib_t, omega_ie_t, Gamma, tau_bias):
+    """system_matrix for m epochs at once: C_b_t (m, 3, 3), f_ib_t (m, 3) -> (m, 15, 15)."""
+    m = len(C_b_t)
+    Omega_ie = skew(omega_ie_t)
+    F = np.zeros((m, N_STATES, N_STATES))
+    F[:, PSI, PSI] = -Omega_ie
+    F[:, PSI, BG] = -C_b_t
+    F[:, VEL, PSI] = -_skew_many(f_ib_t)
+    F[:, VEL, VEL] = -2.0 * Omega_ie
+    F[:, VEL, POS] = Gamma
+    F[:, VEL, BA] = -C_b_t
+    F[:, POS, VEL] = _I3
+    F[:, BA, BA] = -_I3 / tau_bias
+    F[:, BG, BG] = -_I3 / tau_bias
+    return F
+
+
+def noise_matrix_many(C_b_t):
+    """noise_matrix for m epochs: (m, 15, 12)."""
+    G = np.zeros((len(C_b_t), N_STATES, N_NOISES))
+    G[:, PSI, W_G] = -C_b_t
+    G[:, VEL, W_A] = -C_b_t
+    G[:, BA, W_BA] = _I3
+    G[:, BG, W_BG] = _I3
+    return G
+
+
+def discretize_many(F, G, q_diag, T):
+    """discretize for m epochs at once (F (m, 15, 15), G (m, 15, 12), T (m,)): the same series
+    and the same number of doublings per epoch as `discretize`."""
+    T = np.asarray(T, dtype=float)
+    doublings = np.where(T > TAYLOR_STEP,
+                         np.ceil(np.log2(np.maximum(T, TAYLOR_STEP) / TAYLOR_STEP)), 0).astype(int)
+    Phi_all = np.empty_like(F)
+    Q_all = np.empty_like(F)
+    eye = np.eye(F.shape[-1])
+    for d in np.unique(doublings):
+        idx = np.flatnonzero(doublings == d)
+        h = (T[idx] / 2.0 ** d)[:, None, None]
+        Gs = G[idx]
+        GQG = (Gs * q_diag) @ Gs.transpose(0, 2, 1)
+        Fh = F[idx] * h
+        FhT = Fh.transpose(0, 2, 1)
+        Fh2 = Fh @ Fh
+        Fh3 = Fh2 @ Fh
+        Phi = eye + Fh + Fh2 / 2.0 + Fh3 / 6.0 + Fh2 @ Fh2 / 24.0
+        FQ = Fh @ GQG
+        FFQ = Fh @ FQ
+        FQF = FQ @ FhT
+        FFFQ = Fh @ FFQ
+        FFQF = Fh @ FQF
+        tr = lambda A: A.transpose(0, 2, 1)
+        Q_d = h * (GQG + (FQ + tr(FQ)) / 2.0 + (FFQ + tr(FFQ) + 2.0 * FQF) / 6.0
+                   + (FFFQ + tr(FFFQ) + 3.0 * (FFQF + tr(FFQF))) / 24.0)
+        for _ in range(d):
+            Q_d = Phi @ Q_d @ tr(Phi) + Q_d
+            Phi = Phi @ Phi
+        Phi_all[idx] = Phi
+        Q_all[idx] = 0.5 * (Q_d + tr(Q_d))
+    return Phi_all, Q_all

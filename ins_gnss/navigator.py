@@ -92,6 +92,13 @@ class UpdateRecord:
     noise_scale: float = 1.0      # R used = noise_scale * R of the file (adaptive noise)
 
 
+def _compact_index(n):
+    """_compact_covariance(P) == P.ravel()[_compact_index(len(P))]."""
+    full = np.arange(n * n).reshape(n, n)
+    return np.concatenate([full[sl, sl].ravel() for sl in (em.PSI, em.VEL, em.POS)]
+                          + [np.arange(9, n) * (n + 1)])
+
+
 def _compact_covariance(P):
     """The parts of P the solution reports: the psi, v, r 3x3 blocks and the bias variances
     (33 values), then the scale-factor variances s_a, s_g with 21 states (39)."""
@@ -290,6 +297,28 @@ class Navigator:
             if self._gap_inflation:     # end the chunk at a bridged gap's end, to widen P there
                 end = min(end, int(np.searchsorted(time, self._gap_inflation[0][0] + _TIME_EPS)))
             if end > i:
+                by_fix = end < n and end < i + MAX_CHUNK_SAMPLES and not self._gap_inflation \
+                    and math.isfinite(t_fix)
+                if by_fix and abs(time[end] - t_fix) <= _TIME_EPS:
+                    # the fix is at sample `end`: mechanize it with the chunk, then apply it
+                    self._advance(time[i:end + 1], dtheta[i:end + 1], dv[i:end + 1],
+                                  keep[i:end + 1], breaks=(end - 1 - i,))
+                    i = end + 1
+                    self._apply_fixes_at_current_time(replace_recorded=True)
+                    continue
+                if by_fix:
+                    # the fix falls inside sample `end`: the chunk runs to the fix's time with
+                    # the sample's part before it (constant rate), the rest stays for later
+                    fraction = (t_fix - time[end - 1]) / (time[end] - time[end - 1])
+                    self._advance(np.append(time[i:end], t_fix),
+                                  np.vstack((dtheta[i:end], dtheta[end:end + 1] * fraction)),
+                                  np.vstack((dv[i:end], dv[end:end + 1] * fraction)),
+                                  np.append(keep[i:end], False), breaks=(end - 1 - i,))
+                    dtheta[end] *= 1.0 - fraction
+                    dv[end] *= 1.0 - fraction
+                    i = end
+                    self._apply_fixes_at_current_time()
+                    continue
                 self._advance(time[i:end], dtheta[i:end], dv[i:end], keep[i:end])
                 i = end
                 continue
@@ -395,9 +424,14 @@ class Navigator:
         self._last_output_slot = max(self._last_output_slot, float(slot[-1]))
         return keep
 
-    def _advance(self, time, dtheta_b, dv_b, keep):
-        """Mechanize one chunk, propagate P at the covariance epochs inside it, record the
-        epochs where `keep` is True."""
+    def _advance(self, time, dtheta_b, dv_b, keep, breaks=()):
+        """Mechanize one chunk, propagate P at the covariance epochs inside it (and after the
+        sample indices `breaks`), record the epochs where `keep` is True.
+
+        All epochs' Phi and Q_d are computed at once (error_model.discretize_many) and composed,
+        Phi_0k = Phi_k ... Phi_1, Q_0k = Phi_k Q_0(k-1) Phi_k^T + Q_k, so the filter takes one
+        predict per chunk; P at each epoch (for the recorded sigmas) is Phi_0k P Phi_0k^T + Q_0k.
+        """
         state = self.state
         chunk = self.strapdown.mechanize(state, time, dtheta_b, dv_b)
         Gamma = self.strapdown.gravity_near(state.r_tb_t)[2]
@@ -405,38 +439,48 @@ class Navigator:
         # covariance epochs: the first sample at or past each multiple of the interval, and the
         # chunk's end (P is always brought to the state's time, so a fix sees the right prior)
         completed = np.floor((time - state.time) / interval + 1e-9)
-        epoch_ends = list(np.flatnonzero(np.diff(np.concatenate(([0.0], completed))) > 0))
-        if not epoch_ends or epoch_ends[-1] != len(time) - 1:
-            epoch_ends.append(len(time) - 1)
-        record = self.recorder is not None and keep.any()
-        t_prev = state.time
-        compact_prev = _compact_covariance(self.filter.P)
-        P_compact = np.empty((len(time), len(compact_prev))) if record else None
+        ends = np.flatnonzero(np.diff(np.concatenate(([0.0], completed))) > 0)
+        if len(breaks):
+            ends = np.union1d(ends, [b for b in breaks if 0 <= b < len(time)]).astype(np.intp)
+        if not ends.size or ends[-1] != len(time) - 1:
+            ends = np.append(ends, len(time) - 1)
+        starts = np.concatenate(([0], ends[:-1] + 1))
+        t_prev = np.concatenate(([state.time], time[ends[:-1]]))
+        T = time[ends] - t_prev
+        f_ib_t = np.add.reduceat(chunk.dv_t, starts, axis=0) / T[:, None]
+        C_mean = chunk.C_b_t[(starts + ends) // 2]
         n_states = self.n_states
-        if n_states == em.N_STATES_SF:
+        if n_states == em.N_STATES:
+            F = em.system_matrix_many(C_mean, f_ib_t, self.strapdown.omega_ie_t, Gamma,
+                                      self._tau)
+            G = em.noise_matrix_many(C_mean)
+        else:       # scale factors: mean body-frame f and omega over each interval
             dt = np.diff(np.concatenate(([state.time], time)))[:, None]
-            dtheta_c, dv_c = chunk.omega_ib_b * dt, chunk.f_ib_b * dt     # corrected increments
-        first = 0
-        for last in epoch_ends:
-            T = time[last] - t_prev
-            sl = slice(first, last + 1)
-            f_ib_t = chunk.dv_t[sl].sum(axis=0) / T
-            C_mean = chunk.C_b_t[(first + last) // 2]
-            if n_states == em.N_STATES:
-                F = em.system_matrix(C_mean, f_ib_t, self.strapdown.omega_ie_t, Gamma, self._tau)
-                G = em.noise_matrix(C_mean)
-            else:       # scale factors: mean body-frame f and omega over the interval
-                F = em.system_matrix(C_mean, f_ib_t, self.strapdown.omega_ie_t, Gamma, self._tau,
-                                     n_states, dv_c[sl].sum(axis=0) / T,
-                                     dtheta_c[sl].sum(axis=0) / T, state.s_a, state.s_g)
-                G = em.noise_matrix(C_mean, n_states, state.s_a, state.s_g)
-            Phi, Q_d = em.discretize(F, G, self._q_diag, T)
-            self.filter.predict(Phi, Q_d)
-            compact_now = _compact_covariance(self.filter.P)
-            if P_compact is not None:
-                w = ((time[sl] - t_prev) / T)[:, None]
-                P_compact[sl] = (1.0 - w) * compact_prev + w * compact_now
-            compact_prev, t_prev, first = compact_now, time[last], last + 1
+            f_b = np.add.reduceat(chunk.f_ib_b * dt, starts, axis=0) / T[:, None]
+            w_b = np.add.reduceat(chunk.omega_ib_b * dt, starts, axis=0) / T[:, None]
+            F = np.stack([em.system_matrix(C_mean[k], f_ib_t[k], self.strapdown.omega_ie_t,
+                                           Gamma, self._tau, n_states, f_b[k], w_b[k],
+                                           state.s_a, state.s_g) for k in range(len(T))])
+            G = np.stack([em.noise_matrix(C, n_states, state.s_a, state.s_g) for C in C_mean])
+        Phi, Q_d = em.discretize_many(F, G, self._q_diag, T)
+        m = len(T)
+        Phi_0 = np.empty_like(Phi)
+        Q_0 = np.empty_like(Q_d)
+        Phi_0[0], Q_0[0] = Phi[0], Q_d[0]
+        for k in range(1, m):
+            Phi_0[k] = Phi[k] @ Phi_0[k - 1]
+            Q_0[k] = Phi[k] @ Q_0[k - 1] @ Phi[k].T + Q_d[k]
+        P0 = self.filter.P
+        record = self.recorder is not None and keep.any()
+        if record:                           # P at each epoch, then linear in time between
+            P_k = Phi_0 @ P0 @ Phi_0.transpose(0, 2, 1) + Q_0
+            P_k = 0.5 * (P_k + P_k.transpose(0, 2, 1))
+            index = _compact_index(n_states)
+            compact = np.concatenate((P0.ravel()[index][None], P_k.reshape(m, -1)[:, index]))
+            seg = np.repeat(np.arange(m), ends - starts + 1)
+            w = ((time - t_prev[seg]) / T[seg])[:, None]
+            P_compact = (1.0 - w) * compact[seg] + w * compact[seg + 1]
+        self.filter.predict(Phi_0[-1], Q_0[-1])
         self.state = end_state(state, chunk)
         self._omega_ib_b = chunk.omega_ib_b[-1]
         if self._gap_inflation:

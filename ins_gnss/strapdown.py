@@ -121,8 +121,19 @@ def _prefix_products(M):
 
 
 def _earth_rotations(omega_ie_t, tau):
-    """exp(-[omega_ie_t x] tau) for an array of durations tau (s): (n, 3, 3)."""
-    return _rodrigues_many(-np.outer(tau, omega_ie_t))
+    """exp(-[omega_ie_t x] tau) for an array of durations tau (s): (n, 3, 3).
+
+    The axis is fixed, so Rodrigues' formula is I - sin(w tau) K + 2 sin^2(w tau / 2) K^2 with
+    K = [u x], u = omega / w (the half-angle form keeps 1 - cos exact for tiny angles)."""
+    w = np.sqrt(omega_ie_t @ omega_ie_t)
+    tau = np.asarray(tau, dtype=float)
+    if w == 0.0:
+        return np.broadcast_to(np.eye(3), tau.shape + (3, 3)).copy()
+    K = frames.skew(omega_ie_t / w)
+    theta = w * tau
+    s = np.sin(theta)
+    c = 2.0 * np.sin(0.5 * theta) ** 2
+    return np.eye(3) - s[:, None, None] * K + c[:, None, None] * (K @ K)
 
 
 class Strapdown:
@@ -181,7 +192,10 @@ class Strapdown:
         C_start = np.empty_like(C_end)
         C_start[0] = state.C_b_t
         C_start[1:] = C_end[:-1]
-        E_half = _earth_rotations(self.omega_ie_t, 0.5 * dt)
+        if dt.min() == dt.max():                         # a steady IMU rate: one rotation
+            E_half = _earth_rotations(self.omega_ie_t, dt[:1] * 0.5)[0]
+        else:
+            E_half = _earth_rotations(self.omega_ie_t, 0.5 * dt)
         dv_t = np.einsum("nij,nj->ni", E_half @ C_start, dv_body)
 
         # Velocity and position: fixed-point iteration on the Coriolis and gravity-gradient terms.
@@ -189,17 +203,23 @@ class Strapdown:
             gravity = self.gravity_near(state.r_tb_t)
         r_ref, g_ref, Gamma = gravity
         v0, r0 = state.v_tb_t, state.r_tb_t
+        half_dt = 0.5 * dt[:, None]
+        # accel = g_ref + Gamma (r_mid - r_ref) - 2 omega x v_mid, as row vectors
+        A_r, A_v = Gamma.T, -2.0 * frames.skew(self.omega_ie_t).T
+        g0 = g_ref - r_ref @ Gamma.T
         v = v0 + np.cumsum(dv_t + np.outer(dt, g_ref), axis=0)
+        v_prev = np.empty_like(v)
+        r_prev = np.empty_like(v)
+        v_prev[0], r_prev[0] = v0, r0
         for _ in range(_FIXED_POINT_PASSES):
-            v_prev = np.vstack((v0, v[:-1]))
-            r = r0 + np.cumsum(0.5 * (v_prev + v) * dt[:, None], axis=0)
-            r_prev = np.vstack((r0, r[:-1]))
-            v_mid = 0.5 * (v_prev + v)
-            r_mid = 0.5 * (r_prev + r)
-            accel = g_ref + (r_mid - r_ref) @ Gamma.T - 2.0 * _cross(self.omega_ie_t, v_mid)
+            v_prev[1:] = v[:-1]
+            v_sum = v_prev + v
+            r = r0 + np.cumsum(v_sum * half_dt, axis=0)
+            r_prev[1:] = r[:-1]
+            accel = g0 + (0.5 * (r_prev + r)) @ A_r + (0.5 * v_sum) @ A_v
             v = v0 + np.cumsum(dv_t + accel * dt[:, None], axis=0)
-        v_prev = np.vstack((v0, v[:-1]))
-        r = r0 + np.cumsum(0.5 * (v_prev + v) * dt[:, None], axis=0)
+        v_prev[1:] = v[:-1]
+        r = r0 + np.cumsum((v_prev + v) * half_dt, axis=0)
 
         self.prev_dtheta_b, self.prev_dv_b = dtheta[-1].copy(), dv[-1].copy()
         return ChunkResult(time=time, C_b_t=C_end, v_tb_t=v, r_tb_t=r, dv_t=dv_t,
