@@ -396,8 +396,9 @@ def check_time(path, time, what="time") -> None:
 
 
 @contextmanager
-def atomic_output(path):
-    """Open `path` for writing text through a temporary file in the same folder; rename on success.
+def atomic_output(path, binary=False):
+    """Open `path` for writing (text, or bytes with binary=True) through a temporary file in the
+    same folder; rename on success, with the permissions a plain open() would give (umask).
 
     On any exception the temporary file is removed and `path` is left untouched.
     """
@@ -407,8 +408,9 @@ def atomic_output(path):
         raise InputError(f"{path}: output folder {folder} does not exist")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
     try:
-        with os.fdopen(fd, "w", newline="") as fh:
+        with (os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline="")) as fh:
             yield fh
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         try:
@@ -416,6 +418,12 @@ def atomic_output(path):
         except FileNotFoundError:
             pass
         raise
+
+
+def _umask():
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def write_table(path, columns: dict[str, np.ndarray], fmt: dict[str, str] | None = None) -> None:

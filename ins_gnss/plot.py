@@ -23,8 +23,6 @@ is written through a temporary file and renamed, so no half-written image is eve
 from __future__ import annotations
 
 import argparse
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -55,21 +53,12 @@ def _figure(nrows, ncols=1, size=(10.0, 8.0), sharex=True, margins=None):
 
 
 def _save(fig, path: Path) -> Path:
-    """Render to a temporary PNG in the same folder, then rename over `path`."""
+    """Render to PNG atomically (io.atomic_output: a temporary file renamed over `path`)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     FigureCanvasAgg(fig)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=DPI)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    with io.atomic_output(path, binary=True) as fh:
+        fig.savefig(fh, format="png", dpi=DPI)
     return path
 
 
