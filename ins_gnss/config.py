@@ -97,22 +97,28 @@ class ImuNoise:
 
     @property
     def accel_scale_factor_psd(self):
-        """Gauss-Markov driving PSD 2 sigma^2 / tau (1/s) of a scale factor (same tau as the biases)."""
-        return 2.0 * self.accel_scale_factor_std ** 2 / self.bias_corr_time
+        """Gauss-Markov driving PSD (1/s) of a scale factor (same tau as the biases)."""
+        return markov_driving_psd(self.accel_scale_factor_std, self.bias_corr_time)
 
     @property
     def gyro_scale_factor_psd(self):
-        return 2.0 * self.gyro_scale_factor_std ** 2 / self.bias_corr_time
+        return markov_driving_psd(self.gyro_scale_factor_std, self.bias_corr_time)
 
     @property
     def gyro_bias_psd(self):
-        """Gauss-Markov driving PSD 2 sigma^2 / tau ((rad/s)^2/s)."""
-        return 2.0 * self.gyro_bias_markov_std ** 2 / self.bias_corr_time
+        """Gauss-Markov driving PSD ((rad/s)^2/s) of the gyro bias."""
+        return markov_driving_psd(self.gyro_bias_markov_std, self.bias_corr_time)
 
     @property
     def accel_bias_psd(self):
-        """Gauss-Markov driving PSD 2 sigma^2 / tau ((m/s^2)^2/s)."""
-        return 2.0 * self.accel_bias_markov_std ** 2 / self.bias_corr_time
+        """Gauss-Markov driving PSD ((m/s^2)^2/s) of the accelerometer bias."""
+        return markov_driving_psd(self.accel_bias_markov_std, self.bias_corr_time)
+
+
+def markov_driving_psd(sigma, tau):
+    """2 sigma^2 / tau: the white-noise PSD driving a first-order Gauss-Markov process of
+    steady-state 1-sigma `sigma` and correlation time tau (s) (MATH.md)."""
+    return 2.0 * sigma ** 2 / tau
 
 
 @dataclass(frozen=True)

@@ -371,7 +371,7 @@ class Navigator:
             share = (dt[g] / m) / nominal if held else 1.0 / m
             self.gaps.append((float(t_start), float(time[g])))
             omega_std, f_std = self._rate_scatter()
-            self._gap_inflation.append((float(time[g]), (dt[g] * omega_std, dt[g] * f_std)))
+            self._gap_inflation.append((float(time[g]), float(dt[g]), omega_std, f_std))
             pieces_t += [time[begin:g], t_start + dt[g] * np.arange(1, m + 1) / m]
             pieces_th += [dtheta[begin:g], np.repeat(dtheta[g:g + 1] * share, m, axis=0)]
             pieces_v += [dv[begin:g], np.repeat(dv[g:g + 1] * share, m, axis=0)]
@@ -404,9 +404,8 @@ class Navigator:
         """Add the constant-rate uncertainty of each bridged gap the state has reached to P:
         psi by sigma_omega T, v by sigma_f T, r by sigma_f T^2 / 2 (body axes, rotated to t)."""
         while self._gap_inflation and self._gap_inflation[0][0] <= self.state.time + _TIME_EPS:
-            _, (omega_T, f_T) = self._gap_inflation.pop(0)
-            length = self.gaps[len(self.gaps) - len(self._gap_inflation) - 1]
-            T = length[1] - length[0]
+            _, T, omega_std, f_std = self._gap_inflation.pop(0)
+            omega_T, f_T = omega_std * T, f_std * T
             C = self.state.C_b_t
             P = self.filter.P.copy()
             P[em.PSI, em.PSI] += C @ np.diag(omega_T ** 2) @ C.T

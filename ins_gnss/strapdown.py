@@ -163,7 +163,6 @@ class Strapdown:
         Returns the per-sample states; `state` itself is not modified.
         """
         time = np.asarray(time, dtype=float)
-        n = time.shape[0]
         dt = np.diff(np.concatenate(([state.time], time)))
         dtheta = np.asarray(dtheta_b, dtype=float) - np.outer(dt, state.b_g)
         dv = np.asarray(dv_b, dtype=float) - np.outer(dt, state.b_a)

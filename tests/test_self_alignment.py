@@ -1,5 +1,4 @@
 """A log without [initial] attitude aligns itself (issue 4, part 1)."""
-import math
 import re
 
 import numpy as np
