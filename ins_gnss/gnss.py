@@ -59,7 +59,7 @@ def velocity_innovation(state: NavState, v_ta_t_meas, lever_arm_b, omega_ib_b, o
     """(dz (3,), H (3, n_states)) for a measured antenna velocity in t; omega_ib_b corrected."""
     C = state.C_b_t
     omega_tb_b = omega_ib_b - C.T @ omega_ie_t
-    lever_rate_t = C @ np.cross(omega_tb_b, lever_arm_b)
+    lever_rate_t = C @ (skew(omega_tb_b) @ lever_arm_b)     # np.cross costs ~10x more
     dz = v_ta_t_meas - (state.v_tb_t + lever_rate_t)
     H = np.zeros((3, n_states))
     H[:, VEL] = np.eye(3)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import collections
 import math
+import statistics
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -511,7 +512,7 @@ class Navigator:
         self._nis_window.append(nis_unit)
         if len(self._nis_window) < NOISE_WINDOW // 2:
             return 1.0
-        m = float(np.median(self._nis_window))
+        m = statistics.median(self._nis_window)      # 30 floats: faster than np.median
         return m if m > NOISE_ADAPT_THRESHOLD else 1.0
 
     def _update(self, fix: gnss.GnssFix):
@@ -531,7 +532,9 @@ class Navigator:
                                                  self._omega_ib_b, self.strapdown.omega_ie_t,
                                                  self.n_states)
             dz, H = np.concatenate((dz, dz_v)), np.vstack((H, H_v))
-            R = np.block([[R, np.zeros((3, 3))], [np.zeros((3, 3)), fix.R_v]])
+            R6 = np.zeros((6, 6))
+            R6[:3, :3], R6[3:, 3:] = R, fix.R_v
+            R = R6
         P = self.filter.P
         dof = len(dz)
         nis_file = gnss.normalized_innovation_squared(dz, H, P, R)
@@ -660,7 +663,7 @@ def to_user_frames(frame: frames.TangentialFrame, data):
     C_n_t = np.swapaxes(C_t_n, 1, 2)
 
     def rotated_diag(P):
-        return np.sqrt(np.einsum("nij,njk,nik->ni", C_t_n, P, C_t_n))
+        return np.sqrt(((C_t_n @ P) * C_t_n).sum(axis=-1))     # diag(C P C^T), no 3-operand einsum
 
     # Euler-angle covariance: E^-1 P_psi^n E^-T, E singular only at pitch = +-90 deg
     cp = np.cos(pitch)
@@ -671,7 +674,7 @@ def to_user_frames(frame: frames.TangentialFrame, data):
                       np.stack([-sy, cy, z], -1),
                       np.stack([sp * cy / cp, sp * sy / cp, np.ones_like(cp)], -1)], -2)
     P_psi_n = C_t_n @ P_psi @ C_n_t
-    euler_var = np.einsum("nij,njk,nik->ni", E_inv, P_psi_n, E_inv)
+    euler_var = ((E_inv @ P_psi_n) * E_inv).sum(axis=-1)      # diag(E^-1 P E^-T)
     ba_var, bg_var = Pc[:, 27:30], Pc[:, 30:33]
     deg = 180.0 / math.pi
     pos_std, vel_std = rotated_diag(P_r), rotated_diag(P_v)
