@@ -243,8 +243,3 @@ def load_config(path=None) -> Config:
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{path}: not valid TOML ({exc})".replace("\n", " ")) from None
     return parse_config(document, str(path))
-
-
-def default_document() -> dict:
-    """A copy of the schema's defaults (datasheet units), e.g. to write a config file."""
-    return {s: {k: v for k, v in keys.items() if v is not None} for s, keys in _SCHEMA.items()}
