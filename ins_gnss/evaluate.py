@@ -75,7 +75,7 @@ from pathlib import Path
 import numpy as np
 import pymap3d
 
-from . import io
+from . import frames, io
 from .errors import InputError
 from .frames import DEG
 
@@ -162,18 +162,6 @@ def unit_of(name: str) -> str:
 def wrap_deg(angle):
     """Wrap angles (deg) to (-180, 180]."""
     return 180.0 - np.mod(180.0 - np.asarray(angle, dtype=float), 360.0)
-
-
-def _dcm_many(roll, pitch, yaw):
-    """C_b^n = Rz(yaw) Ry(pitch) Rx(roll) for arrays of ZYX Euler angles (rad): (N, 3, 3).
-
-    frames.euler_to_dcm is the scalar version; this is its vectorised twin.
-    """
-    cr, sr, cp, sp, cy, sy = (np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch),
-                              np.cos(yaw), np.sin(yaw))
-    return np.stack([np.stack([cp * cy, -cr * sy + sr * sp * cy, sr * sy + cr * sp * cy], -1),
-                     np.stack([cp * sy, cr * cy + sr * sp * sy, -sr * cy + cr * sp * sy], -1),
-                     np.stack([-sp, sr * cp, cr * cp], -1)], -2)
 
 
 def rotation_angle_deg(C):
@@ -271,8 +259,8 @@ def align(solution: dict, truth: dict, max_truth_gap: float | None = None) -> Al
     for name, (parts, _) in _MAGNITUDES.items():
         if name == "att_angle":
             if all(a in sol and a in tru for a in _ANGLES):
-                C_sol = _dcm_many(*(np.radians(sol[a]) for a in _ANGLES))
-                C_tru = _dcm_many(*(np.radians(tru[a]) for a in _ANGLES))
+                C_sol = frames.euler_to_dcm_many(*(np.radians(sol[a]) for a in _ANGLES))
+                C_tru = frames.euler_to_dcm_many(*(np.radians(tru[a]) for a in _ANGLES))
                 out.mag[name] = rotation_angle_deg(C_sol @ np.swapaxes(C_tru, -1, -2))
         elif all(p in out.err for p in parts):
             out.mag[name] = np.sqrt(sum(out.err[p] ** 2 for p in parts))

@@ -65,6 +65,16 @@ def euler_to_dcm(roll, pitch, yaw):
                      [-sp, sr * cp, cr * cp]])
 
 
+def euler_to_dcm_many(roll, pitch, yaw):
+    """C_b^n = Rz(yaw) Ry(pitch) Rx(roll) for arrays of ZYX Euler angles (rad): (N, 3, 3);
+    the vectorized euler_to_dcm."""
+    cr, sr, cp, sp, cy, sy = (np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch),
+                              np.cos(yaw), np.sin(yaw))
+    return np.stack([np.stack([cp * cy, -cr * sy + sr * sp * cy, sr * sy + cr * sp * cy], -1),
+                     np.stack([cp * sy, cr * cy + sr * sp * sy, -sr * cy + cr * sp * sy], -1),
+                     np.stack([-sp, sr * cp, cr * cp], -1)], -2)
+
+
 def dcm_to_euler(C_b_n):
     """(roll, pitch, yaw) in rad, yaw in (-pi, pi], of C_b^n; works on (..., 3, 3) stacks."""
     C = np.asarray(C_b_n)

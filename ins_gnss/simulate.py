@@ -93,16 +93,6 @@ def _gauss_legendre(n_nodes):
     return c, b, W @ np.linalg.inv(V)
 
 
-def _euler_to_dcm_many(roll, pitch, yaw):
-    """C_b^n = Rz(yaw) Ry(pitch) Rx(roll) for arrays of ZYX Euler angles (rad): shape (N, 3, 3).
-    (frames.euler_to_dcm is the scalar version.)"""
-    cr, sr, cp, sp, cy, sy = (np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch),
-                              np.cos(yaw), np.sin(yaw))
-    return np.stack([np.stack([cp * cy, -cr * sy + sr * sp * cy, sr * sy + cr * sp * cy], -1),
-                     np.stack([cp * sy, cr * cy + sr * sp * sy, -sr * cy + cr * sp * sy], -1),
-                     np.stack([-sp, sr * cp, cr * cp], -1)], -2)
-
-
 def _mv(C, v):
     """C v for stacks: (N, 3, 3) @ (N, 3) -> (N, 3)."""
     return np.einsum("nij,nj->ni", C, v)
@@ -167,7 +157,7 @@ def kinematics(profile: Profile, frame: frames.TangentialFrame, tau, geodetic) -
     omega_en_n = np.stack([v_eb_n[:, 1] / R_E, -v_eb_n[:, 0] / R_N,
                            -v_eb_n[:, 1] * np.tan(lat) / R_E], -1)
     C_n_t = np.swapaxes(frame.C_t_n_many(lat / DEG, lon / DEG), -1, -2)
-    C_b_n = _euler_to_dcm_many(p.roll, p.pitch, p.heading)
+    C_b_n = frames.euler_to_dcm_many(p.roll, p.pitch, p.heading)
     C_b_t = C_n_t @ C_b_n
     v_tb_t = _mv(C_n_t, v_eb_n)
     a_tb_t = _mv(C_n_t, a_eb_n + np.cross(omega_en_n, v_eb_n))
