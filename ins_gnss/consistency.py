@@ -7,6 +7,7 @@ chi-square with N n degrees of freedom (Bar-Shalom, Li, Kirubarajan, 2001, sec. 
 """
 from __future__ import annotations
 
+import functools
 import math
 from statistics import NormalDist
 
@@ -35,6 +36,7 @@ def nees(dx, P):
     return float(dx @ np.linalg.solve(P, dx))
 
 
+@functools.lru_cache(maxsize=256)      # the gate asks for the same few (p, dof) at every fix
 def chi_square_quantile(p, dof):
     """Quantile of chi-square with dof degrees of freedom, Wilson-Hilferty approximation
     (relative error 2.5e-3 at 10 dof, < 3e-4 from 100 dof on; no scipy needed)."""

@@ -33,8 +33,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import compiled
 from .config import ImuNoise
 from .frames import skew
+
+_KERNELS = compiled.load("_navkernels")     # None: discretize_composed runs numpy
 
 PSI, VEL, POS, BA, BG = (slice(3 * i, 3 * i + 3) for i in range(5))
 SA, SG = slice(15, 18), slice(18, 21)
@@ -252,3 +255,35 @@ def discretize_many(F, G, q_diag, T):
         Phi_all[idx] = Phi
         Q_all[idx] = 0.5 * (Q_d + tr(Q_d))
     return Phi_all, Q_all
+
+
+def discretize_composed(F, G, q_diag, T):
+    """(Phi_0k, Q_0k) for m consecutive epochs, composed from the first one:
+    Phi_0k = Phi_k ... Phi_1 Phi_0, Q_0k = Phi_k Q_0(k-1) Phi_k^T + Q_k, with (Phi_k, Q_k) =
+    discretize(F[k], G[k], q_diag, T[k]). Shapes (m, n, n), (m, n, p), (p,), (m,).
+
+    Runs the compiled kernel (the same series, its matrix products skipping F's zeros) when it
+    is built, else discretize_composed_numpy.
+    """
+    if _KERNELS is None:
+        return discretize_composed_numpy(F, G, q_diag, T)
+    m, n, p = G.shape
+    Phi_0 = np.empty((m, n, n))
+    Q_0 = np.empty((m, n, n))
+    _KERNELS.discretize(m, n, p, np.ascontiguousarray(F, dtype=float),
+                        np.ascontiguousarray(G, dtype=float),
+                        np.ascontiguousarray(q_diag, dtype=float),
+                        np.ascontiguousarray(T, dtype=float), Phi_0, Q_0)
+    return Phi_0, Q_0
+
+
+def discretize_composed_numpy(F, G, q_diag, T):
+    """discretize_composed with numpy: discretize_many, then the composition loop."""
+    Phi, Q_d = discretize_many(F, G, q_diag, T)
+    Phi_0 = np.empty_like(Phi)
+    Q_0 = np.empty_like(Q_d)
+    Phi_0[0], Q_0[0] = Phi[0], Q_d[0]
+    for k in range(1, len(T)):
+        Phi_0[k] = Phi[k] @ Phi_0[k - 1]
+        Q_0[k] = Phi[k] @ Q_0[k - 1] @ Phi[k].T + Q_d[k]
+    return Phi_0, Q_0

@@ -16,9 +16,16 @@ from . import earth
 DEG = math.pi / 180.0                    # rad per degree
 
 
+def _components(v):
+    """The three components of a vector as Python floats (numpy scalars make small arrays
+    several times slower to build)."""
+    return v.tolist() if isinstance(v, np.ndarray) else [float(c) for c in v]
+
+
 def skew(v):
     """[v x]: the matrix with [v x] w = v x w."""
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    x, y, z = _components(v)
+    return np.array(((0.0, -z, y), (z, 0.0, -x), (-y, x, 0.0)))
 
 
 def unskew(S):
@@ -28,12 +35,17 @@ def unskew(S):
 
 def rotation_matrix(phi):
     """exp([phi x]) by Rodrigues: I + sin|phi|/|phi| [phi x] + (1 - cos|phi|)/|phi|^2 [phi x]^2."""
-    angle2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
-    K = skew(phi)
+    x, y, z = _components(phi)
+    angle2 = x * x + y * y + z * z
     if angle2 < 1e-16:
-        return np.eye(3) + K + 0.5 * K @ K
-    angle = math.sqrt(angle2)
-    return np.eye(3) + (math.sin(angle) / angle) * K + ((1.0 - math.cos(angle)) / angle2) * K @ K
+        a, b = 1.0, 0.5
+    else:
+        angle = math.sqrt(angle2)
+        a, b = math.sin(angle) / angle, (1.0 - math.cos(angle)) / angle2
+    # I + a K + b K^2 with K = [phi x], K^2 = phi phi^T - |phi|^2 I, written out
+    return np.array(((1.0 + b * (x * x - angle2), -a * z + b * x * y, a * y + b * x * z),
+                     (a * z + b * x * y, 1.0 + b * (y * y - angle2), -a * x + b * y * z),
+                     (-a * y + b * x * z, a * x + b * y * z, 1.0 + b * (z * z - angle2))))
 
 
 def rotation_vector(C):

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import compiled
 from .errors import InputError
 
 IMU_INCREMENT_COLUMNS = ("time", "dtheta_x", "dtheta_y", "dtheta_z", "dvel_x", "dvel_y", "dvel_z")
@@ -133,6 +134,7 @@ _IPOW10 = 10 ** np.arange(19, dtype=np.int64)
 _LITTLE_ENDIAN = sys.byteorder == "little"            # the byte-word tricks assume it
 _LONG_EXACT = np.finfo(np.longdouble).nmant >= 63      # x87 extended (or quad) precision
 _LPOW10 = np.longdouble(10) ** np.arange(28).astype(np.longdouble)   # exact up to 10^27
+_PARSE_KERNEL = compiled.load("_csvparse")       # the C parser, or None: the numpy code below
 
 
 def _read_fast(path: Path, ncols: int):
@@ -145,24 +147,8 @@ def _read_fast(path: Path, ncols: int):
     with open(path, "rb") as fh:
         fh.readline()                                    # the header (see _header)
         remaining = os.fstat(fh.fileno()).st_size - fh.tell()
-        out, filled, carry = None, 0, b""
-        ahead = fh.read(_READ_BLOCK_BYTES)
-        while ahead:
-            chunk, ahead = ahead, fh.read(_READ_BLOCK_BYTES)
-            data = carry + chunk
-            if ahead:
-                cut = data.rfind(b"\n") + 1
-                if cut == 0:                            # a line longer than a block
-                    carry = data
-                    continue
-                data, carry = data[:cut], data[cut:]
-            else:                                        # the last block: blank lines at
-                data = data.rstrip(b"\r\n")              # the end of the file do not count
-                if not data:
-                    break
-                data += b"\n"
-            if b"\r" in data:
-                data = data.replace(b"\r\n", b"\n")      # a lone CR stays and is refused
+        out, filled = None, 0
+        for data in _line_blocks(fh):
             block = _parse_block(data, ncols)
             if block is None:
                 return None
@@ -177,6 +163,35 @@ def _read_fast(path: Path, ncols: int):
     return np.empty((0, ncols)) if out is None else out[:filled]
 
 
+def _line_blocks(fh):
+    """The rest of `fh` in blocks of whole lines (about _READ_BLOCK_BYTES each), each ending in
+    '\n', CRLF read as LF (a lone CR stays and is refused), the blank lines at the end of the
+    file left out. A block is bytes or a memoryview of one reused buffer, valid until the next
+    block is asked for (fresh 4 MB objects would cost about 2 ms of page faults each)."""
+    buf, tail = bytearray(2 * _READ_BLOCK_BYTES), 0    # tail: an unfinished line at the front
+    while True:
+        if len(buf) < tail + _READ_BLOCK_BYTES:         # a line longer than a block
+            buf.extend(bytes(tail + _READ_BLOCK_BYTES - len(buf)))
+        with memoryview(buf) as view:
+            end = tail + fh.readinto(view[tail:tail + _READ_BLOCK_BYTES])
+        if end == tail or not fh.peek(1):              # the last block: blank lines at
+            data = bytes(buf[:end]).rstrip(b"\r\n")     # the end of the file do not count
+            if data:
+                yield _lf(data + b"\n")
+            return
+        cut = buf.rfind(b"\n", 0, end) + 1
+        if cut:
+            with memoryview(buf)[:cut] as view:
+                yield view if buf.find(b"\r", 0, cut) < 0 else _lf(bytes(view))
+            buf[:end - cut] = buf[cut:end]
+        tail = end - cut
+
+
+def _lf(data: bytes) -> bytes:
+    """data with CRLF as LF (a lone CR stays, to be refused)."""
+    return data.replace(b"\r\n", b"\n") if b"\r" in data else data
+
+
 def _parse_block(data: bytes, ncols: int):
     """Rows of `ncols` comma-separated numbers, each row ending in '\n', as a float array, or
     None. Every field must match [+-]digits[.digits][(e|E)[+-]digits] (digits on at least one
@@ -184,7 +199,11 @@ def _parse_block(data: bytes, ncols: int):
     are correctly rounded (identical to float()): mantissa digits as an exact int64 M, then
     M * 10^k in one IEEE operation when M < 2^53 and |k| <= 22 (Clinger's fast path), else in
     x87 extended precision with a check for the rare double-rounding midpoint, else float().
+    The C kernel _csvparse, where built, does the same (same grammar, same values) in one pass.
     """
+    if _PARSE_KERNEL is not None:
+        return _parse_block_compiled(data, ncols)
+    data = bytes(data)                                   # a memoryview from _line_blocks
     u = np.frombuffer(data, np.uint8)
     cls = np.frombuffer(data.translate(_CLASSES), np.uint8)
     if not cls.all():
@@ -222,6 +241,15 @@ def _parse_block(data: bytes, ncols: int):
             value[i] = float(data[s[i]:e[i]])
         out[:, c] = value
     return out
+
+
+def _parse_block_compiled(data: bytes, ncols: int):
+    """_parse_block by the C kernel: the same array, or None for the same blocks."""
+    # room for every value of any block (a value and its separator take at least 2 bytes);
+    # the pages past the rows written are never touched
+    out = np.empty((len(data) // (2 * ncols) + 1, ncols))
+    rows = _PARSE_KERNEL.parse_block(data, ncols, out)
+    return None if rows is None else out[:rows]
 
 
 def _parse_uniform(u, cls, s, e):
@@ -447,8 +475,9 @@ class CsvWriter:
     """Writes blocks of {column: array} rows to an open file (text or binary), the header first.
 
     `formats` maps each column, in output order, to a printf format; '%.Nf' (N <= 17) and
-    '%.Ne' (N <= 14) are formatted by numpy (format_rows), byte for byte what printf writes,
-    any other format by Python's % operator. Columns of a block not in `formats` are dropped.
+    '%.Ne' (N <= 14) are formatted by format_rows (the C kernel, else numpy), byte for byte
+    what printf writes, any other format by Python's % operator. Columns of a block not in
+    `formats` are dropped.
     """
 
     def __init__(self, fh, formats: dict[str, str]):
@@ -483,12 +512,18 @@ class CsvWriter:
 _FORMAT = re.compile(r"%\.(\d+)([fe])")
 _DIGITS4 = np.frombuffer(b"".join(b"%04d" % i for i in range(10000)), np.uint32)  # 4 chars each
 _SPLIT = 134217729.0                                    # 2^27 + 1 (Veltkamp splitting)
+_CSV_KERNEL = compiled.load("_csvformat")             # the C formatter, or None
+_KERNEL_MAX_DIGITS = {"f": 17, "e": 14}
 
 
 def format_rows(columns, formats) -> bytes:
     """CSV text of the rows of `columns` (1-d arrays of equal length), one printf format per
     column: the bytes np.savetxt(fmt=formats, delimiter=',') writes.
 
+    When the C extension ins_gnss._csvformat is built (_CSV_KERNEL) and every format is
+    '%.Nf' (N <= 17) or '%.Ne' (N <= 14), it writes the text from the float64 columns (read
+    in place, strided views included; other dtypes are converted once), exactly rounded as
+    printf rounds (see its source). Otherwise this numpy code does the same:
     '%.Nf' and '%.Ne' are formatted with numpy arithmetic: |x| is scaled by a power of ten and
     rounded to an integer as printf rounds (to nearest, ties to even, on the exact binary value:
     where the product's rounding error could matter it is recovered by Dekker's two-product),
@@ -497,6 +532,11 @@ def format_rows(columns, formats) -> bytes:
     sign, suppressed leading zeros, word tails) are then deleted. Values the fast path cannot do
     exactly (not finite, too many digits) and all other formats go through Python's %.
     """
+    if _CSV_KERNEL is not None and len(columns):
+        spec = _kernel_spec(formats)
+        if spec is not None:
+            return _CSV_KERNEL.format_rows([np.asarray(x, dtype=np.float64) for x in columns],
+                                           spec)
     n = len(columns[0])
     items = []
     for i, (x, fmt) in enumerate(zip(columns, formats)):
@@ -530,6 +570,18 @@ def format_rows(columns, formats) -> bytes:
         else:
             rows[:, j] = acc
     return rows.tobytes().replace(b"\0", b"")          # faster than translate: few NULs
+
+
+def _kernel_spec(formats):
+    """The _csvformat spec of `formats` (per column the kind b'f' or b'e' and the number of
+    digits, one byte each), or None if a format is not one the extension writes."""
+    spec = bytearray()
+    for fmt in formats:
+        m = _FORMAT.fullmatch(fmt)
+        if m is None or int(m.group(1)) > _KERNEL_MAX_DIGITS[m.group(2)]:
+            return None
+        spec += bytes((ord(m.group(2)), int(m.group(1))))
+    return bytes(spec)
 
 
 def _byte_masks():

@@ -24,12 +24,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import compiled, frames, gnss
 from . import error_model as em
-from . import frames, gnss
 from .config import Config
 from .consistency import chi_square_quantile
 from .filter import ClosedLoopFilter
 from .strapdown import NavState, Strapdown, end_state
+
+_KERNELS = compiled.load("_navkernels")     # None: to_user_frames runs numpy
 
 MAX_CHUNK_SAMPLES = 4096       # bounds memory and the span of one gravity linearization
 GAP_FACTOR = 5.0               # an IMU interval longer than this many nominal ones is a gap
@@ -428,7 +430,7 @@ class Navigator:
         """Mechanize one chunk, propagate P at the covariance epochs inside it (and after the
         sample indices `breaks`), record the epochs where `keep` is True.
 
-        All epochs' Phi and Q_d are computed at once (error_model.discretize_many) and composed,
+        All epochs' Phi and Q_d are computed at once and composed (error_model.discretize_composed),
         Phi_0k = Phi_k ... Phi_1, Q_0k = Phi_k Q_0(k-1) Phi_k^T + Q_k, so the filter takes one
         predict per chunk; P at each epoch (for the recorded sigmas) is Phi_0k P Phi_0k^T + Q_0k.
         """
@@ -462,14 +464,8 @@ class Navigator:
                                            Gamma, self._tau, n_states, f_b[k], w_b[k],
                                            state.s_a, state.s_g) for k in range(len(T))])
             G = np.stack([em.noise_matrix(C, n_states, state.s_a, state.s_g) for C in C_mean])
-        Phi, Q_d = em.discretize_many(F, G, self._q_diag, T)
+        Phi_0, Q_0 = em.discretize_composed(F, G, self._q_diag, T)
         m = len(T)
-        Phi_0 = np.empty_like(Phi)
-        Q_0 = np.empty_like(Q_d)
-        Phi_0[0], Q_0[0] = Phi[0], Q_d[0]
-        for k in range(1, m):
-            Phi_0[k] = Phi[k] @ Phi_0[k - 1]
-            Q_0[k] = Phi[k] @ Q_0[k - 1] @ Phi[k].T + Q_d[k]
         P0 = self.filter.P
         record = self.recorder is not None and keep.any()
         if record:                           # P at each epoch, then linear in time between
@@ -649,9 +645,49 @@ def to_user_frames(frame: frames.TangentialFrame, data):
     (deg, yaw in [0, 360)); sigmas: C_t^n P C_n^t for position/velocity, E^-1 C_t^n P_psi C_n^t
     E^-T for the Euler angles (E from frames.euler_error_jacobian), biases' sqrt of the diagonal.
     With scale-factor states (data has s_a, s_g): gyro_scale_x..z, accel_scale_x..z and their
-    _std_ columns, in ppm.
+    _std_ columns, in ppm. The rotations run in the compiled kernel (_navkernels.user_frames,
+    row by row) where it is built, else in numpy (_user_frames_numpy).
     """
     lat, lon, h = frame.to_geodetic(data["r_tb_t"])
+    Pc = data["P_compact"]
+    if _KERNELS is not None:
+        n = len(lat)
+        user = np.empty((n, 15))
+        _KERNELS.user_frames(n, Pc.shape[1], np.radians(lat), np.radians(lon), frame.C_t_e,
+                             np.ascontiguousarray(data["C_b_t"], dtype=float),
+                             np.ascontiguousarray(data["v_tb_t"], dtype=float),
+                             np.ascontiguousarray(Pc, dtype=float), user)
+        v_n, (roll, pitch, yaw) = user[:, 0:3], user[:, 3:6].T
+        pos_std, vel_std, att_std = user[:, 6:9], user[:, 9:12], user[:, 12:15]
+    else:
+        v_n, roll, pitch, yaw, pos_std, vel_std, att_std = _user_frames_numpy(frame, lat, lon, data)
+    ba_var, bg_var = Pc[:, 27:30], Pc[:, 30:33]
+    out = {"time": data["time"], "lat": lat, "lon": lon, "height": h,
+           "vel_n": v_n[:, 0], "vel_e": v_n[:, 1], "vel_d": v_n[:, 2],
+           "roll": roll, "pitch": pitch, "yaw": yaw,
+           "pos_std_n": pos_std[:, 0], "pos_std_e": pos_std[:, 1], "pos_std_d": pos_std[:, 2],
+           "vel_std_n": vel_std[:, 0], "vel_std_e": vel_std[:, 1], "vel_std_d": vel_std[:, 2],
+           "roll_std": att_std[:, 0], "pitch_std": att_std[:, 1], "yaw_std": att_std[:, 2],
+           "gyro_bias_x": data["b_g"][:, 0], "gyro_bias_y": data["b_g"][:, 1],
+           "gyro_bias_z": data["b_g"][:, 2],
+           "accel_bias_x": data["b_a"][:, 0], "accel_bias_y": data["b_a"][:, 1],
+           "accel_bias_z": data["b_a"][:, 2]}
+    for axis, k in zip("xyz", range(3)):
+        out[f"gyro_bias_std_{axis}"] = np.sqrt(bg_var[:, k])
+    for axis, k in zip("xyz", range(3)):
+        out[f"accel_bias_std_{axis}"] = np.sqrt(ba_var[:, k])
+    if "s_a" in data:
+        for name, key, var in (("gyro_scale", "s_g", Pc[:, 36:39]), ("accel_scale", "s_a", Pc[:, 33:36])):
+            for axis, k in zip("xyz", range(3)):
+                out[f"{name}_{axis}"] = data[key][:, k] * 1e6
+            for axis, k in zip("xyz", range(3)):
+                out[f"{name}_std_{axis}"] = np.sqrt(np.maximum(var[:, k], 0.0)) * 1e6
+    return out
+
+
+def _user_frames_numpy(frame, lat, lon, data):
+    """to_user_frames' rotations with numpy: (v_n (n, 3), roll, pitch, yaw (deg, yaw in
+    [0, 360)), pos_std, vel_std, att_std (n, 3))."""
     C_t_n = frame.C_t_n_many(lat, lon)
     v_n = np.einsum("nij,nj->ni", C_t_n, data["v_tb_t"])
     C_b_n = C_t_n @ data["C_b_t"]
@@ -675,30 +711,9 @@ def to_user_frames(frame: frames.TangentialFrame, data):
                       np.stack([sp * cy / cp, sp * sy / cp, np.ones_like(cp)], -1)], -2)
     P_psi_n = C_t_n @ P_psi @ C_n_t
     euler_var = ((E_inv @ P_psi_n) * E_inv).sum(axis=-1)      # diag(E^-1 P E^-T)
-    ba_var, bg_var = Pc[:, 27:30], Pc[:, 30:33]
     deg = 180.0 / math.pi
     pos_std, vel_std = rotated_diag(P_r), rotated_diag(P_v)
     att_std = np.sqrt(np.maximum(euler_var, 0.0)) * deg
-    out = {"time": data["time"], "lat": lat, "lon": lon, "height": h,
-           "vel_n": v_n[:, 0], "vel_e": v_n[:, 1], "vel_d": v_n[:, 2],
-           "roll": roll * deg, "pitch": pitch * deg, "yaw": (yaw * deg) % 360.0,
-           "pos_std_n": pos_std[:, 0], "pos_std_e": pos_std[:, 1], "pos_std_d": pos_std[:, 2],
-           "vel_std_n": vel_std[:, 0], "vel_std_e": vel_std[:, 1], "vel_std_d": vel_std[:, 2],
-           "roll_std": att_std[:, 0], "pitch_std": att_std[:, 1], "yaw_std": att_std[:, 2],
-           "gyro_bias_x": data["b_g"][:, 0], "gyro_bias_y": data["b_g"][:, 1],
-           "gyro_bias_z": data["b_g"][:, 2],
-           "accel_bias_x": data["b_a"][:, 0], "accel_bias_y": data["b_a"][:, 1],
-           "accel_bias_z": data["b_a"][:, 2]}
-    for axis, k in zip("xyz", range(3)):
-        out[f"gyro_bias_std_{axis}"] = np.sqrt(bg_var[:, k])
-    for axis, k in zip("xyz", range(3)):
-        out[f"accel_bias_std_{axis}"] = np.sqrt(ba_var[:, k])
-    if "s_a" in data:
-        for name, key, var in (("gyro_scale", "s_g", Pc[:, 36:39]), ("accel_scale", "s_a", Pc[:, 33:36])):
-            for axis, k in zip("xyz", range(3)):
-                out[f"{name}_{axis}"] = data[key][:, k] * 1e6
-            for axis, k in zip("xyz", range(3)):
-                out[f"{name}_std_{axis}"] = np.sqrt(np.maximum(var[:, k], 0.0)) * 1e6
-    yaw_out = out["yaw"]
-    out["yaw"] = np.where(yaw_out >= 360.0, 0.0, yaw_out)
-    return out
+    yaw_deg = (yaw * deg) % 360.0
+    return (v_n, roll * deg, pitch * deg, np.where(yaw_deg >= 360.0, 0.0, yaw_deg),
+            pos_std, vel_std, att_std)

@@ -20,10 +20,13 @@ Gravity is linearized about the chunk's first position, g(r) = g(r0) + Gamma (r 
 exact gradient of the gravity model: over a chunk of a few seconds the neglected second-order term
 is below 1e-9 m/s^2.
 
-A chunk of samples is processed at once with numpy: the body rotations are multiplied by a
-prefix (scan) product, and the linear, weakly coupled velocity/position recursion is solved by a
-fixed-point iteration on its small Coriolis and gravity-gradient terms (each pass gains a factor
-~ 2 |omega_ie| T, i.e. 1e-3 for T = 10 s), so there is no per-sample Python loop.
+A chunk of samples is processed at once, never in a per-sample Python loop: by the compiled
+kernel (_navkernels.mechanize, sample by sample in C, its implicit trapezoidal step solved by
+three fixed-point passes per sample) where it is built, else with numpy: the body rotations
+multiplied by a prefix (scan) product, and the linear, weakly coupled velocity/position
+recursion solved by fixed-point passes over the whole chunk on its small Coriolis and
+gravity-gradient terms (each pass gains a factor ~ 2 |omega_ie| T, i.e. 1e-3 for T = 10 s).
+The two agree to rounding (tests/test_navkernels.py).
 """
 from __future__ import annotations
 
@@ -31,7 +34,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import frames
+from . import compiled, frames
+
+_KERNELS = compiled.load("_navkernels")     # None: the numpy implementation below
 
 _FIXED_POINT_PASSES = 3
 GRAVITY_RELINEARIZE_DISTANCE = 100.0   # m: beyond this from r_ref the quadratic term of the
@@ -160,8 +165,44 @@ class Strapdown:
 
         `gravity` = (r_ref, g_ref, Gamma) linearization; by default the cached one, renewed
         when the state is more than GRAVITY_RELINEARIZE_DISTANCE from its r_ref.
-        Returns the per-sample states; `state` itself is not modified.
+        Returns the per-sample states; `state` itself is not modified. Runs the compiled
+        kernel (a sample-by-sample loop of the same equations) when it is built, else numpy.
         """
+        if gravity is None:
+            gravity = self.gravity_near(state.r_tb_t)
+        if _KERNELS is not None:
+            return self._mechanize_compiled(state, time, dtheta_b, dv_b, gravity)
+        return self._mechanize_numpy(state, time, dtheta_b, dv_b, gravity)
+
+    def _mechanize_compiled(self, state, time, dtheta_b, dv_b, gravity) -> ChunkResult:
+        """_navkernels.mechanize: per sample, the equations of the module docstring; the
+        implicit trapezoidal velocity/position step is solved by the same fixed-point passes."""
+        time = np.ascontiguousarray(time, dtype=float)
+        n = len(time)
+        packed = np.empty(28)
+        packed[0] = state.time
+        packed[1:10] = state.C_b_t.ravel()
+        packed[10:13], packed[13:16] = state.v_tb_t, state.r_tb_t
+        packed[16:19], packed[19:22] = state.b_a, state.b_g
+        packed[22:25], packed[25:28] = state.s_a, state.s_g
+        history = np.zeros(7)
+        if self.prev_dtheta_b is not None:
+            history[0] = 1.0
+            history[1:4], history[4:7] = self.prev_dtheta_b, self.prev_dv_b
+        r_ref, g_ref, Gamma = gravity
+        grav = np.concatenate((self.omega_ie_t, r_ref, g_ref, np.ravel(Gamma)))
+        C_b_t = np.empty((n, 3, 3))
+        v, r, dv_t, omega, f = (np.empty((n, 3)) for _ in range(5))
+        _KERNELS.mechanize(time, np.ascontiguousarray(dtheta_b, dtype=float),
+                           np.ascontiguousarray(dv_b, dtype=float), packed, history, grav,
+                           C_b_t, v, r, dv_t, omega, f)
+        self.prev_dtheta_b, self.prev_dv_b = history[1:4], history[4:7]
+        return ChunkResult(time=time, C_b_t=C_b_t, v_tb_t=v, r_tb_t=r, dv_t=dv_t,
+                           omega_ib_b=omega, f_ib_b=f)
+
+    def _mechanize_numpy(self, state, time, dtheta_b, dv_b, gravity) -> ChunkResult:
+        """The chunk at once with numpy: prefix products of the body rotations, fixed-point
+        passes over the whole chunk for velocity and position (module docstring)."""
         time = np.asarray(time, dtype=float)
         dt = np.diff(np.concatenate(([state.time], time)))
         dtheta = np.asarray(dtheta_b, dtype=float) - np.outer(dt, state.b_g)
@@ -198,8 +239,6 @@ class Strapdown:
         dv_t = np.einsum("nij,nj->ni", E_half @ C_start, dv_body)
 
         # Velocity and position: fixed-point iteration on the Coriolis and gravity-gradient terms.
-        if gravity is None:
-            gravity = self.gravity_near(state.r_tb_t)
         r_ref, g_ref, Gamma = gravity
         v0, r0 = state.v_tb_t, state.r_tb_t
         half_dt = 0.5 * dt[:, None]

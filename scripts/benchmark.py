@@ -186,10 +186,11 @@ print(json.dumps(res))
 """
 
 
-def _run_wait4(argv, env):
+def _run_wait4(argv, env, cwd):
     """Run argv to completion; (wall s, peak RSS MB from wait4's rusage, stderr)."""
     t = time.perf_counter()
-    p = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
+    p = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env,
+                         cwd=cwd)
     err = p.stderr.read()
     _, status, usage = os.wait4(p.pid, 0)
     wall = time.perf_counter() - t
@@ -215,14 +216,14 @@ def measure(folder: Path, repeat: int, env, extra_run_args=(), log=sys.stderr) -
             argv = [py, "-m", "ins_gnss.cli", "run", str(folder / "imu.csv"),
                     str(folder / "gnss.csv"), "-c", str(folder / "config.toml"), "-o", str(out),
                     "-q", *extra_run_args]
-            wall, rss = _run_wait4(argv, env)
+            wall, rss = _run_wait4(argv, env, tmp)     # cwd: never a checkout on sys.path
             size = out.stat().st_size
             out.unlink()
             _keep(best, "e2e_s", wall, "e2e_rss_mb", rss)
             best["solution_mb"] = round(size / 2 ** 20, 1)
             for mode in ("split", "engine", "engine_sink"):
                 p = subprocess.run([py, "-c", CHILD, mode, str(folder), str(out)],
-                                   capture_output=True, text=True, env=env)
+                                   capture_output=True, text=True, env=env, cwd=tmp)
                 if p.returncode != 0:
                     raise RuntimeError(f"benchmark child {mode} failed: {p.stderr.strip()}")
                 child = json.loads(p.stdout.strip().splitlines()[-1])
@@ -240,6 +241,19 @@ def measure(folder: Path, repeat: int, env, extra_run_args=(), log=sys.stderr) -
 def _keep(best, key, value, rss_key, rss):
     best[key] = min(best.get(key, math.inf), value)
     best[rss_key] = min(best.get(rss_key, math.inf), rss)
+
+
+def kernel_status(env) -> dict:
+    """{extension: in use} of the ins_gnss the measurements import (ins_gnss.compiled.status;
+    {} for a version older than the kernels)."""
+    code = ("import json\ntry:\n    from ins_gnss import compiled\n    s = compiled.status()\n"
+            "except ImportError:\n    s = {}\nprint(json.dumps(s))")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         cwd=tempfile.gettempdir())
+    try:
+        return json.loads(out.stdout)
+    except ValueError:
+        return {}
 
 
 def table(results) -> str:
@@ -281,13 +295,20 @@ def main(argv=None) -> int:
     parser.add_argument("--generate-only", action="store_true")
     parser.add_argument("--package-root", default=str(REPO),
                         help="folder holding the ins_gnss package to measure (default: this "
-                             "checkout), e.g. a copy of an older version")
+                             "checkout, with its compiled kernels if built in place by "
+                             "`python setup.py build_ext --inplace`), e.g. a copy of an older "
+                             "version")
+    parser.add_argument("--installed", action="store_true",
+                        help="measure the installed ins_gnss (pip install .) instead")
     args = parser.parse_args(argv)
     hours = [10 / 60] if args.quick else (args.hours or [1.0, 10.0])
     root = cache_dir(args.cache_dir)
     root.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ)
-    env["PYTHONPATH"] = args.package_root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    if not args.installed:
+        env["PYTHONPATH"] = args.package_root + (os.pathsep + env["PYTHONPATH"]
+                                                 if env.get("PYTHONPATH") else "")
+    kernels = kernel_status(env)
     extra = ("--output-rate", args.output_rate) if args.output_rate else ()
     results = []
     for h in hours:
@@ -299,8 +320,10 @@ def main(argv=None) -> int:
         return 0
     if args.json:
         print(json.dumps({"machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]},
-                          "results": results}, indent=1))
+                          "compiled_kernels": kernels, "results": results}, indent=1))
     else:
+        print("compiled kernels: " + (", ".join(f"{k} {'in use' if v else 'absent'}"
+                                                 for k, v in kernels.items()) or "none (a version without them)"))
         print(table(results))
     return 0
 

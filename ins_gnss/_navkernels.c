@@ -1,0 +1,531 @@
+/* Compiled kernels of the navigation engine: the per-sample loops that numpy can only
+ * vectorize with overhead. Each function computes what a numpy function of the package
+ * computes (the tests compare them to 1e-12 relative):
+ *
+ *   mechanize(...)    strapdown.Strapdown._mechanize_numpy: one chunk of IMU increments
+ *                     through the tangential-frame mechanization (seed Eq. 1, 4, 8) with
+ *                     two-sample coning and sculling, sample by sample;
+ *   discretize(...)   error_model.discretize_composed_numpy: Phi and Q_d of m covariance
+ *                     epochs (4th-order Taylor series with step doubling) composed from the
+ *                     first epoch, Phi_0k = Phi_k ... Phi_1, Q_0k = Phi_k Q_0(k-1) Phi_k^T + Q_k;
+ *   user_frames(...)  navigator.to_user_frames: NED velocity, Euler angles and the rotated
+ *                     sigmas of each solution row.
+ *
+ * Arrays arrive through the buffer protocol (C-contiguous float64; the Python wrappers make
+ * them so) and the outputs are written into buffers the caller allocated, so no numpy headers
+ * are needed. Sizes are checked here: a mismatch raises ValueError.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+
+/* ------------------------------------------------------------------ buffers */
+typedef struct {
+    Py_buffer view;
+    int held;
+} Buf;
+
+static int get_buffer(PyObject *obj, Buf *b, int writable, Py_ssize_t n_doubles, const char *name)
+{
+    int flags = PyBUF_C_CONTIGUOUS | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, &b->view, flags) < 0)
+        return -1;
+    b->held = 1;
+    if (b->view.len != n_doubles * (Py_ssize_t)sizeof(double)) {
+        PyErr_Format(PyExc_ValueError, "%s: expected %zd float64 values, got %zd bytes",
+                     name, n_doubles, b->view.len);
+        return -1;
+    }
+    return 0;
+}
+
+static void release(Buf *bufs, int count)
+{
+    for (int i = 0; i < count; i++)
+        if (bufs[i].held)
+            PyBuffer_Release(&bufs[i].view);
+}
+
+/* All `count` buffers of a call, buffer i writable when bit i of `writable` is set; on an
+   error every buffer taken so far is released and -1 returned (with the exception set). */
+static int get_buffers(PyObject **objs, Buf *bufs, int count, unsigned writable,
+                       const Py_ssize_t *sizes, const char *const *names)
+{
+    memset(bufs, 0, (size_t)count * sizeof(Buf));
+    for (int i = 0; i < count; i++)
+        if (get_buffer(objs[i], &bufs[i], (writable >> i) & 1u, sizes[i], names[i]) < 0) {
+            release(bufs, count);
+            return -1;
+        }
+    return 0;
+}
+
+#define D(b) ((double *)(b).view.buf)
+
+/* ------------------------------------------------------------------ 3-vectors, 3x3 */
+static inline void cross3(const double *a, const double *b, double *out)
+{
+    out[0] = a[1] * b[2] - a[2] * b[1];
+    out[1] = a[2] * b[0] - a[0] * b[2];
+    out[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+static inline void matmul3(const double *A, const double *B, double *out)
+{
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++)
+            out[3 * i + j] = A[3 * i] * B[j] + A[3 * i + 1] * B[3 + j] + A[3 * i + 2] * B[6 + j];
+}
+
+static inline void matvec3(const double *A, const double *x, double *out)
+{
+    for (int i = 0; i < 3; i++)
+        out[i] = A[3 * i] * x[0] + A[3 * i + 1] * x[1] + A[3 * i + 2] * x[2];
+}
+
+/* exp([phi x]) = I + a K + b K^2, a = sin(t)/t, b = (1 - cos t)/t^2 = 2 sin^2(t/2)/t^2 */
+static void rodrigues(const double *phi, double *R)
+{
+    double t2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2];
+    double a, b;
+    if (t2 < 1e-12) {
+        a = 1.0 - t2 / 6.0;
+        b = 0.5 - t2 / 24.0;
+    } else {
+        double t = sqrt(t2), s = sin(0.5 * t);
+        a = sin(t) / t;
+        b = 2.0 * s * s / t2;
+    }
+    double x = phi[0], y = phi[1], z = phi[2];
+    /* K^2 = phi phi^T - t2 I */
+    R[0] = 1.0 + b * (x * x - t2);
+    R[1] = -a * z + b * x * y;
+    R[2] = a * y + b * x * z;
+    R[3] = a * z + b * x * y;
+    R[4] = 1.0 + b * (y * y - t2);
+    R[5] = -a * x + b * y * z;
+    R[6] = -a * y + b * x * z;
+    R[7] = a * x + b * y * z;
+    R[8] = 1.0 + b * (z * z - t2);
+}
+
+/* exp(-[w x] tau) for the Earth rate w: I - sin(|w| tau) K + 2 sin^2(|w| tau / 2) K^2, K = [u x] */
+static void earth_rotation(const double *w, double tau, double *E)
+{
+    double norm = sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+    memset(E, 0, 9 * sizeof(double));
+    E[0] = E[4] = E[8] = 1.0;
+    if (norm == 0.0)
+        return;
+    double u[3] = {w[0] / norm, w[1] / norm, w[2] / norm};
+    double s = sin(norm * tau), h = sin(0.5 * norm * tau), c = 2.0 * h * h;
+    double K[9] = {0, -u[2], u[1], u[2], 0, -u[0], -u[1], u[0], 0};
+    double K2[9];
+    matmul3(K, K, K2);
+    for (int i = 0; i < 9; i++)
+        E[i] += -s * K[i] + c * K2[i];
+}
+
+/* ------------------------------------------------------------------ mechanize */
+/* state:   [t0, C_b_t (9), v (3), r (3), b_a (3), b_g (3), s_a (3), s_g (3)]      (28 values)
+ * history: [has_history, dtheta_prev (3), dv_prev (3)], read and then updated  (7 values)
+ * gravity: [omega_ie_t (3), r_ref (3), g_ref (3), Gamma (9)]                    (18 values)
+ * outputs: C_b_t (n, 9), v_tb_t, r_tb_t, dv_t, omega_ib_b, f_ib_b (n, 3 each)            */
+enum { STATE_LEN = 28, HISTORY_LEN = 7, GRAVITY_LEN = 18, N_MECH_BUFS = 12 };
+#define FIXED_POINT_PASSES 3
+
+static PyObject *mechanize(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *o[N_MECH_BUFS];
+    Buf b[N_MECH_BUFS];
+    if (!PyArg_ParseTuple(args, "OOOOOOOOOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5],
+                          &o[6], &o[7], &o[8], &o[9], &o[10], &o[11]))
+        return NULL;
+    /* the sample count comes from the time buffer */
+    Py_buffer tv;
+    if (PyObject_GetBuffer(o[0], &tv, PyBUF_C_CONTIGUOUS) < 0)
+        return NULL;
+    Py_ssize_t n = tv.len / (Py_ssize_t)sizeof(double);
+    PyBuffer_Release(&tv);
+    static const char *const names[N_MECH_BUFS] = {"time", "dtheta_b", "dv_b", "state",
+        "history", "gravity", "C_b_t", "v_tb_t", "r_tb_t", "dv_t", "omega_ib_b", "f_ib_b"};
+    const Py_ssize_t sizes[N_MECH_BUFS] = {n, 3 * n, 3 * n, STATE_LEN, HISTORY_LEN, GRAVITY_LEN,
+                                           9 * n, 3 * n, 3 * n, 3 * n, 3 * n, 3 * n};
+    if (get_buffers(o, b, N_MECH_BUFS, 0xFD0u, sizes, names) < 0)   /* history and outputs */
+        return NULL;
+    if (n < 1) {
+        release(b, N_MECH_BUFS);
+        PyErr_SetString(PyExc_ValueError, "mechanize: no samples");
+        return NULL;
+    }
+    const double *time = D(b[0]), *dtheta_in = D(b[1]), *dv_in = D(b[2]);
+    const double *st = D(b[3]), *grav = D(b[5]);
+    double *hist = D(b[4]);
+    double *C_out = D(b[6]), *v_out = D(b[7]), *r_out = D(b[8]);
+    double *dvt_out = D(b[9]), *w_out = D(b[10]), *f_out = D(b[11]);
+
+    const double *b_a = st + 16, *b_g = st + 19, *s_a = st + 22, *s_g = st + 25;
+    const double *omega = grav, *r_ref = grav + 3, *g_ref = grav + 6, *Gamma = grav + 9;
+    double C[9], v[3], r[3], t_prev = st[0];
+    memcpy(C, st + 1, sizeof C);
+    memcpy(v, st + 10, sizeof v);
+    memcpy(r, st + 13, sizeof r);
+    double prev_th[3], prev_dv[3];
+    int has_history = hist[0] != 0.0;
+    memcpy(prev_th, hist + 1, sizeof prev_th);
+    memcpy(prev_dv, hist + 4, sizeof prev_dv);
+
+    double E[9], E_half[9], dt_cached = NAN;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t k = 0; k < n; k++) {
+        double dt = time[k] - t_prev;
+        t_prev = time[k];
+        if (dt != dt_cached) {          /* a steady IMU rate: computed once */
+            earth_rotation(omega, dt, E);
+            earth_rotation(omega, 0.5 * dt, E_half);
+            dt_cached = dt;
+        }
+        double th[3], dv[3];
+        for (int i = 0; i < 3; i++) {   /* Eq. 26-27 in increment form, then scale factors */
+            th[i] = (dtheta_in[3 * k + i] - dt * b_g[i]) / (1.0 + s_g[i]);
+            dv[i] = (dv_in[3 * k + i] - dt * b_a[i]) / (1.0 + s_a[i]);
+        }
+        if (!has_history) {             /* no previous sample: no coning or sculling */
+            memcpy(prev_th, th, sizeof th);
+            memcpy(prev_dv, dv, sizeof dv);
+            has_history = 1;
+        }
+        double c1[3], c2[3], c3[3], phi[3], dv_b[3];
+        cross3(prev_th, th, c1);
+        for (int i = 0; i < 3; i++)
+            phi[i] = th[i] + c1[i] / 12.0;
+        cross3(th, dv, c1);
+        cross3(prev_th, dv, c2);
+        cross3(prev_dv, th, c3);
+        for (int i = 0; i < 3; i++)
+            dv_b[i] = dv[i] + 0.5 * c1[i] + (c2[i] + c3[i]) / 12.0;
+
+        /* specific-force increment in t with the attitude at the interval's start */
+        double EC[9], dv_t[3];
+        matmul3(E_half, C, EC);
+        matvec3(EC, dv_b, dv_t);
+        /* attitude: C_k = exp(-[w x] dt) C_(k-1) exp([phi x]) */
+        double R[9], CR[9];
+        rodrigues(phi, R);
+        matmul3(C, R, CR);
+        matmul3(E, CR, C);
+
+        /* velocity and position: trapezoidal, accel = g_ref + Gamma (r_mid - r_ref) - 2 w x v_mid,
+           solved by fixed-point passes (each gains a factor ~ |w| dt) */
+        double v_new[3], r_new[3], acc[3], r_mid[3], v_sum[3], cor[3], gam[3];
+        for (int i = 0; i < 3; i++) {
+            v_new[i] = v[i] + dv_t[i] + g_ref[i] * dt;
+            r_new[i] = r[i] + (v[i] + v_new[i]) * 0.5 * dt;
+        }
+        for (int pass = 0; pass < FIXED_POINT_PASSES; pass++) {
+            for (int i = 0; i < 3; i++) {
+                r_mid[i] = 0.5 * (r[i] + r_new[i]) - r_ref[i];
+                v_sum[i] = v[i] + v_new[i];
+            }
+            matvec3(Gamma, r_mid, gam);
+            cross3(omega, v_sum, cor);          /* 2 w x v_mid = w x v_sum */
+            for (int i = 0; i < 3; i++) {
+                acc[i] = g_ref[i] + gam[i] - cor[i];
+                v_new[i] = v[i] + dv_t[i] + acc[i] * dt;
+                r_new[i] = r[i] + (v[i] + v_new[i]) * 0.5 * dt;
+            }
+        }
+        memcpy(v, v_new, sizeof v);
+        memcpy(r, r_new, sizeof r);
+        memcpy(C_out + 9 * k, C, sizeof C);
+        for (int i = 0; i < 3; i++) {
+            v_out[3 * k + i] = v[i];
+            r_out[3 * k + i] = r[i];
+            dvt_out[3 * k + i] = dv_t[i];
+            w_out[3 * k + i] = th[i] / dt;
+            f_out[3 * k + i] = dv[i] / dt;
+        }
+        memcpy(prev_th, th, sizeof th);
+        memcpy(prev_dv, dv, sizeof dv);
+    }
+    Py_END_ALLOW_THREADS
+    hist[0] = 1.0;
+    memcpy(hist + 1, prev_th, sizeof prev_th);
+    memcpy(hist + 4, prev_dv, sizeof prev_dv);
+    release(b, N_MECH_BUFS);
+    Py_RETURN_NONE;
+}
+
+/* ------------------------------------------------------------------ discretize */
+/* out = A @ B for n x n matrices, skipping A's zeros (F and its products are sparse) */
+static inline void matmul_sparse_left(const double *A, const double *B, double *out, int n)
+{
+    memset(out, 0, (size_t)n * n * sizeof(double));
+    for (int i = 0; i < n; i++) {
+        double *row = out + i * n;
+        for (int k = 0; k < n; k++) {
+            double a = A[i * n + k];
+            if (a == 0.0)
+                continue;
+            const double *brow = B + k * n;
+            for (int j = 0; j < n; j++)
+                row[j] += a * brow[j];
+        }
+    }
+}
+
+static inline void transpose(const double *A, double *out, int n)
+{
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++)
+            out[j * n + i] = A[i * n + j];
+}
+
+/* out = A X A^T (work: two n x n scratch matrices) */
+static inline void congruence(const double *A, const double *X, double *out, double *w1, double *w2, int n)
+{
+    matmul_sparse_left(A, X, w1, n);        /* A X */
+    transpose(w1, w2, n);                   /* X^T A^T */
+    matmul_sparse_left(A, w2, w1, n);       /* A X^T A^T = (A X A^T)^T */
+    transpose(w1, out, n);
+}
+
+#define TAYLOR_STEP 0.025   /* s: error_model.TAYLOR_STEP */
+#define MAX_STATES 24
+
+/* Phi, Q_d over T (error_model.discretize): 4th-order Taylor series at h = T / 2^d, then
+   Phi(2h) = Phi(h)^2, Q_d(2h) = Phi(h) Q_d(h) Phi(h)^T + Q_d(h); Q_d symmetrized at the end. */
+#if defined(__GNUC__)
+#define ALWAYS_INLINE __attribute__((always_inline)) inline
+#else
+#define ALWAYS_INLINE inline
+#endif
+
+static ALWAYS_INLINE void discretize_one(const double *F, const double *G, const double *q, double T,
+                           int n, int p, double *Phi, double *Qd, double *work)
+{
+    const int nn = n * n;
+    double *Fh = work, *Fh2 = work + nn, *Fh3 = work + 2 * nn, *GQG = work + 3 * nn;
+    double *FQ = work + 4 * nn, *FFQ = work + 5 * nn, *FQF = work + 6 * nn;
+    double *FFFQ = work + 7 * nn, *FFQF = work + 8 * nn, *t1 = work + 9 * nn;
+    int doublings = T > TAYLOR_STEP ? (int)ceil(log2(T / TAYLOR_STEP)) : 0;
+    double h = T / ldexp(1.0, doublings);
+
+    double *Gt = t1;                        /* G diag(q) G^T = (G diag(q)) @ G^T, sparse */
+    for (int i = 0; i < n; i++)
+        for (int k = 0; k < p; k++)
+            Gt[k * n + i] = G[i * p + k];
+    memset(GQG, 0, (size_t)nn * sizeof(double));
+    for (int i = 0; i < n; i++)
+        for (int k = 0; k < p; k++) {
+            double g = G[i * p + k] * q[k];
+            if (g == 0.0)
+                continue;
+            for (int j = 0; j < n; j++)
+                GQG[i * n + j] += g * Gt[k * n + j];
+        }
+    for (int i = 0; i < nn; i++)
+        Fh[i] = F[i] * h;
+    matmul_sparse_left(Fh, Fh, Fh2, n);
+    matmul_sparse_left(Fh2, Fh, Fh3, n);
+    matmul_sparse_left(Fh2, Fh2, t1, n);    /* Fh^4 */
+    for (int i = 0; i < nn; i++)
+        Phi[i] = Fh[i] + Fh2[i] / 2.0 + Fh3[i] / 6.0 + t1[i] / 24.0;
+    for (int i = 0; i < n; i++)
+        Phi[i * n + i] += 1.0;
+
+    matmul_sparse_left(Fh, GQG, FQ, n);
+    matmul_sparse_left(Fh, FQ, FFQ, n);
+    transpose(FQ, t1, n);                   /* FQF = FQ Fh^T = (Fh FQ^T)^T */
+    matmul_sparse_left(Fh, t1, FFFQ, n);
+    transpose(FFFQ, FQF, n);
+    matmul_sparse_left(Fh, FFQ, FFFQ, n);
+    matmul_sparse_left(Fh, FQF, FFQF, n);
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < n; j++) {
+            int a = i * n + j, t = j * n + i;
+            Qd[a] = h * (GQG[a] + (FQ[a] + FQ[t]) / 2.0 + (FFQ[a] + FFQ[t] + 2.0 * FQF[a]) / 6.0
+                         + (FFFQ[a] + FFFQ[t] + 3.0 * (FFQF[a] + FFQF[t])) / 24.0);
+        }
+    for (int d = 0; d < doublings; d++) {
+        congruence(Phi, Qd, t1, FQ, FFQ, n);
+        for (int i = 0; i < nn; i++)
+            Qd[i] += t1[i];
+        matmul_sparse_left(Phi, Phi, t1, n);
+        memcpy(Phi, t1, (size_t)nn * sizeof(double));
+    }
+    for (int i = 0; i < n; i++)
+        for (int j = 0; j < i; j++) {
+            double s = 0.5 * (Qd[i * n + j] + Qd[j * n + i]);
+            Qd[i * n + j] = Qd[j * n + i] = s;
+        }
+}
+
+/* Epoch k: its (Phi, Q_d), composed onto epoch k - 1's (Phi_0, Q_0) stored just before
+   P_out and Q_out. work: 12 n x n matrices. */
+static ALWAYS_INLINE void discretize_step(const double *F, const double *G, const double *q,
+                                          double T, int n, int p, Py_ssize_t k, double *P_out,
+                                          double *Q_out, double *work)
+{
+    const int nn = n * n;
+    double *Phi = work + 10 * nn, *Qd = work + 11 * nn;
+    discretize_one(F, G, q, T, n, p, Phi, Qd, work);
+    if (k == 0) {
+        memcpy(P_out, Phi, (size_t)nn * sizeof(double));
+        memcpy(Q_out, Qd, (size_t)nn * sizeof(double));
+        return;
+    }
+    matmul_sparse_left(Phi, P_out - nn, P_out, n);
+    congruence(Phi, Q_out - nn, Q_out, work, work + nn, n);
+    for (int i = 0; i < nn; i++)
+        Q_out[i] += Qd[i];
+}
+
+/* discretize(F (m,n,n), G (m,n,p), q (p,), T (m,), Phi_0 out (m,n,n), Q_0 out (m,n,n)) */
+static PyObject *discretize(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *o[6];
+    Buf b[6];
+    int n, p;
+    Py_ssize_t m;
+    if (!PyArg_ParseTuple(args, "niiOOOOOO", &m, &n, &p, &o[0], &o[1], &o[2], &o[3], &o[4], &o[5]))
+        return NULL;
+    if (m < 1 || n < 1 || n > MAX_STATES || p < 1 || p > MAX_STATES) {
+        PyErr_SetString(PyExc_ValueError, "discretize: bad dimensions");
+        return NULL;
+    }
+    static const char *const names[6] = {"F", "G", "q_diag", "T", "Phi_0", "Q_0"};
+    const Py_ssize_t nn = (Py_ssize_t)n * n;
+    const Py_ssize_t sizes[6] = {m * nn, m * n * p, p, m, m * nn, m * nn};
+    if (get_buffers(o, b, 6, 0x30u, sizes, names) < 0)
+        return NULL;
+    const double *F = D(b[0]), *G = D(b[1]), *q = D(b[2]), *T = D(b[3]);
+    double *Phi0 = D(b[4]), *Q0 = D(b[5]);
+    double work[12 * MAX_STATES * MAX_STATES];
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t k = 0; k < m; k++) {
+        if (n == 15 && p == 12)         /* the 15-state filter: sizes known to the compiler */
+            discretize_step(F + k * nn, G + k * n * p, q, T[k], 15, 12, k, Phi0 + k * nn,
+                            Q0 + k * nn, work);
+        else
+            discretize_step(F + k * nn, G + k * n * p, q, T[k], n, p, k, Phi0 + k * nn,
+                            Q0 + k * nn, work);
+    }
+    Py_END_ALLOW_THREADS
+    release(b, 6);
+    Py_RETURN_NONE;
+}
+
+/* ------------------------------------------------------------------ user frames */
+/* Per solution row (navigator.to_user_frames): C_t^n = C_e^n(lat, lon) C_t^e, then
+ *   v_n = C_t^n v_tb_t;  roll, pitch, yaw (deg, yaw in [0, 360)) of C_b^n = C_t^n C_b_t;
+ *   pos/vel sigma = sqrt(diag(C_t^n P C_n^t));  Euler sigma (deg) = sqrt(diag(E^-1 C_t^n P_psi
+ *   C_n^t E^-T)), E^-1 the inverse Euler-error Jacobian (cos pitch kept >= 1e-6 in size).
+ * P_compact rows: P_psi (9), P_v (9), P_r (9), then anything (row stride given).
+ * out rows: vel_n, vel_e, vel_d, roll, pitch, yaw, pos_std (3), vel_std (3), att_std (3). */
+enum { USER_COLUMNS = 15 };
+
+static void congruence_diag3(const double *C, const double *P, double *out)
+{
+    for (int i = 0; i < 3; i++) {
+        double s = 0.0;
+        for (int j = 0; j < 3; j++) {
+            double cp = 0.0;
+            for (int k = 0; k < 3; k++)
+                cp += P[3 * j + k] * C[3 * i + k];
+            s += C[3 * i + j] * cp;
+        }
+        out[i] = s;
+    }
+}
+
+static PyObject *user_frames(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *o[7];
+    Buf b[7];
+    Py_ssize_t n, stride;
+    if (!PyArg_ParseTuple(args, "nnOOOOOOO", &n, &stride, &o[0], &o[1], &o[2], &o[3], &o[4],
+                          &o[5], &o[6]))
+        return NULL;
+    if (n < 0 || stride < 27) {
+        PyErr_SetString(PyExc_ValueError, "user_frames: bad dimensions");
+        return NULL;
+    }
+    static const char *const names[7] = {"lat", "lon", "C_t_e", "C_b_t", "v_tb_t", "P_compact",
+                                         "out"};
+    const Py_ssize_t sizes[7] = {n, n, 9, 9 * n, 3 * n, stride * n, USER_COLUMNS * n};
+    if (get_buffers(o, b, 7, 0x40u, sizes, names) < 0)
+        return NULL;
+    const double *lat = D(b[0]), *lon = D(b[1]), *C_t_e = D(b[2]), *C_b_t = D(b[3]);
+    const double *v_t = D(b[4]), *Pc = D(b[5]);
+    double *out = D(b[6]);
+    const double deg = 180.0 / M_PI;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t k = 0; k < n; k++) {
+        double sl = sin(lat[k]), cl = cos(lat[k]), so = sin(lon[k]), co = cos(lon[k]);
+        double C_e_n[9] = {-sl * co, -sl * so, cl, -so, co, 0.0, -cl * co, -cl * so, -sl};
+        double C[9], Cbn[9];
+        matmul3(C_e_n, C_t_e, C);                       /* C_t^n */
+        matmul3(C, C_b_t + 9 * k, Cbn);
+        double *row = out + USER_COLUMNS * k;
+        matvec3(C, v_t + 3 * k, row);
+        double c20 = Cbn[6] < -1.0 ? -1.0 : (Cbn[6] > 1.0 ? 1.0 : Cbn[6]);
+        double roll = atan2(Cbn[7], Cbn[8]), pitch = -asin(c20), yaw = atan2(Cbn[3], Cbn[0]);
+        double yaw_deg = fmod(yaw * deg, 360.0);
+        if (yaw_deg < 0.0)
+            yaw_deg += 360.0;
+        row[3] = roll * deg;
+        row[4] = pitch * deg;
+        row[5] = yaw_deg >= 360.0 ? 0.0 : yaw_deg;
+        const double *P = Pc + stride * k;
+        double d[3];
+        congruence_diag3(C, P + 18, d);
+        for (int i = 0; i < 3; i++)
+            row[6 + i] = sqrt(d[i]);
+        congruence_diag3(C, P + 9, d);
+        for (int i = 0; i < 3; i++)
+            row[9 + i] = sqrt(d[i]);
+        /* P_psi in n, then the Euler-angle variances diag(E^-1 P E^-T) */
+        double Pn[9], CP[9], Ct[9];
+        for (int i = 0; i < 3; i++)
+            for (int j = 0; j < 3; j++)
+                Ct[3 * i + j] = C[3 * j + i];
+        matmul3(C, P, CP);
+        matmul3(CP, Ct, Pn);
+        double cp = cos(pitch), sp = sin(pitch), cy = cos(yaw), sy = sin(yaw);
+        if (fabs(cp) < 1e-6)
+            cp = 1e-6;
+        double Ei[9] = {cy / cp, sy / cp, 0.0, -sy, cy, 0.0, sp * cy / cp, sp * sy / cp, 1.0};
+        congruence_diag3(Ei, Pn, d);
+        for (int i = 0; i < 3; i++)
+            row[12 + i] = sqrt(d[i] > 0.0 ? d[i] : 0.0) * deg;
+    }
+    Py_END_ALLOW_THREADS
+    release(b, 7);
+    Py_RETURN_NONE;
+}
+
+/* ------------------------------------------------------------------ module */
+static PyMethodDef methods[] = {
+    {"mechanize", mechanize, METH_VARARGS,
+     "mechanize(time, dtheta_b, dv_b, state, history, gravity, C_b_t, v_tb_t, r_tb_t, dv_t, "
+     "omega_ib_b, f_ib_b): one chunk of the tangential-frame strapdown (outputs written in place)"},
+    {"discretize", discretize, METH_VARARGS,
+     "discretize(m, n, p, F, G, q_diag, T, Phi_0, Q_0): composed Phi and Q_d of m epochs"},
+    {"user_frames", user_frames, METH_VARARGS,
+     "user_frames(n, stride, lat, lon, C_t_e, C_b_t, v_tb_t, P_compact, out): velocity, "
+     "attitude and sigmas of n solution rows in local NED (out: n x 15)"},
+    {NULL, NULL, 0, NULL}};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_navkernels",
+    "Compiled kernels of ins_gnss (see ins_gnss/compiled.py).", -1, methods,
+    NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__navkernels(void)
+{
+    return PyModule_Create(&module);
+}

@@ -1,0 +1,31 @@
+"""The optional compiled kernels, and the switch that turns them off.
+
+setup.py builds three C extensions when a compiler is available: `_navkernels` (strapdown
+mechanization, covariance discretization of a chunk, conversion of solution rows to user
+frames), `_csvparse` (the CSV number reader) and `_csvformat` (the solution CSV formatter).
+Each computes what a numpy function of the package computes (the tests compare the two: the
+CSV kernels byte for byte, the navigation kernels to rounding), so a missing extension costs
+speed, not results. Set the environment variable
+INS_GNSS_NO_COMPILED=1 to run the numpy code even where the extensions are built.
+"""
+from __future__ import annotations
+
+import importlib
+import os
+
+DISABLED = os.environ.get("INS_GNSS_NO_COMPILED", "").strip() not in ("", "0")
+
+
+def load(name: str):
+    """The extension module ins_gnss.<name>, or None if it is not built or is disabled."""
+    if DISABLED:
+        return None
+    try:
+        return importlib.import_module(f"ins_gnss.{name}")
+    except ImportError:
+        return None
+
+
+def status() -> dict[str, bool]:
+    """{extension name: in use} for the benchmark and the README's figures."""
+    return {name: load(name) is not None for name in ("_navkernels", "_csvformat", "_csvparse")}
