@@ -39,7 +39,7 @@ precision (FLT_EVAL_METHOD != 0) every value goes through PyOS_double_to_string.
 #define MAX_SCIENTIFIC_DIGITS 14
 #define TWO52 4503599627370496.0           /* 2^52: x + 2^52 - 2^52 rounds x to an integer */
 #define SPLIT 134217729.0                   /* 2^27 + 1, Veltkamp's splitting constant */
-#define SPILL 16                            /* bytes to spare after the text (see store8) */
+#define SPILL 16                            /* bytes to spare after the text (see store_le) */
 
 static const uint64_t POW10U[] = {
     1ULL, 10ULL, 100ULL, 1000ULL, 10000ULL, 100000ULL, 1000000ULL, 10000000ULL,
@@ -153,23 +153,13 @@ static inline uint64_t ascii(uint32_t v, int count)
     return ascii8(v) >> (8 * (8 - count));          /* the leading zeros shifted out */
 }
 
-/* Store the 8 (4) bytes of x at s, the lowest byte first. */
-static inline void store8(char *s, uint64_t x)
+/* Store the lowest `bytes` (4 or 8) bytes of x at s, the lowest byte first. */
+static inline void store_le(char *s, uint64_t x, int bytes)
 {
 #if PY_LITTLE_ENDIAN
-    memcpy(s, &x, 8);
+    memcpy(s, &x, (size_t)bytes);
 #else
-    for (int i = 0; i < 8; i++)
-        s[i] = (char)(x >> (8 * i));
-#endif
-}
-
-static inline void store4(char *s, uint32_t x)
-{
-#if PY_LITTLE_ENDIAN
-    memcpy(s, &x, 4);
-#else
-    for (int i = 0; i < 4; i++)
+    for (int i = 0; i < bytes; i++)
         s[i] = (char)(x >> (8 * i));
 #endif
 }
@@ -177,7 +167,7 @@ static inline void store4(char *s, uint32_t x)
 /* v < 10^count as exactly count (1..8) digits at s; the end. */
 static inline char *put_small(char *s, uint32_t v, int count)
 {
-    store8(s, ascii(v, count));
+    store_le(s, ascii(v, count), 8);
     return s + count;
 }
 
@@ -192,7 +182,7 @@ static inline char *put_digits(char *s, uint64_t v, int count)
         return put_small(s, (uint32_t)v, count);
     uint64_t q = v / 100000000;
     s = put_small(s, (uint32_t)q, count - 8);
-    store8(s, ascii8((uint32_t)(v - q * 100000000)));
+    store_le(s, ascii8((uint32_t)(v - q * 100000000)), 8);
     return s + 8;
 }
 
@@ -213,10 +203,10 @@ static inline char *put_mantissa(char *s, uint64_t R, int n)
     uint64_t text = ascii((uint32_t)head, count);
     s[0] = (char)text;
     s[1] = '.';
-    store8(s + 2, text >> 8);
+    store_le(s + 2, text >> 8, 8);
     s += 1 + count;
     if (n >= 8) {
-        store8(s, ascii8((uint32_t)(R - head * 100000000)));
+        store_le(s, ascii8((uint32_t)(R - head * 100000000)), 8);
         s += 8;
     }
     return s;
@@ -277,9 +267,9 @@ static char *put_fixed(char *s, double x, int n)
     int whole_digits = decimal_digits(whole);
     if (n && whole_digits + n <= 8) {               /* all of R's digits in one conversion */
         uint64_t text = ascii((uint32_t)R, whole_digits + n);
-        store8(s, text);
+        store_le(s, text, 8);
         s[whole_digits] = '.';
-        store8(s + whole_digits + 1, text >> (8 * whole_digits));
+        store_le(s + whole_digits + 1, text >> (8 * whole_digits), 8);
         return s + whole_digits + 1 + n;
     }
     s = put_digits(s, whole, whole_digits);
@@ -330,7 +320,7 @@ static char *put_scientific(char *s, double x, int n)
         return NULL;
     s = put_sign(s, x);
     s = put_mantissa(s, (uint64_t)(int64_t)r, n);
-    store4(s, EXPONENTS[E - EXPONENT_LO]);
+    store_le(s, EXPONENTS[E - EXPONENT_LO], 4);
     return s + 4;
 }
 

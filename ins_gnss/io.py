@@ -513,7 +513,7 @@ _FORMAT = re.compile(r"%\.(\d+)([fe])")
 _DIGITS4 = np.frombuffer(b"".join(b"%04d" % i for i in range(10000)), np.uint32)  # 4 chars each
 _SPLIT = 134217729.0                                    # 2^27 + 1 (Veltkamp splitting)
 _CSV_KERNEL = compiled.load("_csvformat")             # the C formatter, or None
-_KERNEL_MAX_DIGITS = {"f": 17, "e": 14}
+_EXACT_MAX_DIGITS = {"f": 17, "e": 14}      # the most digits either exact path writes
 
 
 def format_rows(columns, formats) -> bytes:
@@ -578,7 +578,7 @@ def _kernel_spec(formats):
     spec = bytearray()
     for fmt in formats:
         m = _FORMAT.fullmatch(fmt)
-        if m is None or int(m.group(1)) > _KERNEL_MAX_DIGITS[m.group(2)]:
+        if m is None or int(m.group(1)) > _EXACT_MAX_DIGITS[m.group(2)]:
             return None
         spec += bytes((ord(m.group(2)), int(m.group(1))))
     return bytes(spec)
@@ -654,9 +654,9 @@ def _field_items(x, fmt):
     items = None
     if m is not None and x.size and _LITTLE_ENDIAN and np.isfinite(x).all():
         digits = int(m.group(1))
-        if m.group(2) == "f" and digits <= 17:
+        if m.group(2) == "f" and digits <= _EXACT_MAX_DIGITS["f"]:
             items = _fixed_items(x, digits)
-        elif m.group(2) == "e" and digits <= 14:
+        elif m.group(2) == "e" and digits <= _EXACT_MAX_DIGITS["e"]:
             items = _scientific_items(x, digits)
     if items is None:                                    # Python's printf, as np.savetxt
         text = np.array([fmt % v for v in x.tolist()] or [""], dtype=bytes)[:len(x)]
