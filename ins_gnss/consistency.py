@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import functools
 import math
-from statistics import NormalDist
 
 import numpy as np
 
@@ -38,11 +37,13 @@ def nees(dx, P):
 
 @functools.lru_cache(maxsize=256)      # the gate asks for the same few (p, dof) at every fix
 def chi_square_quantile(p, dof):
-    """Quantile of chi-square with dof degrees of freedom, Wilson-Hilferty approximation
-    (relative error 2.5e-3 at 10 dof, < 3e-4 from 100 dof on; no scipy needed)."""
-    z = NormalDist().inv_cdf(p)
-    h = 2.0 / (9.0 * dof)
-    return dof * (1.0 - h + z * math.sqrt(h)) ** 3
+    """Quantile of chi-square with dof degrees of freedom: exact (scipy.special.chdtri, the
+    inverse of the upper tail; scipy comes with filterpy). The Wilson-Hilferty approximation
+    used before is 3.5 % high at 3 dof and p = 0.9999 (21.84 against 21.11)."""
+    if p >= 1.0:
+        return math.inf
+    from scipy.special import chdtri
+    return float(chdtri(dof, 1.0 - p))
 
 
 def average_nees_bounds(dof, runs, probability=0.99):

@@ -38,8 +38,8 @@ REACCEPT_RUN = 3               # acceptances in a row that end a run of rejectio
 
 
 def chi2_median_per_dof(dof):
-    """median(chi-square(dof)) / dof, Wilson-Hilferty: (1 - 2 / (9 dof))^3."""
-    return (1.0 - 2.0 / (9.0 * dof)) ** 3
+    """median(chi-square(dof)) / dof."""
+    return chi_square_quantile(0.5, dof) / dof
 
 
 ACCEPT, REJECT, RECOVER = "accept", "reject", "recover"

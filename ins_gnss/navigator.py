@@ -10,12 +10,13 @@ How a run is processed (the same whatever the order and size of the pushes):
 - IMU samples are stored as pushed (imu_stream.RawImu) and mechanized in chunks
   (strapdown.Strapdown) when something needs them: a read, a measurement they reach, or a full
   buffer. Gaps are found sample by sample (imu_stream.NominalInterval) and bridged.
-- The covariance is propagated over intervals whose ends are fixed in absolute time: the first
-  sample at or past each multiple of `covariance_interval` since the start, every measurement
-  epoch and every bridged gap's end. F of an interval is built from its mean specific force and
-  its middle sample's attitude (and with scale-factor states its mean body-frame specific force
-  and angular rate). Gravity is linearized afresh every GRAVITY_RELINEARIZE_TIME s of absolute
-  time, at a covariance epoch.
+- The covariance is propagated over intervals that end at the first sample at or past
+  `covariance_interval` after the previous interval's end, at every measurement epoch, at every
+  bridged gap's end and at each gravity relinearization (every GRAVITY_RELINEARIZE_TIME s of
+  absolute time). All of these follow from the data, not from when they were pushed or read.
+  F of an interval is built from its mean specific force and mean attitude (and with
+  scale-factor or misalignment states its mean body-frame specific force and angular rate); the
+  intervals a chunk of samples closes are propagated in one composed filterpy predict.
 - A measurement is applied at its own time: the IMU interval that contains it is split there
   (constant rate within the interval), the measurements of that epoch are gated one by one
   (gating.Gate) and the accepted ones applied in one filterpy update; the error estimate is fed
@@ -130,7 +131,6 @@ class _Checkpoint:
     prev_increments: tuple
     gravity: tuple
     relin_block: int
-    prev_slot: float
     output_slot: float
     intervals: imu_stream.NominalInterval
     gate: dict
@@ -194,7 +194,6 @@ class Navigator:
         self._rates = (np.zeros(3), np.zeros(3))      # corrected omega_ib_b, f_ib_b of the last sample
         self.strapdown._gravity = self.strapdown.gravity_linearization(self._state.r_tb_t)
         self._relin_block = 0
-        self._prev_slot = 0.0
         self.output_interval = output_interval
         self._output_slot = -1.0
 
@@ -411,7 +410,7 @@ class Navigator:
             time=self._state.time, initial=initial, raw_index=self._next_raw,
             raw_prev_time=self._raw_prev_time, state=self._state.copy(), P=self.filter.P.copy(),
             t_cov=self._t_cov, open=self._open.copy(), prev_increments=prev, gravity=sd._gravity,
-            relin_block=self._relin_block, prev_slot=self._prev_slot,
+            relin_block=self._relin_block,
             output_slot=self._output_slot, intervals=self._intervals.copy(),
             gate=self.gate.snapshot(), recoveries=self.recoveries, n_updates=len(self.updates),
             n_gaps=len(self.gaps), pending_gaps=list(self._pending_gaps),
@@ -425,7 +424,7 @@ class Navigator:
         sd = self.strapdown
         sd.prev_dtheta_b, sd.prev_dv_b = (None if v is None else v.copy() for v in c.prev_increments)
         sd._gravity = c.gravity
-        self._relin_block, self._prev_slot, self._output_slot = c.relin_block, c.prev_slot, c.output_slot
+        self._relin_block, self._output_slot = c.relin_block, c.output_slot
         self._intervals = c.intervals.copy()
         self.gate.restore(c.gate)
         self.recoveries = c.recoveries
@@ -534,10 +533,10 @@ class Navigator:
     def _run(self, time, dtheta, dv, keep, gap_ends):
         """Mechanize samples (time (n,), increments (n, 3)) through every event among them, in
         time order: a measurement (at a sample, or inside one, which is split there), a bridged
-        gap's end (P widened), a gravity relinearization, the chunk size limit."""
+        gap's end (P widened), a gravity relinearization, the chunk size limit. Every event but
+        the chunk limit ends a covariance interval."""
         self._apply_due()
-        slots = self._slots(time)
-        relin = np.floor(slots / self._relin_every)
+        relin = np.floor((time - self._t0) / GRAVITY_RELINEARIZE_TIME + 1e-9)
         relin_at = np.flatnonzero(_steps(self._relin_block, relin) > 0)    # first sample of each
         i, n, g, r = 0, len(time), 0, 0
         while i < n:
@@ -550,29 +549,29 @@ class Navigator:
                 end = min(end, gap_ends[g] + 1)
             if r < len(relin_at):
                 end = min(end, relin_at[r] + 1)
+            event = ((g < len(gap_ends) and gap_ends[g] == end - 1)
+                     or (r < len(relin_at) and relin_at[r] == end - 1))
             t_meas = self._pending[0][0] if self._pending else math.inf
             j = int(np.searchsorted(time, t_meas - _TIME_EPS, side="left"))
             if j < end:
                 if abs(time[j] - t_meas) <= _TIME_EPS:
-                    end = j + 1                 # the measurement is at a sample: run through it
+                    end, event = j + 1, True    # the measurement is at a sample: run through it
                 else:                           # inside sample j: split it at the measurement
                     prior = time[j - 1] if j > i else self._state.time
                     fraction = (t_meas - prior) / (time[j] - prior)
-                    split = np.array([t_meas])
-                    self._mechanize(np.concatenate((time[i:j], split)),
+                    self._mechanize(np.concatenate((time[i:j], [t_meas])),
                                     np.concatenate((dtheta[i:j], dtheta[j:j + 1] * fraction)),
                                     np.concatenate((dv[i:j], dv[j:j + 1] * fraction)),
-                                    np.concatenate((keep[i:j], [False])),
-                                    np.concatenate((slots[i:j], self._slots(split))))
+                                    np.concatenate((keep[i:j], [False])), close_at_end=True)
                     dtheta[j] *= 1.0 - fraction
                     dv[j] *= 1.0 - fraction
                     i = j
                     self._apply_due()
                     continue
-            self._mechanize(time[i:end], dtheta[i:end], dv[i:end], keep[i:end], slots[i:end])
+            self._mechanize(time[i:end], dtheta[i:end], dv[i:end], keep[i:end],
+                            close_at_end=event)
             i = end
             if g < len(gap_ends) and gap_ends[g] == end - 1:
-                self._close_open()
                 self._inflate_for_gap(self._pending_gaps.pop(0))
             if relin[end - 1] > self._relin_block:
                 self._relin_block = int(relin[end - 1])
@@ -580,9 +579,17 @@ class Navigator:
                 self._relinearized()
             self._apply_due()
 
-    def _slots(self, time):
-        """Index of the covariance interval each time falls in (counted from the start)."""
-        return np.floor((time - self._t0) / self._interval + 1e-9)
+    def _interval_ends(self, time):
+        """Indices of the samples that end a covariance interval: the first sample at or past
+        covariance_interval after the previous interval's end (the open interval's start)."""
+        ends, t_ref, lo = [], self._open.t_start, 0
+        step = self._interval * (1.0 - 1e-9)
+        while True:
+            k = lo + int(np.searchsorted(time[lo:], t_ref + step))
+            if k >= len(time):
+                return ends
+            ends.append(k)
+            t_ref, lo = time[k], k + 1
 
     def _relinearized(self):
         """Keep the constant parts of F and G for the current gravity linearization; without
@@ -597,9 +604,10 @@ class Navigator:
             assert np.count_nonzero(GQG - np.diag(np.diag(GQG))) == 0
             self._G_iso, self._q_iso = np.eye(self.layout.n), np.diag(GQG).copy()
 
-    def _mechanize(self, time, dtheta_b, dv_b, keep, slots):
+    def _mechanize(self, time, dtheta_b, dv_b, keep, close_at_end=False):
         """Mechanize consecutive samples from the state, record their rows, add them to the open
-        covariance interval and propagate P over every interval that ends among them."""
+        covariance interval and propagate P over every interval that ends among them (with
+        close_at_end, the last sample ends one too), in one composed step."""
         state = self._state
         chunk = self.strapdown.mechanize(state, time, dtheta_b, dv_b, self.strapdown._gravity)
         self._state = end_state(state, chunk)
@@ -608,8 +616,10 @@ class Navigator:
             self.recorder.add(time[keep], chunk.C_b_t[keep], chunk.v_tb_t[keep],
                               chunk.r_tb_t[keep], state.b_a, state.b_g, state.s_a, state.s_g)
         dt = _steps(state.time, time)
-        ends = np.flatnonzero(_steps(self._prev_slot, slots) > 0)
-        self._prev_slot = float(slots[-1])
+        ends = self._interval_ends(time)
+        if close_at_end and (not ends or ends[-1] != len(time) - 1):
+            ends.append(len(time) - 1)
+        ends = np.array(ends, dtype=np.intp)
         op = self._open
         scale_factors = self.layout.motion_coupled          # F needs the body-frame f, omega
         if ends.size == 0:                      # all inside the open interval
@@ -677,17 +687,19 @@ class Navigator:
         covariance of the rows inside them, the log event."""
         Phi_0, Q_0 = self._interval_matrices(T, dv_t, C_dt, f_dt, w_dt, state)
         P0 = self.filter.P
-        if self.recorder is not None:
-            index = self._compact_index
-            P_k = Phi_0 @ P0 @ np.swapaxes(Phi_0, 1, 2) + Q_0
-            P_k = 0.5 * (P_k + np.swapaxes(P_k, 1, 2))
-            self.recorder.fill(self._t_cov, P0.ravel()[index],
-                               t_end, P_k.reshape(len(T), -1)[:, index])
         if self._epoch_log is not None:
             self._log_event(float(t_end[-1]), {
                 "type": "propagate", "times": t_end.copy(), "Phi": Phi_0, "Q": Q_0,
                 "P_start": P0.copy()})
         self.filter.predict(Phi_0[-1], Q_0[-1])
+        if self.recorder is not None:
+            index = self._compact_index
+            ends = self.filter.P.ravel()[index][None]      # P at the last end: the filter's
+            if len(T) > 1:                                 # at the others: Phi_0k P0 Phi_0k^T + Q_0k
+                P_k = Phi_0[:-1] @ P0 @ np.swapaxes(Phi_0[:-1], 1, 2) + Q_0[:-1]
+                P_k = 0.5 * (P_k + np.swapaxes(P_k, 1, 2))
+                ends = np.vstack((P_k.reshape(len(T) - 1, -1)[:, index], ends))
+            self.recorder.fill(self._t_cov, P0.ravel()[index], t_end, ends)
         self._t_cov = float(t_end[-1])
 
     def _covariance_now(self):

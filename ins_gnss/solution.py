@@ -38,6 +38,12 @@ class Recorder:
     the covariance of the rows later than t (both for a re-run from a checkpoint)."""
 
     KEYS = ("time", "C_b_t", "v_tb_t", "r_tb_t", "b_a", "b_g", "P_compact", "s_a", "s_g")
+    ROW_FIELDS = (0, 1, 2, 3, 6)       # one entry per row; the others are (3,) per chunk
+
+    @classmethod
+    def _cut(cls, chunk, index):
+        """The chunk's rows `index` (a slice or mask), the per-chunk fields as they are."""
+        return [a[index] if i in cls.ROW_FIELDS else a for i, a in enumerate(chunk)]
 
     def __init__(self, width, scale_factors=False):
         self.width = width                      # values per compact P row
@@ -48,17 +54,17 @@ class Recorder:
         self.taken_until = -np.inf
 
     def add(self, time, C_b_t, v_tb_t, r_tb_t, b_a, b_g, s_a=None, s_g=None):
-        """Rows of mechanized samples, their P to follow (fill)."""
+        """Rows of mechanized samples, their P to follow (fill); b_a, b_g (and s_a, s_g) (3,)
+        are the estimates they were mechanized with (kept once per call, expanded by take)."""
         if len(time) and time[0] <= self.taken_until:
             new = time > self.taken_until
             time, C_b_t, v_tb_t, r_tb_t = time[new], C_b_t[new], v_tb_t[new], r_tb_t[new]
         n = len(time)
         if n == 0:
             return
-        row = [time, C_b_t, v_tb_t, r_tb_t, np.broadcast_to(b_a, (n, 3)).copy(),
-               np.broadcast_to(b_g, (n, 3)).copy(), np.full((n, self.width), np.nan)]
+        row = [time, C_b_t, v_tb_t, r_tb_t, b_a, b_g, np.empty((n, self.width))]
         if self.scale_factors:
-            row += [np.broadcast_to(s_a, (n, 3)).copy(), np.broadcast_to(s_g, (n, 3)).copy()]
+            row += [s_a, s_g]
         self.chunks.append(row)
         self._rows_total += n
 
@@ -78,8 +84,12 @@ class Recorder:
     def fill(self, t_start, P_start, t_ends, P_ends):
         """Covariance of the rows in (t_start, t_ends[-1]]: compact P interpolated linearly in
         time, P_start (width,) at t_start, P_ends (m, width) at the interval ends t_ends (m,)."""
-        t_all = np.concatenate(([t_start], t_ends))
-        P_all = np.vstack((P_start[None], P_ends))
+        if self.filled == self._rows_total:
+            return
+        one = len(t_ends) == 1
+        if not one:
+            t_all = np.concatenate(([t_start], t_ends))
+            P_all = np.vstack((P_start[None], P_ends))
         k, skip = self._unfilled_from()
         for chunk in self.chunks[k:]:
             time = chunk[0]
@@ -88,9 +98,14 @@ class Recorder:
             t = time[todo]
             if len(t) == 0:
                 break
-            j = np.clip(np.searchsorted(t_all, t - _TIME_EPS) - 1, 0, len(t_ends) - 1)
-            w = ((t - t_all[j]) / (t_all[j + 1] - t_all[j]))[:, None]
-            chunk[6][todo] = (1.0 - w) * P_all[j] + w * P_all[j + 1]
+            if one:                        # the common case: one interval
+                w = ((t - t_start) / (t_ends[0] - t_start))[:, None]
+                chunk[6][todo] = P_start + w * (P_ends[0] - P_start)
+            else:
+                j = np.searchsorted(t_all, t - _TIME_EPS) - 1
+                np.minimum(np.maximum(j, 0, out=j), len(t_ends) - 1, out=j)
+                w = ((t - t_all[j]) / (t_all[j + 1] - t_all[j]))[:, None]
+                chunk[6][todo] = (1.0 - w) * P_all[j] + w * P_all[j + 1]
             self.filled += len(t)
             if todo.stop < len(time):
                 break
@@ -101,10 +116,14 @@ class Recorder:
         if not self.chunks or abs(self.chunks[-1][0][-1] - state.time) > _TIME_EPS:
             return
         c = self.chunks[-1]
-        c[1][-1], c[2][-1], c[3][-1], c[4][-1], c[5][-1], c[6][-1] = (
-            state.C_b_t, state.v_tb_t, state.r_tb_t, state.b_a, state.b_g, P_compact)
+        if len(c[0]) > 1:                 # the last row becomes a chunk of its own
+            self.chunks[-1] = self._cut(c, slice(None, -1))
+            c = self._cut(c, slice(-1, None))
+            self.chunks.append(c)
+        c[1][-1], c[2][-1], c[3][-1], c[6][-1] = state.C_b_t, state.v_tb_t, state.r_tb_t, P_compact
+        c[4], c[5] = state.b_a, state.b_g
         if self.scale_factors:
-            c[7][-1], c[8][-1] = state.s_a, state.s_g
+            c[7], c[8] = state.s_a, state.s_g
 
     def truncate_after(self, t):
         """Forget the rows later than t (s)."""
@@ -112,7 +131,7 @@ class Recorder:
             self.chunks.pop()
         if self.chunks and self.chunks[-1][0][-1] > t:
             keep = self.chunks[-1][0] <= t
-            self.chunks[-1] = [a[keep] for a in self.chunks[-1]]
+            self.chunks[-1] = self._cut(self.chunks[-1], keep)
         self._rows_total = self._rows()
         self.filled = min(self.filled, self._rows_total)
 
@@ -138,8 +157,8 @@ class Recorder:
             if n == len(chunk[0]):
                 out.append(self.chunks.pop(0))
             else:
-                out.append([a[:n] for a in chunk])
-                self.chunks[0] = [a[n:] for a in chunk]
+                out.append(self._cut(chunk, slice(None, n)))
+                self.chunks[0] = self._cut(chunk, slice(n, None))
             budget -= n
             if n < len(chunk[0]):
                 break
@@ -150,7 +169,9 @@ class Recorder:
         self._rows_total -= taken
         self.taken_until = max(self.taken_until, float(out[-1][0][-1]))
         keys = self.KEYS if self.scale_factors else self.KEYS[:7]
-        return {k: np.concatenate(p) for k, p in zip(keys, zip(*out))}
+        return {key: np.concatenate([c[i] if i in self.ROW_FIELDS
+                                     else np.broadcast_to(c[i], (len(c[0]), 3)) for c in out])
+                for i, key in enumerate(keys)}
 
 
 def to_user_frames(frame: frames.TangentialFrame, data):
