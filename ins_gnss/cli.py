@@ -26,7 +26,8 @@ def _output_rate(text):
 def _run(args) -> int:
     from .pipeline import run_files
     run_files(args.imu_csv, args.gnss_csv, args.config, args.output,
-              log=None if args.quiet else sys.stderr, output_rate=_output_rate(args.output_rate))
+              log=None if args.quiet else sys.stderr, output_rate=_output_rate(args.output_rate),
+              smooth=args.smooth, forward_output=args.forward_output)
     return 0
 
 
@@ -43,6 +44,11 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--output-rate", metavar="HZ", default=None,
                      help="solution rows per second: the first IMU epoch at or after each "
                           "1/HZ s from the start (default: every IMU epoch)")
+    run.add_argument("--smooth", action="store_true",
+                     help="write the fixed-interval (forward-backward) smoother's solution: every "
+                          "epoch estimated from all the fixes, before and after it; same columns")
+    run.add_argument("--forward-output", metavar="CSV", default=None,
+                     help="with --smooth: also write the forward filter's solution to CSV")
     run.add_argument("-q", "--quiet", action="store_true", help="no summary line on stderr")
     run.set_defaults(func=_run)
     for module in ("evaluate", "simulate", "plot", "batch", "convert"):

@@ -136,9 +136,17 @@ class Navigator:
     when that sample straddles the initial time (its increments are then cut to the part after
     the initial time); by default the first pushed sample's interval starts at initial.time.
     `states`: extra error_model.AugmentedState blocks for your own measurements.
-    `epoch_log(event)`: called with every final covariance-propagation and update event
-    ({"type": "propagate", "times", "Phi", "Q", "P_start"} or {"type": "update", "time",
-    "P_prior", "P_post", "dx"}), in time order, for a smoother.
+    `epoch_log(event)`: called with every final event, in time order, for a smoother
+    (ins_gnss.smoother.EpochStore is one):
+      {"type": "propagate", "start", "times", "Phi", "Q", "P_start", "rows"}: P propagated from
+        `start` (the previous commit point, where P was P_start) over intervals ending at
+        times (m,); Phi, Q (m, n, n) composed from start; rows: the solution epochs in
+        (start, times[-1]] (time, nominal C_b_t, v_tb_t, r_tb_t, b_a, b_g (, s_a, s_g)),
+        before any update at times[-1];
+      {"type": "widen", "time", "reason", "P"}: P set by hand to P (no dynamics), at an IMU
+        gap's end ("imu_gap") or before a gate recovery's update ("gate_recovery", "kind");
+      {"type": "update", "time", "P_prior", "P_post", "dx"}: the update applied at time, dx
+        fed back into the nominal state.
     """
 
     def __init__(self, config: Config, initial: InitialState, frame=None,
@@ -594,11 +602,24 @@ class Navigator:
                                   chunk.r_tb_t[rows], s.b_a, s.b_g, P_compact[rows], *scales)
         if self._epoch_log is not None:
             self._log_event(float(chunk.time[last]), {
-                "type": "propagate", "times": chunk.time[ends].copy(), "Phi": Phi_0, "Q": Q_0,
-                "P_start": P0.copy()})
+                "type": "propagate", "start": self._t_cov, "times": chunk.time[ends].copy(),
+                "Phi": Phi_0, "Q": Q_0, "P_start": P0.copy(),
+                "rows": self._log_rows(chunk, owner, np.flatnonzero(keep[:last + 1]))})
         self.filter.predict(Phi_0[-1], Q_0[-1])
         self._t_cov = float(chunk.time[last])
         self._drop_open(last + 1, owner)
+
+    def _log_rows(self, chunk, owner, sel):
+        """The solution epochs `sel` of the open samples for the epoch log: their time and
+        nominal C_b_t, v_tb_t, r_tb_t (before any update at the interval's end) and the biases
+        (and scale factors) they were mechanized with, per row."""
+        rows = {"time": chunk.time[sel], "C_b_t": chunk.C_b_t[sel], "v_tb_t": chunk.v_tb_t[sel],
+                "r_tb_t": chunk.r_tb_t[sel]}
+        names = ("b_a", "b_g", "s_a", "s_g") if self.layout.scale_factors else ("b_a", "b_g")
+        for name in names:
+            per_owner = np.array([getattr(s.state, name) for s in self._open])
+            rows[name] = per_owner[owner[sel]]
+        return rows
 
     def _drop_open(self, count, owner):
         """Forget the first `count` open samples (their interval has closed)."""
@@ -637,6 +658,9 @@ class Navigator:
         P[em.VEL, em.VEL] += (C * f_T ** 2) @ C.T
         P[em.POS, em.POS] += (C * (f_T * T / 2.0) ** 2) @ C.T
         self.filter.P = P
+        if self._epoch_log is not None:
+            self._log_event(self._t_cov, {"type": "widen", "time": self._t_cov,
+                                          "reason": "imu_gap", "P": P.copy()})
 
     def _output_mask(self, time):
         """Which epochs to record: all, or with output_interval the first epoch at or after
@@ -703,6 +727,9 @@ class Navigator:
             if decision == RECOVER:
                 P = m.widen(P, dz, layout)
                 self.recoveries += 1
+                if self._epoch_log is not None:
+                    self._log_event(t, {"type": "widen", "time": t, "reason": "gate_recovery",
+                                        "kind": kind, "P": np.array(P, float)})
             if decision != REJECT:
                 used.append((dz, H, R * scale))
         if not used:

@@ -6,8 +6,10 @@ renamed only when the run succeeds).
 """
 from __future__ import annotations
 
+import contextlib
 import sys
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +18,7 @@ from . import frames, io
 from .config import Config, load_config
 from .initialization import describe, find_start, fix_sigmas
 from .navigator import GnssObservation, Navigator
+from .smoother import EpochStore, smooth
 
 BLOCK_SAMPLES = 20000          # IMU samples fed (and solution rows written) per block
 SOLUTION_FORMATS = {"time": "%.6f", "lat": "%.10f", "lon": "%.10f", "height": "%.4f",
@@ -52,6 +55,7 @@ class RunSummary:
     navigator: Navigator
     fixes_rejected: int = 0
     fixes_skipped: int = 0          # outside the IMU time range, or before the start fix
+    smoothing: dict = field(default_factory=dict)    # smooth_navigate's timings and store size
 
     def describe(self) -> str:
         nav = self.navigator
@@ -149,15 +153,16 @@ def observations(config: Config, gnss: io.GnssData, indices):
 
 
 def navigate(config: Config, imu: io.ImuData, gnss: io.GnssData, sink=None,
-             output_interval=None) -> RunSummary:
+             output_interval=None, epoch_log=None) -> RunSummary:
     """Run the filter over whole files; `sink(columns)` receives each block's solution rows:
     every IMU epoch, or with `output_interval` (s) the first IMU epoch at or after each
-    multiple of it from the start (Navigator's output_interval)."""
+    multiple of it from the start (Navigator's output_interval). `epoch_log`: the Navigator's
+    hook (a smoother.EpochStore for a smoothed solution)."""
     imu = mounted(imu, config.mounting)
     start = find_start(config, imu, gnss)
     nav = Navigator(config, start.initial, frame=start.frame,
                     previous_imu_time=start.previous_imu_time, record=sink is not None,
-                    output_interval=output_interval)
+                    output_interval=output_interval, epoch_log=epoch_log)
     fix_times = gnss.time
     next_fix = start.next_fix
     epochs = 0
@@ -189,18 +194,54 @@ def _drain(nav: Navigator, sink) -> int:
     return len(block["time"])
 
 
+def smooth_navigate(config: Config, imu: io.ImuData, gnss: io.GnssData, sink,
+                    forward_sink=None, output_interval=None, store_dir=None) -> RunSummary:
+    """navigate(), then the fixed-interval smoother over its epoch log (smoother.py): `sink`
+    receives the smoothed solution's blocks, `forward_sink` (optional) the forward filter's.
+    The epoch log lives in a temporary directory (under store_dir, default the system's
+    temporary folder) removed however the run ends. summary.epochs counts the smoothed rows;
+    summary.smoothing holds the timings and the store's size."""
+    with EpochStore(store_dir) as store:
+        started = time.perf_counter()
+        summary = navigate(config, imu, gnss, forward_sink, output_interval, epoch_log=store)
+        forward_s = time.perf_counter() - started
+        nav = summary.navigator
+        summary.epochs = 0
+        for block in smooth(store, nav.layout, nav.frame):
+            sink(block)
+            summary.epochs += len(block["time"])
+        summary.smoothing = {"forward_s": forward_s, "backward_s": store.backward_seconds,
+                             "output_s": time.perf_counter() - started - forward_s
+                             - store.backward_seconds,
+                             "store_mb": store.bytes_on_disk / 2 ** 20,
+                             "commits": store.commits, "epochs": store.epochs}
+    return summary
+
+
 def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
-              output_rate=None) -> RunSummary:
+              output_rate=None, smooth=False, forward_output=None) -> RunSummary:
     """`ins-gnss run`: read and validate everything first, then write the solution atomically.
     `output_rate` (Hz): write the first IMU epoch at or after each 1/output_rate s from the
-    start instead of every IMU epoch."""
+    start instead of every IMU epoch. `smooth`: write the fixed-interval smoother's solution
+    (same columns), and with `forward_output` the forward filter's solution there too."""
+    if forward_output is not None and not smooth:
+        raise io.InputError("--forward-output: only with --smooth (without it, -o is the "
+                            "forward solution)")
+    if forward_output is not None and Path(forward_output).resolve() == Path(solution_csv).resolve():
+        raise io.InputError(f"--forward-output {forward_output}: the same file as -o")
     config = load_config(config_toml)
     imu = io.read_imu(imu_csv)
     gnss = io.read_gnss(gnss_csv)
     interval = None if output_rate is None else 1.0 / float(output_rate)
-    with io.atomic_output(solution_csv) as fh:
+    with io.atomic_output(solution_csv) as fh, \
+            (io.atomic_output(forward_output) if forward_output is not None
+             else contextlib.nullcontext()) as forward_fh:
         sink = SolutionWriter(fh)
-        summary = navigate(config, imu, gnss, sink, output_interval=interval)
+        if smooth:
+            forward_sink = None if forward_fh is None else SolutionWriter(forward_fh)
+            summary = smooth_navigate(config, imu, gnss, sink, forward_sink, interval)
+        else:
+            summary = navigate(config, imu, gnss, sink, output_interval=interval)
         if sink.writer is None:
             raise io.InputError(f"{imu_csv}: no IMU epoch after the first GNSS fix: nothing to write")
         quality = gnss_quality(summary.navigator)
@@ -208,5 +249,11 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
                        {"time": "%.6f", "row": "%d", "accepted": "%d", "recovery": "%d", "dof": "%d",
                         "accepted_pos": "%.0f", "accepted_vel": "%.0f"})
     if log is not None:
-        print(f"ins-gnss: {summary.describe()} -> {solution_csv}", file=log)
+        done = f" -> {solution_csv}"
+        if smooth:
+            s = summary.smoothing
+            done = (f"; smoothed (forward pass {s['forward_s']:.1f} s, backward {s['backward_s']:.1f} s, "
+                    f"output {s['output_s']:.1f} s, epoch log {s['store_mb']:.0f} MB on disk)"
+                    + done + (f", forward solution -> {forward_output}" if forward_output else ""))
+        print(f"ins-gnss: {summary.describe()}{done}", file=log)
     return summary

@@ -12,7 +12,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from ins_gnss import consistency, io, simulate
+from ins_gnss import consistency, io, simulate, smoother
 from ins_gnss.config import parse_config
 from ins_gnss.initialization import find_start
 from ins_gnss.navigator import Navigator
@@ -34,9 +34,10 @@ def as_inputs(result):
 SCALE_FACTOR_PRIOR = 3000e-6     # 1-sigma of the optional scale-factor states (3000 ppm)
 
 
-def run_errors(result, q_scale=1.0, r_scale=1.0, scale_factor_std=0.0):
+def run_errors(result, q_scale=1.0, r_scale=1.0, scale_factor_std=0.0, smooth=False):
     """(times, dx (m, n), P (m, n, n)) at every fix after the start, Q and R scaled; n = 15,
-    or 21 with scale-factor states of prior 1-sigma scale_factor_std (dimensionless)."""
+    or 21 with scale-factor states of prior 1-sigma scale_factor_std (dimensionless). With
+    smooth, also the smoothed solution's (dx, P) there: (times, dx, P, dx_s, P_s)."""
     imu, gnss, config = as_inputs(result)
     noise = config.imu
     # P propagated once per fix interval: shown not to change accuracy (test_navigation.py)
@@ -46,10 +47,11 @@ def run_errors(result, q_scale=1.0, r_scale=1.0, scale_factor_std=0.0):
         accel_bias_markov_std=noise.accel_bias_markov_std * np.sqrt(q_scale),
         accel_scale_factor_std=scale_factor_std, gyro_scale_factor_std=scale_factor_std))
     start = find_start(config, imu, gnss)
+    store = smoother.EpochStore() if smooth else None
     nav = Navigator(config, start.initial, frame=start.frame,
-                    previous_imu_time=start.previous_imu_time)
+                    previous_imu_time=start.previous_imu_time, epoch_log=store)
     truth, states = result.truth, result.truth.states
-    times, dxs, Ps = [], [], []
+    times, dxs, Ps, nominal, true = [], [], [], [], []
     first = start.first_imu
     for obs in observations(config, gnss, range(start.next_fix, len(gnss))):
         obs = replace(obs, sigma_ned=obs.sigma_ned * np.sqrt(r_scale),
@@ -62,13 +64,27 @@ def run_errors(result, q_scale=1.0, r_scale=1.0, scale_factor_std=0.0):
         k = int(np.searchsorted(truth.time, nav.state.time - 1e-9))
         assert abs(truth.time[k] - nav.state.time) < 1e-6
         real = result.imu_realization
-        dx = consistency.error_state(states.C_b_t[k], states.v_tb_t[k], states.r_tb_t[k],
-                                     truth.accel_bias[k], truth.gyro_bias[k], nav.state,
-                                     nav.n_states, np.diag(real.M_a), np.diag(real.M_g))
+        true.append((states.C_b_t[k], states.v_tb_t[k], states.r_tb_t[k], truth.accel_bias[k],
+                     truth.gyro_bias[k]))
+        dx = consistency.error_state(*true[-1], nav.state, nav.n_states, np.diag(real.M_a),
+                                     np.diag(real.M_g))
         times.append(nav.state.time)
+        nominal.append(nav.state)
         dxs.append(dx)
         Ps.append(nav.covariance)
-    return np.array(times), np.array(dxs), np.array(Ps)
+    forward = np.array(times), np.array(dxs), np.array(Ps)
+    if not smooth:
+        return forward
+    with store:
+        nav.finish()
+        c = store.smoothed_commits()
+    # the fix epochs' commit points: the last one at each fix time (after its update)
+    k = np.searchsorted(c["time"], np.array(times) + 1e-9) - 1
+    assert np.allclose(c["time"][k], times, rtol=0, atol=1e-9)
+    dx_s = [consistency.error_state(*tr, state.corrected(c["dx_post"][i], nav.layout),
+                                    nav.n_states, np.diag(real.M_a), np.diag(real.M_g))
+            for tr, state, i in zip(true, nominal, k)]
+    return forward + (np.array(dx_s), c["P"][k])
 
 
 @pytest.fixture(scope="module")
@@ -78,15 +94,27 @@ def scenarios():
 
 def fraction_inside_bounds(scenarios, q_scale=1.0, r_scale=1.0, states=slice(0, 15),
                            scale_factor_std=0.0):
+    return nees_inside_bounds([run_errors(result, q_scale, r_scale, scale_factor_std)[1:]
+                               for result in scenarios], states)
+
+
+def nees_inside_bounds(runs, states=slice(0, 15)):
+    """(fraction of epochs whose run-average NEES is inside the 99 % chi-square interval, the
+    average NEES, the interval) of runs [(dx (m, n), P (m, n, n))], over the states given."""
     nees = []
-    for result in scenarios:
-        _, dx, P = run_errors(result, q_scale, r_scale, scale_factor_std)
+    for dx, P in runs:
         d, Pb = dx[:, states], P[:, states, states]
         nees.append(np.einsum("ni,ni->n", d, np.linalg.solve(Pb, d[..., None])[..., 0]))
     dof = d.shape[1]
     average = np.mean(nees, axis=0)
-    low, high = consistency.average_nees_bounds(dof, len(scenarios), 0.99)
+    low, high = consistency.average_nees_bounds(dof, len(runs), 0.99)
     return np.mean((average >= low) & (average <= high)), average, (low, high)
+
+
+@pytest.fixture(scope="module")
+def smoothed_runs(scenarios):
+    """Each scenario's forward and smoothed errors (one run each, shared by the tests)."""
+    return [run_errors(result, smooth=True) for result in scenarios]
 
 
 def test_chi_square_quantile_against_tables():
@@ -112,11 +140,26 @@ def test_error_state_round_trip(rng):
                                                        truth.s_a, truth.s_g), dx21, atol=1e-12)
 
 
-def test_monte_carlo_nees_inside_chi_square_bounds(scenarios):
-    inside, average, bounds = fraction_inside_bounds(scenarios)
+def test_monte_carlo_nees_inside_chi_square_bounds(smoothed_runs):
+    forward = [run[1:3] for run in smoothed_runs]
+    inside, average, bounds = nees_inside_bounds(forward)
     assert inside >= 0.90, (inside, bounds, average.mean())
-    inside_bias, avg_b, bounds_b = fraction_inside_bounds(scenarios, states=slice(9, 15))
+    inside_bias, avg_b, bounds_b = nees_inside_bounds(forward, states=slice(9, 15))
     assert inside_bias >= 0.90, (inside_bias, bounds_b, avg_b.mean())
+
+
+@pytest.mark.parametrize("states", [slice(0, 15), slice(0, 3), slice(3, 6), slice(6, 9),
+                                    slice(9, 15)], ids=["all", "psi", "v", "r", "biases"])
+def test_monte_carlo_nees_of_the_smoothed_solution(smoothed_runs, states):
+    """The smoother's covariance is honest too (issue 12): the run-average NEES of the smoothed
+    error state with the smoothed P lies inside the 99 % chi-square interval on >= 90 % of the
+    fix epochs, for all 15 states and for each block; and the smoothed position is more accurate
+    than the forward one (measured: 0.23 against 0.39 m RMS per horizontal axis)."""
+    smoothed = [run[3:5] for run in smoothed_runs]
+    inside, average, bounds = nees_inside_bounds(smoothed, states)
+    assert inside >= 0.90, (inside, bounds, average.mean())
+    rms = lambda k: np.sqrt(np.mean([np.mean(run[k][:, 6:8] ** 2) for run in smoothed_runs]))
+    assert rms(3) < 0.75 * rms(1), (rms(3), rms(1))
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,539 @@
+"""Fixed-interval smoothing of a closed-loop (reset) error-state filter: a Rauch-Tung-Striebel
+pass over the Navigator's epoch log, stored on disk.
+
+Why a derivation. The forward filter feeds every estimate back into the nominal state and resets
+the error state to zero (MATH.md, closed loop), so the stored covariances refer to errors about a
+nominal that jumps at every update. A textbook RTS pass over (x = 0, P-, P+, Phi) then smooths
+nothing, and one that treats the fed-back estimates as open-loop states mixes errors about
+different nominals. pyins' smoother (before its 1.0) re-referenced the recorded error states to
+a "partially corrected trajectory" (its own docstring's words) and ran the plain recursion over
+them; its 1.0 notes removed it as "a half-baked approach which doesn't correspond to a well
+defined optimal algorithm". The recursion below is the exact RTS smoother of the linear model
+the forward filter uses, written in the closed loop's variables.
+
+Index map. Commit points k = 0..K are the times t_k where the filter commits P: the start, every
+measurement epoch, every bridged IMU gap's end and the end of every block of covariance
+intervals the engine propagates at once (an epoch-log "propagate" event ends at one). Between
+t_{k-1} and t_k lie the event's intermediate covariance epochs tau_j (j = 1..m-1, tau_m = t_k,
+tau_0 = t_{k-1}), every `covariance_interval`, and the solution rows. At t_k:
+
+    x^-_k    the nominal state before the update at t_k (mechanized from x^+_{k-1})
+    x^+_k    = x^-_k (+) dx_k, the nominal after feeding back dx_k (dx_k = 0 without an update)
+    y_k      = x_true (-) x^-_k   the error about the prior nominal   (truth minus estimate)
+    e_k      = x_true (-) x^+_k   the error about the posterior nominal
+    y_k      = e_k (+) dx_k      attitude composed: exp([y_psi x]) = exp([e_psi x]) exp([dpsi x]),
+                                 every other block added (v, r, biases, scale factors, and
+                                 augmented states are additive: x^+ = x^- + dx exactly)
+    (+) is NavState.corrected: C <- exp([dpsi x]) C, v <- v + dv, ...
+
+What the forward filter knows (Z_k = measurements up to t_k):
+
+    e_{k-1} | Z_{k-1} ~ N(0, P+_{k-1})                    (reset: the estimate is fed back)
+    y_k      = Phi_k e_{k-1} + w_k,   w_k ~ N(0, Q_k)     Phi_k, Q_k composed over the event
+    y_k | Z_{k-1} ~ N(0, P-_k),  P-_k = Phi_k P+_{k-1} Phi_k^T + Q_k (+ W_k)
+    y_k | Z_k     ~ N(dx_k, P+_k)   hence   e_k | Z_k ~ N(0, P+_k)
+
+W_k is a covariance set by hand at t_k ("widen" events: an IMU gap's end, a gate recovery): it
+is process noise injected at t_k, so P-_k is the P the update saw (the update's P_prior, or the
+next propagation's P_start when no update follows). dx_k is a function of Z_k; given all data
+Z_K it is a known constant, so the model is a linear-Gaussian system with a known input and the
+RTS recursion applies to it unchanged:
+
+    E[y_k | Z_K] = s_k (+) dx_k =: y^s_k                   s_k := E[e_k | Z_K]
+    A_{k-1} = P+_{k-1} Phi_k^T (P-_k)^-1                   (RTS gain)
+    s_{k-1} = A_{k-1} (y^s_k - E[y_k | Z_{k-1}]) = A_{k-1} y^s_k       (E[y_k | Z_{k-1}] = 0)
+    Ps_{k-1} = P+_{k-1} + A_{k-1} (Ps_k - P-_k) A_{k-1}^T
+    s_K = 0,  Ps_K = P+_K                                  (the last epoch: smoothed = filtered)
+
+so the smoothed error at t_{k-1} is about the forward posterior nominal x^+_{k-1}, and the
+fed-back correction enters as y^s_k = s_k (+) dx_k: the smoothed error about the posterior
+nominal at t_k plus the correction brings it to the prior nominal, which is what Phi_k
+propagates to. Ps is the covariance of both e_k and y_k given Z_K (first order).
+Written with the adjoint lambda_k = (P-_k)^-1 y^s_k and Lambda_k = (P-_k)^-1 (Ps_k - P-_k) (P-_k)^-1:
+
+    s_{k-1} = P+_{k-1} Phi_k^T lambda_k,   Ps_{k-1} = P+_{k-1} + P+_{k-1} Phi_k^T Lambda_k Phi_k P+_{k-1}
+
+Intermediate covariance epochs. No measurement lies in (t_{k-1}, t_k), so by the Markov property
+the error x_j at tau_j (about the same nominal as the rows there, mechanized from x^+_{k-1})
+depends on the data after t_{k-1} only through y_k:
+
+    E[x_j | Z_K] = N_j lambda_k,   Cov[x_j | Z_K] = P_j + N_j Lambda_k N_j^T
+    P_j = Phi_0j P+_{k-1} Phi_0j^T + Q_0j         (the forward P at tau_j)
+    N_j = Cov[x_j, y_k | Z_{k-1}] = P_j Phi_{j->m}^T,   Phi_{j->m} = Phi_0m Phi_0j^-1
+
+with Phi_0j, Q_0j composed from t_{k-1} (the log's "Phi", "Q"). At j = 0 this is the commit
+recursion above (N_0 = P+_{k-1} Phi_k^T). N_j and P_j are formed when the event is logged, so
+the backward pass needs no forward quantities but (t_k, Phi_k, P-_k, P+_{k-1}, dx_k) per commit
+and (tau_j, N_j, compact P_j) per intermediate epoch.
+
+Solution rows. A row at t in (tau_{j-1}, tau_j] lies on the nominal of its event (the log's rows
+are recorded before any update at t_k, so a row at t_k is on x^-_k). Its smoothed error is the
+linear interpolation in time of the smoothed errors at tau_{j-1} and tau_j, where the event's
+ends are s_{k-1} (about x^+_{k-1}, the nominal the event starts from) and y^s_k (about x^-_k);
+its smoothed covariance interpolates Ps likewise (the forward recorder interpolates P the same
+way). The smoothed row is the row's nominal corrected by that error (NavState.corrected).
+Because y^s_k (+) x^-_k = s_k (+) x^+_k exactly, the smoothed trajectory has no jump at the
+updates, where the forward one does.
+
+Every block of the error state is smoothed the same way (core, scale factors, and any augmented
+states a run has: GNSS error states, odometer scale, a user's barometer bias): the recursion
+never looks at the layout except for the attitude composition (PSI, always first).
+
+Storage (bounded memory). EpochStore writes fixed-size float64 records to files in a temporary
+directory (removed on success, error and Ctrl-C: `with EpochStore() as store`, or cleanup()):
+per commit 3 n^2 + n + 3 values (Phi_k, P-_k, P+_k, dx_k), per intermediate epoch n^2 + n + 19
+(N_j, compact P_j), per row 16 + 6 (time, C_b_t, v_tb_t, r_tb_t, b_a, b_g; + s_a, s_g). Records
+are written and read with plain file I/O in blocks rather than through np.memmap, whose touched
+pages would count in the process's resident memory. Memory held: a few index arrays (8-24 bytes
+per epoch) and one block of records at a time.
+
+    store = EpochStore()                              # the Navigator's epoch_log hook
+    nav = Navigator(config, initial, epoch_log=store)
+    ... push_imu / push_gnss ...
+    nav.finish()
+    for block in smooth(store, nav.layout, nav.frame):   # solution blocks (take_solution's keys)
+        ...
+    store.cleanup()
+"""
+from __future__ import annotations
+
+import tempfile
+import time
+from array import array
+from pathlib import Path
+
+import numpy as np
+
+from . import error_model as em
+from . import frames
+from .solution import compact_index, to_user_frames
+from .strapdown import _rodrigues_many as rotation_matrices
+
+__all__ = ["EpochStore", "smooth", "smooth_log"]
+
+_TIME_EPS = 1e-9               # s: times closer than this are the same epoch
+MAX_BLOCK_EPOCHS = 16384       # intermediate epochs held at once in the backward pass
+MAX_BLOCK_COMMITS = 4096       # commit points held at once in the backward pass
+BLOCK_ROWS = 65536             # solution rows per output block
+ROW_FIELDS = (("time", 1), ("C_b_t", 9), ("v_tb_t", 3), ("r_tb_t", 3), ("b_a", 3), ("b_g", 3))
+SCALE_FIELDS = (("s_a", 3), ("s_g", 3))
+
+
+class _Records:
+    """An append-only file of fixed-width float64 records, read back by index ranges."""
+
+    def __init__(self, path: Path, width: int):
+        self.path, self.width, self.count = path, int(width), 0
+        self._fh = open(path, "w+b")
+
+    def append(self, values):
+        values = np.ascontiguousarray(values, dtype=np.float64).reshape(-1, self.width)
+        self._fh.seek(0, 2)
+        self._fh.write(memoryview(values).cast("B"))
+        self.count += len(values)
+
+    def read(self, lo, hi) -> np.ndarray:
+        out = np.empty((max(0, hi - lo), self.width))
+        if len(out):
+            self._fh.seek(lo * self.width * 8)
+            self._fh.readinto(memoryview(out).cast("B"))
+        return out
+
+    def write_at(self, lo, values):
+        values = np.ascontiguousarray(values, dtype=np.float64).reshape(-1, self.width)
+        self._fh.seek(lo * self.width * 8)
+        self._fh.write(memoryview(values).cast("B"))
+
+    def close(self):
+        self._fh.close()
+
+
+def _symmetric(P):
+    return 0.5 * (P + np.swapaxes(P, -1, -2))
+
+
+def _scaled_inverse(P):
+    """P^-1 of symmetric positive definite matrices (..., n, n), inverted as the correlation
+    matrix D^-1 P D^-1 (D = sqrt(diag P)) so that states of very different units (rad^2 and
+    m^2) do not spoil the conditioning."""
+    d = np.sqrt(np.maximum(np.diagonal(P, axis1=-2, axis2=-1), 1e-300))
+    scale = d[..., :, None] * d[..., None, :]
+    return _symmetric(np.linalg.inv(P / scale) / scale)
+
+
+def compose(s, dx, attitude=em.PSI):
+    """y = s (+) dx for error vectors (n,): the `attitude` block log(exp([s_psi x])
+    exp([dpsi x])) (rotation vectors, rad), every other block added (attitude=None: all)."""
+    y = s + dx
+    if attitude is not None and np.any(dx[attitude]):
+        y[attitude] = frames.rotation_vector(frames.rotation_matrix(s[attitude])
+                                             @ frames.rotation_matrix(dx[attitude]))
+    return y
+
+
+class EpochStore:
+    """The Navigator's epoch log written to disk, and the smoother's backward pass over it.
+
+    Call it with each event (it is the `epoch_log` hook); after the navigator's finish(), use
+    smooth() (or smoothed_rows / smoothed_commits). The files live in a temporary directory
+    under `directory` (default: the system's temporary folder), removed by cleanup(), at the end
+    of a `with` block whatever ends it (an error, KeyboardInterrupt), or when the store is
+    garbage-collected. `attitude`: the slice of the error state that is a rotation vector
+    composed with the fed-back correction (None: a purely additive error state).
+    """
+
+    def __init__(self, directory=None, attitude=em.PSI):
+        self.attitude = attitude
+        self._tmp = tempfile.TemporaryDirectory(prefix="ins_gnss_smooth_", dir=directory)
+        self.path = Path(self._tmp.name)
+        self.n = None
+        self.scale_factors = None
+        self._pending = None            # the commit point still open to widen/update events
+        self._commit_time = array("d")
+        self._commit_inter = array("q")     # intermediate epochs of the event ending there
+        self._epoch_time = array("d")       # every covariance epoch: commits and intermediates
+        self._files = {}
+        self._finished = False
+        self._backward_done = False
+        self.backward_seconds = None
+        # times where a P_prior or P_start differed from the P the log implied (a change of P
+        # by hand without a "widen" event; the smoother then trusts the P the filter used)
+        self.unlogged_changes = []
+
+    # ------------------------------------------------------------------ context, cleanup
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.cleanup()
+        return False
+
+    def cleanup(self):
+        """Close and delete the files (idempotent)."""
+        for f in self._files.values():
+            f.close()
+        self._files = {}
+        self._tmp.cleanup()
+
+    @property
+    def bytes_on_disk(self) -> int:
+        return sum(f.count * f.width * 8 for f in self._files.values())
+
+    @property
+    def commits(self) -> int:
+        return len(self._commit_time)
+
+    @property
+    def epochs(self) -> int:
+        return len(self._epoch_time)
+
+    # ------------------------------------------------------------------ the hook
+    def __call__(self, event):
+        if self._finished:
+            raise RuntimeError("EpochStore: an event after the backward pass began")
+        kind = event["type"]
+        if kind == "propagate":
+            self._propagate(event)
+        elif kind == "update":
+            self._update(event)
+        elif kind == "widen":
+            self._widen(event)
+        else:
+            raise ValueError(f"EpochStore: unknown epoch-log event type {kind!r}")
+
+    def _open_files(self, n, rows=None):
+        if self.n is None:
+            self.n = n
+            nc = len(compact_index(n))
+            self._compact = compact_index(n)
+            self._files["commit"] = _Records(self.path / "commits.f64", 1 + 3 * n * n + n)
+            self._files["inter"] = _Records(self.path / "intermediate.f64", 1 + n * n + nc)
+        elif n != self.n:
+            raise ValueError(f"EpochStore: the state count changed from {self.n} to {n}")
+        if rows is not None and "rows" not in self._files:
+            self.scale_factors = "s_a" in rows
+            fields = ROW_FIELDS + (SCALE_FIELDS if self.scale_factors else ())
+            self._row_fields = fields
+            self._files["rows"] = _Records(self.path / "rows.f64", sum(w for _, w in fields))
+
+    def _new_commit(self, time, Phi_in, P_prior, n_inter=0):
+        return {"time": float(time), "Phi": Phi_in, "P_prior": P_prior, "P_post": P_prior,
+                "dx": np.zeros(self.n), "updated": False, "n_inter": n_inter}
+
+    def _write_commit(self, c):
+        n = self.n
+        rec = np.concatenate(([c["time"]], np.ravel(c["Phi"]), np.ravel(c["P_prior"]),
+                              np.ravel(c["P_post"]), c["dx"]))
+        self._files["commit"].append(rec)
+        self._commit_time.append(c["time"])
+        self._commit_inter.append(c["n_inter"])
+        self._epoch_time.append(c["time"])
+        assert rec.size == 1 + 3 * n * n + n
+
+    def _propagate(self, ev):
+        P0 = np.asarray(ev["P_start"], float)
+        Phi = np.asarray(ev["Phi"], float)
+        Q = np.asarray(ev["Q"], float)
+        times = np.asarray(ev["times"], float)
+        rows = ev.get("rows")
+        self._open_files(len(P0), rows)
+        eye = np.eye(self.n)
+        c = self._pending
+        if c is None:
+            c = self._new_commit(ev.get("start", times[0]), eye, P0)
+        elif "start" in ev and abs(ev["start"] - c["time"]) > _TIME_EPS:
+            raise ValueError(f"EpochStore: a propagation from t={ev['start']!r} after the commit "
+                             f"point t={c['time']!r} (events out of order?)")
+        # P_start is what the filter propagated from: the posterior (after any widening)
+        self._check_logged(c["P_post"], P0, c["time"])
+        c["P_post"] = P0
+        if not c["updated"]:
+            c["P_prior"] = P0
+        self._write_commit(c)
+        m = len(times)
+        P_end = _symmetric(Phi[-1] @ P0 @ Phi[-1].T + Q[-1])
+        if m > 1:
+            Phi_j, Phi_m = Phi[:-1], Phi[-1]
+            P_j = _symmetric(Phi_j @ P0 @ np.swapaxes(Phi_j, 1, 2) + Q[:-1])
+            to_end_T = np.linalg.solve(np.swapaxes(Phi_j, 1, 2),
+                                       np.broadcast_to(Phi_m.T, Phi_j.shape))   # Phi_{j->m}^T
+            N = P_j @ to_end_T
+            k = m - 1
+            self._files["inter"].append(np.concatenate(
+                (times[:-1, None], N.reshape(k, -1), P_j.reshape(k, -1)[:, self._compact]), axis=1))
+            self._epoch_time.extend(times[:-1].tolist())
+        if rows is not None and len(rows["time"]):
+            k = len(rows["time"])
+            self._files["rows"].append(np.concatenate(
+                [np.asarray(rows[name], float).reshape(k, w) for name, w in self._row_fields],
+                axis=1))
+        self._pending = self._new_commit(times[-1], Phi[-1].copy(), P_end, m - 1)
+
+    def _at_commit(self, t, P_prior):
+        """The open commit point at time t (a new one, through an identity transition, when
+        the open one has been updated already or is elsewhere in time)."""
+        c = self._pending
+        if c is None:
+            self._open_files(len(P_prior))
+            c = self._pending = self._new_commit(t, np.eye(self.n), P_prior)
+        elif abs(c["time"] - t) > _TIME_EPS:
+            raise ValueError(f"EpochStore: an event at t={t!r} without a propagation to it "
+                             f"(the open commit point is t={c['time']!r})")
+        elif c["updated"]:
+            self._write_commit(c)
+            c = self._pending = self._new_commit(t, np.eye(self.n), P_prior)
+        return c
+
+    def _widen(self, ev):
+        P = np.asarray(ev["P"], float)
+        c = self._at_commit(float(ev["time"]), P)
+        c["P_prior"] = c["P_post"] = P
+
+    def _check_logged(self, P_expected, P, t):
+        """Count a covariance that differs from what the log implies (an unlogged change)."""
+        d = np.sqrt(np.abs(np.diagonal(P)))
+        if np.any(np.abs(P - P_expected) > 1e-9 * (d[:, None] * d[None, :]) + 1e-300):
+            self.unlogged_changes.append(float(t))
+
+    def _update(self, ev):
+        P_prior = np.asarray(ev["P_prior"], float)
+        c = self._at_commit(float(ev["time"]), P_prior)
+        self._check_logged(c["P_post"], P_prior, c["time"])
+        c["P_prior"] = P_prior
+        c["P_post"] = np.asarray(ev["P_post"], float)
+        c["dx"] = np.asarray(ev["dx"], float).ravel().copy()
+        c["updated"] = True
+
+    def finish(self):
+        """No more events: write the last commit point (idempotent)."""
+        if self._finished:
+            return
+        if self._pending is None:
+            raise ValueError("EpochStore: the epoch log is empty (was the Navigator given "
+                             "epoch_log=store, and finish() called?)")
+        self._write_commit(self._pending)
+        self._pending = None
+        self._finished = True
+
+    # ------------------------------------------------------------------ backward pass
+    def backward(self):
+        """The RTS pass (module docstring), last commit point first: writes, for every
+        covariance epoch, the smoothed error about the nominal before and after any update
+        there and its compact covariance, and the full smoothed covariance at every commit
+        point (idempotent)."""
+        if self._backward_done:
+            return
+        started = time.perf_counter()
+        self.finish()
+        n, nc, K = self.n, len(self._compact), self.commits
+        self._files["smoothed"] = _Records(self.path / "smoothed.f64", 2 * n + nc)
+        self._files["smoothed_P"] = _Records(self.path / "smoothed_P.f64", n * n)
+        inter = np.frombuffer(self._commit_inter, dtype=np.int64)
+        self._inter_end = np.cumsum(inter)                # intermediates up to event k's end
+        self._commit_epoch = np.arange(K) + self._inter_end    # epoch index of commit k
+        carry, hi = None, K
+        while hi > 0:
+            lo, total = hi - 1, int(inter[hi - 1])
+            while (lo > 0 and hi - lo < MAX_BLOCK_COMMITS
+                   and total + int(inter[lo - 1]) <= MAX_BLOCK_EPOCHS):
+                lo -= 1
+                total += int(inter[lo])
+            carry = self._backward_block(lo, hi, carry)
+            hi = lo
+        self._backward_done = True
+        self.backward_seconds = time.perf_counter() - started
+
+    def _backward_block(self, lo, hi, carry):
+        """Smooth commit points lo..hi-1 and the intermediate epochs of their events. carry:
+        (lambda_hi, Lambda_hi, Phi_hi) of commit hi (None: hi - 1 is the last commit point);
+        returns commit lo's."""
+        n, nn, count = self.n, self.n * self.n, hi - lo
+        rec = self._files["commit"].read(lo, hi)
+        Phi = rec[:, 1:1 + nn].reshape(count, n, n)
+        P_prior = rec[:, 1 + nn:1 + 2 * nn].reshape(count, n, n)
+        P_post = rec[:, 1 + 2 * nn:1 + 3 * nn].reshape(count, n, n)
+        dx = rec[:, 1 + 3 * nn:]
+        P_inv = _scaled_inverse(P_prior)
+        s_all, y_all = np.empty((count, n)), np.empty((count, n))
+        P_all = np.empty((count, n, n))
+        lam, Lam = np.zeros((count, n)), np.zeros((count, n, n))
+        for i in range(count - 1, -1, -1):
+            if carry is None:
+                s, P_s = np.zeros(n), P_post[i]
+            else:
+                lam_next, Lam_next, Phi_next = carry
+                B = Phi_next @ P_post[i]                    # Phi_{k+1} P+_k
+                s = B.T @ lam_next
+                P_s = _symmetric(P_post[i] + B.T @ Lam_next @ B)
+            y = compose(s, dx[i], self.attitude) if dx[i].any() else s
+            s_all[i], y_all[i], P_all[i] = s, y, P_s
+            if lo + i == 0:
+                break
+            lam[i] = P_inv[i] @ y
+            Lam[i] = _symmetric(P_inv[i] @ (P_s - P_prior[i]) @ P_inv[i])
+            carry = (lam[i], Lam[i], Phi[i])
+        self._write_block(lo, hi, s_all, y_all, P_all, lam, Lam)
+        return carry
+
+    def _write_block(self, lo, hi, s, y, P, lam, Lam):
+        """Write the smoothed records of commits lo..hi-1 and of their events' intermediate
+        epochs (which come before each commit in epoch order)."""
+        n, cidx = self.n, self._compact
+        first_inter = int(self._inter_end[lo - 1]) if lo > 0 else 0
+        last_inter = int(self._inter_end[hi - 1])
+        base = int(self._commit_epoch[lo]) - (int(self._inter_end[lo]) - first_inter)
+        out = np.empty((int(self._commit_epoch[hi - 1]) + 1 - base, 2 * n + len(cidx)))
+        at_commit = self._commit_epoch[lo:hi] - base
+        out[at_commit, :n] = y
+        out[at_commit, n:2 * n] = s
+        out[at_commit, 2 * n:] = P.reshape(len(P), -1)[:, cidx]
+        if last_inter > first_inter:
+            rec = self._files["inter"].read(first_inter, last_inter)
+            N = rec[:, 1:1 + n * n].reshape(-1, n, n)
+            P_j = rec[:, 1 + n * n:]
+            owner = np.repeat(np.arange(hi - lo),
+                              np.diff(np.concatenate(([first_inter], self._inter_end[lo:hi]))))
+            x = np.einsum("jab,jb->ja", N, lam[owner])
+            NL = N @ Lam[owner]
+            core = NL[:, :9] @ np.swapaxes(N[:, :9], 1, 2)          # psi, v, r blocks
+            extra = np.einsum("jab,jab->ja", NL[:, 9:], N[:, 9:])    # diagonal from b_a on
+            blocks = np.concatenate([core[:, sl, sl].reshape(len(N), 9) for sl in
+                                     (em.PSI, em.VEL, em.POS)], axis=1)
+            mask = np.ones(len(out), bool)
+            mask[at_commit] = False
+            out[mask, :n] = x
+            out[mask, n:2 * n] = x
+            out[mask, 2 * n:] = P_j + np.concatenate((blocks, extra), axis=1)
+        self._files["smoothed"].write_at(base, out)
+        self._files["smoothed_P"].write_at(lo, P.reshape(len(P), -1))
+
+    # ------------------------------------------------------------------ results
+    def smoothed_commits(self) -> dict:
+        """At every commit point: time (K,), dx_post (K, n) the smoothed error about the forward
+        nominal after the update there (s_k), dx_prior (K, n) about the nominal before it
+        (y^s_k), P (K, n, n) their covariance. Loads K n^2 values: for tests and short logs."""
+        self.backward()
+        n, K = self.n, self.commits
+        sm = self._files["smoothed"].read(0, self.epochs)[self._commit_epoch]
+        return {"time": np.frombuffer(self._commit_time, dtype=np.float64).copy(),
+                "dx_prior": sm[:, :n], "dx_post": sm[:, n:2 * n],
+                "P": self._files["smoothed_P"].read(0, K).reshape(K, n, n)}
+
+    def smoothed_epochs(self) -> dict:
+        """At every covariance epoch: time, dx_prior, dx_post (equal except at updates) and
+        P_compact (solution.compact_covariance's entries). For tests and short logs."""
+        self.backward()
+        n = self.n
+        sm = self._files["smoothed"].read(0, self.epochs)
+        return {"time": np.frombuffer(self._epoch_time, dtype=np.float64).copy(),
+                "dx_prior": sm[:, :n], "dx_post": sm[:, n:2 * n], "P_compact": sm[:, 2 * n:]}
+
+    def smoothed_rows(self, layout: em.StateLayout, frame=None, block_rows=BLOCK_ROWS):
+        """The smoothed solution, in blocks of up to block_rows rows, oldest first: the forward
+        rows' nominal corrected by the interpolated smoothed error (module docstring). Blocks are
+        dicts of t-frame arrays (solution.Recorder.KEYS), or with `frame` the solution columns
+        (solution.to_user_frames, as Navigator.take_solution gives)."""
+        self.backward()
+        if layout.n != self.n:
+            raise ValueError(f"smoothed_rows: layout has {layout.n} states, the log {self.n}")
+        rows = self._files.get("rows")
+        if rows is None:
+            return
+        epoch_time = np.frombuffer(self._epoch_time, dtype=np.float64)
+        n = self.n
+        for lo in range(0, rows.count, block_rows):
+            rec = rows.read(lo, min(rows.count, lo + block_rows))
+            t = rec[:, 0]
+            right = np.searchsorted(epoch_time, t - _TIME_EPS, side="left")
+            right = np.clip(right, 1, len(epoch_time) - 1)
+            e0, e1 = int(right.min()) - 1, int(right.max()) + 1
+            sm = self._files["smoothed"].read(e0, e1)
+            a, b = sm[right - 1 - e0], sm[right - e0]
+            t_a, t_b = epoch_time[right - 1], epoch_time[right]
+            w = np.clip((t - t_a) / np.where(t_b > t_a, t_b - t_a, 1.0), 0.0, 1.0)[:, None]
+            dx = (1.0 - w) * a[:, n:2 * n] + w * b[:, :n]       # after the left epoch's update
+            P_compact = (1.0 - w) * a[:, 2 * n:] + w * b[:, 2 * n:]
+            data = self._corrected(rec, dx, layout)
+            data["P_compact"] = P_compact
+            yield data if frame is None else to_user_frames(frame, data)
+
+    def _corrected(self, rec, dx, layout):
+        """Row nominals (records) corrected by their error estimates dx (NavState.corrected,
+        vectorized)."""
+        k = len(rec)
+        cols, at = {}, 0
+        for name, width in self._row_fields:
+            cols[name] = rec[:, at:at + width]
+            at += width
+        data = {"time": cols["time"][:, 0].copy(),
+                "C_b_t": rotation_matrices(dx[:, em.PSI]) @ cols["C_b_t"].reshape(k, 3, 3),
+                "v_tb_t": cols["v_tb_t"] + dx[:, layout["v"]],
+                "r_tb_t": cols["r_tb_t"] + dx[:, layout["r"]],
+                "b_a": cols["b_a"] + dx[:, layout["b_a"]],
+                "b_g": cols["b_g"] + dx[:, layout["b_g"]]}
+        if self.scale_factors:
+            data["s_a"] = cols["s_a"] + dx[:, layout["s_a"]]
+            data["s_g"] = cols["s_g"] + dx[:, layout["s_g"]]
+        return data
+
+
+def smooth(log, layout: em.StateLayout, frame=None, block_rows=BLOCK_ROWS):
+    """The smoothed solution of a Navigator's epoch log, in blocks (EpochStore.smoothed_rows):
+    `log` is an EpochStore the navigator logged to (finish() called on the navigator), or the
+    events themselves (e.g. a list filled by epoch_log=events.append), stored to a temporary
+    EpochStore first."""
+    if isinstance(log, EpochStore):
+        yield from log.smoothed_rows(layout, frame, block_rows)
+        return
+    with EpochStore() as store:
+        for event in log:
+            store(event)
+        yield from store.smoothed_rows(layout, frame, block_rows)
+
+
+def smooth_log(log, layout: em.StateLayout, frame=None) -> dict | None:
+    """smooth() with every block concatenated into one dict (short logs), or None without rows."""
+    blocks = list(smooth(log, layout, frame))
+    if not blocks:
+        return None
+    return {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
