@@ -50,14 +50,17 @@ the inputs allow it (a reference without attitude has no `roll_*`, `yaw_*`, ...)
   `epochs_in_truth_gaps`, `scored_span_s` (time from the first to the last scored epoch)
 * components `pos_n, pos_e, pos_d, vel_n, vel_e, vel_d, roll, pitch, yaw, gyro_bias_x..z,
   accel_bias_x..z`: `<q>_mean`, `<q>_rms`, `<q>_p95`, `<q>_max`
-* magnitudes `horizontal, pos_3d, vel_horizontal, vel_3d, att_angle`: `<q>_rms`, `<q>_p95`,
-  `<q>_max`
+* magnitudes `horizontal, pos_3d, vel_horizontal, vel_3d, tilt, att_angle`: `<q>_rms`, `<q>_p95`,
+  `<q>_max` (tilt = sqrt(roll^2 + pitch^2) of the Euler-angle errors)
 * consistency: `within_1sigma_<state>`, `within_2sigma_<state>`, `within_3sigma_<state>`
   (fractions 0..1) for the component states above; `nees_<group>_mean` and
   `nees_<group>_expected` for the groups `pos, vel, att, gyro_bias, accel_bias`
 * outages: `outage_count`, `outage_total_s`, `outage_epochs`, `outage_<key>` for the position,
   velocity and attitude statistics above (e.g. `outage_horizontal_max`), `outage_growth_linear`,
-  `outage_growth_quadratic`
+  `outage_growth_quadratic`, `outage_within_{1,2,3}sigma_<state>` (consistency inside outages)
+* nested, with `--forward FORWARD_CSV` (a smoothed run's forward solution): `forward`, the same
+  figures of the forward solution (the text report adds a forward-against-smoothed table of
+  COMPARED figures)
 * nested, not usable as thresholds: `outages` (list of {`start`, `end`, `duration`, `epochs`,
   `max_horizontal`, `end_horizontal`, `rms_horizontal`, `max_pos_3d`}) and `info` (strings:
   error convention, frames, units, files).
@@ -118,9 +121,11 @@ _MAGNITUDES = {
     "vel_horizontal": (("vel_n", "vel_e"), "m/s"),
     "vel_3d": (("vel_n", "vel_e", "vel_d"), "m/s"),
     "att_angle": (("roll", "pitch", "yaw"), "deg"),
+    "tilt": (("roll", "pitch"), "deg"),
 }
 _OUTAGE_QUANTITIES = ("pos_n", "pos_e", "pos_d", "horizontal", "pos_3d", "vel_n", "vel_e",
-                      "vel_d", "vel_horizontal", "vel_3d", "roll", "pitch", "yaw", "att_angle")
+                      "vel_d", "vel_horizontal", "vel_3d", "roll", "pitch", "yaw", "tilt",
+                      "att_angle")
 _COUNT_KEYS = ("epochs_solution", "epochs_scored", "epochs_outside_truth", "epochs_in_truth_gaps",
                "scored_span_s")
 _OUTAGE_KEYS = ("outage_count", "outage_total_s", "outage_epochs", "outage_growth_linear",
@@ -144,6 +149,8 @@ def figure_names() -> tuple[str, ...]:
     names += _OUTAGE_KEYS
     for q in _OUTAGE_QUANTITIES:
         names += ["outage_" + k for k in _stat_keys(q)]
+    for state in COMPONENTS:
+        names += [f"outage_within_{k}sigma_{state}" for k in SIGMA_LEVELS]
     return tuple(names)
 
 
@@ -283,14 +290,18 @@ def _error_figures(figures, al: AlignedErrors, mask, prefix, quantities):
             _statistics(figures, prefix, q, series[mask])
 
 
-def _consistency(figures, al: AlignedErrors):
+def _consistency(figures, al: AlignedErrors, mask=None, prefix=""):
+    """within_{k}sigma_<state> (and the NEES groups, over all epochs only) for the epochs of
+    mask (default: all), named with prefix ("outage_" inside outages)."""
     for state, sigma in al.sigma.items():
-        valid = sigma > 0.0
+        valid = (sigma > 0.0) if mask is None else (sigma > 0.0) & mask
         if not valid.any():
             continue
         ratio = np.abs(al.err[state][valid]) / sigma[valid]
         for k in SIGMA_LEVELS:
-            figures[f"within_{k}sigma_{state}"] = float(np.mean(ratio <= k))
+            figures[f"{prefix}within_{k}sigma_{state}"] = float(np.mean(ratio <= k))
+    if mask is not None:
+        return
     for group, states in _GROUPS.items():
         present = [s for s in states if s in al.sigma]
         if not present:
@@ -355,6 +366,7 @@ def _outage_figures(figures, al: AlignedErrors, outages):
     figures["outage_total_s"] = float(sum(r["duration"] for r in rows))
     figures["outage_epochs"] = int(union.sum())
     _error_figures(figures, al, union, "outage_", _OUTAGE_QUANTITIES)
+    _consistency(figures, al, union, "outage_")
     scored = [r for r in rows if r["epochs"]]
     if scored:
         T = np.array([r["duration"] for r in scored])
@@ -418,24 +430,50 @@ def read_gnss_outages(path, gap_factor: float = 3.0):
 
 
 def evaluate_files(solution_csv, truth_csv, outages=None, gnss_csv=None, gap_factor: float = 3.0,
-                   max_truth_gap: float | None = None) -> dict:
+                   max_truth_gap: float | None = None, forward_csv=None) -> dict:
     """evaluate() on CSV files; outages: [(start, end)] or a 'START:END,...' string; gnss_csv:
-    outages from the gaps of that GNSS file (gap_factor x median interval). InputError on bad
-    files, naming the file."""
+    outages from the gaps of that GNSS file (gap_factor x median interval). forward_csv: the
+    forward filter's solution of a smoothed run (`run --smooth --forward-output`), evaluated the
+    same way into figures["forward"] (see compare_forward). InputError on bad files, naming
+    the file."""
     solution = read_solution(solution_csv)
     truth = read_truth(truth_csv)
+    forward = read_solution(forward_csv) if forward_csv is not None else None
     if outages is not None:
         outages = parse_outages(outages)
     if gnss_csv is not None:
         outages = sorted((outages or []) + read_gnss_outages(gnss_csv, gap_factor))
-    try:
-        figures = evaluate(solution, truth, outages, max_truth_gap)
-    except InputError as exc:
-        raise InputError(f"{solution_csv} against {truth_csv}: {exc}") from None
+    figures = _evaluated(solution, solution_csv, truth, truth_csv, outages, max_truth_gap)
     figures["info"].update(solution=str(solution_csv), truth=str(truth_csv))
     if gnss_csv is not None:
         figures["info"]["gnss"] = str(gnss_csv)
+    if forward is not None:
+        figures["forward"] = _evaluated(forward, forward_csv, truth, truth_csv, outages,
+                                        max_truth_gap)
+        del figures["forward"]["info"]
+        figures["info"]["forward"] = str(forward_csv)
     return figures
+
+
+def _evaluated(solution, solution_csv, truth, truth_csv, outages, max_truth_gap):
+    try:
+        return evaluate(solution, truth, outages, max_truth_gap)
+    except InputError as exc:
+        raise InputError(f"{solution_csv} against {truth_csv}: {exc}") from None
+
+
+# the figures compared between the forward and the smoothed solution, in this order
+COMPARED = ("horizontal_rms", "horizontal_max", "pos_3d_rms", "pos_d_rms", "vel_3d_rms",
+            "roll_rms", "pitch_rms", "tilt_rms", "yaw_rms", "att_angle_rms", "gyro_bias_z_rms",
+            "accel_bias_z_rms", "within_3sigma_pos_n", "within_3sigma_pos_e",
+            "within_3sigma_pos_d", "within_3sigma_yaw", "outage_horizontal_max",
+            "outage_horizontal_rms", "outage_within_3sigma_pos_n", "outage_within_3sigma_pos_e")
+
+
+def compare_forward(figures: dict) -> list[tuple[str, float, float]]:
+    """[(figure, forward value, this solution's value)] for COMPARED figures both have."""
+    forward = figures.get("forward", {})
+    return [(k, forward[k], figures[k]) for k in COMPARED if k in forward and k in figures]
 
 
 # ----------------------------------------------------------------------------- thresholds
@@ -501,12 +539,12 @@ _LABELS = {
     "pos_n": "north", "pos_e": "east", "pos_d": "down", "horizontal": "horizontal",
     "pos_3d": "3D", "vel_n": "vel north", "vel_e": "vel east", "vel_d": "vel down",
     "vel_horizontal": "vel horizontal", "vel_3d": "vel 3D", "roll": "roll", "pitch": "pitch",
-    "yaw": "yaw", "att_angle": "attitude angle",
+    "yaw": "yaw", "tilt": "tilt", "att_angle": "attitude angle",
     **{f"gyro_bias_{a}": f"gyro bias {a}" for a in "xyz"},
     **{f"accel_bias_{a}": f"accel bias {a}" for a in "xyz"},
 }
 _TABLE_ORDER = ("pos_n", "pos_e", "pos_d", "horizontal", "pos_3d", "vel_n", "vel_e", "vel_d",
-                "vel_horizontal", "vel_3d", "roll", "pitch", "yaw", "att_angle",
+                "vel_horizontal", "vel_3d", "roll", "pitch", "yaw", "tilt", "att_angle",
                 *(f"gyro_bias_{a}" for a in "xyz"), *(f"accel_bias_{a}" for a in "xyz"))
 
 
@@ -575,6 +613,21 @@ def format_table(figures: dict) -> str:
         if figures.get("outage_epochs"):
             lines += ["", "  inside outages:", header] + _error_rows(
                 figures, "outage_", _OUTAGE_QUANTITIES)
+            inside = [s for s in ("pos_n", "pos_e", "pos_d", "yaw")
+                      if f"outage_within_3sigma_{s}" in figures]
+            if inside:
+                lines.append("  inside 3 sigma in outages: " + ", ".join(
+                    f"{_LABELS[s]} {figures[f'outage_within_3sigma_{s}']:.1%}" for s in inside))
+    compared = compare_forward(figures)
+    if compared:
+        lines += ["", f"forward filter ({info.get('forward', '--forward')}) against this "
+                      "solution (smoothed)",
+                  f"  {'figure':<30}{'forward':>12}{'smoothed':>12}{'change':>10}"]
+        for name, fwd, value in compared:
+            unit = unit_of(name)
+            change = f"{(value - fwd) / fwd:+10.0%}" if fwd and "within" not in name else ""
+            lines.append(f"  {name + (' (' + unit + ')' if unit else ''):<30}{fwd:>12.4g}"
+                         f"{value:>12.4g}{change:>10}")
     return "\n".join(lines) + "\n"
 
 
@@ -604,6 +657,9 @@ def add_subcommand(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--gap-factor", type=float, default=3.0, metavar="X",
                    help="with --gnss: an outage is a gap longer than X times the median fix "
                         "interval (default 3)")
+    p.add_argument("--forward", metavar="FORWARD_CSV",
+                   help="the forward solution of a smoothed run (run --smooth --forward-output): "
+                        "evaluated too, and compared with SOLUTION_CSV")
     p.add_argument("--max-truth-gap", type=float, default=None, metavar="S",
                    help="drop solution epochs inside truth gaps longer than S seconds "
                         "(default 3x the truth's median interval)")
@@ -628,7 +684,7 @@ def run_evaluate_command(args) -> int:
         raise InputError(f"--max-truth-gap {args.max_truth_gap}: must be positive (s)")
     figures = evaluate_files(args.solution, args.truth, outages=args.outages,
                              gnss_csv=args.gnss, gap_factor=args.gap_factor,
-                             max_truth_gap=args.max_truth_gap)
+                             max_truth_gap=args.max_truth_gap, forward_csv=args.forward)
     violations = check_thresholds(figures, maxima, minima)
     if args.output:
         with io.atomic_output(Path(args.output)) as fh:

@@ -9,7 +9,9 @@ Files written into OUTDIR (each only when its inputs exist):
   (north/east/down in m, m/s; roll/pitch/yaw in deg) against time since the first solution
   epoch (s): the error solution - truth (evaluate.align: truth interpolated to the solution
   epochs, angles wrapped to (-180, 180]) with the filter's +-3 sigma envelope shaded. Without a
-  truth, the +-3 sigma envelope alone. GNSS outages shaded grey.
+  truth, the +-3 sigma envelope alone. GNSS outages shaded grey. With `--forward FORWARD_CSV`
+  (a smoothed run's forward solution) the forward error and its +-3 sigma (dashed) are drawn
+  too, and track.png shows both tracks.
 * `biases.png` -- gyro bias estimates (deg/h) and accelerometer bias estimates (mg) with +-1 sigma
   bands when the solution has `gyro_bias_std_*` / `accel_bias_std_*`, and the true biases when
   the truth has them.
@@ -74,8 +76,9 @@ def _time_label(t0):
 
 # ----------------------------------------------------------------------------- figures
 
-def plot_track(solution, path, truth=None, gnss=None, outages=()) -> Path:
-    """track.png: east/north (m) from the first solution point."""
+def plot_track(solution, path, truth=None, gnss=None, outages=(), forward=None) -> Path:
+    """track.png: east/north (m) from the first solution point (and the forward solution's
+    track when `forward` is given: a smoothed run's)."""
     lat0, lon0, h0 = (float(solution[k][0]) for k in ("lat", "lon", "height"))
 
     def en(table):
@@ -89,14 +92,18 @@ def plot_track(solution, path, truth=None, gnss=None, outages=()) -> Path:
         ax.plot(*en(truth), color="0.3", lw=2.5, alpha=0.45, label="truth", zorder=1)
     if gnss is not None:
         ax.plot(*en(gnss), ".", color="C2", ms=2.5, alpha=0.5, label="GNSS fixes", zorder=2)
+    if forward is not None:
+        ax.plot(*en(forward), color="C1", lw=1.0, label="forward", zorder=3)
     e, n = en(solution)
-    ax.plot(e, n, color="C0", lw=1.2, label="solution", zorder=3)
+    ax.plot(e, n, color="C0", lw=1.2, label="solution" if forward is None else "smoothed",
+            zorder=3)
     t = solution["time"]
     for i, (start, end) in enumerate(outages):
         m = (t >= start) & (t <= end)
         if m.any():
             ax.plot(e[m], n[m], color="C3", lw=2.5, zorder=4,
-                    label="solution in GNSS outage" if i == 0 else None)
+                    label=(f"{'solution' if forward is None else 'smoothed'} in GNSS outage"
+                           if i == 0 else None))
             ax.plot(e[m][-1], n[m][-1], "x", color="C3", ms=7, mew=2, zorder=5,
                     label="end of outage" if i == 0 else None)
     ax.plot(e[0], n[0], "o", color="k", ms=6, label="start", zorder=6)
@@ -121,8 +128,10 @@ def _sigma_of(solution, state):
     return solution.get(std_col)
 
 
-def plot_errors(kind, solution, path, aligned=None, outages=()) -> Path | None:
-    """<kind>_error.png for kind in position, velocity, attitude; None if nothing to show."""
+def plot_errors(kind, solution, path, aligned=None, outages=(), forward=None) -> Path | None:
+    """<kind>_error.png for kind in position, velocity, attitude; None if nothing to show.
+    forward: the forward filter's AlignedErrors (a smoothed solution is then drawn against it:
+    both errors and both +-3 sigma envelopes)."""
     states, unit, title = _ERROR_KINDS[kind]
     t_all = solution["time"]
     t0 = float(t_all[0])
@@ -140,14 +149,29 @@ def plot_errors(kind, solution, path, aligned=None, outages=()) -> Path | None:
             t = aligned.time - t0
             e = aligned.err[state]
             sigma = aligned.sigma.get(state)
+            rms = float(np.sqrt(np.mean(e ** 2)))
+            heading = f"{name}: rms {rms:.3g} {unit}, max |e| {np.max(np.abs(e)):.3g} {unit}"
+            label = "filter"
+            if forward is not None and state in forward.err:
+                label = "smoothed"
+                tf, ef, sf = forward.time - t0, forward.err[state], forward.sigma.get(state)
+                if sf is not None:
+                    ax.plot(tf, 3 * sf, color="C1", lw=0.8, ls="--", label="±3σ (forward)")
+                    ax.plot(tf, -3 * sf, color="C1", lw=0.8, ls="--")
+                ax.plot(tf, ef, color="C1", lw=0.9, alpha=0.9, label="error (forward)")
+                rms_f = float(np.sqrt(np.mean(ef ** 2)))
+                heading = (f"{name}: rms {rms:.3g} {unit} smoothed, {rms_f:.3g} {unit} forward; "
+                           f"max |e| {np.max(np.abs(e)):.3g} / {np.max(np.abs(ef)):.3g} {unit}")
             if sigma is not None:
                 ax.fill_between(t, -3 * sigma, 3 * sigma, color="C0", alpha=0.2, lw=0,
-                                label="±3σ (filter)")
-            ax.plot(t, e, color="C3", lw=1.0, label="error")
-            rms = float(np.sqrt(np.mean(e ** 2)))
-            ax.set_title(f"{name}: rms {rms:.3g} {unit}, max |e| {np.max(np.abs(e)):.3g} {unit}",
-                         fontsize=10, loc="left")
-            ax.set_ylim(*_robust_limits(e, sigma))
+                                label=f"±3σ ({label})")
+            ax.plot(t, e, color="C3", lw=1.0, label="error" if label == "filter"
+                    else "error (smoothed)")
+            ax.set_title(heading, fontsize=10, loc="left")
+            if forward is not None and state in forward.err:
+                ax.set_ylim(*_robust_limits(np.concatenate((e, forward.err[state])), sigma))
+            else:
+                ax.set_ylim(*_robust_limits(e, sigma))
         else:                            # no error to show: the filter's sigma, log scale
             sigma = _sigma_of(solution, state)
             if sigma is None:
@@ -162,9 +186,18 @@ def plot_errors(kind, solution, path, aligned=None, outages=()) -> Path | None:
             ax.axhline(0.0, color="k", lw=0.5)
         ax.set_ylabel(f"{name} ({unit})")
         ax.grid(True, which="both" if not have_err else "major", alpha=0.4)
-    axes[0, 0].legend(loc="upper right", fontsize=9, ncols=3)
+    if forward is None:
+        axes[0, 0].legend(loc="upper right", fontsize=9, ncols=3)
+    else:                                # above the panels: the forward curves fill them
+        axes[0, 0].legend(loc="lower right", bbox_to_anchor=(1.0, 1.12), fontsize=8, ncols=5,
+                          frameon=False)
     axes[-1, 0].set_xlabel(_time_label(t0))
-    fig.suptitle(title if have_err else f"{kind} uncertainty: filter 1σ ({reason})")
+    if have_err and forward is not None:
+        fig.subplots_adjust(top=0.88)
+        fig.suptitle(title.replace("(solution − truth)", "(solution − truth): smoothed and "
+                                   "forward"), y=0.985)
+    else:
+        fig.suptitle(title if have_err else f"{kind} uncertainty: filter 1σ ({reason})")
     return _save(fig, Path(path))
 
 
@@ -255,13 +288,16 @@ def plot_innovations(quality, path) -> Path | None:
 # ----------------------------------------------------------------------------- files
 
 def plot_files(solution_csv, outdir, truth_csv=None, gnss_csv=None, quality_csv=None,
-               outages=None, gap_factor: float = 3.0) -> list[Path]:
+               outages=None, gap_factor: float = 3.0, forward_csv=None) -> list[Path]:
     """Read the CSVs and write every figure the inputs allow into outdir; returns the paths.
 
     outages: [(start, end)] absolute times (s), a 'START:END,...' string, or None (then the
-    gaps of gnss_csv longer than gap_factor x its median interval, if given).
+    gaps of gnss_csv longer than gap_factor x its median interval, if given). forward_csv: the
+    forward solution of a smoothed run, drawn against the (smoothed) solution in track.png and
+    the error figures.
     """
     solution = ev.read_solution(solution_csv)
+    forward = ev.read_solution(forward_csv) if forward_csv is not None else None
     truth = ev.read_truth(truth_csv) if truth_csv is not None else None
     gnss = None
     if gnss_csv is not None:
@@ -280,20 +316,26 @@ def plot_files(solution_csv, outdir, truth_csv=None, gnss_csv=None, quality_csv=
         outdir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"{outdir}: cannot create the output folder ({exc})") from None
-    aligned = None
+    aligned = forward_aligned = None
     if truth is not None:
-        try:
-            aligned = ev.align(solution, truth)
-        except InputError as exc:
-            raise InputError(f"{solution_csv} against {truth_csv}: {exc}") from None
-    written = [plot_track(solution, outdir / "track.png", truth, gnss, outages)]
+        aligned = _aligned(solution, truth, solution_csv, truth_csv)
+        if forward is not None:
+            forward_aligned = _aligned(forward, truth, forward_csv, truth_csv)
+    written = [plot_track(solution, outdir / "track.png", truth, gnss, outages, forward)]
     for kind in _ERROR_KINDS:
         written.append(plot_errors(kind, solution, outdir / f"{kind}_error.png", aligned,
-                                   outages))
+                                   outages, forward_aligned))
     written.append(plot_biases(solution, outdir / "biases.png", truth))
     source = quality if quality is not None else solution
     written.append(plot_innovations(source, outdir / "innovations.png"))
     return [p for p in written if p is not None]
+
+
+def _aligned(solution, truth, solution_csv, truth_csv):
+    try:
+        return ev.align(solution, truth)
+    except InputError as exc:
+        raise InputError(f"{solution_csv} against {truth_csv}: {exc}") from None
 
 
 def add_subcommand(subparsers) -> argparse.ArgumentParser:
@@ -311,6 +353,9 @@ def add_subcommand(subparsers) -> argparse.ArgumentParser:
                    help="GNSS outages, absolute times in s (default: gaps of --gnss)")
     p.add_argument("--gap-factor", type=float, default=3.0, metavar="X",
                    help="an outage is a GNSS gap longer than X times the median interval")
+    p.add_argument("--forward", metavar="FORWARD_CSV",
+                   help="the forward solution of a smoothed run (run --smooth --forward-output): "
+                        "drawn against SOLUTION_CSV, errors and +-3 sigma of both")
     p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="folder for the PNGs")
     p.set_defaults(func=run_plot_command)
     return p
@@ -319,7 +364,7 @@ def add_subcommand(subparsers) -> argparse.ArgumentParser:
 def run_plot_command(args) -> int:
     written = plot_files(args.solution, args.output, truth_csv=args.truth, gnss_csv=args.gnss,
                          quality_csv=args.quality, outages=args.outages,
-                         gap_factor=args.gap_factor)
+                         gap_factor=args.gap_factor, forward_csv=args.forward)
     for path in written:
         print(path)
     return 0

@@ -112,9 +112,9 @@ from .strapdown import _rodrigues_many as rotation_matrices
 __all__ = ["EpochStore", "smooth", "smooth_log"]
 
 _TIME_EPS = 1e-9               # s: times closer than this are the same epoch
-MAX_BLOCK_EPOCHS = 16384       # intermediate epochs held at once in the backward pass
-MAX_BLOCK_COMMITS = 4096       # commit points held at once in the backward pass
-BLOCK_ROWS = 65536             # solution rows per output block
+MAX_BLOCK_EPOCHS = 4096        # intermediate epochs held at once in the backward pass
+MAX_BLOCK_COMMITS = 1024       # commit points held at once in the backward pass
+BLOCK_ROWS = 20000             # solution rows per output block
 ROW_FIELDS = (("time", 1), ("C_b_t", 9), ("v_tb_t", 3), ("r_tb_t", 3), ("b_a", 3), ("b_g", 3))
 SCALE_FIELDS = (("s_a", 3), ("s_g", 3))
 

@@ -495,3 +495,35 @@ def test_run_smooth_refuses_bad_options(written, capsys, extra, message):
     err = capsys.readouterr().err
     assert message in err and len(err.strip().splitlines()) == 1
     assert not (folder / "out.csv").exists() and not (folder / "f.csv").exists()
+
+
+def test_evaluate_and_plot_compare_forward_and_smoothed(written, capsys):
+    """`evaluate SMOOTHED TRUTH --forward FORWARD` adds the forward figures (JSON "forward")
+    and a forward-against-smoothed table; `plot --forward` draws both into the error figures."""
+    import json
+    from ins_gnss import evaluate as ev
+    from ins_gnss.cli import main
+    folder, p = written
+    smooth, fwd = folder / "cmp_smooth.csv", folder / "cmp_forward.csv"
+    assert main(["run", str(p["imu"]), str(p["gnss"]), "-c", str(p["config"]), "-o", str(smooth),
+                 "--smooth", "--forward-output", str(fwd), "-q"]) == 0
+    capsys.readouterr()
+    assert main(["evaluate", str(smooth), str(p["truth"]), "--gnss", str(p["gnss"]), "--forward",
+                 str(fwd), "--json"]) == 0
+    figures = json.loads(capsys.readouterr().out)
+    plain = ev.evaluate_files(fwd, p["truth"], gnss_csv=p["gnss"])
+    assert figures["forward"]["horizontal_rms"] == plain["horizontal_rms"]
+    assert figures["horizontal_rms"] < figures["forward"]["horizontal_rms"]
+    assert figures["outage_horizontal_max"] < figures["forward"]["outage_horizontal_max"]
+    assert figures["outage_within_3sigma_pos_n"] >= 0.9
+    compared = dict((k, (a, b)) for k, a, b in ev.compare_forward(figures))
+    assert {"horizontal_rms", "yaw_rms", "tilt_rms", "outage_horizontal_max"} <= set(compared)
+    assert main(["evaluate", str(smooth), str(p["truth"]), "--forward", str(fwd)]) == 0
+    text = capsys.readouterr().out
+    assert "forward filter (" in text and "horizontal_rms (m)" in text
+    pytest.importorskip("matplotlib")
+    out = folder / "plots"
+    assert main(["plot", str(smooth), "--truth", str(p["truth"]), "--gnss", str(p["gnss"]),
+                 "--forward", str(fwd), "-o", str(out)]) == 0
+    for name in ("track", "position_error", "velocity_error", "attitude_error"):
+        assert (out / f"{name}.png").stat().st_size > 10000
