@@ -145,8 +145,9 @@ class Navigator:
         before any update at times[-1];
       {"type": "widen", "time", "reason", "P"}: P set by hand to P (no dynamics), at an IMU
         gap's end ("imu_gap") or before a gate recovery's update ("gate_recovery", "kind");
-      {"type": "update", "time", "P_prior", "P_post", "dx"}: the update applied at time, dx
-        fed back into the nominal state.
+      {"type": "update", "time", "P_prior", "P_post", "dx", "dz", "H", "R"}: the update
+        applied at time (the accepted measurements stacked, R as used), dx fed back into the
+        nominal state.
     """
 
     def __init__(self, config: Config, initial: InitialState, frame=None,
@@ -750,7 +751,8 @@ class Navigator:
         self._aux_time = t
         if self._epoch_log is not None:
             self._log_event(t, {"type": "update", "time": t, "P_prior": P_prior,
-                                "P_post": self.filter.P.copy(), "dx": dx})
+                                "P_post": self.filter.P.copy(), "dx": dx, "dz": dz, "H": H,
+                                "R": R})
 
     def _log_event(self, t, event):
         """Queue an epoch-log event until it is final (a re-run reproduces the ones handed out

@@ -171,6 +171,27 @@ def compose(s, dx, attitude=em.PSI):
     return y
 
 
+def decompose(y, dx, attitude=em.PSI):
+    """s with s (+) dx = y (compose's inverse): exp([s_psi x]) = exp([y_psi x]) exp(-[dpsi x])."""
+    s = y - dx
+    if attitude is not None and np.any(dx[attitude]):
+        s[attitude] = frames.rotation_vector(frames.rotation_matrix(y[attitude])
+                                             @ frames.rotation_matrix(dx[attitude]).T)
+    return s
+
+
+def _optimal(P_prior, P_post, dx, ev, tolerance=1e-6):
+    """Whether an update event is the optimal (Kalman) one for its dz, H, R: P_post =
+    P - P H^T S^-1 H P and dx = P H^T S^-1 dz, to `tolerance` of the posterior sigmas."""
+    H, R, dz = (np.asarray(ev[k], float) for k in ("H", "R", "dz"))
+    PHt = P_prior @ H.T
+    K = np.linalg.solve(H @ PHt + R, PHt.T).T
+    d = np.sqrt(np.abs(np.diagonal(P_post)))
+    scale = tolerance * d[:, None] * d[None, :] + 1e-300
+    return (np.all(np.abs(P_prior - K @ PHt.T - P_post) <= scale)
+            and np.all(np.abs(K @ dz - dx) <= tolerance * d + 1e-300))
+
+
 class EpochStore:
     """The Navigator's epoch log written to disk, and the smoother's backward pass over it.
 
@@ -199,6 +220,10 @@ class EpochStore:
         # times where a P_prior or P_start differed from the P the log implied (a change of P
         # by hand without a "widen" event; the smoother then trusts the P the filter used)
         self.unlogged_changes = []
+        # False while every update is the optimal one for its (dz, H, R): the backward pass then
+        # uses the filter's covariances; True after a suboptimal one (module docstring)
+        self._own = False
+        self._P_filter = None
 
     # ------------------------------------------------------------------ context, cleanup
     def __enter__(self):
@@ -218,6 +243,12 @@ class EpochStore:
     @property
     def bytes_on_disk(self) -> int:
         return sum(f.count * f.width * 8 for f in self._files.values())
+
+    @property
+    def refiltered(self) -> bool:
+        """Whether the forward filter made a suboptimal update, so that the smoother runs its
+        own Kalman filter about the forward nominal (module docstring)."""
+        return self._own
 
     @property
     def commits(self) -> int:
@@ -246,8 +277,8 @@ class EpochStore:
             self.n = n
             nc = len(compact_index(n))
             self._compact = compact_index(n)
-            self._files["commit"] = _Records(self.path / "commits.f64", 1 + 3 * n * n + n)
-            self._files["inter"] = _Records(self.path / "intermediate.f64", 1 + n * n + nc)
+            self._files["commit"] = _Records(self.path / "commits.f64", 1 + 3 * n * n + 3 * n)
+            self._files["inter"] = _Records(self.path / "intermediate.f64", 1 + n * n + n + nc)
         elif n != self.n:
             raise ValueError(f"EpochStore: the state count changed from {self.n} to {n}")
         if rows is not None and "rows" not in self._files:
@@ -256,39 +287,52 @@ class EpochStore:
             self._row_fields = fields
             self._files["rows"] = _Records(self.path / "rows.f64", sum(w for _, w in fields))
 
-    def _new_commit(self, time, Phi_in, P_prior, n_inter=0):
+    def _new_commit(self, time, Phi_in, P_prior, mean, n_inter=0):
+        """A commit point: P_prior / P_post the covariance before / after any update there,
+        y_pred the mean error about the prior nominal before it, e_post the mean error about
+        the posterior nominal after it (both zero while the forward filter is optimal)."""
         return {"time": float(time), "Phi": Phi_in, "P_prior": P_prior, "P_post": P_prior,
-                "dx": np.zeros(self.n), "updated": False, "n_inter": n_inter}
+                "dx": np.zeros(self.n), "y_pred": mean, "e_post": mean.copy(),
+                "updated": False, "n_inter": n_inter}
 
     def _write_commit(self, c):
-        n = self.n
         rec = np.concatenate(([c["time"]], np.ravel(c["Phi"]), np.ravel(c["P_prior"]),
-                              np.ravel(c["P_post"]), c["dx"]))
+                              np.ravel(c["P_post"]), c["dx"], c["y_pred"], c["e_post"]))
         self._files["commit"].append(rec)
         self._commit_time.append(c["time"])
         self._commit_inter.append(c["n_inter"])
         self._epoch_time.append(c["time"])
-        assert rec.size == 1 + 3 * n * n + n
 
     def _propagate(self, ev):
-        P0 = np.asarray(ev["P_start"], float)
+        P_start = np.asarray(ev["P_start"], float)
         Phi = np.asarray(ev["Phi"], float)
         Q = np.asarray(ev["Q"], float)
         times = np.asarray(ev["times"], float)
         rows = ev.get("rows")
-        self._open_files(len(P0), rows)
-        eye = np.eye(self.n)
+        self._open_files(len(P_start), rows)
+        n = self.n
         c = self._pending
         if c is None:
-            c = self._new_commit(ev.get("start", times[0]), eye, P0)
+            c = self._new_commit(ev.get("start", times[0]), np.eye(n), P_start, np.zeros(n))
         elif "start" in ev and abs(ev["start"] - c["time"]) > _TIME_EPS:
             raise ValueError(f"EpochStore: a propagation from t={ev['start']!r} after the commit "
                              f"point t={c['time']!r} (events out of order?)")
-        # P_start is what the filter propagated from: the posterior (after any widening)
-        self._check_logged(c["P_post"], P0, c["time"])
-        c["P_post"] = P0
-        if not c["updated"]:
-            c["P_prior"] = P0
+        if self._own:
+            # the filter's P_start against what its logged events imply; an unlogged change is
+            # counted and added to the smoother's own covariance as process noise
+            dP = P_start - self._P_filter
+            if self._check_logged(self._P_filter, P_start, c["time"]):
+                c["P_post"] = c["P_post"] + dP
+            P0 = c["P_post"]
+            self._P_filter = _symmetric(Phi[-1] @ P_start @ Phi[-1].T + Q[-1])
+        else:
+            # P_start is what the filter propagated from: the posterior (after any widening)
+            self._check_logged(c["P_post"], P_start, c["time"])
+            c["P_post"] = P_start
+            if not c["updated"]:
+                c["P_prior"] = P_start
+            P0 = P_start
+        e0 = c["e_post"]
         self._write_commit(c)
         m = len(times)
         P_end = _symmetric(Phi[-1] @ P0 @ Phi[-1].T + Q[-1])
@@ -300,48 +344,77 @@ class EpochStore:
             N = P_j @ to_end_T
             k = m - 1
             self._files["inter"].append(np.concatenate(
-                (times[:-1, None], N.reshape(k, -1), P_j.reshape(k, -1)[:, self._compact]), axis=1))
+                (times[:-1, None], N.reshape(k, -1), Phi_j @ e0,
+                 P_j.reshape(k, -1)[:, self._compact]), axis=1))
             self._epoch_time.extend(times[:-1].tolist())
         if rows is not None and len(rows["time"]):
             k = len(rows["time"])
             self._files["rows"].append(np.concatenate(
                 [np.asarray(rows[name], float).reshape(k, w) for name, w in self._row_fields],
                 axis=1))
-        self._pending = self._new_commit(times[-1], Phi[-1].copy(), P_end, m - 1)
+        self._pending = self._new_commit(times[-1], Phi[-1].copy(), P_end, Phi[-1] @ e0, m - 1)
 
     def _at_commit(self, t, P_prior):
         """The open commit point at time t (a new one, through an identity transition, when
-        the open one has been updated already or is elsewhere in time)."""
+        the open one has been updated already)."""
         c = self._pending
         if c is None:
             self._open_files(len(P_prior))
-            c = self._pending = self._new_commit(t, np.eye(self.n), P_prior)
+            c = self._pending = self._new_commit(t, np.eye(self.n), P_prior, np.zeros(self.n))
         elif abs(c["time"] - t) > _TIME_EPS:
             raise ValueError(f"EpochStore: an event at t={t!r} without a propagation to it "
                              f"(the open commit point is t={c['time']!r})")
         elif c["updated"]:
             self._write_commit(c)
-            c = self._pending = self._new_commit(t, np.eye(self.n), P_prior)
+            c = self._pending = self._new_commit(t, np.eye(self.n), c["P_post"], c["e_post"])
         return c
 
     def _widen(self, ev):
         P = np.asarray(ev["P"], float)
         c = self._at_commit(float(ev["time"]), P)
+        if self._own:                     # the same covariance added to the smoother's own P
+            widened = _symmetric(c["P_post"] + (P - self._P_filter))
+            self._P_filter = P
+            P = widened
         c["P_prior"] = c["P_post"] = P
 
-    def _check_logged(self, P_expected, P, t):
-        """Count a covariance that differs from what the log implies (an unlogged change)."""
+    def _check_logged(self, P_expected, P, t, tolerance=1e-9):
+        """Whether P differs from what the log implies (an unlogged change: counted)."""
         d = np.sqrt(np.abs(np.diagonal(P)))
-        if np.any(np.abs(P - P_expected) > 1e-9 * (d[:, None] * d[None, :]) + 1e-300):
+        changed = bool(np.any(np.abs(P - P_expected) > tolerance * (d[:, None] * d[None, :])
+                              + 1e-300))
+        if changed:
             self.unlogged_changes.append(float(t))
+        return changed
 
     def _update(self, ev):
         P_prior = np.asarray(ev["P_prior"], float)
+        P_post = np.asarray(ev["P_post"], float)
+        dx = np.asarray(ev["dx"], float).ravel().copy()
         c = self._at_commit(float(ev["time"]), P_prior)
-        self._check_logged(c["P_post"], P_prior, c["time"])
-        c["P_prior"] = P_prior
-        c["P_post"] = np.asarray(ev["P_post"], float)
-        c["dx"] = np.asarray(ev["dx"], float).ravel().copy()
+        H = ev.get("H")
+        if not self._own and H is not None and not _optimal(P_prior, P_post, dx, ev):
+            # a suboptimal forward update (Schmidt-consider states, or any other gain): from
+            # here on the smoother runs its own Kalman filter about the forward nominal
+            self._own = True
+            self._P_filter = P_prior
+        if self._own:
+            if H is None:
+                raise ValueError("EpochStore: an update without dz, H, R after a suboptimal one")
+            self._check_logged(self._P_filter, P_prior, c["time"])
+            P_m, y_m = c["P_post"], c["e_post"]
+            H, R = np.asarray(H, float), np.asarray(ev["R"], float)
+            PHt = P_m @ H.T
+            K = np.linalg.solve(H @ PHt + R, PHt.T).T
+            y_p = y_m + K @ (np.asarray(ev["dz"], float) - H @ y_m)
+            IKH = np.eye(self.n) - K @ H
+            c["P_post"] = _symmetric(IKH @ P_m @ IKH.T + K @ R @ K.T)
+            c["e_post"] = decompose(y_p, dx, self.attitude)
+            self._P_filter = P_post
+        else:
+            self._check_logged(c["P_post"], P_prior, c["time"])
+            c["P_prior"], c["P_post"] = P_prior, P_post
+        c["dx"] = dx
         c["updated"] = True
 
     def finish(self):
@@ -392,24 +465,25 @@ class EpochStore:
         Phi = rec[:, 1:1 + nn].reshape(count, n, n)
         P_prior = rec[:, 1 + nn:1 + 2 * nn].reshape(count, n, n)
         P_post = rec[:, 1 + 2 * nn:1 + 3 * nn].reshape(count, n, n)
-        dx = rec[:, 1 + 3 * nn:]
+        at = 1 + 3 * nn
+        dx, y_pred, e_post = rec[:, at:at + n], rec[:, at + n:at + 2 * n], rec[:, at + 2 * n:]
         P_inv = _scaled_inverse(P_prior)
         s_all, y_all = np.empty((count, n)), np.empty((count, n))
         P_all = np.empty((count, n, n))
         lam, Lam = np.zeros((count, n)), np.zeros((count, n, n))
         for i in range(count - 1, -1, -1):
             if carry is None:
-                s, P_s = np.zeros(n), P_post[i]
+                s, P_s = e_post[i].copy(), P_post[i]
             else:
                 lam_next, Lam_next, Phi_next = carry
                 B = Phi_next @ P_post[i]                    # Phi_{k+1} P+_k
-                s = B.T @ lam_next
+                s = e_post[i] + B.T @ lam_next
                 P_s = _symmetric(P_post[i] + B.T @ Lam_next @ B)
             y = compose(s, dx[i], self.attitude) if dx[i].any() else s
             s_all[i], y_all[i], P_all[i] = s, y, P_s
             if lo + i == 0:
                 break
-            lam[i] = P_inv[i] @ y
+            lam[i] = P_inv[i] @ (y - y_pred[i])
             Lam[i] = _symmetric(P_inv[i] @ (P_s - P_prior[i]) @ P_inv[i])
             carry = (lam[i], Lam[i], Phi[i])
         self._write_block(lo, hi, s_all, y_all, P_all, lam, Lam)
@@ -430,10 +504,11 @@ class EpochStore:
         if last_inter > first_inter:
             rec = self._files["inter"].read(first_inter, last_inter)
             N = rec[:, 1:1 + n * n].reshape(-1, n, n)
-            P_j = rec[:, 1 + n * n:]
+            mean = rec[:, 1 + n * n:1 + n * n + n]
+            P_j = rec[:, 1 + n * n + n:]
             owner = np.repeat(np.arange(hi - lo),
                               np.diff(np.concatenate(([first_inter], self._inter_end[lo:hi]))))
-            x = np.einsum("jab,jb->ja", N, lam[owner])
+            x = mean + np.einsum("jab,jb->ja", N, lam[owner])
             NL = N @ Lam[owner]
             core = NL[:, :9] @ np.swapaxes(N[:, :9], 1, 2)          # psi, v, r blocks
             extra = np.einsum("jab,jab->ja", NL[:, 9:], N[:, 9:])    # diagonal from b_a on

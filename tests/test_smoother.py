@@ -35,11 +35,12 @@ def _spd(rng, n, scale):
     return scale * (A @ A.T / n + 0.1 * np.eye(n))
 
 
-def toy_run(rng, n_commits=14):
+def toy_run(rng, n_commits=14, consider=()):
     """A closed-loop filter on x_{j+1} = F_j x_j + w_j with measurements z = H x + v at commit
     points, writing epoch-log events. Returns (events, epochs, batch problem, final P): epochs
     lists, per epoch of the smoother (epoch order), the batch node, the nominal before and after
-    any update there and whether it is a commit point."""
+    any update there and whether it is a commit point. `consider`: states whose gain rows the
+    filter zeroes (a Schmidt-consider filter, suboptimal; P by the Joseph form)."""
     n = N_TOY
     F_c = 0.4 * rng.normal(size=(n, n)) - 0.3 * np.eye(n)
     m0 = rng.normal(size=n)
@@ -60,11 +61,12 @@ def toy_run(rng, n_commits=14):
         dz = z - H @ nominal
         S = H @ P @ H.T + R
         K = np.linalg.solve(S, H @ P).T
+        K[list(consider)] = 0.0
         dx = K @ dz
         I_KH = np.eye(n) - K @ H
         P_post = I_KH @ P @ I_KH.T + K @ R @ K.T
         events.append({"type": "update", "time": t, "P_prior": P.copy(), "P_post": P_post,
-                       "dx": dx})
+                       "dx": dx, "dz": dz, "H": H, "R": R})
         measurements.append((node, H, R, z))
         before = nominal.copy()
         nominal, P = nominal + dx, P_post
@@ -144,10 +146,13 @@ def batch_smoother(m0, P0, transitions, measurements, n_nodes):
     return mean.reshape(n_nodes, n), np.array([cov[blk(i), blk(i)] for i in range(n_nodes)])
 
 
-@pytest.mark.parametrize("seed", [1, 2, 3])
-def test_closed_loop_smoother_equals_batch_least_squares(seed, monkeypatch):
+@pytest.mark.parametrize("seed, consider", [(1, ()), (2, ()), (3, ()), (4, (9, 10))],
+                         ids=["1", "2", "3", "schmidt"])
+def test_closed_loop_smoother_equals_batch_least_squares(seed, consider, monkeypatch):
+    """Also with a suboptimal (Schmidt-consider) forward filter: the smoother then runs its own
+    Kalman filter about the forward nominal and is still the exact smoother."""
     rng = np.random.default_rng(seed)
-    events, epochs, problem, _ = toy_run(rng)
+    events, epochs, problem, _ = toy_run(rng, consider=consider)
     mean, cov = batch_smoother(*problem)
     # small blocks, so that the backward pass crosses block boundaries
     monkeypatch.setattr(smoother, "MAX_BLOCK_COMMITS", 3)
@@ -157,6 +162,7 @@ def test_closed_loop_smoother_equals_batch_least_squares(seed, monkeypatch):
             store(event)
         ep = store.smoothed_epochs()
         commits = store.smoothed_commits()
+        assert store.refiltered == bool(consider)
     assert len(ep["time"]) == len(epochs)
     for k, (node, before, after, _) in enumerate(epochs):
         np.testing.assert_allclose(before + ep["dx_prior"][k], mean[node], rtol=0, atol=1e-9)
