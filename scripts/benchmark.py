@@ -29,6 +29,7 @@ a table (or --json) for a human or a CI log to read.
     python scripts/benchmark.py              # 1 h and 10 h logs
     python scripts/benchmark.py --quick      # 10 min log only
     python scripts/benchmark.py --hours 1 --repeat 5 --json
+    python scripts/benchmark.py --smooth --repeat 1     # run --smooth against the forward run
 """
 from __future__ import annotations
 
@@ -36,6 +37,7 @@ import argparse
 import json
 import math
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -186,8 +188,9 @@ print(json.dumps(res))
 """
 
 
-def _run_wait4(argv, env, cwd):
-    """Run argv to completion; (wall s, peak RSS MB from wait4's rusage, stderr)."""
+def _run_wait4(argv, env, cwd, stderr=False):
+    """Run argv to completion; (wall s, peak RSS MB from wait4's rusage), and its stderr text
+    with stderr=True."""
     t = time.perf_counter()
     p = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env,
                          cwd=cwd)
@@ -199,6 +202,8 @@ def _run_wait4(argv, env, cwd):
     if p.returncode != 0:
         raise RuntimeError(f"{' '.join(map(str, argv))} failed ({p.returncode}): "
                            f"{err.decode(errors='replace').strip()}")
+    if stderr:
+        return wall, usage.ru_maxrss / 1024.0, err.decode(errors="replace")
     return wall, usage.ru_maxrss / 1024.0
 
 
@@ -241,6 +246,60 @@ def measure(folder: Path, repeat: int, env, extra_run_args=(), log=sys.stderr) -
 def _keep(best, key, value, rss_key, rss):
     best[key] = min(best.get(key, math.inf), value)
     best[rss_key] = min(best.get(rss_key, math.inf), rss)
+
+
+SMOOTH_SUMMARY = re.compile(r"smoothed \(forward pass ([0-9.]+) s, backward ([0-9.]+) s, "
+                            r"output ([0-9.]+) s, epoch log ([0-9.]+) MB on disk\)")
+
+
+def measure_smoothing(folder: Path, repeat: int, env, log=sys.stderr) -> dict:
+    """`ins-gnss run --smooth` against the forward-only run on the same log (each in a fresh
+    subprocess, best of `repeat`): wall time and peak RSS (wait4) of both, and the smoothed run's
+    own split from its summary line: forward pass (filter + epoch log to disk), backward pass
+    (RTS), output (smoothed rows corrected, converted, written), the epoch log's size."""
+    meta = json.loads((folder / "meta.json").read_text())
+    res = {"log": folder.name, "hours": meta["hours"], "imu_rows": meta["imu_rows"]}
+    best = {}
+    with tempfile.TemporaryDirectory(dir=folder) as tmp:
+        out = Path(tmp) / "solution.csv"
+        base = [sys.executable, "-m", "ins_gnss.cli", "run", str(folder / "imu.csv"),
+                str(folder / "gnss.csv"), "-c", str(folder / "config.toml"), "-o", str(out)]
+        for r in range(repeat):
+            print(f"benchmark: {folder.name}: smoothing pass {r + 1}/{repeat}", file=log, flush=True)
+            wall, rss = _run_wait4(base + ["-q"], env, tmp)
+            _keep(best, "forward_e2e_s", wall, "forward_e2e_rss_mb", rss)
+            env_smooth = dict(env, TMPDIR=tmp)          # the epoch log beside the output
+            wall, rss, err = _run_wait4(base + ["--smooth"], env_smooth, tmp, stderr=True)
+            _keep(best, "smooth_e2e_s", wall, "smooth_e2e_rss_mb", rss)
+            found = SMOOTH_SUMMARY.search(err)
+            if found is None:
+                raise RuntimeError(f"no smoothing summary in: {err.strip()}")
+            for key, value in zip(("forward_pass_s", "backward_s", "output_s"), found.groups()):
+                best[key] = min(best.get(key, math.inf), float(value))
+            best["epoch_log_mb"] = float(found.group(4))
+    res.update({k: round(v, 3) for k, v in best.items()})
+    res["backward_over_forward"] = round((best["backward_s"] + best["output_s"])
+                                         / best["forward_pass_s"], 3)
+    return res
+
+
+def smoothing_table(results) -> str:
+    def length(h):
+        return f"{h:g} h" if h >= 1 else f"{h * 60:.0f} min"
+
+    rows = [("log", lambda r: f"{length(r['hours'])}, {r['imu_rows']:,} IMU rows"),
+            ("ins-gnss run (forward only)", lambda r: f"{r['forward_e2e_s']:.1f} s, "
+                                                      f"{r['forward_e2e_rss_mb']:.0f} MB peak RSS"),
+            ("ins-gnss run --smooth", lambda r: f"{r['smooth_e2e_s']:.1f} s, "
+                                                f"{r['smooth_e2e_rss_mb']:.0f} MB peak RSS"),
+            ("  forward pass + epoch log", lambda r: f"{r['forward_pass_s']:.1f} s"),
+            ("  backward pass (RTS)", lambda r: f"{r['backward_s']:.1f} s"),
+            ("  smoothed rows out", lambda r: f"{r['output_s']:.1f} s"),
+            ("  (backward + out) / forward", lambda r: f"{r['backward_over_forward']:.2f}"),
+            ("  epoch log on disk", lambda r: f"{r['epoch_log_mb']:.0f} MB")]
+    width = max(len(name) for name, _ in rows)
+    return "\n".join(f"{name:<{width}}  " + "  |  ".join(f"{cell(r):<32}" for r in results)
+                     for name, cell in rows)
 
 
 def kernel_status(env) -> dict:
@@ -293,6 +352,9 @@ def main(argv=None) -> int:
     parser.add_argument("--output-rate", help="pass --output-rate HZ to ins-gnss run (the end-to-end "
                                               "measurement only)")
     parser.add_argument("--generate-only", action="store_true")
+    parser.add_argument("--smooth", action="store_true",
+                        help="measure `ins-gnss run --smooth` against the forward-only run "
+                             "instead (time, peak RSS, forward/backward split, epoch log size)")
     parser.add_argument("--package-root", default=str(REPO),
                         help="folder holding the ins_gnss package to measure (default: this "
                              "checkout, with its compiled kernels if built in place by "
@@ -315,8 +377,14 @@ def main(argv=None) -> int:
         folder = generate(h, root)
         if args.generate_only:
             continue
-        results.append(measure(folder, args.repeat if h < 5 else 1, env, extra))
+        repeat = args.repeat if h < 5 else 1
+        results.append(measure_smoothing(folder, repeat, env) if args.smooth
+                       else measure(folder, repeat, env, extra))
     if args.generate_only:
+        return 0
+    if args.smooth:
+        print(json.dumps({"machine": {"cpus": os.cpu_count()}, "compiled_kernels": kernels,
+                          "results": results}, indent=1) if args.json else smoothing_table(results))
         return 0
     if args.json:
         print(json.dumps({"machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]},
