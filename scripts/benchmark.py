@@ -283,23 +283,24 @@ def measure_smoothing(folder: Path, repeat: int, env, log=sys.stderr) -> dict:
     return res
 
 
-def smoothing_table(results) -> str:
-    def length(h):
-        return f"{h:g} h" if h >= 1 else f"{h * 60:.0f} min"
+SMOOTHING_ROWS = (
+    ("log", "{length}, {imu_rows:,} IMU rows"),
+    ("ins-gnss run (forward only)", "{forward_e2e_s:.1f} s, {forward_e2e_rss_mb:.0f} MB peak RSS"),
+    ("ins-gnss run --smooth", "{smooth_e2e_s:.1f} s, {smooth_e2e_rss_mb:.0f} MB peak RSS"),
+    ("  forward pass + epoch log", "{forward_pass_s:.1f} s"),
+    ("  backward pass (RTS)", "{backward_s:.1f} s"),
+    ("  smoothed rows out", "{output_s:.1f} s"),
+    ("  (backward + out) / forward", "{backward_over_forward:.2f}"),
+    ("  epoch log on disk", "{epoch_log_mb:.0f} MB"))
 
-    rows = [("log", lambda r: f"{length(r['hours'])}, {r['imu_rows']:,} IMU rows"),
-            ("ins-gnss run (forward only)", lambda r: f"{r['forward_e2e_s']:.1f} s, "
-                                                      f"{r['forward_e2e_rss_mb']:.0f} MB peak RSS"),
-            ("ins-gnss run --smooth", lambda r: f"{r['smooth_e2e_s']:.1f} s, "
-                                                f"{r['smooth_e2e_rss_mb']:.0f} MB peak RSS"),
-            ("  forward pass + epoch log", lambda r: f"{r['forward_pass_s']:.1f} s"),
-            ("  backward pass (RTS)", lambda r: f"{r['backward_s']:.1f} s"),
-            ("  smoothed rows out", lambda r: f"{r['output_s']:.1f} s"),
-            ("  (backward + out) / forward", lambda r: f"{r['backward_over_forward']:.2f}"),
-            ("  epoch log on disk", lambda r: f"{r['epoch_log_mb']:.0f} MB")]
-    width = max(len(name) for name, _ in rows)
-    return "\n".join(f"{name:<{width}}  " + "  |  ".join(f"{cell(r):<32}" for r in results)
-                     for name, cell in rows)
+
+def smoothing_table(results) -> str:
+    """measure_smoothing's results side by side, one SMOOTHING_ROWS line each."""
+    for r in results:
+        r["length"] = f"{r['hours']:g} h" if r["hours"] >= 1 else f"{r['hours'] * 60:.0f} min"
+    width = max(len(name) for name, _ in SMOOTHING_ROWS)
+    return "\n".join(f"{name:<{width}}  " + "  |  ".join(f"{cell.format(**r):<32}" for r in results)
+                     for name, cell in SMOOTHING_ROWS)
 
 
 def kernel_status(env) -> dict:
