@@ -79,10 +79,32 @@ Every block of the error state is smoothed the same way (core, scale factors, an
 states a run has: GNSS error states, odometer scale, a user's barometer bias): the recursion
 never looks at the layout except for the attitude composition (PSI, always first).
 
+A suboptimal forward filter. The recursion above needs E[e_k | Z_k] = 0 with covariance P+_k,
+which holds when every update is the Kalman update for its (dz, H, R). A Schmidt-consider filter
+(states carried in P but never estimated: K's rows zeroed, P by the Joseph form) breaks it: its
+P+ is the exact covariance of its own error, but that error is correlated with the data, and an
+RTS pass over it grows the covariance instead of shrinking it. The store checks each update
+against the Kalman update of the logged (dz, H, R) (`_optimal`); from the first one that differs
+it runs its own Kalman filter about the forward nominal, on the same linear model:
+
+    y_k = Phi_k e_{k-1} + w_k,  e_k = y_k (-) dx_k (dx_k the forward filter's correction)
+    y^_{k|k-1} = Phi_k e^_{k-1|k-1},   Pi-_k = Phi_k Pi+_{k-1} Phi_k^T + Q_k (+ the same W_k)
+    y^_{k|k} = y^_{k|k-1} + K_k (dz_k - H_k y^_{k|k-1}),  K_k the Kalman gain for Pi-_k
+    e^_{k|k} = y^_{k|k} (-) dx_k,   Pi+_k by the Joseph form
+
+and the general RTS step, which the closed-loop form above is with zero filtered means:
+
+    s_{k-1} = e^_{k-1|k-1} + Pi+_{k-1} Phi_k^T lambda_k,  lambda_k = (Pi-_k)^-1 (y^s_k - y^_{k|k-1})
+    s_K = e^_{K|K},  intermediate epochs: E[x_j | Z_K] = Phi_0j e^_{k-1|k-1} + N_j lambda_k
+
+So the consider states are estimated by the smoother (their effect on the navigation states is
+then removed as far as the data allow), and it stays the exact smoother of the linear model.
+
 Storage (bounded memory). EpochStore writes fixed-size float64 records to files in a temporary
 directory (removed on success, error and Ctrl-C: `with EpochStore() as store`, or cleanup()):
-per commit 3 n^2 + n + 3 values (Phi_k, P-_k, P+_k, dx_k), per intermediate epoch n^2 + n + 19
-(N_j, compact P_j), per row 16 + 6 (time, C_b_t, v_tb_t, r_tb_t, b_a, b_g; + s_a, s_g). Records
+per commit 3 n^2 + 3 n + 1 values (t_k, Phi_k, P-_k, P+_k, dx_k, y^_{k|k-1}, e^_{k|k}), per
+intermediate epoch n^2 + 2 n + 19 (tau_j, N_j, its forward mean, compact P_j), per row 22 (time,
+C_b_t, v_tb_t, r_tb_t, b_a, b_g; 28 with s_a, s_g). Records
 are written and read with plain file I/O in blocks rather than through np.memmap, whose touched
 pages would count in the process's resident memory. Memory held: a few index arrays (8-24 bytes
 per epoch) and one block of records at a time.
