@@ -7,6 +7,7 @@ renamed only when the run succeeds).
 from __future__ import annotations
 
 import contextlib
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -14,8 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import frames, io
+from . import frames, io, plausibility
 from .config import Config, load_config
+from .errors import InputError
 from .initialization import describe, find_start, fix_sigmas
 from .navigator import GnssObservation, Navigator
 from .smoother import EpochStore, smooth
@@ -46,6 +48,32 @@ class SolutionWriter:
         self.writer.write(block)
 
 
+@dataclass(frozen=True)
+class FixRecord:
+    """One GNSS fix's outcome, its parts (position, velocity) together: time (s), file row,
+    NIS and dof summed over the parts, accepted when every part was, recovery when any was, the
+    largest noise scale."""
+    time: float
+    index: int
+    nis: float
+    dof: int
+    accepted: bool
+    recovery: bool
+    noise_scale: float
+
+
+def update_records(nav: Navigator) -> list[FixRecord]:
+    """The per-fix records of a run: the one place this module reads them from the Navigator
+    (whose records are per measurement: a fix's position and velocity parts are gated apart)."""
+    out = []
+    for parts in gnss_fix_records(nav):
+        recs = [r for r in parts if r is not None]
+        out.append(FixRecord(recs[0].time, recs[0].index, sum(r.nis for r in recs),
+                             sum(r.dof for r in recs), all(r.accepted for r in recs),
+                             any(r.recovery for r in recs), max(r.noise_scale for r in recs)))
+    return out
+
+
 @dataclass
 class RunSummary:
     """What a run did: epochs written, fixes used and rejected, IMU gaps bridged, the start."""
@@ -55,7 +83,8 @@ class RunSummary:
     navigator: Navigator
     fixes_rejected: int = 0
     fixes_skipped: int = 0          # outside the IMU time range, or before the start fix
-    smoothing: dict = field(default_factory=dict)    # smooth_navigate's timings and store size
+    warnings: list = field(default_factory=list)   # plausibility findings kept with --force
+    smoothing: dict = field(default_factory=dict)  # smooth_navigate's timings and store size
 
     def describe(self) -> str:
         nav = self.navigator
@@ -63,7 +92,7 @@ class RunSummary:
         text = (f"{self.start}; {self.epochs} epochs, {self.fixes_used} GNSS fixes used, "
                 f"{self.fixes_rejected} rejected by the innovation gate "
                 f"({nav.recoveries} recoveries), {self.fixes_skipped} outside the run")
-        scales = [u.noise_scale for u in nav.updates]
+        scales = [u.noise_scale for u in update_records(nav)]
         if scales and max(scales) > 1.0:
             text += (f"; fix sigmas scaled by the adaptive noise estimate on "
                      f"{np.mean(np.array(scales) > 1.0) * 100:.0f} % of fixes (median "
@@ -152,12 +181,22 @@ def observations(config: Config, gnss: io.GnssData, indices):
                               float(gnss.height[k]), sigma, vel, sigma_vel, int(gnss.rows[k]))
 
 
+def push_fixes(nav: Navigator, config: Config, gnss: io.GnssData, rows: slice):
+    """Push the fixes gnss[rows] to the navigator in one call (Navigator.push_gnss_array), with
+    the file's sigmas or the config's defaults, and velocity when the file has it and
+    [gnss] use_velocity is on (initialization.fix_sigmas)."""
+    sigma, vel, sigma_vel = fix_sigmas(config, gnss, rows)
+    nav.push_gnss_array(gnss.time[rows], gnss.lat[rows], gnss.lon[rows], gnss.height[rows], sigma,
+                        vel, sigma_vel, gnss.rows[rows])
+
+
 def navigate(config: Config, imu: io.ImuData, gnss: io.GnssData, sink=None,
-             output_interval=None, epoch_log=None) -> RunSummary:
+             output_interval=None, progress=None, epoch_log=None) -> RunSummary:
     """Run the filter over whole files; `sink(columns)` receives each block's solution rows:
     every IMU epoch, or with `output_interval` (s) the first IMU epoch at or after each
-    multiple of it from the start (Navigator's output_interval). `epoch_log`: the Navigator's
-    hook (a smoother.EpochStore for a smoothed solution)."""
+    multiple of it from the start (Navigator's output_interval). `progress(n)` is called with
+    the number of IMU rows processed after each block. `epoch_log`: the Navigator's hook (a
+    smoother.EpochStore for a smoothed solution: smooth_navigate)."""
     imu = mounted(imu, config.mounting)
     start = find_start(config, imu, gnss)
     nav = Navigator(config, start.initial, frame=start.frame,
@@ -169,20 +208,22 @@ def navigate(config: Config, imu: io.ImuData, gnss: io.GnssData, sink=None,
     for lo in range(start.first_imu, len(imu), BLOCK_SAMPLES):
         hi = min(lo + BLOCK_SAMPLES, len(imu))
         last_fix = int(np.searchsorted(fix_times, imu.time[hi - 1], side="right"))
-        for obs in observations(config, gnss, range(next_fix, last_fix)):
-            nav.push_gnss(obs)
+        if last_fix > next_fix:
+            push_fixes(nav, config, gnss, slice(next_fix, last_fix))
         next_fix = max(next_fix, last_fix)
         nav.push_imu_array(imu.time[lo:hi], imu.dtheta_b[lo:hi], imu.dv_b[lo:hi])
         nav.flush()
         if sink is not None:
             epochs += _drain(nav, sink)
+        if progress is not None:
+            progress(hi - lo)
     nav.finish()
     if sink is not None:
         epochs += _drain(nav, sink)
-    fixes = gnss_fix_records(nav)
-    rejected = sum(not all(r.accepted for r in parts if r is not None) for parts in fixes)
-    return RunSummary(epochs, len(fixes) - rejected, describe(start), nav, rejected,
-                      len(gnss) - len(fixes) - 1)
+    records = update_records(nav)
+    rejected = sum(not r.accepted for r in records)
+    return RunSummary(epochs, len(records) - rejected, describe(start), nav, rejected,
+                      len(gnss) - len(records) - 1)
 
 
 def _drain(nav: Navigator, sink) -> int:
@@ -195,15 +236,17 @@ def _drain(nav: Navigator, sink) -> int:
 
 
 def smooth_navigate(config: Config, imu: io.ImuData, gnss: io.GnssData, sink,
-                    forward_sink=None, output_interval=None, store_dir=None) -> RunSummary:
+                    forward_sink=None, output_interval=None, store_dir=None,
+                    progress=None) -> RunSummary:
     """navigate(), then the fixed-interval smoother over its epoch log (smoother.py): `sink`
     receives the smoothed solution's blocks, `forward_sink` (optional) the forward filter's.
     The epoch log lives in a temporary directory (under store_dir, default the system's
     temporary folder) removed however the run ends. summary.epochs counts the smoothed rows;
-    summary.smoothing holds the timings and the store's size."""
+    summary.smoothing holds the timings (s) and the store's size (MB)."""
     with EpochStore(store_dir) as store:
         started = time.perf_counter()
-        summary = navigate(config, imu, gnss, forward_sink, output_interval, epoch_log=store)
+        summary = navigate(config, imu, gnss, forward_sink, output_interval, progress,
+                           epoch_log=store)
         forward_s = time.perf_counter() - started
         nav = summary.navigator
         summary.epochs = 0
@@ -218,42 +261,112 @@ def smooth_navigate(config: Config, imu: io.ImuData, gnss: io.GnssData, sink,
     return summary
 
 
+def _same_file(a, b) -> bool:
+    """Do paths a and b name one file (os.path.samefile when both exist: links, case-folding
+    file systems; else the resolved paths)?"""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return Path(a).resolve() == Path(b).resolve()
+
+
+def refuse_overwriting_inputs(option: str, outputs: dict, inputs: dict) -> None:
+    """InputError when an output ({what: path}, from the command-line `option`) would replace
+    an input ({what: path or None}); checked before anything is written."""
+    for out_name, out in outputs.items():
+        for in_name, source in inputs.items():
+            if source is not None and _same_file(out, source):
+                raise InputError(f"{option}: the {out_name} {out} would overwrite the {in_name} "
+                                 f"input {source}; choose another name")
+
+
+def _warn(stream, finding: plausibility.Finding, kept: str) -> None:
+    if stream is not None:
+        print(f"ins-gnss: warning: {finding.message()} ({kept}: --force)", file=stream)
+
+
 def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
-              output_rate=None, smooth=False, forward_output=None) -> RunSummary:
+              output_rate=None, force=False, warn=None, progress=None, smooth=False,
+              forward_output=None) -> RunSummary:
     """`ins-gnss run`: read and validate everything first, then write the solution atomically.
     `output_rate` (Hz): write the first IMU epoch at or after each 1/output_rate s from the
     start instead of every IMU epoch. `smooth`: write the fixed-interval smoother's solution
-    (same columns), and with `forward_output` the forward filter's solution there too."""
-    if forward_output is not None and not smooth:
-        raise io.InputError("--forward-output: only with --smooth (without it, -o is the "
-                            "forward solution)")
-    if forward_output is not None and Path(forward_output).resolve() == Path(solution_csv).resolve():
-        raise io.InputError(f"--forward-output {forward_output}: the same file as -o")
+    (same columns; smooth_navigate), and with `forward_output` the forward filter's solution
+    there too (both renamed into place only when the run succeeds).
+
+    Plausibility (plausibility.py): a decisive finding on the inputs stops the run before it
+    starts, and innovations that show fixes and IMU disagreeing stop it before the solution is
+    renamed into place (plausibility.PlausibilityError, exit 2 at the CLI); with `force` both
+    become warnings on `warn` (default: sys.stderr) and the solution is written.
+    `progress`: a callable given the IMU rows done after each block, with `progress.total` set
+    to the row count first and `progress.close()` called when the navigation ends
+    (progress.Bar)."""
+    warn = sys.stderr if warn is None else warn
+    refuse_overwriting_inputs(
+        f"-o {solution_csv}",
+        {"solution": solution_csv, "GNSS quality file": quality_path(solution_csv)},
+        {"IMU": imu_csv, "GNSS": gnss_csv, "config": config_toml})
+    if forward_output is not None:
+        if not smooth:
+            raise InputError("--forward-output: only with --smooth (without it, -o is the "
+                             "forward solution)")
+        for other in (solution_csv, quality_path(solution_csv)):
+            if _same_file(forward_output, other):
+                raise InputError(f"--forward-output {forward_output}: the same file as -o "
+                                 f"or its quality file {other}")
+        refuse_overwriting_inputs(
+            f"--forward-output {forward_output}", {"forward solution": forward_output},
+            {"IMU": imu_csv, "GNSS": gnss_csv, "config": config_toml})
     config = load_config(config_toml)
     imu = io.read_imu(imu_csv)
     gnss = io.read_gnss(gnss_csv)
+    C_imu_b = frames.euler_to_dcm(*config.mounting) if np.any(config.mounting) else None
+    findings = plausibility.check_inputs(config, imu, gnss, C_imu_b)
+    warnings = []
+    decisive = [f for f in findings if f.decisive]
+    if decisive:
+        if not force:
+            raise plausibility.PlausibilityError(decisive[0])
+        _warn(warn, decisive[0], "navigated anyway")
+        warnings.append(decisive[0])
     interval = None if output_rate is None else 1.0 / float(output_rate)
+    if progress is not None:
+        progress.total = len(imu)
     with io.atomic_output(solution_csv) as fh, \
             (io.atomic_output(forward_output) if forward_output is not None
              else contextlib.nullcontext()) as forward_fh:
         sink = SolutionWriter(fh)
         if smooth:
-            forward_sink = None if forward_fh is None else SolutionWriter(forward_fh)
-            summary = smooth_navigate(config, imu, gnss, sink, forward_sink, interval)
+            summary = smooth_navigate(config, imu, gnss, sink,
+                                      None if forward_fh is None else SolutionWriter(forward_fh),
+                                      interval, progress=progress)
         else:
-            summary = navigate(config, imu, gnss, sink, output_interval=interval)
+            summary = navigate(config, imu, gnss, sink, output_interval=interval,
+                               progress=progress)
+        if progress is not None:
+            progress.close()                 # before any warning or summary line
         if sink.writer is None:
             raise io.InputError(f"{imu_csv}: no IMU epoch after the first GNSS fix: nothing to write")
+        disagreement = plausibility.check_innovations(update_records(summary.navigator),
+                                                      findings, gnss_csv, imu_csv,
+                                                      quality_path(solution_csv))
+        if disagreement is not None:
+            if not force:
+                raise plausibility.PlausibilityError(disagreement, "--force keeps the solution")
+            _warn(warn, disagreement, "solution kept")
+            warnings.append(disagreement)
         quality = gnss_quality(summary.navigator)
         io.write_table(quality_path(solution_csv), quality,
                        {"time": "%.6f", "row": "%d", "accepted": "%d", "recovery": "%d", "dof": "%d",
                         "accepted_pos": "%.0f", "accepted_vel": "%.0f"})
+    summary.warnings = warnings
     if log is not None:
         done = f" -> {solution_csv}"
         if smooth:
-            s = summary.smoothing
-            done = (f"; smoothed (forward pass {s['forward_s']:.1f} s, backward {s['backward_s']:.1f} s, "
-                    f"output {s['output_s']:.1f} s, epoch log {s['store_mb']:.0f} MB on disk)"
-                    + done + (f", forward solution -> {forward_output}" if forward_output else ""))
+            m = summary.smoothing
+            done = (f"; smoothed (forward pass {m['forward_s']:.1f} s, backward "
+                    f"{m['backward_s']:.1f} s, output {m['output_s']:.1f} s, epoch log "
+                    f"{m['store_mb']:.0f} MB on disk)" + done
+                    + (f", forward solution -> {forward_output}" if forward_output else ""))
         print(f"ins-gnss: {summary.describe()}{done}", file=log)
     return summary

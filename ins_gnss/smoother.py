@@ -246,6 +246,8 @@ class EpochStore:
         # uses the filter's covariances; True after a suboptimal one (module docstring)
         self._own = False
         self._P_filter = None
+        self._last_row_time = -np.inf
+        self.rebased = 0                # propagations re-composed from the open commit point
 
     # ------------------------------------------------------------------ context, cleanup
     def __enter__(self):
@@ -291,10 +293,12 @@ class EpochStore:
             self._update(event)
         elif kind == "widen":
             self._widen(event)
+        elif kind == "rows":
+            self._rows(event)
         else:
             raise ValueError(f"EpochStore: unknown epoch-log event type {kind!r}")
 
-    def _open_files(self, n, rows=None):
+    def _open_files(self, n):
         if self.n is None:
             self.n = n
             nc = len(compact_index(n))
@@ -303,11 +307,6 @@ class EpochStore:
             self._files["inter"] = _Records(self.path / "intermediate.f64", 1 + n * n + n + nc)
         elif n != self.n:
             raise ValueError(f"EpochStore: the state count changed from {self.n} to {n}")
-        if rows is not None and "rows" not in self._files:
-            self.scale_factors = "s_a" in rows
-            fields = ROW_FIELDS + (SCALE_FIELDS if self.scale_factors else ())
-            self._row_fields = fields
-            self._files["rows"] = _Records(self.path / "rows.f64", sum(w for _, w in fields))
 
     def _new_commit(self, time, Phi_in, P_prior, mean, n_inter=0):
         """A commit point: P_prior / P_post the covariance before / after any update there,
@@ -325,15 +324,60 @@ class EpochStore:
         self._commit_inter.append(c["n_inter"])
         self._epoch_time.append(c["time"])
 
+    def _rows(self, ev):
+        """Solution rows (their nominal state); rows at or before the last stored one (handed
+        out again after a re-run) are skipped."""
+        t = np.asarray(ev["time"], float)
+        new = t > self._last_row_time
+        if not new.any():
+            return
+        self._open_rows(ev)
+        columns = []
+        for name, width in self._row_fields:      # per row, or one value for every row
+            v = np.asarray(ev[name], float)
+            v = (v.reshape(len(t), width) if v.size == len(t) * width
+                 else np.broadcast_to(v.reshape(1, width), (len(t), width)))
+            columns.append(v[new])
+        self._files["rows"].append(np.concatenate(columns, axis=1))
+        self._last_row_time = float(t[-1])
+
+    def _open_rows(self, ev):
+        if "rows" not in self._files:
+            self.scale_factors = "s_a" in ev
+            self._row_fields = ROW_FIELDS + (SCALE_FIELDS if self.scale_factors else ())
+            self._files["rows"] = _Records(self.path / "rows.f64",
+                                           sum(w for _, w in self._row_fields))
+
+    def _rebased(self, ev, t_commit):
+        """A propagation that starts before the open commit point (the engine re-ran from an
+        earlier checkpoint for a late measurement and composed its intervals differently):
+        the intervals up to t_commit were logged already, so Phi and Q are re-composed from
+        there: Phi_kj = Phi_0j Phi_0k^-1, Q_kj = Q_0j - Phi_kj Q_0k Phi_kj^T."""
+        times = np.asarray(ev["times"], float)
+        k = int(np.argmin(np.abs(times - t_commit)))
+        if abs(times[k] - t_commit) > _TIME_EPS or k == len(times) - 1:
+            raise ValueError(f"EpochStore: a propagation from t={ev['start']!r} does not pass "
+                             f"the open commit point t={t_commit!r} (events out of order?)")
+        Phi, Q = np.asarray(ev["Phi"], float), np.asarray(ev["Q"], float)
+        Phi_k = np.linalg.solve(Phi[k].T, np.swapaxes(Phi[k + 1:], 1, 2))     # (Phi_0k^-T Phi_0j^T)
+        Phi_k = np.swapaxes(Phi_k, 1, 2)
+        Q_k = _symmetric(Q[k + 1:] - Phi_k @ Q[k] @ np.swapaxes(Phi_k, 1, 2))
+        P_start = _symmetric(Phi[k] @ np.asarray(ev["P_start"], float) @ Phi[k].T + Q[k])
+        return dict(ev, start=float(times[k]), times=times[k + 1:], Phi=Phi_k, Q=Q_k,
+                    P_start=P_start)
+
     def _propagate(self, ev):
+        c = self._pending
+        if c is not None and "start" in ev and ev["start"] < c["time"] - _TIME_EPS:
+            ev = self._rebased(ev, c["time"])
+            self.rebased += 1
         P_start = np.asarray(ev["P_start"], float)
         Phi = np.asarray(ev["Phi"], float)
         Q = np.asarray(ev["Q"], float)
         times = np.asarray(ev["times"], float)
         rows = ev.get("rows")
-        self._open_files(len(P_start), rows)
+        self._open_files(len(P_start))
         n = self.n
-        c = self._pending
         if c is None:
             c = self._new_commit(ev.get("start", times[0]), np.eye(n), P_start, np.zeros(n))
         elif "start" in ev and abs(ev["start"] - c["time"]) > _TIME_EPS:
@@ -369,11 +413,8 @@ class EpochStore:
                 (times[:-1, None], N.reshape(k, -1), Phi_j @ e0,
                  P_j.reshape(k, -1)[:, self._compact]), axis=1))
             self._epoch_time.extend(times[:-1].tolist())
-        if rows is not None and len(rows["time"]):
-            k = len(rows["time"])
-            self._files["rows"].append(np.concatenate(
-                [np.asarray(rows[name], float).reshape(k, w) for name, w in self._row_fields],
-                axis=1))
+        if rows is not None:                # rows inside the event (an older log's form)
+            self._rows(rows)
         self._pending = self._new_commit(times[-1], Phi[-1].copy(), P_end, Phi[-1] @ e0, m - 1)
 
     def _at_commit(self, t, P_prior):

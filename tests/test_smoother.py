@@ -426,9 +426,12 @@ def test_store_is_removed_on_success_error_and_ctrl_c(car, tmp_path, monkeypatch
     assert store_dirs(tmp_path) == []
 
 
-def test_ctrl_c_during_a_smoothed_run_leaves_nothing(car, tmp_path):
-    """A real SIGINT to `ins-gnss run --smooth` while it runs: exit status 130, one line on
-    stderr, no solution, no forward solution, no epoch log left in the temporary folder."""
+@pytest.mark.parametrize("signal_name, status, line", [
+    ("SIGINT", 130, "ins-gnss: interrupted"), ("SIGTERM", 143, "ins-gnss: terminated")])
+def test_ctrl_c_during_a_smoothed_run_leaves_nothing(car, tmp_path, signal_name, status, line):
+    """A real SIGINT (Ctrl-C) or SIGTERM (kill, a scheduler's timeout) to `ins-gnss run
+    --smooth` while it runs: exit status 130 / 143, one line on stderr, no solution, no forward
+    solution, no epoch log left in the temporary folder."""
     import signal
     import subprocess
     import time
@@ -452,10 +455,10 @@ def test_ctrl_c_during_a_smoothed_run_leaves_nothing(car, tmp_path):
     while not logging() and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.01)
     assert logging(), "the run never wrote its epoch log"
-    proc.send_signal(signal.SIGINT)
+    proc.send_signal(getattr(signal, signal_name))
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
-    assert err.strip().splitlines()[-1] == "ins-gnss: interrupted"
+    assert proc.returncode == status, err
+    assert err.strip().splitlines()[-1] == line
     assert not out.exists() and not fwd.exists()
     assert store_dirs(temp) == [] and not [p for p in tmp_path.iterdir() if p.suffix == ".tmp"]
 
@@ -533,3 +536,31 @@ def test_evaluate_and_plot_compare_forward_and_smoothed(written, capsys):
                  "--forward", str(fwd), "-o", str(out)]) == 0
     for name in ("track", "position_error", "velocity_error", "attitude_error"):
         assert (out / f"{name}.png").stat().st_size > 10000
+
+
+def test_a_propagation_composed_from_an_earlier_commit_point_is_rebased():
+    """After a re-run for a late measurement the engine may compose a propagation from an
+    older commit point than the last one logged (its intervals cut differently): the store
+    re-composes it from the open commit point and smooths exactly as before."""
+    rng = np.random.default_rng(11)
+    events = toy_run(rng, n_commits=30)[0]
+    types = [e["type"] for e in events]
+    k = next(i for i in range(len(events) - 1)
+             if types[i] == types[i + 1] == "propagate")      # no update or widening between
+    first, second = events[k], events[k + 1]
+    Phi_end, Q_end = first["Phi"][-1], first["Q"][-1]
+    both = dict(second, start=first["start"], times=np.concatenate((first["times"], second["times"])),
+                Phi=np.concatenate((first["Phi"], second["Phi"] @ Phi_end)),
+                Q=np.concatenate((first["Q"], second["Phi"] @ Q_end @ np.swapaxes(second["Phi"], 1, 2)
+                                  + second["Q"])),
+                P_start=first["P_start"])
+    results = []
+    for log in (events, events[:k + 1] + [both] + events[k + 2:]):
+        with smoother.EpochStore(attitude=None) as store:
+            for event in log:
+                store(event)
+            results.append(store.smoothed_epochs())
+            rebased = store.rebased
+    assert rebased == 1
+    for key in ("dx_prior", "dx_post", "P_compact"):
+        np.testing.assert_allclose(results[1][key], results[0][key], rtol=1e-7, atol=1e-10)
