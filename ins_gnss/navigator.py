@@ -151,8 +151,8 @@ class Navigator:
     when that sample straddles the initial time (its increments are then cut to the part after
     the initial time); by default the first pushed sample's interval starts at initial.time.
     `states`: extra error_model.AugmentedState blocks for your own measurements.
-    `epoch_log(event)`: called with every final event, in time order, for a smoother
-    (ins_gnss.smoother.EpochStore is one):
+    `epoch_log(event)`: called with every final event, in the order the engine made them,
+    for a smoother (ins_gnss.smoother.EpochStore is one):
       {"type": "propagate", "start", "times", "Phi", "Q", "P_start"}: P propagated from
         `start` (the previous commit point, where P was P_start) over intervals ending at
         times (m,); Phi, Q (m, n, n) composed from start (after a re-run for a late
