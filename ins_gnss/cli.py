@@ -48,9 +48,10 @@ def version_text() -> str:
     kernels = ", ".join(f"{name} {'in use' if used else 'not in use'}"
                         for name, used in compiled.status().items())
     if compiled.DISABLED:
-        kernels += " (INS_GNSS_NO_COMPILED is set: the numpy code runs)"
+        kernels += " (INS_GNSS_NO_COMPILED is set: the Python code runs)"
     elif not all(compiled.status().values()):
-        kernels += " (not built: the numpy code runs, same results, 3-4x slower)"
+        kernels += (" (not built: the Python code of ins_gnss/kernels.py runs, the same "
+                    "results, many times slower)")
     return (f"ins-gnss {__version__} (Python {platform.python_version()}, numpy "
             f"{numpy.__version__})\ncompiled kernels: {kernels}")
 
@@ -90,7 +91,12 @@ rejected, or a median NIS/dof above 100); --force navigates and keeps the soluti
 """
 
 
-def build_parser() -> argparse.ArgumentParser:
+SUBCOMMAND_MODULES = ("evaluate", "simulate", "plot", "batch", "convert", "allan")   # = commands
+
+
+def build_parser(command=None) -> argparse.ArgumentParser:
+    """The parser; with `command` (the command about to run) only that command's module is
+    imported (import time: `ins-gnss run` needs none of the others)."""
     parser = argparse.ArgumentParser(prog="ins-gnss", description=(
         "Loosely coupled INS/GNSS: tangential-frame strapdown with a closed-loop error-state "
         "Kalman filter."))
@@ -99,13 +105,15 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="navigate: IMU CSV + GNSS CSV -> solution CSV",
                          description=RUN_DESCRIPTION,
                          formatter_class=argparse.RawDescriptionHelpFormatter)
-    run.add_argument("imu_csv", metavar="IMU_CSV")
-    run.add_argument("gnss_csv", metavar="GNSS_CSV")
+    run.add_argument("imu_csv", metavar="IMU_CSV",
+                     help="IMU samples: CSV, or Parquet for a .parquet name")
+    run.add_argument("gnss_csv", metavar="GNSS_CSV",
+                     help="GNSS fixes: CSV, or Parquet for a .parquet name")
     run.add_argument("-c", "--config", metavar="CONFIG",
                      help="TOML configuration (defaults if omitted)")
     run.add_argument("-o", "--output", required=True, metavar="SOLUTION_CSV",
-                     help="solution CSV to write (refused if it or its .gnss.csv side file "
-                          "would overwrite an input)")
+                     help="solution to write: CSV, or Parquet for a .parquet name (refused "
+                          "if it or its .gnss side file would overwrite an input)")
     run.add_argument("--output-rate", metavar="HZ", default=None,
                      help="solution rows per second: the first IMU epoch at or after each "
                           "1/HZ s from the start (default: every IMU epoch)")
@@ -120,7 +128,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("-q", "--quiet", action="store_true",
                      help="no progress bar and no summary line on stderr (warnings stay)")
     run.set_defaults(func=_run)
-    for module in ("evaluate", "simulate", "plot", "batch", "convert", "allan"):
+    for module in SUBCOMMAND_MODULES:
+        if command is not None and module != command:
+            continue
         try:
             mod = __import__(f"ins_gnss.{module}", fromlist=["add_subcommand"])
         except ImportError:             # a tool not present in this installation
@@ -139,7 +149,9 @@ def _terminate(signum, frame):
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
+    words = [a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")]
+    command = words[0] if words and words[0] in ("run",) + SUBCOMMAND_MODULES else None
+    parser = build_parser(command)
     args = parser.parse_args(argv)
     try:
         previous, installed = signal.signal(signal.SIGTERM, _terminate), True

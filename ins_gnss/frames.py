@@ -49,6 +49,25 @@ def rotation_matrix(phi):
                      (-a * y + b * x * z, a * x + b * y * z, 1.0 + b * (z * z - angle2))))
 
 
+def rotation_matrices(phi):
+    """rotation_matrix for an (n, 3) array of rotation vectors: (n, 3, 3). The series of a and b
+    below |phi| = 1e-4 rad (their truncation error is then below 1e-18)."""
+    phi = np.asarray(phi, dtype=float)
+    x, y, z = phi[:, 0], phi[:, 1], phi[:, 2]
+    angle2 = x * x + y * y + z * z
+    small = angle2 < 1e-8
+    angle = np.sqrt(np.where(small, 1.0, angle2))
+    a = np.where(small, 1.0 - angle2 / 6.0, np.sin(angle) / angle)
+    b = np.where(small, 0.5 - angle2 / 24.0, (1.0 - np.cos(angle)) / np.where(small, 1.0, angle2))
+    out = np.empty((len(phi), 3, 3))
+    out[:, 0, 0], out[:, 1, 1], out[:, 2, 2] = (1.0 + b * (x * x - angle2), 1.0 + b * (y * y - angle2),
+                                                1.0 + b * (z * z - angle2))
+    out[:, 0, 1], out[:, 1, 0] = -a * z + b * x * y, a * z + b * x * y
+    out[:, 0, 2], out[:, 2, 0] = a * y + b * x * z, -a * y + b * x * z
+    out[:, 1, 2], out[:, 2, 1] = -a * x + b * y * z, a * x + b * y * z
+    return out
+
+
 def rotation_vector(C):
     """The rotation vector phi with exp([phi x]) = C (|phi| < pi)."""
     cos_angle = max(-1.0, min(1.0, 0.5 * (np.trace(C) - 1.0)))

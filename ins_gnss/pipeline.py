@@ -1,8 +1,9 @@
 """A whole run on logged files: read, start, feed the Navigator in blocks, write the solution.
 
-Memory stays bounded: the IMU arrays are fed in blocks, and each block's solution rows are
-converted and written before the next is processed (the rows go to a temporary file that is
-renamed only when the run succeeds).
+Memory stays bounded: the IMU file is read in blocks (io.ImuStream: the start of the log that
+the alignment needs, then one block at a time), each block is fed to the Navigator, and its
+solution rows are converted and written before the next is read (the rows go to a temporary
+file that is renamed only when the run succeeds, so an input error found late leaves no output).
 """
 from __future__ import annotations
 
@@ -15,14 +16,17 @@ from pathlib import Path
 
 import numpy as np
 
-from . import frames, io, plausibility
+from . import frames, io, plausibility, tables
 from .config import Config, load_config
 from .errors import InputError
-from .initialization import describe, find_start, fix_sigmas
+from .initialization import NeedMoreImu, describe, find_start, fix_sigmas
 from .navigator import GnssObservation, Navigator
 from .smoother import EpochStore, smooth
 
 BLOCK_SAMPLES = 20000          # IMU samples fed (and solution rows written) per block
+PLAUSIBILITY_SAMPLES = 1 << 18  # IMU samples the pre-run plausibility checks read (22 min at 200 Hz)
+START_SAMPLES = 1 << 17        # IMU samples first read for the start (alignment); grown x4 as
+                               # long as the start needs more of the log
 SOLUTION_FORMATS = {"time": "%.6f", "lat": "%.10f", "lon": "%.10f", "height": "%.4f",
                     "vel_n": "%.5f", "vel_e": "%.5f", "vel_d": "%.5f",
                     "roll": "%.6f", "pitch": "%.6f", "yaw": "%.6f"}
@@ -30,11 +34,13 @@ OTHER_FORMAT = "%.8e"          # sigmas and biases: 9 significant digits, as '%.
 
 
 class SolutionWriter:
-    """The solution CSV sink: header from the first block's columns, then each block's rows
-    (io.CsvWriter: SOLUTION_FORMATS, OTHER_FORMAT for the other columns)."""
+    """The solution sink: CSV (or Parquet with parquet=True) on an open binary file, columns
+    from the first block (SOLUTION_FORMATS, OTHER_FORMAT for the other columns: the precision
+    of the CSV text, tables.TableWriter). close() when the run is done."""
 
-    def __init__(self, fh):
+    def __init__(self, fh, parquet=False):
         self.fh = fh
+        self.parquet = parquet
         self.writer = None
 
     @property
@@ -43,9 +49,21 @@ class SolutionWriter:
 
     def __call__(self, block):
         if self.writer is None:
-            self.writer = io.CsvWriter(self.fh, {n: SOLUTION_FORMATS.get(n, OTHER_FORMAT)
-                                                 for n in block})
+            self.writer = tables.TableWriter(
+                self.fh, {n: SOLUTION_FORMATS.get(n, OTHER_FORMAT) for n in block}, self.parquet)
         self.writer.write(block)
+
+    def close(self):
+        if self.writer is not None:
+            self.writer.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, value, traceback):
+        """On an error: stop the writer (the file is discarded by io.atomic_output)."""
+        if kind is not None and self.writer is not None:
+            self.writer.abort()
 
 
 @dataclass(frozen=True)
@@ -133,6 +151,19 @@ def gnss_fix_records(nav: Navigator) -> list[list]:
     return fixes
 
 
+def start_from(config: Config, imu, gnss: io.GnssData):
+    """find_start on the beginning of `imu` (io.ImuData or io.ImuStream): START_SAMPLES rows,
+    four times more each time the start needs more of the log, the whole file at most."""
+    rows = START_SAMPLES
+    while True:
+        head, complete = imu.head(rows)
+        try:
+            return find_start(config, mounted(head, config.mounting), gnss, complete,
+                              imu.last_time)
+        except NeedMoreImu:
+            rows = 4 * len(head)
+
+
 def gnss_quality(nav: Navigator) -> dict:
     """Per-fix quality columns: time, row (file line), accepted (1/0: every part of the fix was
     accepted), recovery (1/0), nis and dof (sums over the fix's parts), the position and velocity
@@ -168,9 +199,10 @@ def gnss_quality(nav: Navigator) -> dict:
 
 
 def quality_path(solution_csv) -> Path:
-    """Where the per-fix quality file goes: beside the solution, `NAME.gnss.csv`."""
+    """Where the per-fix quality file goes: beside the solution, `NAME.gnss.csv` (or
+    `NAME.gnss.parquet` beside a Parquet solution)."""
     path = Path(solution_csv)
-    return path.with_name(path.stem + ".gnss.csv")
+    return path.with_name(path.stem + (".gnss.parquet" if tables.is_parquet(path) else ".gnss.csv"))
 
 
 def observations(config: Config, gnss: io.GnssData, indices):
@@ -190,33 +222,33 @@ def push_fixes(nav: Navigator, config: Config, gnss: io.GnssData, rows: slice):
                         vel, sigma_vel, gnss.rows[rows])
 
 
-def navigate(config: Config, imu: io.ImuData, gnss: io.GnssData, sink=None,
+def navigate(config: Config, imu, gnss: io.GnssData, sink=None,
              output_interval=None, progress=None, epoch_log=None) -> RunSummary:
-    """Run the filter over whole files; `sink(columns)` receives each block's solution rows:
-    every IMU epoch, or with `output_interval` (s) the first IMU epoch at or after each
+    """Run the filter over a whole log: `imu` an io.ImuData (arrays in memory) or an
+    io.ImuStream (a file read block by block); `sink(columns)` receives each block's solution
+    rows: every IMU epoch, or with `output_interval` (s) the first IMU epoch at or after each
     multiple of it from the start (Navigator's output_interval). `progress(n)` is called with
     the number of IMU rows processed after each block. `epoch_log`: the Navigator's hook (a
     smoother.EpochStore for a smoothed solution: smooth_navigate)."""
-    imu = mounted(imu, config.mounting)
-    start = find_start(config, imu, gnss)
+    start = start_from(config, imu, gnss)
     nav = Navigator(config, start.initial, frame=start.frame,
                     previous_imu_time=start.previous_imu_time, record=sink is not None,
                     output_interval=output_interval, epoch_log=epoch_log)
     fix_times = gnss.time
     next_fix = start.next_fix
     epochs = 0
-    for lo in range(start.first_imu, len(imu), BLOCK_SAMPLES):
-        hi = min(lo + BLOCK_SAMPLES, len(imu))
-        last_fix = int(np.searchsorted(fix_times, imu.time[hi - 1], side="right"))
+    for block in imu.blocks(start.first_imu, BLOCK_SAMPLES):
+        block = mounted(block, config.mounting)
+        last_fix = int(np.searchsorted(fix_times, block.time[-1], side="right"))
         if last_fix > next_fix:
             push_fixes(nav, config, gnss, slice(next_fix, last_fix))
         next_fix = max(next_fix, last_fix)
-        nav.push_imu_array(imu.time[lo:hi], imu.dtheta_b[lo:hi], imu.dv_b[lo:hi])
+        nav.push_imu_array(block.time, block.dtheta_b, block.dv_b)
         nav.flush()
         if sink is not None:
             epochs += _drain(nav, sink)
         if progress is not None:
-            progress(hi - lo)
+            progress(len(block))
     nav.finish()
     if sink is not None:
         epochs += _drain(nav, sink)
@@ -235,9 +267,8 @@ def _drain(nav: Navigator, sink) -> int:
     return len(block["time"])
 
 
-def smooth_navigate(config: Config, imu: io.ImuData, gnss: io.GnssData, sink,
-                    forward_sink=None, output_interval=None, store_dir=None,
-                    progress=None) -> RunSummary:
+def smooth_navigate(config: Config, imu, gnss: io.GnssData, sink, forward_sink=None,
+                    output_interval=None, store_dir=None, progress=None) -> RunSummary:
     """navigate(), then the fixed-interval smoother over its epoch log (smoother.py): `sink`
     receives the smoothed solution's blocks, `forward_sink` (optional) the forward filter's.
     The epoch log lives in a temporary directory (under store_dir, default the system's
@@ -318,10 +349,11 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
             f"--forward-output {forward_output}", {"forward solution": forward_output},
             {"IMU": imu_csv, "GNSS": gnss_csv, "config": config_toml})
     config = load_config(config_toml)
-    imu = io.read_imu(imu_csv)
+    imu = io.open_imu(imu_csv)
     gnss = io.read_gnss(gnss_csv)
     C_imu_b = frames.euler_to_dcm(*config.mounting) if np.any(config.mounting) else None
-    findings = plausibility.check_inputs(config, imu, gnss, C_imu_b)
+    head, _ = imu.head(PLAUSIBILITY_SAMPLES)         # the checks look at the log's beginning
+    findings = plausibility.check_inputs(config, head, gnss, C_imu_b)
     warnings = []
     decisive = [f for f in findings if f.decisive]
     if decisive:
@@ -331,15 +363,13 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
         warnings.append(decisive[0])
     interval = None if output_rate is None else 1.0 / float(output_rate)
     if progress is not None:
-        progress.total = len(imu)
-    with io.atomic_output(solution_csv) as fh, \
-            (io.atomic_output(forward_output) if forward_output is not None
-             else contextlib.nullcontext()) as forward_fh:
-        sink = SolutionWriter(fh)
+        progress.total = len(imu) if isinstance(imu, io.ImuData) else None
+    with io.atomic_output(solution_csv, binary=True) as fh, \
+            SolutionWriter(fh, parquet=tables.is_parquet(solution_csv)) as sink, \
+            _forward_writer(forward_output) as forward_sink:
         if smooth:
-            summary = smooth_navigate(config, imu, gnss, sink,
-                                      None if forward_fh is None else SolutionWriter(forward_fh),
-                                      interval, progress=progress)
+            summary = smooth_navigate(config, imu, gnss, sink, forward_sink, interval,
+                                      progress=progress)
         else:
             summary = navigate(config, imu, gnss, sink, output_interval=interval,
                                progress=progress)
@@ -347,6 +377,9 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
             progress.close()                 # before any warning or summary line
         if sink.writer is None:
             raise io.InputError(f"{imu_csv}: no IMU epoch after the first GNSS fix: nothing to write")
+        sink.close()
+        if forward_sink is not None:
+            forward_sink.close()
         disagreement = plausibility.check_innovations(update_records(summary.navigator),
                                                       findings, gnss_csv, imu_csv,
                                                       quality_path(solution_csv))
@@ -370,3 +403,14 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
                     + (f", forward solution -> {forward_output}" if forward_output else ""))
         print(f"ins-gnss: {summary.describe()}{done}", file=log)
     return summary
+
+
+@contextlib.contextmanager
+def _forward_writer(path):
+    """The --forward-output sink (a SolutionWriter on its own atomic output), or None."""
+    if path is None:
+        yield None
+        return
+    with io.atomic_output(path, binary=True) as fh, \
+            SolutionWriter(fh, parquet=tables.is_parquet(path)) as sink:
+        yield sink

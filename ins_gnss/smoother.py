@@ -129,7 +129,6 @@ import numpy as np
 from . import error_model as em
 from . import frames
 from .solution import compact_index, to_user_frames
-from .strapdown import _rodrigues_many as rotation_matrices
 
 __all__ = ["EpochStore", "smooth", "smooth_log"]
 
@@ -644,7 +643,7 @@ class EpochStore:
             cols[name] = rec[:, at:at + width]
             at += width
         data = {"time": cols["time"][:, 0].copy(),
-                "C_b_t": rotation_matrices(dx[:, em.PSI]) @ cols["C_b_t"].reshape(k, 3, 3),
+                "C_b_t": frames.rotation_matrices(dx[:, em.PSI]) @ cols["C_b_t"].reshape(k, 3, 3),
                 "v_tb_t": cols["v_tb_t"] + dx[:, layout["v"]],
                 "r_tb_t": cols["r_tb_t"] + dx[:, layout["r"]],
                 "b_a": cols["b_a"] + dx[:, layout["b_a"]],

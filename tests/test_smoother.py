@@ -564,3 +564,13 @@ def test_a_propagation_composed_from_an_earlier_commit_point_is_rebased():
     assert rebased == 1
     for key in ("dx_prior", "dx_post", "P_compact"):
         np.testing.assert_allclose(results[1][key], results[0][key], rtol=1e-7, atol=1e-10)
+
+
+def test_rotation_matrices_match_rotation_matrix(rng):
+    """frames.rotation_matrices (the rows' attitude correction) equals rotation_matrix row by
+    row, for angles from 1e-9 rad (its series) to pi."""
+    from ins_gnss import frames
+    phi = rng.normal(size=(200, 3)) * np.logspace(-9, 0.5, 200)[:, None]
+    np.testing.assert_allclose(frames.rotation_matrices(phi),
+                               np.array([frames.rotation_matrix(p) for p in phi]),
+                               rtol=0, atol=1e-15)
