@@ -5,7 +5,8 @@
 Each run is a fresh subprocess (best of --repeat; logs >= 5 h once): wall time and peak resident
 memory (wait4's ru_maxrss) of both, and the smoothed run's own split from its summary line:
 forward pass (filter and epoch log to disk), backward pass (RTS), output (smoothed rows
-corrected, converted and written), and the epoch log's size on disk. The epoch log goes to a
+corrected, converted and written: what the forward-only run spends on its own rows, plus the
+interpolation and correction), and the epoch log's size on disk. The epoch log goes to a
 temporary folder beside the output. No assertions: it prints the figures.
 
     python scripts/benchmark_smoother.py [--hours 1 --hours 10] [--repeat 2] [--json]
@@ -39,7 +40,8 @@ ROWS = (
     ("  forward pass + epoch log", "{forward_pass_s:.1f} s"),
     ("  backward pass (RTS)", "{backward_s:.1f} s"),
     ("  smoothed rows out", "{output_s:.1f} s"),
-    ("  (backward + out) / forward", "{backward_over_forward:.2f}"),
+    ("  backward pass / forward pass", "{backward_over_forward:.2f}"),
+    ("  --smooth run / forward-only run", "{smooth_over_forward_e2e:.2f}"),
     ("  epoch log on disk", "{epoch_log_mb:.0f} MB"))
 
 
@@ -83,8 +85,8 @@ def measure(folder: Path, repeat: int, env, log=sys.stderr) -> dict:
                 keep(key, float(value))
     out = {"log": folder.name, "hours": meta["hours"], "imu_rows": meta["imu_rows"]}
     out.update({k: round(v, 3) for k, v in best.items()})
-    out["backward_over_forward"] = round((best["backward_s"] + best["output_s"])
-                                         / best["forward_pass_s"], 3)
+    out["backward_over_forward"] = round(best["backward_s"] / best["forward_pass_s"], 3)
+    out["smooth_over_forward_e2e"] = round(best["smooth_e2e_s"] / best["forward_e2e_s"], 3)
     return out
 
 
