@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
 
 from .errors import InputError
@@ -31,7 +32,7 @@ def _run(args) -> int:
     with Bar("navigating", unit=" rows", quiet=args.quiet, unit_scale=True) as bar:
         run_files(args.imu_csv, args.gnss_csv, args.config, args.output,
                   log=None if args.quiet else sys.stderr, output_rate=rate, force=args.force,
-                  progress=bar)
+                  progress=bar, smooth=args.smooth, forward_output=args.forward_output)
     return 0
 
 
@@ -119,6 +120,11 @@ def build_parser(command=None) -> argparse.ArgumentParser:
     run.add_argument("--force", action="store_true",
                      help="navigate and keep the solution even when the files contradict "
                           "each other (the warning is still printed)")
+    run.add_argument("--smooth", action="store_true",
+                     help="write the fixed-interval (forward-backward) smoother's solution: every "
+                          "epoch estimated from all the fixes, before and after it; same columns")
+    run.add_argument("--forward-output", metavar="CSV", default=None,
+                     help="with --smooth: also write the forward filter's solution to CSV")
     run.add_argument("-q", "--quiet", action="store_true",
                      help="no progress bar and no summary line on stderr (warnings stay)")
     run.set_defaults(func=_run)
@@ -133,11 +139,24 @@ def build_parser(command=None) -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(BaseException):
+    """SIGTERM, raised like KeyboardInterrupt so that every temporary output and the smoother's
+    epoch log are removed on the way out (a BaseException: no `except Exception` stops it)."""
+
+
+def _terminate(signum, frame):
+    raise Terminated
+
+
 def main(argv=None) -> int:
     words = [a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")]
     command = words[0] if words and words[0] in ("run",) + SUBCOMMAND_MODULES else None
     parser = build_parser(command)
     args = parser.parse_args(argv)
+    try:
+        previous, installed = signal.signal(signal.SIGTERM, _terminate), True
+    except ValueError:                   # not the main thread: leave SIGTERM alone
+        previous, installed = None, False
     try:
         return int(args.func(args) or 0)
     except InputError as exc:
@@ -146,6 +165,12 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("ins-gnss: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print("ins-gnss: terminated", file=sys.stderr)
+        return 143
+    finally:
+        if installed:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
 
 
 if __name__ == "__main__":

@@ -151,9 +151,21 @@ class Navigator:
     when that sample straddles the initial time (its increments are then cut to the part after
     the initial time); by default the first pushed sample's interval starts at initial.time.
     `states`: extra error_model.AugmentedState blocks for your own measurements.
-    `epoch_log(event)`: called with every final covariance-propagation and update event
-    ({"type": "propagate", "times", "Phi", "Q", "P_start"} or {"type": "update", "time",
-    "P_prior", "P_post", "dx"}), in time order, for a smoother.
+    `epoch_log(event)`: called with every final event, in the order the engine made them,
+    for a smoother (ins_gnss.smoother.EpochStore is one):
+      {"type": "propagate", "start", "times", "Phi", "Q", "P_start"}: P propagated from
+        `start` (the previous commit point, where P was P_start) over intervals ending at
+        times (m,); Phi, Q (m, n, n) composed from start (after a re-run for a late
+        measurement, one may start before the last one handed out, never after it);
+      {"type": "rows", "time", "C_b_t", "v_tb_t", "r_tb_t", "b_a", "b_g" (, "s_a", "s_g")}:
+        solution epochs (k,) and their nominal state before any update at their time, the
+        bias (and scale-factor) estimates (3,) they were mechanized with (after a re-run, rows
+        handed out already may come again, identical);
+      {"type": "widen", "time", "reason", "P"}: P set by hand to P (no dynamics), at an IMU
+        gap's end ("imu_gap") or before a gate recovery's update ("gate_recovery", "kind");
+      {"type": "update", "time", "P_prior", "P_post", "dx", "dz", "H", "R"}: the update
+        applied at time (the accepted measurements stacked, R as used), dx fed back into the
+        nominal state.
     """
 
     def __init__(self, config: Config, initial: InitialState, frame=None,
@@ -615,6 +627,9 @@ class Navigator:
         if self.recorder is not None and keep.any():
             self.recorder.add(time[keep], chunk.C_b_t[keep], chunk.v_tb_t[keep],
                               chunk.r_tb_t[keep], state.b_a, state.b_g, state.s_a, state.s_g)
+        if self._epoch_log is not None and keep.any():
+            self._log_rows(time[keep], chunk.C_b_t[keep], chunk.v_tb_t[keep],
+                           chunk.r_tb_t[keep], state)
         dt = _steps(state.time, time)
         ends = self._interval_ends(time)
         if close_at_end and (not ends or ends[-1] != len(time) - 1):
@@ -654,6 +669,17 @@ class Navigator:
             C_dt[rest].sum(axis=0), None if f_dt is None else f_dt[rest].sum(axis=0),
             None if w_dt is None else w_dt[rest].sum(axis=0))
 
+    def _log_rows(self, time, C_b_t, v_tb_t, r_tb_t, state):
+        """The solution epochs just mechanized, for the epoch log: their time and nominal
+        C_b_t, v_tb_t, r_tb_t (before any update at their time) and the biases (and scale
+        factors) they were mechanized with. Keyed by the last row's time, so that every event
+        the log has handed out is at or before the latest key handed out (_emit_log)."""
+        event = {"type": "rows", "time": time, "C_b_t": C_b_t, "v_tb_t": v_tb_t,
+                 "r_tb_t": r_tb_t, "b_a": state.b_a.copy(), "b_g": state.b_g.copy()}
+        if self.layout.scale_factors:
+            event["s_a"], event["s_g"] = state.s_a.copy(), state.s_g.copy()
+        self._log_event(float(time[-1]), event)
+
     def _close_open(self):
         """End the open covariance interval at the state's time (a measurement epoch, a gap's
         end, the end of the input)."""
@@ -689,8 +715,8 @@ class Navigator:
         P0 = self.filter.P
         if self._epoch_log is not None:
             self._log_event(float(t_end[-1]), {
-                "type": "propagate", "times": t_end.copy(), "Phi": Phi_0, "Q": Q_0,
-                "P_start": P0.copy()})
+                "type": "propagate", "start": self._t_cov, "times": t_end.copy(), "Phi": Phi_0,
+                "Q": Q_0, "P_start": P0.copy()})
         self.filter.predict(Phi_0[-1], Q_0[-1])
         if self.recorder is not None:
             index = self._compact_index
@@ -724,6 +750,9 @@ class Navigator:
         P[em.VEL, em.VEL] += (C * f_T ** 2) @ C.T
         P[em.POS, em.POS] += (C * (f_T * T / 2.0) ** 2) @ C.T
         self.filter.P = P
+        if self._epoch_log is not None:
+            self._log_event(self._t_cov, {"type": "widen", "time": self._t_cov,
+                                          "reason": "imu_gap", "P": P.copy()})
 
     def _output_mask(self, time):
         """Which epochs to record: all, or with output_interval the first epoch at or after
@@ -795,6 +824,9 @@ class Navigator:
             if decision == RECOVER:
                 P = m.widen(P, dz, layout)
                 self.recoveries += 1
+                if self._epoch_log is not None:
+                    self._log_event(t, {"type": "widen", "time": t, "reason": "gate_recovery",
+                                        "kind": kind, "P": np.array(P, float)})
             if decision != REJECT:
                 used.append((dz, H, R if scale == 1.0 else R * scale))
         if not used:
@@ -822,7 +854,8 @@ class Navigator:
         self._aux_time = t
         if self._epoch_log is not None:
             self._log_event(t, {"type": "update", "time": t, "P_prior": P_prior,
-                                "P_post": self.filter.P.copy(), "dx": dx})
+                                "P_post": self.filter.P.copy(), "dx": dx, "dz": dz, "H": H,
+                                "R": R})
 
     def _log_event(self, t, event):
         """Queue an epoch-log event until it is final (a re-run reproduces the ones handed out
@@ -838,7 +871,7 @@ class Navigator:
         k = 0
         while k < len(self._log) and self._log[k][0] < horizon:
             self._epoch_log(self._log[k][1])
-            self._log_done = self._log[k][0]
+            self._log_done = max(self._log_done, self._log[k][0])
             k += 1
         del self._log[:k]
         for c in self._checkpoints:

@@ -7,8 +7,10 @@ file that is renamed only when the run succeeds, so an input error found late le
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,6 +21,7 @@ from .config import Config, load_config
 from .errors import InputError
 from .initialization import NeedMoreImu, describe, find_start, fix_sigmas
 from .navigator import GnssObservation, Navigator
+from .smoother import EpochStore, smooth
 
 BLOCK_SAMPLES = 20000          # IMU samples fed (and solution rows written) per block
 PLAUSIBILITY_SAMPLES = 1 << 18  # IMU samples the pre-run plausibility checks read (22 min at 200 Hz)
@@ -99,6 +102,7 @@ class RunSummary:
     fixes_rejected: int = 0
     fixes_skipped: int = 0          # outside the IMU time range, or before the start fix
     warnings: list = field(default_factory=list)   # plausibility findings kept with --force
+    smoothing: dict = field(default_factory=dict)  # smooth_navigate's timings and store size
 
     def describe(self) -> str:
         nav = self.navigator
@@ -219,16 +223,17 @@ def push_fixes(nav: Navigator, config: Config, gnss: io.GnssData, rows: slice):
 
 
 def navigate(config: Config, imu, gnss: io.GnssData, sink=None,
-             output_interval=None, progress=None) -> RunSummary:
+             output_interval=None, progress=None, epoch_log=None) -> RunSummary:
     """Run the filter over a whole log: `imu` an io.ImuData (arrays in memory) or an
     io.ImuStream (a file read block by block); `sink(columns)` receives each block's solution
     rows: every IMU epoch, or with `output_interval` (s) the first IMU epoch at or after each
     multiple of it from the start (Navigator's output_interval). `progress(n)` is called with
-    the number of IMU rows processed after each block."""
+    the number of IMU rows processed after each block. `epoch_log`: the Navigator's hook (a
+    smoother.EpochStore for a smoothed solution: smooth_navigate)."""
     start = start_from(config, imu, gnss)
     nav = Navigator(config, start.initial, frame=start.frame,
                     previous_imu_time=start.previous_imu_time, record=sink is not None,
-                    output_interval=output_interval)
+                    output_interval=output_interval, epoch_log=epoch_log)
     fix_times = gnss.time
     next_fix = start.next_fix
     epochs = 0
@@ -262,6 +267,31 @@ def _drain(nav: Navigator, sink) -> int:
     return len(block["time"])
 
 
+def smooth_navigate(config: Config, imu, gnss: io.GnssData, sink, forward_sink=None,
+                    output_interval=None, store_dir=None, progress=None) -> RunSummary:
+    """navigate(), then the fixed-interval smoother over its epoch log (smoother.py): `sink`
+    receives the smoothed solution's blocks, `forward_sink` (optional) the forward filter's.
+    The epoch log lives in a temporary directory (under store_dir, default the system's
+    temporary folder) removed however the run ends. summary.epochs counts the smoothed rows;
+    summary.smoothing holds the timings (s) and the store's size (MB)."""
+    with EpochStore(store_dir) as store:
+        started = time.perf_counter()
+        summary = navigate(config, imu, gnss, forward_sink, output_interval, progress,
+                           epoch_log=store)
+        forward_s = time.perf_counter() - started
+        nav = summary.navigator
+        summary.epochs = 0
+        for block in smooth(store, nav.layout, nav.frame):
+            sink(block)
+            summary.epochs += len(block["time"])
+        summary.smoothing = {"forward_s": forward_s, "backward_s": store.backward_seconds,
+                             "output_s": time.perf_counter() - started - forward_s
+                             - store.backward_seconds,
+                             "store_mb": store.bytes_on_disk / 2 ** 20,
+                             "commits": store.commits, "epochs": store.epochs}
+    return summary
+
+
 def _same_file(a, b) -> bool:
     """Do paths a and b name one file (os.path.samefile when both exist: links, case-folding
     file systems; else the resolved paths)?"""
@@ -287,10 +317,13 @@ def _warn(stream, finding: plausibility.Finding, kept: str) -> None:
 
 
 def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
-              output_rate=None, force=False, warn=None, progress=None) -> RunSummary:
+              output_rate=None, force=False, warn=None, progress=None, smooth=False,
+              forward_output=None) -> RunSummary:
     """`ins-gnss run`: read and validate everything first, then write the solution atomically.
     `output_rate` (Hz): write the first IMU epoch at or after each 1/output_rate s from the
-    start instead of every IMU epoch.
+    start instead of every IMU epoch. `smooth`: write the fixed-interval smoother's solution
+    (same columns; smooth_navigate), and with `forward_output` the forward filter's solution
+    there too (both renamed into place only when the run succeeds).
 
     Plausibility (plausibility.py): a decisive finding on the inputs stops the run before it
     starts, and innovations that show fixes and IMU disagreeing stop it before the solution is
@@ -304,6 +337,17 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
         f"-o {solution_csv}",
         {"solution": solution_csv, "GNSS quality file": quality_path(solution_csv)},
         {"IMU": imu_csv, "GNSS": gnss_csv, "config": config_toml})
+    if forward_output is not None:
+        if not smooth:
+            raise InputError("--forward-output: only with --smooth (without it, -o is the "
+                             "forward solution)")
+        for other in (solution_csv, quality_path(solution_csv)):
+            if _same_file(forward_output, other):
+                raise InputError(f"--forward-output {forward_output}: the same file as -o "
+                                 f"or its quality file {other}")
+        refuse_overwriting_inputs(
+            f"--forward-output {forward_output}", {"forward solution": forward_output},
+            {"IMU": imu_csv, "GNSS": gnss_csv, "config": config_toml})
     config = load_config(config_toml)
     imu = io.open_imu(imu_csv)
     gnss = io.read_gnss(gnss_csv)
@@ -321,13 +365,21 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
     if progress is not None:
         progress.total = len(imu) if isinstance(imu, io.ImuData) else None
     with io.atomic_output(solution_csv, binary=True) as fh, \
-            SolutionWriter(fh, parquet=tables.is_parquet(solution_csv)) as sink:
-        summary = navigate(config, imu, gnss, sink, output_interval=interval, progress=progress)
+            SolutionWriter(fh, parquet=tables.is_parquet(solution_csv)) as sink, \
+            _forward_writer(forward_output) as forward_sink:
+        if smooth:
+            summary = smooth_navigate(config, imu, gnss, sink, forward_sink, interval,
+                                      progress=progress)
+        else:
+            summary = navigate(config, imu, gnss, sink, output_interval=interval,
+                               progress=progress)
         if progress is not None:
             progress.close()                 # before any warning or summary line
         if sink.writer is None:
             raise io.InputError(f"{imu_csv}: no IMU epoch after the first GNSS fix: nothing to write")
         sink.close()
+        if forward_sink is not None:
+            forward_sink.close()
         disagreement = plausibility.check_innovations(update_records(summary.navigator),
                                                       findings, gnss_csv, imu_csv,
                                                       quality_path(solution_csv))
@@ -342,5 +394,23 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
                         "accepted_pos": "%.0f", "accepted_vel": "%.0f"})
     summary.warnings = warnings
     if log is not None:
-        print(f"ins-gnss: {summary.describe()} -> {solution_csv}", file=log)
+        done = f" -> {solution_csv}"
+        if smooth:
+            m = summary.smoothing
+            done = (f"; smoothed (forward pass {m['forward_s']:.1f} s, backward "
+                    f"{m['backward_s']:.1f} s, output {m['output_s']:.1f} s, epoch log "
+                    f"{m['store_mb']:.0f} MB on disk)" + done
+                    + (f", forward solution -> {forward_output}" if forward_output else ""))
+        print(f"ins-gnss: {summary.describe()}{done}", file=log)
     return summary
+
+
+@contextlib.contextmanager
+def _forward_writer(path):
+    """The --forward-output sink (a SolutionWriter on its own atomic output), or None."""
+    if path is None:
+        yield None
+        return
+    with io.atomic_output(path, binary=True) as fh, \
+            SolutionWriter(fh, parquet=tables.is_parquet(path)) as sink:
+        yield sink

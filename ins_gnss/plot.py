@@ -9,7 +9,9 @@ Files written into OUTDIR (each only when its inputs exist):
   (north/east/down in m, m/s; roll/pitch/yaw in deg) against time since the first solution
   epoch (s): the error solution - truth (evaluate.align: truth interpolated to the solution
   epochs, angles wrapped to (-180, 180]) with the filter's +-3 sigma envelope shaded. Without a
-  truth, the +-3 sigma envelope alone. GNSS outages shaded grey.
+  truth, the +-3 sigma envelope alone. GNSS outages shaded grey. With `--forward FORWARD_CSV`
+  (a smoothed run's forward solution) the forward error and its +-3 sigma (dashed) are drawn
+  too, and track.png shows both tracks.
 * `biases.png` -- gyro bias estimates (deg/h) and accelerometer bias estimates (mg) with +-3 sigma
   bands when the solution has `gyro_bias_std_*` / `accel_bias_std_*`, and the true biases when
   the truth has them.
@@ -123,8 +125,9 @@ def _plain_log_ticks(ax):
 
 # ----------------------------------------------------------------------------- figures
 
-def plot_track(solution, path, truth=None, gnss=None, outages=()) -> Path:
-    """track.png: east/north (m) from the first solution point."""
+def plot_track(solution, path, truth=None, gnss=None, outages=(), forward=None) -> Path:
+    """track.png: east/north (m) from the first solution point (and the forward solution's
+    track when `forward` is given: a smoothed run's)."""
     lat0, lon0, h0 = (float(solution[k][0]) for k in ("lat", "lon", "height"))
 
     def en(table):
@@ -142,16 +145,21 @@ def plot_track(solution, path, truth=None, gnss=None, outages=()) -> Path:
         e, n = en(gnss)
         k = decimate(e, n)
         ax.plot(e[k], n[k], ".", color="C2", ms=2.5, alpha=0.5, label="GNSS fixes", zorder=2)
+    if forward is not None:
+        e, n = en(forward)
+        k = decimate(e, n)
+        ax.plot(e[k], n[k], color="C1", lw=1.0, label="forward", zorder=3)
     e, n = en(solution)
     t = solution["time"]
     k = decimate(e, n)
-    ax.plot(e[k], n[k], color="C0", lw=1.2, label="solution", zorder=3)
+    label = "solution" if forward is None else "smoothed"
+    ax.plot(e[k], n[k], color="C0", lw=1.2, label=label, zorder=3)
     for i, (start, end) in enumerate(outages):
         m = np.flatnonzero((t >= start) & (t <= end))
         if m.size:
             sub = m[decimate(e[m], n[m])]
             ax.plot(e[sub], n[sub], color="C3", lw=2.5, zorder=4,
-                    label="solution in GNSS outage" if i == 0 else None)
+                    label=f"{label} in GNSS outage" if i == 0 else None)
             ax.plot(e[m[-1]], n[m[-1]], "x", color="C3", ms=7, mew=2, zorder=5,
                     label="end of outage" if i == 0 else None)
     ax.plot(e[0], n[0], "o", color="k", ms=6, label="start", zorder=6)
@@ -176,8 +184,10 @@ def _sigma_of(solution, state):
     return solution.get(std_col)
 
 
-def plot_errors(kind, solution, path, aligned=None, outages=()) -> Path | None:
-    """<kind>_error.png for kind in position, velocity, attitude; None if nothing to show."""
+def plot_errors(kind, solution, path, aligned=None, outages=(), forward=None) -> Path | None:
+    """<kind>_error.png for kind in position, velocity, attitude; None if nothing to show.
+    forward: the forward filter's errors (_align_in_chunks) when `solution` is a smoothed run's:
+    both errors and both +-3 sigma envelopes are drawn."""
     states, unit, title = _ERROR_KINDS[kind]
     t_all = solution["time"]
     t0 = float(t_all[0])
@@ -194,18 +204,33 @@ def plot_errors(kind, solution, path, aligned=None, outages=()) -> Path | None:
         if have_err and state in aligned.err:
             t, e = aligned.err[state]
             sigma = aligned.sigma.get(state)
+            rms, peak = aligned.rms[state], aligned.peak[state]
+            heading = f"{name}: rms {rms:.3g} {unit}, max |e| {peak:.3g} {unit}"
+            compared = forward is not None and state in forward.err
+            if compared:
+                tf, ef = forward.err[state]
+                if state in forward.sigma:
+                    tsf, sf = forward.sigma[state]
+                    k = decimate(sf)
+                    ax.plot(tsf[k] - t0, 3 * sf[k], color="C1", lw=0.8, ls="--",
+                            label="±3σ (forward)")
+                    ax.plot(tsf[k] - t0, -3 * sf[k], color="C1", lw=0.8, ls="--")
+                k = decimate(ef)
+                ax.plot(tf[k] - t0, ef[k], color="C1", lw=0.9, label="error (forward)")
+                heading = (f"{name}: rms {rms:.3g} {unit} smoothed, {forward.rms[state]:.3g} "
+                           f"{unit} forward; max |e| {peak:.3g} / {forward.peak[state]:.3g} "
+                           f"{unit}")
             if sigma is not None:
                 ts, s = sigma
                 k = decimate(s)
                 ax.fill_between(ts[k] - t0, -3 * s[k], 3 * s[k], color="C0", alpha=0.2, lw=0,
-                                label="±3σ (filter)")
+                                label="±3σ (smoothed)" if compared else "±3σ (filter)")
                 sigma = s
             k = decimate(e)
-            ax.plot(t[k] - t0, e[k], color="C3", lw=1.0, label="error")
-            rms, peak = aligned.rms[state], aligned.peak[state]
-            ax.set_title(f"{name}: rms {rms:.3g} {unit}, max |e| {peak:.3g} {unit}",
-                         fontsize=10, loc="left")
-            ax.set_ylim(*_robust_limits(e, sigma))
+            ax.plot(t[k] - t0, e[k], color="C3", lw=1.0,
+                    label="error (smoothed)" if compared else "error")
+            ax.set_title(heading, fontsize=10, loc="left")
+            ax.set_ylim(*_robust_limits(np.concatenate((e, ef)) if compared else e, sigma))
         else:                            # no error to show: the filter's sigma, log scale
             sigma = _sigma_of(solution, state)
             if sigma is None:
@@ -222,9 +247,16 @@ def plot_errors(kind, solution, path, aligned=None, outages=()) -> Path | None:
             ax.axhline(0.0, color="k", lw=0.5)
         ax.set_ylabel(f"{name} ({unit})")
         ax.grid(True, which="both" if not have_err else "major", alpha=0.4)
-    axes[0, 0].legend(loc="upper right", fontsize=9, ncols=3)
     axes[-1, 0].set_xlabel(_time_label(t0))
-    fig.suptitle(title if have_err else f"{kind} uncertainty: filter 1σ ({reason})")
+    if have_err and forward is not None:     # the legend above the panels: forward curves fill them
+        fig.subplots_adjust(top=0.88)
+        axes[0, 0].legend(loc="lower right", bbox_to_anchor=(1.0, 1.12), fontsize=8, ncols=5,
+                          frameon=False)
+        fig.suptitle(title.replace("(solution − truth)", "(solution − truth): smoothed and "
+                                   "forward"), y=0.985)
+    else:
+        axes[0, 0].legend(loc="upper right", fontsize=9, ncols=3)
+        fig.suptitle(title if have_err else f"{kind} uncertainty: filter 1σ ({reason})")
     return _save(fig, Path(path))
 
 
@@ -393,19 +425,23 @@ def _align_in_chunks(solution, truth) -> _Errors:
 
 def plot_files(solution_csv, outdir, truth_csv=None, gnss_csv=None, quality_csv=None,
                outages=None, gap_factor: float = 3.0,
-               gate_probability=DEFAULT_GATE_PROBABILITY, progress=None) -> list[Path]:
+               gate_probability=DEFAULT_GATE_PROBABILITY, progress=None,
+               forward_csv=None) -> list[Path]:
     """Read the CSVs and write every figure the inputs allow into outdir; returns the paths.
 
     outages: [(start, end)] absolute times (s), a 'START:END,...' string, or None (then the
     gaps of gnss_csv longer than gap_factor x its median interval, if given).
     gate_probability: the run's [gnss] gate_probability, for innovations.png.
     progress: a progress.Bar (or None), advanced once per step (reading, then each figure).
+    forward_csv: the forward solution of a smoothed run, drawn against the (smoothed)
+    solution in track.png and the error figures.
     """
     step = progress if progress is not None else (lambda n=1: None)
     if progress is not None:
         progress.total = 2 + len(_ERROR_KINDS) + 2
         progress.stage("reading")
     solution = ev.read_solution(solution_csv)
+    forward = ev.read_solution(forward_csv) if forward_csv is not None else None
     truth = ev.read_truth(truth_csv) if truth_csv is not None else None
     gnss = None
     if gnss_csv is not None:
@@ -424,16 +460,15 @@ def plot_files(solution_csv, outdir, truth_csv=None, gnss_csv=None, quality_csv=
         outdir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"{outdir}: cannot create the output folder ({exc})") from None
-    aligned = None
+    aligned = forward_aligned = None
     if truth is not None:
-        try:
-            aligned = _align_in_chunks(solution, truth)
-        except InputError as exc:
-            raise InputError(f"{solution_csv} against {truth_csv}: {exc}") from None
+        aligned = _aligned(solution, truth, solution_csv, truth_csv)
+        if forward is not None:
+            forward_aligned = _aligned(forward, truth, forward_csv, truth_csv)
     step()
-    jobs = [("track.png", lambda p: plot_track(solution, p, truth, gnss, outages))]
+    jobs = [("track.png", lambda p: plot_track(solution, p, truth, gnss, outages, forward))]
     jobs += [(f"{kind}_error.png", lambda p, kind=kind: plot_errors(kind, solution, p, aligned,
-                                                                   outages))
+                                                                   outages, forward_aligned))
              for kind in _ERROR_KINDS]
     jobs.append(("biases.png", lambda p: plot_biases(solution, p, truth)))
     source = quality if quality is not None else solution
@@ -445,6 +480,13 @@ def plot_files(solution_csv, outdir, truth_csv=None, gnss_csv=None, quality_csv=
         written.append(draw(outdir / name))
         step()
     return [p for p in written if p is not None]
+
+
+def _aligned(solution, truth, solution_csv, truth_csv) -> _Errors:
+    try:
+        return _align_in_chunks(solution, truth)
+    except InputError as exc:
+        raise InputError(f"{solution_csv} against {truth_csv}: {exc}") from None
 
 
 def add_subcommand(subparsers) -> argparse.ArgumentParser:
@@ -467,6 +509,9 @@ def add_subcommand(subparsers) -> argparse.ArgumentParser:
                    help="GNSS outages, absolute times in s (default: gaps of --gnss)")
     p.add_argument("--gap-factor", type=float, default=3.0, metavar="X",
                    help="an outage is a GNSS gap longer than X times the median interval")
+    p.add_argument("--forward", metavar="FORWARD_CSV",
+                   help="the forward solution of a smoothed run (run --smooth --forward-output): "
+                        "drawn against SOLUTION_CSV, errors and +-3 sigma of both")
     p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="folder for the PNGs")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run_plot_command)
@@ -484,7 +529,7 @@ def run_plot_command(args) -> int:
         written = plot_files(args.solution, args.output, truth_csv=args.truth,
                              gnss_csv=args.gnss, quality_csv=args.quality,
                              outages=args.outages, gap_factor=args.gap_factor,
-                             gate_probability=gate, progress=bar)
+                             gate_probability=gate, progress=bar, forward_csv=args.forward)
     for path in written:
         print(path)
     return 0

@@ -40,6 +40,8 @@ measurements are the CASES below (add one there: a name, a child mode, the keys 
     python scripts/benchmark.py --hours 1 --baseline /tmp/previous-version
     python scripts/benchmark.py --fixes      # what a fix costs at 1-20 Hz, aircraft, streaming
                                              # (scripts/benchmark_fixes.py)
+    python scripts/benchmark.py --smooth     # run --smooth against the forward run, 1 h and
+                                             # 10 h (scripts/benchmark_smoother.py)
 """
 from __future__ import annotations
 
@@ -426,12 +428,21 @@ def main(argv=None) -> int:
     parser.add_argument("--fixes", action="store_true",
                         help="the per-fix cases instead: 1, 5, 10, 20 Hz fixes on one 200 Hz log, "
                              "the 5 Hz aircraft, the streaming API (scripts/benchmark_fixes.py)")
+    parser.add_argument("--smooth", action="store_true",
+                        help="the smoother instead: run --smooth against the forward run, time, "
+                             "peak RSS, forward/backward split (scripts/benchmark_smoother.py)")
     args = parser.parse_args(argv)
     if args.fixes:
         import benchmark_fixes
         forwarded = ["--repeat", str(args.repeat), "--package-root", args.package_root]
         forwarded += (["--cache-dir", args.cache_dir] if args.cache_dir else [])
         return benchmark_fixes.main(forwarded + (["--json"] if args.json else []))
+    if args.smooth:
+        import benchmark_smoother
+        forwarded = ["--repeat", str(args.repeat), "--package-root", args.package_root]
+        forwarded += (["--cache-dir", args.cache_dir] if args.cache_dir else [])
+        forwarded += [a for h in (args.hours or []) for a in ("--hours", str(h))]
+        return benchmark_smoother.main(forwarded + (["--json"] if args.json else []))
     hours = [10 / 60] if args.quick else (args.hours or [1.0, 10.0])
     root = cache_dir(args.cache_dir)
     root.mkdir(parents=True, exist_ok=True)
