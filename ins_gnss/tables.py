@@ -21,6 +21,7 @@ Written CSV holds each value rounded to the column's stated precision (a printf 
 from __future__ import annotations
 
 import math
+import os
 import re
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
@@ -45,6 +46,21 @@ def is_parquet(path) -> bool:
 def _parquet():
     import pyarrow.parquet as pq            # only where a Parquet file is used (import time)
     return pq
+
+
+def _polars():
+    """polars, where installed (the optional extra 'fast-csv'), else None (pyarrow writes).
+    polars formats the same shortest round-trip text about 3x faster than pyarrow (120,000 rows x
+    31 columns: 0.47 s against 1.33 s of CPU) but its library adds about 60 MB of resident
+    memory, which a 10-hour run cannot spare under 300 MB; so it is an extra, not the default
+    (README, Performance). INS_GNSS_CSV_WRITER=pyarrow keeps pyarrow's where both are."""
+    if os.environ.get("INS_GNSS_CSV_WRITER", "") == "pyarrow":
+        return None
+    try:
+        import polars
+    except ImportError:
+        return None
+    return polars
 
 
 def _unreadable(path, exc) -> InputError:
@@ -338,6 +354,17 @@ def rounded(x, fmt: str):
     return r
 
 
+_INTEGER_FORMATS = ("%d", "%.0f")
+
+
+def _integral(x):
+    """Rounded values as int64 where all are finite and in range (polars writes a float 3.0 as
+    '3.0', pyarrow and printf as '3'), else the floats themselves."""
+    if np.all(np.isfinite(x)) and np.all(np.abs(x) < 2.0 ** 53):
+        return x.astype(np.int64)
+    return x
+
+
 class TableWriter:
     """Writes blocks {name: array} to an open binary file as CSV or (parquet=True) Parquet.
 
@@ -361,8 +388,12 @@ class TableWriter:
         self.parquet = parquet
         self.rows = 0
         self._schema = pa.schema([(n, pa.float64()) for n in self.names])
+        self._polars = None if parquet else _polars()
         if parquet:
             self._writer = _parquet().ParquetWriter(fh, self._schema)
+        elif self._polars is not None:
+            self._writer = None
+            fh.write((",".join(self.names) + "\n").encode())
         else:
             self._writer = pacsv.CSVWriter(fh, self._schema, write_options=pacsv.WriteOptions(
                 quoting_style="none", quoting_header="none"))
@@ -372,6 +403,11 @@ class TableWriter:
     def _write_now(self, arrays):
         if not self.parquet:
             arrays = [rounded(a, self.formats[n]) for a, n in zip(arrays, self.names)]
+        if self._polars is not None:
+            columns = {n: _integral(a) if self.formats[n] in _INTEGER_FORMATS else a
+                       for n, a in zip(self.names, arrays)}
+            self._polars.DataFrame(columns).write_csv(self.fh, include_header=False)
+            return
         self._writer.write_table(pa.Table.from_arrays(arrays, schema=self._schema))
 
     def write(self, block: dict):
@@ -387,7 +423,8 @@ class TableWriter:
                 self._pending.popleft().result()
         finally:
             self._worker.shutdown(wait=True)
-        self._writer.close()
+        if self._writer is not None:
+            self._writer.close()
 
     def abort(self):
         """Stop writing (after an error elsewhere): wait for the worker, ignore its errors."""

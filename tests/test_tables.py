@@ -286,9 +286,18 @@ def test_messages_never_show_numpy_scalar_reprs(tmp_path):
 
 
 # ---------------------------------------------------------------------------------- writer
-def test_rounded_to_each_format_and_shortest_text(rng, tmp_path):
+@pytest.fixture(params=["polars", "pyarrow"])
+def csv_writer(request, monkeypatch):
+    """Both CSV writers: polars (the 'fast-csv' extra) and pyarrow (without it)."""
+    if request.param == "polars":
+        pytest.importorskip("polars")
+    monkeypatch.setenv("INS_GNSS_CSV_WRITER", request.param)
+    return request.param
+
+
+def test_rounded_to_each_format_and_shortest_text(rng, tmp_path, csv_writer):
     """The written value is x rounded to the format's precision (within one unit of rounding
-    of the product), and its text has no more digits than the format writes."""
+    of the product), and its text has no more digits than the format writes (either writer)."""
     x = np.concatenate([rng.standard_normal(5000) * 10.0 ** rng.integers(-12, 6, 5000),
                         [0.0, -0.0, 0.5, 2.5, -2.5, 1e-300, 123456.789]])
     for fmt in ("%.0f", "%.4f", "%.6f", "%.10f", "%.8e", "%.3e", "%.9g", "%d"):
@@ -308,7 +317,7 @@ def test_rounded_to_each_format_and_shortest_text(rng, tmp_path):
                        for v in text), fmt
 
 
-def test_table_round_trip_csv_and_parquet(tmp_path, rng):
+def test_table_round_trip_csv_and_parquet(tmp_path, rng, csv_writer):
     columns = {"time": 1e5 + np.arange(70000) * 0.01, "x": rng.standard_normal(70000),
                "n": rng.integers(0, 9, 70000).astype(float)}
     for name in ("t.csv", "t.parquet"):
