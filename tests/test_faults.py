@@ -1,5 +1,7 @@
 """Real-log faults (issue 4): outlier gating with recovery, IMU gaps, GNSS outside the IMU span,
 IMU mounting, and a long log's covariance."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -225,7 +227,8 @@ def test_imu_mounting_rotation(tmp_path):
 
 
 def test_ten_hour_log_keeps_the_covariance_positive_definite_and_honest():
-    """10 hours (here at 10 Hz to keep the suite short; scripts/benchmark.py runs 200 Hz): at
+    """10 hours (here at 10 Hz with P propagated every 1 s to keep the suite short;
+    scripts/benchmark.py runs 200 Hz): at
     every one of the 7200 fixes the prior and posterior P are positive definite (a Cholesky
     factorization succeeds), and the position, velocity and attitude errors at the fixes are
     inside 3 sigma on >= 99 % of them, per component (99.73 % for a Gaussian)."""
@@ -239,6 +242,9 @@ def test_ten_hour_log_keeps_the_covariance_positive_definite_and_honest():
                                gnss_velocity=False, perturb_initial=True, truth_rate=0.2,
                                align_gnss=True)
     imu, gnss, config = as_inputs(result)
+    # P propagated every 1 s instead of 0.1 s (36,000 covariance intervals, not 360,000): the
+    # test is about P over hours, and the propagation cost is most of its run time
+    config = dataclasses.replace(config, covariance_interval=1.0)
     start = find_start(config, imu, gnss)
     events = []
     nav = Navigator(config, start.initial, frame=start.frame,

@@ -29,7 +29,7 @@ def solve(name, gnss_file="gnss.csv", gnss=None):
 
 
 def test_psins_attitude_and_biases_against_the_fog_reference():
-    """MEMS against a FOG-INS reference: attitude RMS 0.08/0.10/0.92 deg (roll/pitch/yaw),
+    """MEMS against a FOG-INS reference: attitude RMS 0.08/0.11/0.91 deg (roll/pitch/yaw),
     gyro biases within 3 deg/h (x, y) and 20 deg/h (z) of the source's reference eb0, accel
     biases within 0.3 mg (y, z) of db0."""
     sol, _ = solve("psins_fog_mems")
@@ -45,8 +45,9 @@ def test_psins_attitude_and_biases_against_the_fog_reference():
 
 
 def test_comma2k19_attitude_against_the_fused_pose():
-    """Phone IMU against comma's fused pose: roll/pitch RMS 0.23/0.21 deg, yaw 1.25 deg,
-    horizontal 0.64 m (the u-blox fixes are ~0.5 m off the pose per the dataset's README)."""
+    """Phone IMU against comma's fused pose: roll/pitch RMS 0.28/0.21 deg, yaw 0.88 deg,
+    horizontal 0.57 m (scripts/accuracy_real.py; the u-blox fixes are ~0.5 m off the pose per
+    the dataset's README)."""
     sol, _ = solve("comma2k19_example1")
     fig = evaluate.evaluate(sol, io.read_table(DATA / "comma2k19_example1" / "truth.csv"))
     assert fig["roll_rms"] < 0.3 and fig["pitch_rms"] < 0.3 and fig["yaw_rms"] < 1.6
@@ -56,7 +57,7 @@ def test_comma2k19_attitude_against_the_fused_pose():
 @pytest.mark.parametrize("length, median_max, worst_max", [(10.0, 3.6, 6.8), (30.0, 31.0, 54.0)])
 def test_rtklib_drift_in_withheld_windows(length, median_max, worst_max):
     """GNSS withheld for 10 s or 30 s windows every 60 s: horizontal drift against the withheld
-    RTK fixes, median / worst window (measured 2.8 / 5.6 m for 10 s, 25.9 / 46.8 m for 30 s with
+    RTK fixes, median / worst window (measured 2.5 / 6.2 m for 10 s, 25.4 / 51.0 m for 30 s with
     the shipped config's measured white noise; the datasheet noise gave 2.3 / 6.8 and 20.4 / 70.6,
     a smaller median but larger worst and RMS drift, with 5-7 % of the withheld epochs inside
     3 sigma instead of 59-61 %), and the reported sigma covers half of them at least."""
@@ -81,7 +82,7 @@ def test_rtklib_drift_in_withheld_windows(length, median_max, worst_max):
 
 
 def test_rtklib_follows_the_rtk_fixes():
-    """With every fix: horizontal RMS against the RTK reference 0.061 m, vertical 0.02 m."""
+    """With every fix: horizontal RMS against the RTK reference 0.057 m, vertical 0.012 m."""
     sol, summary = solve("rtklibexplorer_drive")
     fig = evaluate.evaluate(sol, io.read_table(DATA / "rtklibexplorer_drive" / "reference.csv"))
     assert fig["horizontal_rms"] < 0.2 and fig["pos_d_rms"] < 0.05
