@@ -34,20 +34,14 @@ import pymap3d
 from . import earth, frames
 from .config import ImuNoise
 from .errors import InputError
+from .stationary import (ACCEL_SHIFT_FLOOR, ACCEL_VARIATION_FLOOR, GNSS_REST_SPEED,  # noqa: F401
+                         GYRO_SHIFT_FLOOR, GYRO_VARIATION_FLOOR, K_SIGMA, MIN_STATIONARY, SMOOTHING,
+                         StationaryPeriod, detect_stationary, stationary_thresholds)
+from .stationary import intervals as _intervals, period as _period
 
 DEG = frames.DEG                          # rad per degree
 DEG_PER_S = DEG                           # rad/s per deg/s
 G_NOMINAL = 9.80665                       # m/s^2, only to turn accelerometer errors into angles
-
-# detect_stationary defaults (see its docstring for the rule and the measurements behind them)
-SMOOTHING = 0.1                           # s, block length of the low-pass (block means)
-ACCEL_VARIATION_FLOOR = 0.25              # m/s^2, std of |f| block means within a window
-GYRO_VARIATION_FLOOR = 1.0 * DEG_PER_S    # rad/s, std of omega block means (largest axis)
-ACCEL_SHIFT_FLOOR = 0.1                   # m/s^2, |window mean f - period mean f|
-GYRO_SHIFT_FLOOR = 0.5 * DEG_PER_S        # rad/s, |window mean omega - period mean omega|
-K_SIGMA = 5.0                             # noise-derived thresholds are K_SIGMA times the 1-sigma
-MIN_STATIONARY = 2.0                      # s, shorter initial rest counts as "starts in motion"
-GNSS_REST_SPEED = 0.5                     # m/s, a GNSS velocity above this ends a stationary period
 
 # GNSS course defaults
 SPEED_THRESHOLD = 3.0                     # m/s
@@ -63,142 +57,6 @@ MAX_GYROCOMPASS_STD = 3.0                 # deg
 GRAVITY_MODEL_STD = 5e-4                  # m/s^2, normal gravity vs true (anomalies ~50 mGal)
 
 
-# ----------------------------------------------------------------------------------- stationary
-@dataclass(frozen=True)
-class StationaryPeriod:
-    """The initial stationary period: IMU rows start_index..end_index-1 (end exclusive).
-
-    start_time / end_time are the time tags of its first and last rows (s); duration (s) is the
-    time its increments cover (sum of the intervals, the first row's taken as the second's).
-    omega_mean_b (rad/s) and f_mean_b (m/s^2) are sum(dtheta)/duration and sum(dv)/duration.
-    """
-    start_index: int
-    end_index: int
-    start_time: float
-    end_time: float
-    duration: float
-    omega_mean_b: np.ndarray
-    f_mean_b: np.ndarray
-
-
-def _intervals(time):
-    """dt_k = t_k - t_{k-1} (s); the first row's interval is taken as the second's (io convention)."""
-    time = np.asarray(time, dtype=float)
-    return np.diff(time, prepend=2.0 * time[0] - time[1])
-
-
-def _period(time, dt, dtheta_b, dv_b, i0, i1) -> StationaryPeriod:
-    duration = float(dt[i0:i1].sum())
-    return StationaryPeriod(int(i0), int(i1), float(time[i0]), float(time[i1 - 1]), duration,
-                            dtheta_b[i0:i1].sum(axis=0) / duration,
-                            dv_b[i0:i1].sum(axis=0) / duration)
-
-
-def _rolling(x, n):
-    """Mean and population std over every run of n consecutive rows of x (m, ...) -> (m-n+1, ...)."""
-    x = x - x[0]                                  # conditioning of the sum of squares
-    zero = np.zeros((1,) + x.shape[1:])
-    c1 = np.concatenate([zero, np.cumsum(x, axis=0)])
-    c2 = np.concatenate([zero, np.cumsum(x * x, axis=0)])
-    mean = (c1[n:] - c1[:-n]) / n
-    var = np.maximum((c2[n:] - c2[:-n]) / n - mean * mean, 0.0)
-    return mean, np.sqrt(var)
-
-
-def stationary_thresholds(noise: ImuNoise, window=1.0, smoothing=SMOOTHING, k_sigma=K_SIGMA,
-                          accel_floor=ACCEL_VARIATION_FLOOR, gyro_floor=GYRO_VARIATION_FLOOR,
-                          accel_shift_floor=ACCEL_SHIFT_FLOOR, gyro_shift_floor=GYRO_SHIFT_FLOOR):
-    """The four thresholds of `detect_stationary` (m/s^2, rad/s, m/s^2, rad/s):
-
-        accel variation  max(k sqrt(S_a / T_s),      accel_floor)
-        gyro variation   max(k sqrt(S_g / T_s),      gyro_floor)
-        accel shift      max(k sqrt(2 S_a / window), accel_shift_floor)
-        gyro shift       max(k sqrt(2 S_g / window), gyro_shift_floor)
-
-    S_a = VRW^2 ((m/s)^2/s) and S_g = ARW^2 (rad^2/s) are the white-noise PSDs, T_s the smoothing
-    block (s): sqrt(S / T_s) is the 1-sigma of a block mean, sqrt(2 S / window) that of the
-    difference of two means over >= window.
-    """
-    return (max(k_sigma * math.sqrt(noise.accel_psd / smoothing), accel_floor),
-            max(k_sigma * math.sqrt(noise.gyro_psd / smoothing), gyro_floor),
-            max(k_sigma * math.sqrt(2.0 * noise.accel_psd / window), accel_shift_floor),
-            max(k_sigma * math.sqrt(2.0 * noise.gyro_psd / window), gyro_shift_floor))
-
-
-def detect_stationary(time, dtheta_b, dv_b, noise: ImuNoise, window=1.0, smoothing=SMOOTHING,
-                      min_duration=MIN_STATIONARY, k_sigma=K_SIGMA,
-                      accel_floor=ACCEL_VARIATION_FLOOR, gyro_floor=GYRO_VARIATION_FLOOR,
-                      accel_shift_floor=ACCEL_SHIFT_FLOOR, gyro_shift_floor=GYRO_SHIFT_FLOOR
-                      ) -> StationaryPeriod | None:
-    """The stationary period at the start of an IMU log, or None if the log starts moving.
-
-    time (n,) s; dtheta_b, dv_b (n, 3) rad, m/s increments over (t_{k-1}, t_k].
-
-    Rule. The rates omega = dtheta/dt (rad/s) and f = dv/dt (m/s^2) are first averaged over
-    blocks of `smoothing` s (0.1 s: a low-pass that removes engine vibration, 30-40 Hz in a car,
-    which is no motion of the vehicle). Windows of `window` s (1 s) slide by one block from the
-    first row; window j is at rest when all four hold (thresholds: `stationary_thresholds`):
-
-        std of |f| over the window's block means                 < accel variation threshold
-        largest per-axis std of the omega block means            < gyro variation threshold
-        |mean f over the window - mean f of the period so far|   < accel shift threshold
-        |mean omega over the window - mean omega so far|         < gyro shift threshold
-
-    ("the period so far" = blocks 0..j-1, at least the first window). The variation tests catch
-    bumps and handling, the shift tests a sustained acceleration or turn that begins smoothly
-    (|f| alone is blind to a horizontal acceleration a: |f| - g ~ a^2 / 2g). The period ends at
-    the first row of the first window that fails (motion begins inside that window, so the end is
-    conservative by up to one window); it must last >= min_duration s, else None.
-
-    Floors (vehicle vibration, not sensor noise, sets them; noise terms win for poor sensors):
-    0.25 m/s^2, 1 deg/s, 0.1 m/s^2, 0.5 deg/s. Measured on rtklibexplorer_drive (car parked
-    with the engine running, people getting in at 19-27 s): variation <= 0.20 m/s^2 and
-    0.57 deg/s, shift <= 0.08 m/s^2 and 0.30 deg/s; the raw per-sample std there is 0.13 m/s^2
-    and 2.7 deg/s, which is why the statistics are taken on 0.1-s means. An IMU alone cannot tell
-    rest from motion at constant velocity on a smooth road: `align` also checks GNSS speed.
-    """
-    time = np.asarray(time, dtype=float)
-    dtheta_b, dv_b = np.asarray(dtheta_b, dtype=float), np.asarray(dv_b, dtype=float)
-    n = time.size
-    if n < 2:
-        return None
-    dt = _intervals(time)
-    dt_med = float(np.median(dt))
-    n_b = max(1, int(round(smoothing / dt_med)))        # samples per block
-    n_blocks = n // n_b
-    n_w = max(2, int(round(window / (n_b * dt_med))))   # blocks per window
-    if n_blocks < n_w:
-        return None
-    used = n_blocks * n_b
-    T = dt[:used].reshape(n_blocks, n_b).sum(axis=1)
-    omega = dtheta_b[:used].reshape(n_blocks, n_b, 3).sum(axis=1) / T[:, None]
-    f = dv_b[:used].reshape(n_blocks, n_b, 3).sum(axis=1) / T[:, None]
-
-    th_fvar, th_wvar, th_fshift, th_wshift = stationary_thresholds(
-        noise, window, n_b * dt_med, k_sigma, accel_floor, gyro_floor, accel_shift_floor,
-        gyro_shift_floor)
-    _, f_var = _rolling(np.linalg.norm(f, axis=1), n_w)
-    _, w_var = _rolling(omega, n_w)
-    f_win, _ = _rolling(f, n_w)
-    w_win, _ = _rolling(omega, n_w)
-    f_win, w_win = f_win + f[0], w_win + omega[0]
-    j = np.arange(f_win.shape[0])
-    m = np.maximum(j, n_w)                               # blocks in "the period so far"
-    cf = np.concatenate([np.zeros((1, 3)), np.cumsum(f, axis=0)])
-    cw = np.concatenate([np.zeros((1, 3)), np.cumsum(omega, axis=0)])
-    f_shift = np.linalg.norm(f_win - cf[m] / m[:, None], axis=1)
-    w_shift = np.linalg.norm(w_win - cw[m] / m[:, None], axis=1)
-    moving = ((f_var > th_fvar) | (w_var.max(axis=1) > th_wvar)
-              | (f_shift > th_fshift) | (w_shift > th_wshift))
-    first = np.flatnonzero(moving)
-    end = n if first.size == 0 else int(first[0]) * n_b
-    if end < 2:
-        return None
-    period = _period(time, dt, dtheta_b, dv_b, 0, end)
-    return period if period.duration >= min_duration else None
-
-
-# ----------------------------------------------------------------------------------- levelling
 def level(f_mean_b):
     """(roll, pitch) in rad from the mean specific force f (m/s^2, body FRD) of a vehicle at rest.
 

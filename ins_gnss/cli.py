@@ -26,7 +26,8 @@ def _output_rate(text):
 def _run(args) -> int:
     from .pipeline import run_files
     run_files(args.imu_csv, args.gnss_csv, args.config, args.output,
-              log=None if args.quiet else sys.stderr, output_rate=_output_rate(args.output_rate))
+              log=None if args.quiet else sys.stderr, output_rate=_output_rate(args.output_rate),
+              odometer_csv=args.odometer)
     return 0
 
 
@@ -43,6 +44,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--output-rate", metavar="HZ", default=None,
                      help="solution rows per second: the first IMU epoch at or after each "
                           "1/HZ s from the start (default: every IMU epoch)")
+    run.add_argument("--odometer", metavar="ODO_CSV", default=None,
+                     help="odometer speeds `time,speed` (s, m/s signed) fused as measurements "
+                          "([vehicle] odometer_std, odometer_lever_arm, odometer_scale_std)")
     run.add_argument("-q", "--quiet", action="store_true", help="no summary line on stderr")
     run.set_defaults(func=_run)
     for module in ("evaluate", "simulate", "plot", "batch", "convert"):

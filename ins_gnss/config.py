@@ -44,12 +44,24 @@ Extensions (ours):
     covariance_interval = 0.1      s    covariance propagation interval (IMU samples accumulated)
     position_std = 0 (unset)       m    initial position 1-sigma; unset -> the first fix's sigma
     max_latency = 0.5              s    how late (behind the IMU data) a measurement may be pushed
+    [vehicle]                           vehicle aiding (measurements/vehicle.py); all off by default
+    non_holonomic = false          zero lateral and vertical velocity at nhc_lever_arm (cars, robots;
+                                   never an aircraft or a pedestrian)
+    nhc_std = 0.1                  m/s  1-sigma of each of the two NHC components
+    nhc_lever_arm = [0, 0, 0]      m, body FRD, IMU to the point that does not slip (rear axle)
+    nhc_mounting_std = 1.0         deg  prior 1-sigma of the vehicle-to-body pitch and yaw residual,
+                                        estimated as two random-constant states (0: assumed zero)
+    zero_velocity = false          zero-velocity and zero-angular-rate updates while stationary
+    odometer_std = 0.1             m/s  1-sigma of one odometer speed as applied
+    odometer_lever_arm = [0, 0, 0] m, body FRD, IMU to the wheel (axle centre) the odometer measures
+    odometer_scale_std = 10000     ppm  prior 1-sigma of the odometer scale factor (a random
+                                        constant state; 0: the scale is taken as exact)
 """
 from __future__ import annotations
 
 import math
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -78,14 +90,18 @@ _SCHEMA = {
     "initial": {"attitude": None, "attitude_std": [1.0, 1.0, 5.0], "velocity": None,
                 "velocity_std": [0.1, 0.1, 0.1], "origin": None},
     "filter": {"covariance_interval": 0.1, "position_std": 0.0, "max_latency": 0.5},
+    "vehicle": {"non_holonomic": False, "nhc_std": 0.1, "nhc_lever_arm": [0.0, 0.0, 0.0],
+                "nhc_mounting_std": 1.0, "zero_velocity": False, "odometer_std": 0.1,
+                "odometer_lever_arm": [0.0, 0.0, 0.0], "odometer_scale_std": 10000.0},
 }
-_VECTORS = {"mounting", "lever_arm", "attitude", "attitude_std", "velocity", "velocity_std", "origin"}
+_VECTORS = {"mounting", "lever_arm", "attitude", "attitude_std", "velocity", "velocity_std", "origin",
+            "nhc_lever_arm", "odometer_lever_arm"}
 _NON_NEGATIVE = {"gyro_arw", "accel_vrw", "gyro_bias_std", "accel_bias_std",
                  "gyro_bias_instability", "accel_bias_instability", "position_std",
                  "accel_scale_factor_std", "gyro_scale_factor_std", "gate_recovery_time",
-                 "max_latency"}
+                 "max_latency", "nhc_mounting_std", "odometer_scale_std"}
 _POSITIVE = {"gate_probability", "bias_corr_time", "sigma_horizontal", "sigma_vertical", "sigma_velocity",
-             "covariance_interval"}
+             "covariance_interval", "nhc_std", "odometer_std"}
 
 
 @dataclass(frozen=True)
@@ -118,6 +134,20 @@ def markov_driving_psd(sigma, tau):
     return 2.0 * sigma ** 2 / tau
 
 
+@dataclass(frozen=True, eq=False)
+class VehicleConfig:
+    """[vehicle] in SI: which aids are on, their 1-sigmas (m/s), lever arms (m, body FRD, from
+    the IMU) and the priors of their states (rad, dimensionless)."""
+    non_holonomic: bool = False
+    nhc_std: float = 0.1                          # m/s
+    nhc_lever_arm_b: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    nhc_mounting_std: float = 1.0 * DEG           # rad, pitch and yaw residual
+    zero_velocity: bool = False
+    odometer_std: float = 0.1                     # m/s
+    odometer_lever_arm_b: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    odometer_scale_std: float = 10000.0 * PPM     # dimensionless
+
+
 @dataclass(frozen=True)
 class Config:
     """A validated configuration, SI inside. Angles in rad, positions of the origin in deg/m."""
@@ -140,6 +170,7 @@ class Config:
     covariance_interval: float         # s
     position_std: float                # m; 0 -> from the first fix
     max_latency: float = 0.5           # s a measurement may be pushed behind the IMU data
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)     # [vehicle] aiding
 
     def __hash__(self):
         return id(self)
@@ -195,6 +226,7 @@ def parse_config(document: dict, source: str = "config") -> Config:
                                  f"(known: {', '.join(_SCHEMA[section])})")
             values[section][key] = _validate(section, key, value, f"{source}: [{section}] {key}")
     imu, gnss, initial, filt = values["imu"], values["gnss"], values["initial"], values["filter"]
+    car = values["vehicle"]
     noise = ImuNoise(
         gyro_psd=(imu["gyro_arw"] * DEG_PER_ROOT_HOUR) ** 2,
         accel_psd=(imu["accel_vrw"] * M_PER_S_PER_ROOT_HOUR) ** 2,
@@ -225,7 +257,14 @@ def parse_config(document: dict, source: str = "config") -> Config:
         origin=None if origin is None else tuple(float(v) for v in origin),
         covariance_interval=filt["covariance_interval"],
         position_std=filt["position_std"],
-        max_latency=filt["max_latency"])
+        max_latency=filt["max_latency"],
+        vehicle=VehicleConfig(
+            non_holonomic=car["non_holonomic"], nhc_std=car["nhc_std"],
+            nhc_lever_arm_b=np.asarray(car["nhc_lever_arm"], float),
+            nhc_mounting_std=car["nhc_mounting_std"] * DEG, zero_velocity=car["zero_velocity"],
+            odometer_std=car["odometer_std"],
+            odometer_lever_arm_b=np.asarray(car["odometer_lever_arm"], float),
+            odometer_scale_std=car["odometer_scale_std"] * PPM))
 
 
 def load_config(path=None) -> Config:

@@ -894,3 +894,34 @@ def read_gnss(path) -> GnssData:
         raise InputError(f"{path}: row {r + 2}: {GNSS_VELOCITY_COLUMNS[c]} {vel[r, c]!r} m/s "
                          "is implausible")
     return GnssData(path, time, lat, lon, height, sigma, vel, sigma_vel)
+
+
+ODOMETER_COLUMNS = ("time", "speed")
+MAX_PLAUSIBLE_SPEED = 150.0              # m/s (540 km/h): beyond it the file is not in m/s
+
+
+class OdometerData:
+    """Odometer speeds as arrays: time (n,) s, speed (n,) m/s (signed, positive forward);
+    `rows` are file line numbers."""
+
+    def __init__(self, path, time, speed):
+        self.path, self.time, self.speed = path, time, speed
+        self.rows = np.arange(2, len(time) + 2)
+
+    def __len__(self):
+        return len(self.time)
+
+
+def read_odometer(path) -> OdometerData:
+    """Read and validate an odometer CSV `time,speed` (s, m/s signed; extra columns ignored):
+    InputError naming the row for a missing column, a non-finite value, time that does not
+    increase, or a speed beyond MAX_PLAUSIBLE_SPEED (km/h or mph instead of m/s?)."""
+    path = Path(path)
+    table = read_table(path, ODOMETER_COLUMNS, "odometer")
+    time, speed = table["time"], table["speed"]
+    check_time(path, time)
+    bad = np.flatnonzero(np.abs(speed) > MAX_PLAUSIBLE_SPEED)
+    if bad.size:
+        raise InputError(f"{path}: row {bad[0] + 2}: speed {float(speed[bad[0]])!r} m/s is implausible "
+                         f"(over {MAX_PLAUSIBLE_SPEED:g} m/s: km/h instead of m/s?)")
+    return OdometerData(path, time, speed)

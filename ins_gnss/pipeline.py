@@ -13,8 +13,10 @@ from pathlib import Path
 import numpy as np
 
 from . import frames, io
+from .aiding import VehicleAiding, check_odometer
 from .config import Config, load_config
 from .initialization import describe, find_start, fix_sigmas
+from .measurements.vehicle import vehicle_states
 from .navigator import GnssObservation, Navigator
 
 BLOCK_SAMPLES = 20000          # IMU samples fed (and solution rows written) per block
@@ -52,6 +54,7 @@ class RunSummary:
     navigator: Navigator
     fixes_rejected: int = 0
     fixes_skipped: int = 0          # outside the IMU time range, or before the start fix
+    aiding: VehicleAiding | None = None
 
     def describe(self) -> str:
         nav = self.navigator
@@ -68,6 +71,8 @@ class RunSummary:
             longest = max(gaps, key=lambda g: g[1] - g[0])
             text += (f"; {len(gaps)} IMU gaps bridged, {sum(b - a for a, b in gaps):.3f} s in "
                      f"all, longest {longest[1] - longest[0]:.3f} s at t={longest[0]:.3f}")
+        if self.aiding is not None:
+            text += self.aiding.describe(nav.updates)
         return text
 
 
@@ -134,10 +139,19 @@ def gnss_quality(nav: Navigator) -> dict:
     return out
 
 
-def quality_path(solution_csv) -> Path:
-    """Where the per-fix quality file goes: beside the solution, `NAME.gnss.csv`."""
+def quality_path(solution_csv, kind="gnss") -> Path:
+    """Where a side file goes: beside the solution, `NAME.gnss.csv` (per-fix quality) or
+    `NAME.events.csv` (kind 'events': detected periods)."""
     path = Path(solution_csv)
-    return path.with_name(path.stem + ".gnss.csv")
+    return path.with_name(f"{path.stem}.{kind}.csv")
+
+
+def write_events(path, events) -> None:
+    """NAME.events.csv: `start,end,kind` (s, s, text), one row per aiding.Event."""
+    with io.atomic_output(path) as fh:
+        fh.write("start,end,kind\n")
+        for e in events:
+            fh.write(f"{e.start:.6f},{e.end:.6f},{e.kind}\n")
 
 
 def observations(config: Config, gnss: io.GnssData, indices):
@@ -149,15 +163,22 @@ def observations(config: Config, gnss: io.GnssData, indices):
 
 
 def navigate(config: Config, imu: io.ImuData, gnss: io.GnssData, sink=None,
-             output_interval=None) -> RunSummary:
+             output_interval=None, odometer: io.OdometerData | None = None) -> RunSummary:
     """Run the filter over whole files; `sink(columns)` receives each block's solution rows:
     every IMU epoch, or with `output_interval` (s) the first IMU epoch at or after each
-    multiple of it from the start (Navigator's output_interval)."""
+    multiple of it from the start (Navigator's output_interval). The [vehicle] aids and the
+    odometer's speeds are pushed block by block with the fixes (aiding.VehicleAiding)."""
     imu = mounted(imu, config.mounting)
     start = find_start(config, imu, gnss)
+    if odometer is not None:
+        check_odometer(odometer, imu, gnss)
     nav = Navigator(config, start.initial, frame=start.frame,
                     previous_imu_time=start.previous_imu_time, record=sink is not None,
-                    output_interval=output_interval)
+                    output_interval=output_interval,
+                    states=vehicle_states(config.vehicle, odometer is not None))
+    vehicle = config.vehicle
+    aiding = (VehicleAiding(config, imu, gnss, odometer, start.initial.time)
+              if vehicle.non_holonomic or vehicle.zero_velocity or odometer is not None else None)
     fix_times = gnss.time
     next_fix = start.next_fix
     epochs = 0
@@ -167,6 +188,9 @@ def navigate(config: Config, imu: io.ImuData, gnss: io.GnssData, sink=None,
         for obs in observations(config, gnss, range(next_fix, last_fix)):
             nav.push_gnss(obs)
         next_fix = max(next_fix, last_fix)
+        if aiding is not None:
+            for m in aiding.until(imu.time[hi - 1]):
+                nav.push_measurement(m)
         nav.push_imu_array(imu.time[lo:hi], imu.dtheta_b[lo:hi], imu.dv_b[lo:hi])
         nav.flush()
         if sink is not None:
@@ -174,10 +198,12 @@ def navigate(config: Config, imu: io.ImuData, gnss: io.GnssData, sink=None,
     nav.finish()
     if sink is not None:
         epochs += _drain(nav, sink)
+    if aiding is not None:
+        aiding.close(nav.updates)
     fixes = gnss_fix_records(nav)
     rejected = sum(not all(r.accepted for r in parts if r is not None) for parts in fixes)
     return RunSummary(epochs, len(fixes) - rejected, describe(start), nav, rejected,
-                      len(gnss) - len(fixes) - 1)
+                      len(gnss) - len(fixes) - 1, aiding)
 
 
 def _drain(nav: Navigator, sink) -> int:
@@ -190,23 +216,27 @@ def _drain(nav: Navigator, sink) -> int:
 
 
 def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
-              output_rate=None) -> RunSummary:
+              output_rate=None, odometer_csv=None) -> RunSummary:
     """`ins-gnss run`: read and validate everything first, then write the solution atomically.
     `output_rate` (Hz): write the first IMU epoch at or after each 1/output_rate s from the
-    start instead of every IMU epoch."""
+    start instead of every IMU epoch. `odometer_csv`: `time,speed` (m/s) for the odometer aid.
+    With [vehicle] zero_velocity, the detected stationary periods go to NAME.events.csv."""
     config = load_config(config_toml)
     imu = io.read_imu(imu_csv)
     gnss = io.read_gnss(gnss_csv)
+    odometer = None if odometer_csv is None else io.read_odometer(odometer_csv)
     interval = None if output_rate is None else 1.0 / float(output_rate)
     with io.atomic_output(solution_csv) as fh:
         sink = SolutionWriter(fh)
-        summary = navigate(config, imu, gnss, sink, output_interval=interval)
+        summary = navigate(config, imu, gnss, sink, output_interval=interval, odometer=odometer)
         if sink.writer is None:
             raise io.InputError(f"{imu_csv}: no IMU epoch after the first GNSS fix: nothing to write")
         quality = gnss_quality(summary.navigator)
         io.write_table(quality_path(solution_csv), quality,
                        {"time": "%.6f", "row": "%d", "accepted": "%d", "recovery": "%d", "dof": "%d",
                         "accepted_pos": "%.0f", "accepted_vel": "%.0f"})
+        if summary.aiding is not None:
+            write_events(quality_path(solution_csv, "events"), summary.aiding.events)
     if log is not None:
         print(f"ins-gnss: {summary.describe()} -> {solution_csv}", file=log)
     return summary

@@ -196,6 +196,22 @@ AIRCRAFT_CYCLE = (
 AIRCRAFT_PERIOD = 330.0
 
 
+# A slow ground robot (or a pedestrian pushing a cart): 20 s at rest, then a 75 s cycle at
+# walking speeds, 0.5-1.2 m/s, with gentle turns (<= 12 deg/s), straight stretches at constant
+# speed (rest to an IMU: only GNSS tells them apart) and a 6 s stop. No body roll.
+ROBOT_START = 20.0
+ROBOT_CYCLE = (
+    ("speed", 0.0, 4.0, 0.8),             # start 0 -> 0.8 m/s
+    ("heading", 6.0, 8.0, 45 * DEG),      # gentle right turn
+    ("speed", 16.0, 5.0, 0.4),            # 0.8 -> 1.2 m/s
+    ("heading", 24.0, 12.0, -90 * DEG),   # left turn
+    ("speed", 40.0, 5.0, -0.7),           # 1.2 -> 0.5 m/s, then straight for 5 s
+    ("heading", 50.0, 10.0, 30 * DEG),    # a slow turn, then straight for 6 s
+    ("speed", 66.0, 3.0, -0.5),           # stop, then 6 s at rest
+)
+ROBOT_PERIOD = 75.0
+
+
 def car(duration, heading0=35.0 * DEG):
     """The car profile over [0, duration] s (see CAR_CYCLE)."""
     return Profile("car", {"heading": heading0},
@@ -210,14 +226,20 @@ def aircraft(duration, heading0=75.0 * DEG):
     return Profile("aircraft", {"heading": heading0}, tuple(events), k_roll=1.0)
 
 
+def robot(duration, heading0=120.0 * DEG):
+    """The slow robot profile over [0, duration] s (see ROBOT_CYCLE)."""
+    return Profile("robot", {"heading": heading0},
+                   tuple(_repeat(ROBOT_CYCLE, ROBOT_START, ROBOT_PERIOD, duration)))
+
+
 def stationary(duration, roll=0.3 * DEG, pitch=0.5 * DEG, yaw=30.7 * DEG):
     """At rest with a fixed attitude (rad) for the whole run."""
     return Profile("stationary", {"heading": yaw, "alpha": pitch}, (), roll0=roll)
 
 
-PROFILES = {"car": car, "aircraft": aircraft, "stationary": stationary}
+PROFILES = {"car": car, "aircraft": aircraft, "stationary": stationary, "robot": robot}
 
 
 def make_profile(name, duration) -> Profile:
-    """The named profile (car, aircraft, stationary) covering duration (s)."""
+    """The named profile (car, aircraft, stationary, robot) covering duration (s)."""
     return PROFILES[name](duration)

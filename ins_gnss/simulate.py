@@ -744,6 +744,51 @@ def antenna_states(states: Kinematics, lever_arm_b):
     return r_ta_t, v_ta_t
 
 
+ODOMETER_STREAM = len(SEED_STREAMS)     # the odometer's own child of SeedSequence(seed)
+
+
+@dataclass
+class OdometerData:
+    """Simulated odometer speeds: time (k,) s, speed (k,) m/s as measured (signed), the true
+    forward speed of the wheel point true_speed (k,) m/s, and the scale error k (dimensionless:
+    speed = (1 + k) true_speed + noise)."""
+    time: np.ndarray
+    speed: np.ndarray
+    true_speed: np.ndarray
+    scale_error: float
+
+
+def simulate_odometer(result: SimulationResult, rate=10.0, lever_arm_b=(0.0, 0.0, 0.0),
+                      scale_error=5000.0, sigma=0.05) -> OdometerData:
+    """An odometer on a simulated run: the forward speed (body x) of the wheel point at
+    lever_arm_b (m, body FRD from the IMU),
+
+        u_x = [C_t_b v_tb_t + omega_tb_b x l_b]_x,     speed = (1 + k) u_x + sigma n
+
+    at the truth epochs every 1/rate s (rate Hz must divide the truth rate), k = scale_error
+    (ppm), white noise sigma (m/s) from the seed's own random stream (the other streams, and so
+    the IMU and GNSS, are unchanged). The simulated vehicle's body point moves along its x axis
+    (it does not slip: scenarios.py), like a rear axle, so lever_arm_b = 0 is that axle. A
+    wheel at rest (|u_x| < 1 mm/s) reads 0 exactly, as an encoder without ticks does."""
+    rate = _finite("odometer rate", rate, "--odometer-rate", 0.0, low_open=True)
+    scale = _finite("odometer scale error", scale_error, "--odometer-scale", -1e5, 1e5) * PPM
+    sigma = _finite("odometer sigma", sigma, "--odometer-sigma", 0.0, 100.0)
+    lever = np.array(_vector3("odometer lever arm", lever_arm_b, "--odometer-lever-arm"))
+    truth = result.truth
+    truth_dt = float(np.median(np.diff(truth.time)))
+    step = int(round(1.0 / (rate * truth_dt)))
+    if step < 1 or abs(step * rate * truth_dt - 1.0) > 1e-6:
+        raise InputError(f"odometer rate (--odometer-rate): {rate:g} Hz must divide the truth "
+                         f"rate {1.0 / truth_dt:g} Hz")
+    rows = np.arange(0, truth.time.size, step)
+    s = truth.states
+    u_b = _mtv(s.C_b_t[rows], s.v_tb_t[rows]) + np.cross(s.omega_tb_b[rows], lever)
+    rng = np.random.default_rng(np.random.SeedSequence(result.seed).spawn(ODOMETER_STREAM + 1)[-1])
+    noise = sigma * rng.standard_normal(rows.size) * (np.abs(u_b[:, 0]) >= 1e-3)
+    speed = (1.0 + scale) * u_b[:, 0] + noise
+    return OdometerData(truth.time[rows], speed, u_b[:, 0], scale)
+
+
 def _gnss_fixes(path, tau_gnss, t0, lever, sigmas, windows, streams, with_velocity, with_sigmas):
     """Noisy antenna fixes at tau_gnss, outage windows removed (noise is drawn for every epoch,
     so an outage does not change the other fixes)."""
@@ -891,6 +936,13 @@ def write_scenario(result: SimulationResult, out_dir, imu_form="increments",
     return paths
 
 
+def write_odometer(odometer: OdometerData, path) -> Path:
+    """odometer.csv (`time,speed`, s and m/s: the schema of `ins-gnss run --odometer`)."""
+    io.write_table(path, {"time": odometer.time, "speed": odometer.speed},
+                   {"time": TIME_FORMAT, "speed": "%.6f"})
+    return Path(path)
+
+
 # --------------------------------------------------------------------------------------------
 # Command line (registered by cli.py)
 # --------------------------------------------------------------------------------------------
@@ -902,7 +954,7 @@ def add_subcommand(subparsers):
         description="Simulate a scenario: exact truth and IMU from the Earth model, seed "
                     "Eq. 15-16 IMU errors, GNSS fixes at the antenna.")
     p.add_argument("-o", "--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--profile", default="car", metavar="{car,aircraft,stationary}")
+    p.add_argument("--profile", default="car", metavar="{" + ",".join(PROFILES) + "}")
     p.add_argument("--duration", default="600", metavar="S", help="seconds (default 600)")
     p.add_argument("--imu-rate", default="100", metavar="HZ", help="default 100")
     p.add_argument("--gnss-rate", default="1", metavar="HZ", help="default 1")
@@ -928,6 +980,12 @@ def add_subcommand(subparsers):
     p.add_argument("--gnss-time-offset", default=str(DEFAULT_GNSS_TIME_OFFSET), metavar="S")
     p.add_argument("--align-gnss", action="store_true", help="GNSS epochs on IMU sample times")
     p.add_argument("--t0", default=str(DEFAULT_T0), metavar="S", help="time of the first IMU row")
+    p.add_argument("--odometer", action="store_true",
+                   help="also write odometer.csv (time,speed): the body point's forward speed")
+    p.add_argument("--odometer-rate", default="10", metavar="HZ", help="default 10")
+    p.add_argument("--odometer-scale", default="5000", metavar="PPM",
+                   help="odometer scale error (default 5000 ppm = 0.5 %%)")
+    p.add_argument("--odometer-sigma", default="0.05", metavar="M/S", help="white noise, default 0.05")
     p.set_defaults(func=run_simulate_command)
     return p
 
@@ -992,5 +1050,12 @@ def run_simulate_command(args) -> int:
                       gnss_sigmas=not args.no_gnss_sigmas, t0=number["--t0"],
                       truth_rate=truth_rate, gnss_time_offset=number["--gnss-time-offset"],
                       align_gnss=args.align_gnss)
+    if args.odometer:
+        odometer = simulate_odometer(
+            result, _numbers(args.odometer_rate, "--odometer-rate", 1)[0],
+            scale_error=_numbers(args.odometer_scale, "--odometer-scale", 1)[0],
+            sigma=_numbers(args.odometer_sigma, "--odometer-sigma", 1)[0])
     write_scenario(result, args.out, form)
+    if args.odometer:
+        write_odometer(odometer, output_folder(args.out) / "odometer.csv")
     return 0

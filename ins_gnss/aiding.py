@@ -1,0 +1,283 @@
+"""Vehicle aiding over a whole run (issue 11): which non-holonomic, zero-velocity / zero-angular-
+rate and odometer measurements (measurements/vehicle.py) `ins-gnss run` pushes, and when.
+
+Rates. The errors of these pseudo-measurements are not white: tyre slip, suspension travel and
+road roughness (NHC), wheel slip and tyre deformation (odometer) persist for tenths of a second to
+seconds. A white sigma applied at the IMU rate would count one error 100 times over and make the
+filter over-confident, so each aid is applied at most once per its interval on an absolute grid
+from the start (a covariance epoch each: the engine splits the IMU interval there):
+
+    NHC_INTERVAL = 0.5 s        measured on rtklibexplorer_drive (roof IMU, all RTK fixes, NHC
+                                every 0.1 s with sigma 0.05 m/s): the innovations have a std of
+                                0.046 m/s lateral, 0.056 m/s vertical, and autocorrelation 0.68 /
+                                0.49 / 0.24 (lateral) and 0.38 / 0.29 / 0.18 (vertical) at 0.5 /
+                                1 / 2 s. Sampled every 0.5 s, such an error counts as white of
+                                sigma * sqrt(1 + 2 sum_k rho(k 0.5 s)) ~ 2.2 sigma ~ 0.1 m/s: the
+                                nhc_std default. Faster sampling adds no information (every
+                                sample repeats most of the last one's error), slower loses some.
+    ODOMETER_INTERVAL = 0.5 s   the odometer's samples are averaged over each interval: the mean
+                                speed at the mean time of the samples (a mean of ticks over
+                                0.5 s also removes the quantization of a wheel encoder)
+    ZUPT_INTERVAL = 1.0 s       at rest, one zero-velocity and one zero-angular-rate update per
+                                second of the detected period; the angular rate is the mean raw
+                                gyro over that second, its R the variance of its 0.1-s means / 10
+                                (at least ARW^2 / 1 s): measured, so engine vibration is covered
+
+A detected stop can be false: motion at constant velocity is rest to an IMU (stationary.py).
+Where GNSS or an odometer is present they veto it; in an outage the zero-velocity and
+zero-rate updates are refused when the nominal speed exceeds ZUPT_MAX_SPEED (a car in a tunnel
+at constant speed) and, with gating on, when the chi-square gate rejects them. Slow steady motion
+late in a long outage (a robot at 0.5 m/s, 40 s without fixes) can pass both: use the odometer.
+
+Where NHC does not hold. Hard cornering: tyres slip (the slip angle grows with the lateral
+acceleration, beyond about 0.4 g the tyre leaves its linear range), so an NHC epoch is skipped
+when the mean lateral specific force over the RATE_WINDOW before it exceeds
+NHC_MAX_LATERAL_ACCEL (the raw f_y: the lateral acceleration minus g sin(roll), within 0.5 m/s^2
+of it for |roll| <= 3 deg). During detected stationary periods ZUPT replaces NHC. Reversing does
+not break NHC (a reversing car does not slip sideways either).
+
+The lever-arm rate of NHC and odometer epochs is the mean raw gyro over RATE_WINDOW before the
+epoch (vibration averaged out), bias-corrected by the measurement with the state's estimate.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import stationary
+from .config import Config
+from .errors import InputError
+from .measurements.vehicle import NonHolonomic, Odometer, ZeroAngularRate, ZeroVelocity
+
+NHC_INTERVAL = 0.5                 # s
+ODOMETER_INTERVAL = 0.5            # s
+ZUPT_INTERVAL = 1.0                # s
+ZUPT_STD = 0.02                    # m/s: a parked car rocks (people, wind, engine) by ~1 cm/s
+ZUPT_MAX_SPEED = 1.5               # m/s: above this nominal speed a detected stop is refused
+ZARU_BLOCKS = 10                   # sub-blocks of a ZUPT interval whose means give the rate's R
+RATE_WINDOW = 0.1                  # s: the mean rate of an NHC / odometer epoch
+NHC_MAX_LATERAL_ACCEL = 4.0        # m/s^2 (0.4 g)
+ODOMETER_REST_SIGMAS = 3.0         # an odometer |speed| above this many odometer_std vetoes rest
+ODOMETER_REST_MIN = 0.05           # m/s, but never a rest speed below this
+ODOMETER_CHECK_SPEED = 3.0         # m/s: GNSS epochs faster than this check the odometer's units
+VEHICLE_KINDS = ("nhc", "zupt", "zaru", "odometer")
+_TIME_EPS = 1e-9
+
+
+@dataclass
+class Event:
+    """A detected period of a run: start and end time (s) and its kind ('stationary', or
+    'nhc_skipped' for a run of NHC epochs skipped in hard cornering)."""
+    start: float
+    end: float
+    kind: str
+
+
+@dataclass
+class VehicleAiding:
+    """The vehicle measurements of a run, handed out in time order block by block (`until`).
+
+    imu: io.ImuData in body axes (mounting applied); gnss: io.GnssData or None; odometer:
+    io.OdometerData or None; t_start: the navigation's start (s): nothing is pushed at or
+    before it. `periods` are the detected stationary periods (zero_velocity only), `events` the
+    periods and the skipped NHC runs.
+    """
+    config: Config
+    imu: object
+    gnss: object
+    odometer: object
+    t_start: float
+    periods: list = field(default_factory=list)
+    events: list = field(default_factory=list)
+
+    def __post_init__(self):
+        vehicle = self.config.vehicle
+        time = self.imu.time
+        t_end = float(time[-1])
+        if vehicle.zero_velocity:
+            odo = None if self.odometer is None else (self.odometer.time, self.odometer.speed)
+            rest = max(ODOMETER_REST_MIN, ODOMETER_REST_SIGMAS * vehicle.odometer_std)
+            self.periods = stationary.detect_stationary_periods(
+                time, self.imu.dtheta_b, self.imu.dv_b, self.config.imu, gnss=self.gnss,
+                sigma_velocity=self.config.sigma_velocity, odometer=odo,
+                odometer_rest_speed=rest)
+        self.events = [Event(p.start_time, p.end_time, "stationary") for p in self.periods]
+        starts = np.array([p.start_time for p in self.periods])
+        ends = np.array([p.end_time for p in self.periods])
+        self._nhc = np.empty(0)
+        if vehicle.non_holonomic:
+            grid = _grid(self.t_start, t_end, NHC_INTERVAL)
+            k = np.searchsorted(starts, grid, side="right") - 1
+            at_rest = (k >= 0) & (grid <= ends[np.maximum(k, 0)] + _TIME_EPS) if starts.size \
+                else np.zeros(grid.size, bool)
+            self._nhc = grid[~at_rest]
+        self._zupt = [t for p in self.periods
+                      for t in _grid(max(p.start_time, self.t_start), p.end_time, ZUPT_INTERVAL,
+                                     first=p.start_time + ZUPT_INTERVAL)]
+        self._zupt = np.array(self._zupt)
+        self._odo_time, self._odo_speed = _odometer_slots(self.odometer, self.t_start, t_end)
+        self._cursor = self.t_start
+        self.nhc_skipped = 0
+
+    def until(self, t_end) -> list:
+        """The measurements with time in (previous t_end, t_end], in time order."""
+        lo = self._cursor
+        self._cursor = max(lo, float(t_end))
+        out = []
+        vehicle = self.config.vehicle
+        sel = _between(self._nhc, lo, t_end)
+        if sel.size:
+            omega, f = self._rates(sel, RATE_WINDOW)
+            hard = np.abs(f[:, 1]) > NHC_MAX_LATERAL_ACCEL
+            self._note_skipped(sel[hard])
+            out += [NonHolonomic(float(t), vehicle.nhc_std, vehicle.nhc_lever_arm_b, w)
+                    for t, w in zip(sel[~hard], omega[~hard])]
+        sel = _between(self._zupt, lo, t_end)
+        if sel.size:
+            for t in sel:
+                omega, R = self._zaru_rate(t)
+                out.append(ZeroVelocity(float(t), ZUPT_STD, ZUPT_MAX_SPEED))
+                out.append(ZeroAngularRate(float(t), omega, R, ZUPT_MAX_SPEED))
+        k = np.flatnonzero((self._odo_time > lo) & (self._odo_time <= t_end))
+        if k.size:
+            omega, _ = self._rates(self._odo_time[k], RATE_WINDOW)
+            out += [Odometer(float(self._odo_time[i]), float(self._odo_speed[i]),
+                             vehicle.odometer_std, vehicle.odometer_lever_arm_b, w)
+                    for i, w in zip(k, omega)]
+        out.sort(key=lambda m: m.time)
+        return out
+
+    def close(self, updates) -> None:
+        """After the run: a stationary period whose zero-velocity updates were all refused (the
+        filter knew the vehicle moved: the gate, or the nominal speed above ZUPT_MAX_SPEED)
+        becomes a 'stationary_rejected' event."""
+        zupt = [(u.time, u.accepted) for u in updates if u.kind == "zupt"]
+        if not zupt:
+            return
+        times = np.array([z[0] for z in zupt])
+        accepted = np.array([z[1] for z in zupt])
+        for e in self.events:
+            if e.kind != "stationary":
+                continue
+            inside = (times >= e.start - _TIME_EPS) & (times <= e.end + _TIME_EPS)
+            if inside.any() and not accepted[inside].any():
+                e.kind = "stationary_rejected"
+
+    def describe(self, updates) -> str:
+        """The summary-line part: stationary periods detected, vehicle updates applied."""
+        seconds = sum(p.end_time - p.start_time for p in self.periods)
+        refused = sum(e.kind == "stationary_rejected" for e in self.events)
+        text = (f"; {len(self.periods)} stationary periods detected ({seconds:.1f} s"
+                + (f", {refused} refused by the filter" if refused else "") + ")"
+                if self.config.vehicle.zero_velocity else "")
+        counts = {}
+        for u in updates:
+            if u.kind in VEHICLE_KINDS:
+                n = counts.setdefault(u.kind, [0, 0])
+                n[0 if u.accepted else 1] += 1
+        parts = [f"{k} {a}" + (f" ({r} rejected)" if r else "") for k, (a, r) in counts.items()]
+        if self.nhc_skipped:
+            parts.append(f"{self.nhc_skipped} NHC epochs skipped in hard cornering")
+        return text + ("; vehicle updates: " + ", ".join(parts) if parts else "")
+
+    def _rows(self, t, window):
+        """IMU rows whose intervals end in (t - window, t]: [i0, i1)."""
+        time = self.imu.time
+        i1 = np.searchsorted(time, t + _TIME_EPS, side="right")
+        i0 = np.searchsorted(time, t - window + _TIME_EPS, side="right")
+        return i0, np.maximum(i1, i0 + 1)
+
+    def _rates(self, times, window):
+        """Mean raw angular rate (rad/s) and specific force (m/s^2), body axes, over the window
+        before each time: (m, 3) each."""
+        imu = self.imu
+        i0, i1 = self._rows(np.asarray(times), window)
+        i1 = np.minimum(i1, len(imu.time))
+        i0 = np.minimum(i0, i1 - 1)
+        lo, hi = int(i0.min()), int(i1.max())
+        prev = imu.time[lo - 1] if lo > 0 else 2.0 * imu.time[0] - imu.time[1]
+        dt = np.diff(np.concatenate(([prev], imu.time[lo:hi])))     # io's interval convention
+        c_dt = np.concatenate(([0.0], np.cumsum(dt)))
+        c_th = np.vstack((np.zeros((1, 3)), np.cumsum(imu.dtheta_b[lo:hi], axis=0)))
+        c_dv = np.vstack((np.zeros((1, 3)), np.cumsum(imu.dv_b[lo:hi], axis=0)))
+        a, b = i0 - lo, i1 - lo
+        T = (c_dt[b] - c_dt[a])[:, None]
+        return (c_th[b] - c_th[a]) / T, (c_dv[b] - c_dv[a]) / T
+
+    def _zaru_rate(self, t):
+        """(mean raw rate (3,) rad/s over (t - ZUPT_INTERVAL, t], its R (3, 3)): the variance of
+        ZARU_BLOCKS sub-block means over their count, at least ARW^2 / ZUPT_INTERVAL."""
+        edges = t - ZUPT_INTERVAL + ZUPT_INTERVAL * np.arange(ZARU_BLOCKS + 1) / ZARU_BLOCKS
+        omega, _ = self._rates(edges[1:], ZUPT_INTERVAL / ZARU_BLOCKS)
+        mean = omega.mean(axis=0)
+        var = np.maximum(omega.var(axis=0, ddof=1) / ZARU_BLOCKS,
+                         self.config.imu.gyro_psd / ZUPT_INTERVAL)
+        return mean, np.diag(var)
+
+    def _note_skipped(self, times):
+        """Count skipped NHC epochs and merge consecutive ones into 'nhc_skipped' events."""
+        self.nhc_skipped += times.size
+        for t in times:
+            last = self.events[-1] if self.events else None
+            if (last is not None and last.kind == "nhc_skipped"
+                    and t - last.end <= NHC_INTERVAL + _TIME_EPS):
+                last.end = float(t)
+            else:
+                self.events.append(Event(float(t), float(t), "nhc_skipped"))
+
+
+def check_odometer(odometer, imu, gnss) -> None:
+    """InputError (naming the odometer file) when its times do not overlap the IMU's, or when,
+    at the GNSS epochs faster than ODOMETER_CHECK_SPEED with an odometer sample within 1 s, the
+    median of odometer speed / GNSS horizontal speed is outside [0.5, 2] (3.6: km/h, 2.24: mph)
+    or below -0.5 (the sign is reversed)."""
+    t = odometer.time
+    if t[-1] < imu.time[0] or t[0] > imu.time[-1]:
+        raise InputError(f"{odometer.path}: odometer times {t[0]!r}..{t[-1]!r} do not overlap the "
+                         f"IMU's {imu.time[0]!r}..{imu.time[-1]!r} (the files do not overlap)")
+    if gnss is None or gnss.vel_ned is None or len(t) < 2:
+        return
+    speed = np.hypot(gnss.vel_ned[:, 0], gnss.vel_ned[:, 1])
+    k = np.clip(np.searchsorted(t, gnss.time), 1, len(t) - 1)
+    near = np.minimum(np.abs(t[k] - gnss.time), np.abs(t[k - 1] - gnss.time)) <= 1.0
+    use = near & (speed > ODOMETER_CHECK_SPEED)
+    if use.sum() < 5:
+        return
+    ratio = float(np.median(np.interp(gnss.time[use], t, odometer.speed) / speed[use]))
+    if ratio < -0.5:
+        raise InputError(f"{odometer.path}: the speed is negative while GNSS shows forward motion "
+                         f"(median odometer / GNSS speed {ratio:.2f}): positive must be forward")
+    if not 0.5 <= ratio <= 2.0:
+        raise InputError(f"{odometer.path}: the speed is {ratio:.2f} times the GNSS speed (median "
+                         "over the moving epochs): expected m/s (3.6 is km/h, 2.24 mph)")
+
+
+def _grid(t0, t1, step, first=None):
+    """Times first, first + step, ... <= t1 (first defaults to t0 + step), all > t0."""
+    first = t0 + step if first is None else first
+    if first > t1:
+        return np.empty(0)
+    times = first + step * np.arange(int(math.floor((t1 - first) / step + 1e-9)) + 1)
+    return times[times > t0 + _TIME_EPS]
+
+
+def _between(times, lo, hi):
+    return times[(times > lo + _TIME_EPS) & (times <= hi + _TIME_EPS)] if times.size else times
+
+
+def _odometer_slots(odometer, t_start, t_end):
+    """(times, speeds): the odometer samples after t_start averaged over each ODOMETER_INTERVAL
+    slot of the absolute grid from t_start, at the mean time of each slot's samples."""
+    if odometer is None:
+        return np.empty(0), np.empty(0)
+    t, v = np.asarray(odometer.time, float), np.asarray(odometer.speed, float)
+    keep = (t > t_start + _TIME_EPS) & (t <= t_end)
+    t, v = t[keep], v[keep]
+    if t.size == 0:
+        return t, v
+    slot = np.ceil((t - t_start) / ODOMETER_INTERVAL - 1e-9).astype(np.int64)
+    first = np.flatnonzero(np.diff(slot, prepend=slot[0] - 1))
+    counts = np.diff(np.append(first, t.size))
+    return np.add.reduceat(t, first) / counts, np.add.reduceat(v, first) / counts

@@ -1,0 +1,164 @@
+"""Outage drift with and without each vehicle aid (README "Vehicle aiding"), as markdown tables.
+
+Simulated MEMS car (`--sim`): `--seeds` seeded 300 s drives (the car profile, MEMS IMU at
+100 Hz, 1 Hz fixes with 1.5 m / 0.1 m/s noise), GNSS withheld 60 s from `--outage` s after the
+start: 120 (default; an 8 s stop at 160-168 s falls inside) or e.g. 190 (no stop: 25 m/s, a
+hill, turns, braking). Per aid: the largest horizontal error inside the outage
+(median and worst over the seeds), its along-track share (the error's component along the truth
+heading at that epoch, median of |along| / horizontal), and the horizontal RMS with GNSS present.
+The odometer is simulate.simulate_odometer (0.5 % scale error, 0.05 m/s noise, 10 Hz), fused with
+[vehicle] odometer_std = 0.05. "misaligned" rows: the IMU axes 0.5 deg off the vehicle's in
+pitch and yaw, the two mounting states estimated (default) or assumed zero.
+
+rtklibexplorer_drive (`--rtklib`): the shipped config plus [vehicle] keys, RTK fixes withheld
+(a) in the source's demo windows, 15 s every 45 s from 40 s after 243258.5 (11 windows: the
+gaps of gnss_outages.csv), (b) 60 s every 150 s from 60 s (3 windows). Per window the largest
+horizontal error against the withheld RTK fixes; RMS, mean and worst over the windows, and the
+share of withheld epochs whose north and east errors are inside the reported 3 sigma.
+
+Usage: python scripts/vehicle_aiding.py [--sim [--outage S]] [--rtklib] [--seeds N]   (both by
+default; the simulated table takes about 1 s per seed and aid alone on a 2-core machine)
+"""
+import argparse
+import sys
+from copy import deepcopy
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "tests"))
+
+from ins_gnss import frames, io, pipeline, simulate  # noqa: E402
+from ins_gnss.config import load_config, parse_config  # noqa: E402
+
+from helpers import solution_errors  # noqa: E402
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:                                            # pragma: no cover
+    import tomli as tomllib
+
+NHC, ZUPT = {"non_holonomic": True}, {"zero_velocity": True}
+BOTH = {**NHC, **ZUPT}
+SIM_OUTAGE_LENGTH = 60.0
+SIM_AIDS = [("none", {}, False, None), ("NHC", NHC, False, None), ("ZUPT", ZUPT, False, None),
+            ("NHC + ZUPT", BOTH, False, None), ("odometer", {}, True, None),
+            ("NHC + odometer", NHC, True, None), ("NHC + ZUPT + odometer", BOTH, True, None),
+            ("NHC + ZUPT, misaligned 0.5 deg, mounting estimated", BOTH, False, (-0.5, 0.5)),
+            ("NHC + ZUPT, misaligned 0.5 deg, mounting assumed zero",
+             dict(BOTH, nhc_mounting_std=0.0), False, (-0.5, 0.5))]
+RTKLIB = REPO / "data" / "real" / "rtklibexplorer_drive"
+RTK_T0 = 243258.5
+RTK_AIDS = [("none", {}), ("NHC", NHC), ("ZUPT", ZUPT), ("NHC + ZUPT", BOTH)]
+
+
+def _solution(blocks):
+    return {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
+
+
+def sim_case(result, vehicle, odometer, mounting_deg, outage_start):
+    """(max horizontal error in the outage, |along| share at it, RMS outside) of one drive."""
+    g = result.gnss
+    imu = io.ImuData("sim", result.imu.time, result.imu.dtheta_b, result.imu.dv_b, "increments")
+    gnss = io.GnssData("sim", g.time, g.lat, g.lon, g.height, g.sigma_ned, g.vel_n, g.sigma_vel)
+    document = deepcopy(result.config)
+    if mounting_deg is not None:
+        C = frames.euler_to_dcm(0.0, *np.radians(mounting_deg))     # x_imu = C^T x_vehicle
+        imu = io.ImuData("sim", imu.time, imu.dtheta_b @ C, imu.dv_b @ C, "increments")
+        C_b_n = frames.euler_to_dcm(*np.radians(document["initial"]["attitude"])) @ C
+        document["initial"]["attitude"] = list(np.degrees(frames.dcm_to_euler(C_b_n)) % 360.0)
+    document["vehicle"] = dict(vehicle, **({"odometer_std": 0.05} if odometer else {}))
+    odo = None
+    if odometer:
+        sim = simulate.simulate_odometer(result, scale_error=5000.0, sigma=0.05)
+        odo = io.OdometerData("sim", sim.time, sim.speed)
+    blocks = []
+    pipeline.navigate(parse_config(document, "sim"), imu, gnss, sink=blocks.append, odometer=odo)
+    t = result.truth
+    err = solution_errors(_solution(blocks), {"time": t.time, "lat": t.lat_deg,
+                                              "lon": t.lon_deg, "height": t.states.height})
+    h = np.hypot(err["pos_ned"][:, 0], err["pos_ned"][:, 1])
+    start = result.t0 + outage_start
+    inside = (err["time"] >= start) & (err["time"] <= start + SIM_OUTAGE_LENGTH + 1.0)
+    k = np.flatnonzero(inside)[np.argmax(h[inside])]
+    yaw = np.interp(err["time"][k], t.time, np.unwrap(t.states.yaw))
+    along = err["pos_ned"][k, 0] * np.cos(yaw) + err["pos_ned"][k, 1] * np.sin(yaw)
+    return h[k], abs(along) / h[k], float(np.sqrt(np.mean(h[~inside] ** 2)))
+
+
+def sim_table(seeds, outage_start):
+    results = {name: [] for name, *_ in SIM_AIDS}
+    for seed in range(seeds):
+        result = simulate.simulate(profile="car", duration=300.0, imu_errors="mems", seed=seed,
+                                   outages=[(outage_start, SIM_OUTAGE_LENGTH)])
+        for name, vehicle, odometer, mounting in SIM_AIDS:
+            results[name].append(sim_case(result, vehicle, odometer, mounting, outage_start))
+            print(f"  seed {seed} {name}: {np.round(results[name][-1], 3).tolist()}",
+                  file=sys.stderr, flush=True)
+    print(f"\nSimulated MEMS car, 60 s outage from {outage_start:g} s, {seeds} seeds\n")
+    print("| aid | max drift, median (m) | worst (m) | along-track share | RMS with GNSS (m) |")
+    print("|---|---|---|---|---|")
+    for name, rows in results.items():
+        a = np.array(rows)
+        print(f"| {name} | {np.median(a[:, 0]):.2f} | {a[:, 0].max():.2f} | "
+              f"{np.median(a[:, 1]) * 100:.0f} % | {np.median(a[:, 2]):.2f} |")
+
+
+def rtk_windows(kind):
+    if kind == "15 s every 45 s":
+        return [(RTK_T0 + a, RTK_T0 + a + 15.0) for a in range(40, 500, 45)]
+    return [(RTK_T0 + a, RTK_T0 + a + 60.0) for a in (60.0, 210.0, 360.0)]
+
+
+def rtk_case(vehicle, windows):
+    document = tomllib.loads((RTKLIB / "config.toml").read_text())
+    document["vehicle"] = vehicle
+    g = io.read_gnss(RTKLIB / "gnss.csv")
+    keep = np.ones(len(g), bool)
+    for a, b in windows:
+        keep &= ~((g.time >= a) & (g.time < b))
+    withheld = io.GnssData(g.path, g.time[keep], g.lat[keep], g.lon[keep], g.height[keep],
+                           g.sigma_ned[keep], g.vel_ned[keep], g.sigma_vel[keep])
+    blocks = []
+    pipeline.navigate(parse_config(document, "rtklib"), io.read_imu(RTKLIB / "imu.csv"), withheld,
+                      sink=blocks.append)
+    err = solution_errors(_solution(blocks), io.read_table(RTKLIB / "reference.csv"))
+    drift, inside3 = [], []
+    for a, b in windows:
+        i = (err["time"] >= a) & (err["time"] < b)
+        drift.append(np.hypot(err["pos_ned"][i, 0], err["pos_ned"][i, 1]).max())
+        inside3.append(np.all(np.abs(err["pos_ned"][i, :2]) <= 3 * err["pos_std"][i, :2], axis=1))
+    return np.array(drift), float(np.mean(np.concatenate(inside3)))
+
+
+def rtk_table():
+    print("\nrtklibexplorer_drive, shipped config plus [vehicle] keys\n")
+    print("| windows | aid | drift RMS (m) | mean (m) | worst (m) | inside 3 sigma |")
+    print("|---|---|---|---|---|---|")
+    for kind in ("15 s every 45 s", "60 s every 150 s"):
+        for name, vehicle in RTK_AIDS:
+            drift, cover = rtk_case(vehicle, rtk_windows(kind))
+            print(f"| {kind} ({len(drift)}) | {name} | {np.sqrt(np.mean(drift ** 2)):.2f} | "
+                  f"{drift.mean():.2f} | {drift.max():.2f} | {cover * 100:.0f} % |", flush=True)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sim", action="store_true")
+    parser.add_argument("--rtklib", action="store_true")
+    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--outage", type=float, default=120.0, metavar="S",
+                        help="start of the simulated 60 s outage after the start (default 120)")
+    args = parser.parse_args(argv)
+    both = not (args.sim or args.rtklib)
+    load_config(RTKLIB / "config.toml")               # fail early on a broken checkout
+    if args.rtklib or both:
+        rtk_table()
+    if args.sim or both:
+        sim_table(args.seeds, args.outage)
+
+
+if __name__ == "__main__":
+    main()
