@@ -5,7 +5,8 @@ Rates. The errors of these pseudo-measurements are not white: tyre slip, suspens
 road roughness (NHC), wheel slip and tyre deformation (odometer) persist for tenths of a second to
 seconds. A white sigma applied at the IMU rate would count one error 100 times over and make the
 filter over-confident, so each aid is applied at most once per its interval on an absolute grid
-from the start (a covariance epoch each: the engine splits the IMU interval there):
+from the start, moved to the first IMU sample at or after each grid time, where the engine has a
+covariance epoch anyway (an odometer epoch keeps its own time: it carries data):
 
     NHC_INTERVAL = 0.5 s        measured on rtklibexplorer_drive (roof IMU, all RTK fixes, NHC
                                 every 0.1 s with sigma 0.05 m/s): the innovations have a std of
@@ -33,7 +34,9 @@ Where NHC does not hold. Hard cornering: tyres slip (the slip angle grows with t
 acceleration, beyond about 0.4 g the tyre leaves its linear range), so an NHC epoch is skipped
 when the mean lateral specific force over the RATE_WINDOW before it exceeds
 NHC_MAX_LATERAL_ACCEL (the raw f_y: the lateral acceleration minus g sin(roll), within 0.5 m/s^2
-of it for |roll| <= 3 deg). During detected stationary periods ZUPT replaces NHC. Reversing does
+of it for |roll| <= 3 deg). NHC stays on in detected stops: a stop can be false (constant
+velocity, above) and its updates refused, and at true rest NHC repeats two components of ZUPT
+with a twelfth of its weight (0.1 m/s every 0.5 s against 0.02 m/s every 1 s). Reversing does
 not break NHC (a reversing car does not slip sideways either).
 
 The lever-arm rate of NHC and odometer epochs is the mean raw gyro over RATE_WINDOW before the
@@ -104,19 +107,11 @@ class VehicleAiding:
                 sigma_velocity=self.config.sigma_velocity, odometer=odo,
                 odometer_rest_speed=rest)
         self.events = [Event(p.start_time, p.end_time, "stationary") for p in self.periods]
-        starts = np.array([p.start_time for p in self.periods])
-        ends = np.array([p.end_time for p in self.periods])
-        self._nhc = np.empty(0)
-        if vehicle.non_holonomic:
-            grid = _grid(self.t_start, t_end, NHC_INTERVAL)
-            k = np.searchsorted(starts, grid, side="right") - 1
-            at_rest = (k >= 0) & (grid <= ends[np.maximum(k, 0)] + _TIME_EPS) if starts.size \
-                else np.zeros(grid.size, bool)
-            self._nhc = grid[~at_rest]
-        self._zupt = [t for p in self.periods
-                      for t in _grid(max(p.start_time, self.t_start), p.end_time, ZUPT_INTERVAL,
-                                     first=p.start_time + ZUPT_INTERVAL)]
-        self._zupt = np.array(self._zupt)
+        self._nhc = (self._on_samples(_grid(self.t_start, t_end, NHC_INTERVAL))
+                     if vehicle.non_holonomic else np.empty(0))
+        self._zupt = self._on_samples(np.array(
+            [t for p in self.periods for t in _grid(max(p.start_time, self.t_start), p.end_time,
+                                                    ZUPT_INTERVAL, first=p.start_time + ZUPT_INTERVAL)]))
         self._odo_time, self._odo_speed = _odometer_slots(self.odometer, self.t_start, t_end)
         self._cursor = self.t_start
         self.nhc_skipped = 0
@@ -181,6 +176,16 @@ class VehicleAiding:
         if self.nhc_skipped:
             parts.append(f"{self.nhc_skipped} NHC epochs skipped in hard cornering")
         return text + ("; vehicle updates: " + ", ".join(parts) if parts else "")
+
+    def _on_samples(self, times):
+        """Each time moved to the first IMU sample at or after it (duplicates dropped). NHC and
+        ZUPT hold at any time, and the engine's covariance epochs are such samples (the first
+        at or after each multiple of [filter] covariance_interval from the start), so an epoch
+        there costs no extra split of an IMU interval and no extra covariance propagation."""
+        if times.size == 0:
+            return times
+        k = np.searchsorted(self.imu.time, times - _TIME_EPS, side="left")
+        return np.unique(self.imu.time[k[k < len(self.imu.time)]])
 
     def _rows(self, t, window):
         """IMU rows whose intervals end in (t - window, t]: [i0, i1)."""

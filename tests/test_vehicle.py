@@ -299,7 +299,7 @@ def test_the_odometer_scale_is_estimated(car):
 def test_mounting_residual_is_estimated(car):
     """IMU axes 0.5 deg off the vehicle's in pitch and yaw: the two mounting states find the
     rotation (to 0.1 deg) and the drift stays that of an aligned IMU; assumed zero
-    (nhc_mounting_std = 0), the NHC turns the misalignment into a bias: drift 2.1 -> 3.8 m."""
+    (nhc_mounting_std = 0), the NHC turns the misalignment into a bias: drift 2.1 -> 3.4 m."""
     estimated = drive(car, AIDS, mounting_deg=(-0.5, 0.5))
     fixed = drive(car, dict(AIDS, nhc_mounting_std=0.0), mounting_deg=(-0.5, 0.5))
     mounting = np.degrees(estimated["summary"].navigator.state.aux[veh.MOUNTING])
