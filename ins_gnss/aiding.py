@@ -61,6 +61,7 @@ ZUPT_STD = 0.02                    # m/s: a parked car rocks (people, wind, engi
 ZUPT_MAX_SPEED = 1.5               # m/s: above this nominal speed a detected stop is refused
 ZARU_BLOCKS = 10                   # sub-blocks of a ZUPT interval whose means give the rate's R
 RATE_WINDOW = 0.1                  # s: the mean rate of an NHC / odometer epoch
+HISTORY = 1.5                      # s of IMU rows kept before a block: > ZUPT_INTERVAL, RATE_WINDOW
 NHC_MAX_LATERAL_ACCEL = 4.0        # m/s^2 (0.4 g)
 ODOMETER_REST_SIGMAS = 3.0         # an odometer |speed| above this many odometer_std vetoes rest
 ODOMETER_REST_MIN = 0.05           # m/s, but never a rest speed below this
@@ -78,69 +79,89 @@ class Event:
     kind: str
 
 
+def stop_periods(config: Config, imu_blocks, gnss, odometer) -> list:
+    """The stationary periods of a whole log (stationary.detect_stationary_periods' rule) from
+    its IMU blocks (io.ImuData in body axes, mounting applied, from the log's first row on), GNSS
+    (io.GnssData or None) and odometer (io.OdometerData or None). The blocks are reduced to their
+    0.1-s sums as they come (stationary.BlockSums), so a streamed log is never held in memory;
+    but the detector needs the whole log before the navigation starts (a period's end, and so
+    whether it lasts MIN_STATIONARY s, is known only from the samples after it), so a file is
+    read twice with zero_velocity on: this pass, then the navigation's."""
+    vehicle = config.vehicle
+    sums = stationary.BlockSums()
+    for block in imu_blocks:
+        sums.add(block.time, block.dtheta_b, block.dv_b)
+    odo = None if odometer is None else (odometer.time, odometer.speed)
+    rest = max(ODOMETER_REST_MIN, ODOMETER_REST_SIGMAS * vehicle.odometer_std)
+    return stationary.stationary_periods_from_sums(
+        sums, config.imu, gnss=gnss, sigma_velocity=config.sigma_velocity, odometer=odo,
+        odometer_rest_speed=rest)
+
+
 @dataclass
 class VehicleAiding:
-    """The vehicle measurements of a run, handed out in time order block by block (`until`).
+    """The vehicle measurements of a run, made block by block from the IMU blocks the
+    navigation is fed (`block`): nothing of the log is kept but the last HISTORY s (the windows
+    of the rates before an epoch).
 
-    imu: io.ImuData in body axes (mounting applied); gnss: io.GnssData or None; odometer:
-    io.OdometerData or None; t_start: the navigation's start (s): nothing is pushed at or
-    before it. `periods` are the detected stationary periods (zero_velocity only), `events` the
-    periods and the skipped NHC runs.
+    config: the run's Config; periods: the stationary periods (stop_periods; [] without
+    zero_velocity); odometer: io.OdometerData or None; t_start: the navigation's start (s):
+    nothing is pushed at or before it. `events` are the periods and the skipped NHC runs.
     """
     config: Config
-    imu: object
-    gnss: object
+    periods: list
     odometer: object
     t_start: float
-    periods: list = field(default_factory=list)
     events: list = field(default_factory=list)
 
     def __post_init__(self):
-        vehicle = self.config.vehicle
-        time = self.imu.time
-        t_end = float(time[-1])
-        if vehicle.zero_velocity:
-            odo = None if self.odometer is None else (self.odometer.time, self.odometer.speed)
-            rest = max(ODOMETER_REST_MIN, ODOMETER_REST_SIGMAS * vehicle.odometer_std)
-            self.periods = stationary.detect_stationary_periods(
-                time, self.imu.dtheta_b, self.imu.dv_b, self.config.imu, gnss=self.gnss,
-                sigma_velocity=self.config.sigma_velocity, odometer=odo,
-                odometer_rest_speed=rest)
         self.events = [Event(p.start_time, p.end_time, "stationary") for p in self.periods]
-        self._nhc = (self._on_samples(_grid(self.t_start, t_end, NHC_INTERVAL))
-                     if vehicle.non_holonomic else np.empty(0))
-        self._zupt = self._on_samples(np.array(
+        self._zupt = np.array(
             [t for p in self.periods for t in _grid(max(p.start_time, self.t_start), p.end_time,
-                                                    ZUPT_INTERVAL, first=p.start_time + ZUPT_INTERVAL)]))
-        self._odo_time, self._odo_speed = _odometer_slots(self.odometer, self.t_start, t_end)
+                                                    ZUPT_INTERVAL, first=p.start_time + ZUPT_INTERVAL)])
+        self._odo_time, self._odo_speed = _odometer_slots(self.odometer, self.t_start, math.inf)
         self._cursor = self.t_start
+        self._time = np.empty(0)           # the IMU rows kept: the last HISTORY s, then a block
+        self._dtheta_b = np.empty((0, 3))
+        self._dv_b = np.empty((0, 3))
+        self._prev = None                  # the time of the row before self._time[0]
         self.nhc_skipped = 0
+        self.odometer_epochs = 0
 
-    def until(self, t_end) -> list:
-        """The measurements with time in (previous t_end, t_end], in time order."""
-        lo = self._cursor
-        self._cursor = max(lo, float(t_end))
+    def block(self, block) -> list:
+        """The measurements with time in (the previous block's end, this block's end], in time
+        order, for the IMU block (io.ImuData, body axes) about to be pushed. NHC and ZUPT epochs
+        sit on IMU samples: each grid time moves to the first sample at or after it."""
+        self._keep(block)
+        time = self._time
+        lo, hi = self._cursor, float(time[-1])
+        self._cursor = max(lo, hi)
         out = []
         vehicle = self.config.vehicle
-        sel = _between(self._nhc, lo, t_end)
-        if sel.size:
-            omega, f = self._rates(sel, RATE_WINDOW)
-            hard = np.abs(f[:, 1]) > NHC_MAX_LATERAL_ACCEL
-            self._note_skipped(sel[hard])
-            out += [NonHolonomic(float(t), vehicle.nhc_std, vehicle.nhc_lever_arm_b, w)
-                    for t, w in zip(sel[~hard], omega[~hard])]
-        sel = _between(self._zupt, lo, t_end)
-        if sel.size:
-            for t in sel:
+        if vehicle.non_holonomic:
+            k0 = math.floor((lo - self.t_start) / NHC_INTERVAL + 1e-9) + 1
+            k1 = math.floor((hi - self.t_start) / NHC_INTERVAL + 1e-9)
+            grid = self.t_start + NHC_INTERVAL * np.arange(max(k0, 1), k1 + 1)
+            sel = _between(self._on_samples(grid), lo, hi)
+            if sel.size:
+                omega, f = self._rates(sel, RATE_WINDOW)
+                hard = np.abs(f[:, 1]) > NHC_MAX_LATERAL_ACCEL
+                self._note_skipped(sel[hard])
+                out += [NonHolonomic(float(t), vehicle.nhc_std, vehicle.nhc_lever_arm_b, w)
+                        for t, w in zip(sel[~hard], omega[~hard])]
+        if self._zupt.size:
+            grid = self._zupt[(self._zupt > lo) & (self._zupt <= hi + _TIME_EPS)]
+            for t in _between(self._on_samples(grid), lo, hi):
                 omega, R = self._zaru_rate(t)
                 out.append(ZeroVelocity(float(t), ZUPT_STD, ZUPT_MAX_SPEED))
                 out.append(ZeroAngularRate(float(t), omega, R, ZUPT_MAX_SPEED))
-        k = np.flatnonzero((self._odo_time > lo) & (self._odo_time <= t_end))
+        k = np.flatnonzero((self._odo_time > lo + _TIME_EPS) & (self._odo_time <= hi + _TIME_EPS))
         if k.size:
             omega, _ = self._rates(self._odo_time[k], RATE_WINDOW)
             out += [Odometer(float(self._odo_time[i]), float(self._odo_speed[i]),
                              vehicle.odometer_std, vehicle.odometer_lever_arm_b, w)
                     for i, w in zip(k, omega)]
+            self.odometer_epochs += k.size
         out.sort(key=lambda m: m.time)
         return out
 
@@ -177,36 +198,50 @@ class VehicleAiding:
             parts.append(f"{self.nhc_skipped} NHC epochs skipped in hard cornering")
         return text + ("; vehicle updates: " + ", ".join(parts) if parts else "")
 
+    def _keep(self, block) -> None:
+        """Append the block's rows to the history, then drop rows older than HISTORY s before
+        the block's start (the one before them is kept as the interval start `_prev`)."""
+        time = np.concatenate((self._time, block.time))
+        dth = np.concatenate((self._dtheta_b, block.dtheta_b))
+        dv = np.concatenate((self._dv_b, block.dv_b))
+        drop = int(np.searchsorted(time, float(block.time[0]) - HISTORY, side="left")) - 1
+        if drop > 0:
+            self._prev = float(time[drop - 1])
+            time, dth, dv = time[drop:], dth[drop:], dv[drop:]
+        self._time, self._dtheta_b, self._dv_b = time, dth, dv
+
     def _on_samples(self, times):
-        """Each time moved to the first IMU sample at or after it (duplicates dropped). NHC and
-        ZUPT hold at any time, and the engine's covariance epochs are such samples (the first
-        at or after each multiple of [filter] covariance_interval from the start), so an epoch
-        there costs no extra split of an IMU interval and no extra covariance propagation."""
+        """Each time moved to the first IMU sample at or after it (duplicates dropped; times
+        after the rows kept are dropped). NHC and ZUPT hold at any time, and the engine closes a
+        covariance interval at samples (the first at or after each multiple of [filter]
+        covariance_interval from the start), so an epoch there costs no extra split of an IMU
+        interval."""
         if times.size == 0:
             return times
-        k = np.searchsorted(self.imu.time, times - _TIME_EPS, side="left")
-        return np.unique(self.imu.time[k[k < len(self.imu.time)]])
-
-    def _rows(self, t, window):
-        """IMU rows whose intervals end in (t - window, t]: [i0, i1)."""
-        time = self.imu.time
-        i1 = np.searchsorted(time, t + _TIME_EPS, side="right")
-        i0 = np.searchsorted(time, t - window + _TIME_EPS, side="right")
-        return i0, np.maximum(i1, i0 + 1)
+        k = np.searchsorted(self._time, times - _TIME_EPS, side="left")
+        return np.unique(self._time[k[k < len(self._time)]])
 
     def _rates(self, times, window):
-        """Mean raw angular rate (rad/s) and specific force (m/s^2), body axes, over the window
-        before each time: (m, 3) each."""
-        imu = self.imu
-        i0, i1 = self._rows(np.asarray(times), window)
-        i1 = np.minimum(i1, len(imu.time))
+        """Mean raw angular rate (rad/s) and specific force (m/s^2), body axes, over the rows
+        whose intervals end in (t - window, t] (at least one row) for each time: (m, 3) each.
+        Rows before the history (HISTORY s before the block) are not seen."""
+        time = self._time
+        times = np.asarray(times, dtype=float)
+        i1 = np.searchsorted(time, times + _TIME_EPS, side="right")
+        i0 = np.searchsorted(time, times - window + _TIME_EPS, side="right")
+        i1 = np.minimum(np.maximum(i1, i0 + 1), len(time))
         i0 = np.minimum(i0, i1 - 1)
         lo, hi = int(i0.min()), int(i1.max())
-        prev = imu.time[lo - 1] if lo > 0 else 2.0 * imu.time[0] - imu.time[1]
-        dt = np.diff(np.concatenate(([prev], imu.time[lo:hi])))     # io's interval convention
+        if lo > 0:
+            prev = time[lo - 1]
+        elif self._prev is not None:
+            prev = self._prev
+        else:                                                   # io's interval convention
+            prev = 2.0 * time[0] - time[1] if len(time) > 1 else time[0] - 1.0
+        dt = np.diff(np.concatenate(([prev], time[lo:hi])))
         c_dt = np.concatenate(([0.0], np.cumsum(dt)))
-        c_th = np.vstack((np.zeros((1, 3)), np.cumsum(imu.dtheta_b[lo:hi], axis=0)))
-        c_dv = np.vstack((np.zeros((1, 3)), np.cumsum(imu.dv_b[lo:hi], axis=0)))
+        c_th = np.vstack((np.zeros((1, 3)), np.cumsum(self._dtheta_b[lo:hi], axis=0)))
+        c_dv = np.vstack((np.zeros((1, 3)), np.cumsum(self._dv_b[lo:hi], axis=0)))
         a, b = i0 - lo, i1 - lo
         T = (c_dt[b] - c_dt[a])[:, None]
         return (c_th[b] - c_th[a]) / T, (c_dv[b] - c_dv[a]) / T
@@ -233,15 +268,20 @@ class VehicleAiding:
                 self.events.append(Event(float(t), float(t), "nhc_skipped"))
 
 
-def check_odometer(odometer, imu, gnss) -> None:
-    """InputError (naming the odometer file) when its times do not overlap the IMU's, or when,
-    at the GNSS epochs faster than ODOMETER_CHECK_SPEED with an odometer sample within 1 s, the
-    median of odometer speed / GNSS horizontal speed is outside [0.5, 2] (3.6: km/h, 2.24: mph)
-    or below -0.5 (the sign is reversed)."""
+def check_odometer(odometer, imu_first_time, imu_last_time, gnss) -> None:
+    """InputError (naming the odometer file) when its times do not overlap the IMU's
+    [imu_first_time, imu_last_time] (s; imu_last_time None: not known yet, a streamed file:
+    the run checks that any odometer epoch was used, `no_overlap`), or when, at the GNSS epochs
+    faster than ODOMETER_CHECK_SPEED with an odometer sample within 1 s, the median of odometer
+    speed / GNSS horizontal speed is outside [0.5, 2] (3.6: km/h, 2.24: mph) or below -0.5 (the
+    sign is reversed)."""
     t = odometer.time
-    if t[-1] < imu.time[0] or t[0] > imu.time[-1]:
-        raise InputError(f"{odometer.path}: odometer times {t[0]!r}..{t[-1]!r} do not overlap the "
-                         f"IMU's {imu.time[0]!r}..{imu.time[-1]!r} (the files do not overlap)")
+    if imu_last_time is None and t[-1] < imu_first_time:
+        raise InputError(f"{odometer.path}: odometer times {float(t[0])!r}..{float(t[-1])!r} end "
+                         f"before the IMU's first row at {float(imu_first_time)!r} (the files do "
+                         "not overlap)")
+    if imu_last_time is not None and (t[-1] < imu_first_time or t[0] > imu_last_time):
+        raise no_overlap(odometer, imu_first_time, imu_last_time)
     if gnss is None or gnss.vel_ned is None or len(t) < 2:
         return
     speed = np.hypot(gnss.vel_ned[:, 0], gnss.vel_ned[:, 1])
@@ -257,6 +297,14 @@ def check_odometer(odometer, imu, gnss) -> None:
     if not 0.5 <= ratio <= 2.0:
         raise InputError(f"{odometer.path}: the speed is {ratio:.2f} times the GNSS speed (median "
                          "over the moving epochs): expected m/s (3.6 is km/h, 2.24 mph)")
+
+
+def no_overlap(odometer, imu_first_time, imu_last_time) -> InputError:
+    """The error for an odometer file whose times miss the IMU's."""
+    t = odometer.time
+    return InputError(f"{odometer.path}: odometer times {float(t[0])!r}..{float(t[-1])!r} do not "
+                      f"overlap the IMU's {float(imu_first_time)!r}..{float(imu_last_time)!r} "
+                      "(the files do not overlap)")
 
 
 def _grid(t0, t1, step, first=None):

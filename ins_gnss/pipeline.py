@@ -1,25 +1,31 @@
 """A whole run on logged files: read, start, feed the Navigator in blocks, write the solution.
 
-Memory stays bounded: the IMU arrays are fed in blocks, and each block's solution rows are
-converted and written before the next is processed (the rows go to a temporary file that is
-renamed only when the run succeeds).
+Memory stays bounded: the IMU file is read in blocks (io.ImuStream: the start of the log that
+the alignment needs, then one block at a time), each block is fed to the Navigator, and its
+solution rows are converted and written before the next is read (the rows go to a temporary
+file that is renamed only when the run succeeds, so an input error found late leaves no output).
 """
 from __future__ import annotations
 
+import os
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from . import frames, io
-from .aiding import VehicleAiding, check_odometer
+from . import frames, io, plausibility, tables
+from .aiding import VehicleAiding, check_odometer, no_overlap, stop_periods
 from .config import Config, load_config
-from .initialization import describe, find_start, fix_sigmas
+from .errors import InputError
+from .initialization import NeedMoreImu, describe, find_start, fix_sigmas
 from .measurements.vehicle import vehicle_states
 from .navigator import GnssObservation, Navigator
 
 BLOCK_SAMPLES = 20000          # IMU samples fed (and solution rows written) per block
+PLAUSIBILITY_SAMPLES = 1 << 18  # IMU samples the pre-run plausibility checks read (22 min at 200 Hz)
+START_SAMPLES = 1 << 17        # IMU samples first read for the start (alignment); grown x4 as
+                               # long as the start needs more of the log
 SOLUTION_FORMATS = {"time": "%.6f", "lat": "%.10f", "lon": "%.10f", "height": "%.4f",
                     "vel_n": "%.5f", "vel_e": "%.5f", "vel_d": "%.5f",
                     "roll": "%.6f", "pitch": "%.6f", "yaw": "%.6f"}
@@ -27,11 +33,13 @@ OTHER_FORMAT = "%.8e"          # sigmas and biases: 9 significant digits, as '%.
 
 
 class SolutionWriter:
-    """The solution CSV sink: header from the first block's columns, then each block's rows
-    (io.CsvWriter: SOLUTION_FORMATS, OTHER_FORMAT for the other columns)."""
+    """The solution sink: CSV (or Parquet with parquet=True) on an open binary file, columns
+    from the first block (SOLUTION_FORMATS, OTHER_FORMAT for the other columns: the precision
+    of the CSV text, tables.TableWriter). close() when the run is done."""
 
-    def __init__(self, fh):
+    def __init__(self, fh, parquet=False):
         self.fh = fh
+        self.parquet = parquet
         self.writer = None
 
     @property
@@ -40,9 +48,47 @@ class SolutionWriter:
 
     def __call__(self, block):
         if self.writer is None:
-            self.writer = io.CsvWriter(self.fh, {n: SOLUTION_FORMATS.get(n, OTHER_FORMAT)
-                                                 for n in block})
+            self.writer = tables.TableWriter(
+                self.fh, {n: SOLUTION_FORMATS.get(n, OTHER_FORMAT) for n in block}, self.parquet)
         self.writer.write(block)
+
+    def close(self):
+        if self.writer is not None:
+            self.writer.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, value, traceback):
+        """On an error: stop the writer (the file is discarded by io.atomic_output)."""
+        if kind is not None and self.writer is not None:
+            self.writer.abort()
+
+
+@dataclass(frozen=True)
+class FixRecord:
+    """One GNSS fix's outcome, its parts (position, velocity) together: time (s), file row,
+    NIS and dof summed over the parts, accepted when every part was, recovery when any was, the
+    largest noise scale."""
+    time: float
+    index: int
+    nis: float
+    dof: int
+    accepted: bool
+    recovery: bool
+    noise_scale: float
+
+
+def update_records(nav: Navigator) -> list[FixRecord]:
+    """The per-fix records of a run: the one place this module reads them from the Navigator
+    (whose records are per measurement: a fix's position and velocity parts are gated apart)."""
+    out = []
+    for parts in gnss_fix_records(nav):
+        recs = [r for r in parts if r is not None]
+        out.append(FixRecord(recs[0].time, recs[0].index, sum(r.nis for r in recs),
+                             sum(r.dof for r in recs), all(r.accepted for r in recs),
+                             any(r.recovery for r in recs), max(r.noise_scale for r in recs)))
+    return out
 
 
 @dataclass
@@ -54,7 +100,8 @@ class RunSummary:
     navigator: Navigator
     fixes_rejected: int = 0
     fixes_skipped: int = 0          # outside the IMU time range, or before the start fix
-    aiding: VehicleAiding | None = None
+    warnings: list = field(default_factory=list)   # plausibility findings kept with --force
+    aiding: VehicleAiding | None = None            # the [vehicle] aids and odometer, if any
 
     def describe(self) -> str:
         nav = self.navigator
@@ -62,7 +109,7 @@ class RunSummary:
         text = (f"{self.start}; {self.epochs} epochs, {self.fixes_used} GNSS fixes used, "
                 f"{self.fixes_rejected} rejected by the innovation gate "
                 f"({nav.recoveries} recoveries), {self.fixes_skipped} outside the run")
-        scales = [u.noise_scale for u in nav.updates]
+        scales = [u.noise_scale for u in update_records(nav)]
         if scales and max(scales) > 1.0:
             text += (f"; fix sigmas scaled by the adaptive noise estimate on "
                      f"{np.mean(np.array(scales) > 1.0) * 100:.0f} % of fixes (median "
@@ -105,6 +152,19 @@ def gnss_fix_records(nav: Navigator) -> list[list]:
     return fixes
 
 
+def start_from(config: Config, imu, gnss: io.GnssData):
+    """find_start on the beginning of `imu` (io.ImuData or io.ImuStream): START_SAMPLES rows,
+    four times more each time the start needs more of the log, the whole file at most."""
+    rows = START_SAMPLES
+    while True:
+        head, complete = imu.head(rows)
+        try:
+            return find_start(config, mounted(head, config.mounting), gnss, complete,
+                              imu.last_time)
+        except NeedMoreImu:
+            rows = 4 * len(head)
+
+
 def gnss_quality(nav: Navigator) -> dict:
     """Per-fix quality columns: time, row (file line), accepted (1/0: every part of the fix was
     accepted), recovery (1/0), nis and dof (sums over the fix's parts), the position and velocity
@@ -141,13 +201,23 @@ def gnss_quality(nav: Navigator) -> dict:
 
 def quality_path(solution_csv, kind="gnss") -> Path:
     """Where a side file goes: beside the solution, `NAME.gnss.csv` (per-fix quality) or
-    `NAME.events.csv` (kind 'events': detected periods)."""
+    `NAME.events.csv` (kind 'events': detected periods), `.parquet` beside a Parquet solution."""
     path = Path(solution_csv)
-    return path.with_name(f"{path.stem}.{kind}.csv")
+    return path.with_name(f"{path.stem}.{kind}" + (".parquet" if tables.is_parquet(path) else ".csv"))
 
 
 def write_events(path, events) -> None:
-    """NAME.events.csv: `start,end,kind` (s, s, text), one row per aiding.Event."""
+    """NAME.events.csv (or .parquet): `start,end,kind` (s, s, text), one row per aiding.Event."""
+    path = Path(path)
+    if tables.is_parquet(path):
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        table = pa.table({"start": [e.start for e in events], "end": [e.end for e in events],
+                          "kind": pa.array([e.kind for e in events], pa.string())})
+        with io.atomic_output(path, binary=True) as fh:
+            pq.write_table(table, fh)
+        return
     with io.atomic_output(path) as fh:
         fh.write("start,end,kind\n")
         for e in events:
@@ -162,48 +232,79 @@ def observations(config: Config, gnss: io.GnssData, indices):
                               float(gnss.height[k]), sigma, vel, sigma_vel, int(gnss.rows[k]))
 
 
-def navigate(config: Config, imu: io.ImuData, gnss: io.GnssData, sink=None,
-             output_interval=None, odometer: io.OdometerData | None = None) -> RunSummary:
-    """Run the filter over whole files; `sink(columns)` receives each block's solution rows:
-    every IMU epoch, or with `output_interval` (s) the first IMU epoch at or after each
-    multiple of it from the start (Navigator's output_interval). The [vehicle] aids and the
-    odometer's speeds are pushed block by block with the fixes (aiding.VehicleAiding)."""
-    imu = mounted(imu, config.mounting)
-    start = find_start(config, imu, gnss)
+def push_fixes(nav: Navigator, config: Config, gnss: io.GnssData, rows: slice):
+    """Push the fixes gnss[rows] to the navigator in one call (Navigator.push_gnss_array), with
+    the file's sigmas or the config's defaults, and velocity when the file has it and
+    [gnss] use_velocity is on (initialization.fix_sigmas)."""
+    sigma, vel, sigma_vel = fix_sigmas(config, gnss, rows)
+    nav.push_gnss_array(gnss.time[rows], gnss.lat[rows], gnss.lon[rows], gnss.height[rows], sigma,
+                        vel, sigma_vel, gnss.rows[rows])
+
+
+def navigate(config: Config, imu, gnss: io.GnssData, sink=None,
+             output_interval=None, progress=None, odometer: io.OdometerData | None = None
+             ) -> RunSummary:
+    """Run the filter over a whole log: `imu` an io.ImuData (arrays in memory) or an
+    io.ImuStream (a file read block by block); `sink(columns)` receives each block's solution
+    rows: every IMU epoch, or with `output_interval` (s) the first IMU epoch at or after each
+    multiple of it from the start (Navigator's output_interval). `progress(n)` is called with
+    the number of IMU rows processed after each block.
+
+    The [vehicle] aids and the odometer's speeds are made from each IMU block and pushed with
+    the block's fixes (aiding.VehicleAiding). With zero_velocity the stops are found first, over
+    the whole log (aiding.stop_periods): an io.ImuStream's file is then opened and read a second
+    time (reduced to 0.1-s sums as it is read, never held in memory)."""
+    start = start_from(config, imu, gnss)
+    head, _ = imu.head(2)
+    imu_first_time = float(head.time[0])
     if odometer is not None:
-        check_odometer(odometer, imu, gnss)
+        check_odometer(odometer, imu_first_time,
+                       imu.last_time() if isinstance(imu, io.ImuData) else None, gnss)
+    vehicle = config.vehicle
+    aiding = None
+    if vehicle.non_holonomic or vehicle.zero_velocity or odometer is not None:
+        periods = []
+        if vehicle.zero_velocity:
+            source = imu if isinstance(imu, io.ImuData) else io.open_imu(imu.path)
+            periods = stop_periods(config, (mounted(b, config.mounting)
+                                            for b in source.blocks(0, BLOCK_SAMPLES)),
+                                   gnss, odometer)
+        aiding = VehicleAiding(config, periods, odometer, start.initial.time)
     nav = Navigator(config, start.initial, frame=start.frame,
                     previous_imu_time=start.previous_imu_time, record=sink is not None,
                     output_interval=output_interval,
-                    states=vehicle_states(config.vehicle, odometer is not None))
-    vehicle = config.vehicle
-    aiding = (VehicleAiding(config, imu, gnss, odometer, start.initial.time)
-              if vehicle.non_holonomic or vehicle.zero_velocity or odometer is not None else None)
+                    states=vehicle_states(vehicle, odometer is not None))
     fix_times = gnss.time
     next_fix = start.next_fix
     epochs = 0
-    for lo in range(start.first_imu, len(imu), BLOCK_SAMPLES):
-        hi = min(lo + BLOCK_SAMPLES, len(imu))
-        last_fix = int(np.searchsorted(fix_times, imu.time[hi - 1], side="right"))
-        for obs in observations(config, gnss, range(next_fix, last_fix)):
-            nav.push_gnss(obs)
+    last_imu_time = imu_first_time
+    for block in imu.blocks(start.first_imu, BLOCK_SAMPLES):
+        block = mounted(block, config.mounting)
+        last_fix = int(np.searchsorted(fix_times, block.time[-1], side="right"))
+        if last_fix > next_fix:
+            push_fixes(nav, config, gnss, slice(next_fix, last_fix))
         next_fix = max(next_fix, last_fix)
         if aiding is not None:
-            for m in aiding.until(imu.time[hi - 1]):
+            for m in aiding.block(block):
                 nav.push_measurement(m)
-        nav.push_imu_array(imu.time[lo:hi], imu.dtheta_b[lo:hi], imu.dv_b[lo:hi])
+        last_imu_time = float(block.time[-1])
+        nav.push_imu_array(block.time, block.dtheta_b, block.dv_b)
         nav.flush()
         if sink is not None:
             epochs += _drain(nav, sink)
+        if progress is not None:
+            progress(len(block))
     nav.finish()
     if sink is not None:
         epochs += _drain(nav, sink)
     if aiding is not None:
+        if odometer is not None and aiding.odometer_epochs == 0:
+            raise no_overlap(odometer, imu_first_time, last_imu_time)
         aiding.close(nav.updates)
-    fixes = gnss_fix_records(nav)
-    rejected = sum(not all(r.accepted for r in parts if r is not None) for parts in fixes)
-    return RunSummary(epochs, len(fixes) - rejected, describe(start), nav, rejected,
-                      len(gnss) - len(fixes) - 1, aiding)
+    records = update_records(nav)
+    rejected = sum(not r.accepted for r in records)
+    return RunSummary(epochs, len(records) - rejected, describe(start), nav, rejected,
+                      len(gnss) - len(records) - 1, aiding=aiding)
 
 
 def _drain(nav: Navigator, sink) -> int:
@@ -215,28 +316,93 @@ def _drain(nav: Navigator, sink) -> int:
     return len(block["time"])
 
 
+def _same_file(a, b) -> bool:
+    """Do paths a and b name one file (os.path.samefile when both exist: links, case-folding
+    file systems; else the resolved paths)?"""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return Path(a).resolve() == Path(b).resolve()
+
+
+def refuse_overwriting_inputs(option: str, outputs: dict, inputs: dict) -> None:
+    """InputError when an output ({what: path}, from the command-line `option`) would replace
+    an input ({what: path or None}); checked before anything is written."""
+    for out_name, out in outputs.items():
+        for in_name, source in inputs.items():
+            if source is not None and _same_file(out, source):
+                raise InputError(f"{option}: the {out_name} {out} would overwrite the {in_name} "
+                                 f"input {source}; choose another name")
+
+
+def _warn(stream, finding: plausibility.Finding, kept: str) -> None:
+    if stream is not None:
+        print(f"ins-gnss: warning: {finding.message()} ({kept}: --force)", file=stream)
+
+
 def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
-              output_rate=None, odometer_csv=None) -> RunSummary:
+              output_rate=None, force=False, warn=None, progress=None,
+              odometer_csv=None) -> RunSummary:
     """`ins-gnss run`: read and validate everything first, then write the solution atomically.
     `output_rate` (Hz): write the first IMU epoch at or after each 1/output_rate s from the
     start instead of every IMU epoch. `odometer_csv`: `time,speed` (m/s) for the odometer aid.
-    With [vehicle] zero_velocity, the detected stationary periods go to NAME.events.csv."""
+    With [vehicle] zero_velocity, non_holonomic or an odometer, the detected stationary periods
+    and skipped NHC runs go to NAME.events.csv.
+
+    Plausibility (plausibility.py): a decisive finding on the inputs stops the run before it
+    starts, and innovations that show fixes and IMU disagreeing stop it before the solution is
+    renamed into place (plausibility.PlausibilityError, exit 2 at the CLI); with `force` both
+    become warnings on `warn` (default: sys.stderr) and the solution is written.
+    `progress`: a callable given the IMU rows done after each block, with `progress.total` set
+    to the row count first and `progress.close()` called when the navigation ends
+    (progress.Bar)."""
+    warn = sys.stderr if warn is None else warn
+    refuse_overwriting_inputs(
+        f"-o {solution_csv}",
+        {"solution": solution_csv, "GNSS quality file": quality_path(solution_csv),
+         "events file": quality_path(solution_csv, "events")},
+        {"IMU": imu_csv, "GNSS": gnss_csv, "config": config_toml, "odometer": odometer_csv})
     config = load_config(config_toml)
-    imu = io.read_imu(imu_csv)
+    imu = io.open_imu(imu_csv)
     gnss = io.read_gnss(gnss_csv)
     odometer = None if odometer_csv is None else io.read_odometer(odometer_csv)
+    C_imu_b = frames.euler_to_dcm(*config.mounting) if np.any(config.mounting) else None
+    head, _ = imu.head(PLAUSIBILITY_SAMPLES)         # the checks look at the log's beginning
+    findings = plausibility.check_inputs(config, head, gnss, C_imu_b)
+    warnings = []
+    decisive = [f for f in findings if f.decisive]
+    if decisive:
+        if not force:
+            raise plausibility.PlausibilityError(decisive[0])
+        _warn(warn, decisive[0], "navigated anyway")
+        warnings.append(decisive[0])
     interval = None if output_rate is None else 1.0 / float(output_rate)
-    with io.atomic_output(solution_csv) as fh:
-        sink = SolutionWriter(fh)
-        summary = navigate(config, imu, gnss, sink, output_interval=interval, odometer=odometer)
+    if progress is not None:
+        progress.total = len(imu) if isinstance(imu, io.ImuData) else None
+    with io.atomic_output(solution_csv, binary=True) as fh, \
+            SolutionWriter(fh, parquet=tables.is_parquet(solution_csv)) as sink:
+        summary = navigate(config, imu, gnss, sink, output_interval=interval, progress=progress,
+                           odometer=odometer)
+        if progress is not None:
+            progress.close()                 # before any warning or summary line
         if sink.writer is None:
             raise io.InputError(f"{imu_csv}: no IMU epoch after the first GNSS fix: nothing to write")
+        sink.close()
+        disagreement = plausibility.check_innovations(update_records(summary.navigator),
+                                                      findings, gnss_csv, imu_csv,
+                                                      quality_path(solution_csv))
+        if disagreement is not None:
+            if not force:
+                raise plausibility.PlausibilityError(disagreement, "--force keeps the solution")
+            _warn(warn, disagreement, "solution kept")
+            warnings.append(disagreement)
         quality = gnss_quality(summary.navigator)
         io.write_table(quality_path(solution_csv), quality,
                        {"time": "%.6f", "row": "%d", "accepted": "%d", "recovery": "%d", "dof": "%d",
                         "accepted_pos": "%.0f", "accepted_vel": "%.0f"})
         if summary.aiding is not None:
             write_events(quality_path(solution_csv, "events"), summary.aiding.events)
+    summary.warnings = warnings
     if log is not None:
         print(f"ins-gnss: {summary.describe()} -> {solution_csv}", file=log)
     return summary

@@ -196,11 +196,32 @@ AIRCRAFT_CYCLE = (
 AIRCRAFT_PERIOD = 330.0
 
 
-# A slow ground robot (or a pedestrian pushing a cart): 20 s at rest, then a 75 s cycle at
-# walking speeds, 0.5-1.2 m/s, with gentle turns (<= 12 deg/s), straight stretches at constant
-# speed (rest to an IMU: only GNSS tells them apart) and a 6 s stop. No body roll.
+# A slow ground robot: 20 s at rest, then a 120 s cycle at walking speed (<= 1.5 m/s) with
+# turns on the move, gentle ramps (5 %), stops and turns in place (heading changes at rest: the
+# robot spins about its vertical axis at up to 55 deg/s), no body roll.
 ROBOT_START = 20.0
 ROBOT_CYCLE = (
+    ("speed", 0.0, 4.0, 1.2),             # start 0 -> 1.2 m/s
+    ("heading", 10.0, 6.0, 90 * DEG),     # right turn on the move
+    ("gamma", 20.0, 4.0, 0.05),           # up a ramp
+    ("gamma", 30.0, 4.0, -0.05),          # level again
+    ("heading", 38.0, 8.0, -135 * DEG),   # left turn
+    ("speed", 50.0, 3.0, -1.2),           # stop
+    ("heading", 55.0, 6.0, 180 * DEG),    # turn in place
+    ("speed", 64.0, 4.0, 0.8),            # 0 -> 0.8 m/s
+    ("heading", 72.0, 5.0, 60 * DEG),     # S-bend
+    ("heading", 80.0, 5.0, -60 * DEG),
+    ("speed", 90.0, 3.0, 0.7),            # 0.8 -> 1.5 m/s
+    ("heading", 96.0, 10.0, -90 * DEG),   # left turn
+    ("speed", 110.0, 4.0, -1.5),          # stop, 6 s at rest
+)
+ROBOT_PERIOD = 120.0
+
+# A pedestrian pushing a cart (or a slow, smooth ground robot): 20 s at rest, then a 75 s cycle at
+# walking speeds, 0.5-1.2 m/s, with gentle turns (<= 12 deg/s), straight stretches at constant
+# speed (rest to an IMU: only GNSS tells them apart) and a 6 s stop. No body roll.
+CART_START = 20.0
+CART_CYCLE = (
     ("speed", 0.0, 4.0, 0.8),             # start 0 -> 0.8 m/s
     ("heading", 6.0, 8.0, 45 * DEG),      # gentle right turn
     ("speed", 16.0, 5.0, 0.4),            # 0.8 -> 1.2 m/s
@@ -209,7 +230,7 @@ ROBOT_CYCLE = (
     ("heading", 50.0, 10.0, 30 * DEG),    # a slow turn, then straight for 6 s
     ("speed", 66.0, 3.0, -0.5),           # stop, then 6 s at rest
 )
-ROBOT_PERIOD = 75.0
+CART_PERIOD = 75.0
 
 
 def car(duration, heading0=35.0 * DEG):
@@ -227,9 +248,16 @@ def aircraft(duration, heading0=75.0 * DEG):
 
 
 def robot(duration, heading0=120.0 * DEG):
-    """The slow robot profile over [0, duration] s (see ROBOT_CYCLE)."""
+    """The slow ground-robot profile over [0, duration] s (see ROBOT_CYCLE)."""
     return Profile("robot", {"heading": heading0},
                    tuple(_repeat(ROBOT_CYCLE, ROBOT_START, ROBOT_PERIOD, duration)))
+
+
+def cart(duration, heading0=120.0 * DEG):
+    """The pushed-cart profile over [0, duration] s (see CART_CYCLE): slow, smooth motion whose
+    straight stretches are rest to an IMU (the stop detector's hard case)."""
+    return Profile("cart", {"heading": heading0},
+                   tuple(_repeat(CART_CYCLE, CART_START, CART_PERIOD, duration)))
 
 
 def stationary(duration, roll=0.3 * DEG, pitch=0.5 * DEG, yaw=30.7 * DEG):
@@ -237,9 +265,10 @@ def stationary(duration, roll=0.3 * DEG, pitch=0.5 * DEG, yaw=30.7 * DEG):
     return Profile("stationary", {"heading": yaw, "alpha": pitch}, (), roll0=roll)
 
 
-PROFILES = {"car": car, "aircraft": aircraft, "stationary": stationary, "robot": robot}
+PROFILES = {"car": car, "aircraft": aircraft, "robot": robot, "cart": cart,
+            "stationary": stationary}
 
 
 def make_profile(name, duration) -> Profile:
-    """The named profile (car, aircraft, stationary, robot) covering duration (s)."""
+    """The named profile (car, aircraft, robot, cart, stationary) covering duration (s)."""
     return PROFILES[name](duration)

@@ -4,15 +4,12 @@ roll/pitch/yaw and their 1-sigma values rotated out of t.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from . import compiled, frames
 from . import error_model as em
+from . import frames, kernels
 from .strapdown import NavState
 
-_KERNELS = compiled.load("_navkernels")     # None: to_user_frames runs numpy
 _TIME_EPS = 1e-9               # s: times closer than this are the same epoch
 
 
@@ -24,50 +21,90 @@ def compact_index(n):
 
 
 def compact_covariance(P):
-    """The parts of P the solution reports: the psi, v, r 3x3 blocks and the bias variances
-    (33 values), then the scale-factor variances s_a, s_g with 21 states (39)."""
+    """The parts of P the solution reports: the psi, v, r 3x3 blocks and the variances of every
+    further state (33 values for 15 states; + 6 scale-factor variances with 21)."""
     return np.concatenate((P[em.PSI, em.PSI].ravel(), P[em.VEL, em.VEL].ravel(),
                            P[em.POS, em.POS].ravel(), np.diag(P)[9:]))
 
 
 class Recorder:
-    """Collects per-sample solution arrays chunk by chunk (t-frame quantities, compact P).
+    """The solution rows (t-frame quantities and compact P), held until they are handed out.
 
-    Rows are handed out by take(until) once final; rows at or before the last time handed out
-    are never recorded again (a re-run after a late measurement reproduces them unchanged), and
-    truncate_after(t) forgets the rows a re-run from t will record anew."""
+    A row is recorded when its sample is mechanized; its covariance follows when the covariance
+    interval it lies in closes (fill: P interpolated linearly in time between the interval's
+    ends). take(until) hands out the rows earlier than `until` whose P is known; rows at or
+    before the last time handed out are never recorded again (a re-run after a late measurement
+    reproduces them unchanged). truncate_after(t) forgets the rows later than t, unfill_after(t)
+    the covariance of the rows later than t (both for a re-run from a checkpoint)."""
 
     KEYS = ("time", "C_b_t", "v_tb_t", "r_tb_t", "b_a", "b_g", "P_compact", "s_a", "s_g")
 
-    def __init__(self):
-        self.chunks = []
+    def __init__(self, width, scale_factors=False):
+        self.width = width                      # values per compact P row
+        self.scale_factors = scale_factors
+        self.chunks = []                        # [time, C, v, r, b_a, b_g, P_compact, (s_a, s_g)]
+        self.filled = 0                         # rows (from the first held) whose P is known
+        self._rows_total = 0
         self.taken_until = -np.inf
 
-    def add(self, time, C_b_t, v_tb_t, r_tb_t, b_a, b_g, P_compact, s_a=None, s_g=None):
-        """s_a, s_g: the scale-factor estimates, recorded only when given (21 states)."""
-        time = np.asarray(time)
-        if time.size and time[0] <= self.taken_until:
+    def add(self, time, C_b_t, v_tb_t, r_tb_t, b_a, b_g, s_a=None, s_g=None):
+        """Rows of mechanized samples, their P to follow (fill)."""
+        if len(time) and time[0] <= self.taken_until:
             new = time > self.taken_until
-            time, C_b_t, v_tb_t, r_tb_t, P_compact = (a[new] for a in (time, C_b_t, v_tb_t, r_tb_t, P_compact))
+            time, C_b_t, v_tb_t, r_tb_t = time[new], C_b_t[new], v_tb_t[new], r_tb_t[new]
         n = len(time)
         if n == 0:
             return
-        scales = (() if s_a is None else (np.broadcast_to(s_a, (n, 3)).copy(),
-                                          np.broadcast_to(s_g, (n, 3)).copy()))
-        self.chunks.append((time, C_b_t, v_tb_t, r_tb_t,
-                            np.broadcast_to(b_a, (n, 3)).copy(),
-                            np.broadcast_to(b_g, (n, 3)).copy(), P_compact) + scales)
+        row = [time, C_b_t, v_tb_t, r_tb_t, np.broadcast_to(b_a, (n, 3)).copy(),
+               np.broadcast_to(b_g, (n, 3)).copy(), np.full((n, self.width), np.nan)]
+        if self.scale_factors:
+            row += [np.broadcast_to(s_a, (n, 3)).copy(), np.broadcast_to(s_g, (n, 3)).copy()]
+        self.chunks.append(row)
+        self._rows_total += n
+
+    def _rows(self):
+        return sum(len(c[0]) for c in self.chunks)
+
+    def _unfilled_from(self):
+        """(chunk index, row offset) of the first row whose P is unknown; the unknown rows are
+        the last ones, so this walks back from the end."""
+        unfilled = self._rows_total - self.filled
+        k = len(self.chunks)
+        while unfilled > 0 and k > 0:
+            k -= 1
+            unfilled -= len(self.chunks[k][0])
+        return k, -unfilled
+
+    def fill(self, t_start, P_start, t_ends, P_ends):
+        """Covariance of the rows in (t_start, t_ends[-1]]: compact P interpolated linearly in
+        time, P_start (width,) at t_start, P_ends (m, width) at the interval ends t_ends (m,)."""
+        t_all = np.concatenate(([t_start], t_ends))
+        P_all = np.vstack((P_start[None], P_ends))
+        k, skip = self._unfilled_from()
+        for chunk in self.chunks[k:]:
+            time = chunk[0]
+            todo = slice(skip, int(np.searchsorted(time, t_ends[-1] + _TIME_EPS)))
+            skip = 0
+            t = time[todo]
+            if len(t) == 0:
+                break
+            j = np.clip(np.searchsorted(t_all, t - _TIME_EPS) - 1, 0, len(t_ends) - 1)
+            w = ((t - t_all[j]) / (t_all[j + 1] - t_all[j]))[:, None]
+            chunk[6][todo] = (1.0 - w) * P_all[j] + w * P_all[j + 1]
+            self.filled += len(t)
+            if todo.stop < len(time):
+                break
 
     def replace_last(self, state: NavState, P_compact):
         """Overwrite the last recorded epoch if it is state.time (a fix applied exactly at an
         IMU epoch: the solution there includes the fix)."""
         if not self.chunks or abs(self.chunks[-1][0][-1] - state.time) > _TIME_EPS:
             return
-        time, C, v, r, ba, bg, Pc = self.chunks[-1][:7]
-        C[-1], v[-1], r[-1], ba[-1], bg[-1], Pc[-1] = (state.C_b_t, state.v_tb_t, state.r_tb_t,
-                                                        state.b_a, state.b_g, P_compact)
-        if len(self.chunks[-1]) > 7:
-            self.chunks[-1][7][-1], self.chunks[-1][8][-1] = state.s_a, state.s_g
+        c = self.chunks[-1]
+        c[1][-1], c[2][-1], c[3][-1], c[4][-1], c[5][-1], c[6][-1] = (
+            state.C_b_t, state.v_tb_t, state.r_tb_t, state.b_a, state.b_g, P_compact)
+        if self.scale_factors:
+            c[7][-1], c[8][-1] = state.s_a, state.s_g
 
     def truncate_after(self, t):
         """Forget the rows later than t (s)."""
@@ -75,23 +112,45 @@ class Recorder:
             self.chunks.pop()
         if self.chunks and self.chunks[-1][0][-1] > t:
             keep = self.chunks[-1][0] <= t
-            self.chunks[-1] = tuple(a[keep] for a in self.chunks[-1])
+            self.chunks[-1] = [a[keep] for a in self.chunks[-1]]
+        self._rows_total = self._rows()
+        self.filled = min(self.filled, self._rows_total)
+
+    def unfill_after(self, t):
+        """Mark the covariance of the rows later than t (s) unknown again."""
+        before = 0
+        for chunk in self.chunks:
+            n_before = int(np.searchsorted(chunk[0], t + _TIME_EPS))
+            before += n_before
+            if n_before < len(chunk[0]):
+                break
+        self.filled = min(self.filled, before)
 
     def take(self, until=np.inf):
-        """The recorded epochs earlier than `until` (s) as arrays, forgotten here: dict of t-frame
-        quantities (KEYS), or None."""
-        out = []
-        while self.chunks and self.chunks[0][0][-1] < until:
-            out.append(self.chunks.pop(0))
-        if self.chunks and self.chunks[0][0][0] < until:
-            first = self.chunks[0]
-            early = first[0] < until
-            out.append(tuple(a[early] for a in first))
-            self.chunks[0] = tuple(a[~early] for a in first)
+        """The recorded rows earlier than `until` (s) whose P is known, as arrays (KEYS), and
+        forget them here; None if there are none."""
+        out, budget = [], self.filled
+        while self.chunks and budget > 0:
+            chunk = self.chunks[0]
+            n = min(budget, int(np.searchsorted(chunk[0], until, side="left")))
+            if n == 0:
+                break
+            if n == len(chunk[0]):
+                out.append(self.chunks.pop(0))
+            else:
+                out.append([a[:n] for a in chunk])
+                self.chunks[0] = [a[n:] for a in chunk]
+            budget -= n
+            if n < len(chunk[0]):
+                break
         if not out:
             return None
+        taken = sum(len(c[0]) for c in out)
+        self.filled -= taken
+        self._rows_total -= taken
         self.taken_until = max(self.taken_until, float(out[-1][0][-1]))
-        return {k: np.concatenate(p) for k, p in zip(self.KEYS, zip(*out))}
+        keys = self.KEYS if self.scale_factors else self.KEYS[:7]
+        return {k: np.concatenate(p) for k, p in zip(keys, zip(*out))}
 
 
 def to_user_frames(frame: frames.TangentialFrame, data):
@@ -101,22 +160,18 @@ def to_user_frames(frame: frames.TangentialFrame, data):
     (deg, yaw in [0, 360)); sigmas: C_t^n P C_n^t for position/velocity, E^-1 C_t^n P_psi C_n^t
     E^-T for the Euler angles (E from frames.euler_error_jacobian), biases' sqrt of the diagonal.
     With scale-factor states (data has s_a, s_g): gyro_scale_x..z, accel_scale_x..z and their
-    _std_ columns, in ppm. The rotations run in the compiled kernel (_navkernels.user_frames,
-    row by row) where it is built, else in numpy (_user_frames_numpy).
+    _std_ columns, in ppm. The rotations run in kernels.user_frames (row by row).
     """
     lat, lon, h = frame.to_geodetic(data["r_tb_t"])
-    Pc = data["P_compact"]
-    if _KERNELS is not None:
-        n = len(lat)
-        user = np.empty((n, 15))
-        _KERNELS.user_frames(n, Pc.shape[1], np.radians(lat), np.radians(lon), frame.C_t_e,
-                             np.ascontiguousarray(data["C_b_t"], dtype=float),
-                             np.ascontiguousarray(data["v_tb_t"], dtype=float),
-                             np.ascontiguousarray(Pc, dtype=float), user)
-        v_n, (roll, pitch, yaw) = user[:, 0:3], user[:, 3:6].T
-        pos_std, vel_std, att_std = user[:, 6:9], user[:, 9:12], user[:, 12:15]
-    else:
-        v_n, roll, pitch, yaw, pos_std, vel_std, att_std = _user_frames_numpy(frame, lat, lon, data)
+    Pc = np.ascontiguousarray(data["P_compact"], dtype=float)
+    n = len(lat)
+    user = np.empty((n, 15))
+    kernels.user_frames(n, Pc.shape[1], np.ascontiguousarray(np.radians(lat)),
+                        np.ascontiguousarray(np.radians(lon)), np.ascontiguousarray(frame.C_t_e),
+                        np.ascontiguousarray(data["C_b_t"], dtype=float),
+                        np.ascontiguousarray(data["v_tb_t"], dtype=float), Pc, user)
+    v_n, (roll, pitch, yaw) = user[:, 0:3], user[:, 3:6].T
+    pos_std, vel_std, att_std = user[:, 6:9], user[:, 9:12], user[:, 12:15]
     ba_var, bg_var = Pc[:, 27:30], Pc[:, 30:33]
     out = {"time": data["time"], "lat": lat, "lon": lon, "height": h,
            "vel_n": v_n[:, 0], "vel_e": v_n[:, 1], "vel_d": v_n[:, 2],
@@ -139,37 +194,3 @@ def to_user_frames(frame: frames.TangentialFrame, data):
             for axis, k in zip("xyz", range(3)):
                 out[f"{name}_std_{axis}"] = np.sqrt(np.maximum(var[:, k], 0.0)) * 1e6
     return out
-
-
-def _user_frames_numpy(frame, lat, lon, data):
-    """to_user_frames' rotations with numpy: (v_n (n, 3), roll, pitch, yaw (deg, yaw in
-    [0, 360)), pos_std, vel_std, att_std (n, 3))."""
-    C_t_n = frame.C_t_n_many(lat, lon)
-    v_n = np.einsum("nij,nj->ni", C_t_n, data["v_tb_t"])
-    C_b_n = C_t_n @ data["C_b_t"]
-    roll, pitch, yaw = frames.dcm_to_euler(C_b_n)
-    Pc = data["P_compact"]
-    P_psi = Pc[:, 0:9].reshape(-1, 3, 3)
-    P_v = Pc[:, 9:18].reshape(-1, 3, 3)
-    P_r = Pc[:, 18:27].reshape(-1, 3, 3)
-    C_n_t = np.swapaxes(C_t_n, 1, 2)
-
-    def rotated_diag(P):
-        return np.sqrt(((C_t_n @ P) * C_t_n).sum(axis=-1))     # diag(C P C^T), no 3-operand einsum
-
-    # Euler-angle covariance: E^-1 P_psi^n E^-T, E singular only at pitch = +-90 deg
-    cp = np.cos(pitch)
-    cp = np.where(np.abs(cp) < 1e-6, 1e-6, cp)
-    sp, cy, sy = np.sin(pitch), np.cos(yaw), np.sin(yaw)
-    z = np.zeros_like(cp)
-    E_inv = np.stack([np.stack([cy / cp, sy / cp, z], -1),
-                      np.stack([-sy, cy, z], -1),
-                      np.stack([sp * cy / cp, sp * sy / cp, np.ones_like(cp)], -1)], -2)
-    P_psi_n = C_t_n @ P_psi @ C_n_t
-    euler_var = ((E_inv @ P_psi_n) * E_inv).sum(axis=-1)      # diag(E^-1 P E^-T)
-    deg = 180.0 / math.pi
-    pos_std, vel_std = rotated_diag(P_r), rotated_diag(P_v)
-    att_std = np.sqrt(np.maximum(euler_var, 0.0)) * deg
-    yaw_deg = (yaw * deg) % 360.0
-    return (v_n, roll * deg, pitch * deg, np.where(yaw_deg >= 360.0, 0.0, yaw_deg),
-            pos_std, vel_std, att_std)

@@ -154,19 +154,29 @@ def _windows(time, dt, dtheta_b, dv_b, window, smoothing):
     dt_med = float(np.median(dt))
     n_b = max(1, int(round(smoothing / dt_med)))        # samples per block
     n_blocks = n // n_b
+    used = n_blocks * n_b
+    T = dt[:used].reshape(n_blocks, n_b).sum(axis=1)
+    return _windows_from_sums(time[n_b - 1:used:n_b], T,
+                              dtheta_b[:used].reshape(n_blocks, n_b, 3).sum(axis=1),
+                              dv_b[:used].reshape(n_blocks, n_b, 3).sum(axis=1), n_b, dt_med,
+                              window)
+
+
+def _windows_from_sums(block_end, T, sum_dtheta_b, sum_dv_b, n_b, dt_med, window):
+    """_Windows from per-block sums: the time of each block's last row (s), its duration T (s),
+    and its sums of dtheta (rad) and dv (m/s); None when the log is shorter than one window."""
+    n_blocks = T.size
     n_w = max(2, int(round(window / (n_b * dt_med))))   # blocks per window
     if n_blocks < n_w:
         return None
-    used = n_blocks * n_b
-    T = dt[:used].reshape(n_blocks, n_b).sum(axis=1)
-    omega = dtheta_b[:used].reshape(n_blocks, n_b, 3).sum(axis=1) / T[:, None]
-    f = dv_b[:used].reshape(n_blocks, n_b, 3).sum(axis=1) / T[:, None]
+    omega = sum_dtheta_b / T[:, None]
+    f = sum_dv_b / T[:, None]
     _, f_var = rolling(np.linalg.norm(f, axis=1), n_w)
     _, w_var = rolling(omega, n_w)
     f_win, _ = rolling(f, n_w)
     w_win, _ = rolling(omega, n_w)
     zero = np.zeros((1, 3))
-    return _Windows(n_b, n_w, time[n_b - 1:used:n_b], f, omega, f_var, w_var.max(axis=1),
+    return _Windows(n_b, n_w, block_end, f, omega, f_var, w_var.max(axis=1),
                     f_win + f[0], w_win + omega[0], np.concatenate([zero, np.cumsum(f, axis=0)]),
                     np.concatenate([zero, np.cumsum(omega, axis=0)]))
 
@@ -248,6 +258,93 @@ def _mean_at_rest(found: StationaryPeriod, gnss, v, sigma) -> bool:
     return float(np.hypot(*mean)) <= limit
 
 
+RATE_ROWS = 20000           # rows whose median interval sets a log's block length (n_b)
+
+
+class BlockSums:
+    """The 0.1-s block sums of a whole log, accumulated block by block (`add`), which is all
+    detect_stationary_periods needs: a log read as a stream is never held in memory (6 sums and
+    2 times per 0.1 s: 6 MB per hour). Blocks are runs of n_b consecutive rows from the log's
+    first row, n_b = round(smoothing / median interval of the first RATE_ROWS rows), so a log
+    gives the same blocks whatever pieces it is added in.
+
+    Per block: first_time, last_time (s, its first and last rows' time tags), T (s, the sum of its
+    rows' intervals; the first row's interval is taken as the second's), sum_dtheta_b (rad) and
+    sum_dv_b (m/s). The rows after the last whole block are kept as a remainder (a period that
+    reaches the end of the log takes them in)."""
+
+    def __init__(self, smoothing=SMOOTHING):
+        self.smoothing = smoothing
+        self.n_b = None
+        self.dt_med = None
+        self.rows = 0
+        self.last_row_time = None
+        self._pending = []                 # (time, dt, dtheta_b, dv_b) rows not yet in a block
+        self._parts = []                   # per add: (first_time, last_time, T, sum_th, sum_dv)
+        self._previous = None              # time of the last row added
+        self._first = None                 # a one-row first piece, until the next rows come
+
+    def add(self, time, dtheta_b, dv_b) -> None:
+        """The next rows of the log: time (k,) s, dtheta_b and dv_b (k, 3) increments (body axes)."""
+        time = np.asarray(time, dtype=float)
+        dtheta_b, dv_b = np.asarray(dtheta_b, dtype=float), np.asarray(dv_b, dtype=float)
+        if time.size == 0:
+            return
+        if self._previous is None:
+            if self._first is not None:    # a one-row first piece waited for its interval
+                t0, a0, b0 = self._first
+                time, dtheta_b, dv_b = (np.concatenate((t0, time)), np.concatenate((a0, dtheta_b)),
+                                        np.concatenate((b0, dv_b)))
+                self._first = None
+            if time.size < 2:
+                self._first = (time, dtheta_b, dv_b)
+                return
+            first = 2.0 * time[0] - time[1]
+        else:
+            first = self._previous
+        dt = np.diff(time, prepend=first)
+        self._previous = float(time[-1])
+        self.rows += time.size
+        self.last_row_time = float(time[-1])
+        self._pending.append((time, dt, dtheta_b, dv_b))
+        if self.n_b is None and sum(p[0].size for p in self._pending) < RATE_ROWS:
+            return
+        self._flush()
+
+    def _joined(self):
+        return tuple(np.concatenate([p[k] for p in self._pending]) for k in range(4))
+
+    def _flush(self):
+        time, dt, dth, dv = self._joined()
+        if self.n_b is None:
+            self.dt_med = float(np.median(dt[:RATE_ROWS]))
+            self.n_b = max(1, int(round(self.smoothing / self.dt_med)))
+        n_b = self.n_b
+        n_blocks = time.size // n_b
+        used = n_blocks * n_b
+        if n_blocks:
+            self._parts.append((time[:used:n_b], time[n_b - 1:used:n_b],
+                                dt[:used].reshape(n_blocks, n_b).sum(axis=1),
+                                dth[:used].reshape(n_blocks, n_b, 3).sum(axis=1),
+                                dv[:used].reshape(n_blocks, n_b, 3).sum(axis=1)))
+        self._pending = [(time[used:], dt[used:], dth[used:], dv[used:])] if used < time.size else []
+
+    def finish(self) -> dict:
+        """The block arrays (first_time, last_time, T, sum_dtheta_b, sum_dv_b) and the remainder
+        (rest_T, rest_dtheta_b, rest_dv_b: the rows after the last whole block), once all rows
+        are added."""
+        if self._pending:
+            self._flush()
+        names = ("first_time", "last_time", "T", "sum_dtheta_b", "sum_dv_b")
+        out = {n: (np.concatenate([p[k] for p in self._parts]) if self._parts
+                   else np.zeros((0,) + ((3,) if k > 2 else ()))) for k, n in enumerate(names)}
+        rest = self._joined() if self._pending else None
+        out["rest_T"] = float(rest[1].sum()) if rest is not None else 0.0
+        out["rest_dtheta_b"] = rest[2].sum(axis=0) if rest is not None else np.zeros(3)
+        out["rest_dv_b"] = rest[3].sum(axis=0) if rest is not None else np.zeros(3)
+        return out
+
+
 def detect_stationary_periods(time, dtheta_b, dv_b, noise: ImuNoise, gnss=None,
                               sigma_velocity=0.2, odometer=None, odometer_rest_speed=0.05,
                               window=1.0, smoothing=SMOOTHING, min_duration=MIN_STATIONARY,
@@ -260,17 +357,35 @@ def detect_stationary_periods(time, dtheta_b, dv_b, noise: ImuNoise, gnss=None,
     when the file has no velocity sigmas). odometer: (time (k,) s, speed (k,) m/s) whose |speed|
     above odometer_rest_speed (m/s) vetoes rest. gyro_level: apply the gyro level test
     (gyro_level_threshold). Thresholds from `noise` (the [imu] figures) and the floors.
+    For a log read block by block, accumulate a BlockSums and call stationary_periods_from_sums.
     """
     time = np.asarray(time, dtype=float)
-    dtheta_b, dv_b = np.asarray(dtheta_b, dtype=float), np.asarray(dv_b, dtype=float)
     if time.size < 2:
         return []
-    dt = intervals(time)
-    w = _windows(time, dt, dtheta_b, dv_b, window, smoothing)
+    sums = BlockSums(smoothing)
+    sums.add(time, dtheta_b, dv_b)
+    return stationary_periods_from_sums(sums, noise, gnss, sigma_velocity, odometer,
+                                        odometer_rest_speed, window, min_duration, k_sigma,
+                                        gyro_level)
+
+
+def stationary_periods_from_sums(sums: BlockSums, noise: ImuNoise, gnss=None, sigma_velocity=0.2,
+                                 odometer=None, odometer_rest_speed=0.05, window=1.0,
+                                 min_duration=MIN_STATIONARY, k_sigma=K_SIGMA,
+                                 gyro_level=True) -> list[StationaryPeriod]:
+    """detect_stationary_periods on a log's BlockSums (every row added). The periods' rows
+    start_index..end_index-1 are the log's; a period's duration and means come from its blocks'
+    sums (and the remainder's, for a period that reaches the end of the log)."""
+    b = sums.finish()
+    if sums.rows < 2 or sums.n_b is None:
+        return []
+    n_b = sums.n_b
+    w = _windows_from_sums(b["last_time"], b["T"], b["sum_dtheta_b"], b["sum_dv_b"], n_b,
+                           sums.dt_med, window)
     if w is None:
         return []
     th_fvar, th_wvar, th_fshift, th_wshift = stationary_thresholds(
-        noise, window, w.n_b * float(np.median(dt)), k_sigma)
+        noise, window, n_b * sums.dt_med, k_sigma)
     n_win = w.f_var.size
     ok = (w.f_var <= th_fvar) & (w.w_var <= th_wvar)
     if gyro_level:
@@ -284,6 +399,10 @@ def detect_stationary_periods(time, dtheta_b, dv_b, noise: ImuNoise, gnss=None,
     if odometer is not None:
         odo_time, odo_speed = (np.asarray(a, float) for a in odometer)
         ok &= ~_veto(w, odo_time, np.abs(odo_speed) > odometer_rest_speed, n_win)
+    c_T = np.concatenate(([0.0], np.cumsum(b["T"])))
+    c_th = np.vstack((np.zeros((1, 3)), np.cumsum(b["sum_dtheta_b"], axis=0)))
+    c_dv = np.vstack((np.zeros((1, 3)), np.cumsum(b["sum_dv_b"], axis=0)))
+    n_blocks = b["T"].size
     periods = []
     p = 0
     while p < n_win:
@@ -292,9 +411,16 @@ def detect_stationary_periods(time, dtheta_b, dv_b, noise: ImuNoise, gnss=None,
             break
         p += int(start[0])
         j = _grow(w, p, ok, th_fshift, th_wshift)
-        i0, i1 = p * w.n_b, (time.size if j == n_win else j * w.n_b)
+        to_end = j == n_win
+        k = n_blocks if to_end else j                      # blocks p..k-1
+        i0, i1 = p * n_b, (sums.rows if to_end else j * n_b)
         if i1 - i0 >= 2:
-            found = period(time, dt, dtheta_b, dv_b, i0, i1)
+            duration = float(c_T[k] - c_T[p]) + (b["rest_T"] if to_end else 0.0)
+            sum_th = c_th[k] - c_th[p] + (b["rest_dtheta_b"] if to_end else 0.0)
+            sum_dv = c_dv[k] - c_dv[p] + (b["rest_dv_b"] if to_end else 0.0)
+            end_time = sums.last_row_time if to_end else float(b["last_time"][k - 1])
+            found = StationaryPeriod(int(i0), int(i1), float(b["first_time"][p]), end_time,
+                                     duration, sum_th / duration, sum_dv / duration)
             if found.duration >= min_duration and (v is None or _mean_at_rest(found, gnss, v, sigma)):
                 periods.append(found)
         p = max(j, p + 1)

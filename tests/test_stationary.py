@@ -15,7 +15,7 @@ DURATION = 240.0
 
 @pytest.fixture(scope="module")
 def robot():
-    return simulate.simulate(profile="robot", duration=DURATION, imu_errors="mems", seed=3)
+    return simulate.simulate(profile="cart", duration=DURATION, imu_errors="mems", seed=3)
 
 
 def true_speed(result, start, end):

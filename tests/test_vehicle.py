@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from ins_gnss import error_model as em
-from ins_gnss import io, simulate
-from ins_gnss.config import parse_config
+from ins_gnss import io, pipeline, simulate
+from ins_gnss.config import load_config, parse_config
 from ins_gnss.errors import InputError
 from ins_gnss.measurements import ImuContext, Measurement
 from ins_gnss.measurements import vehicle as veh
@@ -312,7 +312,7 @@ def test_false_stops_are_refused_while_the_filter_can_tell():
     0.5-1.2 m/s (test_stationary.py). For the first 30 s of the outage the filter's velocity is
     good enough for the chi-square gate to refuse every such zero-velocity update, and the
     events file marks those periods; the stops with GNSS present are applied."""
-    robot = simulate.simulate(profile="robot", duration=150.0, imu_errors="mems", seed=3,
+    robot = simulate.simulate(profile="cart", duration=150.0, imu_errors="mems", seed=3,
                               outages=[(100.0, 60.0)])
     aided = drive(robot, {"zero_velocity": True})
     nav = aided["summary"].navigator
@@ -373,3 +373,32 @@ def test_bad_odometer_ends_with_exit_2(capsys, files, tmp_path, change, must):
     assert code == 2 and len(err.strip().splitlines()) == 1, err
     assert must in err and str(bad) in err
     assert not out.exists() and not (tmp_path / "sol.events.csv").exists()
+
+
+def test_a_streamed_log_gives_the_same_aided_run(files, monkeypatch):
+    """The aids are made from the blocks the navigation is fed (with HISTORY s of rows kept
+    before each), and the stops from a first pass over the file's 0.1-s sums: an IMU file read
+    block by block (io.open_imu, as `ins-gnss run` does) gives the run that the same file read
+    into memory gives (io.read_imu), and the vehicle updates do not depend on the block size."""
+    config = load_config(files / "config.toml")
+    gnss = io.read_gnss(files / "gnss.csv")
+    odometer = io.read_odometer(files / "odometer.csv")
+    runs = []
+    for block_rows, read in ((20000, io.read_imu), (700, io.read_imu), (700, io.open_imu)):
+        monkeypatch.setattr(pipeline, "BLOCK_SAMPLES", block_rows)
+        blocks = []
+        summary = pipeline.navigate(config, read(files / "imu.csv"), gnss, sink=blocks.append,
+                                    odometer=odometer)
+        runs.append((summary, {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}))
+    (one, sol_one), (a, sol_a), (b, sol_b) = runs
+    assert len(sol_a["time"]) > 4 * 700                                      # several blocks
+    events = [[(e.start, e.end, e.kind) for e in s.aiding.events] for s, _ in runs]
+    assert events[0] == events[1] == events[2] and events[0]
+    vehicle = [[(u.kind, u.time) for u in s.navigator.updates if u.kind in ("nhc", "zupt", "zaru",
+                                                                             "odometer")]
+               for s, _ in runs]
+    assert vehicle[0] == vehicle[1] == vehicle[2]
+    assert {"nhc", "zupt", "zaru", "odometer"} <= {k for k, _ in vehicle[0]}
+    for name in ("lat", "lon", "height", "yaw"):
+        np.testing.assert_array_equal(sol_a[name], sol_b[name])
+    np.testing.assert_allclose(sol_one["lat"], sol_a["lat"], rtol=0, atol=1e-9)    # deg: < 0.1 mm

@@ -9,7 +9,21 @@ Velocity (antenna velocity in t):
     H_v = I,  H_psi = -[(C^ (omega_tb_b x l_b)) x] + [(C^ l_b) x][omega_ie_t x],  H_bg = C^ [l_b x]
 (the gyro-bias term because delta omega_ib_b = -delta b_g). With gyro scale-factor states
 (n_states = 21), delta omega_ib_b = -D_g (delta b_g + diag(omega^) delta s_g), D_g = diag(1/(1+s^_g)),
-so H_bg = C^ [l_b x] D_g and H_sg = C^ [l_b x] D_g diag(omega^_ib_b).
+so H_bg = C^ [l_b x] D_g and H_sg = C^ [l_b x] D_g diag(omega^_ib_b); with gyro misalignment
+states (error_model) also H_mg = C^ [l_b x] D_g J(omega^_ib_b).
+
+Time-correlated position error ([gnss] correlation_time tau > 0, correlated_fraction c > 0). The
+fix's error in t is e = sqrt(c) L u + w: L = C_n^t diag(sigma_ned) the square root of the fix's
+covariance (sigma from the file or [gnss] sigma_*), u (3,) a unit-variance first-order
+Gauss-Markov state per local NED axis (error_model.AugmentedState "gnss_pos_error", sigma 1,
+correlation time tau), w white with covariance (1 - c) L L^T. So each fix's total covariance is
+still L L^T (the file's sigma), c of it correlated, exactly also when sigma varies from fix to
+fix (the state is unit-variance; the fix's own sigma scales it in H):
+
+    z = r~_ta_t - (r^_tb_t + C^ l_b + sqrt(c) L u^),   H_u = sqrt(c) L,   R = (1 - c) L L^T
+
+(u^ the state's nominal value, fed back like any other). Velocity stays white: Doppler
+velocity errors are close to white (README, "GNSS error model").
 """
 from __future__ import annotations
 
@@ -17,10 +31,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..error_model import BG, N_STATES, N_STATES_SF, POS, PSI, SG, VEL
+import math
+
+from ..error_model import (BG, N_STATES, N_STATES_SF, POS, PSI, SG, VEL, AugmentedState,
+                           StateLayout, misalignment_jacobian)
 from ..frames import skew
 from ..strapdown import NavState
 from .base import finite_time, finite_vector, positive_sigma
+
+_I3 = np.eye(3)
 
 
 def antenna_position(state: NavState, lever_arm_b):
@@ -39,25 +58,31 @@ def position_innovation(state: NavState, r_ta_t_meas, lever_arm_b, n_states=N_ST
     lever_t = state.C_b_t @ lever_arm_b
     dz = r_ta_t_meas - (state.r_tb_t + lever_t)
     H = np.zeros((3, n_states))
-    H[:, POS] = np.eye(3)
+    H[:, POS] = _I3
     H[:, PSI] = -skew(lever_t)
     return dz, H
 
 
 def velocity_innovation(state: NavState, v_ta_t_meas, lever_arm_b, omega_ib_b, omega_ie_t,
-                        n_states=N_STATES):
-    """(dz (3,), H (3, n_states)) for a measured antenna velocity in t; omega_ib_b corrected."""
+                        n_states=N_STATES, layout: StateLayout | None = None):
+    """(dz (3,), H (3, n_states)) for a measured antenna velocity in t; omega_ib_b corrected.
+    With a layout, H has layout.n_sensor columns (scale-factor and misalignment blocks filled)."""
     C = state.C_b_t
     omega_tb_b = omega_ib_b - C.T @ omega_ie_t
     lever_rate_t = C @ (skew(omega_tb_b) @ lever_arm_b)     # np.cross costs ~10x more
     dz = v_ta_t_meas - (state.v_tb_t + lever_rate_t)
-    H = np.zeros((3, n_states))
-    H[:, VEL] = np.eye(3)
+    if layout is None:
+        layout = StateLayout(n_states == N_STATES_SF)
+    H = np.zeros((3, layout.n_sensor))
+    H[:, VEL] = _I3
     H[:, PSI] = -skew(lever_rate_t) + skew(C @ lever_arm_b) @ skew(omega_ie_t)
-    if n_states == N_STATES_SF:
+    if layout.motion_coupled:
         CLD = C @ skew(lever_arm_b) / (1.0 + state.s_g)
         H[:, BG] = CLD
-        H[:, SG] = CLD * omega_ib_b
+        if layout.scale_factors:
+            H[:, SG] = CLD * omega_ib_b
+        if "m_g" in layout:
+            H[:, layout["m_g"]] = CLD @ misalignment_jacobian(omega_ib_b)
     else:
         H[:, BG] = C @ skew(lever_arm_b)
     return dz, H
@@ -85,59 +110,122 @@ class GnssObservation:
     index: int = -1
 
 
-def measurements_from(fix: GnssObservation, frame, lever_arm_b) -> list:
-    """The GnssPosition and/or GnssVelocity of a user's fix, in the t frame of `frame`:
-    r_ta_t from geodetic via the frame's origin, R = C_n^t diag(sigma^2) C_t^n (local NED at the
-    fix to t). Refuses (ValueError naming the field) NaN/inf values and sigmas <= 0 or not finite,
-    and a fix with neither part."""
+CORRELATED_ERROR_BLOCK = "gnss_pos_error"     # the AugmentedState of the correlated fix error
+
+
+def correlated_error_states(config) -> tuple:
+    """The augmented states the configuration's GNSS error model needs: the unit-variance
+    Gauss-Markov position error u (3, correlation time [gnss] correlation_time) when both
+    correlation_time and correlated_fraction are > 0, else none."""
+    tau = float(getattr(config, "gnss_correlation_time", 0.0))
+    share = float(getattr(config, "gnss_correlated_fraction", 0.0))
+    if tau > 0.0 and share > 0.0:
+        return (AugmentedState(CORRELATED_ERROR_BLOCK, 3, 1.0, tau),)
+    return ()
+
+
+def measurements_from(fix: GnssObservation, frame, lever_arm_b, correlated_fraction=0.0) -> list:
+    """The GnssPosition and/or GnssVelocity of a user's fix, in the t frame of `frame` (see
+    measurements_from_arrays). Refuses (ValueError naming the field) NaN/inf values and sigmas
+    <= 0 or not finite, and a fix with neither part."""
     owner = f"GNSS fix at t={fix.time!r}"
     time = finite_time(owner, fix.time)
     has_position = fix.lat_deg is not None or fix.lon_deg is not None or fix.height is not None
     has_velocity = fix.velocity_n is not None
     if not (has_position or has_velocity):
         raise ValueError(f"{owner}: neither a position (lat_deg, lon_deg, height) nor a velocity")
+    position = velocity = None
+    if has_position:
+        position = (finite_vector(owner, "lat_deg", fix.lat_deg, 1),
+                    finite_vector(owner, "lon_deg", fix.lon_deg, 1),
+                    finite_vector(owner, "height", fix.height, 1),
+                    positive_sigma(owner, "sigma_ned", fix.sigma_ned, 3)[None])
+        if abs(position[0][0]) > 90.0:
+            raise ValueError(f"{owner}: lat_deg must be within [-90, 90], got {position[0][0]!r}")
+    if has_velocity:
+        velocity = (finite_vector(owner, "velocity_n", fix.velocity_n, 3)[None],
+                    positive_sigma(owner, "sigma_velocity_ned", fix.sigma_velocity_ned, 3)[None])
+    return measurements_from_arrays(np.array([time]), position, velocity, frame, lever_arm_b,
+                                    np.array([fix.index]), correlated_fraction)[0]
+
+
+def measurements_from_arrays(time, position, velocity, frame, lever_arm_b, index=None,
+                             correlated_fraction=0.0):
+    """GNSS fixes given as arrays -> per fix the list [GnssPosition, GnssVelocity] (either may be
+    absent), converted to the t frame of `frame` at once:
+
+        r_ta_t from geodetic (lat, lon, h) through the frame's origin (pymap3d),
+        R = C_n_t diag(sigma^2) C_t_n with C_n_t the local NED at the fix to t;
+
+    with correlated_fraction c > 0 the position's R keeps the white (1 - c) of that and
+    L_correlated = sqrt(c) C_n_t diag(sigma) scales the correlated-error state (module doc).
+
+    time (m,) s; position = (lat_deg (m,), lon_deg (m,), height (m,), sigma_ned (m, 3)) or None;
+    velocity = (velocity_n (m, 3), sigma_velocity_ned (m, 3)) or None; index (m,) source rows.
+    The values must be finite and the sigmas > 0 (the callers check: the readers, or
+    measurements_from). A velocity-only fix is rotated with the NED at the frame's origin (its
+    own position is unknown; across a tangential frame's span the two differ by < 1e-3 rad per
+    6 km)."""
+    m = len(time)
+    lever = np.asarray(lever_arm_b, float)
+    index = np.full(m, -1) if index is None else np.asarray(index)
+    if position is not None:
+        lat, lon, h, sigma = position
+        r_ta_t = frame.from_geodetic(lat, lon, h).reshape(m, 3)
+        C_n_t = np.swapaxes(frame.C_t_n_many(lat, lon), 1, 2)
+        share = float(correlated_fraction)
+        R_r = (C_n_t * (sigma ** 2 * (1.0 - share))[:, None, :]) @ np.swapaxes(C_n_t, 1, 2)
+        L = None if share <= 0.0 else C_n_t * (sigma * math.sqrt(share))[:, None, :]
+    else:
+        C_n_t = np.broadcast_to(frame.C_t_n(frame.lat0_deg, frame.lon0_deg).T, (m, 3, 3))
+        L = None
+    if velocity is not None:
+        vel, sigma_v = velocity
+        v_ta_t = np.einsum("mij,mj->mi", C_n_t, vel)
+        R_v = (C_n_t * (sigma_v ** 2)[:, None, :]) @ np.swapaxes(C_n_t, 1, 2)
     out = []
-    if has_position:
-        lat = finite_vector(owner, "lat_deg", fix.lat_deg, 1)[0]
-        lon = finite_vector(owner, "lon_deg", fix.lon_deg, 1)[0]
-        h = finite_vector(owner, "height", fix.height, 1)[0]
-        if abs(lat) > 90.0:
-            raise ValueError(f"{owner}: lat_deg must be within [-90, 90], got {lat!r}")
-        sigma = positive_sigma(owner, "sigma_ned", fix.sigma_ned, 3)
-    else:
-        lat = lon = None
-    if has_velocity:
-        velocity_n = finite_vector(owner, "velocity_n", fix.velocity_n, 3)
-        sigma_v = positive_sigma(owner, "sigma_velocity_ned", fix.sigma_velocity_ned, 3)
-    if lat is None:
-        # a velocity-only fix: rotate NED at the frame's origin (the fix's own position is unknown;
-        # over a tangential frame's span the two differ by < 1e-3 rad per 6 km)
-        C_n_t = frame.C_t_n(frame.lat0_deg, frame.lon0_deg).T
-    else:
-        C_n_t = frame.C_t_n(lat, lon).T
-    if has_position:
-        r_ta_t = frame.from_geodetic(lat, lon, h)
-        out.append(GnssPosition(time, r_ta_t, (C_n_t * sigma ** 2) @ C_n_t.T,
-                                np.asarray(lever_arm_b, float), fix.index))
-    if has_velocity:
-        out.append(GnssVelocity(time, C_n_t @ velocity_n, (C_n_t * sigma_v ** 2) @ C_n_t.T,
-                                np.asarray(lever_arm_b, float), fix.index))
+    for k in range(m):
+        t, row = float(time[k]), int(index[k])
+        parts = []
+        if position is not None:
+            parts.append(GnssPosition(t, r_ta_t[k], R_r[k], lever, row,
+                                      None if L is None else L[k]))
+        if velocity is not None:
+            parts.append(GnssVelocity(t, v_ta_t[k], R_v[k], lever, row))
+        out.append(parts)
     return out
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False, slots=True)
 class GnssPosition:
-    """Antenna position r_ta_t (m, in t) with covariance R (m^2); lever arm l_b (m, body FRD)."""
+    """Antenna position r_ta_t (m, in t) with white-noise covariance R (m^2); lever arm l_b (m,
+    body FRD); L_correlated (3, 3, m) or None: the time-correlated error is L_correlated u, u the
+    CORRELATED_ERROR_BLOCK state (module doc). Without that block in the layout the correlated
+    part is treated as white (R + L L^T), the marginal covariance of one fix."""
     time: float
     r_ta_t: np.ndarray
     R: np.ndarray
     lever_arm_b: np.ndarray
     index: int = -1
+    L_correlated: np.ndarray | None = None
     kind = "gnss_position"
 
     def innovation(self, state: NavState, imu):
-        dz, H = position_innovation(state, self.r_ta_t, self.lever_arm_b, imu.layout.n_sensor)
-        return dz, H, self.R
+        layout = imu.layout
+        dz, H = position_innovation(state, self.r_ta_t, self.lever_arm_b, layout.n_sensor)
+        L = self.L_correlated
+        if L is None:
+            return dz, H, self.R
+        if CORRELATED_ERROR_BLOCK not in layout:
+            return dz, H, self.R + L @ L.T
+        block = layout[CORRELATED_ERROR_BLOCK]
+        H_full = np.zeros((3, block.stop))
+        H_full[:, :H.shape[1]] = H
+        H_full[:, block] = L
+        return dz - L @ state.aux[CORRELATED_ERROR_BLOCK], H_full, self.R
+
+    def fingerprint(self):
+        return (self.kind, self.time, self.r_ta_t.tobytes(), self.R.tobytes())
 
     def widen(self, P, dz, layout):
         """Recovery: the position variance widened by the squared innovation."""
@@ -147,7 +235,7 @@ class GnssPosition:
         return P
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False, slots=True)
 class GnssVelocity:
     """Antenna velocity v_ta_t (m/s, in t) with covariance R ((m/s)^2); lever arm l_b (m)."""
     time: float
@@ -159,8 +247,11 @@ class GnssVelocity:
 
     def innovation(self, state: NavState, imu):
         dz, H = velocity_innovation(state, self.v_ta_t, self.lever_arm_b, imu.omega_ib_b,
-                                    imu.omega_ie_t, imu.layout.n_sensor)
+                                    imu.omega_ie_t, layout=imu.layout)
         return dz, H, self.R
+
+    def fingerprint(self):
+        return (self.kind, self.time, self.v_ta_t.tobytes(), self.R.tobytes())
 
     def widen(self, P, dz, layout):
         """Recovery: the velocity variance widened by the squared innovation."""

@@ -150,7 +150,7 @@ def _set_imu(out: Loaded, src: Source, stream, time):
     io.check_time(src.path, time, "IMU time")
     dt = np.diff(time, prepend=2 * time[0] - time[1])
     names = io.IMU_RATE_COLUMNS if stream.form == "rates" else io.IMU_INCREMENT_COLUMNS
-    io._check_imu_units(src.path, stream.form, names, stream.a, stream.b, dt)
+    io.check_imu_units(src.path, stream.form, names, stream.a, stream.b, dt)
     if stream.form == "rates":
         dtheta, dv = stream.a * dt[:, None], stream.b * dt[:, None]
     else:
