@@ -375,6 +375,36 @@ def test_bad_odometer_ends_with_exit_2(capsys, files, tmp_path, change, must):
     assert not out.exists() and not (tmp_path / "sol.events.csv").exists()
 
 
+@pytest.mark.parametrize("odometer, vehicle, must", [
+    ("time,spd\n345600,0\n345601,0\n", None, "missing column 'speed' in the odometer header"),
+    ("time,speed\n345600,0\n345600.5,fast\n", None, "row 3: column 'speed': 'fast' is not a number"),
+    ("time,speed\n345600,0\n345600,0\n", None, "row 3: time repeats"),
+    ("time,speed\n345600,0\n345600.5,200\n", None, "km/h instead of m/s?"),
+    (None, "nhc_sdt = 0.1", "unknown key 'nhc_sdt' in [vehicle]"),
+    (None, "odometer_std = 'x'", "[vehicle] odometer_std: expected a finite number"),
+    (None, "odometer_lever_arm = [1, 2]", "[vehicle] odometer_lever_arm: expected a list of 3"),
+    (None, "nhc_std = 0", "[vehicle] nhc_std: must be > 0")])
+def test_malformed_vehicle_input_at_the_cli_ends_with_exit_2(capsys, files, tmp_path, odometer,
+                                                             vehicle, must):
+    """`ins-gnss run` with a malformed odometer file or a bad [vehicle] key: exit 2 and one
+    line naming the file, no traceback, nothing written."""
+    extra = []
+    if odometer is not None:
+        (tmp_path / "odo.csv").write_text(odometer)
+        extra = ["--odometer", str(tmp_path / "odo.csv")]
+    config = tmp_path / "config.toml"
+    text = (files / "config.toml").read_text().replace("[vehicle]\n", "[vehicle]\n" + (vehicle or "") + "\n")
+    config.write_text(text)
+    from ins_gnss import cli
+    out = tmp_path / "sol.csv"
+    code = cli.main(["run", str(files / "imu.csv"), str(files / "gnss.csv"), "-c", str(config),
+                     "-o", str(out), *extra])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert must in err and (str(tmp_path / "odo.csv") if odometer else str(config)) in err, err
+    assert not out.exists() and not (tmp_path / "sol.events.csv").exists()
+
+
 def test_a_streamed_log_gives_the_same_aided_run(files, monkeypatch):
     """The aids are made from the blocks the navigation is fed (with HISTORY s of rows kept
     before each), and the stops from a first pass over the file's 0.1-s sums: an IMU file read
