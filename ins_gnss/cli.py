@@ -32,7 +32,8 @@ def _run(args) -> int:
     with Bar("navigating", unit=" rows", quiet=args.quiet, unit_scale=True) as bar:
         run_files(args.imu_csv, args.gnss_csv, args.config, args.output,
                   log=None if args.quiet else sys.stderr, output_rate=rate, force=args.force,
-                  progress=bar, smooth=args.smooth, forward_output=args.forward_output)
+                  progress=bar, smooth=args.smooth, forward_output=args.forward_output,
+                  odometer_csv=args.odometer)
     return 0
 
 
@@ -117,6 +118,9 @@ def build_parser(command=None) -> argparse.ArgumentParser:
     run.add_argument("--output-rate", metavar="HZ", default=None,
                      help="solution rows per second: the first IMU epoch at or after each "
                           "1/HZ s from the start (default: every IMU epoch)")
+    run.add_argument("--odometer", metavar="ODO_CSV", default=None,
+                     help="odometer speeds `time,speed` (s, m/s signed) fused as measurements "
+                          "([vehicle] odometer_std, odometer_lever_arm, odometer_scale_std)")
     run.add_argument("--force", action="store_true",
                      help="navigate and keep the solution even when the files contradict "
                           "each other (the warning is still printed)")

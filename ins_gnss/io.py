@@ -432,3 +432,37 @@ def read_gnss(path) -> GnssData:
         raise InputError(f"{path}: {label(r)}: {GNSS_VELOCITY_COLUMNS[c]} {float(vel[r, c])!r} "
                          "m/s is implausible")
     return GnssData(path, time, lat, lon, height, sigma, vel, sigma_vel, line)
+
+
+ODOMETER_COLUMNS = ("time", "speed")
+MAX_PLAUSIBLE_SPEED = 150.0              # m/s (540 km/h): beyond it the file is not in m/s
+
+
+class OdometerData:
+    """Odometer speeds as arrays: time (n,) s, speed (n,) m/s (signed, positive forward);
+    `rows` are the file's row numbers (CSV lines, Parquet data rows)."""
+
+    def __init__(self, path, time, speed, rows=None):
+        self.path, self.time, self.speed = path, time, speed
+        self.rows = np.arange(2, len(time) + 2) if rows is None else rows
+
+    def __len__(self):
+        return len(self.time)
+
+
+def read_odometer(path) -> OdometerData:
+    """Read and validate an odometer table `time,speed` (s, m/s signed; CSV or Parquet like the
+    GNSS table, other columns ignored): InputError naming the row for a missing column, a
+    non-finite value, time that does not increase, or a speed beyond MAX_PLAUSIBLE_SPEED (km/h
+    or mph instead of m/s?)."""
+    path = Path(path)
+    table, line = tables.read_columns(path, ODOMETER_COLUMNS, (), "odometer")
+    label = ((lambda i: f"data row {int(line[i])}") if tables.is_parquet(path)
+             else (lambda i: f"row {int(line[i])}"))
+    time, speed = table["time"], table["speed"]
+    check_time(path, time, rows=label)
+    bad = np.flatnonzero(np.abs(speed) > MAX_PLAUSIBLE_SPEED)
+    if bad.size:
+        raise InputError(f"{path}: {label(bad[0])}: speed {float(speed[bad[0]])!r} m/s is "
+                         f"implausible (over {MAX_PLAUSIBLE_SPEED:g} m/s: km/h instead of m/s?)")
+    return OdometerData(path, time, speed, line)

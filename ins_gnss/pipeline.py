@@ -17,9 +17,11 @@ from pathlib import Path
 import numpy as np
 
 from . import frames, io, plausibility, tables
+from .aiding import VehicleAiding, check_odometer, no_overlap, stop_periods
 from .config import Config, load_config
 from .errors import InputError
 from .initialization import NeedMoreImu, describe, find_start, fix_sigmas
+from .measurements.vehicle import vehicle_states
 from .navigator import GnssObservation, Navigator
 from .smoother import EpochStore, smooth
 
@@ -103,6 +105,7 @@ class RunSummary:
     fixes_skipped: int = 0          # outside the IMU time range, or before the start fix
     warnings: list = field(default_factory=list)   # plausibility findings kept with --force
     smoothing: dict = field(default_factory=dict)  # smooth_navigate's timings and store size
+    aiding: VehicleAiding | None = None            # the [vehicle] aids and odometer, if any
 
     def describe(self) -> str:
         nav = self.navigator
@@ -119,6 +122,8 @@ class RunSummary:
             longest = max(gaps, key=lambda g: g[1] - g[0])
             text += (f"; {len(gaps)} IMU gaps bridged, {sum(b - a for a, b in gaps):.3f} s in "
                      f"all, longest {longest[1] - longest[0]:.3f} s at t={longest[0]:.3f}")
+        if self.aiding is not None:
+            text += self.aiding.describe(nav.updates)
         return text
 
 
@@ -198,11 +203,29 @@ def gnss_quality(nav: Navigator) -> dict:
     return out
 
 
-def quality_path(solution_csv) -> Path:
-    """Where the per-fix quality file goes: beside the solution, `NAME.gnss.csv` (or
-    `NAME.gnss.parquet` beside a Parquet solution)."""
+def quality_path(solution_csv, kind="gnss") -> Path:
+    """Where a side file goes: beside the solution, `NAME.gnss.csv` (per-fix quality) or
+    `NAME.events.csv` (kind 'events': detected periods), `.parquet` beside a Parquet solution."""
     path = Path(solution_csv)
-    return path.with_name(path.stem + (".gnss.parquet" if tables.is_parquet(path) else ".gnss.csv"))
+    return path.with_name(f"{path.stem}.{kind}" + (".parquet" if tables.is_parquet(path) else ".csv"))
+
+
+def write_events(path, events) -> None:
+    """NAME.events.csv (or .parquet): `start,end,kind` (s, s, text), one row per aiding.Event."""
+    path = Path(path)
+    if tables.is_parquet(path):
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        table = pa.table({"start": [e.start for e in events], "end": [e.end for e in events],
+                          "kind": pa.array([e.kind for e in events], pa.string())})
+        with io.atomic_output(path, binary=True) as fh:
+            pq.write_table(table, fh)
+        return
+    with io.atomic_output(path) as fh:
+        fh.write("start,end,kind\n")
+        for e in events:
+            fh.write(f"{e.start:.6f},{e.end:.6f},{e.kind}\n")
 
 
 def observations(config: Config, gnss: io.GnssData, indices):
@@ -223,26 +246,53 @@ def push_fixes(nav: Navigator, config: Config, gnss: io.GnssData, rows: slice):
 
 
 def navigate(config: Config, imu, gnss: io.GnssData, sink=None,
-             output_interval=None, progress=None, epoch_log=None) -> RunSummary:
+             output_interval=None, progress=None, epoch_log=None,
+             odometer: io.OdometerData | None = None) -> RunSummary:
     """Run the filter over a whole log: `imu` an io.ImuData (arrays in memory) or an
     io.ImuStream (a file read block by block); `sink(columns)` receives each block's solution
     rows: every IMU epoch, or with `output_interval` (s) the first IMU epoch at or after each
     multiple of it from the start (Navigator's output_interval). `progress(n)` is called with
     the number of IMU rows processed after each block. `epoch_log`: the Navigator's hook (a
-    smoother.EpochStore for a smoothed solution: smooth_navigate)."""
+    smoother.EpochStore for a smoothed solution: smooth_navigate).
+
+    The [vehicle] aids and the odometer's speeds are made from each IMU block and pushed with
+    the block's fixes (aiding.VehicleAiding). With zero_velocity the stops are found first, over
+    the whole log (aiding.stop_periods): an io.ImuStream's file is then opened and read a second
+    time (reduced to 0.1-s sums as it is read, never held in memory)."""
     start = start_from(config, imu, gnss)
+    head, _ = imu.head(2)
+    imu_first_time = float(head.time[0])
+    if odometer is not None:
+        check_odometer(odometer, imu_first_time,
+                       imu.last_time() if isinstance(imu, io.ImuData) else None, gnss)
+    vehicle = config.vehicle
+    aiding = None
+    if vehicle.non_holonomic or vehicle.zero_velocity or odometer is not None:
+        periods = []
+        if vehicle.zero_velocity:
+            source = imu if isinstance(imu, io.ImuData) else io.open_imu(imu.path)
+            periods = stop_periods(config, (mounted(b, config.mounting)
+                                            for b in source.blocks(0, BLOCK_SAMPLES)),
+                                   gnss, odometer)
+        aiding = VehicleAiding(config, periods, odometer, start.initial.time)
     nav = Navigator(config, start.initial, frame=start.frame,
                     previous_imu_time=start.previous_imu_time, record=sink is not None,
-                    output_interval=output_interval, epoch_log=epoch_log)
+                    output_interval=output_interval, epoch_log=epoch_log,
+                    states=vehicle_states(vehicle, odometer is not None))
     fix_times = gnss.time
     next_fix = start.next_fix
     epochs = 0
+    last_imu_time = imu_first_time
     for block in imu.blocks(start.first_imu, BLOCK_SAMPLES):
         block = mounted(block, config.mounting)
         last_fix = int(np.searchsorted(fix_times, block.time[-1], side="right"))
         if last_fix > next_fix:
             push_fixes(nav, config, gnss, slice(next_fix, last_fix))
         next_fix = max(next_fix, last_fix)
+        if aiding is not None:
+            for m in aiding.block(block):
+                nav.push_measurement(m)
+        last_imu_time = float(block.time[-1])
         nav.push_imu_array(block.time, block.dtheta_b, block.dv_b)
         nav.flush()
         if sink is not None:
@@ -252,10 +302,14 @@ def navigate(config: Config, imu, gnss: io.GnssData, sink=None,
     nav.finish()
     if sink is not None:
         epochs += _drain(nav, sink)
+    if aiding is not None:
+        if odometer is not None and aiding.odometer_epochs == 0:
+            raise no_overlap(odometer, imu_first_time, last_imu_time)
+        aiding.close(nav.updates)
     records = update_records(nav)
     rejected = sum(not r.accepted for r in records)
     return RunSummary(epochs, len(records) - rejected, describe(start), nav, rejected,
-                      len(gnss) - len(records) - 1)
+                      len(gnss) - len(records) - 1, aiding=aiding)
 
 
 def _drain(nav: Navigator, sink) -> int:
@@ -268,7 +322,8 @@ def _drain(nav: Navigator, sink) -> int:
 
 
 def smooth_navigate(config: Config, imu, gnss: io.GnssData, sink, forward_sink=None,
-                    output_interval=None, store_dir=None, progress=None) -> RunSummary:
+                    output_interval=None, store_dir=None, progress=None,
+                    odometer: io.OdometerData | None = None) -> RunSummary:
     """navigate(), then the fixed-interval smoother over its epoch log (smoother.py): `sink`
     receives the smoothed solution's blocks, `forward_sink` (optional) the forward filter's.
     The epoch log lives in a temporary directory (under store_dir, default the system's
@@ -277,7 +332,7 @@ def smooth_navigate(config: Config, imu, gnss: io.GnssData, sink, forward_sink=N
     with EpochStore(store_dir) as store:
         started = time.perf_counter()
         summary = navigate(config, imu, gnss, forward_sink, output_interval, progress,
-                           epoch_log=store)
+                           epoch_log=store, odometer=odometer)
         forward_s = time.perf_counter() - started
         nav = summary.navigator
         summary.epochs = 0
@@ -318,12 +373,14 @@ def _warn(stream, finding: plausibility.Finding, kept: str) -> None:
 
 def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
               output_rate=None, force=False, warn=None, progress=None, smooth=False,
-              forward_output=None) -> RunSummary:
+              forward_output=None, odometer_csv=None) -> RunSummary:
     """`ins-gnss run`: read and validate everything first, then write the solution atomically.
     `output_rate` (Hz): write the first IMU epoch at or after each 1/output_rate s from the
     start instead of every IMU epoch. `smooth`: write the fixed-interval smoother's solution
     (same columns; smooth_navigate), and with `forward_output` the forward filter's solution
-    there too (both renamed into place only when the run succeeds).
+    there too (both renamed into place only when the run succeeds). `odometer_csv`:
+    `time,speed` (m/s) for the odometer aid. With [vehicle] zero_velocity, non_holonomic or an
+    odometer, the detected stationary periods and skipped NHC runs go to NAME.events.csv.
 
     Plausibility (plausibility.py): a decisive finding on the inputs stops the run before it
     starts, and innovations that show fixes and IMU disagreeing stop it before the solution is
@@ -335,8 +392,9 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
     warn = sys.stderr if warn is None else warn
     refuse_overwriting_inputs(
         f"-o {solution_csv}",
-        {"solution": solution_csv, "GNSS quality file": quality_path(solution_csv)},
-        {"IMU": imu_csv, "GNSS": gnss_csv, "config": config_toml})
+        {"solution": solution_csv, "GNSS quality file": quality_path(solution_csv),
+         "events file": quality_path(solution_csv, "events")},
+        {"IMU": imu_csv, "GNSS": gnss_csv, "config": config_toml, "odometer": odometer_csv})
     if forward_output is not None:
         if not smooth:
             raise InputError("--forward-output: only with --smooth (without it, -o is the "
@@ -347,10 +405,11 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
                                  f"or its quality file {other}")
         refuse_overwriting_inputs(
             f"--forward-output {forward_output}", {"forward solution": forward_output},
-            {"IMU": imu_csv, "GNSS": gnss_csv, "config": config_toml})
+            {"IMU": imu_csv, "GNSS": gnss_csv, "config": config_toml, "odometer": odometer_csv})
     config = load_config(config_toml)
     imu = io.open_imu(imu_csv)
     gnss = io.read_gnss(gnss_csv)
+    odometer = None if odometer_csv is None else io.read_odometer(odometer_csv)
     C_imu_b = frames.euler_to_dcm(*config.mounting) if np.any(config.mounting) else None
     head, _ = imu.head(PLAUSIBILITY_SAMPLES)         # the checks look at the log's beginning
     findings = plausibility.check_inputs(config, head, gnss, C_imu_b)
@@ -369,10 +428,10 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
             _forward_writer(forward_output) as forward_sink:
         if smooth:
             summary = smooth_navigate(config, imu, gnss, sink, forward_sink, interval,
-                                      progress=progress)
+                                      progress=progress, odometer=odometer)
         else:
             summary = navigate(config, imu, gnss, sink, output_interval=interval,
-                               progress=progress)
+                               progress=progress, odometer=odometer)
         if progress is not None:
             progress.close()                 # before any warning or summary line
         if sink.writer is None:
@@ -392,6 +451,8 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
         io.write_table(quality_path(solution_csv), quality,
                        {"time": "%.6f", "row": "%d", "accepted": "%d", "recovery": "%d", "dof": "%d",
                         "accepted_pos": "%.0f", "accepted_vel": "%.0f"})
+        if summary.aiding is not None:
+            write_events(quality_path(solution_csv, "events"), summary.aiding.events)
     summary.warnings = warnings
     if log is not None:
         done = f" -> {solution_csv}"

@@ -217,6 +217,21 @@ ROBOT_CYCLE = (
 )
 ROBOT_PERIOD = 120.0
 
+# A pedestrian pushing a cart (or a slow, smooth ground robot): 20 s at rest, then a 75 s cycle at
+# walking speeds, 0.5-1.2 m/s, with gentle turns (<= 12 deg/s), straight stretches at constant
+# speed (rest to an IMU: only GNSS tells them apart) and a 6 s stop. No body roll.
+CART_START = 20.0
+CART_CYCLE = (
+    ("speed", 0.0, 4.0, 0.8),             # start 0 -> 0.8 m/s
+    ("heading", 6.0, 8.0, 45 * DEG),      # gentle right turn
+    ("speed", 16.0, 5.0, 0.4),            # 0.8 -> 1.2 m/s
+    ("heading", 24.0, 12.0, -90 * DEG),   # left turn
+    ("speed", 40.0, 5.0, -0.7),           # 1.2 -> 0.5 m/s, then straight for 5 s
+    ("heading", 50.0, 10.0, 30 * DEG),    # a slow turn, then straight for 6 s
+    ("speed", 66.0, 3.0, -0.5),           # stop, then 6 s at rest
+)
+CART_PERIOD = 75.0
+
 
 def car(duration, heading0=35.0 * DEG):
     """The car profile over [0, duration] s (see CAR_CYCLE)."""
@@ -238,14 +253,22 @@ def robot(duration, heading0=120.0 * DEG):
                    tuple(_repeat(ROBOT_CYCLE, ROBOT_START, ROBOT_PERIOD, duration)))
 
 
+def cart(duration, heading0=120.0 * DEG):
+    """The pushed-cart profile over [0, duration] s (see CART_CYCLE): slow, smooth motion whose
+    straight stretches are rest to an IMU (the stop detector's hard case)."""
+    return Profile("cart", {"heading": heading0},
+                   tuple(_repeat(CART_CYCLE, CART_START, CART_PERIOD, duration)))
+
+
 def stationary(duration, roll=0.3 * DEG, pitch=0.5 * DEG, yaw=30.7 * DEG):
     """At rest with a fixed attitude (rad) for the whole run."""
     return Profile("stationary", {"heading": yaw, "alpha": pitch}, (), roll0=roll)
 
 
-PROFILES = {"car": car, "aircraft": aircraft, "robot": robot, "stationary": stationary}
+PROFILES = {"car": car, "aircraft": aircraft, "robot": robot, "cart": cart,
+            "stationary": stationary}
 
 
 def make_profile(name, duration) -> Profile:
-    """The named profile (car, aircraft, robot, stationary) covering duration (s)."""
+    """The named profile (car, aircraft, robot, cart, stationary) covering duration (s)."""
     return PROFILES[name](duration)

@@ -574,3 +574,30 @@ def test_rotation_matrices_match_rotation_matrix(rng):
     np.testing.assert_allclose(frames.rotation_matrices(phi),
                                np.array([frames.rotation_matrix(p) for p in phi]),
                                rtol=0, atol=1e-15)
+
+
+def test_vehicle_aids_and_the_odometer_are_smoothed(tmp_path):
+    """NHC, zero velocity and an odometer (with its scale-factor and the mounting states) in a
+    smoothed run: the smoother takes every measurement kind from the epoch log, so the smoothed
+    solution is better than the forward one in horizontal position and yaw, and honest (>= 90 %
+    of the epochs inside 3 sigma per position axis)."""
+    from ins_gnss import evaluate, io
+    from ins_gnss.cli import main
+    folder = tmp_path / "car"
+    assert main(["simulate", "-o", str(folder), "--profile", "car", "--imu", "mems",
+                 "--duration", "200", "--seed", "4", "--outage", "100:40", "--odometer",
+                 "-q"]) == 0
+    with open(folder / "config.toml", "a") as fh:
+        fh.write("\n[vehicle]\nnon_holonomic = true\nzero_velocity = true\n"
+                 "odometer_std = 0.05\n")
+    assert main(["run", str(folder / "imu.csv"), str(folder / "gnss.csv"), "-c",
+                 str(folder / "config.toml"), "--odometer", str(folder / "odometer.csv"),
+                 "-o", str(folder / "smooth.csv"), "--smooth", "--forward-output",
+                 str(folder / "forward.csv"), "-q"]) == 0
+    truth = io.read_table(folder / "truth.csv")
+    fig = {name: evaluate.evaluate(io.read_table(folder / f"{name}.csv"), truth)
+           for name in ("forward", "smooth")}
+    assert fig["smooth"]["horizontal_rms"] < 0.9 * fig["forward"]["horizontal_rms"], fig
+    assert fig["smooth"]["yaw_rms"] < 0.7 * fig["forward"]["yaw_rms"], fig
+    for axis in ("pos_n", "pos_e", "pos_d"):
+        assert fig["smooth"][f"within_3sigma_{axis}"] >= 0.9, (axis, fig["smooth"])
