@@ -1,6 +1,4 @@
 """`python -m ins_gnss ...` is `ins-gnss ...`."""
-import sys
+from .cli import console_main
 
-from .cli import main
-
-sys.exit(main())
+console_main()

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import signal
 import sys
 
@@ -177,5 +178,30 @@ def main(argv=None) -> int:
             signal.signal(signal.SIGTERM, signal.SIG_DFL if previous is None else previous)
 
 
+def console_main() -> None:
+    """The `ins-gnss` command (and `python -m ins_gnss`): main(), then the process ends with its
+    status without the interpreter's teardown. pyarrow's native thread pools can still hold a
+    worker at teardown (after an error while a file was being read ahead, or at random), and
+    destroying it aborts the process ('terminate called without an active exception', exit
+    134, apache/arrow#34314) after the right message and status were already decided. Every
+    output is complete or removed before main() returns; only the standard streams need
+    flushing. A reader that closes the pipe early (`ins-gnss --version | head -0`) ends it
+    quietly with status 1, as a broken pipe has nothing left to say."""
+    try:
+        code = main()
+    except SystemExit as exc:            # argparse: --help, --version (0), a usage error (2)
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+        if isinstance(exc.code, str):
+            print(exc.code, file=sys.stderr)
+    except BrokenPipeError:
+        os._exit(1)
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):       # a closed pipe: nothing more can be said there
+            pass
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console_main()
