@@ -237,6 +237,7 @@ class Navigator:
         self._log: list[tuple[float, dict]] = []
         self._log_done = -math.inf
         self._geodetic = (None, None)         # (the state, its lat, lon, h): the reads' cache
+        self._preview = None                  # _read_state's side mechanization
         self._checkpoints.append(self._snapshot(initial=True))
 
     def _initial_covariance(self, initial: InitialState, C_n_t):
@@ -882,16 +883,60 @@ class Navigator:
         return math.inf if self._finished else self._latest_imu_time - self.max_latency
 
     # ---------------------------------------------------------------- output (reads)
+    def _read_state(self) -> NavState:
+        """The nominal state at the latest pushed IMU time, for a read of the state (not of P).
+
+        The samples not yet processed are mechanized from the committed state on the side (a
+        preview: nothing of the engine changes, the next read continues from it) when they
+        reach no measurement, hold no gap (no interval over twice the nominal one) and start
+        after the state's time; the engine processes them when a measurement, a read of P or
+        MAX_CHUNK_SAMPLES come. Otherwise, or once the preview is stale (the committed state
+        moved), they are processed. The preview uses the committed gravity linearization (a
+        relinearization in between moves it by far less than a millimetre)."""
+        end = self._raw.end
+        if self._next_raw == end:
+            self._process()
+            return self._state
+        preview = self._preview
+        if preview is not None and preview[0] is self._state and preview[1] == end:
+            return preview[2]
+        nominal = self._intervals.previous_block
+        if (nominal is None or self._raw_prev_time < self._state.time - _TIME_EPS
+                or (self._pending and self._pending[0][0] <= self._latest_imu_time + _TIME_EPS)):
+            self._process()
+            return self._state
+        if preview is not None and preview[0] is self._state and preview[1] < end:
+            _, start, state, prev_time, history = preview
+        else:
+            start, state, prev_time = self._next_raw, self._state, self._raw_prev_time
+            sd = self.strapdown
+            history = (sd.prev_dtheta_b, sd.prev_dv_b)
+        rows = self._raw.rows(start, end)
+        time = rows[:, 0]
+        if np.any(_steps(prev_time, time) > 2.0 * nominal):
+            self._process()
+            return self._state
+        sd = self.strapdown
+        kept = sd.prev_dtheta_b, sd.prev_dv_b
+        sd.prev_dtheta_b, sd.prev_dv_b = history
+        try:
+            chunk = sd.mechanize(state, time, rows[:, 1:4], rows[:, 4:7], sd._gravity)
+            history = (sd.prev_dtheta_b, sd.prev_dv_b)
+        finally:
+            sd.prev_dtheta_b, sd.prev_dv_b = kept
+        state = end_state(state, chunk)
+        self._preview = (self._state, end, state, float(time[-1]), history)
+        return state
+
     @property
     def state(self) -> NavState:
         """The nominal state at the latest pushed IMU time (a copy)."""
-        self._process()
-        return replace(self._state, aux=self._aux_now(self._state.time)).copy()
+        state = self._read_state()
+        return replace(state, aux=self._aux_now(state.time)).copy()
 
     @property
     def time(self):
-        self._process()
-        return self._state.time
+        return self._read_state().time
 
     @property
     def covariance(self):
@@ -902,8 +947,7 @@ class Navigator:
     @property
     def position(self):
         """(lat deg, lon deg, height m) of the IMU."""
-        self._process()
-        state = self._state
+        state = self._read_state()
         if self._geodetic[0] is not state:
             self._geodetic = (state, self.frame.point_to_geodetic(state.r_tb_t))
         return self._geodetic[1]
@@ -912,13 +956,13 @@ class Navigator:
     def velocity_ned(self):
         """Velocity in local NED at the current position (m/s)."""
         lat, lon, _ = self.position
-        return self.frame.C_t_n(lat, lon) @ self._state.v_tb_t
+        return self.frame.C_t_n(lat, lon) @ self._geodetic[0].v_tb_t
 
     @property
     def attitude(self):
         """(roll, pitch, yaw) in degrees of the body relative to local NED, yaw in [0, 360)."""
         lat, lon, _ = self.position
-        roll, pitch, yaw = frames.dcm_to_euler(self.frame.C_t_n(lat, lon) @ self._state.C_b_t)
+        roll, pitch, yaw = frames.dcm_to_euler(self.frame.C_t_n(lat, lon) @ self._geodetic[0].C_b_t)
         return (math.degrees(roll), math.degrees(pitch), math.degrees(yaw) % 360.0)
 
     @property

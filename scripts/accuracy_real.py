@@ -17,26 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-DATA = ROOT / "data" / "real"
-sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
-from ins_gnss import evaluate, io, pipeline          # noqa: E402
-from ins_gnss.config import load_config              # noqa: E402
-from helpers import solution_errors                  # noqa: E402
-
-DEG_PER_HOUR = np.pi / 180 / 3600
-MILLI_G = 9.80665e-3
-
-
-def solve(name, gnss=None):
-    folder = DATA / name
-    config = load_config(folder / "config.toml")
-    gnss = gnss if gnss is not None else io.read_gnss(folder / "gnss.csv")
-    blocks = []
-    summary = pipeline.navigate(config, io.read_imu(folder / "imu.csv"), gnss,
-                                sink=blocks.append)
-    return {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}, summary
+from ins_gnss import evaluate, io                     # noqa: E402
+from test_real_data import (DATA, DEG_PER_HOUR, MILLI_G, solve,  # noqa: E402 (the tests'
+                            withheld_drift)                       # runs)
 
 
 def attitude_line(name, truth):
@@ -48,25 +33,10 @@ def attitude_line(name, truth):
 
 
 def withheld(length):
-    folder = DATA / "rtklibexplorer_drive"
-    g = io.read_gnss(folder / "gnss.csv")
-    starts = np.arange(g.time[0] + 60.0, g.time[-1] - length - 20.0, 60.0)
-    keep = np.ones(len(g), bool)
-    for s0 in starts:
-        keep &= ~((g.time > s0) & (g.time < s0 + length))
-    kept = io.GnssData(g.path, g.time[keep], g.lat[keep], g.lon[keep], g.height[keep],
-                       g.sigma_ned[keep], g.vel_ned[keep], g.sigma_vel[keep])
-    sol, _ = solve("rtklibexplorer_drive", gnss=kept)
-    err = solution_errors(sol, io.read_table(folder / "reference.csv"))
-    drift, covered = [], []
-    for s0 in starts:
-        inside = (err["time"] > s0) & (err["time"] < s0 + length)
-        drift.append(np.hypot(err["pos_ned"][inside, 0], err["pos_ned"][inside, 1]).max())
-        covered.append(np.all(np.abs(err["pos_ned"][inside, :2])
-                              <= 3 * err["pos_std"][inside, :2], axis=1))
-    print(f"rtklibexplorer_drive, fixes withheld {length:.0f} s every 60 s ({len(starts)} "
+    drift, covered = withheld_drift(length)
+    print(f"rtklibexplorer_drive, fixes withheld {length:.0f} s every 60 s ({len(drift)} "
           f"windows): drift median {np.median(drift):.1f} m, worst {max(drift):.1f} m, "
-          f"{100 * np.mean(np.concatenate(covered)):.0f} % of withheld epochs inside 3 sigma")
+          f"{100 * covered:.0f} % of withheld epochs inside 3 sigma")
 
 
 def main():

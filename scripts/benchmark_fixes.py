@@ -9,8 +9,8 @@ Seeded simulated logs, cached beside benchmark.py's (--cache-dir):
          and the cost of one more fix, (t(rate) - t(1 Hz)) / (fixes(rate) - fixes(1 Hz)).
 * aircraft: a 15 min aircraft log, 200 Hz IMU (180,001 rows), 5 Hz fixes: end to end, epochs/s.
 * streaming: the 10 min log pushed through the Python API one sample at a time
-         (Navigator.push_imu), the 1 Hz fixes handed over 0.1 s late, the position read every
-         10 samples: IMU samples per second of CPU time of the loop (time.process_time).
+         (Navigator.push_imu), the 1 Hz fixes handed over 0.1 s late, the position read at
+         10 Hz (every 20th sample; issue 9's case): IMU samples per second of CPU time of the loop (time.process_time).
 
 Each case runs in a fresh subprocess; best of --repeat. No assertions: it prints the figures.
 
@@ -94,13 +94,14 @@ start = find_start(config, imu, gnss)
 nav = Navigator(config, start.initial, frame=start.frame, previous_imu_time=start.previous_imu_time)
 fixes = list(observations(config, gnss, range(start.next_fix, len(gnss))))
 times, dth, dv = imu.time, imu.dtheta_b, imu.dv_b
+every = max(1, round(0.1 / float(np.median(np.diff(times[:1000])))))   # reads at 10 Hz
 k, n = 0, 0
 t0 = time.process_time()
 for i in range(start.first_imu, len(imu)):
     while k < len(fixes) and fixes[k].time <= times[i] - 0.1:
         nav.push_gnss(fixes[k]); k += 1
     nav.push_imu(times[i], dth[i], dv[i])
-    if n % 10 == 0:
+    if n % every == 0:
         nav.position
     n += 1
 nav.finish()
@@ -159,7 +160,7 @@ def main(argv=None) -> int:
               f"{extra}")
     print(f"aircraft, 15 min, 200 Hz IMU, 5 Hz fixes: {out['aircraft_s']:.2f} s, "
           f"{out['aircraft_epochs_per_s']:,.0f} epochs/s end to end")
-    print(f"streaming (push_imu one sample at a time, position read every 10, fixes 0.1 s late): "
+    print(f"streaming (push_imu one sample at a time, position read at 10 Hz, fixes 0.1 s late): "
           f"{out['streaming_samples_per_s']:,.0f} samples/s of CPU time")
     return 0
 

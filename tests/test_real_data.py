@@ -61,6 +61,15 @@ def test_rtklib_drift_in_withheld_windows(length, median_max, worst_max):
     the shipped config's measured white noise; the datasheet noise gave 2.3 / 6.8 and 20.4 / 70.6,
     a smaller median but larger worst and RMS drift, with 5-7 % of the withheld epochs inside
     3 sigma instead of 59-61 %), and the reported sigma covers half of them at least."""
+    drift, covered = withheld_drift(length)
+    assert np.median(drift) < median_max and max(drift) < worst_max, np.round(drift, 2)
+    assert covered > 0.5
+
+
+def withheld_drift(length):
+    """rtklibexplorer_drive with its fixes withheld for `length` s every 60 s: (the largest
+    horizontal error against the reference inside each window (m), the share of the withheld
+    epochs whose north and east errors are inside 3 sigma)."""
     folder = DATA / "rtklibexplorer_drive"
     g = io.read_gnss(folder / "gnss.csv")
     starts = np.arange(g.time[0] + 60.0, g.time[-1] - length - 20.0, 60.0)
@@ -77,8 +86,7 @@ def test_rtklib_drift_in_withheld_windows(length, median_max, worst_max):
         drift.append(np.hypot(err["pos_ned"][inside, 0], err["pos_ned"][inside, 1]).max())
         covered.append(np.all(np.abs(err["pos_ned"][inside, :2])
                               <= 3 * err["pos_std"][inside, :2], axis=1))
-    assert np.median(drift) < median_max and max(drift) < worst_max, np.round(drift, 2)
-    assert np.mean(np.concatenate(covered)) > 0.5
+    return drift, float(np.mean(np.concatenate(covered)))
 
 
 def test_rtklib_follows_the_rtk_fixes():

@@ -110,6 +110,44 @@ def test_reading_never_changes_the_result(case):
     np.testing.assert_allclose(noisy["yaw_std"], quiet["yaw_std"], rtol=1e-9)
 
 
+def test_state_reads_between_fixes_equal_the_processed_state(case):
+    """Position, velocity and attitude reads between fixes come from a side mechanization of
+    the unprocessed samples (Navigator._read_state): each equals what the engine gives after
+    processing them (flush) to 1 um and 1e-10 rad, and the solution is the one of a run
+    that never reads."""
+    imu, gnss, config, _, _ = case
+    n = len(imu) // 3
+    short = type(imu)(imu.path, imu.time[:n], imu.dtheta_b[:n], imu.dv_b[:n], imu.form)
+    _, quiet, _ = stream(short, gnss, config, late=0.0)
+    start = find_start(config, short, gnss)
+    navs = [Navigator(config, start.initial, frame=start.frame,
+                      previous_imu_time=start.previous_imu_time, record=True) for _ in range(2)]
+    reader, flushed = navs
+    fixes = list(observations(config, gnss, range(start.next_fix, len(gnss))))
+    k, reads, previewed = 0, 0, 0
+    for i in range(start.first_imu, n):
+        while k < len(fixes) and fixes[k].time <= short.time[i]:
+            for nav in navs:
+                nav.push_gnss(fixes[k])
+            k += 1
+        for nav in navs:
+            nav.push_imu(short.time[i], short.dtheta_b[i], short.dv_b[i])
+        if i % 7 == 0:
+            previewed += reader._next_raw < reader._raw.end
+            a = reader.state
+            flushed.flush()
+            b = flushed.state
+            assert a.time == b.time
+            assert np.abs(a.r_tb_t - b.r_tb_t).max() < 1e-6
+            assert np.abs(a.v_tb_t - b.v_tb_t).max() < 1e-8
+            assert np.abs(a.C_b_t - b.C_b_t).max() < 1e-10
+            assert np.allclose(reader.attitude, flushed.attitude, rtol=0, atol=1e-8)
+            reads += 1
+    assert previewed > 0.8 * reads          # the side path was taken
+    reader.finish()
+    assert position_difference(reader.take_solution(), quiet) < 1e-7
+
+
 def test_real_time_reads_follow_the_batch_track(case):
     """The positions read at 10 Hz while fixes arrive 0.1 s late: once every fix up to a read's
     time has arrived, the read is the batch track's (1e-6 m); in the 0.1 s between a fix's time
