@@ -212,10 +212,9 @@ class VehicleAiding:
 
     def _on_samples(self, times):
         """Each time moved to the first IMU sample at or after it (duplicates dropped; times
-        after the rows kept are dropped). NHC and ZUPT hold at any time, and the engine closes a
-        covariance interval at samples (the first at or after each multiple of [filter]
-        covariance_interval from the start), so an epoch there costs no extra split of an IMU
-        interval."""
+        after the rows kept are dropped). NHC and ZUPT hold at any time, and a measurement at a
+        sample costs no split of an IMU interval (the engine closes its covariance interval
+        there: every measurement epoch ends one)."""
         if times.size == 0:
             return times
         k = np.searchsorted(self._time, times - _TIME_EPS, side="left")
