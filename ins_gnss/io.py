@@ -388,6 +388,13 @@ class GnssData:
     def __len__(self):
         return len(self.time)
 
+    def subset(self, keep) -> "GnssData":
+        """The fixes where the boolean mask `keep` (n,) is true (their file row numbers kept)."""
+        pick = lambda a: None if a is None else a[keep]           # noqa: E731
+        return GnssData(self.path, self.time[keep], self.lat[keep], self.lon[keep],
+                        self.height[keep], pick(self.sigma_ned), pick(self.vel_ned),
+                        pick(self.sigma_vel), self.rows[keep])
+
 
 def _optional_block(path, table, names, columns, what):
     present = [c for c in columns if c in names]

@@ -148,9 +148,7 @@ def real_case(name, model="shipped", length=15.0, period=45.0):
     keep = np.ones(len(gnss), bool)
     for s0 in starts:
         keep &= ~((gnss.time > s0) & (gnss.time < s0 + length))
-    withheld = io.GnssData(gnss.path, gnss.time[keep], gnss.lat[keep], gnss.lon[keep],
-                           gnss.height[keep], gnss.sigma_ned[keep], gnss.vel_ned[keep],
-                           gnss.sigma_vel[keep])
+    withheld = gnss.subset(keep)
     solution = run(config, imu, withheld)
     inside = lambda t: np.any([(t > s0) & (t < s0 + length) for s0 in starts], axis=0)  # noqa
     out = score(solution, io.read_table(folder / "reference.csv"), inside)

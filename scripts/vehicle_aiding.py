@@ -119,8 +119,7 @@ def rtk_case(vehicle, windows):
     keep = np.ones(len(g), bool)
     for a, b in windows:
         keep &= ~((g.time >= a) & (g.time < b))
-    withheld = io.GnssData(g.path, g.time[keep], g.lat[keep], g.lon[keep], g.height[keep],
-                           g.sigma_ned[keep], g.vel_ned[keep], g.sigma_vel[keep])
+    withheld = g.subset(keep)
     blocks = []
     pipeline.navigate(parse_config(document, "rtklib"), io.read_imu(RTKLIB / "imu.csv"), withheld,
                       sink=blocks.append)

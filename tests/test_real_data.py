@@ -76,9 +76,7 @@ def withheld_drift(length):
     keep = np.ones(len(g), bool)
     for s0 in starts:
         keep &= ~((g.time > s0) & (g.time < s0 + length))
-    withheld = io.GnssData(g.path, g.time[keep], g.lat[keep], g.lon[keep], g.height[keep],
-                           g.sigma_ned[keep], g.vel_ned[keep], g.sigma_vel[keep])
-    sol, _ = solve("rtklibexplorer_drive", gnss=withheld)
+    sol, _ = solve("rtklibexplorer_drive", gnss=g.subset(keep))
     err = solution_errors(sol, io.read_table(folder / "reference.csv"))
     drift, covered = [], []
     for s0 in starts:
