@@ -108,6 +108,14 @@ def fingerprint(measurement) -> tuple:
     return (type(measurement).__name__, id(measurement))
 
 
+def widened(P: np.ndarray, block: slice, dz: np.ndarray) -> np.ndarray:
+    """A copy of P with the variances of `block` (the states a measurement observes directly)
+    grown by the squared innovation dz: the gate's recovery widening (gating.py)."""
+    P = P.copy()
+    P[block, block] += np.diag(dz ** 2)
+    return P
+
+
 def padded(H: np.ndarray, n: int) -> np.ndarray:
     """H (m, k <= n) with zero columns appended to n."""
     H = np.asarray(H, dtype=float)

@@ -37,7 +37,7 @@ from ..error_model import (BG, N_STATES, N_STATES_SF, POS, PSI, SG, VEL, Augment
                            StateLayout, misalignment_jacobian)
 from ..frames import skew
 from ..strapdown import NavState
-from .base import finite_time, finite_vector, positive_sigma
+from .base import finite_time, finite_vector, positive_sigma, widened
 
 _I3 = np.eye(3)
 
@@ -229,10 +229,7 @@ class GnssPosition:
 
     def widen(self, P, dz, layout):
         """Recovery: the position variance widened by the squared innovation."""
-        P = P.copy()
-        sl = layout["r"]
-        P[sl, sl] += np.diag(dz ** 2)
-        return P
+        return widened(P, layout["r"], dz)
 
 
 @dataclass(eq=False, slots=True)
@@ -255,7 +252,4 @@ class GnssVelocity:
 
     def widen(self, P, dz, layout):
         """Recovery: the velocity variance widened by the squared innovation."""
-        P = P.copy()
-        sl = layout["v"]
-        P[sl, sl] += np.diag(dz ** 2)
-        return P
+        return widened(P, layout["v"], dz)
