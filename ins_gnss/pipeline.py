@@ -390,11 +390,11 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
     to the row count first and `progress.close()` called when the navigation ends
     (progress.Bar)."""
     warn = sys.stderr if warn is None else warn
+    inputs = {"IMU": imu_csv, "GNSS": gnss_csv, "config": config_toml, "odometer": odometer_csv}
     refuse_overwriting_inputs(
         f"-o {solution_csv}",
         {"solution": solution_csv, "GNSS quality file": quality_path(solution_csv),
-         "events file": quality_path(solution_csv, "events")},
-        {"IMU": imu_csv, "GNSS": gnss_csv, "config": config_toml, "odometer": odometer_csv})
+         "events file": quality_path(solution_csv, "events")}, inputs)
     if forward_output is not None:
         if not smooth:
             raise InputError("--forward-output: only with --smooth (without it, -o is the "
@@ -404,8 +404,7 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
                 raise InputError(f"--forward-output {forward_output}: the same file as -o "
                                  f"or its quality file {other}")
         refuse_overwriting_inputs(
-            f"--forward-output {forward_output}", {"forward solution": forward_output},
-            {"IMU": imu_csv, "GNSS": gnss_csv, "config": config_toml, "odometer": odometer_csv})
+            f"--forward-output {forward_output}", {"forward solution": forward_output}, inputs)
     config = load_config(config_toml)
     imu = io.open_imu(imu_csv)
     gnss = io.read_gnss(gnss_csv)
