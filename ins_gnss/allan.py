@@ -32,7 +32,6 @@ averaging time), the bias figures are upper bounds and the output says so.
 """
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 from dataclasses import dataclass

@@ -30,17 +30,9 @@ _DEG = 180.0 / math.pi
 
 
 # ---------------------------------------------------------------------------- 3-vectors, 3x3
-def _cross(a, b):
-    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-
-
 def _matmul3(A, B):
     return [A[3 * i] * B[j] + A[3 * i + 1] * B[3 + j] + A[3 * i + 2] * B[6 + j]
             for i in range(3) for j in range(3)]
-
-
-def _matvec3(A, x):
-    return [A[3 * i] * x[0] + A[3 * i + 1] * x[1] + A[3 * i + 2] * x[2] for i in range(3)]
 
 
 def _rodrigues(phi):

@@ -42,7 +42,7 @@ from . import error_model as em
 from . import imu_stream
 from .config import Config
 from .filter import ClosedLoopFilter
-from .gating import ACCEPT, RECOVER, REJECT, Gate
+from .gating import RECOVER, REJECT, Gate
 from .measurements.base import ImuContext, fingerprint, padded
 from .measurements.gnss import (GnssObservation, correlated_error_states, measurements_from,
                                 measurements_from_arrays)
@@ -187,7 +187,6 @@ class Navigator:
         # a checkpoint at most every quarter of max_latency (a late measurement re-runs from
         # the last one before it): cheap streaming, short re-runs
         self._checkpoint_spacing = 0.25 * self.max_latency
-        self._relin_every = max(1, int(round(GRAVITY_RELINEARIZE_TIME / self._interval)))
 
         t0 = float(initial.time)
         C_b_n = frames.euler_to_dcm(*initial.attitude)
@@ -905,18 +904,17 @@ class Navigator:
                 or (self._pending and self._pending[0][0] <= self._latest_imu_time + _TIME_EPS)):
             self._process()
             return self._state
+        sd = self.strapdown
         if preview is not None and preview[0] is self._state and preview[1] < end:
             _, start, state, prev_time, history = preview
         else:
             start, state, prev_time = self._next_raw, self._state, self._raw_prev_time
-            sd = self.strapdown
             history = (sd.prev_dtheta_b, sd.prev_dv_b)
         rows = self._raw.rows(start, end)
         time = rows[:, 0]
         if np.any(_steps(prev_time, time) > 2.0 * nominal):
             self._process()
             return self._state
-        sd = self.strapdown
         kept = sd.prev_dtheta_b, sd.prev_dv_b
         sd.prev_dtheta_b, sd.prev_dv_b = history
         try:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ins_gnss import frames, io, simulate
-from ins_gnss.pipeline import navigate, quality_path, run_files
+from ins_gnss.pipeline import quality_path, run_files
 
 from helpers import solution_errors
 

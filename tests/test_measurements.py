@@ -5,7 +5,7 @@ The toy barometer measures the IMU's ellipsoidal height plus a constant bias b (
 constant state, error_model.AugmentedState):  z = h(r_tb_t) + b + noise. With h = -d (down at the
 current position), dh/dr_tb_t = -C_t^n[2, :] and dz/db = 1, so H = [..., -C_t^n[2], ..., 1].
 """
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import pytest

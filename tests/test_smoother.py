@@ -9,7 +9,6 @@
    honest (3 sigma) in an outage, independent of the covariance grid, of how the data are
    pushed (late fixes), and of IMU gaps and gate recoveries; the store cleans up after itself.
 """
-import math
 import os
 import sys
 from dataclasses import replace

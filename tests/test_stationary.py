@@ -5,7 +5,7 @@ rest to the IMU (a limit of any IMU detector), and the filter refuses the update
 import numpy as np
 import pytest
 
-from ins_gnss import io, simulate, stationary
+from ins_gnss import simulate, stationary
 from ins_gnss.config import parse_config
 
 from test_consistency import as_inputs
