@@ -445,6 +445,12 @@ static PyObject *discretize(PyObject *self, PyObject *args)
         if (n == 15 && p == 12)         /* the 15-state filter: sizes known to the compiler */
             discretize_step(F + k * nn, G + k * n * p, q, T[k], 15, 12, k, Phi0 + k * nn,
                             Q0 + k * nn, work);
+        else if (n == 15 && p == 15)    /* the same with G Q G^T diagonal (G = I, Navigator) */
+            discretize_step(F + k * nn, G + k * n * p, q, T[k], 15, 15, k, Phi0 + k * nn,
+                            Q0 + k * nn, work);
+        else if (n == 18 && p == 18)    /* with the correlated GNSS error states (the default) */
+            discretize_step(F + k * nn, G + k * n * p, q, T[k], 18, 18, k, Phi0 + k * nn,
+                            Q0 + k * nn, work);
         else
             discretize_step(F + k * nn, G + k * n * p, q, T[k], n, p, k, Phi0 + k * nn,
                             Q0 + k * nn, work);

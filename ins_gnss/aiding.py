@@ -53,6 +53,7 @@ from . import stationary
 from .config import Config
 from .errors import InputError
 from .measurements.vehicle import NonHolonomic, Odometer, ZeroAngularRate, ZeroVelocity
+from .update_log import UpdateLog
 
 NHC_INTERVAL = 0.5                 # s
 ODOMETER_INTERVAL = 0.5            # s
@@ -165,15 +166,15 @@ class VehicleAiding:
         out.sort(key=lambda m: m.time)
         return out
 
-    def close(self, updates) -> None:
+    def close(self, updates: UpdateLog) -> None:
         """After the run: a stationary period whose zero-velocity updates were all refused (the
         filter knew the vehicle moved: the gate, or the nominal speed above ZUPT_MAX_SPEED)
         becomes a 'stationary_rejected' event."""
-        zupt = [(u.time, u.accepted) for u in updates if u.kind == "zupt"]
-        if not zupt:
+        zupt = updates.kind_mask("zupt")
+        if not zupt.any():
             return
-        times = np.array([z[0] for z in zupt])
-        accepted = np.array([z[1] for z in zupt])
+        times = updates.column("time")[zupt]
+        accepted = updates.column("accepted")[zupt]
         for e in self.events:
             if e.kind != "stationary":
                 continue
@@ -181,7 +182,7 @@ class VehicleAiding:
             if inside.any() and not accepted[inside].any():
                 e.kind = "stationary_rejected"
 
-    def describe(self, updates) -> str:
+    def describe(self, updates: UpdateLog) -> str:
         """The summary-line part: stationary periods detected, vehicle updates applied."""
         seconds = sum(p.end_time - p.start_time for p in self.periods)
         refused = sum(e.kind == "stationary_rejected" for e in self.events)
@@ -189,10 +190,12 @@ class VehicleAiding:
                 + (f", {refused} refused by the filter" if refused else "") + ")"
                 if self.config.vehicle.zero_velocity else "")
         counts = {}
-        for u in updates:
-            if u.kind in VEHICLE_KINDS:
-                n = counts.setdefault(u.kind, [0, 0])
-                n[0 if u.accepted else 1] += 1
+        accepted = updates.column("accepted")
+        for kind in VEHICLE_KINDS:
+            mine = updates.kind_mask(kind)
+            if mine.any():
+                counts[kind] = [int(np.count_nonzero(accepted[mine])),
+                                int(np.count_nonzero(~accepted[mine]))]
         parts = [f"{k} {a}" + (f" ({r} rejected)" if r else "") for k, (a, r) in counts.items()]
         if self.nhc_skipped:
             parts.append(f"{self.nhc_skipped} NHC epochs skipped in hard cornering")

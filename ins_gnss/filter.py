@@ -11,11 +11,37 @@ updated with the Joseph form P+ = (I - K H) P (I - K H)^T + K R K^T, which is th
 covariance for any gain (Schmidt 1966; Simon, "Optimal State Estimation", 2006, sec. 7.3).
 filterpy has no consider update, so that one is written out here; without consider states the
 update is filterpy's.
+
+Small solves go straight to LAPACK's dgesv (`solve`, `inverse`): the routine np.linalg.solve and
+np.linalg.inv call, without their ~15 us of Python wrapping per call (the 3 x 3 and 6 x 6 systems
+of every fix; scripts/benchmark_fixes.py). filterpy takes the inverse through its documented
+`KalmanFilter.inv` hook.
 """
 from __future__ import annotations
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
+from scipy.linalg.lapack import dgesv
+
+_IDENTITY = {}
+
+
+def solve(A, b):
+    """x with A x = b (A (m, m), b (m,) or (m, k)): np.linalg.solve's LU with partial pivoting
+    (LAPACK dgesv); LinAlgError when A is singular."""
+    x, info = dgesv(A, b)[2:]
+    if info > 0:
+        raise np.linalg.LinAlgError("Singular matrix")
+    return x
+
+
+def inverse(A):
+    """A^-1 (m, m) by the same dgesv against the identity (what np.linalg.inv does)."""
+    m = A.shape[0]
+    eye = _IDENTITY.get(m)
+    if eye is None:
+        eye = _IDENTITY[m] = np.eye(m)
+    return solve(A, eye)
 
 
 class ClosedLoopFilter:
@@ -26,7 +52,9 @@ class ClosedLoopFilter:
         self.n = np.shape(P0)[0]
         self.consider = np.asarray(consider, dtype=int).ravel()
         self.kf = KalmanFilter(dim_x=self.n, dim_z=3)
-        self.kf.x = np.zeros((self.n, 1))
+        self.kf.inv = inverse
+        self._x_zero = np.zeros((self.n, 1))    # filterpy replaces x, never writes into it
+        self.kf.x = self._x_zero
         self.kf.P = np.array(P0, dtype=float)
 
     @property
@@ -54,8 +82,8 @@ class ClosedLoopFilter:
         dz = np.asarray(dz, dtype=float).reshape(-1, 1)
         self.kf.dim_z = dz.shape[0]
         self.kf.update(dz, R=np.asarray(R, dtype=float), H=np.asarray(H, dtype=float))
-        dx = self.kf.x.ravel().copy()
-        self.kf.x = np.zeros((self.n, 1))
+        dx = self.kf.x.ravel()                  # filterpy's new array, ours from here
+        self.kf.x = self._x_zero
         _symmetrize(self.kf.P)
         return dx
 
@@ -64,7 +92,7 @@ class ClosedLoopFilter:
         P = self.kf.P
         PHt = P @ H.T
         S = H @ PHt + R
-        K = np.linalg.solve(S, PHt.T).T
+        K = solve(S, PHt.T).T
         K[self.consider] = 0.0
         dx = K @ dz
         IKH = np.eye(self.n) - K @ H

@@ -84,8 +84,9 @@ def rotation_vector(C):
 
 
 def orthonormalize(C):
-    """The nearest rotation matrix to C (polar decomposition by one symmetric correction step)."""
-    return C @ (_HALF_THREE_I - 0.5 * C.T @ C)
+    """The nearest rotation matrix to C (polar decomposition by one symmetric correction step).
+    ndarray.dot: the same product as @ for 3 x 3 at half its call overhead (the hot path)."""
+    return C.dot(_HALF_THREE_I - 0.5 * C.T.dot(C))
 
 
 def euler_to_dcm(roll, pitch, yaw):

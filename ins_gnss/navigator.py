@@ -39,15 +39,16 @@ import numpy as np
 
 from . import frames
 from . import error_model as em
-from . import imu_stream
+from . import imu_stream, kernels
 from .config import Config
-from .filter import ClosedLoopFilter
+from .filter import ClosedLoopFilter, solve
 from .gating import RECOVER, REJECT, Gate
 from .measurements.base import ImuContext, fingerprint, padded
 from .measurements.gnss import (GnssObservation, correlated_error_states, measurements_from,
                                 measurements_from_arrays)
 from .solution import Recorder, compact_covariance, compact_index, to_user_frames
 from .strapdown import NavState, Strapdown, end_state
+from .update_log import UpdateLog, UpdateRecord
 
 __all__ = ["Navigator", "InitialState", "GnssObservation", "UpdateRecord"]
 
@@ -82,21 +83,6 @@ class InitialState:
     accel_bias: np.ndarray = field(default_factory=lambda: np.zeros(3))    # m/s^2
     gyro_bias_std: np.ndarray | None = None     # rad/s; None -> [imu] turn-on + instability
     accel_bias_std: np.ndarray | None = None    # m/s^2; None -> [imu] turn-on + instability
-
-
-@dataclass(slots=True)
-class UpdateRecord:
-    """What happened to one measurement: time, kind, source row, normalized innovation squared
-    (with the R in use) and its degrees of freedom, the innovation (truth minus estimate in t)."""
-    time: float
-    index: int
-    nis: float
-    dof: int
-    innovation: np.ndarray
-    accepted: bool = True
-    recovery: bool = False        # applied after rejections for gate_recovery_time, P widened
-    noise_scale: float = 1.0      # R used = noise_scale * the measurement's R (adaptive noise)
-    kind: str = ""
 
 
 class _OpenInterval:
@@ -218,7 +204,7 @@ class Navigator:
 
         self.gate = Gate(config.gate_probability, config.gate_recovery_time,
                          config.gate_max_rejections, config.adaptive_noise)
-        self.updates: list[UpdateRecord] = []
+        self.updates = UpdateLog()            # per measurement (update_log.UpdateRecord)
         self.recoveries = 0
         self.duplicates = 0
         self._pending: list[tuple[float, int, object]] = []     # (time, seq, measurement), sorted
@@ -644,6 +630,16 @@ class Navigator:
             if scale_factors:
                 op.f_dt, op.w_dt = op.f_dt + dt @ chunk.f_ib_b, op.w_dt + dt @ chunk.omega_ib_b
             return
+        if len(ends) == 1 and ends[0] == len(time) - 1:
+            # one interval, ending at the last sample (a measurement epoch): its sums directly
+            one = lambda v: v[None]
+            self._propagate(time[-1:], np.array([time[-1] - op.t_start]),
+                            one(op.dv_t + chunk.dv_t.sum(axis=0)),
+                            one(op.C_dt + dt.dot(chunk.C_b_t.reshape(-1, 9)).reshape(3, 3)),
+                            one(op.f_dt + dt @ chunk.f_ib_b) if scale_factors else None,
+                            one(op.w_dt + dt @ chunk.omega_ib_b) if scale_factors else None, state)
+            self._open = _OpenInterval(float(time[-1]))
+            return
         C_dt = chunk.C_b_t * dt[:, None, None]
         f_dt = chunk.f_ib_b * dt[:, None] if scale_factors else None
         w_dt = chunk.omega_ib_b * dt[:, None] if scale_factors else None
@@ -694,11 +690,23 @@ class Navigator:
     def _interval_matrices(self, T, dv_t, C_dt, f_dt, w_dt, state):
         """(Phi_0k, Q_0k) composed over consecutive intervals of lengths T (m,) from the sums
         of _OpenInterval: F from the mean specific force and the mean attitude."""
+        layout = self.layout
+        if len(T) == 1 and not layout.motion_coupled:
+            # one interval (every measurement epoch): F written into a copy of its constant part
+            # (system_matrices' equations), G Q G^T = diag(_q_iso)
+            inv_T = 1.0 / float(T[0])
+            F = self._F0.copy()
+            F[em.VEL, em.PSI] = -frames.skew(dv_t[0] * inv_T)
+            F[em.PSI, em.BG] = F[em.VEL, em.BA] = -frames.orthonormalize(C_dt[0] * inv_T)
+            n = layout.n
+            Phi_0, Q_0 = np.empty((1, n, n)), np.empty((1, n, n))
+            kernels.discretize(1, n, n, F[None], self._G_iso[None], self._q_iso,
+                               np.ascontiguousarray(T, dtype=float), Phi_0, Q_0)
+            return Phi_0, Q_0
         inv_T = 1.0 / T
         f_ib_t = dv_t * inv_T[:, None]
         C = C_dt * inv_T[:, None, None]
         C = C @ (_HALF_THREE_I - 0.5 * np.swapaxes(C, 1, 2) @ C)     # orthonormalized mean
-        layout = self.layout
         if layout.motion_coupled:
             F = em.system_matrices(layout, C, f_ib_t, None, None, f_dt * inv_T[:, None],
                                    w_dt * inv_T[:, None], state.s_a, state.s_g, constant=self._F0)
@@ -777,7 +785,7 @@ class Navigator:
         self._update([e[2] for e in batch])
         self._history.extend(batch)
         if self.recorder is not None:
-            self.recorder.replace_last(self._state, compact_covariance(self.filter.P))
+            self.recorder.replace_last(self._state, self.filter.P.ravel()[self._compact_index])
 
     def _aux_now(self, t):
         """The augmented states' nominal values at t (Gauss-Markov means decay as exp(-dt/tau))."""
@@ -800,9 +808,9 @@ class Navigator:
             dz, H, R = m.innovation(state, ctx)
             parts.append((m, np.asarray(dz, float).ravel(), padded(H, layout.n),
                           np.asarray(R, float)))
-        H_all = parts[0][2] if len(parts) == 1 else np.vstack([p[2] for p in parts])
+        H_all = parts[0][2] if len(parts) == 1 else np.concatenate([p[2] for p in parts])
         P = self.filter.P
-        HPHt = H_all @ P @ H_all.T
+        HPHt = H_all.dot(P).dot(H_all.T)
         gate = self.gate
         used, row = [], 0
         for m, dz, H, R in parts:
@@ -812,15 +820,15 @@ class Navigator:
             ratio = gate.ratio(kind)
             scale = ratio if gate.adaptive_noise else 1.0
             if np.isfinite(dz).all():
-                nis_file = float(dz @ np.linalg.solve(S, dz))
-                nis = nis_file if scale == 1.0 else float(dz @ np.linalg.solve(S + (scale - 1.0) * R, dz))
+                nis_file = float(dz.dot(solve(S, dz)))
+                nis = nis_file if scale == 1.0 else float(dz.dot(solve(S + (scale - 1.0) * R, dz)))
                 decision = gate.decide(kind, t, nis, dof, nis_file, ratio,
                                        getattr(m, "gated", True), hasattr(m, "widen"))
             else:
                 nis_file = nis = math.nan
                 decision = REJECT
-            self.updates.append(UpdateRecord(t, getattr(m, "index", -1), nis, dof, dz,
-                                             decision != REJECT, decision == RECOVER, scale, kind))
+            self.updates.append(t, getattr(m, "index", -1), nis, dof, dz, decision != REJECT,
+                                decision == RECOVER, scale, kind)
             if decision == RECOVER:
                 P = m.widen(P, dz, layout)
                 self.recoveries += 1
@@ -838,7 +846,7 @@ class Navigator:
             dz = used[0][0] if len(used) == 1 else np.concatenate([u[0] for u in used])
         else:
             dz = np.concatenate([u[0] for u in used])
-            H = np.vstack([u[1] for u in used])
+            H = np.concatenate([u[1] for u in used])
         if len(used) == 1:
             R = used[0][2]
         else:

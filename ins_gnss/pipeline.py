@@ -82,16 +82,41 @@ class FixRecord:
     noise_scale: float
 
 
-def update_records(nav: Navigator) -> list[FixRecord]:
+class FixTable:
+    """The per-fix records of a run as columns (time, index, nis, dof, accepted, recovery,
+    noise_scale: arrays of one entry per fix, in time order); iterating gives FixRecord."""
+
+    FIELDS = ("time", "index", "nis", "dof", "accepted", "recovery", "noise_scale")
+
+    def __init__(self, **columns):
+        for name in self.FIELDS:
+            setattr(self, name, columns[name])
+
+    def __len__(self):
+        return len(self.time)
+
+    def __iter__(self):
+        for values in zip(*(getattr(self, name).tolist() for name in self.FIELDS)):
+            yield FixRecord(*values)
+
+
+def update_records(nav: Navigator) -> FixTable:
     """The per-fix records of a run: the one place this module reads them from the Navigator
     (whose records are per measurement: a fix's position and velocity parts are gated apart)."""
-    out = []
-    for parts in gnss_fix_records(nav):
-        recs = [r for r in parts if r is not None]
-        out.append(FixRecord(recs[0].time, recs[0].index, sum(r.nis for r in recs),
-                             sum(r.dof for r in recs), all(r.accepted for r in recs),
-                             any(r.recovery for r in recs), max(r.noise_scale for r in recs)))
-    return out
+    parts = gnss_fix_records(nav)
+    log = nav.updates
+    have = parts >= 0
+    rows = np.where(have, parts, 0)
+
+    def column(name, empty):
+        return np.where(have, log.column(name)[rows], empty)
+
+    first = np.where(have[:, 0], rows[:, 0], rows[:, 1])
+    return FixTable(time=log.column("time")[first], index=log.column("index")[first],
+                    nis=column("nis", 0.0).sum(axis=1), dof=column("dof", 0).sum(axis=1),
+                    accepted=column("accepted", True).all(axis=1),
+                    recovery=column("recovery", False).any(axis=1),
+                    noise_scale=column("noise_scale", -np.inf).max(axis=1))
 
 
 @dataclass
@@ -113,8 +138,8 @@ class RunSummary:
         text = (f"{self.start}; {self.epochs} epochs, {self.fixes_used} GNSS fixes used, "
                 f"{self.fixes_rejected} rejected by the innovation gate "
                 f"({nav.recoveries} recoveries), {self.fixes_skipped} outside the run")
-        scales = [u.noise_scale for u in update_records(nav)]
-        if scales and max(scales) > 1.0:
+        scales = update_records(nav).noise_scale
+        if scales.size and scales.max() > 1.0:
             text += (f"; fix sigmas scaled by the adaptive noise estimate on "
                      f"{np.mean(np.array(scales) > 1.0) * 100:.0f} % of fixes (median "
                      f"{np.median(scales):.2f}, max {max(scales):.1f})")
@@ -140,20 +165,25 @@ def mounted(imu: io.ImuData, mounting) -> io.ImuData:
 GNSS_KINDS = {"gnss_position": 0, "gnss_velocity": 1}     # part of a fix -> its column group
 
 
-def gnss_fix_records(nav: Navigator) -> list[list]:
-    """The navigator's GNSS records grouped by fix: [[position record, velocity record]] with
-    None for a part the fix does not have, in time order."""
+def gnss_fix_records(nav: Navigator) -> np.ndarray:
+    """The navigator's GNSS records grouped by fix: (fixes, 2) entries of nav.updates, the
+    position and the velocity record of each fix (-1 for a part the fix does not have), the
+    fixes in the order of their first record (time order)."""
+    log = nav.updates
     fixes, where = [], {}
-    for rec in nav.updates:
-        part = GNSS_KINDS.get(rec.kind)
-        if part is None:
-            continue
-        key = (rec.time, rec.index)
-        if key not in where:
-            where[key] = len(fixes)
-            fixes.append([None, None])
-        fixes[where[key]][part] = rec
-    return fixes
+    kind_of = {log.kinds.index(k): part for k, part in GNSS_KINDS.items() if k in log.kinds}
+    if not kind_of:
+        return np.zeros((0, 2), np.intp)
+    codes = log.column("kind_code")
+    mine = np.flatnonzero(np.isin(codes, list(kind_of)))
+    for k, code, key in zip(mine.tolist(), codes[mine].tolist(),
+                            zip(log.column("time")[mine].tolist(), log.column("index")[mine].tolist())):
+        slot = where.get(key)
+        if slot is None:
+            slot = where[key] = len(fixes)
+            fixes.append([-1, -1])
+        fixes[slot][kind_of[code]] = k
+    return np.array(fixes, dtype=np.intp).reshape(-1, 2)
 
 
 def start_from(config: Config, imu, gnss: io.GnssData):
@@ -174,32 +204,28 @@ def gnss_quality(nav: Navigator) -> dict:
     accepted), recovery (1/0), nis and dof (sums over the fix's parts), the position and velocity
     parts' own accepted_pos/accepted_vel and nis_pos/nis_vel, noise_scale, and the innovation
     (measured minus predicted) in t, NED at the origin (m, m/s)."""
-    fixes = gnss_fix_records(nav)
-    n = len(fixes)
+    parts = gnss_fix_records(nav)
+    log = nav.updates
+    table = update_records(nav)
+    n = len(parts)
+    out = {"time": table.time, "row": table.index.astype(float),
+           "accepted": table.accepted.astype(float), "recovery": table.recovery.astype(float),
+           "nis": table.nis, "dof": table.dof.astype(float), "noise_scale": table.noise_scale}
     innovation = np.full((n, 6), np.nan)
-    part_nis = np.full((n, 2), np.nan)
-    part_ok = np.full((n, 2), np.nan)
-    out = {k: np.zeros(n) for k in ("time", "row", "accepted", "recovery", "nis", "dof",
-                                    "noise_scale")}
-    for i, parts in enumerate(fixes):
-        recs = [r for r in parts if r is not None]
-        out["time"][i], out["row"][i] = recs[0].time, recs[0].index
-        out["accepted"][i] = all(r.accepted for r in recs)
-        out["recovery"][i] = any(r.recovery for r in recs)
-        out["nis"][i] = sum(r.nis for r in recs)
-        out["dof"][i] = sum(r.dof for r in recs)
-        out["noise_scale"][i] = max(r.noise_scale for r in recs)
-        for p, r in enumerate(parts):
-            if r is not None:
-                innovation[i, 3 * p:3 * p + 3] = r.innovation
-                part_nis[i, p], part_ok[i, p] = r.nis, r.accepted
+    part_columns = {}
+    for p, suffix in enumerate(("pos", "vel")):
+        have = np.flatnonzero(parts[:, p] >= 0)
+        if have.size == 0:
+            continue
+        entries = parts[have, p]
+        innovation[have, 3 * p:3 * p + 3] = [log.innovation(k) for k in entries.tolist()]
+        for name in ("accepted", "nis"):
+            part_columns[f"{name}_{suffix}"] = np.full(n, np.nan)
+            part_columns[f"{name}_{suffix}"][have] = log.column(name)[entries]
     for k, name in enumerate(("innov_n", "innov_e", "innov_d", "innov_vn", "innov_ve", "innov_vd")):
         if np.isfinite(innovation[:, k]).any():
             out[name] = innovation[:, k]
-    for p, suffix in enumerate(("pos", "vel")):
-        if np.isfinite(part_nis[:, p]).any():
-            out[f"accepted_{suffix}"] = part_ok[:, p]
-            out[f"nis_{suffix}"] = part_nis[:, p]
+    out.update(sorted(part_columns.items(), key=lambda kv: kv[0].endswith("vel")))
     return out
 
 
@@ -307,7 +333,7 @@ def navigate(config: Config, imu, gnss: io.GnssData, sink=None,
             raise no_overlap(odometer, imu_first_time, last_imu_time)
         aiding.close(nav.updates)
     records = update_records(nav)
-    rejected = sum(not r.accepted for r in records)
+    rejected = int(np.count_nonzero(~records.accepted))
     return RunSummary(epochs, len(records) - rejected, describe(start), nav, rejected,
                       len(gnss) - len(records) - 1, aiding=aiding)
 

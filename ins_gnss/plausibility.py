@@ -536,10 +536,15 @@ class InnovationSummary:
 
 
 def summarize(records) -> InnovationSummary:
-    """Innovation statistics of per-fix records (attributes time, nis, dof, accepted)."""
-    nis = np.array([float(r.nis) for r in records])
-    dof = np.array([int(r.dof) for r in records])
-    accepted = np.array([bool(r.accepted) for r in records])
+    """Innovation statistics of per-fix records (attributes time, nis, dof, accepted), or of
+    their columns (pipeline.FixTable: the same attributes as arrays)."""
+    if isinstance(getattr(records, "nis", None), np.ndarray):
+        nis, dof, accepted = (np.asarray(records.nis, float), np.asarray(records.dof, int),
+                              np.asarray(records.accepted, bool))
+    else:
+        nis = np.array([float(r.nis) for r in records])
+        dof = np.array([int(r.dof) for r in records])
+        accepted = np.array([bool(r.accepted) for r in records])
     if nis.size == 0:
         return InnovationSummary(0, 0.0, 0.0, ())
     return InnovationSummary(int(nis.size), float(1.0 - accepted.mean()),

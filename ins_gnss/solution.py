@@ -93,7 +93,9 @@ class Recorder:
         k, skip = self._unfilled_from()
         for chunk in self.chunks[k:]:
             time = chunk[0]
-            todo = slice(skip, int(np.searchsorted(time, t_ends[-1] + _TIME_EPS)))
+            stop = (len(time) if time[-1] <= t_ends[-1] + _TIME_EPS     # the whole chunk
+                    else int(np.searchsorted(time, t_ends[-1] + _TIME_EPS)))
+            todo = slice(skip, stop)
             skip = 0
             t = time[todo]
             if len(t) == 0:

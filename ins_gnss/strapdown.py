@@ -72,13 +72,14 @@ class NavState:
         """
         dx = np.asarray(dx, dtype=float).ravel()
         scale_factors = dx.size >= 21 if layout is None else layout.scale_factors
+        # arrays that do not change are shared with self (no NavState array is modified in place)
         s_a, s_g = ((self.s_a + dx[15:18], self.s_g + dx[18:21]) if scale_factors
-                    else (self.s_a.copy(), self.s_g.copy()))
-        aux = {k: v.copy() for k, v in self.aux.items()}
+                    else (self.s_a, self.s_g))
+        aux = dict(self.aux)
         if layout is not None:
             for block in layout.augmented:
                 aux[block.name] = aux.get(block.name, 0.0) + dx[layout[block.name]]
-        return NavState(self.time, frames.rotation_matrix(dx[0:3]) @ self.C_b_t,
+        return NavState(self.time, frames.rotation_matrix(dx[0:3]).dot(self.C_b_t),
                         self.v_tb_t + dx[3:6], self.r_tb_t + dx[6:9],
                         self.b_a + dx[9:12], self.b_g + dx[12:15], s_a, s_g, aux)
 
@@ -108,6 +109,7 @@ class Strapdown:
         self.prev_dtheta_b = None
         self.prev_dv_b = None
         self._gravity = None
+        self._packed_gravity = (None, None)     # (the linearization, its kernel buffer)
 
     def reset_history(self):
         """Forget the previous increments (after a gap, coning/sculling must not span it)."""
@@ -136,8 +138,11 @@ class Strapdown:
         if self.prev_dtheta_b is not None:
             history[0] = 1.0
             history[1:4], history[4:7] = self.prev_dtheta_b, self.prev_dv_b
-        r_ref, g_ref, Gamma = gravity
-        grav = np.concatenate((self.omega_ie_t, r_ref, g_ref, np.ravel(Gamma)))
+        if self._packed_gravity[0] is not gravity:          # packed once per linearization
+            r_ref, g_ref, Gamma = gravity
+            self._packed_gravity = (gravity, np.concatenate((self.omega_ie_t, r_ref, g_ref,
+                                                             np.ravel(Gamma))))
+        grav = self._packed_gravity[1]
         C_b_t = np.empty((n, 3, 3))
         v, r, dv_t, omega, f = (np.empty((n, 3)) for _ in range(5))
         kernels.mechanize(time, np.ascontiguousarray(dtheta_b, dtype=float),

@@ -436,6 +436,7 @@ def main(argv=None) -> int:
         import benchmark_fixes
         forwarded = ["--repeat", str(args.repeat), "--package-root", args.package_root]
         forwarded += (["--cache-dir", args.cache_dir] if args.cache_dir else [])
+        forwarded += (["--baseline", args.baseline] if args.baseline else [])
         return benchmark_fixes.main(forwarded + (["--json"] if args.json else []))
     if args.smooth:
         import benchmark_smoother

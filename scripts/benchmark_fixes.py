@@ -14,7 +14,7 @@ Seeded simulated logs, cached beside benchmark.py's (--cache-dir):
 
 Each case runs in a fresh subprocess; best of --repeat. No assertions: it prints the figures.
 
-    python scripts/benchmark_fixes.py [--repeat 3] [--json]
+    python scripts/benchmark_fixes.py [--repeat 3] [--json] [--baseline ROOT]
 """
 from __future__ import annotations
 
@@ -118,48 +118,103 @@ def run_stream(folder, env, repeat) -> float:
     return best
 
 
+FILTERPY = r"""
+import timeit, numpy as np
+from filterpy.kalman import KalmanFilter
+n = 15
+rng = np.random.default_rng(0)
+A = rng.normal(size=(n, n)); P0 = A @ A.T + np.eye(n)
+kf = KalmanFilter(dim_x=n, dim_z=6)
+H, R, z = rng.normal(size=(6, n)), np.eye(6), rng.normal(size=(6, 1))
+F, Q = np.eye(n) + 0.01 * rng.normal(size=(n, n)), 1e-4 * np.eye(n)
+def update():
+    kf.x = np.zeros((n, 1)); kf.P = P0; kf.update(z, R=R, H=H)
+def predict():
+    kf.P = P0; kf.predict(F=F, Q=Q)
+best = lambda f: min(timeit.repeat(f, number=2000, repeat=5)) / 2000 * 1e6
+print(best(predict), best(update))
+"""
+
+
+def filterpy_floor(env):
+    """(predict, update) us of filterpy's KalmanFilter alone, 15 states and a 6-row fix: what
+    every GNSS fix costs at the least while the filter is filterpy's."""
+    p = subprocess.run([sys.executable, "-c", FILTERPY], env=env, capture_output=True,
+                       text=True, cwd=tempfile.gettempdir())
+    if p.returncode:
+        raise RuntimeError(p.stderr[-800:])
+    return tuple(float(v) for v in p.stdout.split())
+
+
+def measure(folders, envs, repeat) -> dict:
+    """Every case for every package root (label -> env), interleaved case by case, so that a
+    ratio between two roots compares runs made minutes apart on the same machine."""
+    rates, air = folders["rates"], folders["aircraft"]
+    out = {label: {"rates": {}} for label in envs}
+    for rate in RATES:
+        for label, env in envs.items():
+            out[label]["rates"][rate] = run_e2e(rates / "imu.csv", rates / f"gnss_{rate}hz.csv",
+                                                rates / "config.toml", env, repeat)
+    for label, env in envs.items():
+        out[label]["aircraft_s"] = run_e2e(air / "imu.csv", air / "gnss.csv",
+                                           air / "config.toml", env, repeat)
+        out[label]["aircraft_epochs_per_s"] = 180001 / out[label]["aircraft_s"]
+    for label, env in envs.items():
+        out[label]["streaming_samples_per_s"] = run_stream(rates, env, repeat)
+    return out
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--cache-dir")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--package-root", default=str(REPO))
+    parser.add_argument("--baseline", metavar="ROOT",
+                        help="also measure the ins_gnss package in ROOT (e.g. the previous "
+                             "version, its kernels built in place), interleaved, with ratios")
     args = parser.parse_args(argv)
     root = cache_dir(args.cache_dir)
     root.mkdir(parents=True, exist_ok=True)
     folders = generate(root)
-    env = _env_for(args.package_root)
-    rates = folders["rates"]
-    out = {"machine": machine(env), "rates": {}}
-    fixes = {}
-    for rate in RATES:
-        gnss = rates / f"gnss_{rate}hz.csv"
-        fixes[rate] = sum(1 for _ in open(gnss)) - 1
-        out["rates"][rate] = run_e2e(rates / "imu.csv", gnss, rates / "config.toml", env,
-                                     args.repeat)
-    air = folders["aircraft"]
-    out["aircraft_s"] = run_e2e(air / "imu.csv", air / "gnss.csv", air / "config.toml", env,
-                                args.repeat)
-    out["aircraft_epochs_per_s"] = 180001 / out["aircraft_s"]
-    out["streaming_samples_per_s"] = run_stream(rates, env, args.repeat)
+    envs = {"this": _env_for(args.package_root)}
+    if args.baseline:
+        envs["baseline"] = _env_for(args.baseline)
+    fixes = {rate: sum(1 for _ in open(folders["rates"] / f"gnss_{rate}hz.csv")) - 1
+             for rate in RATES}
+    results = measure(folders, envs, args.repeat)
+    out = {"machine": machine(envs["this"]), "fixes": fixes,
+           "filterpy_predict_update_us": filterpy_floor(envs["this"]), **results["this"]}
+    if args.baseline:
+        out["baseline"] = results["baseline"]
     if args.json:
         print(json.dumps(out, indent=1))
         return 0
     m = out["machine"]
     print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}; "
           f"load average at the end {m['load_average_1min']:.1f}")
-    base = out["rates"][1]
-    print("10 min car log, 200 Hz IMU (120,001 rows), `ins-gnss run` end to end:")
-    for rate in RATES:
-        t = out["rates"][rate]
-        extra = ("" if rate == 1 else
-                 f", {1e6 * (t - base) / (fixes[rate] - fixes[1]):.0f} us per extra fix")
-        print(f"  {rate:2d} Hz fixes ({fixes[rate]:5d}): {t:6.2f} s, {t / base:4.2f} x the 1 Hz run"
-              f"{extra}")
-    print(f"aircraft, 15 min, 200 Hz IMU, 5 Hz fixes: {out['aircraft_s']:.2f} s, "
-          f"{out['aircraft_epochs_per_s']:,.0f} epochs/s end to end")
-    print(f"streaming (push_imu one sample at a time, position read at 10 Hz, fixes 0.1 s late): "
-          f"{out['streaming_samples_per_s']:,.0f} samples/s of CPU time")
+    for label, r in results.items():
+        base = r["rates"][1]
+        print(f"[{label}] 10 min car log, 200 Hz IMU (120,001 rows), `ins-gnss run` end to end:")
+        for rate in RATES:
+            t = r["rates"][rate]
+            extra = ("" if rate == 1 else
+                     f", {1e6 * (t - base) / (fixes[rate] - fixes[1]):.0f} us per extra fix")
+            print(f"  {rate:2d} Hz fixes ({fixes[rate]:5d}): {t:6.2f} s, {t / base:4.2f} x the "
+                  f"1 Hz run{extra}")
+        print(f"  aircraft, 15 min, 200 Hz IMU, 5 Hz fixes: {r['aircraft_s']:.2f} s, "
+              f"{r['aircraft_epochs_per_s']:,.0f} epochs/s end to end")
+        print(f"  streaming (push_imu one sample at a time, position read at 10 Hz, fixes 0.1 s "
+              f"late): {r['streaming_samples_per_s']:,.0f} samples/s of CPU time")
+    if args.baseline:
+        this, before = results["this"], results["baseline"]
+        cells = [f"{rate} Hz {before['rates'][rate] / this['rates'][rate]:.2f}x" for rate in RATES]
+        cells.append(f"aircraft {before['aircraft_s'] / this['aircraft_s']:.2f}x")
+        cells.append(f"streaming {this['streaming_samples_per_s'] / before['streaming_samples_per_s']:.2f}x")
+        print("speed-up against the baseline (its time / this time): " + ", ".join(cells))
+    predict, update = out["filterpy_predict_update_us"]
+    print(f"filterpy KalmanFilter alone (15 states, 6-row fix): predict {predict:.0f} us, update "
+          f"{update:.0f} us per call")
     return 0
 
 

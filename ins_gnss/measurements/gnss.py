@@ -53,13 +53,33 @@ def antenna_velocity(state: NavState, lever_arm_b, omega_ib_b, omega_ie_t):
     return state.v_tb_t + state.C_b_t @ np.cross(omega_tb_b, lever_arm_b)
 
 
+def _components(v):
+    """A 3-vector (or 3 x 3 matrix) as Python floats: the innovations below are 3-vector algebra,
+    several times cheaper in floats than as numpy calls on (3,) arrays (~3 us each)."""
+    return v.tolist() if isinstance(v, np.ndarray) else np.asarray(v, float).tolist()
+
+
+def _rotate(C, x):
+    """C x for C (3 x 3) and x (3,) given as float lists."""
+    return [C[0][0] * x[0] + C[0][1] * x[1] + C[0][2] * x[2],
+            C[1][0] * x[0] + C[1][1] * x[1] + C[1][2] * x[2],
+            C[2][0] * x[0] + C[2][1] * x[1] + C[2][2] * x[2]]
+
+
+def _cross(a, b):
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
 def position_innovation(state: NavState, r_ta_t_meas, lever_arm_b, n_states=N_STATES):
     """(dz (3,), H (3, n_states)) for a measured antenna position in t."""
-    lever_t = state.C_b_t @ lever_arm_b
-    dz = r_ta_t_meas - (state.r_tb_t + lever_t)
+    C = _components(state.C_b_t)
+    a = _rotate(C, _components(lever_arm_b))               # lever_t = C^ l_b
+    r, m = _components(state.r_tb_t), _components(r_ta_t_meas)
+    dz = np.array((m[0] - (r[0] + a[0]), m[1] - (r[1] + a[1]), m[2] - (r[2] + a[2])))
     H = np.zeros((3, n_states))
-    H[:, POS] = _I3
-    H[:, PSI] = -skew(lever_t)
+    H[:, :9] = ((0.0, a[2], -a[1], 0.0, 0.0, 0.0, 1.0, 0.0, 0.0),     # [-[lever_t x], 0, I]
+                (-a[2], 0.0, a[0], 0.0, 0.0, 0.0, 0.0, 1.0, 0.0),
+                (a[1], -a[0], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0))
     return dz, H
 
 
@@ -67,24 +87,39 @@ def velocity_innovation(state: NavState, v_ta_t_meas, lever_arm_b, omega_ib_b, o
                         n_states=N_STATES, layout: StateLayout | None = None):
     """(dz (3,), H (3, n_states)) for a measured antenna velocity in t; omega_ib_b corrected.
     With a layout, H has layout.n_sensor columns (scale-factor and misalignment blocks filled)."""
-    C = state.C_b_t
-    omega_tb_b = omega_ib_b - C.T @ omega_ie_t
-    lever_rate_t = C @ (skew(omega_tb_b) @ lever_arm_b)     # np.cross costs ~10x more
-    dz = v_ta_t_meas - (state.v_tb_t + lever_rate_t)
     if layout is None:
         layout = StateLayout(n_states == N_STATES_SF)
+    C = _components(state.C_b_t)
+    l, w, wie = _components(lever_arm_b), _components(omega_ib_b), _components(omega_ie_t)
+    Ct_wie = [C[0][i] * wie[0] + C[1][i] * wie[1] + C[2][i] * wie[2] for i in range(3)]
+    omega_tb_b = [w[0] - Ct_wie[0], w[1] - Ct_wie[1], w[2] - Ct_wie[2]]
+    a = _rotate(C, _cross(omega_tb_b, l))                  # lever_rate_t = C^ (omega_tb_b x l_b)
+    v, m = _components(state.v_tb_t), _components(v_ta_t_meas)
+    dz = np.array((m[0] - (v[0] + a[0]), m[1] - (v[1] + a[1]), m[2] - (v[2] + a[2])))
+    b = _rotate(C, l)                                      # C^ l_b
+    bw = b[0] * wie[0] + b[1] * wie[1] + b[2] * wie[2]
+    # H_psi = -[a x] + [b x][omega_ie_t x], and [b x][w x] = w b^T - (b . w) I
+    H_psi = [[wie[i] * b[j] - (bw if i == j else 0.0) for j in range(3)] for i in range(3)]
+    H_psi[0][1] += a[2]
+    H_psi[0][2] -= a[1]
+    H_psi[1][0] -= a[2]
+    H_psi[1][2] += a[0]
+    H_psi[2][0] += a[1]
+    H_psi[2][1] -= a[0]
     H = np.zeros((3, layout.n_sensor))
+    H[:, PSI] = H_psi
     H[:, VEL] = _I3
-    H[:, PSI] = -skew(lever_rate_t) + skew(C @ lever_arm_b) @ skew(omega_ie_t)
     if layout.motion_coupled:
-        CLD = C @ skew(lever_arm_b) / (1.0 + state.s_g)
+        C_arr = state.C_b_t
+        CLD = C_arr @ skew(lever_arm_b) / (1.0 + state.s_g)
         H[:, BG] = CLD
         if layout.scale_factors:
             H[:, SG] = CLD * omega_ib_b
         if "m_g" in layout:
             H[:, layout["m_g"]] = CLD @ misalignment_jacobian(omega_ib_b)
-    else:
-        H[:, BG] = C @ skew(lever_arm_b)
+    else:                                                  # H_bg = C^ [l_b x], by columns
+        H[:, BG] = [[C[i][1] * l[2] - C[i][2] * l[1], C[i][2] * l[0] - C[i][0] * l[2],
+                     C[i][0] * l[1] - C[i][1] * l[0]] for i in range(3)]
     return dz, H
 
 

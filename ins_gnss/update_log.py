@@ -1,0 +1,122 @@
+"""The per-measurement outcome log of a Navigator (Navigator.updates), held in columns.
+
+One entry per measurement handed to the gate: time (s), source row, NIS with the R in use and
+its degrees of freedom, the innovation (truth minus estimate in t), accepted / recovery flags,
+the adaptive noise scale and the measurement kind. A ten-hour log at 1 Hz with position and
+velocity holds 72,000 entries: as UpdateRecord objects with their own innovation arrays that
+is ~25 MB of small Python objects (and as much again of malloc fragmentation); in these
+columns it is ~6 MB, grown by doubling. Reading it entry by entry (indexing, iteration) gives
+UpdateRecord objects made on access; the columns themselves serve the batch readers
+(pipeline.gnss_quality and the per-fix records)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(slots=True)
+class UpdateRecord:
+    """What happened to one measurement: time, kind, source row, normalized innovation squared
+    (with the R in use) and its degrees of freedom, the innovation (truth minus estimate in t)."""
+    time: float
+    index: int
+    nis: float
+    dof: int
+    innovation: np.ndarray
+    accepted: bool = True
+    recovery: bool = False        # applied after rejections for gate_recovery_time, P widened
+    noise_scale: float = 1.0      # R used = noise_scale * the measurement's R (adaptive noise)
+    kind: str = ""
+
+
+_SCALARS = (("time", float), ("index", np.int64), ("nis", float), ("dof", np.int32),
+            ("accepted", bool), ("recovery", bool), ("noise_scale", float), ("kind_code", np.int16),
+            ("start", np.int64))
+
+
+class UpdateLog:
+    """A sequence of UpdateRecord stored as columns (module doc). append() adds one; del
+    log[k:] (or truncate(k)) forgets the last ones (a re-run from a checkpoint)."""
+
+    def __init__(self, capacity: int = 256):
+        self._n = 0
+        self._cols = {name: np.empty(capacity, dtype) for name, dtype in _SCALARS}
+        self._values = np.empty(3 * capacity)        # the innovations, back to back
+        self._used = 0                               # values in use
+        self.kinds: list[str] = []                   # kind_code -> kind
+        self._codes: dict[str, int] = {}
+
+    def __len__(self) -> int:
+        return self._n
+
+    def append(self, time, index, nis, dof, innovation, accepted=True, recovery=False,
+               noise_scale=1.0, kind=""):
+        n = self._n
+        if n == len(self._cols["time"]):
+            self._cols = {k: np.resize(v, 2 * n) for k, v in self._cols.items()}
+        size = len(innovation)
+        if self._used + size > len(self._values):
+            self._values = np.resize(self._values, 2 * (self._used + size))
+        code = self._codes.get(kind)
+        if code is None:
+            code = self._codes[kind] = len(self.kinds)
+            self.kinds.append(kind)
+        c = self._cols
+        c["time"][n], c["index"][n], c["nis"][n], c["dof"][n] = time, index, nis, dof
+        c["accepted"][n], c["recovery"][n] = accepted, recovery
+        c["noise_scale"][n], c["kind_code"][n], c["start"][n] = noise_scale, code, self._used
+        self._values[self._used:self._used + size] = innovation
+        self._used += size
+        self._n = n + 1
+
+    def truncate(self, n: int):
+        """Keep the first n entries."""
+        if 0 <= n < self._n:
+            self._n = n
+            self._used = int(self._cols["start"][n])
+
+    def __delitem__(self, key):
+        if not (isinstance(key, slice) and key.step is None and key.stop is None):
+            raise TypeError("UpdateLog: only `del log[k:]` (forget the last entries) is supported")
+        start = 0 if key.start is None else key.start
+        self.truncate(start if start >= 0 else max(0, self._n + start))
+
+    def column(self, name: str) -> np.ndarray:
+        """One column (a read-only view) of the entries: time, index, nis, dof, accepted,
+        recovery, noise_scale or kind_code (kinds[kind_code] is the kind)."""
+        view = self._cols[name][:self._n]
+        view.flags.writeable = False
+        return view
+
+    def kind_mask(self, kind: str) -> np.ndarray:
+        """Which entries are of `kind` (bool, len(self))."""
+        code = self._codes.get(kind)
+        if code is None:
+            return np.zeros(self._n, bool)
+        return self._cols["kind_code"][:self._n] == code
+
+    def innovation(self, k: int) -> np.ndarray:
+        start = int(self._cols["start"][k])
+        return self._values[start:start + int(self._cols["dof"][k])].copy()
+
+    def __getitem__(self, key):
+        if isinstance(key, slice):
+            return [self[k] for k in range(*key.indices(self._n))]
+        k = int(key)
+        if k < 0:
+            k += self._n
+        if not 0 <= k < self._n:
+            raise IndexError("UpdateLog index out of range")
+        c = self._cols
+        return UpdateRecord(float(c["time"][k]), int(c["index"][k]), float(c["nis"][k]),
+                            int(c["dof"][k]), self.innovation(k), bool(c["accepted"][k]),
+                            bool(c["recovery"][k]), float(c["noise_scale"][k]),
+                            self.kinds[c["kind_code"][k]])
+
+    def __iter__(self):
+        for k in range(self._n):
+            yield self[k]
+
+    def __repr__(self):
+        return f"UpdateLog({self._n} entries, kinds {self.kinds})"

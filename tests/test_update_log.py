@@ -1,0 +1,60 @@
+"""The columnar per-measurement log (ins_gnss/update_log.py): what goes in comes out as the
+same UpdateRecord, through growth, truncation (a re-run) and mixed innovation sizes."""
+import numpy as np
+import pytest
+
+from ins_gnss.update_log import UpdateLog, UpdateRecord
+
+
+def _records(n, rng):
+    kinds = ("gnss_position", "gnss_velocity", "nhc", "barometer")
+    out = []
+    for k in range(n):
+        kind = kinds[k % 4]
+        dof = {"nhc": 2, "barometer": 1}.get(kind, 3)
+        dz = rng.normal(size=dof)
+        if k % 7 == 0:
+            dz[0] = np.nan                      # a refused measurement keeps its NaN innovation
+        out.append(UpdateRecord(float(k) * 0.1, k // 2, float(rng.chisquare(dof)), dof, dz,
+                                bool(k % 3), bool(k % 5 == 0), 1.0 + (k % 4) * 0.5, kind))
+    return out
+
+
+def _append(log, r):
+    log.append(r.time, r.index, r.nis, r.dof, r.innovation, r.accepted, r.recovery,
+               r.noise_scale, r.kind)
+
+
+def _same(a, b):
+    assert (a.time, a.index, a.nis, a.dof, a.accepted, a.recovery, a.noise_scale, a.kind) == \
+           (b.time, b.index, b.nis, b.dof, b.accepted, b.recovery, b.noise_scale, b.kind)
+    np.testing.assert_array_equal(a.innovation, b.innovation)
+
+
+def test_entries_survive_growth_and_truncation():
+    rng = np.random.default_rng(3)
+    records = _records(1000, rng)
+    log = UpdateLog(capacity=4)                 # forces many doublings
+    for r in records[:700]:
+        _append(log, r)
+    del log[600:]                               # a re-run forgets the last 100
+    for r in records[600:]:
+        _append(log, r)
+    assert len(log) == 1000
+    for a, b in zip(log, records):
+        _same(a, b)
+    _same(log[-1], records[-1])
+    assert [r.kind for r in log[10:14]] == [r.kind for r in records[10:14]]
+    np.testing.assert_array_equal(log.column("nis"), [r.nis for r in records])
+    assert log.kind_mask("nhc").sum() == 250 and not log.kind_mask("zupt").any()
+
+
+def test_columns_are_read_only_and_only_tail_deletion_is_allowed():
+    log = UpdateLog()
+    _append(log, _records(1, np.random.default_rng(0))[0])
+    with pytest.raises(ValueError):
+        log.column("time")[0] = 5.0
+    with pytest.raises(TypeError):
+        del log[0]
+    with pytest.raises(IndexError):
+        log[1]
