@@ -601,6 +601,7 @@ class Navigator:
             GQG = (G * self._q_diag) @ G.T
             assert np.count_nonzero(GQG - np.diag(np.diag(GQG))) == 0
             self._G_iso, self._q_iso = np.eye(self.layout.n), np.diag(GQG).copy()
+            self._G_iso_kept = None
 
     def _mechanize(self, time, dtheta_b, dv_b, keep, close_at_end=False):
         """Mechanize consecutive samples from the state, record their rows, add them to the open
@@ -713,8 +714,16 @@ class Navigator:
             G = em.noise_matrices(layout, C, state.s_a, state.s_g, constant=self._G0)
             return em.discretize_composed(F, G, self._q_diag, T)
         F = em.system_matrices(layout, C, f_ib_t, None, None, constant=self._F0)
-        G = np.broadcast_to(self._G_iso, (len(T),) + self._G_iso.shape)
-        return em.discretize_composed(F, G, self._q_iso, T)
+        return em.discretize_composed(F, self._G_iso_stack(len(T)), self._q_iso, T)
+
+    def _G_iso_stack(self, m):
+        """_G_iso repeated m times (m, n, n), contiguous: a prefix of a kept stack, grown by
+        doubling (discretize_composed would otherwise copy a broadcast G at every call)."""
+        stack = self._G_iso_kept
+        if stack is None or len(stack) < m:
+            grown = max(m, 16 if stack is None else 2 * len(stack))
+            stack = self._G_iso_kept = np.repeat(self._G_iso[None], grown, axis=0)
+        return stack[:m]
 
     def _propagate(self, t_end, T, dv_t, C_dt, f_dt, w_dt, state):
         """P over consecutive complete intervals ending at t_end (m,): one composed predict, the

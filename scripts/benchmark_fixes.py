@@ -61,20 +61,24 @@ def generate(root: Path) -> dict:
     return folders
 
 
-def run_e2e(imu, gnss, config, env, repeat) -> float:
-    """Best wall time (s) of `ins-gnss run` in a fresh interpreter."""
-    best = float("inf")
+def run_e2e(imu, gnss, config, env, repeat) -> tuple[float, float]:
+    """Best wall time and best CPU time (s; the process's, all threads) of `ins-gnss run` in a
+    fresh interpreter. On a shared machine the CPU time varies less than the wall time."""
+    wall = cpu = float("inf")
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(repeat):
-            code = ("import sys, time\nfrom ins_gnss import cli\nt = time.perf_counter()\n"
-                    "c = cli.main(sys.argv[1:])\nprint(time.perf_counter() - t)\nsys.exit(c)")
+            code = ("import sys, time\nfrom ins_gnss import cli\n"
+                    "t, c0 = time.perf_counter(), time.process_time()\n"
+                    "c = cli.main(sys.argv[1:])\n"
+                    "print(time.perf_counter() - t, time.process_time() - c0)\nsys.exit(c)")
             p = subprocess.run([sys.executable, "-c", code, "run", str(imu), str(gnss), "-c",
                                 str(config), "-o", str(Path(tmp) / "sol.csv"), "-q"],
                                env=env, capture_output=True, text=True, cwd=tmp)
             if p.returncode:
                 raise RuntimeError(p.stderr[-800:])
-            best = min(best, float(p.stdout.strip().splitlines()[-1]))
-    return best
+            w, c = (float(v) for v in p.stdout.strip().splitlines()[-1].split())
+            wall, cpu = min(wall, w), min(cpu, c)
+    return wall, cpu
 
 
 STREAM = r"""
@@ -150,14 +154,14 @@ def measure(folders, envs, repeat) -> dict:
     """Every case for every package root (label -> env), interleaved case by case, so that a
     ratio between two roots compares runs made minutes apart on the same machine."""
     rates, air = folders["rates"], folders["aircraft"]
-    out = {label: {"rates": {}} for label in envs}
+    out = {label: {"rates": {}, "rates_cpu": {}} for label in envs}
     for rate in RATES:
         for label, env in envs.items():
-            out[label]["rates"][rate] = run_e2e(rates / "imu.csv", rates / f"gnss_{rate}hz.csv",
-                                                rates / "config.toml", env, repeat)
+            out[label]["rates"][rate], out[label]["rates_cpu"][rate] = run_e2e(
+                rates / "imu.csv", rates / f"gnss_{rate}hz.csv", rates / "config.toml", env, repeat)
     for label, env in envs.items():
-        out[label]["aircraft_s"] = run_e2e(air / "imu.csv", air / "gnss.csv",
-                                           air / "config.toml", env, repeat)
+        out[label]["aircraft_s"], out[label]["aircraft_cpu_s"] = run_e2e(
+            air / "imu.csv", air / "gnss.csv", air / "config.toml", env, repeat)
         out[label]["aircraft_epochs_per_s"] = 180001 / out[label]["aircraft_s"]
     for label, env in envs.items():
         out[label]["streaming_samples_per_s"] = run_stream(rates, env, repeat)
@@ -194,24 +198,31 @@ def main(argv=None) -> int:
     print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}; "
           f"load average at the end {m['load_average_1min']:.1f}")
     for label, r in results.items():
-        base = r["rates"][1]
-        print(f"[{label}] 10 min car log, 200 Hz IMU (120,001 rows), `ins-gnss run` end to end:")
+        print(f"[{label}] 10 min car log, 200 Hz IMU (120,001 rows), `ins-gnss run` end to end, "
+              f"wall | CPU:")
         for rate in RATES:
-            t = r["rates"][rate]
-            extra = ("" if rate == 1 else
-                     f", {1e6 * (t - base) / (fixes[rate] - fixes[1]):.0f} us per extra fix")
-            print(f"  {rate:2d} Hz fixes ({fixes[rate]:5d}): {t:6.2f} s, {t / base:4.2f} x the "
-                  f"1 Hz run{extra}")
-        print(f"  aircraft, 15 min, 200 Hz IMU, 5 Hz fixes: {r['aircraft_s']:.2f} s, "
-              f"{r['aircraft_epochs_per_s']:,.0f} epochs/s end to end")
+            cells = []
+            for key in ("rates", "rates_cpu"):
+                t, base = r[key][rate], r[key][1]
+                extra = ("" if rate == 1 else
+                         f", {1e6 * (t - base) / (fixes[rate] - fixes[1]):4.0f} us/extra fix")
+                cells.append(f"{t:6.2f} s, {t / base:4.2f} x 1 Hz{extra}")
+            print(f"  {rate:2d} Hz fixes ({fixes[rate]:5d}): " + " | ".join(cells))
+        print(f"  aircraft, 15 min, 200 Hz IMU, 5 Hz fixes: {r['aircraft_s']:.2f} s "
+              f"(CPU {r['aircraft_cpu_s']:.2f} s), {r['aircraft_epochs_per_s']:,.0f} epochs/s "
+              f"end to end")
         print(f"  streaming (push_imu one sample at a time, position read at 10 Hz, fixes 0.1 s "
               f"late): {r['streaming_samples_per_s']:,.0f} samples/s of CPU time")
     if args.baseline:
         this, before = results["this"], results["baseline"]
-        cells = [f"{rate} Hz {before['rates'][rate] / this['rates'][rate]:.2f}x" for rate in RATES]
-        cells.append(f"aircraft {before['aircraft_s'] / this['aircraft_s']:.2f}x")
-        cells.append(f"streaming {this['streaming_samples_per_s'] / before['streaming_samples_per_s']:.2f}x")
-        print("speed-up against the baseline (its time / this time): " + ", ".join(cells))
+        for key, name in (("", "wall"), ("_cpu", "CPU")):
+            cells = [f"{rate} Hz {before['rates' + key][rate] / this['rates' + key][rate]:.2f}x"
+                     for rate in RATES]
+            cells.append(f"aircraft {before['aircraft' + key + '_s'] / this['aircraft' + key + '_s']:.2f}x")
+            print(f"speed-up against the baseline, {name} (its time / this time): "
+                  + ", ".join(cells))
+        print(f"streaming: {this['streaming_samples_per_s'] / before['streaming_samples_per_s']:.2f}x "
+              f"the baseline's samples/s")
     predict, update = out["filterpy_predict_update_us"]
     print(f"filterpy KalmanFilter alone (15 states, 6-row fix): predict {predict:.0f} us, update "
           f"{update:.0f} us per call")
