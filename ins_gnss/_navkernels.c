@@ -5,7 +5,7 @@
  *
  *   mechanize(...)    one chunk of IMU increments through the tangential-frame mechanization
  *                     (seed Eq. 1, 4, 8) with two-sample coning and sculling, sample by sample;
- *   discretize(...)   Phi and Q_d of m covariance epochs (4th-order Taylor series with step
+ *   discretize(...)   Phi and Q_d of m covariance epochs (7th-order Taylor series with step
  *                     doubling) composed from the first epoch, Phi_0k = Phi_k ... Phi_1,
  *                     Q_0k = Phi_k Q_0(k-1) Phi_k^T + Q_k, for any state count;
  *   user_frames(...)  NED velocity, Euler angles and the rotated sigmas of each solution row.
@@ -323,11 +323,16 @@ static inline void congruence(const double *A, const double *X, double *out, dou
     transpose(w1, out, n);
 }
 
-#define TAYLOR_STEP 0.025   /* s: error_model.TAYLOR_STEP */
+#define TAYLOR_STEP 0.125   /* s: error_model.TAYLOR_STEP */
+#define TAYLOR_ORDER 7       /* error_model.TAYLOR_ORDER */
+#define DECAY_STEP 0.1       /* longest step times the fastest decay |F_ii| (error_model) */
 #define MAX_STATES 1024      /* a bound on the work memory (12 n^2 doubles), not a design limit */
 
-/* Phi, Q_d over T (error_model.discretize): 4th-order Taylor series at h = T / 2^d, then
-   Phi(2h) = Phi(h)^2, Q_d(2h) = Phi(h) Q_d(h) Phi(h)^T + Q_d(h); Q_d symmetrized at the end. */
+/* Phi, Q_d over T (error_model.discretize): series of order TAYLOR_ORDER at h = T / 2^d,
+     Phi = sum_k (F h)^k / k!,   Q_d = sum_{k>=1} S_k,   S_1 = G Q G^T h,
+     S_(k+1) = (F h S_k + (F h S_k)^T) / (k + 1)   (the Taylor terms of int e^Fs GQG^T e^F^Ts ds),
+   then Phi(2h) = Phi(h)^2, Q_d(2h) = Phi(h) Q_d(h) Phi(h)^T + Q_d(h); Q_d symmetrized at the end.
+   Every product has F h (sparse) on the left. */
 #if defined(__GNUC__)
 #define ALWAYS_INLINE __attribute__((always_inline)) inline
 #else
@@ -338,50 +343,55 @@ static ALWAYS_INLINE void discretize_one(const double *F, const double *G, const
                            int n, int p, double *Phi, double *Qd, double *work)
 {
     const int nn = n * n;
-    double *Fh = work, *Fh2 = work + nn, *Fh3 = work + 2 * nn, *GQG = work + 3 * nn;
-    double *FQ = work + 4 * nn, *FFQ = work + 5 * nn, *FQF = work + 6 * nn;
-    double *FFFQ = work + 7 * nn, *FFQF = work + 8 * nn, *t1 = work + 9 * nn;
-    int doublings = T > TAYLOR_STEP ? (int)ceil(log2(T / TAYLOR_STEP)) : 0;
+    double *Fh = work, *term = work + nn, *S = work + 2 * nn, *B = work + 3 * nn, *t1 = work + 4 * nn;
+    double step = TAYLOR_STEP;
+    for (int i = 0; i < n; i++) {           /* fast decays (short correlation times) shorten it */
+        double decay = fabs(F[i * n + i]);
+        if (decay * step > DECAY_STEP)
+            step = DECAY_STEP / decay;
+    }
+    int doublings = T > step ? (int)ceil(log2(T / step)) : 0;
     double h = T / ldexp(1.0, doublings);
 
     double *Gt = t1;                        /* G diag(q) G^T = (G diag(q)) @ G^T, sparse */
     for (int i = 0; i < n; i++)
         for (int k = 0; k < p; k++)
             Gt[k * n + i] = G[i * p + k];
-    memset(GQG, 0, (size_t)nn * sizeof(double));
+    memset(S, 0, (size_t)nn * sizeof(double));
     for (int i = 0; i < n; i++)
         for (int k = 0; k < p; k++) {
             double g = G[i * p + k] * q[k];
             if (g == 0.0)
                 continue;
             for (int j = 0; j < n; j++)
-                GQG[i * n + j] += g * Gt[k * n + j];
+                S[i * n + j] += g * Gt[k * n + j];
         }
-    for (int i = 0; i < nn; i++)
+    for (int i = 0; i < nn; i++) {
         Fh[i] = F[i] * h;
-    matmul_sparse_left(Fh, Fh, Fh2, n);
-    matmul_sparse_left(Fh2, Fh, Fh3, n);
-    matmul_sparse_left(Fh2, Fh2, t1, n);    /* Fh^4 */
-    for (int i = 0; i < nn; i++)
-        Phi[i] = Fh[i] + Fh2[i] / 2.0 + Fh3[i] / 6.0 + t1[i] / 24.0;
+        term[i] = Fh[i];
+        Phi[i] = Fh[i];
+        S[i] *= h;                          /* S_1 */
+        Qd[i] = S[i];
+    }
     for (int i = 0; i < n; i++)
         Phi[i * n + i] += 1.0;
-
-    matmul_sparse_left(Fh, GQG, FQ, n);
-    matmul_sparse_left(Fh, FQ, FFQ, n);
-    transpose(FQ, t1, n);                   /* FQF = FQ Fh^T = (Fh FQ^T)^T */
-    matmul_sparse_left(Fh, t1, FFFQ, n);
-    transpose(FFFQ, FQF, n);
-    matmul_sparse_left(Fh, FFQ, FFFQ, n);
-    matmul_sparse_left(Fh, FQF, FFQF, n);
-    for (int i = 0; i < n; i++)
-        for (int j = 0; j < n; j++) {
-            int a = i * n + j, t = j * n + i;
-            Qd[a] = h * (GQG[a] + (FQ[a] + FQ[t]) / 2.0 + (FFQ[a] + FFQ[t] + 2.0 * FQF[a]) / 6.0
-                         + (FFFQ[a] + FFFQ[t] + 3.0 * (FFQF[a] + FFQF[t])) / 24.0);
+    for (int k = 2; k <= TAYLOR_ORDER; k++) {
+        matmul_sparse_left(Fh, term, B, n);     /* (F h)^k / k! */
+        for (int i = 0; i < nn; i++) {
+            term[i] = B[i] / k;
+            Phi[i] += term[i];
         }
+    }
+    for (int k = 1; k < TAYLOR_ORDER; k++) {
+        matmul_sparse_left(Fh, S, B, n);        /* S_(k+1) */
+        for (int i = 0; i < n; i++)
+            for (int j = 0; j < n; j++)
+                S[i * n + j] = (B[i * n + j] + B[j * n + i]) / (k + 1);
+        for (int i = 0; i < nn; i++)
+            Qd[i] += S[i];
+    }
     for (int d = 0; d < doublings; d++) {
-        congruence(Phi, Qd, t1, FQ, FFQ, n);
+        congruence(Phi, Qd, t1, term, B, n);
         for (int i = 0; i < nn; i++)
             Qd[i] += t1[i];
         matmul_sparse_left(Phi, Phi, t1, n);

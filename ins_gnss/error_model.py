@@ -384,16 +384,24 @@ def discretize_van_loan(F, G, q_diag, T):
 
 
 TAYLOR_STEP = kernels.TAYLOR_STEP    # s: longest step of the series (then doubled up to T)
+TAYLOR_ORDER = kernels.TAYLOR_ORDER  # terms of both series
 
 
 def discretize(F, G, q_diag, T):
     """(Phi, Q_d) over T seconds: Phi = exp(F T), Q_d = int_0^T Phi(s) G Q G^T Phi(s)^T ds.
 
-    For a step h <= TAYLOR_STEP both are 4th-order Taylor series in h (Q_d's terms are
-    h^k/k! sum_j binom(k-1, j) F^j GQG F^T^(k-1-j)); longer intervals double the step:
-    Phi(2h) = Phi(h)^2, Q_d(2h) = Phi(h) Q_d(h) Phi(h)^T + Q_d(h). Agrees with the exact Van
-    Loan result to 1e-5 of each variance (tests/test_error_model.py). One epoch of
-    discretize_composed.
+    For a step h <= TAYLOR_STEP (and h |F_ii| <= kernels.DECAY_STEP) both are Taylor series of
+    order TAYLOR_ORDER in h: Phi = sum_k (F h)^k / k!, Q_d = sum_k A_k h^k / k! with
+    A_1 = G Q G^T, A_(k+1) = F A_k + A_k F^T (the derivatives of Phi(s) GQG^T Phi(s)^T at 0).
+    Why order 7: without Earth rate, gravity gradient and decays, F is nilpotent of index 4
+    (the chain b_g -> psi -> v -> r, each block fed only by the one before), so Q_d's last
+    nonzero term is F^3 GQG^T F^T^3 h^7 (the bias drive seen in the position) and Phi's is
+    (F h)^3; the series are then exact but for those small terms. A 4th-order series at 0.025 s
+    (before 2026-12-16) missed the h^5..h^7 terms: 1e-4 of a variance at 5 g, 2e-6 at 1 g.
+    Longer intervals double the step: Phi(2h) = Phi(h)^2, Q_d(2h) = Phi(h) Q_d(h) Phi(h)^T +
+    Q_d(h). Agrees with the exact Van Loan result to 1e-10 of each variance, for specific
+    forces up to 5 g, scale-factor states and steps of 5 ms to 2 s (tests/test_error_model.py).
+    One epoch of discretize_composed.
     """
     Phi, Q_d = discretize_composed(np.asarray(F, float)[None], np.asarray(G, float)[None],
                                    q_diag, [T])

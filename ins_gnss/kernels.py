@@ -25,7 +25,9 @@ EXTENSION = compiled.load("_navkernels")     # None: the Python implementation b
 
 STATE_LEN, HISTORY_LEN, GRAVITY_LEN = 28, 7, 18
 FIXED_POINT_PASSES = 3
-TAYLOR_STEP = 0.025            # s: longest step of the Taylor series (then doubled up to T)
+TAYLOR_STEP = 0.125            # s: longest step of the Taylor series (then doubled up to T)
+TAYLOR_ORDER = 7               # terms of the series (error_model.discretize: why 7)
+DECAY_STEP = 0.1               # the step is also kept below this over the fastest decay |F_ii|
 _DEG = 180.0 / math.pi
 
 
@@ -145,26 +147,34 @@ def _mechanize_python(time, dtheta_b, dv_b, state, history, gravity, C_b_t, v_tb
 
 # ---------------------------------------------------------------------------- discretize
 def _discretize_python(m, n, p, F, G, q_diag, T, Phi_0, Q_0):
-    """Per epoch k: the 4th-order Taylor series of Phi and Q_d at h = T / 2^d (d doublings to
-    reach T from h <= TAYLOR_STEP), Phi(2h) = Phi(h)^2, Q_d(2h) = Phi Q_d Phi^T + Q_d, Q_d
-    symmetrized; composed Phi_0k = Phi_k Phi_0(k-1), Q_0k = Phi_k Q_0(k-1) Phi_k^T + Q_k."""
+    """Per epoch k: the Taylor series of order TAYLOR_ORDER of Phi and Q_d at h = T / 2^d (d
+    doublings to reach T from h <= TAYLOR_STEP, and h |F_ii| <= DECAY_STEP),
+    Phi = sum_j (F h)^j / j!, Q_d = sum_j S_j with S_1 = G Q G^T h and
+    S_(j+1) = (F h S_j + (F h S_j)^T) / (j + 1); Phi(2h) = Phi(h)^2,
+    Q_d(2h) = Phi Q_d Phi^T + Q_d, Q_d symmetrized; composed Phi_0k = Phi_k Phi_0(k-1),
+    Q_0k = Phi_k Q_0(k-1) Phi_k^T + Q_k."""
     F, G = F.reshape(m, n, n), G.reshape(m, n, p)
     Phi_0, Q_0 = Phi_0.reshape(m, n, n), Q_0.reshape(m, n, n)
     eye = np.eye(n)
     for k in range(m):
         Tk = float(T[k])
-        doublings = math.ceil(math.log2(Tk / TAYLOR_STEP)) if Tk > TAYLOR_STEP else 0
+        step = TAYLOR_STEP
+        for decay in np.abs(np.diag(F[k])).tolist():
+            if decay * step > DECAY_STEP:
+                step = DECAY_STEP / decay
+        doublings = math.ceil(math.log2(Tk / step)) if Tk > step else 0
         h = Tk / 2.0 ** doublings
-        GQG = (G[k] * q_diag) @ G[k].T
         Fh = F[k] * h
-        Fh2 = Fh @ Fh
-        Phi = eye + Fh + Fh2 / 2.0 + (Fh2 @ Fh) / 6.0 + (Fh2 @ Fh2) / 24.0
-        FQ = Fh @ GQG
-        FFQ = Fh @ FQ
-        FQF = FQ @ Fh.T
-        FFFQ, FFQF = Fh @ FFQ, Fh @ FQF
-        Qd = h * (GQG + (FQ + FQ.T) / 2.0 + (FFQ + FFQ.T + 2.0 * FQF) / 6.0
-                  + (FFFQ + FFFQ.T + 3.0 * (FFQF + FFQF.T)) / 24.0)
+        Phi, term = eye + Fh, Fh
+        for j in range(2, TAYLOR_ORDER + 1):
+            term = (Fh @ term) / j
+            Phi = Phi + term
+        S = ((G[k] * q_diag) @ G[k].T) * h
+        Qd = S
+        for j in range(1, TAYLOR_ORDER):
+            B = Fh @ S
+            S = (B + B.T) / (j + 1)
+            Qd = Qd + S
         for _ in range(doublings):
             Qd = Phi @ Qd @ Phi.T + Qd
             Phi = Phi @ Phi

@@ -148,10 +148,13 @@ def test_discretization_against_fine_integration(rng, frame):
     np.testing.assert_allclose(Q_d / np.outer(d, d), Q_fine / np.outer(d, d), atol=1e-5)
 
 
-@pytest.mark.parametrize("T", [0.005, 0.1, 0.37, 1.0, 2.0])
-def test_fast_discretization_matches_van_loan(rng, frame, T):
+@pytest.mark.parametrize("g_load", [1.0, 5.0])
+@pytest.mark.parametrize("T", [0.005, 0.05, 0.1, 0.105, 0.37, 1.0, 2.0])
+def test_fast_discretization_matches_van_loan(rng, frame, T, g_load):
+    """To 1e-10 of each variance: the 4th-order series used before missed 2e-6 at 1 g and
+    1e-4 at 5 g (the h^5..h^7 terms of the bias drive in the position, error_model.discretize)."""
     C = random_rotation(rng)
-    F = em.system_matrix(C, C @ np.array([3.0, 2.0, -9.8]), frame.omega_ie_t,
+    F = em.system_matrix(C, C @ np.array([3.0, 2.0, -9.8]) * g_load, frame.omega_ie_t,
                          frame.gravity_gradient_t(np.zeros(3)))
     G = em.noise_matrix(C)
     q = em.noise_psd(load_config().imu)
@@ -159,7 +162,25 @@ def test_fast_discretization_matches_van_loan(rng, frame, T):
     Phi_ref, Q_ref = em.discretize_van_loan(F, G, q, T)
     np.testing.assert_allclose(Phi, Phi_ref, rtol=1e-9, atol=1e-12)
     d = np.sqrt(np.diag(Q_ref))
-    np.testing.assert_allclose(Q_d / np.outer(d, d), Q_ref / np.outer(d, d), atol=1e-5)
+    np.testing.assert_allclose(Q_d / np.outer(d, d), Q_ref / np.outer(d, d), atol=1e-10)
+
+
+@pytest.mark.parametrize("tau", [0.05, 0.5, 10.0])
+def test_fast_discretization_with_a_fast_decaying_state(rng, frame, tau):
+    """An augmented Gauss-Markov state with a short correlation time shortens the step
+    (kernels.DECAY_STEP): still the Van Loan result to 1e-10."""
+    layout = em.StateLayout(False, (em.AugmentedState("u", 3, 1.0, tau),))
+    C = random_rotation(rng)
+    F = em.system_matrices(layout, C[None], (C @ np.array([3.0, 2.0, -9.8]))[None],
+                           frame.omega_ie_t, frame.gravity_gradient_t(np.zeros(3)))[0]
+    G = em.noise_matrices(layout, C[None])[0]
+    q = em.noise_psd_for(layout, load_config().imu)
+    for T in (0.1, 1.0):
+        Phi, Q_d = em.discretize(F, G, q, T)
+        Phi_ref, Q_ref = em.discretize_van_loan(F, G, q, T)
+        np.testing.assert_allclose(Phi, Phi_ref, rtol=1e-9, atol=1e-12)
+        d = np.sqrt(np.diag(Q_ref))
+        np.testing.assert_allclose(Q_d / np.outer(d, d), Q_ref / np.outer(d, d), atol=1e-10)
 
 
 def test_scale_factor_states_from_config():
@@ -191,7 +212,7 @@ def test_fast_discretization_matches_van_loan_with_scale_factors(rng, frame):
     d = np.sqrt(np.diag(Q_ref))
     assert np.all(d[15:21] == 0.0) and np.all(Q_d[15:21] == 0.0)     # constants: no noise
     d[15:21] = 1.0
-    np.testing.assert_allclose(Q_d / np.outer(d, d), Q_ref / np.outer(d, d), atol=1e-5)
+    np.testing.assert_allclose(Q_d / np.outer(d, d), Q_ref / np.outer(d, d), atol=1e-10)
 
 
 def test_noise_psd_from_datasheet_units():
