@@ -141,8 +141,8 @@ class RunSummary:
         scales = update_records(nav).noise_scale
         if scales.size and scales.max() > 1.0:
             text += (f"; fix sigmas scaled by the adaptive noise estimate on "
-                     f"{np.mean(np.array(scales) > 1.0) * 100:.0f} % of fixes (median "
-                     f"{np.median(scales):.2f}, max {max(scales):.1f})")
+                     f"{np.mean(scales > 1.0) * 100:.0f} % of fixes (median "
+                     f"{np.median(scales):.2f}, max {scales.max():.1f})")
         if gaps:
             longest = max(gaps, key=lambda g: g[1] - g[0])
             text += (f"; {len(gaps)} IMU gaps bridged, {sum(b - a for a, b in gaps):.3f} s in "
@@ -212,7 +212,7 @@ def gnss_quality(nav: Navigator) -> dict:
            "accepted": table.accepted.astype(float), "recovery": table.recovery.astype(float),
            "nis": table.nis, "dof": table.dof.astype(float), "noise_scale": table.noise_scale}
     innovation = np.full((n, 6), np.nan)
-    part_columns = {}
+    part_columns = {}                    # accepted_pos, nis_pos, accepted_vel, nis_vel
     for p, suffix in enumerate(("pos", "vel")):
         have = np.flatnonzero(parts[:, p] >= 0)
         if have.size == 0:
@@ -225,7 +225,7 @@ def gnss_quality(nav: Navigator) -> dict:
     for k, name in enumerate(("innov_n", "innov_e", "innov_d", "innov_vn", "innov_ve", "innov_vd")):
         if np.isfinite(innovation[:, k]).any():
             out[name] = innovation[:, k]
-    out.update(sorted(part_columns.items(), key=lambda kv: kv[0].endswith("vel")))
+    out.update(part_columns)             # after the innovations: the file's column order
     return out
 
 

@@ -58,3 +58,29 @@ def test_columns_are_read_only_and_only_tail_deletion_is_allowed():
         del log[0]
     with pytest.raises(IndexError):
         log[1]
+
+
+def test_adaptive_noise_is_summarized_from_the_columns():
+    """Fixes whose file sigma is 4x too small, with [gnss] adaptive_noise: the per-fix table
+    (pipeline.update_records, read from the log's columns) carries the noise scale, and the
+    run's summary line reports it."""
+    from dataclasses import replace
+
+    from ins_gnss import io, simulate
+    from ins_gnss.pipeline import gnss_quality, navigate, update_records
+
+    from test_consistency import as_inputs
+
+    result = simulate.simulate(profile="car", duration=120.0, imu_rate=100.0, gnss_rate=1.0,
+                               imu_errors="mems", gnss_sigma_h=2.0, gnss_sigma_v=2.0, seed=8)
+    imu, gnss, config = as_inputs(result)
+    gnss = io.GnssData(gnss.path, gnss.time, gnss.lat, gnss.lon, gnss.height,
+                       gnss.sigma_ned / 4.0, gnss.vel_ned, gnss.sigma_vel)
+    summary = navigate(replace(config, adaptive_noise=True), imu, gnss)
+    table = update_records(summary.navigator)
+    assert len(table) == len(list(table)) > 100
+    assert table.noise_scale.max() > 4.0 and table.noise_scale.min() == 1.0
+    assert "fix sigmas scaled by the adaptive noise estimate" in summary.describe()
+    quality = gnss_quality(summary.navigator)
+    np.testing.assert_array_equal(quality["noise_scale"], table.noise_scale)
+    assert [r.noise_scale for r in table] == table.noise_scale.tolist()
