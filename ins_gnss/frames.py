@@ -17,15 +17,15 @@ DEG = math.pi / 180.0                    # rad per degree
 _HALF_THREE_I = 1.5 * np.eye(3)
 
 
-def _components(v):
-    """The three components of a vector as Python floats (numpy scalars make small arrays
-    several times slower to build)."""
-    return v.tolist() if isinstance(v, np.ndarray) else [float(c) for c in v]
+def as_floats(v):
+    """A small vector or matrix as (nested lists of) Python floats: 3-vector algebra and small
+    arrays built from floats are several times cheaper than numpy calls on (3,) arrays."""
+    return v.tolist() if isinstance(v, np.ndarray) else np.asarray(v, float).tolist()
 
 
 def skew(v):
     """[v x]: the matrix with [v x] w = v x w."""
-    x, y, z = _components(v)
+    x, y, z = as_floats(v)
     return np.array(((0.0, -z, y), (z, 0.0, -x), (-y, x, 0.0)))
 
 
@@ -36,7 +36,7 @@ def unskew(S):
 
 def rotation_matrix(phi):
     """exp([phi x]) by Rodrigues: I + sin|phi|/|phi| [phi x] + (1 - cos|phi|)/|phi|^2 [phi x]^2."""
-    x, y, z = _components(phi)
+    x, y, z = as_floats(phi)
     angle2 = x * x + y * y + z * z
     if angle2 < 1e-16:
         a, b = 1.0, 0.5

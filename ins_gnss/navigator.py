@@ -624,22 +624,17 @@ class Navigator:
         ends = np.array(ends, dtype=np.intp)
         op = self._open
         scale_factors = self.layout.motion_coupled          # F needs the body-frame f, omega
-        if ends.size == 0:                      # all inside the open interval
+        if ends.size == 0 or (ends.size == 1 and ends[0] == len(time) - 1):
+            # every sample joins the open interval; the last one may close it (a measurement
+            # epoch), its length then taken from its ends like the intervals below
             op.T += float(time[-1] - state.time)
             op.dv_t = op.dv_t + chunk.dv_t.sum(axis=0)
-            op.C_dt = op.C_dt + (dt @ chunk.C_b_t.reshape(-1, 9)).reshape(3, 3)
+            op.C_dt = op.C_dt + dt.dot(chunk.C_b_t.reshape(-1, 9)).reshape(3, 3)
             if scale_factors:
                 op.f_dt, op.w_dt = op.f_dt + dt @ chunk.f_ib_b, op.w_dt + dt @ chunk.omega_ib_b
-            return
-        if len(ends) == 1 and ends[0] == len(time) - 1:
-            # one interval, ending at the last sample (a measurement epoch): its sums directly
-            one = lambda v: v[None]
-            self._propagate(time[-1:], np.array([time[-1] - op.t_start]),
-                            one(op.dv_t + chunk.dv_t.sum(axis=0)),
-                            one(op.C_dt + dt.dot(chunk.C_b_t.reshape(-1, 9)).reshape(3, 3)),
-                            one(op.f_dt + dt @ chunk.f_ib_b) if scale_factors else None,
-                            one(op.w_dt + dt @ chunk.omega_ib_b) if scale_factors else None, state)
-            self._open = _OpenInterval(float(time[-1]))
+            if ends.size:
+                op.T = float(time[-1] - op.t_start)
+                self._close_open()
             return
         C_dt = chunk.C_b_t * dt[:, None, None]
         f_dt = chunk.f_ib_b * dt[:, None] if scale_factors else None

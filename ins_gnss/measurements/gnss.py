@@ -35,7 +35,7 @@ import math
 
 from ..error_model import (BG, N_STATES, N_STATES_SF, POS, PSI, SG, VEL, AugmentedState,
                            StateLayout, misalignment_jacobian)
-from ..frames import skew
+from ..frames import as_floats, skew
 from ..strapdown import NavState
 from .base import finite_time, finite_vector, positive_sigma, widened
 
@@ -53,12 +53,6 @@ def antenna_velocity(state: NavState, lever_arm_b, omega_ib_b, omega_ie_t):
     return state.v_tb_t + state.C_b_t @ np.cross(omega_tb_b, lever_arm_b)
 
 
-def _components(v):
-    """A 3-vector (or 3 x 3 matrix) as Python floats: the innovations below are 3-vector algebra,
-    several times cheaper in floats than as numpy calls on (3,) arrays (~3 us each)."""
-    return v.tolist() if isinstance(v, np.ndarray) else np.asarray(v, float).tolist()
-
-
 def _rotate(C, x):
     """C x for C (3 x 3) and x (3,) given as float lists."""
     return [C[0][0] * x[0] + C[0][1] * x[1] + C[0][2] * x[2],
@@ -72,9 +66,9 @@ def _cross(a, b):
 
 def position_innovation(state: NavState, r_ta_t_meas, lever_arm_b, n_states=N_STATES):
     """(dz (3,), H (3, n_states)) for a measured antenna position in t."""
-    C = _components(state.C_b_t)
-    a = _rotate(C, _components(lever_arm_b))               # lever_t = C^ l_b
-    r, m = _components(state.r_tb_t), _components(r_ta_t_meas)
+    C = as_floats(state.C_b_t)
+    a = _rotate(C, as_floats(lever_arm_b))                 # lever_t = C^ l_b
+    r, m = as_floats(state.r_tb_t), as_floats(r_ta_t_meas)
     dz = np.array((m[0] - (r[0] + a[0]), m[1] - (r[1] + a[1]), m[2] - (r[2] + a[2])))
     H = np.zeros((3, n_states))
     H[:, :9] = ((0.0, a[2], -a[1], 0.0, 0.0, 0.0, 1.0, 0.0, 0.0),     # [-[lever_t x], 0, I]
@@ -89,12 +83,12 @@ def velocity_innovation(state: NavState, v_ta_t_meas, lever_arm_b, omega_ib_b, o
     With a layout, H has layout.n_sensor columns (scale-factor and misalignment blocks filled)."""
     if layout is None:
         layout = StateLayout(n_states == N_STATES_SF)
-    C = _components(state.C_b_t)
-    l, w, wie = _components(lever_arm_b), _components(omega_ib_b), _components(omega_ie_t)
+    C = as_floats(state.C_b_t)
+    l, w, wie = as_floats(lever_arm_b), as_floats(omega_ib_b), as_floats(omega_ie_t)
     Ct_wie = [C[0][i] * wie[0] + C[1][i] * wie[1] + C[2][i] * wie[2] for i in range(3)]
     omega_tb_b = [w[0] - Ct_wie[0], w[1] - Ct_wie[1], w[2] - Ct_wie[2]]
     a = _rotate(C, _cross(omega_tb_b, l))                  # lever_rate_t = C^ (omega_tb_b x l_b)
-    v, m = _components(state.v_tb_t), _components(v_ta_t_meas)
+    v, m = as_floats(state.v_tb_t), as_floats(v_ta_t_meas)
     dz = np.array((m[0] - (v[0] + a[0]), m[1] - (v[1] + a[1]), m[2] - (v[2] + a[2])))
     b = _rotate(C, l)                                      # C^ l_b
     bw = b[0] * wie[0] + b[1] * wie[1] + b[2] * wie[2]
