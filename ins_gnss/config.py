@@ -28,9 +28,12 @@ Extensions (ours):
                                         random constants of these prior sigmas;
                                         0 (both) keeps the 15-state bias-only filter exactly
     accel_misalignment_std = 0     ppm (~urad) 1-sigma of each off-diagonal entry of M_a (seed
-    gyro_misalignment_std = 0      ppm         Eq. 15-16; M_g for the gyro): > 0 adds 6 Schmidt-
-                                        consider states per sensor (random constants carried in P,
-                                        never estimated: sigma covers what they do)
+    gyro_misalignment_std = 0      ppm         Eq. 15-16; M_g for the gyro): > 0 adds 6
+                                        random-constant states per sensor of this prior sigma
+    estimate_misalignment = true   true: those states are estimated and fed back into the
+                                   strapdown's correction (I + diag(s) + M)^-1; false: Schmidt-
+                                   consider states (carried in P, never estimated: sigma covers
+                                   what M does, the solution is not corrected for it)
     [gnss]
     sigma_horizontal = 2.0         m    1-sigma of a fix without sigma columns (north, east)
     sigma_vertical = 4.0           m    1-sigma of a fix without sigma columns (down)
@@ -96,7 +99,8 @@ _SCHEMA = {
     "imu": {"mounting": [0.0, 0.0, 0.0], "gyro_arw": 0.3, "accel_vrw": 0.1, "gyro_bias_std": 10.0, "accel_bias_std": 3.0,
             "gyro_bias_instability": 3.0, "accel_bias_instability": 0.2,
             "bias_corr_time": 1000.0, "accel_scale_factor_std": 0.0, "gyro_scale_factor_std": 0.0,
-            "accel_misalignment_std": 0.0, "gyro_misalignment_std": 0.0},
+            "accel_misalignment_std": 0.0, "gyro_misalignment_std": 0.0,
+            "estimate_misalignment": True},
     "gnss": {"lever_arm": [0.0, 0.0, 0.0], "sigma_horizontal": 2.0, "sigma_vertical": 4.0,
              "sigma_velocity": 0.2, "use_velocity": True, "gate_probability": 0.9999,
              "gate_max_rejections": 5, "gate_recovery_time": 90.0, "adaptive_noise": False,
@@ -133,6 +137,7 @@ class ImuNoise:
     gyro_scale_factor_std: float = 0.0    # dimensionless
     accel_misalignment_std: float = 0.0   # rad (1e-6 per ppm), each off-diagonal entry of M_a
     gyro_misalignment_std: float = 0.0    # rad, each off-diagonal entry of M_g
+    estimate_misalignment: bool = True    # False: misalignment states are Schmidt-consider
 
     @property
     def gyro_bias_psd(self):
@@ -260,7 +265,8 @@ def parse_config(document: dict, source: str = "config") -> Config:
         accel_scale_factor_std=imu["accel_scale_factor_std"] * PPM,
         gyro_scale_factor_std=imu["gyro_scale_factor_std"] * PPM,
         accel_misalignment_std=imu["accel_misalignment_std"] * PPM,
-        gyro_misalignment_std=imu["gyro_misalignment_std"] * PPM)
+        gyro_misalignment_std=imu["gyro_misalignment_std"] * PPM,
+        estimate_misalignment=imu["estimate_misalignment"])
     attitude = initial["attitude"]
     velocity = initial["velocity"]
     origin = initial["origin"]

@@ -55,13 +55,18 @@ first order f = (I + S + M)^-1 (f~ - b) = D (f~ - b) - D M D (f~ - b), so with f
     delta_psi_dot += -C D_g J(omega^) m_g      column of M_ij (misalignment_jacobian)
     m_dot = 0                                  (random constants, prior 1-sigma `*_misalignment_std`)
 
-These 12 states are Schmidt-consider states (StateLayout.consider): carried in P with their
-cross-covariances, never estimated, so the nominal M stays zero and the strapdown needs no
-correction term (filter.ClosedLoopFilter zeroes their gain rows and updates P with the Joseph
-form, the exact covariance of that filter). Why consider rather than estimate: estimating M
-would need the strapdown (and its compiled kernel) to apply (I + M^)^-1 to every sample; the
-goal here is that sigma covers what M does, which the consider states give exactly for the
-linearized model.
+These 12 states are estimated and fed back by default: the nominal M^ (NavState.m_a, m_g) joins
+s^ and b^ in the strapdown's correction f^ = D_a (f~ - b^_a), D_a = (I + diag(s^_a) + M^_a)^-1
+(the same for the gyro; correction_matrix), and D replaces diag(1 / (1 + s^)) everywhere above.
+`[imu] estimate_misalignment = false` makes them Schmidt-consider states instead
+(StateLayout.consider: carried in P with their cross-covariances, never estimated, M^ stays
+zero; filter.ClosedLoopFilter zeroes their gain rows and updates P with the Joseph form, the
+exact covariance of that filter). Why estimated by default: a consider filter keeps each
+state's own estimate unbiased, so b^_a and psi^ never absorb the part of M f that is constant
+while the vehicle drives level (M_a g, and the tilt a turn leaves through M_g), and that part
+then drifts the solution in an outage. Measured on twelve seeded 20-minute MEMS cars (1000 ppm,
+1 mrad, a 60 s outage; scripts/misalignment_outage.py): largest outage error 11.7 m (mean)
+estimated, 15.6 m with consider states (worse on 11 of 12 seeds), 12.5 m with M left out.
 
 Augmented states (AugmentedState): blocks that only measurements see (a GNSS error, a
 barometer bias, ...), each first-order Gauss-Markov, delta_a_dot = -delta_a / tau + w_a with
@@ -134,16 +139,18 @@ class AugmentedState:
 
 class StateLayout:
     """The one index map of the error state: the core [psi, v, r, b_a, b_g] (15), then the
-    scale factors [s_a, s_g] when `scale_factors`, then the misalignment blocks m_a, m_g (6 each,
-    Schmidt-consider states) whose prior 1-sigma in `misalignment` = (accel, gyro) (rad) is
-    > 0, then each AugmentedState in order.
+    scale factors [s_a, s_g] when `scale_factors`, then the misalignment blocks m_a, m_g (6 each:
+    estimated, or Schmidt-consider states when `estimate_misalignment` is false) whose prior
+    1-sigma in `misalignment` = (accel, gyro) (rad) is > 0, then each AugmentedState in order.
 
     layout["r"] is a slice, "name" in layout tests presence, layout.n is the state count,
     layout.consider the indices of the consider states (never estimated).
     """
 
-    def __init__(self, scale_factors=False, augmented=(), misalignment=(0.0, 0.0)):
+    def __init__(self, scale_factors=False, augmented=(), misalignment=(0.0, 0.0),
+                 estimate_misalignment=True):
         self.scale_factors = bool(scale_factors)
+        self.estimate_misalignment = bool(estimate_misalignment)
         self.augmented = tuple(augmented)
         self.misalignment_std = dict(zip(("m_a", "m_g"), (float(v) for v in misalignment)))
         blocks = CORE_BLOCKS + (SCALE_FACTOR_BLOCKS if scale_factors else ())
@@ -161,7 +168,8 @@ class StateLayout:
         self.n_sensor = n_sensor             # states F couples to the motion (core, s, m)
         self.consider = np.concatenate(
             [np.arange(self.slices[b].start, self.slices[b].stop) for b, _ in MISALIGNMENT_BLOCKS
-             if b in self.slices] + [np.zeros(0, int)]).astype(int)
+             if b in self.slices and not self.estimate_misalignment]
+            + [np.zeros(0, int)]).astype(int)
 
     def __getitem__(self, name) -> slice:
         return self.slices[name]
@@ -197,9 +205,11 @@ class StateLayout:
 
 def layout_for(noise: ImuNoise, augmented=()) -> StateLayout:
     """The layout a configuration asks for: scale-factor states when either prior is nonzero,
-    a misalignment block per sensor whose prior is nonzero."""
+    a misalignment block per sensor whose prior is nonzero (estimated unless
+    noise.estimate_misalignment is false)."""
     return StateLayout(n_states_for(noise) == N_STATES_SF, augmented,
-                       (noise.accel_misalignment_std, noise.gyro_misalignment_std))
+                       (noise.accel_misalignment_std, noise.gyro_misalignment_std),
+                       getattr(noise, "estimate_misalignment", True))
 
 
 def n_states_for(noise: ImuNoise):
@@ -264,17 +274,19 @@ def constant_part(layout: StateLayout, omega_ie_t, Gamma):
 
 
 def system_matrices(layout: StateLayout, C_b_t, f_ib_t, omega_ie_t, Gamma,
-                    f_ib_b=None, omega_ib_b=None, s_a=None, s_g=None, constant=None):
+                    f_ib_b=None, omega_ib_b=None, s_a=None, s_g=None, constant=None,
+                    m_a=None, m_g=None):
     """F for m epochs at once (m, n, n): C_b_t (m, 3, 3), f_ib_t (m, 3) (m/s^2); with scale
     factors or misalignment (layout.motion_coupled) also f_ib_b, omega_ib_b (m, 3) and the
-    estimates s_a, s_g (3,). The equations are those of the module docstring. `constant`:
-    constant_part(layout, omega_ie_t, Gamma), if the caller keeps it."""
+    estimates s_a, s_g (3,) and m_a, m_g (6,; None or zero: M^ = 0). The equations are those
+    of the module docstring. `constant`: constant_part(layout, omega_ie_t, Gamma), if the caller
+    keeps it."""
     if constant is None:
         constant = constant_part(layout, omega_ie_t, Gamma)
     F = np.repeat(constant[None], len(C_b_t), axis=0)
     F[:, VEL, PSI] = -_skew_many(f_ib_t)
     if layout.motion_coupled:
-        CD_a, CD_g = _scaled_rotations(C_b_t, s_a, s_g)
+        CD_a, CD_g = _scaled_rotations(C_b_t, s_a, s_g, m_a, m_g)
         F[:, PSI, BG] = -CD_g
         F[:, VEL, BA] = -CD_a
         f_ib_b, omega_ib_b = np.asarray(f_ib_b, float), np.asarray(omega_ib_b, float)
@@ -310,14 +322,16 @@ def noise_constant_part(layout: StateLayout):
     return G
 
 
-def noise_matrices(layout: StateLayout, C_b_t, s_a=None, s_g=None, constant=None):
-    """G for m epochs at once (m, n, p), p = layout.n_noises; columns in noise_psd_for's order.
-    `constant`: noise_constant_part(layout), if the caller keeps it."""
+def noise_matrices(layout: StateLayout, C_b_t, s_a=None, s_g=None, constant=None, m_a=None,
+                   m_g=None):
+    """G for m epochs at once (m, n, p), p = layout.n_noises; columns in noise_psd_for's order
+    (the white sensor noise enters through D like the bias). `constant`:
+    noise_constant_part(layout), if the caller keeps it."""
     if constant is None:
         constant = noise_constant_part(layout)
     G = np.repeat(constant[None], len(C_b_t), axis=0)
     if layout.motion_coupled:
-        CD_a, CD_g = _scaled_rotations(C_b_t, s_a, s_g)
+        CD_a, CD_g = _scaled_rotations(C_b_t, s_a, s_g, m_a, m_g)
     else:
         CD_a = CD_g = np.asarray(C_b_t)
     G[:, PSI, W_G] = -CD_g
@@ -343,12 +357,26 @@ def misalignment_matrix(m):
     return M
 
 
-def _scaled_rotations(C_b_t, s_a, s_g):
-    """C diag(1 / (1 + s)) for the accelerometer and the gyro (C itself when s is None);
-    C_b_t (..., 3, 3)."""
-    CD_a = C_b_t if s_a is None else C_b_t / (1.0 + np.asarray(s_a, float))
-    CD_g = C_b_t if s_g is None else C_b_t / (1.0 + np.asarray(s_g, float))
-    return CD_a, CD_g
+def correction_matrix(s, m):
+    """D = (I + diag(s) + M(m))^-1 (3, 3): what the strapdown applies to a bias-removed reading
+    (module docstring), for scale factors s (3,) and misalignment m (6,) (None: zero)."""
+    A = np.eye(3) if m is None else np.eye(3) + misalignment_matrix(m)
+    if s is not None:
+        A[np.diag_indices(3)] += np.asarray(s, float)
+    return np.linalg.inv(A)
+
+
+def corrected(A, s, m=None):
+    """A D (A (..., k, 3)): A / (1 + s) elementwise while M^ = 0 (m None or zero; A itself when
+    s is None too), A @ correction_matrix(s, m) otherwise."""
+    if m is not None and np.any(m):
+        return np.asarray(A) @ correction_matrix(s, m)
+    return A if s is None else A / (1.0 + np.asarray(s, float))
+
+
+def _scaled_rotations(C_b_t, s_a, s_g, m_a=None, m_g=None):
+    """C D for the accelerometer and the gyro (corrected); C_b_t (..., 3, 3)."""
+    return corrected(C_b_t, s_a, m_a), corrected(C_b_t, s_g, m_g)
 
 
 def expm(A):

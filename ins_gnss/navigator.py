@@ -705,8 +705,10 @@ class Navigator:
         C = C @ (_HALF_THREE_I - 0.5 * np.swapaxes(C, 1, 2) @ C)     # orthonormalized mean
         if layout.motion_coupled:
             F = em.system_matrices(layout, C, f_ib_t, None, None, f_dt * inv_T[:, None],
-                                   w_dt * inv_T[:, None], state.s_a, state.s_g, constant=self._F0)
-            G = em.noise_matrices(layout, C, state.s_a, state.s_g, constant=self._G0)
+                                   w_dt * inv_T[:, None], state.s_a, state.s_g, constant=self._F0,
+                                   m_a=state.m_a, m_g=state.m_g)
+            G = em.noise_matrices(layout, C, state.s_a, state.s_g, constant=self._G0,
+                                  m_a=state.m_a, m_g=state.m_g)
             return em.discretize_composed(F, G, self._q_diag, T)
         F = em.system_matrices(layout, C, f_ib_t, None, None, constant=self._F0)
         return em.discretize_composed(F, self._G_iso_stack(len(T)), self._q_iso, T)
@@ -992,6 +994,13 @@ class Navigator:
         """Current (accelerometer, gyro) scale-factor estimates (dimensionless), body axes."""
         self._process()
         return self._state.s_a.copy(), self._state.s_g.copy()
+
+    @property
+    def misalignment(self):
+        """Current (accelerometer, gyro) misalignment estimates M^_a, M^_g (3, 3, dimensionless
+        ~ rad, zero diagonal): zero unless misalignment states are estimated."""
+        self._process()
+        return (em.misalignment_matrix(self._state.m_a), em.misalignment_matrix(self._state.m_g))
 
     @property
     def std(self):

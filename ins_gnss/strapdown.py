@@ -8,7 +8,9 @@ Truth equations (MATH.md):
 Discretization over an IMU interval (t_{k-1}, t_k] of length dt, with bias-corrected increments
 dtheta_k = dtheta~_k - b_g dt and dv_k = dv~_k - b_a dt (Eq. 26-27), divided elementwise by
 (1 + s_g) and (1 + s_a) when scale factors are estimated (increment form of
-omega^ = (omega~ - b_g) / (1 + s_g), f^ = (f~ - b_a) / (1 + s_a)):
+omega^ = (omega~ - b_g) / (1 + s_g), f^ = (f~ - b_a) / (1 + s_a)), or multiplied by
+D = (I + diag(s) + M^)^-1 when misalignment M^ is estimated too (error_model.correction_matrix;
+the kernel then gets D dtheta~, D b_g and s = 0, which is the same product):
     phi_k  = dtheta_k + dtheta_{k-1} x dtheta_k / 12                       (two-sample coning)
     dv_b_k = dv_k + dtheta_k x dv_k / 2                                    (rotation of dv)
              + (dtheta_{k-1} x dv_k + dv_{k-1} x dtheta_k) / 12            (two-sample sculling)
@@ -31,7 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import frames, kernels
+from . import error_model, frames, kernels
 
 GRAVITY_RELINEARIZE_DISTANCE = 100.0   # m: beyond this from r_ref the quadratic term of the
                                        # gravity linearization would exceed ~1e-8 m/s^2
@@ -45,7 +47,9 @@ class NavState:
     current bias estimates subtracted from the IMU (Eq. 26-27); s_a, s_g (dimensionless): the
     scale-factor estimates the bias-corrected readings are divided by (1 + s), zero without
     scale-factor states; aux: the nominal values of augmented states by block name
-    (error_model.AugmentedState), empty without them.
+    (error_model.AugmentedState), empty without them; m_a, m_g (6,, dimensionless ~ rad): the
+    misalignment estimates (off-diagonal entries of M^, error_model.OFF_DIAGONAL order), zero
+    unless misalignment states are estimated.
     """
     time: float
     C_b_t: np.ndarray
@@ -56,19 +60,23 @@ class NavState:
     s_a: np.ndarray = field(default_factory=lambda: np.zeros(3))
     s_g: np.ndarray = field(default_factory=lambda: np.zeros(3))
     aux: dict = field(default_factory=dict)
+    m_a: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    m_g: np.ndarray = field(default_factory=lambda: np.zeros(6))
 
     def copy(self) -> "NavState":
         return NavState(self.time, self.C_b_t.copy(), self.v_tb_t.copy(), self.r_tb_t.copy(),
                         self.b_a.copy(), self.b_g.copy(), self.s_a.copy(), self.s_g.copy(),
-                        {k: v.copy() for k, v in self.aux.items()})
+                        {k: v.copy() for k, v in self.aux.items()}, self.m_a.copy(),
+                        self.m_g.copy())
 
     def corrected(self, dx, layout=None) -> "NavState":
         """The closed-loop correction with an error estimate dx in the order of `layout`
         (error_model.StateLayout; None: [dpsi, dv, dr, db_a, db_g] (15) or [..., ds_a, ds_g] (21)):
 
         C_b_t <- exp([dpsi x]) C_b_t (Eq. 25, exact rotation so C stays orthonormal),
-        v += dv, r += dr, b_a += db_a, b_g += db_g, s_a += ds_a, s_g += ds_g, aux[k] += dx[k]
-        (errors are truth minus estimate).
+        v += dv, r += dr, b_a += db_a, b_g += db_g, s_a += ds_a, s_g += ds_g, m_a += dm_a,
+        m_g += dm_g, aux[k] += dx[k] (errors are truth minus estimate; a consider state's dx is
+        zero, so its nominal stays zero).
         """
         dx = np.asarray(dx, dtype=float).ravel()
         scale_factors = dx.size >= 21 if layout is None else layout.scale_factors
@@ -76,12 +84,17 @@ class NavState:
         s_a, s_g = ((self.s_a + dx[15:18], self.s_g + dx[18:21]) if scale_factors
                     else (self.s_a, self.s_g))
         aux = dict(self.aux)
+        m_a, m_g = self.m_a, self.m_g
         if layout is not None:
             for block in layout.augmented:
                 aux[block.name] = aux.get(block.name, 0.0) + dx[layout[block.name]]
+            if "m_a" in layout and layout.estimate_misalignment:
+                m_a = m_a + dx[layout["m_a"]]
+            if "m_g" in layout and layout.estimate_misalignment:
+                m_g = m_g + dx[layout["m_g"]]
         return NavState(self.time, frames.rotation_matrix(dx[0:3]).dot(self.C_b_t),
                         self.v_tb_t + dx[3:6], self.r_tb_t + dx[6:9],
-                        self.b_a + dx[9:12], self.b_g + dx[12:15], s_a, s_g, aux)
+                        self.b_a + dx[9:12], self.b_g + dx[12:15], s_a, s_g, aux, m_a, m_g)
 
 
 @dataclass
@@ -134,6 +147,13 @@ class Strapdown:
         packed[10:13], packed[13:16] = state.v_tb_t, state.r_tb_t
         packed[16:19], packed[19:22] = state.b_a, state.b_g
         packed[22:25], packed[25:28] = state.s_a, state.s_g
+        if state.m_a.any() or state.m_g.any():
+            # D (x - b dt) = D x - (D b) dt: corrected increments and biases, s = 0
+            D_a = error_model.correction_matrix(state.s_a, state.m_a)
+            D_g = error_model.correction_matrix(state.s_g, state.m_g)
+            dtheta_b, dv_b = np.asarray(dtheta_b, float) @ D_g.T, np.asarray(dv_b, float) @ D_a.T
+            packed[16:19], packed[19:22] = D_a @ state.b_a, D_g @ state.b_g
+            packed[22:28] = 0.0
         history = np.zeros(kernels.HISTORY_LEN)
         if self.prev_dtheta_b is not None:
             history[0] = 1.0
@@ -171,4 +191,4 @@ def end_state(state: NavState, chunk: ChunkResult) -> NavState:
     modified in place, corrections make new ones)."""
     return NavState(float(chunk.time[-1]), frames.orthonormalize(chunk.C_b_t[-1]),
                     chunk.v_tb_t[-1], chunk.r_tb_t[-1], state.b_a, state.b_g, state.s_a,
-                    state.s_g, state.aux)
+                    state.s_g, state.aux, state.m_a, state.m_g)

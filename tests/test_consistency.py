@@ -283,11 +283,21 @@ def ignore_misalignment(config):
                                        gyro_misalignment_std=0.0))
 
 
-def test_monte_carlo_nees_with_correlated_gnss_and_misalignment(honest_scenarios):
+def consider_misalignment(config):
+    return replace(config, imu=replace(config.imu, estimate_misalignment=False))
+
+
+@pytest.mark.parametrize("configure", [None, consider_misalignment])
+def test_monte_carlo_nees_with_correlated_gnss_and_misalignment(honest_scenarios, configure):
+    """With the true figures in the config, the 15 navigation and bias states' NEES is inside
+    its 99 % chi-square interval on >= 90 % of epochs: misalignment estimated (the default) or
+    as Schmidt-consider states."""
     config = as_inputs(honest_scenarios[0])[2]
     assert config.gnss_correlation_time == 30.0 and config.gnss_correlated_fraction == 0.6
     assert config.imu.gyro_misalignment_std == pytest.approx(3e-3)
-    inside, average, bounds = fraction_inside_bounds(honest_scenarios, scale_factor_std=None)
+    assert config.imu.estimate_misalignment
+    inside, average, bounds = fraction_inside_bounds(honest_scenarios, scale_factor_std=None,
+                                                     configure=configure)
     assert inside >= 0.90, (inside, bounds, average.mean())
 
 

@@ -226,44 +226,47 @@ def test_noise_psd_from_datasheet_units():
 
 # ------------------------------------------------------------------ misalignment (issue 10)
 def misaligned_derivative(est: NavState, dx, layout, frame, f_meas_b, omega_meas_b):
-    """d/dt of the error for truth = est.corrected(dx) whose sensors also suffer the
-    misalignment M (off-diagonal, dx's m_a, m_g blocks) the estimate does not know (its M^ = 0):
-    truth f = (I + diag(s_a) + M_a)^-1 (f~ - b_a), the estimate's f^ = (f~ - b^_a) / (1 + s^_a)."""
+    """d/dt of the error for truth = est.corrected(dx) (its M = M^ + dm, the estimate's own
+    M^ = est.m_a, est.m_g): seed Eq. 15-16, each state's rates from its own correction
+    f = (I + diag(s_a) + M_a)^-1 (f~ - b_a) (the same for the gyro)."""
     truth = est.corrected(dx, layout)
-    M_a = em.misalignment_matrix(dx[layout["m_a"]])
-    M_g = em.misalignment_matrix(dx[layout["m_g"]])
 
-    def rates(state, M_a, M_g):
-        f = np.linalg.solve(np.eye(3) + np.diag(state.s_a) + M_a, f_meas_b - state.b_a)
-        w = np.linalg.solve(np.eye(3) + np.diag(state.s_g) + M_g, omega_meas_b - state.b_g)
+    def rates(state):
+        A_a = np.eye(3) + np.diag(state.s_a) + em.misalignment_matrix(state.m_a)
+        A_g = np.eye(3) + np.diag(state.s_g) + em.misalignment_matrix(state.m_g)
+        f = np.linalg.solve(A_a, f_meas_b - state.b_a)
+        w = np.linalg.solve(A_g, omega_meas_b - state.b_g)
         C = state.C_b_t
         C_dot = C @ frames.skew(w) - frames.skew(frame.omega_ie_t) @ C
         v_dot = C @ f + frame.gravity_t(state.r_tb_t) - 2.0 * np.cross(frame.omega_ie_t, state.v_tb_t)
         return C_dot, v_dot, state.v_tb_t
 
-    Ct, vt, rt = rates(truth, M_a, M_g)
-    Ce, ve, re = rates(est, np.zeros((3, 3)), np.zeros((3, 3)))
+    Ct, vt, rt = rates(truth)
+    Ce, ve, re = rates(est)
     dpsi_dot = frames.unskew(Ct @ est.C_b_t.T + truth.C_b_t @ Ce.T)
     out = np.zeros(layout.n)
     out[em.PSI], out[em.VEL], out[em.POS] = dpsi_dot, vt - ve, rt - re
     return out
 
 
+@pytest.mark.parametrize("nominal_m", [False, True])
 @pytest.mark.parametrize("trial", range(3))
-def test_misalignment_columns_of_F_match_finite_differences(rng, frame, trial):
+def test_misalignment_columns_of_F_match_finite_differences(rng, frame, trial, nominal_m):
     """With scale factors (nonzero s^) and both misalignment blocks, every column of F equals
-    the central difference of the nonlinear error dynamics (the m columns: seed Eq. 15-16 with
-    the off-diagonal M the estimate ignores)."""
+    the central difference of the nonlinear error dynamics (the m columns: seed Eq. 15-16), at
+    M^ = 0 and at a nonzero estimate M^ (estimated misalignment, D = (I + S^ + M^)^-1)."""
     layout = em.StateLayout(True, misalignment=(1e-3, 1e-3))
-    assert layout.n == 33 and list(layout.consider) == list(range(21, 33))
+    assert layout.n == 33 and layout.consider.size == 0
     est = random_estimate(rng, frame, scale_factors=True)
+    if nominal_m:
+        est.m_a, est.m_g = rng.normal(0, 3e-3, 6), rng.normal(0, 3e-3, 6)
     f_meas = rng.normal(0, 3, 3) + np.array([0, 0, -9.8])
     omega_meas = rng.normal(0, 0.5, 3)
-    f_b = (f_meas - est.b_a) / (1.0 + est.s_a)
-    omega_b = (omega_meas - est.b_g) / (1.0 + est.s_g)
+    f_b = em.correction_matrix(est.s_a, est.m_a) @ (f_meas - est.b_a)
+    omega_b = em.correction_matrix(est.s_g, est.m_g) @ (omega_meas - est.b_g)
     F = em.system_matrices(layout, est.C_b_t[None], (est.C_b_t @ f_b)[None], frame.omega_ie_t,
                            frame.gravity_gradient_t(est.r_tb_t), f_b[None], omega_b[None],
-                           est.s_a, est.s_g)[0]
+                           est.s_a, est.s_g, m_a=est.m_a, m_g=est.m_g)[0]
     for j in range(layout.n):
         block = next(k for k, sl in layout.slices.items() if sl.start <= j < sl.stop)
         step = {"psi": 1e-6, "v": 1e-4, "r": 1e-1, "b_a": 1e-5, "b_g": 1e-8, "s_a": 1e-6,
@@ -278,14 +281,30 @@ def test_misalignment_columns_of_F_match_finite_differences(rng, frame, trial):
                                    atol=1e-5 * np.abs(analytic[sl]).max() + 1e-300)
 
 
-def test_misalignment_states_from_config_are_consider_states():
-    """[imu] *_misalignment_std (ppm) > 0 add 6 random-constant consider states per sensor
-    (prior sigma^2 on the diagonal, no driving noise); both zero keep 15 states."""
+def test_correction_matrix_inverts_the_sensor_model():
+    """D = (I + diag(s) + M)^-1 recovers f from f~ = (I + diag(s) + M) f + b (seed Eq. 15-16);
+    with m zero, corrected() is the scale-factor-only division."""
+    rng = np.random.default_rng(3)
+    s, m, f = rng.normal(0, 1e-2, 3), rng.normal(0, 1e-2, 6), rng.normal(0, 5, 3)
+    A = np.eye(3) + np.diag(s) + em.misalignment_matrix(m)
+    np.testing.assert_allclose(em.correction_matrix(s, m) @ (A @ f), f, rtol=1e-13)
+    C = random_rotation(rng)
+    np.testing.assert_array_equal(em.corrected(C, s, np.zeros(6)), C / (1.0 + s))
+    np.testing.assert_allclose(em.corrected(C, s, m), C @ np.linalg.inv(A), rtol=1e-13)
+
+
+def test_misalignment_states_from_config():
+    """[imu] *_misalignment_std (ppm) > 0 add 6 random-constant states per sensor (prior
+    sigma^2 on the diagonal, no driving noise), estimated, or consider states with
+    estimate_misalignment = false; both zero keep 15 states."""
     from ins_gnss.config import parse_config
     noise = parse_config({"imu": {"gyro_misalignment_std": 500.0}}).imu
     layout = em.layout_for(noise)
     assert layout.n == 21 and "m_g" in layout and "m_a" not in layout
-    assert list(layout.consider) == list(range(15, 21))
+    assert layout.consider.size == 0 and layout.estimate_misalignment
+    consider = em.layout_for(parse_config({"imu": {"gyro_misalignment_std": 500.0,
+                                                   "estimate_misalignment": False}}).imu)
+    assert list(consider.consider) == list(range(15, 21))
     assert em.noise_psd_for(layout, noise).size == layout.n_noises == 12
     P0 = layout.initial_covariance_augmented(np.zeros((21, 21)))
     np.testing.assert_allclose(np.diag(P0)[15:], (500e-6) ** 2)

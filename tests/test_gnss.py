@@ -120,31 +120,33 @@ def test_correlated_position_error_measurement(rng, frame, trial):
     np.testing.assert_allclose(white[2], (C_n_t * sigma ** 2) @ C_n_t.T, rtol=1e-9)
 
 
+@pytest.mark.parametrize("nominal_m", [False, True])
 @pytest.mark.parametrize("trial", range(3))
-def test_velocity_measurement_misalignment_columns(rng, frame, trial):
-    """With gyro scale-factor and misalignment states, H's s_g and m_g columns are the finite
-    differences of the lever-arm velocity with truth omega = (I + S + M)^-1 (omega~ - b_g)."""
+def test_velocity_measurement_misalignment_columns(rng, frame, trial, nominal_m):
+    """With gyro scale-factor and misalignment states, H's b_g, s_g and m_g columns are the
+    finite differences of the lever-arm velocity with omega = (I + S + M)^-1 (omega~ - b_g), at
+    M^ = 0 and at a nonzero estimate M^ (estimated misalignment)."""
     from ins_gnss import error_model as em
     layout = em.StateLayout(True, misalignment=(1e-3, 1e-3))
     est = random_state(rng)
     est.s_g = rng.normal(0, 5e-3, 3)
+    if nominal_m:
+        est.m_g = rng.normal(0, 3e-3, 6)
     omega_meas = rng.normal(0, 0.5, 3)
 
-    def omega_of(state, M_g):
-        return np.linalg.solve(np.eye(3) + np.diag(state.s_g) + M_g, omega_meas - state.b_g)
+    def omega_of(state):
+        return em.correction_matrix(state.s_g, state.m_g) @ (omega_meas - state.b_g)
 
-    omega_est = omega_of(est, np.zeros((3, 3)))
-    _, H = gnss.velocity_innovation(est, np.zeros(3), LEVER, omega_est, frame.omega_ie_t,
+    _, H = gnss.velocity_innovation(est, np.zeros(3), LEVER, omega_of(est), frame.omega_ie_t,
                                     layout=layout)
-    for j in list(range(layout["s_g"].start, layout["s_g"].stop)) + list(
-            range(layout["m_g"].start, layout["m_g"].stop)):
+    for j in [k for name in ("b_g", "s_g", "m_g") for k in range(layout[name].start,
+                                                                  layout[name].stop)]:
         dx = np.zeros(layout.n)
         dx[j] = 1e-6
 
         def v_of(sign):
             truth = est.corrected(sign * dx, layout)
-            M = em.misalignment_matrix(sign * dx[layout["m_g"]])
-            return gnss.antenna_velocity(truth, LEVER, omega_of(truth, M), frame.omega_ie_t)
+            return gnss.antenna_velocity(truth, LEVER, omega_of(truth), frame.omega_ie_t)
 
         numeric = (v_of(1.0) - v_of(-1.0)) / 2.0
         np.testing.assert_allclose(numeric, H @ dx, rtol=1e-5, atol=1e-15)

@@ -70,3 +70,35 @@ def test_bias_estimates_are_subtracted(frame):
                                         time, dth + b_g * dt, dv + b_a * dt)
     np.testing.assert_allclose(biased.r_tb_t, clean.r_tb_t, atol=1e-10)
     np.testing.assert_allclose(biased.C_b_t, clean.C_b_t, atol=1e-13)
+
+
+def test_estimated_misalignment_is_corrected(frame):
+    """A perfect IMU whose readings suffer scale factors and misalignment (seed Eq. 15-16,
+    omega~ = (I + S + M) omega): a state that knows S and M (s_g, m_g, s_a, m_a; the strapdown's
+    correction (I + diag(s) + M)^-1) follows the truth through 120 s of a car drive within
+    1 cm (measured 1.5 mm); the same state knowing only S is off by 215 m."""
+    from ins_gnss import error_model as em
+    from ins_gnss import simulate
+    M_g = np.array([[2e-3, 1e-3, -2e-3], [3e-3, -1e-3, 1.5e-3], [-1e-3, 2.5e-3, 1e-3]])
+    M_a = np.array([[-1e-3, 2e-3, 3e-3], [-2e-3, 2e-3, -1e-3], [1e-3, -3e-3, -2e-3]])
+    errors = simulate.ImuErrorModel.preset("perfect", explicit_M_g=M_g.tolist(),
+                                           explicit_M_a=M_a.tolist())
+    result = simulate.simulate(profile="car", duration=120.0, imu_rate=100.0, imu_errors=errors,
+                               seed=2)
+    imu, truth = result.imu, result.truth
+    assert truth.time[0] == imu.time[0]
+    k = truth.states
+    off = [M[i, j] for M in (M_a, M_g) for i, j in em.OFF_DIAGONAL]
+    final = []
+    for m_a, m_g in ((off[:6], off[6:]), (np.zeros(6), np.zeros(6))):
+        state = NavState(imu.time[0], k.C_b_t[0].copy(), k.v_tb_t[0].copy(), k.r_tb_t[0].copy(),
+                         s_a=np.diag(M_a).copy(), s_g=np.diag(M_g).copy(),
+                         m_a=np.array(m_a), m_g=np.array(m_g))
+        sd = Strapdown(result.frame)
+        for i in range(1, len(imu.time), 1000):
+            sl = slice(i, min(i + 1000, len(imu.time)))
+            state = end_state(state, sd.mechanize(state, imu.time[sl], imu.dtheta_b[sl],
+                                                  imu.dv_b[sl]))
+        final.append(np.linalg.norm(state.r_tb_t - k.r_tb_t[-1]))
+    assert final[0] < 0.01, final
+    assert final[1] > 1.0, final

@@ -26,16 +26,19 @@ NHC_LEVER = np.array([-1.2, 0.3, 1.4])       # m: IMU on the roof, ahead of the 
 ODO_LEVER = np.array([-1.2, -0.8, 1.6])      # m: a rear wheel
 OMEGA_RAW = np.array([0.02, -0.05, 0.35])    # rad/s: a turn
 SCALES = {"psi": 1e-6, "v": 1e-4, "r": 1e-2, "b_a": 1e-5, "b_g": 1e-7, "s_a": 1e-6,
-          "s_g": 1e-6, veh.MOUNTING: 1e-6, veh.ODOMETER_SCALE: 1e-6}
+          "s_g": 1e-6, "m_a": 1e-6, "m_g": 1e-6, veh.MOUNTING: 1e-6, veh.ODOMETER_SCALE: 1e-6}
 
 
 def layout_with(scale_factors, mounting=True, odometer=True):
+    """scale_factors: False, True, or "misalignment" (scale factors and both estimated
+    misalignment blocks, at a nonzero M^ in random_state)."""
     states = []
     if mounting:
         states.append(em.AugmentedState(veh.MOUNTING, 2, sigma=0.02))
     if odometer:
         states.append(em.AugmentedState(veh.ODOMETER_SCALE, 1, sigma=0.01))
-    return em.StateLayout(scale_factors, tuple(states))
+    misalignment = (1e-3, 1e-3) if scale_factors == "misalignment" else (0.0, 0.0)
+    return em.StateLayout(bool(scale_factors), tuple(states), misalignment)
 
 
 def random_state(rng, layout):
@@ -48,8 +51,11 @@ def random_state(rng, layout):
         aux[veh.ODOMETER_SCALE] = np.array([0.012])
     s_a, s_g = (rng.normal(0, 2e-3, 3), rng.normal(0, 2e-3, 3)) if layout.scale_factors \
         else (np.zeros(3), np.zeros(3))
-    return NavState(0.0, C, C @ v_b, rng.normal(0, 500, 3), rng.normal(0, 0.03, 3),
-                    rng.normal(0, 1e-3, 3), s_a, s_g, aux)
+    state = NavState(0.0, C, C @ v_b, rng.normal(0, 500, 3), rng.normal(0, 0.03, 3),
+                     rng.normal(0, 1e-3, 3), s_a, s_g, aux)
+    if "m_g" in layout:
+        state.m_a, state.m_g = rng.normal(0, 3e-3, 6), rng.normal(0, 3e-3, 6)
+    return state
 
 
 def context(state, layout, frame):
@@ -92,7 +98,7 @@ def test_nhc_jacobian(rng, frame, scale_factors, trial):
     assert np.abs(H[:, layout["b_g"]]).max() > 0.5      # and the gyro bias through the lever arm
 
 
-@pytest.mark.parametrize("scale_factors", [False, True])
+@pytest.mark.parametrize("scale_factors", [False, True, "misalignment"])
 def test_odometer_jacobian(rng, frame, scale_factors):
     layout = layout_with(scale_factors)
     state = random_state(rng, layout)
@@ -101,7 +107,7 @@ def test_odometer_jacobian(rng, frame, scale_factors):
     assert H[0, layout[veh.ODOMETER_SCALE]][0] == pytest.approx(14.0, abs=0.5)   # dz/dk = speed
 
 
-@pytest.mark.parametrize("scale_factors", [False, True])
+@pytest.mark.parametrize("scale_factors", [False, True, "misalignment"])
 def test_zero_velocity_and_angular_rate_jacobians(rng, frame, scale_factors):
     layout = layout_with(scale_factors, mounting=False, odometer=False)
     state = random_state(rng, layout)

@@ -10,7 +10,7 @@ Velocity (antenna velocity in t):
 (the gyro-bias term because delta omega_ib_b = -delta b_g). With gyro scale-factor states
 (n_states = 21), delta omega_ib_b = -D_g (delta b_g + diag(omega^) delta s_g), D_g = diag(1/(1+s^_g)),
 so H_bg = C^ [l_b x] D_g and H_sg = C^ [l_b x] D_g diag(omega^_ib_b); with gyro misalignment
-states (error_model) also H_mg = C^ [l_b x] D_g J(omega^_ib_b).
+states (error_model) also H_mg = C^ [l_b x] D_g J(omega^_ib_b), D_g then (I + diag(s^_g) + M^_g)^-1.
 
 Time-correlated position error ([gnss] correlation_time tau > 0, correlated_fraction c > 0). The
 fix's error in t is e = sqrt(c) L u + w: L = C_n^t diag(sigma_ned) the square root of the fix's
@@ -34,7 +34,7 @@ import numpy as np
 import math
 
 from ..error_model import (BG, N_STATES, N_STATES_SF, POS, PSI, SG, VEL, AugmentedState,
-                           StateLayout, misalignment_jacobian)
+                           StateLayout, corrected, misalignment_jacobian)
 from ..frames import as_floats, skew
 from ..strapdown import NavState
 from .base import finite_time, finite_vector, positive_sigma, widened
@@ -105,7 +105,7 @@ def velocity_innovation(state: NavState, v_ta_t_meas, lever_arm_b, omega_ib_b, o
     H[:, VEL] = _I3
     if layout.motion_coupled:
         C_arr = state.C_b_t
-        CLD = C_arr @ skew(lever_arm_b) / (1.0 + state.s_g)
+        CLD = corrected(C_arr @ skew(lever_arm_b), state.s_g, state.m_g)
         H[:, BG] = CLD
         if layout.scale_factors:
             H[:, SG] = CLD * omega_ib_b

@@ -13,7 +13,8 @@ nominal values in NavState.aux; absent: zero):
 
 (roll about the vehicle axis does not matter: it mixes two components that are both zero).
 Linearized, truth minus estimate (MATH.md), with C = C^_b_t, v = v^_tb_t, omega^ the corrected
-angular rate and D_g = diag(1 / (1 + s^_g)) (I without scale-factor states):
+angular rate and D_g = diag(1 / (1 + s^_g)) (I without scale-factor states; with misalignment
+states (I + diag(s^_g) + M^_g)^-1, and + [l x] D_g J(omega^) delta_m_g below):
 
     delta u_b = C^T delta_v + (C^T [v x] + [l x] C^T [omega_ie_t x]) delta_psi
                 + [l x] D_g (delta_b_g + diag(omega^) delta_s_g)
@@ -26,9 +27,10 @@ delta omega_ib_b = -D_g (delta_b_g + diag(omega^) delta_s_g), error_model's sens
     Odometer         z = (1 + k) (u_v)_x + noise            dz = z - (1 + k^) (u^_v)_x
                      (k: odometer scale factor, the random-constant state ODOMETER_SCALE)
     ZeroVelocity     z = 0 = v_tb_t + noise                 dz = -v^,   H_v = I
-    ZeroAngularRate  z = mean raw gyro over a window at rest = b_g + (1 + s_g) C_t_b omega_ie_t
-                     dz = z - b^_g - (1 + s^_g) C^T omega_ie_t,
-                     H_bg = I, H_sg = diag(C^T omega_ie_t), H_psi = diag(1 + s^_g) C^T [omega_ie_t x]
+    ZeroAngularRate  z = mean raw gyro over a window at rest = b_g + A_g C_t_b omega_ie_t,
+                     A_g = I + diag(s_g) + M_g,   dz = z - b^_g - A^_g C^T omega_ie_t,
+                     H_bg = I, H_sg = diag(C^T omega_ie_t), H_mg = J(C^T omega_ie_t),
+                     H_psi = A^_g C^T [omega_ie_t x]
 
 The rate in the lever-arm term is the measurement's own `omega_ib_b_raw` (the mean raw gyro
 over a short window before `time`, bias-corrected here with the state's estimate) when given,
@@ -42,7 +44,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..error_model import AugmentedState
+from ..error_model import (AugmentedState, corrected, correction_matrix,
+                           misalignment_jacobian, misalignment_matrix)
 from ..frames import skew
 from .base import finite_time, finite_vector, positive_sigma
 
@@ -64,8 +67,12 @@ def vehicle_states(vehicle, odometer=False) -> tuple:
 
 
 def corrected_rate(state, omega_ib_b_raw):
-    """omega^_ib_b = (omega~ - b^_g) / (1 + s^_g) (rad/s) of a raw body-axes gyro rate."""
-    return (np.asarray(omega_ib_b_raw, float) - state.b_g) / (1.0 + state.s_g)
+    """omega^_ib_b = D_g (omega~ - b^_g) (rad/s) of a raw body-axes gyro rate: (omega~ - b^_g) /
+    (1 + s^_g) while M^_g = 0 (error_model.corrected)."""
+    rate = np.asarray(omega_ib_b_raw, float) - state.b_g
+    if state.m_g.any():
+        return correction_matrix(state.s_g, state.m_g) @ rate
+    return rate / (1.0 + state.s_g)
 
 
 def vehicle_velocity(state, imu, lever_arm_b, omega_ib_b):
@@ -82,10 +89,12 @@ def vehicle_velocity(state, imu, lever_arm_b, omega_ib_b):
     H_b = np.zeros((3, layout.n))
     H_b[:, layout["v"]] = C_t_b
     H_b[:, layout["psi"]] = C_t_b @ skew(state.v_tb_t) + L @ C_t_b @ skew(imu.omega_ie_t)
-    LD = L / (1.0 + state.s_g)
+    LD = corrected(L, state.s_g, state.m_g)
     H_b[:, layout["b_g"]] = LD
     if layout.scale_factors:
         H_b[:, layout["s_g"]] = LD * omega_ib_b
+    if "m_g" in layout:
+        H_b[:, layout["m_g"]] = LD @ misalignment_jacobian(omega_ib_b)
     if MOUNTING not in layout:
         return u_b, H_b
     pitch, yaw = state.aux[MOUNTING]
@@ -227,12 +236,14 @@ class ZeroAngularRate:
     def innovation(self, state, imu):
         layout = imu.layout
         earth_b = state.C_b_t.T @ imu.omega_ie_t
-        one_plus_s = 1.0 + state.s_g
-        dz = np.asarray(self.omega_raw_b, float) - state.b_g - one_plus_s * earth_b
+        A = np.diag(1.0 + state.s_g) + misalignment_matrix(state.m_g)    # D_g^-1
+        dz = np.asarray(self.omega_raw_b, float) - state.b_g - A @ earth_b
         H = _identity_on(layout, "b_g")
-        H[:, layout["psi"]] = one_plus_s[:, None] * (state.C_b_t.T @ skew(imu.omega_ie_t))
+        H[:, layout["psi"]] = A @ (state.C_b_t.T @ skew(imu.omega_ie_t))
         if layout.scale_factors:
             H[:, layout["s_g"]] = np.diag(earth_b)
+        if "m_g" in layout:
+            H[:, layout["m_g"]] = misalignment_jacobian(earth_b)
         if _moving(state, self.max_speed):
             dz = np.full(3, np.nan)
         return dz, H, np.asarray(self.R, float)
