@@ -57,13 +57,14 @@ def test_comma2k19_attitude_against_the_fused_pose():
 @pytest.mark.parametrize("length, median_max, worst_max", [(10.0, 3.6, 6.8), (30.0, 31.0, 54.0)])
 def test_rtklib_drift_in_withheld_windows(length, median_max, worst_max):
     """GNSS withheld for 10 s or 30 s windows every 60 s: horizontal drift against the withheld
-    RTK fixes, median / worst window (measured 2.5 / 6.2 m for 10 s, 25.4 / 51.0 m for 30 s with
-    the shipped config's measured white noise; the datasheet noise gave 2.3 / 6.8 and 20.4 / 70.6,
-    a smaller median but larger worst and RMS drift, with 5-7 % of the withheld epochs inside
-    3 sigma instead of 59-61 %), and the reported sigma covers half of them at least."""
+    RTK fixes, median / worst window (measured 2.6 / 6.0 m for 10 s, 23.5 / 46.9 m for 30 s with
+    the shipped config's white noise, accel_vrw set by the fixes' innovations; 2.5 / 6.2 and
+    25.4 / 51.0 with the previous 0.824, whose sigma covered 59-63 % of the withheld epochs; the
+    datasheet noise gave 2.3 / 6.8 and 20.4 / 70.6 with 5-7 % covered), and the reported sigma
+    covers 70 % of them at least (measured 75-76 %)."""
     drift, covered = withheld_drift(length)
     assert np.median(drift) < median_max and max(drift) < worst_max, np.round(drift, 2)
-    assert covered > 0.5
+    assert covered > 0.7, covered
 
 
 def withheld_drift(length):
