@@ -242,3 +242,24 @@ def test_velocity_only_fixes(case):
     v_err = nav.velocity_ned - gnss.vel_ned[-1]         # antenna vs IMU: the lever-arm rate
     assert np.all(np.abs(v_err) < 0.5), v_err
     assert np.all(nav.std["vel_std_n"] < 0.2)
+
+
+def test_misalignment_estimates_move_towards_the_truth():
+    """A MEMS car with 3 mrad misalignment per entry, the true figures in the config: the gyro
+    entries that the yaw rate excites (x and y gyros picking up omega_z: M_g[0, 2], M_g[1, 2])
+    are estimated with the truth's sign and a smaller error than the prior's zero (measured
+    0.77 against 1.44 and -0.82 against -4.34 mrad); the diagonal stays zero, and consider
+    states (estimate_misalignment = false) leave M^ at zero."""
+    errors = simulate.ImuErrorModel.preset("mems", gyro_misalignment=3.0, accel_misalignment=3.0)
+    result = simulate.simulate(profile="car", duration=300.0, imu_rate=50.0, gnss_rate=1.0,
+                               imu_errors=errors, seed=5)
+    imu, gnss, config = as_inputs(result)
+    M_a, M_g = navigate(config, imu, gnss, sink=lambda b: None).navigator.misalignment
+    truth = result.imu_realization.M_g
+    for i, j in ((0, 2), (1, 2)):
+        assert np.sign(M_g[i, j]) == np.sign(truth[i, j])
+        assert abs(M_g[i, j] - truth[i, j]) < abs(truth[i, j]), (M_g[i, j], truth[i, j])
+    assert np.all(np.diag(M_g) == 0.0) and np.all(np.diag(M_a) == 0.0)
+    consider = replace(config, imu=replace(config.imu, estimate_misalignment=False))
+    M_a, M_g = navigate(consider, imu, gnss, sink=lambda b: None).navigator.misalignment
+    assert not M_a.any() and not M_g.any()
