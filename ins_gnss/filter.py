@@ -5,10 +5,11 @@ P <- Phi P Phi^T + Q_d. At an update, x^ = K dz; the caller feeds x^ back into t
 (NavState.corrected: attitude by Eq. 25, velocity, position, biases, Eq. 26-27) and the error
 state is reset to zero, as the closed loop requires.
 
-Schmidt-consider states (`consider`, e.g. the IMU misalignment of error_model): carried in P
-with their cross-covariances but never estimated. Their gain rows are zeroed, K_c = 0, and P is
-updated with the Joseph form P+ = (I - K H) P (I - K H)^T + K R K^T, which is the exact error
-covariance for any gain (Schmidt 1966; Simon, "Optimal State Estimation", 2006, sec. 7.3).
+Schmidt-consider states (`consider`, e.g. the IMU misalignment with `[imu] estimate_misalignment
+= false`, error_model): carried in P with their cross-covariances but never estimated. Their gain
+rows are zeroed, K_c = 0, and P is updated with the Joseph form
+P+ = (I - K H) P (I - K H)^T + K R K^T, which is the exact error covariance for any gain
+(Schmidt 1966; Simon, "Optimal State Estimation", 2006, sec. 7.3).
 filterpy has no consider update, so that one is written out here; without consider states the
 update is filterpy's.
 
