@@ -10,7 +10,9 @@ prior covers) the 21-state NEES must pass the same test.
 Issue 10: 12 drives whose fixes have a time-correlated error (60 % of the variance, 30 s) and
 whose IMU has 1000 ppm scale factors and 3 mrad misalignment, with the true figures in the
 config (as `ins-gnss simulate` writes them): the navigation and bias states' NEES passes the
-same test, and fails when the filter ignores the correlation or the misalignment.
+same test (misalignment estimated, or as consider states), and fails when the filter ignores
+the correlation or the misalignment; the 12 estimated misalignment states' own NEES at the end
+of the runs is inside its chi-square interval, and outside it with a 3x too small prior.
 """
 from dataclasses import replace
 
@@ -299,6 +301,37 @@ def test_monte_carlo_nees_with_correlated_gnss_and_misalignment(honest_scenarios
     inside, average, bounds = fraction_inside_bounds(honest_scenarios, scale_factor_std=None,
                                                      configure=configure)
     assert inside >= 0.90, (inside, bounds, average.mean())
+
+
+def misalignment_nees(result, configure=None):
+    """NEES of the 12 estimated misalignment states (truth M_a, M_g minus the nominal M^) at the
+    end of one run, with their block of P."""
+    from ins_gnss import error_model as em
+    from ins_gnss.pipeline import navigate
+    imu, gnss, config = as_inputs(result)
+    if configure is not None:
+        config = configure(config)
+    nav = navigate(config, imu, gnss, sink=lambda block: None).navigator
+    real = result.imu_realization
+    truth = np.array([M[i, j] for M in (real.M_a, real.M_g) for i, j in em.OFF_DIAGONAL])
+    error = truth - np.concatenate([nav._state.m_a, nav._state.m_g])
+    block = np.r_[nav.layout["m_a"], nav.layout["m_g"]]
+    return float(error @ np.linalg.solve(nav.filter.P[np.ix_(block, block)], error))
+
+
+def test_estimated_misalignment_states_are_consistent(honest_scenarios):
+    """The misalignment states themselves: their average NEES over the runs (12 states, at the
+    end of each run) is inside its 99 % chi-square interval [8.7, 16.0] with the true prior
+    (measured 12.0), and outside it when the config's prior is 3x too small (measured 94)."""
+    low, high = consistency.average_nees_bounds(12, len(honest_scenarios), 0.99)
+    honest = np.mean([misalignment_nees(r) for r in honest_scenarios])
+    assert low <= honest <= high, (honest, low, high)
+
+    def tight_prior(config):
+        return replace(config, imu=replace(config.imu, accel_misalignment_std=1e-3,
+                                           gyro_misalignment_std=1e-3))
+    tight = np.mean([misalignment_nees(r, tight_prior) for r in honest_scenarios])
+    assert tight > high, (tight, high)
 
 
 @pytest.mark.parametrize("ignore", [ignore_correlation, ignore_misalignment])
