@@ -12,6 +12,8 @@ mean NEES of the group's diagonal (`nees`, expected 3).
                                                           # correlated GNSS error, scale factor
                                                           # or misalignment (the engine before)
     python scripts/consistency_table.py --case robot_consumer --json out.json
+    python scripts/consistency_table.py --case robot_consumer --seed 21 --set vehicle.non_holonomic=true
+                            # another seed of a simulated case; a config key set (TOML value)
 
 A simulated case writes its scenario (`ins-gnss simulate` files) to a temporary folder.
 rtklibexplorer_drive is scored on withheld fixes: GNSS withheld 15 s every 45 s from 60 s after
@@ -35,7 +37,12 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from ins_gnss import evaluate, io, pipeline, simulate  # noqa: E402
-from ins_gnss.config import load_config  # noqa: E402
+from ins_gnss.config import load_config, parse_config  # noqa: E402
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:                                            # pragma: no cover - Python 3.10
+    import tomli as tomllib
 
 DATA = REPO / "data" / "real"
 
@@ -114,14 +121,28 @@ def run(config, imu, gnss):
     return {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
 
 
-def simulated_case(name, model="shipped", workdir=None):
+def with_settings(path, settings=()):
+    """The config at `path` with each "section.key=value" (value in TOML syntax) set."""
+    if not settings:
+        return load_config(path)
+    document = tomllib.loads(Path(path).read_text())
+    for item in settings:
+        name, _, value = item.partition("=")
+        section, _, key = name.partition(".")
+        document.setdefault(section, {})[key] = tomllib.loads(f"v = {value}")["v"]
+    return parse_config(document, str(path))
+
+
+def simulated_case(name, model="shipped", workdir=None, seed=None, settings=()):
     kwargs, overrides = CASES[name]
     kwargs = dict(kwargs)
+    if seed is not None:
+        kwargs["seed"] = seed
     errors = simulate.ImuErrorModel.preset(kwargs.pop("imu"), **overrides)
     result = simulate.simulate(imu_errors=errors, **kwargs)
     with tempfile.TemporaryDirectory(dir=workdir) as tmp:
         paths = simulate.write_scenario(result, tmp)
-        config = load_config(paths["config"])
+        config = with_settings(paths["config"], settings)
         imu, gnss = io.read_imu(paths["imu"]), io.read_gnss(paths["gnss"])
         truth = io.read_table(paths["truth"])
     if model == "white":
@@ -135,9 +156,9 @@ def withheld_windows(times, length=15.0, period=45.0, first=60.0, tail=20.0):
     return np.arange(times[0] + first, times[-1] - length - tail, period)
 
 
-def real_case(name, model="shipped", length=15.0, period=45.0):
+def real_case(name, model="shipped", length=15.0, period=45.0, settings=()):
     folder = DATA / name
-    config = load_config(folder / "config.toml")
+    config = with_settings(folder / "config.toml", settings)
     if model == "white":
         config = white_model(config)
     imu = io.read_imu(folder / "imu.csv")
@@ -179,15 +200,20 @@ def main(argv=None):
                    help=f"only these cases (repeatable): {', '.join(list(CASES) + list(REAL))}")
     p.add_argument("--model", choices=("shipped", "white"), default="shipped")
     p.add_argument("--json", default=None, help="also write the figures to this file")
+    p.add_argument("--seed", type=int, default=None,
+                   help="simulated cases: this seed instead of the case's own")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="set a config key (TOML value, e.g. vehicle.zero_velocity=true; "
+                        "repeatable)")
     args = p.parse_args(argv)
     names = args.case or list(CASES) + list(REAL)
     rows = {}
     for name in names:
         t0 = time.monotonic()
         if name in CASES:
-            rows[name] = simulated_case(name, args.model)
+            rows[name] = simulated_case(name, args.model, seed=args.seed, settings=args.set)
         elif name in REAL:
-            rows[name] = real_case(name, args.model)
+            rows[name] = real_case(name, args.model, settings=args.set)
         else:
             p.error(f"unknown case {name!r}")
         rows[name]["seconds"] = round(time.monotonic() - t0, 1)
