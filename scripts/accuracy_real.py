@@ -6,7 +6,8 @@ data and configs in data/real: the same runs tests/test_real_data.py bounds.
 
 psins_fog_mems and comma2k19_example1 against their references (roll/pitch/yaw RMS, deg;
 horizontal RMS, m; psins' final bias estimates against the source's eb0/db0);
-rtklibexplorer_drive with every fix (horizontal and down RMS against the RTK reference) and
+rtklibexplorer_drive with every fix (horizontal and down RMS against the RTK reference, the
+median NIS/dof of the position and velocity innovations its accel_vrw is set by) and
 with the fixes withheld 10 s and 30 s every 60 s (the largest horizontal error inside each
 window: median and worst, m; share of withheld epochs inside 3 sigma).
 """
@@ -52,6 +53,11 @@ def main():
     print(f"rtklibexplorer_drive, every fix: horizontal RMS {fig['horizontal_rms']:.3f} m, "
           f"down RMS {fig['pos_d_rms']:.3f} m, {summary.fixes_rejected} of "
           f"{summary.fixes_used + summary.fixes_rejected} fixes rejected by the gate")
+    log = summary.navigator.updates
+    nis_per_dof = log.column("nis") / log.column("dof")
+    print("  median NIS/dof of the innovations: "
+          + ", ".join(f"{kind} {np.median(nis_per_dof[log.kind_mask(kind)]):.2f}"
+                      for kind in log.kinds) + " (chi-square(3) median 0.79)")
     for length in (10.0, 30.0):
         withheld(length)
 
