@@ -38,6 +38,7 @@ if str(REPO) not in sys.path:
 
 from ins_gnss import evaluate, io, pipeline, simulate  # noqa: E402
 from ins_gnss.config import load_config, parse_config  # noqa: E402
+from ins_gnss.errors import InputError  # noqa: E402
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -129,8 +130,12 @@ def with_settings(path, settings=()):
     for item in settings:
         name, _, value = item.partition("=")
         section, _, key = name.partition(".")
-        document.setdefault(section, {})[key] = tomllib.loads(f"v = {value}")["v"]
-    return parse_config(document, str(path))
+        try:
+            document.setdefault(section, {})[key] = tomllib.loads(f"v = {value}")["v"]
+        except tomllib.TOMLDecodeError:
+            raise InputError(f"--set {item!r}: expected SECTION.KEY=VALUE with a TOML value "
+                             "(true, 1.5, [0, 0, 1])") from None
+    return parse_config(document, f"{path} with --set")
 
 
 def simulated_case(name, model="shipped", workdir=None, seed=None, settings=()):
@@ -210,12 +215,15 @@ def main(argv=None):
     rows = {}
     for name in names:
         t0 = time.monotonic()
-        if name in CASES:
-            rows[name] = simulated_case(name, args.model, seed=args.seed, settings=args.set)
-        elif name in REAL:
-            rows[name] = real_case(name, args.model, settings=args.set)
-        else:
-            p.error(f"unknown case {name!r}")
+        try:
+            if name in CASES:
+                rows[name] = simulated_case(name, args.model, seed=args.seed, settings=args.set)
+            elif name in REAL:
+                rows[name] = real_case(name, args.model, settings=args.set)
+            else:
+                p.error(f"unknown case {name!r}")
+        except InputError as error:
+            p.error(str(error))
         rows[name]["seconds"] = round(time.monotonic() - t0, 1)
         print(f"{name}: " + ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}"
                                       for k, v in rows[name].items()), file=sys.stderr)
