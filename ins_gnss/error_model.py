@@ -357,16 +357,22 @@ def misalignment_matrix(m):
     return M
 
 
-def correction_matrix(s, m):
-    """D = (I + diag(s) + M(m))^-1 (3, 3): what the strapdown applies to a bias-removed reading
-    (module docstring), for scale factors s (3,) and misalignment m (6,) (None: zero)."""
+def sensor_matrix(s, m):
+    """I + diag(s) + M(m) (3, 3): the sensor model's factor on the true rate or specific force
+    (seed Eq. 15-16), for scale factors s (3,) and misalignment m (6,) (None: zero)."""
     A = np.eye(3) if m is None else np.eye(3) + misalignment_matrix(m)
     if s is not None:
         A[np.diag_indices(3)] += np.asarray(s, float)
-    return np.linalg.inv(A)
+    return A
 
 
-def corrected(A, s, m=None):
+def correction_matrix(s, m):
+    """D = (I + diag(s) + M(m))^-1 (3, 3): what the strapdown applies to a bias-removed reading
+    (module docstring)."""
+    return np.linalg.inv(sensor_matrix(s, m))
+
+
+def times_correction(A, s, m=None):
     """A D (A (..., k, 3)): A / (1 + s) elementwise while M^ = 0 (m None or zero; A itself when
     s is None too), A @ correction_matrix(s, m) otherwise."""
     if m is not None and np.any(m):
@@ -375,8 +381,8 @@ def corrected(A, s, m=None):
 
 
 def _scaled_rotations(C_b_t, s_a, s_g, m_a=None, m_g=None):
-    """C D for the accelerometer and the gyro (corrected); C_b_t (..., 3, 3)."""
-    return corrected(C_b_t, s_a, m_a), corrected(C_b_t, s_g, m_g)
+    """C D for the accelerometer and the gyro (times_correction); C_b_t (..., 3, 3)."""
+    return times_correction(C_b_t, s_a, m_a), times_correction(C_b_t, s_g, m_g)
 
 
 def expm(A):

@@ -283,14 +283,14 @@ def test_misalignment_columns_of_F_match_finite_differences(rng, frame, trial, n
 
 def test_correction_matrix_inverts_the_sensor_model():
     """D = (I + diag(s) + M)^-1 recovers f from f~ = (I + diag(s) + M) f + b (seed Eq. 15-16);
-    with m zero, corrected() is the scale-factor-only division."""
+    with m zero, times_correction() is the scale-factor-only division."""
     rng = np.random.default_rng(3)
     s, m, f = rng.normal(0, 1e-2, 3), rng.normal(0, 1e-2, 6), rng.normal(0, 5, 3)
     A = np.eye(3) + np.diag(s) + em.misalignment_matrix(m)
     np.testing.assert_allclose(em.correction_matrix(s, m) @ (A @ f), f, rtol=1e-13)
     C = random_rotation(rng)
-    np.testing.assert_array_equal(em.corrected(C, s, np.zeros(6)), C / (1.0 + s))
-    np.testing.assert_allclose(em.corrected(C, s, m), C @ np.linalg.inv(A), rtol=1e-13)
+    np.testing.assert_array_equal(em.times_correction(C, s, np.zeros(6)), C / (1.0 + s))
+    np.testing.assert_allclose(em.times_correction(C, s, m), C @ np.linalg.inv(A), rtol=1e-13)
 
 
 def test_misalignment_states_from_config():

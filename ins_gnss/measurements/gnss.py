@@ -34,7 +34,7 @@ import numpy as np
 import math
 
 from ..error_model import (BG, N_STATES, N_STATES_SF, POS, PSI, SG, VEL, AugmentedState,
-                           StateLayout, corrected, misalignment_jacobian)
+                           StateLayout, misalignment_jacobian, times_correction)
 from ..frames import as_floats, skew
 from ..strapdown import NavState
 from .base import finite_time, finite_vector, positive_sigma, widened
@@ -105,7 +105,7 @@ def velocity_innovation(state: NavState, v_ta_t_meas, lever_arm_b, omega_ib_b, o
     H[:, VEL] = _I3
     if layout.motion_coupled:
         C_arr = state.C_b_t
-        CLD = corrected(C_arr @ skew(lever_arm_b), state.s_g, state.m_g)
+        CLD = times_correction(C_arr @ skew(lever_arm_b), state.s_g, state.m_g)
         H[:, BG] = CLD
         if layout.scale_factors:
             H[:, SG] = CLD * omega_ib_b

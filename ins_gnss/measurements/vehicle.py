@@ -44,8 +44,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..error_model import (AugmentedState, corrected, correction_matrix,
-                           misalignment_jacobian, misalignment_matrix)
+from ..error_model import (AugmentedState, correction_matrix, misalignment_jacobian,
+                           sensor_matrix, times_correction)
 from ..frames import skew
 from .base import finite_time, finite_vector, positive_sigma
 
@@ -68,7 +68,7 @@ def vehicle_states(vehicle, odometer=False) -> tuple:
 
 def corrected_rate(state, omega_ib_b_raw):
     """omega^_ib_b = D_g (omega~ - b^_g) (rad/s) of a raw body-axes gyro rate: (omega~ - b^_g) /
-    (1 + s^_g) while M^_g = 0 (error_model.corrected)."""
+    (1 + s^_g) while M^_g = 0 (as error_model.times_correction)."""
     rate = np.asarray(omega_ib_b_raw, float) - state.b_g
     if state.m_g.any():
         return correction_matrix(state.s_g, state.m_g) @ rate
@@ -89,7 +89,7 @@ def vehicle_velocity(state, imu, lever_arm_b, omega_ib_b):
     H_b = np.zeros((3, layout.n))
     H_b[:, layout["v"]] = C_t_b
     H_b[:, layout["psi"]] = C_t_b @ skew(state.v_tb_t) + L @ C_t_b @ skew(imu.omega_ie_t)
-    LD = corrected(L, state.s_g, state.m_g)
+    LD = times_correction(L, state.s_g, state.m_g)
     H_b[:, layout["b_g"]] = LD
     if layout.scale_factors:
         H_b[:, layout["s_g"]] = LD * omega_ib_b
@@ -236,7 +236,7 @@ class ZeroAngularRate:
     def innovation(self, state, imu):
         layout = imu.layout
         earth_b = state.C_b_t.T @ imu.omega_ie_t
-        A = np.diag(1.0 + state.s_g) + misalignment_matrix(state.m_g)    # D_g^-1
+        A = sensor_matrix(state.s_g, state.m_g)                         # D_g^-1
         dz = np.asarray(self.omega_raw_b, float) - state.b_g - A @ earth_b
         H = _identity_on(layout, "b_g")
         H[:, layout["psi"]] = A @ (state.C_b_t.T @ skew(imu.omega_ie_t))
