@@ -74,9 +74,9 @@ class NavState:
         (error_model.StateLayout; None: [dpsi, dv, dr, db_a, db_g] (15) or [..., ds_a, ds_g] (21)):
 
         C_b_t <- exp([dpsi x]) C_b_t (Eq. 25, exact rotation so C stays orthonormal),
-        v += dv, r += dr, b_a += db_a, b_g += db_g, s_a += ds_a, s_g += ds_g, m_a += dm_a,
-        m_g += dm_g, aux[k] += dx[k] (errors are truth minus estimate; a consider state's dx is
-        zero, so its nominal stays zero).
+        v += dv, r += dr, b_a += db_a, b_g += db_g, s_a += ds_a, s_g += ds_g, aux[k] += dx[k],
+        and m_a += dm_a, m_g += dm_g when the layout estimates the misalignment (as consider
+        states their nominal stays zero) (errors are truth minus estimate).
         """
         dx = np.asarray(dx, dtype=float).ravel()
         scale_factors = dx.size >= 21 if layout is None else layout.scale_factors
