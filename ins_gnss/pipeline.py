@@ -100,10 +100,12 @@ class FixTable:
             yield FixRecord(*values)
 
 
-def update_records(nav: Navigator) -> FixTable:
+def update_records(nav: Navigator, parts=None) -> FixTable:
     """The per-fix records of a run: the one place this module reads them from the Navigator
-    (whose records are per measurement: a fix's position and velocity parts are gated apart)."""
-    parts = gnss_fix_records(nav)
+    (whose records are per measurement: a fix's position and velocity parts are gated apart).
+    `parts`: gnss_fix_records(nav), if the caller has it."""
+    if parts is None:
+        parts = gnss_fix_records(nav)
     log = nav.updates
     have = parts >= 0
     rows = np.where(have, parts, 0)
@@ -206,7 +208,7 @@ def gnss_quality(nav: Navigator) -> dict:
     (measured minus predicted) in t, NED at the origin (m, m/s)."""
     parts = gnss_fix_records(nav)
     log = nav.updates
-    table = update_records(nav)
+    table = update_records(nav, parts)
     n = len(parts)
     out = {"time": table.time, "row": table.index.astype(float),
            "accepted": table.accepted.astype(float), "recovery": table.recovery.astype(float),
