@@ -138,7 +138,9 @@ def with_settings(path, settings=()):
     return parse_config(document, f"{path} with --set")
 
 
-def simulated_case(name, model="shipped", workdir=None, seed=None, settings=()):
+def simulated_inputs(name, workdir=None, seed=None, settings=()):
+    """(config, imu, gnss, truth) of a simulated case, through the files `ins-gnss simulate`
+    writes (in a temporary folder)."""
     kwargs, overrides = CASES[name]
     kwargs = dict(kwargs)
     if seed is not None:
@@ -147,9 +149,12 @@ def simulated_case(name, model="shipped", workdir=None, seed=None, settings=()):
     result = simulate.simulate(imu_errors=errors, **kwargs)
     with tempfile.TemporaryDirectory(dir=workdir) as tmp:
         paths = simulate.write_scenario(result, tmp)
-        config = with_settings(paths["config"], settings)
-        imu, gnss = io.read_imu(paths["imu"]), io.read_gnss(paths["gnss"])
-        truth = io.read_table(paths["truth"])
+        return (with_settings(paths["config"], settings), io.read_imu(paths["imu"]),
+                io.read_gnss(paths["gnss"]), io.read_table(paths["truth"]))
+
+
+def simulated_case(name, model="shipped", workdir=None, seed=None, settings=()):
+    config, imu, gnss, truth = simulated_inputs(name, workdir, seed, settings)
     if model == "white":
         config = white_model(config)
     return score(run(config, imu, gnss), truth)

@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
-import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -27,8 +26,7 @@ for path in (REPO, REPO / "scripts"):
         sys.path.insert(0, str(path))
 
 import consistency_table as ct  # noqa: E402
-from ins_gnss import evaluate, io, simulate  # noqa: E402
-from ins_gnss.config import load_config  # noqa: E402
+from ins_gnss import evaluate  # noqa: E402
 
 CASE = "car_mems_20min_outage"
 
@@ -45,16 +43,8 @@ MODELS = {
 
 
 def one_seed(seed):
-    kwargs, overrides = ct.CASES[CASE]
-    kwargs = dict(kwargs, seed=seed)
-    errors = simulate.ImuErrorModel.preset(kwargs.pop("imu"), **overrides)
-    (start, length), = kwargs["outages"]
-    result = simulate.simulate(imu_errors=errors, **kwargs)
-    with tempfile.TemporaryDirectory() as tmp:
-        paths = simulate.write_scenario(result, tmp)
-        config = load_config(paths["config"])
-        imu, gnss = io.read_imu(paths["imu"]), io.read_gnss(paths["gnss"])
-        truth = io.read_table(paths["truth"])
+    (start, length), = ct.CASES[CASE][0]["outages"]
+    config, imu, gnss, truth = ct.simulated_inputs(CASE, seed=seed)
     out = {}
     for name, configure in MODELS.items():
         solution = ct.run(configure(config), imu, gnss)
