@@ -55,6 +55,10 @@ Extensions (ours):
                                    (measurements.gnss.correlated_error_states). The defaults
                                    are what the shipped real receivers' errors show (README,
                                    "GNSS error model"); 0 gives white fixes
+    velocity_latency = 0           s    the file's velocity is the antenna's velocity this long
+                                        before the fix's time stamp (a receiver whose velocity
+                                        lags its position, README "GNSS velocity latency"): the
+                                        velocity part is applied at time - velocity_latency
     [filter]
     covariance_interval = 0.1      s    covariance propagation interval (IMU samples accumulated)
     position_std = 0 (unset)       m    initial position 1-sigma; unset -> the first fix's sigma
@@ -104,7 +108,8 @@ _SCHEMA = {
     "gnss": {"lever_arm": [0.0, 0.0, 0.0], "sigma_horizontal": 2.0, "sigma_vertical": 4.0,
              "sigma_velocity": 0.2, "use_velocity": True, "gate_probability": 0.9999,
              "gate_max_rejections": 5, "gate_recovery_time": 90.0, "adaptive_noise": False,
-             "correlation_time": 10.0, "correlated_fraction": 0.8},
+             "correlation_time": 10.0, "correlated_fraction": 0.8,
+             "velocity_latency": 0.0},
     "initial": {"attitude": None, "attitude_std": [1.0, 1.0, 5.0], "velocity": None,
                 "velocity_std": [0.1, 0.1, 0.1], "origin": None},
     "filter": {"covariance_interval": 0.1, "position_std": 0.0, "max_latency": 0.5},
@@ -195,6 +200,7 @@ class Config:
     gnss_correlation_time: float = 0.0     # s; 0: white fix errors (parse_config: default 10)
     gnss_correlated_fraction: float = 0.0  # (parse_config: default 0.8) share of each fix's position variance that is
                                            # Gauss-Markov with gnss_correlation_time
+    gnss_velocity_latency: float = 0.0     # s; a fix's velocity is that of time - latency
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)     # [vehicle] aiding
 
     def __hash__(self):
@@ -225,6 +231,8 @@ def _validate(section: str, key: str, value, where: str):
     number = _number(value, where)
     if key == "correlated_fraction" and not 0.0 <= number <= 1.0:
         raise InputError(f"{where}: a share of the variance in [0, 1], got {value!r}")
+    if key == "velocity_latency" and abs(number) > 1.0:
+        raise InputError(f"{where}: a latency in s within [-1, 1], got {value!r}")
     if key == "gate_probability" and number > 1.0:
         raise InputError(f"{where}: a probability in (0, 1], got {value!r}")
     if key == "gate_max_rejections":
@@ -290,6 +298,7 @@ def parse_config(document: dict, source: str = "config") -> Config:
         max_latency=filt["max_latency"],
         gnss_correlation_time=gnss["correlation_time"],
         gnss_correlated_fraction=gnss["correlated_fraction"],
+        gnss_velocity_latency=gnss["velocity_latency"],
         vehicle=VehicleConfig(
             non_holonomic=car["non_holonomic"], nhc_std=car["nhc_std"],
             nhc_lever_arm_b=np.asarray(car["nhc_lever_arm"], float),

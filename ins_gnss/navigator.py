@@ -300,11 +300,12 @@ class Navigator:
         """A GNSS fix (position and/or velocity of the antenna, [gnss] lever_arm): its parts
         become a GnssPosition and a GnssVelocity measurement, gated and recorded separately. A fix
         pushed twice is ignored the second time and counted once in self.duplicates."""
-        parts = measurements_from(fix, self.frame, self.lever_arm_b,
-                                  self.config.gnss_correlated_fraction)
+        parts = self._from_start(measurements_from(fix, self.frame, self.lever_arm_b,
+                                                   self.config.gnss_correlated_fraction,
+                                                   self.config.gnss_velocity_latency))
         for m in parts:
             self._check(m)
-        if not any([self._push(m) for m in parts]):
+        if parts and not any([self._push(m) for m in parts]):
             self.duplicates += 1
 
     def push_gnss_array(self, time, lat_deg=None, lon_deg=None, height=None, sigma_ned=None,
@@ -345,11 +346,20 @@ class Navigator:
                                  f"{np.asarray(values[k]).tolist()}")
         for parts in measurements_from_arrays(time, position, velocity, self.frame,
                                               self.lever_arm_b, index,
-                                              self.config.gnss_correlated_fraction):
+                                              self.config.gnss_correlated_fraction,
+                                              self.config.gnss_velocity_latency):
+            parts = self._from_start(parts)
             for part in parts:
                 self._check(part)
-            if not any([self._push(part) for part in parts]):
+            if parts and not any([self._push(part) for part in parts]):
                 self.duplicates += 1
+
+    def _from_start(self, parts):
+        """A fix's parts without a velocity that [gnss] velocity_latency puts before the
+        navigation's start (the fix itself is not before it)."""
+        if self.config.gnss_velocity_latency == 0.0:
+            return parts
+        return [m for m in parts if m.kind != "gnss_velocity" or m.time >= self._t0 - _TIME_EPS]
 
     def push_measurement(self, measurement):
         """Any measurement (measurements.base.Measurement), applied at measurement.time: now if

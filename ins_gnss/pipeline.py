@@ -178,8 +178,11 @@ def gnss_fix_records(nav: Navigator) -> np.ndarray:
         return np.zeros((0, 2), np.intp)
     codes = log.column("kind_code")
     mine = np.flatnonzero(np.isin(codes, list(kind_of)))
-    for k, code, key in zip(mine.tolist(), codes[mine].tolist(),
-                            zip(log.column("time")[mine].tolist(), log.column("index")[mine].tolist())):
+    # a fix is its source row, or its time where it has none ([gnss] velocity_latency moves
+    # the velocity part's time, not its row)
+    keys = [(None, i) if i >= 0 else (t, i) for t, i in
+            zip(log.column("time")[mine].tolist(), log.column("index")[mine].tolist())]
+    for k, code, key in zip(mine.tolist(), codes[mine].tolist(), keys):
         slot = where.get(key)
         if slot is None:
             slot = where[key] = len(fixes)

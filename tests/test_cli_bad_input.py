@@ -198,3 +198,9 @@ def test_console_entry_point_in_a_subprocess(good):
     assert p.returncode == 2
     assert len(p.stderr.strip().splitlines()) == 1 and "x.csv" in p.stderr
     assert "Traceback" not in p.stderr and not good["out"].exists()
+
+
+def test_velocity_latency_out_of_range(capsys, good):
+    cfg = good["dir"] / "latency.toml"
+    cfg.write_text(good["config"].read_text() + "\n[gnss]\nvelocity_latency = 126.0\n")
+    assert_bad(capsys, good, "velocity_latency", config=cfg, also=["latency.toml", "[-1, 1]"])

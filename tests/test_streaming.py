@@ -263,3 +263,41 @@ def test_misalignment_estimates_move_towards_the_truth():
     consider = replace(config, imu=replace(config.imu, estimate_misalignment=False))
     M_a, M_g = navigate(consider, imu, gnss, sink=lambda b: None).navigator.misalignment
     assert not M_a.any() and not M_g.any()
+
+
+def test_velocity_latency_applies_the_velocity_where_it_was_measured():
+    """[gnss] velocity_latency: fixes whose velocity is that of 0.2 s before their time stamp
+    (a receiver whose velocity lags its position) are fused as well as timely ones when the key
+    says so: the velocity NIS median is that of the timely fixes' run (within 25 %), the velocity
+    records are at the time minus the latency, one per-fix record per fix; ignored, the lag
+    makes the median 2.7 times larger (seed 7)."""
+    from ins_gnss.pipeline import update_records
+    result = simulate.simulate(profile="car", duration=120.0, imu_rate=100.0, gnss_rate=5.0,
+                               imu_errors="mems", gnss_sigma_h=0.5, gnss_sigma_v=0.5,
+                               gnss_sigma_vel=0.05, seed=7)
+    imu, gnss, config = as_inputs(result)
+    latency = 0.2
+    truth = result.truth
+    v_true = np.column_stack([np.interp(gnss.time, truth.time, truth.states.v_eb_n[:, j])
+                              for j in range(3)])
+    v_then = np.column_stack([np.interp(gnss.time - latency, truth.time,
+                                        truth.states.v_eb_n[:, j]) for j in range(3)])
+    lagged = type(gnss)("lagged", gnss.time, gnss.lat, gnss.lon, gnss.height, gnss.sigma_ned,
+                        gnss.vel_ned - v_true + v_then, gnss.sigma_vel)
+
+    def velocity_nis(g, cfg):
+        summary = navigate(cfg, imu, g, sink=lambda block: None)
+        log = summary.navigator.updates
+        mask = log.kind_mask("gnss_velocity")
+        nis = log.column("nis")[mask] / log.column("dof")[mask]
+        return np.median(nis), log.column("time")[mask], update_records(summary.navigator)
+
+    timely, _, _ = velocity_nis(gnss, config)
+    modelled, times, records = velocity_nis(lagged, replace(config, gnss_velocity_latency=latency))
+    ignored, _, _ = velocity_nis(lagged, config)
+    assert abs(modelled / timely - 1.0) < 0.25, (timely, modelled)
+    assert ignored > 2.0 * timely, (timely, ignored)
+    k = np.searchsorted(gnss.time, times + latency - 1e-6)
+    np.testing.assert_allclose(gnss.time[k], times + latency, rtol=0, atol=1e-9)
+    assert len(records) == len(times) == len(np.unique(records.index))
+    np.testing.assert_allclose(records.time, times + latency, rtol=0, atol=1e-9)

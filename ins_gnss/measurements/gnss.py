@@ -153,7 +153,8 @@ def correlated_error_states(config) -> tuple:
     return ()
 
 
-def measurements_from(fix: GnssObservation, frame, lever_arm_b, correlated_fraction=0.0) -> list:
+def measurements_from(fix: GnssObservation, frame, lever_arm_b, correlated_fraction=0.0,
+                      velocity_latency=0.0) -> list:
     """The GnssPosition and/or GnssVelocity of a user's fix, in the t frame of `frame` (see
     measurements_from_arrays). Refuses (ValueError naming the field) NaN/inf values and sigmas
     <= 0 or not finite, and a fix with neither part."""
@@ -175,11 +176,12 @@ def measurements_from(fix: GnssObservation, frame, lever_arm_b, correlated_fract
         velocity = (finite_vector(owner, "velocity_n", fix.velocity_n, 3)[None],
                     positive_sigma(owner, "sigma_velocity_ned", fix.sigma_velocity_ned, 3)[None])
     return measurements_from_arrays(np.array([time]), position, velocity, frame, lever_arm_b,
-                                    np.array([fix.index]), correlated_fraction)[0]
+                                    np.array([fix.index]), correlated_fraction,
+                                    velocity_latency)[0]
 
 
 def measurements_from_arrays(time, position, velocity, frame, lever_arm_b, index=None,
-                             correlated_fraction=0.0):
+                             correlated_fraction=0.0, velocity_latency=0.0):
     """GNSS fixes given as arrays -> per fix the list [GnssPosition, GnssVelocity] (either may be
     absent), converted to the t frame of `frame` at once:
 
@@ -188,6 +190,9 @@ def measurements_from_arrays(time, position, velocity, frame, lever_arm_b, index
 
     with correlated_fraction c > 0 the position's R keeps the white (1 - c) of that and
     L_correlated = sqrt(c) C_n_t diag(sigma) scales the correlated-error state (module doc).
+    With velocity_latency (s) the velocity part is the antenna velocity at time - latency, and
+    is applied there (the engine splits the IMU interval at it): exact for a receiver whose
+    velocity lags its position by that much.
 
     time (m,) s; position = (lat_deg (m,), lon_deg (m,), height (m,), sigma_ned (m, 3)) or None;
     velocity = (velocity_n (m, 3), sigma_velocity_ned (m, 3)) or None; index (m,) source rows.
@@ -220,7 +225,7 @@ def measurements_from_arrays(time, position, velocity, frame, lever_arm_b, index
             parts.append(GnssPosition(t, r_ta_t[k], R_r[k], lever, row,
                                       None if L is None else L[k]))
         if velocity is not None:
-            parts.append(GnssVelocity(t, v_ta_t[k], R_v[k], lever, row))
+            parts.append(GnssVelocity(t - velocity_latency, v_ta_t[k], R_v[k], lever, row))
         out.append(parts)
     return out
 
