@@ -301,3 +301,20 @@ def test_velocity_latency_applies_the_velocity_where_it_was_measured():
     np.testing.assert_allclose(gnss.time[k], times + latency, rtol=0, atol=1e-9)
     assert len(records) == len(times) == len(np.unique(records.index))
     np.testing.assert_allclose(records.time, times + latency, rtol=0, atol=1e-9)
+
+
+def test_velocity_latency_streamed_late_gives_the_batch_solution(case):
+    """With [gnss] velocity_latency = 0.3 s, fixes pushed 0.1 s late one sample at a time make
+    their velocity part 0.4 s late (a re-run from a checkpoint every time): the solution is the
+    batch run's with the same key (1e-6 m), and differs from the run without it."""
+    imu, gnss, config, batch, _ = case
+    lagged = replace(config, gnss_velocity_latency=0.3)
+    blocks = []
+    summary = navigate(lagged, imu, gnss, sink=blocks.append)
+    batch_lagged = {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
+    nav, sol, reads = stream(imu, gnss, lagged)
+    assert not [r for r in reads if r[0] == "refused"]
+    assert position_difference(sol, batch_lagged) < 1e-6
+    np.testing.assert_allclose(sol["vel_n"], batch_lagged["vel_n"], rtol=1e-6, atol=1e-9)
+    assert [u.time for u in nav.updates] == [u.time for u in summary.navigator.updates]
+    assert position_difference(batch_lagged, batch) > 1e-3
