@@ -214,7 +214,8 @@ class Navigator:
         self._checkpoints: list[_Checkpoint] = []
         self._finished = False
 
-        self.recorder = (Recorder(len(compact_index(self.n_states)), self.layout.scale_factors)
+        self.recorder = (Recorder(len(compact_index(self.n_states)), self.layout.scale_factors,
+                                  [b for b in ("m_a", "m_g") if b in self.layout])
                          if record else None)
         self._compact_index = compact_index(self.n_states)
         self._relinearized()
@@ -623,7 +624,8 @@ class Navigator:
         self._rates = (chunk.omega_ib_b[-1], chunk.f_ib_b[-1])
         if self.recorder is not None and keep.any():
             self.recorder.add(time[keep], chunk.C_b_t[keep], chunk.v_tb_t[keep],
-                              chunk.r_tb_t[keep], state.b_a, state.b_g, state.s_a, state.s_g)
+                              chunk.r_tb_t[keep], state.b_a, state.b_g, state.s_a, state.s_g,
+                              state.m_a, state.m_g)
         if self._epoch_log is not None and keep.any():
             self._log_rows(time[keep], chunk.C_b_t[keep], chunk.v_tb_t[keep],
                            chunk.r_tb_t[keep], state)
@@ -680,6 +682,9 @@ class Navigator:
                  "r_tb_t": r_tb_t, "b_a": state.b_a.copy(), "b_g": state.b_g.copy()}
         if self.layout.scale_factors:
             event["s_a"], event["s_g"] = state.s_a.copy(), state.s_g.copy()
+        for block in ("m_a", "m_g"):
+            if block in self.layout:
+                event[block] = getattr(state, block).copy()
         self._log_event(float(time[-1]), event)
 
     def _close_open(self):
@@ -1023,6 +1028,9 @@ class Navigator:
                 "P_compact": compact_covariance(self._covariance_now())[None]}
         if self.layout.scale_factors:
             data["s_a"], data["s_g"] = s.s_a[None], s.s_g[None]
+        for block in ("m_a", "m_g"):
+            if block in self.layout:
+                data[block] = getattr(s, block)[None]
         sol = to_user_frames(self.frame, data)
         return {k: sol[k][0] for k in sol if "std" in k}
 

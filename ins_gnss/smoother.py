@@ -104,7 +104,7 @@ Storage (bounded memory). EpochStore writes fixed-size float64 records to files 
 directory (removed on success, error and Ctrl-C: `with EpochStore() as store`, or cleanup()):
 per commit 3 n^2 + 3 n + 1 values (t_k, Phi_k, P-_k, P+_k, dx_k, y^_{k|k-1}, e^_{k|k}), per
 intermediate epoch n^2 + 2 n + 19 (tau_j, N_j, its forward mean, compact P_j), per row 22 (time,
-C_b_t, v_tb_t, r_tb_t, b_a, b_g; 28 with s_a, s_g). Records
+C_b_t, v_tb_t, r_tb_t, b_a, b_g; 28 with s_a, s_g; 6 more per misalignment block). Records
 are written and read with plain file I/O in blocks rather than through np.memmap, whose touched
 pages would count in the process's resident memory. Memory held: a few index arrays (8-24 bytes
 per epoch) and one block of records at a time.
@@ -138,6 +138,7 @@ MAX_BLOCK_COMMITS = 1024       # commit points held at once in the backward pass
 BLOCK_ROWS = 20000             # solution rows per output block
 ROW_FIELDS = (("time", 1), ("C_b_t", 9), ("v_tb_t", 3), ("r_tb_t", 3), ("b_a", 3), ("b_g", 3))
 SCALE_FIELDS = (("s_a", 3), ("s_g", 3))
+MISALIGNMENT_FIELDS = (("m_a", 6), ("m_g", 6))
 
 
 class _Records:
@@ -343,7 +344,8 @@ class EpochStore:
     def _open_rows(self, ev):
         if "rows" not in self._files:
             self.scale_factors = "s_a" in ev
-            self._row_fields = ROW_FIELDS + (SCALE_FIELDS if self.scale_factors else ())
+            self._row_fields = (ROW_FIELDS + (SCALE_FIELDS if self.scale_factors else ())
+                                + tuple(f for f in MISALIGNMENT_FIELDS if f[0] in ev))
             self._files["rows"] = _Records(self.path / "rows.f64",
                                            sum(w for _, w in self._row_fields))
 
@@ -651,6 +653,9 @@ class EpochStore:
         if self.scale_factors:
             data["s_a"] = cols["s_a"] + dx[:, layout["s_a"]]
             data["s_g"] = cols["s_g"] + dx[:, layout["s_g"]]
+        for block, _ in MISALIGNMENT_FIELDS:        # consider states too: the smoother estimates
+            if block in cols:                       # them (module docstring)
+                data[block] = cols[block] + dx[:, layout[block]]
         return data
 
 

@@ -37,35 +37,41 @@ class Recorder:
     reproduces them unchanged). truncate_after(t) forgets the rows later than t, unfill_after(t)
     the covariance of the rows later than t (both for a re-run from a checkpoint)."""
 
-    KEYS = ("time", "C_b_t", "v_tb_t", "r_tb_t", "b_a", "b_g", "P_compact", "s_a", "s_g")
-    ROW_FIELDS = (0, 1, 2, 3, 6)       # one entry per row; the others are (3,) per chunk
+    KEYS = ("time", "C_b_t", "v_tb_t", "r_tb_t", "b_a", "b_g", "P_compact", "s_a", "s_g",
+            "m_a", "m_g")
+    ROW_FIELDS = (0, 1, 2, 3, 6)       # one entry per row; the others are (3,) or (6,) per chunk
 
     @classmethod
     def _cut(cls, chunk, index):
         """The chunk's rows `index` (a slice or mask), the per-chunk fields as they are."""
         return [a[index] if i in cls.ROW_FIELDS else a for i, a in enumerate(chunk)]
 
-    def __init__(self, width, scale_factors=False):
+    def __init__(self, width, scale_factors=False, misalignment=()):
         self.width = width                      # values per compact P row
         self.scale_factors = scale_factors
-        self.chunks = []                        # [time, C, v, r, b_a, b_g, P_compact, (s_a, s_g)]
+        self.misalignment = tuple(misalignment)  # the layout's misalignment blocks: "m_a", "m_g"
+        self.keys = [i for i, key in enumerate(self.KEYS)
+                     if i < 7 or (scale_factors and key in ("s_a", "s_g"))
+                     or key in self.misalignment]
+        self.chunks = []                        # [time, C, v, r, b_a, b_g, P_compact, s_a, s_g,
+                                                #  m_a, m_g]
         self.filled = 0                         # rows (from the first held) whose P is known
         self._rows_total = 0
         self.taken_until = -np.inf
 
-    def add(self, time, C_b_t, v_tb_t, r_tb_t, b_a, b_g, s_a=None, s_g=None):
+    def add(self, time, C_b_t, v_tb_t, r_tb_t, b_a, b_g, s_a=None, s_g=None, m_a=None,
+            m_g=None):
         """Rows of mechanized samples, their P to follow (fill); b_a, b_g (and s_a, s_g) (3,)
-        are the estimates they were mechanized with (kept once per call, expanded by take)."""
+        and m_a, m_g (6,) are the estimates they were mechanized with (kept once per call,
+        expanded by take)."""
         if len(time) and time[0] <= self.taken_until:
             new = time > self.taken_until
             time, C_b_t, v_tb_t, r_tb_t = time[new], C_b_t[new], v_tb_t[new], r_tb_t[new]
         n = len(time)
         if n == 0:
             return
-        row = [time, C_b_t, v_tb_t, r_tb_t, b_a, b_g, np.empty((n, self.width))]
-        if self.scale_factors:
-            row += [s_a, s_g]
-        self.chunks.append(row)
+        self.chunks.append([time, C_b_t, v_tb_t, r_tb_t, b_a, b_g, np.empty((n, self.width)),
+                            s_a, s_g, m_a, m_g])
         self._rows_total += n
 
     def _rows(self):
@@ -123,9 +129,8 @@ class Recorder:
             c = self._cut(c, slice(-1, None))
             self.chunks.append(c)
         c[1][-1], c[2][-1], c[3][-1], c[6][-1] = state.C_b_t, state.v_tb_t, state.r_tb_t, P_compact
-        c[4], c[5] = state.b_a, state.b_g
-        if self.scale_factors:
-            c[7], c[8] = state.s_a, state.s_g
+        c[4], c[5], c[7], c[8], c[9], c[10] = (state.b_a, state.b_g, state.s_a, state.s_g,
+                                               state.m_a, state.m_g)
 
     def truncate_after(self, t):
         """Forget the rows later than t (s)."""
@@ -170,10 +175,10 @@ class Recorder:
         self.filled -= taken
         self._rows_total -= taken
         self.taken_until = max(self.taken_until, float(out[-1][0][-1]))
-        keys = self.KEYS if self.scale_factors else self.KEYS[:7]
-        return {key: np.concatenate([c[i] if i in self.ROW_FIELDS
-                                     else np.broadcast_to(c[i], (len(c[0]), 3)) for c in out])
-                for i, key in enumerate(keys)}
+        return {self.KEYS[i]: np.concatenate([c[i] if i in self.ROW_FIELDS
+                                              else np.broadcast_to(c[i], (len(c[0]), len(c[i])))
+                                              for c in out])
+                for i in self.keys}
 
 
 def to_user_frames(frame: frames.TangentialFrame, data):
@@ -183,7 +188,11 @@ def to_user_frames(frame: frames.TangentialFrame, data):
     (deg, yaw in [0, 360)); sigmas: C_t^n P C_n^t for position/velocity, E^-1 C_t^n P_psi C_n^t
     E^-T for the Euler angles (E from frames.euler_error_jacobian), biases' sqrt of the diagonal.
     With scale-factor states (data has s_a, s_g): gyro_scale_x..z, accel_scale_x..z and their
-    _std_ columns, in ppm. The rotations run in kernels.user_frames (row by row).
+    _std_ columns, in ppm. With misalignment states (data has m_a and/or m_g, (rows, 6) in
+    error_model.OFF_DIAGONAL order): accel_misalignment_xy, _xz, _yx, _yz, _zx, _zy (M_ij: what
+    axis i reads of the rate or force along axis j, ppm = urad) and their _std_ columns, for
+    each sensor whose block the layout has; their compact-P entries follow the scale factors'
+    (the layout's order). The rotations run in kernels.user_frames (row by row).
     """
     lat, lon, h = frame.to_geodetic(data["r_tb_t"])
     Pc = np.ascontiguousarray(data["P_compact"], dtype=float)
@@ -216,4 +225,15 @@ def to_user_frames(frame: frames.TangentialFrame, data):
                 out[f"{name}_{axis}"] = data[key][:, k] * 1e6
             for axis, k in zip("xyz", range(3)):
                 out[f"{name}_std_{axis}"] = np.sqrt(np.maximum(var[:, k], 0.0)) * 1e6
+    first = 27 + (12 if "s_a" in data else 6)        # compact entry of the first further state
+    for name, key in (("accel_misalignment", "m_a"), ("gyro_misalignment", "m_g")):
+        if key not in data:
+            continue
+        var = Pc[:, first:first + 6]
+        first += 6
+        pairs = ["xyz"[i] + "xyz"[j] for i, j in em.OFF_DIAGONAL]
+        for pair, k in zip(pairs, range(6)):
+            out[f"{name}_{pair}"] = data[key][:, k] * 1e6
+        for pair, k in zip(pairs, range(6)):
+            out[f"{name}_std_{pair}"] = np.sqrt(np.maximum(var[:, k], 0.0)) * 1e6
     return out

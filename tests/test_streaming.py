@@ -10,7 +10,8 @@ import pytest
 from ins_gnss import simulate
 from ins_gnss.initialization import find_start
 from ins_gnss.navigator import GnssObservation, Navigator
-from ins_gnss.pipeline import navigate, observations
+from ins_gnss.error_model import OFF_DIAGONAL
+from ins_gnss.pipeline import navigate, observations, smooth_navigate
 
 from test_consistency import as_inputs
 
@@ -254,15 +255,41 @@ def test_misalignment_estimates_move_towards_the_truth():
     result = simulate.simulate(profile="car", duration=300.0, imu_rate=50.0, gnss_rate=1.0,
                                imu_errors=errors, seed=5)
     imu, gnss, config = as_inputs(result)
-    M_a, M_g = navigate(config, imu, gnss, sink=lambda b: None).navigator.misalignment
+    forward, smoothed = [], []
+    nav = smooth_navigate(config, imu, gnss, smoothed.append, forward.append).navigator
+    M_a, M_g = nav.misalignment
     truth = result.imu_realization.M_g
     for i, j in ((0, 2), (1, 2)):
         assert np.sign(M_g[i, j]) == np.sign(truth[i, j])
         assert abs(M_g[i, j] - truth[i, j]) < abs(truth[i, j]), (M_g[i, j], truth[i, j])
     assert np.all(np.diag(M_g) == 0.0) and np.all(np.diag(M_a) == 0.0)
+    # the solution's misalignment columns (ppm): the estimates, and the sqrt of P's diagonal
+    forward, smoothed = (join(forward), join(smoothed))
+    std = nav.std
+    for name, M, block in (("accel", M_a, "m_a"), ("gyro", M_g, "m_g")):
+        sigma = np.sqrt(np.diag(nav.covariance)[nav.layout[block]])
+        for k, (i, j) in enumerate(OFF_DIAGONAL):
+            column = f"{name}_misalignment_{'xyz'[i]}{'xyz'[j]}"
+            assert forward[column][-1] == pytest.approx(M[i, j] * 1e6, rel=1e-12)
+            assert forward[column.replace("_misalignment_", "_misalignment_std_")][-1] == \
+                pytest.approx(sigma[k] * 1e6, rel=1e-9)
+            assert np.isfinite(smoothed[column]).all() and column in smoothed
+    assert forward["gyro_misalignment_std_xz"][0] == pytest.approx(3000.0)
+    assert forward["gyro_misalignment_std_xz"][-1] < 3000.0
+    assert std["accel_misalignment_std_zy"] == pytest.approx(forward["accel_misalignment_std_zy"][-1],
+                                                             rel=1e-9)
     consider = replace(config, imu=replace(config.imu, estimate_misalignment=False))
-    M_a, M_g = navigate(consider, imu, gnss, sink=lambda b: None).navigator.misalignment
+    blocks = []
+    nav = navigate(consider, imu, gnss, sink=blocks.append).navigator
+    M_a, M_g = nav.misalignment
     assert not M_a.any() and not M_g.any()
+    forward = join(blocks)
+    assert not forward["gyro_misalignment_xz"].any()
+    np.testing.assert_allclose(forward["gyro_misalignment_std_xz"], 3000.0, rtol=1e-9)
+
+
+def join(blocks):
+    return {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
 
 
 def test_velocity_latency_applies_the_velocity_where_it_was_measured():
