@@ -179,7 +179,8 @@ def gnss_fix_records(nav: Navigator) -> np.ndarray:
     codes = log.column("kind_code")
     mine = np.flatnonzero(np.isin(codes, list(kind_of)))
     # a fix is its source row, or its time where it has none ([gnss] velocity_latency moves
-    # the velocity part's time, not its row)
+    # the velocity part's time, not its row; a fix pushed without a row and with a latency
+    # therefore counts as two here)
     keys = [(None, i) if i >= 0 else (t, i) for t, i in
             zip(log.column("time")[mine].tolist(), log.column("index")[mine].tolist())]
     for k, code, key in zip(mine.tolist(), codes[mine].tolist(), keys):

@@ -12,10 +12,17 @@ sigma. The ± is the fit's standard error (white residuals assumed). Only consec
 positions is the position difference accurate enough to see a latency of a few 0.01 s.
 
     python scripts/gnss_velocity_latency.py [GNSS_CSV]   (default: rtklibexplorer_drive)
+    python scripts/gnss_velocity_latency.py --run [LOG_DIR]
+
+--run runs the filter on LOG_DIR's imu.csv and gnss.csv (default: data/real/
+rtklibexplorer_drive) with its config.toml, and again with velocity_latency = 0, and prints for
+both the median NIS/dof of the position and velocity innovations and the lag-1 and lag-4
+autocorrelation of their horizontal components (mean of north and east).
 """
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +32,8 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from ins_gnss import io  # noqa: E402
+from ins_gnss import io, pipeline  # noqa: E402
+from ins_gnss.config import load_config  # noqa: E402
 
 DEFAULT = REPO / "data" / "real" / "rtklibexplorer_drive" / "gnss.csv"
 
@@ -34,7 +42,30 @@ def autocorrelation(x, lag):
     return float(np.corrcoef(x[:-lag], x[lag:])[0, 1])
 
 
+def innovation_figures(folder):
+    """Run the log with its config and with velocity_latency = 0; print the innovations'
+    median NIS/dof and lag-1 / lag-4 autocorrelation (horizontal, mean of north and east)."""
+    config = load_config(folder / "config.toml")
+    imu, gnss = io.read_imu(folder / "imu.csv"), io.read_gnss(folder / "gnss.csv")
+    for label, cfg in ((f"velocity_latency = {config.gnss_velocity_latency:g} s", config),
+                       ("velocity_latency = 0", replace(config, gnss_velocity_latency=0.0))):
+        log = pipeline.navigate(cfg, imu, gnss, sink=lambda block: None).navigator.updates
+        parts = []
+        for kind in log.kinds:
+            mask = log.kind_mask(kind)
+            nis = np.median(log.column("nis")[mask] / log.column("dof")[mask])
+            dz = np.array([log.innovation(k) for k in np.flatnonzero(mask).tolist()])[:, :2]
+            lag1, lag4 = (np.mean([autocorrelation(dz[:, j], lag) for j in range(2)])
+                          for lag in (1, 4))
+            parts.append(f"{kind} median NIS/dof {nis:.2f}, autocorrelation lag 1 / 4 "
+                         f"{lag1:.2f} / {lag4:.2f}")
+        print(f"{folder.name}, {label}: " + "; ".join(parts))
+
+
 def main(argv):
+    if argv and argv[0] == "--run":
+        innovation_figures(Path(argv[1]) if len(argv) > 1 else DEFAULT.parent)
+        return
     path = Path(argv[0]) if argv else DEFAULT
     g = io.read_gnss(path)
     if g.vel_ned is None:
