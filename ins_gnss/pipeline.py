@@ -444,6 +444,9 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
     C_imu_b = frames.euler_to_dcm(*config.mounting) if np.any(config.mounting) else None
     head, _ = imu.head(PLAUSIBILITY_SAMPLES)         # the checks look at the log's beginning
     findings = plausibility.check_inputs(config, head, gnss, C_imu_b)
+    note = plausibility.latency_note(config, gnss)
+    if note is not None and log is not None:
+        print(f"ins-gnss: note: {note}", file=log)
     warnings = []
     decisive = [f for f in findings if f.decisive]
     if decisive:

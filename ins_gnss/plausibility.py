@@ -82,6 +82,12 @@ HEADING_OFF = 45.0 * DEG   # course this far from the yaw (and not reversing): w
 HEADING_ON = 15.0 * DEG    # a hypothesis this close explains it
 HEADING_COURSE_STD = 20.0 * DEG   # course epochs noisier than this are left out (a median of many)
 
+# velocity_latency
+LATENCY_MIN_PAIRS = 100
+LATENCY_RESOLVED = 0.01    # s: standard error below which an estimate counts (RTK fixes at
+                           # 4 Hz: 0.001 s; 0.5 m fixes at 1 Hz: 0.4 s)
+LATENCY_MARGIN = 0.02      # s between the estimate and the config's value worth a note
+
 # innovations (calibrated against data/real; see check_innovations)
 MAX_REJECTED = 0.5
 MAX_MEDIAN_NIS_PER_DOF = 100.0
@@ -193,6 +199,73 @@ def positions_vs_velocity(gnss: GnssData) -> Finding | None:
                        f"{100 * misfit[best]:.1f} %")
     return Finding(str(gnss.path), what, "velocity columns in another frame or unit, or a "
                    "wrong lat/lon column")
+
+
+@dataclass(frozen=True)
+class LatencyEstimate:
+    """How late the file's velocity is against its positions (velocity_latency)."""
+    latency: float             # s, mean of north and east
+    standard_error: float      # s, of that mean (white residuals assumed)
+    per_axis: tuple            # ((latency, standard_error, rms_before, rms_after, lag1_before,
+                               #   lag1_after) north, (...) east); m/s for the RMS
+    pairs: int                 # consecutive fixes used
+    spacing: float             # s, their median interval
+
+
+def _lag1(x):
+    return float(np.corrcoef(x[:-1], x[1:])[0, 1])
+
+
+def velocity_latency(gnss: GnssData) -> LatencyEstimate | None:
+    """The velocity's latency against the file's own positions ([gnss] velocity_latency),
+    or None without velocity columns or LATENCY_MIN_PAIRS consecutive fixes at the usual
+    spacing. Between consecutive fixes k, k+1 the mean of the two velocities equals the
+    position difference over dt up to the position noise and the track's curvature; a velocity
+    that is the antenna's `latency` s earlier is short by latency * a, a = (v_k+1 - v_k) / dt,
+    so d = (v_k + v_k+1) / 2 - (r_k+1 - r_k) / dt = -latency * a + e, fitted per horizontal
+    axis (with an offset). Only RTK-grade positions (cm) resolve a few 0.01 s."""
+    if gnss.vel_ned is None or len(gnss) < LATENCY_MIN_PAIRS + 1:
+        return None
+    dt = np.diff(gnss.time)
+    spacing = float(np.median(dt))
+    usual = np.abs(dt - spacing) < 0.01 * spacing
+    if usual.sum() < LATENCY_MIN_PAIRS:
+        return None
+    k = np.flatnonzero(usual)
+    d_pos = _displacement(gnss.lat, gnss.lon, k, k + 1) / dt[k, None]
+    v = gnss.vel_ned[:, :2]
+    d = 0.5 * (v[k] + v[k + 1]) - d_pos
+    a = (v[k + 1] - v[k]) / dt[k, None]
+    axes = []
+    for j in range(2):
+        if not np.std(a[:, j]) > 0.0:
+            return None
+        slope, offset = np.polyfit(a[:, j], d[:, j], 1)
+        left = d[:, j] - (slope * a[:, j] + offset)
+        axes.append((-float(slope), float(left.std() / (a[:, j].std() * np.sqrt(len(left)))),
+                     float(d[:, j].std()), float(left.std()), _lag1(d[:, j]), _lag1(left)))
+    latency = 0.5 * (axes[0][0] + axes[1][0])
+    error = 0.5 * math.hypot(axes[0][1], axes[1][1])
+    return LatencyEstimate(latency, error, tuple(axes), int(len(k)), spacing)
+
+
+def latency_note(config, gnss: GnssData) -> str | None:
+    """Advice (not an error) when the file's velocity is measurably later (or earlier) than
+    [gnss] velocity_latency says: an estimate with a standard error below LATENCY_RESOLVED
+    that differs from the configured value by more than LATENCY_MARGIN and 4 standard errors.
+    None when it agrees, cannot be resolved, or the velocity is not used."""
+    if not getattr(config, "use_gnss_velocity", True):
+        return None
+    found = velocity_latency(gnss)
+    if found is None or not found.standard_error < LATENCY_RESOLVED:
+        return None
+    configured = float(getattr(config, "gnss_velocity_latency", 0.0))
+    if abs(found.latency - configured) <= max(LATENCY_MARGIN, 4.0 * found.standard_error):
+        return None
+    return (f"{gnss.path}: the velocity columns lag the positions by {found.latency:.3f} +- "
+            f"{found.standard_error:.3f} s over {found.pairs} consecutive fixes (configured "
+            f"[gnss] velocity_latency = {configured:g} s); set velocity_latency = "
+            f"{found.latency:.3f} (README, \"GNSS velocity latency\")")
 
 
 def radian_box(gnss: GnssData) -> Finding | None:

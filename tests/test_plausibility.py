@@ -260,3 +260,66 @@ def test_same_file_by_another_spelling(tmp_path):
     (tmp_path / "a.csv").write_text("x")
     assert pipeline._same_file(tmp_path / "a.csv", tmp_path / "." / "b" / ".." / "a.csv")
     assert not pipeline._same_file(tmp_path / "a.csv", tmp_path / "c.csv")
+
+
+def _rtk_car(latency, seed=7):
+    """A 5 Hz RTK-grade car (2 cm, 0.02 m/s) whose velocities are those of `latency` s before
+    their time stamps (the truth's, plus the file's own noise)."""
+    from test_consistency import as_inputs
+    result = sim.simulate(profile="car", duration=120.0, imu_rate=100.0, gnss_rate=5.0,
+                               imu_errors="mems", gnss_sigma_h=0.02, gnss_sigma_v=0.02,
+                               gnss_sigma_vel=0.02, seed=seed)
+    imu, gnss, config = as_inputs(result)
+    truth = result.truth
+    shift = [np.interp(gnss.time - latency, truth.time, truth.states.v_eb_n[:, j])
+             - np.interp(gnss.time, truth.time, truth.states.v_eb_n[:, j]) for j in range(3)]
+    lagged = type(gnss)("gnss.csv", gnss.time, gnss.lat, gnss.lon, gnss.height, gnss.sigma_ned,
+                        gnss.vel_ned + np.column_stack(shift), gnss.sigma_vel)
+    return imu, lagged, config
+
+
+def test_velocity_latency_is_measured_from_the_fixes():
+    """pl.velocity_latency finds a 0.2 s lag of RTK-grade velocities (measured 0.197 +- 0.004 s:
+    within 4 standard errors plus 0.01 s for the attenuation the noise of the finite-difference
+    acceleration gives the fit) and none in timely ones (|estimate| < 0.01 s); latency_note asks for it only when the config's
+    velocity_latency is off by more than the margin, and not for 0.5 m fixes, whose estimate
+    is not resolved."""
+    from dataclasses import replace
+    _, lagged, config = _rtk_car(0.2)
+    found = pl.velocity_latency(lagged)
+    assert abs(found.latency - 0.2) < 4.0 * found.standard_error + 0.01, found
+    assert found.standard_error < 0.005, found
+    note = pl.latency_note(config, lagged)
+    assert note is not None and "velocity_latency" in note and "gnss.csv" in note
+    assert pl.latency_note(replace(config, gnss_velocity_latency=found.latency),
+                                     lagged) is None
+    assert pl.latency_note(replace(config, use_gnss_velocity=False), lagged) is None
+    _, timely, config = _rtk_car(0.0)
+    found = pl.velocity_latency(timely)
+    assert abs(found.latency) < 0.01, found
+    assert pl.latency_note(config, timely) is None
+    coarse = type(lagged)("gnss.csv", lagged.time,
+                          lagged.lat + np.random.default_rng(1).normal(0, 0.5 / 111e3, len(lagged)),
+                          lagged.lon, lagged.height, lagged.sigma_ned, lagged.vel_ned,
+                          lagged.sigma_vel)
+    assert pl.velocity_latency(coarse).standard_error > 0.01
+    assert pl.latency_note(config, coarse) is None
+
+
+def test_run_notes_a_velocity_latency_the_config_misses(tmp_path):
+    """`ins-gnss run` on rtklibexplorer_drive: with its config (velocity_latency = 0.126 s)
+    no note; with the key at 0, one line naming the file and the 0.126 s to set."""
+    import io as text_io
+    real = DATA / "rtklibexplorer_drive"
+    text = (real / "config.toml").read_text()
+    assert "velocity_latency = 0.126" in text
+    zero = tmp_path / "config.toml"
+    zero.write_text(text.replace("velocity_latency = 0.126", "velocity_latency = 0.0"))
+    for config, expected in ((real / "config.toml", False), (zero, True)):
+        log = text_io.StringIO()
+        pipeline.run_files(real / "imu.csv", real / "gnss.csv", config, tmp_path / "s.csv",
+                           log=log)
+        notes = [line for line in log.getvalue().splitlines() if line.startswith("ins-gnss: note")]
+        assert bool(notes) == expected, log.getvalue()
+        if expected:
+            assert "gnss.csv" in notes[0] and "velocity_latency = 0.126" in notes[0]
