@@ -339,3 +339,38 @@ def test_monte_carlo_nees_fails_when_the_model_ignores_them(honest_scenarios, ig
     inside, average, bounds = fraction_inside_bounds(honest_scenarios, scale_factor_std=None,
                                                      configure=ignore)
     assert inside < 0.90, (inside, bounds, average.mean())
+
+
+RUNS_LATENCY = 12
+LATENCY = 0.3                  # s
+LATENCY_SCENARIO = dict(SCENARIO, duration=150.0, imu_rate=20.0, gnss_rate=2.0)
+
+
+def lagged_velocities(result, latency):
+    """The scenario with every fix's velocity replaced by the antenna velocity `latency` s
+    earlier (the truth's, interpolated from its 20 Hz epochs, plus the fix's own noise)."""
+    truth = result.truth
+    _, v_ta_t = simulate.antenna_states(truth.states, result.lever_arm_b)
+    g = result.gnss
+    then, now = (np.column_stack([np.interp(g.time - dt, truth.time, v_ta_t[:, j])
+                                  for j in range(3)]) for dt in (latency, 0.0))
+    lat, lon, _ = result.frame.to_geodetic(g.r_ta_t)
+    C_t_n = result.frame.C_t_n_many(lat, lon)
+    shift_n = np.einsum("kij,kj->ki", C_t_n, then - now)
+    return replace(result, gnss=replace(g, vel_n=g.vel_n + shift_n))
+
+
+@pytest.fixture(scope="module")
+def lagged_scenarios():
+    return [lagged_velocities(simulate.simulate(seed=500 + k, **LATENCY_SCENARIO), LATENCY)
+            for k in range(RUNS_LATENCY)]
+
+
+@pytest.mark.parametrize("latency, passes", [(LATENCY, True), (0.0, False)])
+def test_monte_carlo_nees_with_gnss_velocity_latency(lagged_scenarios, latency, passes):
+    """Velocities 0.3 s old: with velocity_latency = 0.3 the 15-state NEES is inside its 99 %
+    chi-square interval on >= 90 % of epochs (measured 100 %, mean 16.1 in [11.2, 19.4]); with
+    the key at 0 (the lag ignored) it is not (15 %, mean 102)."""
+    inside, average, bounds = fraction_inside_bounds(
+        lagged_scenarios, configure=lambda c: replace(c, gnss_velocity_latency=latency))
+    assert (inside >= 0.90) == passes, (inside, bounds, average.mean())
