@@ -307,19 +307,19 @@ def test_velocity_latency_is_measured_from_the_fixes():
 
 
 def test_run_notes_a_velocity_latency_the_config_misses(tmp_path):
-    """`ins-gnss run` on rtklibexplorer_drive: with its config (velocity_latency = 0.126 s)
-    no note; with the key at 0, one line naming the file and the 0.126 s to set."""
+    """rtklibexplorer_drive: with its config (velocity_latency = 0.126 s) no note; with the key
+    at 0, `ins-gnss run` prints one line naming the file and the 0.126 s to set."""
     import io as text_io
     real = DATA / "rtklibexplorer_drive"
     text = (real / "config.toml").read_text()
     assert "velocity_latency = 0.126" in text
     zero = tmp_path / "config.toml"
     zero.write_text(text.replace("velocity_latency = 0.126", "velocity_latency = 0.0"))
-    for config, expected in ((real / "config.toml", False), (zero, True)):
-        log = text_io.StringIO()
-        pipeline.run_files(real / "imu.csv", real / "gnss.csv", config, tmp_path / "s.csv",
-                           log=log)
-        notes = [line for line in log.getvalue().splitlines() if line.startswith("ins-gnss: note")]
-        assert bool(notes) == expected, log.getvalue()
-        if expected:
-            assert "gnss.csv" in notes[0] and "velocity_latency = 0.126" in notes[0]
+    gnss = io.read_gnss(real / "gnss.csv")
+    assert pl.latency_note(load_config(real / "config.toml"), gnss) is None
+    assert pl.latency_note(load_config(zero), gnss) is not None
+    log = text_io.StringIO()
+    pipeline.run_files(real / "imu.csv", real / "gnss.csv", zero, tmp_path / "s.csv", log=log)
+    notes = [line for line in log.getvalue().splitlines() if line.startswith("ins-gnss: note")]
+    assert len(notes) == 1, log.getvalue()
+    assert "gnss.csv" in notes[0] and "velocity_latency = 0.126" in notes[0]
