@@ -34,6 +34,9 @@ Extensions (ours):
                                    strapdown's correction (I + diag(s) + M)^-1; false: Schmidt-
                                    consider states (carried in P, never estimated: sigma covers
                                    what M does, the solution is not corrected for it)
+    time_offset = 0                s    added to the IMU file's time stamps where a run reads them
+                                        (pipeline.navigate): IMU time + time_offset = GNSS time,
+                                        for an IMU clock that runs behind (< 0: ahead of) the fixes
     [gnss]
     sigma_horizontal = 2.0         m    1-sigma of a fix without sigma columns (north, east)
     sigma_vertical = 4.0           m    1-sigma of a fix without sigma columns (down)
@@ -104,7 +107,7 @@ _SCHEMA = {
             "gyro_bias_instability": 3.0, "accel_bias_instability": 0.2,
             "bias_corr_time": 1000.0, "accel_scale_factor_std": 0.0, "gyro_scale_factor_std": 0.0,
             "accel_misalignment_std": 0.0, "gyro_misalignment_std": 0.0,
-            "estimate_misalignment": True},
+            "estimate_misalignment": True, "time_offset": 0.0},
     "gnss": {"lever_arm": [0.0, 0.0, 0.0], "sigma_horizontal": 2.0, "sigma_vertical": 4.0,
              "sigma_velocity": 0.2, "use_velocity": True, "gate_probability": 0.9999,
              "gate_max_rejections": 5, "gate_recovery_time": 90.0, "adaptive_noise": False,
@@ -201,6 +204,7 @@ class Config:
     gnss_correlated_fraction: float = 0.0  # (parse_config: default 0.8) share of each fix's position variance that is
                                            # Gauss-Markov with gnss_correlation_time
     gnss_velocity_latency: float = 0.0     # s; a fix's velocity is that of time - latency
+    imu_time_offset: float = 0.0           # s added to the IMU file's time stamps
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)     # [vehicle] aiding
 
     def __hash__(self):
@@ -231,6 +235,8 @@ def _validate(section: str, key: str, value, where: str):
     number = _number(value, where)
     if key == "correlated_fraction" and not 0.0 <= number <= 1.0:
         raise InputError(f"{where}: a share of the variance in [0, 1], got {value!r}")
+    if key == "time_offset" and abs(number) > 10.0:
+        raise InputError(f"{where}: an IMU clock offset in s within [-10, 10], got {value!r}")
     if key == "velocity_latency" and abs(number) > 1.0:
         raise InputError(f"{where}: a latency in s within [-1, 1], got {value!r}")
     if key == "gate_probability" and number > 1.0:
@@ -299,6 +305,7 @@ def parse_config(document: dict, source: str = "config") -> Config:
         gnss_correlation_time=gnss["correlation_time"],
         gnss_correlated_fraction=gnss["correlated_fraction"],
         gnss_velocity_latency=gnss["velocity_latency"],
+        imu_time_offset=imu["time_offset"],
         vehicle=VehicleConfig(
             non_holonomic=car["non_holonomic"], nhc_std=car["nhc_std"],
             nhc_lever_arm_b=np.asarray(car["nhc_lever_arm"], float),

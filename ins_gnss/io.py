@@ -181,8 +181,9 @@ class ImuStream:
     block and, at the end, over the whole file.
     """
 
-    def __init__(self, path):
+    def __init__(self, path, time_offset=0.0):
         self.path = Path(path)
+        self.time_offset = float(time_offset)   # s added to every time stamp once validated
         self._reader = tables.TableReader(self.path, (), IMU_INCREMENT_COLUMNS + IMU_RATE_COLUMNS,
                                           "IMU")
         self.form, self.columns = _imu_form(self.path, self._reader.names)
@@ -273,7 +274,7 @@ class ImuStream:
                 a *= dt[:, None]
                 b *= dt[:, None]
             previous = float(time[-1])
-            yield ImuData(path, time, a, b, form)
+            yield ImuData(path, time + self.time_offset if self.time_offset else time, a, b, form)
         if previous is None:
             if pending is None:
                 raise InputError(f"{path}: no data rows after the header")
@@ -289,15 +290,17 @@ def _joined(parts: list[ImuData]) -> ImuData:
                    np.concatenate([p.dv_b for p in parts]), parts[0].form)
 
 
-def open_imu(path) -> ImuStream:
-    """An IMU file opened for block reading (ImuStream)."""
-    return ImuStream(path)
+def open_imu(path, time_offset=0.0) -> ImuStream:
+    """An IMU file opened for block reading (ImuStream); `time_offset` (s, [imu] time_offset) is
+    added to its time stamps."""
+    return ImuStream(path, time_offset)
 
 
-def read_imu(path) -> ImuData:
+def read_imu(path, time_offset=0.0) -> ImuData:
     """Read a whole IMU file (CSV or Parquet, either form of docs/formats.md) and validate it
-    (ImuStream): strictly increasing time, finite numbers, units plausible."""
-    stream = ImuStream(path)
+    (ImuStream): strictly increasing time, finite numbers, units plausible; `time_offset` (s)
+    added to its time stamps."""
+    stream = ImuStream(path, time_offset)
     return stream.head(np.inf)[0]
 
 

@@ -277,6 +277,19 @@ def push_fixes(nav: Navigator, config: Config, gnss: io.GnssData, rows: slice):
                         vel, sigma_vel, gnss.rows[rows])
 
 
+def with_time_offset(imu, time_offset):
+    """`imu` (io.ImuData, or an io.ImuStream of the file as read) with `time_offset` (s) added
+    to its time stamps: an ImuData is copied with shifted times, a stream is opened again with
+    the offset (its rows are read once, by the navigation). Unchanged for an offset of 0."""
+    if time_offset == 0.0:
+        return imu
+    if isinstance(imu, io.ImuData):
+        return io.ImuData(imu.path, imu.time + time_offset, imu.dtheta_b, imu.dv_b, imu.form)
+    if imu.time_offset != 0.0:
+        raise ValueError(f"{imu.path}: opened with a time offset already; pass the file as read")
+    return io.open_imu(imu.path, time_offset)
+
+
 def navigate(config: Config, imu, gnss: io.GnssData, sink=None,
              output_interval=None, progress=None, epoch_log=None,
              odometer: io.OdometerData | None = None) -> RunSummary:
@@ -290,7 +303,11 @@ def navigate(config: Config, imu, gnss: io.GnssData, sink=None,
     The [vehicle] aids and the odometer's speeds are made from each IMU block and pushed with
     the block's fixes (aiding.VehicleAiding). With zero_velocity the stops are found first, over
     the whole log (aiding.stop_periods): an io.ImuStream's file is then opened and read a second
-    time (reduced to 0.1-s sums as it is read, never held in memory)."""
+    time (reduced to 0.1-s sums as it is read, never held in memory).
+
+    [imu] time_offset is added to the IMU's time stamps here (with_time_offset), so every run
+    of a file (ins-gnss run, batch, the scripts) shifts them once."""
+    imu = with_time_offset(imu, config.imu_time_offset)
     start = start_from(config, imu, gnss)
     head, _ = imu.head(2)
     imu_first_time = float(head.time[0])
@@ -302,7 +319,8 @@ def navigate(config: Config, imu, gnss: io.GnssData, sink=None,
     if vehicle.non_holonomic or vehicle.zero_velocity or odometer is not None:
         periods = []
         if vehicle.zero_velocity:
-            source = imu if isinstance(imu, io.ImuData) else io.open_imu(imu.path)
+            source = (imu if isinstance(imu, io.ImuData)
+                      else io.open_imu(imu.path, imu.time_offset))
             periods = stop_periods(config, (mounted(b, config.mounting)
                                             for b in source.blocks(0, BLOCK_SAMPLES)),
                                    gnss, odometer)

@@ -204,3 +204,9 @@ def test_velocity_latency_out_of_range(capsys, good):
     cfg = good["dir"] / "latency.toml"
     cfg.write_text(good["config"].read_text() + "\n[gnss]\nvelocity_latency = 126.0\n")
     assert_bad(capsys, good, "velocity_latency", config=cfg, also=["latency.toml", "[-1, 1]"])
+
+
+def test_imu_time_offset_out_of_range(capsys, good):
+    cfg = good["dir"] / "offset.toml"
+    cfg.write_text(good["config"].read_text().replace("[imu]\n", "[imu]\ntime_offset = 3600.0\n"))
+    assert_bad(capsys, good, "time_offset", config=cfg, also=["offset.toml", "[-10, 10]"])

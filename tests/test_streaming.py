@@ -345,3 +345,32 @@ def test_velocity_latency_streamed_late_gives_the_batch_solution(case):
     np.testing.assert_allclose(sol["vel_n"], batch_lagged["vel_n"], rtol=1e-6, atol=1e-9)
     assert [u.time for u in nav.updates] == [u.time for u in summary.navigator.updates]
     assert position_difference(batch_lagged, batch) > 1e-3
+
+
+def test_imu_time_offset_shifts_the_imu_clock(case, tmp_path):
+    """[imu] time_offset = 0.05 s: the run equals one on IMU time stamps 0.05 s later, from
+    arrays (ImuData) and from a file read block by block (ImuStream); the solution's epochs
+    are the shifted IMU epochs."""
+    from ins_gnss import io
+    imu, gnss, config, _, _ = case
+    shifted = replace(config, imu_time_offset=0.05)
+
+    def run(cfg, source):
+        blocks = []
+        navigate(cfg, source, gnss, sink=blocks.append)
+        return join(blocks)
+
+    expected = run(config, io.ImuData(imu.path, imu.time + 0.05, imu.dtheta_b, imu.dv_b,
+                                      imu.form))
+    by_key = run(shifted, imu)
+    np.testing.assert_array_equal(by_key["time"], expected["time"])
+    assert position_difference(by_key, expected) == 0.0
+    path = tmp_path / "imu.parquet"                # every double as it is
+    values = np.column_stack((imu.time, imu.dtheta_b, imu.dv_b))
+    io.write_table(path, {c: values[:, k] for k, c in enumerate(io.IMU_INCREMENT_COLUMNS)})
+    from_file = run(shifted, io.open_imu(path))
+    from_shifted_file = run(config, io.open_imu(path, 0.05))
+    np.testing.assert_array_equal(from_file["time"], from_shifted_file["time"])
+    assert position_difference(from_file, from_shifted_file) == 0.0
+    k = np.searchsorted(imu.time, from_file["time"] - 0.05 - 1e-6)
+    np.testing.assert_allclose(from_file["time"], imu.time[k] + 0.05, rtol=0, atol=1e-6)
