@@ -285,8 +285,9 @@ def with_time_offset(imu, time_offset):
         return imu
     if isinstance(imu, io.ImuData):
         return io.ImuData(imu.path, imu.time + time_offset, imu.dtheta_b, imu.dv_b, imu.form)
-    if imu.time_offset != 0.0:
-        raise ValueError(f"{imu.path}: opened with a time offset already; pass the file as read")
+    if not isinstance(imu, io.ImuStream) or imu.time_offset != 0.0:
+        raise ValueError(f"{imu.path}: [imu] time_offset needs an io.ImuData or an io.ImuStream "
+                         "of the file as read (opened without an offset)")
     return io.open_imu(imu.path, time_offset)
 
 
