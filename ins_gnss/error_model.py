@@ -144,6 +144,7 @@ class StateLayout:
     1-sigma in `misalignment` = (accel, gyro) (rad) is > 0, then each AugmentedState in order.
 
     layout["r"] is a slice, "name" in layout tests presence, layout.n is the state count,
+    layout.misalignment_blocks the names of the misalignment blocks it has ("m_a", "m_g"),
     layout.consider the indices of the consider states (never estimated).
     """
 
@@ -166,9 +167,10 @@ class StateLayout:
             start += size
         self.n = start
         self.n_sensor = n_sensor             # states F couples to the motion (core, s, m)
+        self.misalignment_blocks = tuple(b for b, _ in MISALIGNMENT_BLOCKS if b in self.slices)
         self.consider = np.concatenate(
-            [np.arange(self.slices[b].start, self.slices[b].stop) for b, _ in MISALIGNMENT_BLOCKS
-             if b in self.slices and not self.estimate_misalignment]
+            [np.arange(self.slices[b].start, self.slices[b].stop)
+             for b in self.misalignment_blocks if not self.estimate_misalignment]
             + [np.zeros(0, int)]).astype(int)
 
     def __getitem__(self, name) -> slice:

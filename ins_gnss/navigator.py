@@ -215,7 +215,7 @@ class Navigator:
         self._finished = False
 
         self.recorder = (Recorder(len(compact_index(self.n_states)), self.layout.scale_factors,
-                                  [b for b in ("m_a", "m_g") if b in self.layout])
+                                  self.layout.misalignment_blocks)
                          if record else None)
         self._compact_index = compact_index(self.n_states)
         self._relinearized()
@@ -301,13 +301,9 @@ class Navigator:
         """A GNSS fix (position and/or velocity of the antenna, [gnss] lever_arm): its parts
         become a GnssPosition and a GnssVelocity measurement, gated and recorded separately. A fix
         pushed twice is ignored the second time and counted once in self.duplicates."""
-        parts = self._from_start(measurements_from(fix, self.frame, self.lever_arm_b,
-                                                   self.config.gnss_correlated_fraction,
-                                                   self.config.gnss_velocity_latency))
-        for m in parts:
-            self._check(m)
-        if parts and not any([self._push(m) for m in parts]):
-            self.duplicates += 1
+        self._push_fix(measurements_from(fix, self.frame, self.lever_arm_b,
+                                         self.config.gnss_correlated_fraction,
+                                         self.config.gnss_velocity_latency))
 
     def push_gnss_array(self, time, lat_deg=None, lon_deg=None, height=None, sigma_ned=None,
                         velocity_n=None, sigma_velocity_ned=None, index=None):
@@ -349,18 +345,20 @@ class Navigator:
                                               self.lever_arm_b, index,
                                               self.config.gnss_correlated_fraction,
                                               self.config.gnss_velocity_latency):
-            parts = self._from_start(parts)
-            for part in parts:
-                self._check(part)
-            if parts and not any([self._push(part) for part in parts]):
-                self.duplicates += 1
+            self._push_fix(parts)
 
-    def _from_start(self, parts):
-        """A fix's parts without a velocity that [gnss] velocity_latency puts before the
-        navigation's start (the fix itself is not before it)."""
-        if self.config.gnss_velocity_latency == 0.0:
-            return parts
-        return [m for m in parts if m.kind != "gnss_velocity" or m.time >= self._t0 - _TIME_EPS]
+    def _push_fix(self, parts):
+        """Check, then queue, one fix's parts (push_gnss, push_gnss_array): all of them are
+        checked before any is queued, and a fix whose every part was pushed before counts once
+        in self.duplicates. A velocity that [gnss] velocity_latency puts before the navigation's
+        start is left out (the fix itself is not before it)."""
+        if self.config.gnss_velocity_latency != 0.0:
+            parts = [m for m in parts
+                     if m.kind != "gnss_velocity" or m.time >= self._t0 - _TIME_EPS]
+        for m in parts:
+            self._check(m)
+        if parts and not any([self._push(m) for m in parts]):
+            self.duplicates += 1
 
     def push_measurement(self, measurement):
         """Any measurement (measurements.base.Measurement), applied at measurement.time: now if
@@ -682,9 +680,8 @@ class Navigator:
                  "r_tb_t": r_tb_t, "b_a": state.b_a.copy(), "b_g": state.b_g.copy()}
         if self.layout.scale_factors:
             event["s_a"], event["s_g"] = state.s_a.copy(), state.s_g.copy()
-        for block in ("m_a", "m_g"):
-            if block in self.layout:
-                event[block] = getattr(state, block).copy()
+        for block in self.layout.misalignment_blocks:
+            event[block] = getattr(state, block).copy()
         self._log_event(float(time[-1]), event)
 
     def _close_open(self):
@@ -1028,9 +1025,8 @@ class Navigator:
                 "P_compact": compact_covariance(self._covariance_now())[None]}
         if self.layout.scale_factors:
             data["s_a"], data["s_g"] = s.s_a[None], s.s_g[None]
-        for block in ("m_a", "m_g"):
-            if block in self.layout:
-                data[block] = getattr(s, block)[None]
+        for block in self.layout.misalignment_blocks:
+            data[block] = getattr(s, block)[None]
         sol = to_user_frames(self.frame, data)
         return {k: sol[k][0] for k in sol if "std" in k}
 

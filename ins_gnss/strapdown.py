@@ -84,17 +84,17 @@ class NavState:
         s_a, s_g = ((self.s_a + dx[15:18], self.s_g + dx[18:21]) if scale_factors
                     else (self.s_a, self.s_g))
         aux = dict(self.aux)
-        m_a, m_g = self.m_a, self.m_g
+        m = {"m_a": self.m_a, "m_g": self.m_g}
         if layout is not None:
             for block in layout.augmented:
                 aux[block.name] = aux.get(block.name, 0.0) + dx[layout[block.name]]
-            if "m_a" in layout and layout.estimate_misalignment:
-                m_a = m_a + dx[layout["m_a"]]
-            if "m_g" in layout and layout.estimate_misalignment:
-                m_g = m_g + dx[layout["m_g"]]
+            if layout.estimate_misalignment:
+                for block in layout.misalignment_blocks:
+                    m[block] = m[block] + dx[layout[block]]
         return NavState(self.time, frames.rotation_matrix(dx[0:3]).dot(self.C_b_t),
                         self.v_tb_t + dx[3:6], self.r_tb_t + dx[6:9],
-                        self.b_a + dx[9:12], self.b_g + dx[12:15], s_a, s_g, aux, m_a, m_g)
+                        self.b_a + dx[9:12], self.b_g + dx[12:15], s_a, s_g, aux, m["m_a"],
+                        m["m_g"])
 
 
 @dataclass
