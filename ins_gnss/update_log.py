@@ -96,6 +96,12 @@ class UpdateLog:
             return np.zeros(self._n, bool)
         return self._cols["kind_code"][:self._n] == code
 
+    def nis_per_dof(self, kind: str) -> np.ndarray:
+        """NIS / dof of the entries of `kind` (what the consistency figures of the scripts
+        and README quote: the chi-square median per dof is ~0.79 for 3 dof)."""
+        mask = self.kind_mask(kind)
+        return self.column("nis")[mask] / self.column("dof")[mask]
+
     def innovation(self, k: int) -> np.ndarray:
         start = int(self._cols["start"][k])
         return self._values[start:start + int(self._cols["dof"][k])].copy()

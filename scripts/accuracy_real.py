@@ -54,9 +54,8 @@ def main():
           f"down RMS {fig['pos_d_rms']:.3f} m, {summary.fixes_rejected} of "
           f"{summary.fixes_used + summary.fixes_rejected} fixes rejected by the gate")
     log = summary.navigator.updates
-    nis_per_dof = log.column("nis") / log.column("dof")
     print("  median NIS/dof of the innovations: "
-          + ", ".join(f"{kind} {np.median(nis_per_dof[log.kind_mask(kind)]):.2f}"
+          + ", ".join(f"{kind} {np.median(log.nis_per_dof(kind)):.2f}"
                       for kind in log.kinds) + " (chi-square(3) median 0.79)")
     for length in (10.0, 30.0):
         withheld(length)

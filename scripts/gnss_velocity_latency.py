@@ -53,9 +53,9 @@ def innovation_figures(folder):
         log = pipeline.navigate(cfg, imu, gnss, sink=lambda block: None).navigator.updates
         parts = []
         for kind in log.kinds:
-            mask = log.kind_mask(kind)
-            nis = np.median(log.column("nis")[mask] / log.column("dof")[mask])
-            dz = np.array([log.innovation(k) for k in np.flatnonzero(mask).tolist()])[:, :2]
+            nis = np.median(log.nis_per_dof(kind))
+            dz = np.array([log.innovation(k)
+                           for k in np.flatnonzero(log.kind_mask(kind)).tolist()])[:, :2]
             lag1, lag4 = (np.mean([autocorrelation(dz[:, j], lag) for j in range(2)])
                           for lag in (1, 4))
             parts.append(f"{kind} median NIS/dof {nis:.2f}, autocorrelation lag 1 / 4 "

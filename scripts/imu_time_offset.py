@@ -41,8 +41,7 @@ def main(argv=None):
         log = pipeline.navigate(cfg, imu, gnss, sink=lambda block: None).navigator.updates
         parts = []
         for kind in log.kinds:
-            mask = log.kind_mask(kind)
-            nis = log.column("nis")[mask] / log.column("dof")[mask]
+            nis = log.nis_per_dof(kind)
             parts.append(f"{kind} {np.mean(nis):.2f} / {np.median(nis):.2f}")
         print(f"  time_offset {offset:+.3f} s: " + ", ".join(parts))
 

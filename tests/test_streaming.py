@@ -315,9 +315,9 @@ def test_velocity_latency_applies_the_velocity_where_it_was_measured():
     def velocity_nis(g, cfg):
         summary = navigate(cfg, imu, g, sink=lambda block: None)
         log = summary.navigator.updates
-        mask = log.kind_mask("gnss_velocity")
-        nis = log.column("nis")[mask] / log.column("dof")[mask]
-        return np.median(nis), log.column("time")[mask], update_records(summary.navigator)
+        times = log.column("time")[log.kind_mask("gnss_velocity")]
+        return (np.median(log.nis_per_dof("gnss_velocity")), times,
+                update_records(summary.navigator))
 
     timely, _, _ = velocity_nis(gnss, config)
     modelled, times, records = velocity_nis(lagged, replace(config, gnss_velocity_latency=latency))

@@ -47,6 +47,9 @@ def test_entries_survive_growth_and_truncation():
     assert [r.kind for r in log[10:14]] == [r.kind for r in records[10:14]]
     np.testing.assert_array_equal(log.column("nis"), [r.nis for r in records])
     assert log.kind_mask("nhc").sum() == 250 and not log.kind_mask("zupt").any()
+    nhc = [r for r in records if r.kind == "nhc"]
+    np.testing.assert_array_equal(log.nis_per_dof("nhc"), [r.nis / r.dof for r in nhc])
+    assert log.nis_per_dof("zupt").size == 0
 
 
 def test_columns_are_read_only_and_only_tail_deletion_is_allowed():
