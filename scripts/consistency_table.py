@@ -154,10 +154,24 @@ def simulated_inputs(name, workdir=None, seed=None, settings=()):
 
 
 def simulated_case(name, model="shipped", workdir=None, seed=None, settings=()):
+    """score() of a simulated case; with outages also the horizontal RMS inside them
+    (`horizontal_rms_outages`) and outside (`horizontal_rms_fixes`), and the outages' share of
+    the mean square (`outage_share`)."""
     config, imu, gnss, truth = simulated_inputs(name, workdir, seed, settings)
     if model == "white":
         config = white_model(config)
-    return score(run(config, imu, gnss), truth)
+    solution = run(config, imu, gnss)
+    out = score(solution, truth)
+    outages = CASES[name][0].get("outages", ())
+    if outages:
+        al = evaluate.align(solution, truth)
+        t = al.time - truth["time"][0]
+        inside = np.any([(t >= a) & (t < a + length) for a, length in outages], axis=0)
+        square = al.mag["horizontal"] ** 2
+        out.update(horizontal_rms_outages=float(np.sqrt(np.mean(square[inside]))),
+                   horizontal_rms_fixes=float(np.sqrt(np.mean(square[~inside]))),
+                   outage_share=float(square[inside].sum() / square.sum()))
+    return out
 
 
 def withheld_windows(times, length=15.0, period=45.0, first=60.0, tail=20.0):
