@@ -13,6 +13,7 @@ mean NEES of the group's diagonal (`nees`, expected 3).
                                                           # or misalignment (the engine before)
     python scripts/consistency_table.py --case robot_consumer --json out.json
     python scripts/consistency_table.py --case robot_consumer --seed 21 --set vehicle.non_holonomic=true
+    python scripts/consistency_table.py --case car_mems_1h_outage --sim gnss_correlated_fraction=0
                             # another seed of a simulated case; a config key set (TOML value)
 
 A simulated case writes its scenario (`ins-gnss simulate` files) to a temporary folder.
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import inspect
 import json
 import sys
 import tempfile
@@ -138,11 +140,11 @@ def with_settings(path, settings=()):
     return parse_config(document, f"{path} with --set")
 
 
-def simulated_inputs(name, workdir=None, seed=None, settings=()):
+def simulated_inputs(name, workdir=None, seed=None, settings=(), simulation=None):
     """(config, imu, gnss, truth) of a simulated case, through the files `ins-gnss simulate`
-    writes (in a temporary folder)."""
+    writes (in a temporary folder); `simulation`: simulate() arguments to change."""
     kwargs, overrides = CASES[name]
-    kwargs = dict(kwargs)
+    kwargs = dict(kwargs, **(simulation or {}))
     if seed is not None:
         kwargs["seed"] = seed
     errors = simulate.ImuErrorModel.preset(kwargs.pop("imu"), **overrides)
@@ -153,11 +155,11 @@ def simulated_inputs(name, workdir=None, seed=None, settings=()):
                 io.read_gnss(paths["gnss"]), io.read_table(paths["truth"]))
 
 
-def simulated_case(name, model="shipped", workdir=None, seed=None, settings=()):
+def simulated_case(name, model="shipped", workdir=None, seed=None, settings=(), simulation=None):
     """score() of a simulated case; with outages also the horizontal RMS inside them
     (`horizontal_rms_outages`) and outside (`horizontal_rms_fixes`), and the outages' share of
     the mean square (`outage_share`)."""
-    config, imu, gnss, truth = simulated_inputs(name, workdir, seed, settings)
+    config, imu, gnss, truth = simulated_inputs(name, workdir, seed, settings, simulation)
     if model == "white":
         config = white_model(config)
     solution = run(config, imu, gnss)
@@ -229,14 +231,27 @@ def main(argv=None):
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="set a config key (TOML value, e.g. vehicle.zero_velocity=true; "
                         "repeatable)")
+    p.add_argument("--sim", action="append", default=[], metavar="ARGUMENT=VALUE",
+                   help="simulated cases: a simulate() argument to change (TOML value, e.g. "
+                        "gnss_correlated_fraction=0; repeatable)")
     args = p.parse_args(argv)
     names = args.case or list(CASES) + list(REAL)
+    simulation = {}
+    for item in args.sim:
+        key, _, value = item.partition("=")
+        if key not in inspect.signature(simulate.simulate).parameters:
+            p.error(f"--sim {item!r}: simulate() has no argument {key!r}")
+        try:
+            simulation[key] = tomllib.loads(f"v = {value}")["v"]
+        except tomllib.TOMLDecodeError:
+            p.error(f"--sim {item!r}: expected ARGUMENT=VALUE with a TOML value")
     rows = {}
     for name in names:
         t0 = time.monotonic()
         try:
             if name in CASES:
-                rows[name] = simulated_case(name, args.model, seed=args.seed, settings=args.set)
+                rows[name] = simulated_case(name, args.model, seed=args.seed, settings=args.set,
+                                            simulation=simulation)
             elif name in REAL:
                 rows[name] = real_case(name, args.model, settings=args.set)
             else:
