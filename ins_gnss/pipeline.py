@@ -178,17 +178,25 @@ def gnss_fix_records(nav: Navigator) -> np.ndarray:
         return np.zeros((0, 2), np.intp)
     codes = log.column("kind_code")
     mine = np.flatnonzero(np.isin(codes, list(kind_of)))
-    # a fix is its source row, or its time where it has none ([gnss] velocity_latency moves
-    # the velocity part's time, not its row; a fix pushed without a row and with a latency
-    # therefore counts as two here)
-    keys = [(None, i) if i >= 0 else (t, i) for t, i in
-            zip(log.column("time")[mine].tolist(), log.column("index")[mine].tolist())]
-    for k, code, key in zip(mine.tolist(), codes[mine].tolist(), keys):
-        slot = where.get(key)
+    # a fix is its source row, or where it has none its time in microseconds ([gnss]
+    # velocity_latency applies the velocity part at the fix's time - latency: added back,
+    # within a rounding step of the position part's, so a neighbouring key is tried too)
+    latency = nav.config.gnss_velocity_latency
+    velocity = GNSS_KINDS["gnss_velocity"]
+    for k, code, t, i in zip(mine.tolist(), codes[mine].tolist(),
+                             log.column("time")[mine].tolist(), log.column("index")[mine].tolist()):
+        part = kind_of[code]
+        if i >= 0:
+            candidates = [("row", i)]
+        else:
+            key = round((t + latency if part == velocity else t) * 1e6)
+            candidates = [("time", key), ("time", key - 1), ("time", key + 1)]
+        slot = next((where[c] for c in candidates
+                     if c in where and fixes[where[c]][part] < 0), None)
         if slot is None:
-            slot = where[key] = len(fixes)
+            slot = where[candidates[0]] = len(fixes)
             fixes.append([-1, -1])
-        fixes[slot][kind_of[code]] = k
+        fixes[slot][part] = k
     return np.array(fixes, dtype=np.intp).reshape(-1, 2)
 
 

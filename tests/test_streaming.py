@@ -347,6 +347,35 @@ def test_velocity_latency_streamed_late_gives_the_batch_solution(case):
     assert position_difference(batch_lagged, batch) > 1e-3
 
 
+def test_fixes_without_rows_make_one_record_each_with_a_velocity_latency(case):
+    """A fix pushed without a source row (push_gnss, index -1) whose velocity part [gnss]
+    velocity_latency moves 0.3 s earlier is still one per-fix record: the row-less run's records
+    are the run with rows', fix for fix (times, NIS, acceptance)."""
+    from ins_gnss.pipeline import update_records
+    imu, gnss, config, _, _ = case
+    lagged = replace(config, gnss_velocity_latency=0.3)
+    start = find_start(lagged, imu, gnss)
+
+    def records(strip_rows):
+        nav = Navigator(lagged, start.initial, frame=start.frame,
+                        previous_imu_time=start.previous_imu_time)
+        fixes = observations(lagged, gnss, range(start.next_fix, len(gnss)))
+        for fix in fixes:
+            nav.push_gnss(replace(fix, index=-1) if strip_rows else fix)
+        k = start.first_imu
+        nav.push_imu_array(imu.time[k:], imu.dtheta_b[k:], imu.dv_b[k:])
+        nav.finish()
+        return update_records(nav), len(gnss) - start.next_fix
+
+    with_rows, fixes = records(False)
+    without, _ = records(True)
+    assert len(with_rows) == len(without) == fixes
+    assert (without.index == -1).all()
+    np.testing.assert_array_equal(without.time, with_rows.time)
+    np.testing.assert_array_equal(without.nis, with_rows.nis)
+    np.testing.assert_array_equal(without.accepted, with_rows.accepted)
+
+
 def test_imu_time_offset_shifts_the_imu_clock(case, tmp_path):
     """[imu] time_offset = 0.05 s: the run equals one on IMU time stamps 0.05 s later, from
     arrays (ImuData) and from a file read block by block (ImuStream); the solution's epochs
