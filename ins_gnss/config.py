@@ -34,6 +34,11 @@ Extensions (ours):
                                    strapdown's correction (I + diag(s) + M)^-1; false: Schmidt-
                                    consider states (carried in P, never estimated: sigma covers
                                    what M does, the solution is not corrected for it)
+    gyro_arw_per_vibration = 0     deg/sqrt(h) per deg/s: gyro white noise that grows with the
+                                        mount's vibration v (the RMS of the gyro's sample-to-sample
+                                        rate change / sqrt(2) over each covariance interval): the
+                                        filter's angle random walk there is
+                                        sqrt(gyro_arw^2 + (gyro_arw_per_vibration v)^2); 0: none
     time_offset = 0                s    added to the IMU file's time stamps where a run reads them
                                         (pipeline.navigate): IMU time + time_offset = GNSS time,
                                         for an IMU clock that runs behind (< 0: ahead of) the fixes
@@ -107,7 +112,7 @@ _SCHEMA = {
             "gyro_bias_instability": 3.0, "accel_bias_instability": 0.2,
             "bias_corr_time": 1000.0, "accel_scale_factor_std": 0.0, "gyro_scale_factor_std": 0.0,
             "accel_misalignment_std": 0.0, "gyro_misalignment_std": 0.0,
-            "estimate_misalignment": True, "time_offset": 0.0},
+            "estimate_misalignment": True, "gyro_arw_per_vibration": 0.0, "time_offset": 0.0},
     "gnss": {"lever_arm": [0.0, 0.0, 0.0], "sigma_horizontal": 2.0, "sigma_vertical": 4.0,
              "sigma_velocity": 0.2, "use_velocity": True, "gate_probability": 0.9999,
              "gate_max_rejections": 5, "gate_recovery_time": 90.0, "adaptive_noise": False,
@@ -126,7 +131,8 @@ _NON_NEGATIVE = {"gyro_arw", "accel_vrw", "gyro_bias_std", "accel_bias_std",
                  "gyro_bias_instability", "accel_bias_instability", "position_std",
                  "accel_scale_factor_std", "gyro_scale_factor_std", "gate_recovery_time",
                  "max_latency", "accel_misalignment_std", "gyro_misalignment_std",
-                 "correlation_time", "nhc_mounting_std", "odometer_scale_std"}
+                 "correlation_time", "nhc_mounting_std", "odometer_scale_std",
+                 "gyro_arw_per_vibration"}
 _POSITIVE = {"gate_probability", "bias_corr_time", "sigma_horizontal", "sigma_vertical", "sigma_velocity",
              "covariance_interval", "nhc_std", "odometer_std"}
 
@@ -146,6 +152,8 @@ class ImuNoise:
     accel_misalignment_std: float = 0.0   # rad (1e-6 per ppm), each off-diagonal entry of M_a
     gyro_misalignment_std: float = 0.0    # rad, each off-diagonal entry of M_g
     estimate_misalignment: bool = True    # False: misalignment states are Schmidt-consider
+    gyro_vibration_gain: float = 0.0      # sqrt(s): extra angle random walk (rad/sqrt(s)) per
+                                          # rad/s of vibration ([imu] gyro_arw_per_vibration)
 
     @property
     def gyro_bias_psd(self):
@@ -280,7 +288,8 @@ def parse_config(document: dict, source: str = "config") -> Config:
         gyro_scale_factor_std=imu["gyro_scale_factor_std"] * PPM,
         accel_misalignment_std=imu["accel_misalignment_std"] * PPM,
         gyro_misalignment_std=imu["gyro_misalignment_std"] * PPM,
-        estimate_misalignment=imu["estimate_misalignment"])
+        estimate_misalignment=imu["estimate_misalignment"],
+        gyro_vibration_gain=imu["gyro_arw_per_vibration"] * DEG_PER_ROOT_HOUR / DEG)
     attitude = initial["attitude"]
     velocity = initial["velocity"]
     origin = initial["origin"]

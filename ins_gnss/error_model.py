@@ -73,7 +73,11 @@ barometer bias, ...), each first-order Gauss-Markov, delta_a_dot = -delta_a / ta
 stationary 1-sigma sigma (prior sigma too), or a random constant (tau = inf). Their nominal
 values live in NavState.aux and decay as exp(-dt / tau) between updates, as the mean of a
 Gauss-Markov process does, so the error state stays zero-mean.
-What the model still omits: g-sensitivity, non-linearity.
+Gyro noise and vibration (optional, `[imu] gyro_arw_per_vibration` = K): the gyro white noise
+w_g of a covariance interval has PSD q_g + K^2 v^2, v^2 the mean of |omega_k - omega_(k-1)|^2 / 2
+over the interval's samples (the vibration the gyro reads; Navigator._vibration). Only Q moves;
+F and the states are the same.
+What the model still omits: g-sensitivity, non-linearity, a bias that follows the vibration.
 """
 from __future__ import annotations
 

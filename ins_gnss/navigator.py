@@ -89,18 +89,22 @@ class _OpenInterval:
     """Sums over the mechanized samples since the last covariance epoch t_start: the duration
     T (s), the specific-force velocity increment in t (m/s), the attitude integral C_b_t dt (s)
     and, with scale factors, the body-frame f_ib_b dt (m/s) and omega_ib_b dt (rad). What F of
-    the interval is built from: the means f_ib_t = dv_t / T and C = orthonormal(C dt / T)."""
-    __slots__ = ("t_start", "T", "dv_t", "C_dt", "f_dt", "w_dt")
+    the interval is built from: the means f_ib_t = dv_t / T and C = orthonormal(C dt / T).
+    With [imu] gyro_arw_per_vibration also vib_dt = sum of |omega_k - omega_(k-1)|^2 / 2 dt_k
+    ((rad/s)^2 s), whose mean over T is the interval's squared vibration (Navigator._vibration)."""
+    __slots__ = ("t_start", "T", "dv_t", "C_dt", "f_dt", "w_dt", "vib_dt")
 
-    def __init__(self, t_start, T=0.0, dv_t=None, C_dt=None, f_dt=None, w_dt=None):
+    def __init__(self, t_start, T=0.0, dv_t=None, C_dt=None, f_dt=None, w_dt=None, vib_dt=0.0):
         self.t_start, self.T = t_start, T
         self.dv_t = np.zeros(3) if dv_t is None else dv_t
         self.C_dt = np.zeros((3, 3)) if C_dt is None else C_dt
         self.f_dt = np.zeros(3) if f_dt is None else f_dt
         self.w_dt = np.zeros(3) if w_dt is None else w_dt
+        self.vib_dt = vib_dt
 
     def copy(self):
-        return _OpenInterval(self.t_start, self.T, self.dv_t, self.C_dt, self.f_dt, self.w_dt)
+        return _OpenInterval(self.t_start, self.T, self.dv_t, self.C_dt, self.f_dt, self.w_dt,
+                             self.vib_dt)
 
 
 @dataclass
@@ -167,6 +171,7 @@ class Navigator:
                                     augmented=correlated_error_states(config) + tuple(states))
         self.n_states = self.layout.n
         self._q_diag = em.noise_psd_for(self.layout, config.imu)
+        self._vibration_gain2 = float(getattr(config.imu, "gyro_vibration_gain", 0.0)) ** 2
         self.lever_arm_b = np.asarray(config.lever_arm_b, float)
         self.max_latency = float(config.max_latency)
         self._interval = float(config.covariance_interval)
@@ -546,6 +551,7 @@ class Navigator:
         relin = np.floor((time - self._t0) / GRAVITY_RELINEARIZE_TIME + 1e-9)
         relin_at = np.flatnonzero(_steps(self._relin_block, relin) > 0)    # first sample of each
         i, n, g, r = 0, len(time), 0, 0
+        split_rate = None          # the rate before a sample split at a measurement (_vibration)
         while i < n:
             while g < len(gap_ends) and gap_ends[g] < i:
                 g += 1
@@ -566,17 +572,21 @@ class Navigator:
                 else:                           # inside sample j: split it at the measurement
                     prior = time[j - 1] if j > i else self._state.time
                     fraction = (t_meas - prior) / (time[j] - prior)
-                    self._mechanize(np.concatenate((time[i:j], [t_meas])),
-                                    np.concatenate((dtheta[i:j], dtheta[j:j + 1] * fraction)),
-                                    np.concatenate((dv[i:j], dv[j:j + 1] * fraction)),
-                                    np.concatenate((keep[i:j], [False])), close_at_end=True)
+                    rate_before = self._mechanize(
+                        np.concatenate((time[i:j], [t_meas])),
+                        np.concatenate((dtheta[i:j], dtheta[j:j + 1] * fraction)),
+                        np.concatenate((dv[i:j], dv[j:j + 1] * fraction)),
+                        np.concatenate((keep[i:j], [False])), close_at_end=True,
+                        previous_rate=split_rate)
+                    split_rate = rate_before
                     dtheta[j] *= 1.0 - fraction
                     dv[j] *= 1.0 - fraction
                     i = j
                     self._apply_due()
                     continue
             self._mechanize(time[i:end], dtheta[i:end], dv[i:end], keep[i:end],
-                            close_at_end=event)
+                            close_at_end=event, previous_rate=split_rate)
+            split_rate = None
             i = end
             if g < len(gap_ends) and gap_ends[g] == end - 1:
                 self._inflate_for_gap(self._pending_gaps.pop(0))
@@ -612,13 +622,18 @@ class Navigator:
             self._G_iso, self._q_iso = np.eye(self.layout.n), np.diag(GQG).copy()
             self._G_iso_kept = None
 
-    def _mechanize(self, time, dtheta_b, dv_b, keep, close_at_end=False):
+    def _mechanize(self, time, dtheta_b, dv_b, keep, close_at_end=False, previous_rate=None):
         """Mechanize consecutive samples from the state, record their rows, add them to the open
         covariance interval and propagate P over every interval that ends among them (with
-        close_at_end, the last sample ends one too), in one composed step."""
+        close_at_end, the last sample ends one too), in one composed step. Returns the rate of
+        the sample before the last one (for a sample split at a measurement, whose second part
+        takes it as `previous_rate`: its rate change is the whole sample's, _vibration)."""
         state = self._state
         chunk = self.strapdown.mechanize(state, time, dtheta_b, dv_b, self.strapdown._gravity)
         self._state = end_state(state, chunk)
+        if previous_rate is None:
+            previous_rate = self._rates[0]
+        rate_before_last = chunk.omega_ib_b[-2] if len(time) > 1 else previous_rate
         self._rates = (chunk.omega_ib_b[-1], chunk.f_ib_b[-1])
         if self.recorder is not None and keep.any():
             self.recorder.add(time[keep], chunk.C_b_t[keep], chunk.v_tb_t[keep],
@@ -628,6 +643,12 @@ class Navigator:
             self._log_rows(time[keep], chunk.C_b_t[keep], chunk.v_tb_t[keep],
                            chunk.r_tb_t[keep], state)
         dt = _steps(state.time, time)
+        vib = None
+        if self._vibration_gain2:
+            # the navigation's first sample has no sample before it: no rate change
+            first = state.time == self._t0
+            vib = self._vibration(chunk.omega_ib_b[0] if first else previous_rate,
+                                  chunk.omega_ib_b, dt)
         ends = self._interval_ends(time)
         if close_at_end and (not ends or ends[-1] != len(time) - 1):
             ends.append(len(time) - 1)
@@ -642,10 +663,12 @@ class Navigator:
             op.C_dt = op.C_dt + dt.dot(chunk.C_b_t.reshape(-1, 9)).reshape(3, 3)
             if scale_factors:
                 op.f_dt, op.w_dt = op.f_dt + dt @ chunk.f_ib_b, op.w_dt + dt @ chunk.omega_ib_b
+            if vib is not None:
+                op.vib_dt += float(vib.sum())
             if ends.size:
                 op.T = float(time[-1] - op.t_start)
                 self._close_open()
-            return
+            return rate_before_last
         C_dt = chunk.C_b_t * dt[:, None, None]
         f_dt = chunk.f_ib_b * dt[:, None] if scale_factors else None
         w_dt = chunk.omega_ib_b * dt[:, None] if scale_factors else None
@@ -664,12 +687,27 @@ class Navigator:
             w_k[0] += op.w_dt
         else:
             f_k = w_k = None
-        self._propagate(t_end, T, dv_k, C_k, f_k, w_k, state)
+        vib_k = None
+        if vib is not None:
+            vib_k = np.add.reduceat(vib[:upto], starts)
+            vib_k[0] += op.vib_dt
+        self._propagate(t_end, T, dv_k, C_k, f_k, w_k, state, vib_k)
         rest = slice(upto, None)
         self._open = _OpenInterval(
             float(t_end[-1]), float(time[-1] - t_end[-1]), chunk.dv_t[rest].sum(axis=0),
             C_dt[rest].sum(axis=0), None if f_dt is None else f_dt[rest].sum(axis=0),
-            None if w_dt is None else w_dt[rest].sum(axis=0))
+            None if w_dt is None else w_dt[rest].sum(axis=0),
+            0.0 if vib is None else float(vib[rest].sum()))
+        return rate_before_last
+
+    @staticmethod
+    def _vibration(previous_rate, omega_ib_b, dt):
+        """Each sample's |omega_k - omega_(k-1)|^2 / 2 dt_k ((rad/s)^2 s): omega_ib_b (n, 3) the
+        corrected rates of the samples, previous_rate (3,) the one before them, dt (n,) s. Summed
+        over an interval and divided by its length, the squared vibration v^2 (for white rate
+        noise of 1-sigma sigma per axis, 3 sigma^2)."""
+        step = np.diff(omega_ib_b, axis=0, prepend=np.asarray(previous_rate, float)[None])
+        return 0.5 * np.einsum("ij,ij->i", step, step) * dt
 
     def _log_rows(self, time, C_b_t, v_tb_t, r_tb_t, state):
         """The solution epochs just mechanized, for the epoch log: their time and nominal
@@ -692,12 +730,17 @@ class Navigator:
             return
         one = lambda v: v[None]
         self._propagate(np.array([self._state.time]), np.array([op.T]), one(op.dv_t),
-                        one(op.C_dt), one(op.f_dt), one(op.w_dt), self._state)
+                        one(op.C_dt), one(op.f_dt), one(op.w_dt), self._state,
+                        np.array([op.vib_dt]) if self._vibration_gain2 else None)
         self._open = _OpenInterval(self._state.time)
 
-    def _interval_matrices(self, T, dv_t, C_dt, f_dt, w_dt, state):
+    def _interval_matrices(self, T, dv_t, C_dt, f_dt, w_dt, state, vib_dt=None):
         """(Phi_0k, Q_0k) composed over consecutive intervals of lengths T (m,) from the sums
-        of _OpenInterval: F from the mean specific force and the mean attitude."""
+        of _OpenInterval: F from the mean specific force and the mean attitude; with vib_dt
+        (m,) the gyro white-noise PSD of each interval is q_g + gain^2 vib_dt / T ([imu]
+        gyro_arw_per_vibration), carried by G's gyro-noise columns (their PSD set to 1)."""
+        if vib_dt is not None:
+            return self._vibration_matrices(T, dv_t, C_dt, f_dt, w_dt, state, vib_dt)
         layout = self.layout
         if len(T) == 1 and not layout.motion_coupled:
             # one interval (every measurement epoch): F written into a copy of its constant part
@@ -725,6 +768,27 @@ class Navigator:
         F = em.system_matrices(layout, C, f_ib_t, None, None, constant=self._F0)
         return em.discretize_composed(F, self._G_iso_stack(len(T)), self._q_iso, T)
 
+    def _vibration_matrices(self, T, dv_t, C_dt, f_dt, w_dt, state, vib_dt):
+        """_interval_matrices with the vibration's gyro noise: G of the general path (the
+        attitude-dependent one, also without scale factors: G Q G^T then varies by interval)
+        with its gyro white-noise columns times sqrt(q_g + gain^2 vib_dt / T), their PSD 1."""
+        layout = self.layout
+        inv_T = 1.0 / T
+        C = C_dt * inv_T[:, None, None]
+        C = C @ (_HALF_THREE_I - 0.5 * np.swapaxes(C, 1, 2) @ C)     # orthonormalized mean
+        coupled = layout.motion_coupled
+        F = em.system_matrices(layout, C, dv_t * inv_T[:, None], None, None,
+                               f_dt * inv_T[:, None] if coupled else None,
+                               w_dt * inv_T[:, None] if coupled else None, state.s_a, state.s_g,
+                               constant=self._F0, m_a=state.m_a, m_g=state.m_g)
+        G = em.noise_matrices(layout, C, state.s_a, state.s_g, constant=self._G0,
+                              m_a=state.m_a, m_g=state.m_g)
+        q = self._q_diag.copy()
+        q_gyro = q[em.W_G][0] + self._vibration_gain2 * vib_dt * inv_T
+        q[em.W_G] = 1.0
+        G[:, :, em.W_G] *= np.sqrt(q_gyro)[:, None, None]
+        return em.discretize_composed(F, G, q, T)
+
     def _G_iso_stack(self, m):
         """_G_iso repeated m times (m, n, n), contiguous: a prefix of a kept stack, grown by
         doubling (discretize_composed would otherwise copy a broadcast G at every call)."""
@@ -734,10 +798,10 @@ class Navigator:
             stack = self._G_iso_kept = np.repeat(self._G_iso[None], grown, axis=0)
         return stack[:m]
 
-    def _propagate(self, t_end, T, dv_t, C_dt, f_dt, w_dt, state):
+    def _propagate(self, t_end, T, dv_t, C_dt, f_dt, w_dt, state, vib_dt=None):
         """P over consecutive complete intervals ending at t_end (m,): one composed predict, the
         covariance of the rows inside them, the log event."""
-        Phi_0, Q_0 = self._interval_matrices(T, dv_t, C_dt, f_dt, w_dt, state)
+        Phi_0, Q_0 = self._interval_matrices(T, dv_t, C_dt, f_dt, w_dt, state, vib_dt)
         P0 = self.filter.P
         if self._epoch_log is not None:
             self._log_event(float(t_end[-1]), {
@@ -761,7 +825,9 @@ class Navigator:
             return self.filter.P.copy()
         one = lambda v: v[None]
         Phi_0, Q_0 = self._interval_matrices(np.array([op.T]), one(op.dv_t), one(op.C_dt),
-                                             one(op.f_dt), one(op.w_dt), self._state)
+                                             one(op.f_dt), one(op.w_dt), self._state,
+                                             np.array([op.vib_dt]) if self._vibration_gain2
+                                             else None)
         P = Phi_0[0] @ self.filter.P @ Phi_0[0].T + Q_0[0]
         return 0.5 * (P + P.T)
 

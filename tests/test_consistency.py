@@ -13,7 +13,13 @@ config (as `ins-gnss simulate` writes them): the navigation and bias states' NEE
 same test (misalignment estimated, or as consider states), and fails when the filter ignores
 the correlation or the misalignment; the 12 estimated misalignment states' own NEES at the end
 of the runs is inside its chi-square interval, and outside it with a 3x too small prior.
+
+[imu] gyro_arw_per_vibration: 12 drives whose gyro, for the last 100 s, vibrates (a rate that
+alternates sign sample by sample, which the gyro reads and the vehicle does not do) and has
+extra white noise in proportion: the NEES passes with the key at the truth's figure and fails
+at 0.
 """
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -374,3 +380,53 @@ def test_monte_carlo_nees_with_gnss_velocity_latency(lagged_scenarios, latency, 
     inside, average, bounds = fraction_inside_bounds(
         lagged_scenarios, configure=lambda c: replace(c, gnss_velocity_latency=latency))
     assert (inside >= 0.90) == passes, (inside, bounds, average.mean())
+
+
+VIBRATION_SCENARIO = dict(SCENARIO, duration=150.0)
+VIBRATION_START = 50.0        # s after the start: the gyro vibrates from here to the end
+VIBRATION_RATE = 0.005        # rad/s, the alternating rate's amplitude on each axis
+VIBRATION_ARW_RATIO = 5.0     # the vibration's extra ARW over the preset's gyro_arw
+RUNS_VIBRATION = 12
+
+
+def vibrating(result, seed):
+    """The scenario with the gyro vibrating after VIBRATION_START: every increment gets
+    (-1)^k A dt on all three axes (the same axis each sample, so the increments commute and sum
+    to zero over two samples) plus white noise of PSD (gain v)^2, v = sqrt(6) A the vibration
+    Navigator measures (|omega_k - omega_(k-1)|^2 / 2 = 6 A^2). Returns (result, gain sqrt(s))."""
+    imu = result.imu
+    arw = result.config["imu"]["gyro_arw"] * math.pi / 180.0 / 60.0      # rad/sqrt(s)
+    v = math.sqrt(3.0) * VIBRATION_RATE
+    gain = VIBRATION_ARW_RATIO * arw / v
+    dt = np.diff(imu.time, prepend=imu.time[0] - (imu.time[1] - imu.time[0]))
+    on = imu.time - imu.time[0] >= VIBRATION_START
+    sign = np.array([1.0, -1.0, -1.0, 1.0])[np.arange(len(dt)) % 4]
+    rng = np.random.default_rng(seed)
+    extra = (sign * VIBRATION_RATE * dt)[:, None] + rng.standard_normal((len(dt), 3)) * (
+        gain * v * np.sqrt(dt))[:, None]
+    dtheta_b = imu.dtheta_b + np.where(on[:, None], extra, 0.0)
+    return replace(result, imu=replace(imu, dtheta_b=dtheta_b)), gain
+
+
+@pytest.fixture(scope="module")
+def vibrating_scenarios():
+    return [vibrating(simulate.simulate(seed=700 + k, **VIBRATION_SCENARIO), 900 + k)
+            for k in range(RUNS_VIBRATION)]
+
+
+@pytest.mark.parametrize("modelled", [True, False])
+def test_monte_carlo_nees_with_gyro_vibration_noise(vibrating_scenarios, modelled):
+    """A gyro whose white noise grows with its vibration: with [imu] gyro_arw_per_vibration at
+    the truth's figure the 15-state NEES is inside its 99 % chi-square interval on >= 90 % of
+    the epochs, and on >= 90 % of those of the vibrating part; at 0 it is not."""
+    runs = []
+    for result, gain in vibrating_scenarios:
+        configure = (lambda c, g=gain: replace(c, imu=replace(c.imu, gyro_vibration_gain=g))) \
+            if modelled else None
+        runs.append(run_errors(result, configure=configure))
+    times = runs[0][0]
+    inside, average, (low, high) = nees_inside_bounds([r[1:3] for r in runs])
+    later = times - times[0] >= VIBRATION_START
+    inside_later = np.mean((average[later] >= low) & (average[later] <= high))
+    assert ((inside >= 0.90) and (inside_later >= 0.90)) == modelled, (
+        inside, inside_later, average[later].mean(), (low, high))

@@ -109,3 +109,44 @@ def test_covariance_interval_does_not_change_accuracy(tmp_path):
     assert np.abs(e_fine["pos_ned"] - e_coarse["pos_ned"]).max() < 1e-3
     assert np.abs(e_fine["att"] - e_coarse["att"]).max() < 1e-3
     np.testing.assert_allclose(coarse["pos_std_n"], fine["pos_std_n"], rtol=2e-3)
+
+
+
+def test_gyro_vibration_noise_adds_gain_squared_v_squared_t_to_the_attitude_variance():
+    """[imu] gyro_arw_per_vibration: over 20 s of a perfect stationary IMU whose gyro reads a
+    vibration (+A, -A, -A, +A rad/s, repeating, on every axis: |omega_k - omega_(k-1)|^2 / 2
+    averages v^2 = 3 A^2), the attitude covariance grows by gain^2 v^2 T I more than without
+    the key (the extra white noise, Navigator._vibration), to 1e-6 of that; the vibration
+    itself integrates to nothing (the attitude is that of the run without it to 1e-9 rad)."""
+    from dataclasses import replace
+    from ins_gnss.initialization import find_start
+    from ins_gnss.navigator import Navigator
+    from test_consistency import as_inputs
+    result = simulate.simulate(profile="stationary", duration=30.0, imu_rate=100.0,
+                               gnss_rate=1.0, imu_errors="perfect", seed=3)
+    imu, gnss, config = as_inputs(result)
+    A, gain = 0.01, 2e-3                    # rad/s, sqrt(s)
+    dt = float(np.median(np.diff(imu.time)))
+    start = find_start(config, imu, gnss)   # the alignment on the data without the vibration
+    k = start.first_imu                     # (its sample may be cut at the start: not vibrated)
+    stop = k + 1 + 2000                     # then 20 s of the pattern: whole periods
+    sign = np.zeros(len(imu.time))
+    sign[k + 1:] = np.array([1.0, -1.0, -1.0, 1.0])[np.arange(len(imu.time) - k - 1) % 4]
+    vibrated = imu.dtheta_b + (sign * A * dt)[:, None]
+
+    def run(g, increments):
+        cfg = replace(config, imu=replace(config.imu, gyro_vibration_gain=g))
+        nav = Navigator(cfg, start.initial, frame=start.frame,
+                        previous_imu_time=start.previous_imu_time)
+        nav.push_imu_array(imu.time[k:stop], increments[k:stop], imu.dv_b[k:stop])
+        return nav
+
+    P_off = run(0.0, vibrated).covariance[0:3, 0:3]
+    on = run(gain, vibrated)
+    step = np.diff(sign[k:stop]) * A                  # each sample's rate change per axis
+    expected = gain ** 2 * np.sum(3.0 * step ** 2 / 2.0) * dt
+    assert abs(expected / (gain ** 2 * 3.0 * A ** 2 * 20.0) - 1.0) < 1e-3      # v^2 = 3 A^2
+    np.testing.assert_allclose(on.covariance[0:3, 0:3] - P_off, expected * np.eye(3), rtol=0,
+                               atol=1e-6 * expected)
+    still = run(gain, imu.dtheta_b)
+    assert np.abs(on.state.C_b_t @ still.state.C_b_t.T - np.eye(3)).max() < 1e-9

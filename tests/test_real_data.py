@@ -18,9 +18,10 @@ DEG_PER_HOUR = np.pi / 180 / 3600
 MILLI_G = 9.80665e-3
 
 
-def solve(name, gnss_file="gnss.csv", gnss=None):
+def solve(name, gnss_file="gnss.csv", gnss=None, config=None):
+    """(solution columns, RunSummary) of a shipped log with its config (or `config`)."""
     folder = DATA / name
-    config = load_config(folder / "config.toml")
+    config = load_config(folder / "config.toml") if config is None else config
     imu = io.read_imu(folder / "imu.csv")
     gnss = gnss if gnss is not None else io.read_gnss(folder / gnss_file)
     blocks = []
@@ -67,17 +68,20 @@ def test_rtklib_drift_in_withheld_windows(length, median_max, worst_max):
     assert covered > 0.7, covered
 
 
-def withheld_drift(length):
-    """rtklibexplorer_drive with its fixes withheld for `length` s every 60 s: (the largest
+def withheld_drift(length, period=60.0, first=60.0, starts=None, config=None):
+    """rtklibexplorer_drive with its fixes withheld in windows of `length` s: every `period` s
+    from `first` s after the first fix while a window ends 20 s before the last fix, or at
+    `starts` (s, GPS seconds of week); `config` instead of the shipped one. Returns (the largest
     horizontal error against the reference inside each window (m), the share of the withheld
     epochs whose north and east errors are inside 3 sigma)."""
     folder = DATA / "rtklibexplorer_drive"
     g = io.read_gnss(folder / "gnss.csv")
-    starts = np.arange(g.time[0] + 60.0, g.time[-1] - length - 20.0, 60.0)
+    if starts is None:
+        starts = np.arange(g.time[0] + first, g.time[-1] - length - 20.0, period)
     keep = np.ones(len(g), bool)
     for s0 in starts:
         keep &= ~((g.time > s0) & (g.time < s0 + length))
-    sol, _ = solve("rtklibexplorer_drive", gnss=g.subset(keep))
+    sol, _ = solve("rtklibexplorer_drive", gnss=g.subset(keep), config=config)
     err = solution_errors(sol, io.read_table(folder / "reference.csv"))
     drift, covered = [], []
     for s0 in starts:

@@ -347,6 +347,24 @@ def test_velocity_latency_streamed_late_gives_the_batch_solution(case):
     assert position_difference(batch_lagged, batch) > 1e-3
 
 
+def test_gyro_vibration_noise_streamed_late_gives_the_batch_solution(case):
+    """[imu] gyro_arw_per_vibration (its vibration summed over each covariance interval, across
+    chunks and checkpoints): fixes pushed 0.1 s late one sample at a time (a re-run from a
+    checkpoint for each) give the batch run's solution and sigmas (1e-6), and the key changes
+    them (the sigmas by more than 1 %)."""
+    imu, gnss, config, batch, _ = case
+    vibrating = replace(config, imu=replace(config.imu, gyro_vibration_gain=0.2))
+    blocks = []
+    navigate(vibrating, imu, gnss, sink=blocks.append)
+    batch_vibrating = {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
+    nav, sol, reads = stream(imu, gnss, vibrating)
+    assert not [r for r in reads if r[0] == "refused"]
+    assert position_difference(sol, batch_vibrating) < 1e-6
+    for column in ("pos_std_n", "vel_std_e", "yaw_std"):
+        np.testing.assert_allclose(sol[column], batch_vibrating[column], rtol=1e-6)
+    assert np.max(np.abs(batch_vibrating["yaw_std"] / batch["yaw_std"] - 1.0)) > 0.01
+
+
 def test_fixes_without_rows_make_one_record_each_with_a_velocity_latency(case):
     """A fix pushed without a source row (push_gnss, index -1) whose velocity part [gnss]
     velocity_latency moves 0.3 s earlier is still one per-fix record: the row-less run's records
