@@ -734,14 +734,18 @@ class Navigator:
                         np.array([op.vib_dt]) if self._vibration_gain2 else None)
         self._open = _OpenInterval(self._state.time)
 
-    def _interval_matrices(self, T, dv_t, C_dt, f_dt, w_dt, state, vib_dt=None):
+    def _interval_matrices(self, T, dv_t, C_dt, f_dt, w_dt, state, vib_dt=None, q_iso=None,
+                           G_iso=None):
         """(Phi_0k, Q_0k) composed over consecutive intervals of lengths T (m,) from the sums
         of _OpenInterval: F from the mean specific force and the mean attitude; with vib_dt
         (m,) the gyro white-noise PSD of each interval is q_g + gain^2 vib_dt / T ([imu]
-        gyro_arw_per_vibration), carried by G's gyro-noise columns (their PSD set to 1)."""
+        gyro_arw_per_vibration; _vibration_matrices, which passes the diagonal paths' q_iso and
+        G_iso stack)."""
         if vib_dt is not None:
             return self._vibration_matrices(T, dv_t, C_dt, f_dt, w_dt, state, vib_dt)
         layout = self.layout
+        if not layout.motion_coupled and q_iso is None:
+            q_iso = self._q_iso
         if len(T) == 1 and not layout.motion_coupled:
             # one interval (every measurement epoch): F written into a copy of its constant part
             # (system_matrices' equations), G Q G^T = diag(_q_iso)
@@ -751,7 +755,7 @@ class Navigator:
             F[em.PSI, em.BG] = F[em.VEL, em.BA] = -frames.orthonormalize(C_dt[0] * inv_T)
             n = layout.n
             Phi_0, Q_0 = np.empty((1, n, n)), np.empty((1, n, n))
-            kernels.discretize(1, n, n, F[None], self._G_iso[None], self._q_iso,
+            kernels.discretize(1, n, n, F[None], self._G_iso[None], q_iso,
                                np.ascontiguousarray(T, dtype=float), Phi_0, Q_0)
             return Phi_0, Q_0
         inv_T = 1.0 / T
@@ -766,25 +770,39 @@ class Navigator:
                                   m_a=state.m_a, m_g=state.m_g)
             return em.discretize_composed(F, G, self._q_diag, T)
         F = em.system_matrices(layout, C, f_ib_t, None, None, constant=self._F0)
-        return em.discretize_composed(F, self._G_iso_stack(len(T)), self._q_iso, T)
+        G = self._G_iso_stack(len(T)) if G_iso is None else G_iso
+        return em.discretize_composed(F, G, q_iso, T)
 
     def _vibration_matrices(self, T, dv_t, C_dt, f_dt, w_dt, state, vib_dt):
-        """_interval_matrices with the vibration's gyro noise: G of the general path (the
-        attitude-dependent one, also without scale factors: G Q G^T then varies by interval)
-        with its gyro white-noise columns times sqrt(q_g + gain^2 vib_dt / T), their PSD 1."""
+        """_interval_matrices with the vibration's gyro noise, PSD q_g + gain^2 vib_dt / T per
+        interval. Without scale factors or misalignment G Q G^T stays diagonal (_G_iso): the
+        attitude rows' noise is that PSD, carried by G's attitude diagonal (their PSD set to 1)
+        when there are several intervals. Otherwise G of the general path with its gyro
+        white-noise columns times the square root of that PSD (their PSD 1)."""
         layout = self.layout
         inv_T = 1.0 / T
+        q_gyro = self._q_diag[em.W_G][0] + self._vibration_gain2 * vib_dt * inv_T
+        if not layout.motion_coupled:
+            q = self._q_iso.copy()
+            if len(T) == 1:
+                q[em.PSI] = q_gyro[0]
+                Phi_0, Q_0 = self._interval_matrices(T, dv_t, C_dt, f_dt, w_dt, state,
+                                                     q_iso=q)
+                return Phi_0, Q_0
+            q[em.PSI] = 1.0
+            G = self._G_iso_stack(len(T)).copy()
+            root = np.sqrt(q_gyro)
+            for i in range(3):
+                G[:, i, i] = root
+            return self._interval_matrices(T, dv_t, C_dt, f_dt, w_dt, state, q_iso=q, G_iso=G)
         C = C_dt * inv_T[:, None, None]
         C = C @ (_HALF_THREE_I - 0.5 * np.swapaxes(C, 1, 2) @ C)     # orthonormalized mean
-        coupled = layout.motion_coupled
         F = em.system_matrices(layout, C, dv_t * inv_T[:, None], None, None,
-                               f_dt * inv_T[:, None] if coupled else None,
-                               w_dt * inv_T[:, None] if coupled else None, state.s_a, state.s_g,
-                               constant=self._F0, m_a=state.m_a, m_g=state.m_g)
+                               f_dt * inv_T[:, None], w_dt * inv_T[:, None], state.s_a,
+                               state.s_g, constant=self._F0, m_a=state.m_a, m_g=state.m_g)
         G = em.noise_matrices(layout, C, state.s_a, state.s_g, constant=self._G0,
                               m_a=state.m_a, m_g=state.m_g)
         q = self._q_diag.copy()
-        q_gyro = q[em.W_G][0] + self._vibration_gain2 * vib_dt * inv_T
         q[em.W_G] = 1.0
         G[:, :, em.W_G] *= np.sqrt(q_gyro)[:, None, None]
         return em.discretize_composed(F, G, q, T)

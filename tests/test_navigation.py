@@ -112,12 +112,15 @@ def test_covariance_interval_does_not_change_accuracy(tmp_path):
 
 
 
-def test_gyro_vibration_noise_adds_gain_squared_v_squared_t_to_the_attitude_variance():
+@pytest.mark.parametrize("scale_factor_ppm", [0.0, 100.0])
+def test_gyro_vibration_noise_adds_gain_squared_v_squared_t_to_the_attitude_variance(
+        scale_factor_ppm):
     """[imu] gyro_arw_per_vibration: over 20 s of a perfect stationary IMU whose gyro reads a
     vibration (+A, -A, -A, +A rad/s, repeating, on every axis: |omega_k - omega_(k-1)|^2 / 2
     averages v^2 = 3 A^2), the attitude covariance grows by gain^2 v^2 T I more than without
     the key (the extra white noise, Navigator._vibration), to 1e-6 of that; the vibration
-    itself integrates to nothing (the attitude is that of the run without it to 1e-9 rad)."""
+    itself integrates to nothing (the attitude is that of the run without it to 1e-9 rad).
+    With scale-factor states (the covariance's general path) as without (its diagonal one)."""
     from dataclasses import replace
     from ins_gnss.initialization import find_start
     from ins_gnss.navigator import Navigator
@@ -125,6 +128,7 @@ def test_gyro_vibration_noise_adds_gain_squared_v_squared_t_to_the_attitude_vari
     result = simulate.simulate(profile="stationary", duration=30.0, imu_rate=100.0,
                                gnss_rate=1.0, imu_errors="perfect", seed=3)
     imu, gnss, config = as_inputs(result)
+    config = replace(config, imu=replace(config.imu, gyro_scale_factor_std=scale_factor_ppm * 1e-6))
     A, gain = 0.01, 2e-3                    # rad/s, sqrt(s)
     dt = float(np.median(np.diff(imu.time)))
     start = find_start(config, imu, gnss)   # the alignment on the data without the vibration
