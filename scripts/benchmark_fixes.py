@@ -7,6 +7,8 @@ Seeded simulated logs, cached beside benchmark.py's (--cache-dir):
          1, 5 and 10 Hz GNSS files are the 20 Hz file decimated, so the four runs share the IMU
          file. `ins-gnss run ... -q` end to end for each: wall time, the ratio to the 1 Hz run
          and the cost of one more fix, (t(rate) - t(1 Hz)) / (fixes(rate) - fixes(1 Hz)).
+* vibration: the 20 Hz run again with `[imu] gyro_arw_per_vibration = 0.42` (a copy of the
+         config beside the cached log; this version only): its cost against the 20 Hz run.
 * aircraft: a 15 min aircraft log, 200 Hz IMU (180,001 rows), 5 Hz fixes: end to end, epochs/s.
 * streaming: the 10 min log pushed through the Python API one sample at a time
          (Navigator.push_imu), the 1 Hz fixes handed over 0.1 s late, the position read at
@@ -32,6 +34,7 @@ sys.path.insert(0, str(REPO))
 from benchmark import cache_dir, machine, _env_for            # noqa: E402  (same folder)
 
 RATES = (1, 5, 10, 20)
+VIBRATION_K = 0.42             # deg/sqrt(h) per deg/s, the vibration case's gyro_arw_per_vibration
 CACHE_VERSION = 1
 
 
@@ -150,6 +153,17 @@ def filterpy_floor(env):
     return tuple(float(v) for v in p.stdout.split())
 
 
+def vibration_config(folder: Path) -> Path:
+    """The log's config with [imu] gyro_arw_per_vibration = VIBRATION_K, written beside it."""
+    text = (folder / "config.toml").read_text()
+    line = f"gyro_arw_per_vibration = {VIBRATION_K}\n"
+    text = text.replace("[imu]\n", "[imu]\n" + line, 1) if "[imu]\n" in text else (
+        text + "\n[imu]\n" + line)
+    path = folder / "config_vibration.toml"
+    path.write_text(text)
+    return path
+
+
 def measure(folders, envs, repeat) -> dict:
     """Every case for every package root (label -> env), interleaved case by case, so that a
     ratio between two roots compares runs made minutes apart on the same machine."""
@@ -159,6 +173,9 @@ def measure(folders, envs, repeat) -> dict:
         for label, env in envs.items():
             out[label]["rates"][rate], out[label]["rates_cpu"][rate] = run_e2e(
                 rates / "imu.csv", rates / f"gnss_{rate}hz.csv", rates / "config.toml", env, repeat)
+    out["this"]["vibration_20hz"], out["this"]["vibration_20hz_cpu"] = run_e2e(
+        rates / "imu.csv", rates / "gnss_20hz.csv", vibration_config(rates), envs["this"],
+        repeat)
     for label, env in envs.items():
         out[label]["aircraft_s"], out[label]["aircraft_cpu_s"] = run_e2e(
             air / "imu.csv", air / "gnss.csv", air / "config.toml", env, repeat)
@@ -208,6 +225,11 @@ def main(argv=None) -> int:
                          f", {1e6 * (t - base) / (fixes[rate] - fixes[1]):4.0f} us/extra fix")
                 cells.append(f"{t:6.2f} s, {t / base:4.2f} x 1 Hz{extra}")
             print(f"  {rate:2d} Hz fixes ({fixes[rate]:5d}): " + " | ".join(cells))
+        if "vibration_20hz" in r:
+            print(f"  20 Hz fixes with gyro_arw_per_vibration = {VIBRATION_K}: "
+                  f"{r['vibration_20hz']:6.2f} s, {r['vibration_20hz'] / r['rates'][20]:4.2f} x "
+                  f"the 20 Hz run | CPU {r['vibration_20hz_cpu']:6.2f} s, "
+                  f"{r['vibration_20hz_cpu'] / r['rates_cpu'][20]:4.2f} x")
         print(f"  aircraft, 15 min, 200 Hz IMU, 5 Hz fixes: {r['aircraft_s']:.2f} s "
               f"(CPU {r['aircraft_cpu_s']:.2f} s), {r['aircraft_epochs_per_s']:,.0f} epochs/s "
               f"end to end")
