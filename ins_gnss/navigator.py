@@ -171,7 +171,7 @@ class Navigator:
                                     augmented=correlated_error_states(config) + tuple(states))
         self.n_states = self.layout.n
         self._q_diag = em.noise_psd_for(self.layout, config.imu)
-        self._vibration_gain2 = float(getattr(config.imu, "gyro_vibration_gain", 0.0)) ** 2
+        self._vibration_gain2 = float(config.imu.gyro_vibration_gain) ** 2
         self.lever_arm_b = np.asarray(config.lever_arm_b, float)
         self.max_latency = float(config.max_latency)
         self._interval = float(config.covariance_interval)
@@ -731,8 +731,13 @@ class Navigator:
         one = lambda v: v[None]
         self._propagate(np.array([self._state.time]), np.array([op.T]), one(op.dv_t),
                         one(op.C_dt), one(op.f_dt), one(op.w_dt), self._state,
-                        np.array([op.vib_dt]) if self._vibration_gain2 else None)
+                        self._open_vibration(op))
         self._open = _OpenInterval(self._state.time)
+
+    def _open_vibration(self, op):
+        """The open interval's vib_dt as the one-interval array _interval_matrices takes, or
+        None without [imu] gyro_arw_per_vibration."""
+        return np.array([op.vib_dt]) if self._vibration_gain2 else None
 
     def _interval_matrices(self, T, dv_t, C_dt, f_dt, w_dt, state, vib_dt=None, q_iso=None,
                            G_iso=None):
@@ -844,8 +849,7 @@ class Navigator:
         one = lambda v: v[None]
         Phi_0, Q_0 = self._interval_matrices(np.array([op.T]), one(op.dv_t), one(op.C_dt),
                                              one(op.f_dt), one(op.w_dt), self._state,
-                                             np.array([op.vib_dt]) if self._vibration_gain2
-                                             else None)
+                                             self._open_vibration(op))
         P = Phi_0[0] @ self.filter.P @ Phi_0[0].T + Q_0[0]
         return 0.5 * (P + P.T)
 
