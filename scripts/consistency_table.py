@@ -92,10 +92,12 @@ GROUPS = {"pos": ("pos_n", "pos_e", "pos_d"), "vel": ("vel_n", "vel_e", "vel_d")
 
 
 def white_model(config):
-    """The config with the filter told nothing of correlated GNSS error, scale factors or
-    misalignment: the 15-state engine of before issue 10."""
+    """The config with the filter told nothing of correlated GNSS error, scale factors,
+    misalignment or vibration ([imu] gyro_arw_per_vibration): the 15-state engine of before
+    issue 10."""
     imu = dataclasses.replace(config.imu, accel_scale_factor_std=0.0, gyro_scale_factor_std=0.0,
-                              accel_misalignment_std=0.0, gyro_misalignment_std=0.0)
+                              accel_misalignment_std=0.0, gyro_misalignment_std=0.0,
+                              gyro_vibration_gain=0.0)
     return dataclasses.replace(config, imu=imu, gnss_correlation_time=0.0,
                                gnss_correlated_fraction=0.0)
 

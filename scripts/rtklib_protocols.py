@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Every withheld-fix protocol the README quotes for rtklibexplorer_drive, for the shipped
 config or one changed by --set: the horizontal and down RMS with every fix, then for each
-protocol the largest horizontal error in each window (median, RMS and worst, m) and the share
+protocol the largest horizontal error in each window (median, mean, RMS and worst, m) and the share
 of the withheld epochs whose north and east errors are inside 3 sigma.
 
     python scripts/rtklib_protocols.py [--set SECTION.KEY=VALUE ...]
@@ -47,11 +47,13 @@ def main(argv=None):
     fig = evaluate.evaluate(sol, io.read_table(DATA / "rtklibexplorer_drive" / "reference.csv"))
     print(f"rtklibexplorer_drive{' with ' + ', '.join(args.set) if args.set else ''}: every fix: "
           f"horizontal RMS {fig['horizontal_rms']:.3f} m, down {fig['pos_d_rms']:.3f} m")
-    print(f"  {'fixes withheld':34s} {'median':>7s} {'RMS':>7s} {'worst':>7s}   inside 3 sigma")
+    print(f"  {'fixes withheld':34s} {'median':>7s} {'mean':>7s} {'RMS':>7s} {'worst':>7s}   "
+          "inside 3 sigma")
     for label, kwargs in protocols():
         drift, covered = withheld_drift(config=config, **kwargs)
         drift = np.array(drift)
-        print(f"  {label:34s} {np.median(drift):7.2f} {np.sqrt(np.mean(drift ** 2)):7.2f} "
+        print(f"  {label:34s} {np.median(drift):7.2f} {drift.mean():7.2f} "
+              f"{np.sqrt(np.mean(drift ** 2)):7.2f} "
               f"{drift.max():7.1f}   {100 * covered:.0f} %")
 
 

@@ -112,8 +112,15 @@ def rtk_windows(kind):
     return [(RTK_T0 + a, RTK_T0 + a + 60.0) for a in (60.0, 210.0, 360.0)]
 
 
-def rtk_case(vehicle, windows):
+def rtk_case(vehicle, windows, settings=()):
+    """(largest horizontal error per window (m), share of the withheld epochs inside 3 sigma)
+    of rtklibexplorer_drive with its config, the [vehicle] keys `vehicle` and `settings`
+    ("SECTION.KEY=VALUE", the value in TOML) and its fixes withheld in `windows`."""
     document = tomllib.loads((RTKLIB / "config.toml").read_text())
+    for setting in settings:
+        key, _, value = setting.partition("=")
+        section, _, name = key.partition(".")
+        document.setdefault(section, {})[name] = tomllib.loads(f"v = {value}")["v"]
     document["vehicle"] = vehicle
     g = io.read_gnss(RTKLIB / "gnss.csv")
     keep = np.ones(len(g), bool)
@@ -132,15 +139,20 @@ def rtk_case(vehicle, windows):
     return np.array(drift), float(np.mean(np.concatenate(inside3)))
 
 
-def rtk_table():
-    print("\nrtklibexplorer_drive, shipped config plus [vehicle] keys\n")
+def rtk_table(settings=()):
+    print(f"\nrtklibexplorer_drive, shipped config{' with ' + ', '.join(settings) if settings else ''}"
+          " plus [vehicle] keys\n")
     print("| windows | aid | drift RMS (m) | mean (m) | worst (m) | inside 3 sigma |")
     print("|---|---|---|---|---|---|")
+    per_window = []
     for kind in ("15 s every 45 s", "60 s every 150 s"):
         for name, vehicle in RTK_AIDS:
-            drift, cover = rtk_case(vehicle, rtk_windows(kind))
+            drift, cover = rtk_case(vehicle, rtk_windows(kind), settings)
             print(f"| {kind} ({len(drift)}) | {name} | {np.sqrt(np.mean(drift ** 2)):.2f} | "
                   f"{drift.mean():.2f} | {drift.max():.2f} | {cover * 100:.0f} % |", flush=True)
+            if kind.startswith("60"):
+                per_window.append(f"{name} {' '.join(f'{d:.1f}' for d in drift)}")
+    print("\n60 s every 150 s, largest horizontal error per window (m): " + "; ".join(per_window))
 
 
 def main(argv=None):
@@ -148,13 +160,16 @@ def main(argv=None):
     parser.add_argument("--sim", action="store_true")
     parser.add_argument("--rtklib", action="store_true")
     parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                        help="a change to the rtklib config (TOML value), e.g. "
+                             "imu.gyro_arw_per_vibration=0")
     parser.add_argument("--outage", type=float, default=120.0, metavar="S",
                         help="start of the simulated 60 s outage after the start (default 120)")
     args = parser.parse_args(argv)
     both = not (args.sim or args.rtklib)
     load_config(RTKLIB / "config.toml")               # fail early on a broken checkout
     if args.rtklib or both:
-        rtk_table()
+        rtk_table(args.set)
     if args.sim or both:
         sim_table(args.seeds, args.outage)
 

@@ -1,0 +1,115 @@
+#!/usr/bin/env python3
+"""The log-likelihood of a shipped log's GNSS innovations, for its config or for a sweep of one
+config key: a noise figure chosen from the fixes alone (issue 10).
+
+For a Gaussian filter the innovations dz_k of the fixes, with their predicted covariances
+S_k = H_k P_k^- H_k^T + R_k, are independent, and the log-likelihood of the data given the
+model is (the prediction-error decomposition; Schweppe 1965, Mehra 1970)
+
+    log L = -1/2 sum_k (dz_k^T S_k^-1 dz_k + log det S_k + m_k log 2 pi).
+
+A noise figure of the model is best supported by the fixes where log L peaks; two nats below
+the peak is the approximate 95 % interval of one figure (likelihood ratio, chi-square(1)/2 =
+1.92). It is printed per measurement kind (position, velocity), each from its own block of S,
+from the update events of the Navigator's epoch log (the P before the update, H, R and dz of
+every accepted measurement, as the smoother reads them), with the median NIS/dof beside it.
+
+    python scripts/innovation_likelihood.py rtklibexplorer_drive \
+        --sweep imu.gyro_arw_per_vibration=0,0.42,0.85,1.5 [--set SECTION.KEY=VALUE ...]
+
+Only the accepted measurements enter (a gated-out fix has no update event); the logs shipped
+with gate_probability = 1 use every fix. The case is a folder of data/real/.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+for folder in (REPO, REPO / "scripts"):
+    if str(folder) not in sys.path:
+        sys.path.insert(0, str(folder))
+
+from ins_gnss import error_model as em, io, pipeline  # noqa: E402
+from consistency_table import with_settings  # noqa: E402  (same folder)
+
+DATA = REPO / "data" / "real"
+KINDS = (("position", em.POS), ("velocity", em.VEL))
+
+
+class UpdateTerms:
+    """Epoch-log hook: for each update event, the NIS, log det S and size of each kind's block
+    of the stacked innovation, the rows told apart by H: a GNSS position row is a unit row in
+    the position columns, a velocity row in the velocity columns (rows of other aids, none in
+    the shipped logs' configs, are left out)."""
+
+    def __init__(self):
+        self.terms = {kind: [] for kind, _ in KINDS}
+
+    def __call__(self, event):
+        if event["type"] != "update":
+            return
+        H, dz = event["H"], np.asarray(event["dz"], float)
+        S = H @ event["P_prior"] @ H.T + event["R"]
+        for kind, columns in KINDS:
+            block = H[:, columns]
+            rows = np.flatnonzero((np.count_nonzero(block, axis=1) == 1)
+                                  & (block.sum(axis=1) == 1.0))
+            if rows.size == 0:
+                continue
+            S_k, dz_k = S[np.ix_(rows, rows)], dz[rows]
+            logdet = np.linalg.slogdet(S_k)[1]
+            self.terms[kind].append((float(dz_k @ np.linalg.solve(S_k, dz_k)), logdet,
+                                     rows.size))
+
+
+def likelihood(case: str, settings: list[str]) -> dict:
+    """{kind: (fixes, log L (nats), median NIS/dof)} of the case's run with `settings`."""
+    folder = DATA / case
+    config = with_settings(folder / "config.toml", settings)
+    hook = UpdateTerms()
+    pipeline.navigate(config, io.read_imu(folder / "imu.csv"), io.read_gnss(folder / "gnss.csv"),
+                      epoch_log=hook)
+    out = {}
+    for kind, terms in hook.terms.items():
+        if not terms:
+            continue
+        nis, logdet, dof = (np.array(c, float) for c in zip(*terms))
+        log_l = -0.5 * float(np.sum(nis + logdet + dof * math.log(2.0 * math.pi)))
+        out[kind] = (len(terms), log_l, float(np.median(nis / dof)))
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("case", help="a folder of data/real/, e.g. rtklibexplorer_drive")
+    ap.add_argument("--sweep", metavar="SECTION.KEY=V1,V2,...",
+                    help="run once per value of one key")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="fixed changes to the config, for every run")
+    args = ap.parse_args(argv)
+    if not (DATA / args.case / "config.toml").exists():
+        ap.error(f"no shipped log {args.case!r} in {DATA}")
+    runs = [("shipped config", [])]
+    if args.sweep:
+        key, _, values = args.sweep.partition("=")
+        if not values:
+            ap.error("--sweep needs SECTION.KEY=V1,V2,...")
+        runs = [(f"{key} = {v}", [f"{key}={v}"]) for v in values.split(",")]
+    results = [(label, likelihood(args.case, args.set + extra)) for label, extra in runs]
+    kinds = [k for k, _ in KINDS if k in results[0][1]]
+    best = {k: max(r[k][1] for _, r in results) for k in kinds}
+    print(f"{args.case}{' with ' + ', '.join(args.set) if args.set else ''}: log-likelihood of "
+          "the fixes' innovations (nats; below the best of the sweep), median NIS/dof")
+    for label, r in results:
+        cells = [f"{k} {r[k][1]:10.1f} ({r[k][1] - best[k]:7.1f}) {r[k][2]:.3f}" for k in kinds]
+        print(f"  {label:40s} " + " | ".join(cells))
+    print("  fixes: " + ", ".join(f"{k} {results[0][1][k][0]}" for k in kinds))
+
+
+if __name__ == "__main__":
+    main()
