@@ -18,7 +18,8 @@ every accepted measurement, as the smoother reads them), with the median NIS/dof
         --sweep imu.gyro_arw_per_vibration=0,0.42,0.85,1.5 [--set SECTION.KEY=VALUE ...]
 
 Only the accepted measurements enter (a gated-out fix has no update event); the logs shipped
-with gate_probability = 1 use every fix. The case is a folder of data/real/.
+with gate_probability = 1 use every fix. The case is a folder of data/real/ or any folder that
+holds a config.toml, imu.csv and gnss.csv (e.g. what `ins-gnss simulate -o DIR` writes).
 """
 from __future__ import annotations
 
@@ -67,9 +68,10 @@ class UpdateTerms:
                                      rows.size))
 
 
-def likelihood(case: str, settings: list[str]) -> dict:
-    """{kind: (fixes, log L (nats), median NIS/dof)} of the case's run with `settings`."""
-    folder = DATA / case
+def likelihood(folder: Path, settings: list[str]) -> dict:
+    """{kind: (fixes, log L (nats), median NIS/dof)} of the run of a log folder (its
+    config.toml, imu.csv and gnss.csv) with `settings` ("SECTION.KEY=VALUE")."""
+    folder = Path(folder)
     config = with_settings(folder / "config.toml", settings)
     hook = UpdateTerms()
     pipeline.navigate(config, io.read_imu(folder / "imu.csv"), io.read_gnss(folder / "gnss.csv"),
@@ -86,21 +88,24 @@ def likelihood(case: str, settings: list[str]) -> dict:
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("case", help="a folder of data/real/, e.g. rtklibexplorer_drive")
+    ap.add_argument("case", help="a folder of data/real/ (e.g. rtklibexplorer_drive), or the path "
+                    "of any folder with config.toml, imu.csv and gnss.csv")
     ap.add_argument("--sweep", metavar="SECTION.KEY=V1,V2,...",
                     help="run once per value of one key")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="fixed changes to the config, for every run")
     args = ap.parse_args(argv)
-    if not (DATA / args.case / "config.toml").exists():
-        ap.error(f"no shipped log {args.case!r} in {DATA}")
+    folder = DATA / args.case if (DATA / args.case / "config.toml").exists() else Path(args.case)
+    if not all((folder / name).exists() for name in ("config.toml", "imu.csv", "gnss.csv")):
+        ap.error(f"{args.case!r}: neither a shipped log of {DATA} nor a folder with config.toml, "
+                 "imu.csv and gnss.csv")
     runs = [("shipped config", [])]
     if args.sweep:
         key, _, values = args.sweep.partition("=")
         if not values:
             ap.error("--sweep needs SECTION.KEY=V1,V2,...")
         runs = [(f"{key} = {v}", [f"{key}={v}"]) for v in values.split(",")]
-    results = [(label, likelihood(args.case, args.set + extra)) for label, extra in runs]
+    results = [(label, likelihood(folder, args.set + extra)) for label, extra in runs]
     kinds = [k for k, _ in KINDS if k in results[0][1]]
     best = {k: max(r[k][1] for _, r in results) for k in kinds}
     print(f"{args.case}{' with ' + ', '.join(args.set) if args.set else ''}: log-likelihood of "
