@@ -9,8 +9,9 @@ mean NEES of the group's diagonal (`nees`, expected 3).
 
     python scripts/consistency_table.py                   # every case, the shipped model
     python scripts/consistency_table.py --model white     # the same, the filter told nothing of
-                                                          # correlated GNSS error, scale factor
-                                                          # or misalignment (the engine before)
+                                                          # correlated GNSS error, scale factor,
+                                                          # misalignment or vibration (the engine
+                                                          # before issue 10)
     python scripts/consistency_table.py --case robot_consumer --json out.json
     python scripts/consistency_table.py --case robot_consumer --seed 21 --set vehicle.non_holonomic=true
     python scripts/consistency_table.py --case car_mems_1h_outage --sim gnss_correlated_fraction=0
