@@ -12,7 +12,10 @@ A noise figure of the model is best supported by the fixes where log L peaks; tw
 the peak is the approximate 95 % interval of one figure (likelihood ratio, chi-square(1)/2 =
 1.92). It is printed per measurement kind (position, velocity), each from its own block of S,
 from the update events of the Navigator's epoch log (the P before the update, H, R and dz of
-every accepted measurement, as the smoother reads them), with the median NIS/dof beside it.
+every accepted measurement, as the smoother reads them), with the median NIS/dof beside it. A
+kind's sum is the log-likelihood of its own innovations, each conditioned on every measurement
+before it; where both kinds share one update (no velocity_latency) it takes each kind's
+marginal at that epoch (a composite likelihood: the two sums are then not to be added).
 
     python scripts/innovation_likelihood.py rtklibexplorer_drive \
         --sweep imu.gyro_arw_per_vibration=0,0.42,0.85,1.5 [--set SECTION.KEY=VALUE ...]
