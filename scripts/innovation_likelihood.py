@@ -39,6 +39,7 @@ for folder in (REPO, REPO / "scripts"):
         sys.path.insert(0, str(folder))
 
 from ins_gnss import error_model as em, io, pipeline  # noqa: E402
+from ins_gnss.errors import InputError  # noqa: E402
 from consistency_table import with_settings  # noqa: E402  (same folder)
 
 DATA = REPO / "data" / "real"
@@ -108,7 +109,10 @@ def main(argv=None):
         if not values:
             ap.error("--sweep needs SECTION.KEY=V1,V2,...")
         runs = [(f"{key} = {v}", [f"{key}={v}"]) for v in values.split(",")]
-    results = [(label, likelihood(folder, args.set + extra)) for label, extra in runs]
+    try:
+        results = [(label, likelihood(folder, args.set + extra)) for label, extra in runs]
+    except InputError as exc:                  # a bad --set / --sweep key or value, a bad file
+        ap.error(str(exc))
     kinds = [k for k, _ in KINDS if k in results[0][1]]
     best = {k: max(r[k][1] for _, r in results) for k in kinds}
     print(f"{args.case}{' with ' + ', '.join(args.set) if args.set else ''}: log-likelihood of "

@@ -24,6 +24,7 @@ for folder in (REPO, REPO / "scripts", REPO / "tests"):
         sys.path.insert(0, str(folder))
 
 from ins_gnss import evaluate, io  # noqa: E402
+from ins_gnss.errors import InputError  # noqa: E402
 from consistency_table import with_settings  # noqa: E402  (same folder)
 from test_real_data import DATA, solve, withheld_drift  # noqa: E402  (the tests' runs)
 
@@ -42,7 +43,10 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     args = ap.parse_args(argv)
-    config = with_settings(DATA / "rtklibexplorer_drive" / "config.toml", args.set)
+    try:
+        config = with_settings(DATA / "rtklibexplorer_drive" / "config.toml", args.set)
+    except InputError as exc:                  # a bad --set key or value
+        ap.error(str(exc))
     sol, _ = solve("rtklibexplorer_drive", config=config)
     fig = evaluate.evaluate(sol, io.read_table(DATA / "rtklibexplorer_drive" / "reference.csv"))
     print(f"rtklibexplorer_drive{' with ' + ', '.join(args.set) if args.set else ''}: every fix: "
