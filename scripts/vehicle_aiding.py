@@ -32,6 +32,7 @@ sys.path.insert(0, str(REPO / "tests"))
 
 from ins_gnss import frames, io, pipeline, simulate  # noqa: E402
 from ins_gnss.config import load_config, parse_config  # noqa: E402
+from ins_gnss.errors import InputError  # noqa: E402
 
 from helpers import solution_errors  # noqa: E402
 
@@ -168,6 +169,12 @@ def main(argv=None):
     args = parser.parse_args(argv)
     both = not (args.sim or args.rtklib)
     load_config(RTKLIB / "config.toml")               # fail early on a broken checkout
+    if args.set:
+        from consistency_table import with_settings    # same folder: checks every --set
+        try:
+            with_settings(RTKLIB / "config.toml", args.set)
+        except InputError as exc:                      # a bad key or value: exit 2, no traceback
+            parser.error(str(exc))
     if args.rtklib or both:
         rtk_table(args.set)
     if args.sim or both:
