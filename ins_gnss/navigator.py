@@ -739,21 +739,25 @@ class Navigator:
         None without [imu] gyro_arw_per_vibration."""
         return np.array([op.vib_dt]) if self._vibration_gain2 else None
 
-    def _interval_matrices(self, T, dv_t, C_dt, f_dt, w_dt, state, vib_dt=None, q_iso=None,
-                           G_iso=None):
+    def _interval_matrices(self, T, dv_t, C_dt, f_dt, w_dt, state, vib_dt=None):
         """(Phi_0k, Q_0k) composed over consecutive intervals of lengths T (m,) from the sums
-        of _OpenInterval: F from the mean specific force and the mean attitude; with vib_dt
-        (m,) the gyro white-noise PSD of each interval is q_g + gain^2 vib_dt / T ([imu]
-        gyro_arw_per_vibration; _vibration_matrices, which passes the diagonal paths' q_iso and
-        G_iso stack)."""
-        if vib_dt is not None:
-            return self._vibration_matrices(T, dv_t, C_dt, f_dt, w_dt, state, vib_dt)
+        of _OpenInterval: F from the mean specific force and the mean attitude. With vib_dt (m,)
+        ([imu] gyro_arw_per_vibration) the gyro white-noise PSD of each interval is
+        q_g + gain^2 vib_dt / T: without scale factors or misalignment G Q G^T stays diagonal
+        (_G_iso), the attitude rows' PSD that figure for one interval, or 1 with G's attitude
+        diagonal its square root for several; otherwise the general G's gyro white-noise
+        columns are scaled by that square root (their PSD 1)."""
         layout = self.layout
-        if not layout.motion_coupled and q_iso is None:
+        q_gyro = (None if vib_dt is None
+                  else self._q_diag[em.W_G][0] + self._vibration_gain2 * vib_dt * (1.0 / T))
+        if not layout.motion_coupled:
             q_iso = self._q_iso
+            if q_gyro is not None:
+                q_iso = q_iso.copy()
+                q_iso[em.PSI] = q_gyro[0] if len(T) == 1 else 1.0
         if len(T) == 1 and not layout.motion_coupled:
             # one interval (every measurement epoch): F written into a copy of its constant part
-            # (system_matrices' equations), G Q G^T = diag(_q_iso)
+            # (system_matrices' equations), G Q G^T = diag(q_iso)
             inv_T = 1.0 / float(T[0])
             F = self._F0.copy()
             F[em.VEL, em.PSI] = -frames.skew(dv_t[0] * inv_T)
@@ -773,44 +777,20 @@ class Navigator:
                                    m_a=state.m_a, m_g=state.m_g)
             G = em.noise_matrices(layout, C, state.s_a, state.s_g, constant=self._G0,
                                   m_a=state.m_a, m_g=state.m_g)
-            return em.discretize_composed(F, G, self._q_diag, T)
+            q = self._q_diag
+            if q_gyro is not None:
+                q = q.copy()
+                q[em.W_G] = 1.0
+                G[:, :, em.W_G] *= np.sqrt(q_gyro)[:, None, None]
+            return em.discretize_composed(F, G, q, T)
         F = em.system_matrices(layout, C, f_ib_t, None, None, constant=self._F0)
-        G = self._G_iso_stack(len(T)) if G_iso is None else G_iso
-        return em.discretize_composed(F, G, q_iso, T)
-
-    def _vibration_matrices(self, T, dv_t, C_dt, f_dt, w_dt, state, vib_dt):
-        """_interval_matrices with the vibration's gyro noise, PSD q_g + gain^2 vib_dt / T per
-        interval. Without scale factors or misalignment G Q G^T stays diagonal (_G_iso): the
-        attitude rows' noise is that PSD, carried by G's attitude diagonal (their PSD set to 1)
-        when there are several intervals. Otherwise G of the general path with its gyro
-        white-noise columns times the square root of that PSD (their PSD 1)."""
-        layout = self.layout
-        inv_T = 1.0 / T
-        q_gyro = self._q_diag[em.W_G][0] + self._vibration_gain2 * vib_dt * inv_T
-        if not layout.motion_coupled:
-            q = self._q_iso.copy()
-            if len(T) == 1:
-                q[em.PSI] = q_gyro[0]
-                Phi_0, Q_0 = self._interval_matrices(T, dv_t, C_dt, f_dt, w_dt, state,
-                                                     q_iso=q)
-                return Phi_0, Q_0
-            q[em.PSI] = 1.0
-            G = self._G_iso_stack(len(T)).copy()
+        G = self._G_iso_stack(len(T))
+        if q_gyro is not None:
+            G = G.copy()
             root = np.sqrt(q_gyro)
             for i in range(3):
                 G[:, i, i] = root
-            return self._interval_matrices(T, dv_t, C_dt, f_dt, w_dt, state, q_iso=q, G_iso=G)
-        C = C_dt * inv_T[:, None, None]
-        C = C @ (_HALF_THREE_I - 0.5 * np.swapaxes(C, 1, 2) @ C)     # orthonormalized mean
-        F = em.system_matrices(layout, C, dv_t * inv_T[:, None], None, None,
-                               f_dt * inv_T[:, None], w_dt * inv_T[:, None], state.s_a,
-                               state.s_g, constant=self._F0, m_a=state.m_a, m_g=state.m_g)
-        G = em.noise_matrices(layout, C, state.s_a, state.s_g, constant=self._G0,
-                              m_a=state.m_a, m_g=state.m_g)
-        q = self._q_diag.copy()
-        q[em.W_G] = 1.0
-        G[:, :, em.W_G] *= np.sqrt(q_gyro)[:, None, None]
-        return em.discretize_composed(F, G, q, T)
+        return em.discretize_composed(F, G, q_iso, T)
 
     def _G_iso_stack(self, m):
         """_G_iso repeated m times (m, n, n), contiguous: a prefix of a kept stack, grown by
