@@ -127,11 +127,9 @@ def run(config, imu, gnss):
     return {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
 
 
-def with_settings(path, settings=()):
-    """The config at `path` with each "section.key=value" (value in TOML syntax) set."""
-    if not settings:
-        return load_config(path)
-    document = tomllib.loads(Path(path).read_text())
+def apply_settings(document, settings):
+    """Set each "section.key=value" (value in TOML syntax) in a config document (a dict), in
+    place; InputError for a value that is not TOML (parse_config checks the keys after)."""
     for item in settings:
         name, _, value = item.partition("=")
         section, _, key = name.partition(".")
@@ -140,6 +138,14 @@ def with_settings(path, settings=()):
         except tomllib.TOMLDecodeError:
             raise InputError(f"--set {item!r}: expected SECTION.KEY=VALUE with a TOML value "
                              "(true, 1.5, [0, 0, 1])") from None
+    return document
+
+
+def with_settings(path, settings=()):
+    """The config at `path` with each "section.key=value" (value in TOML syntax) set."""
+    if not settings:
+        return load_config(path)
+    document = apply_settings(tomllib.loads(Path(path).read_text()), settings)
     return parse_config(document, f"{path} with --set")
 
 

@@ -26,9 +26,8 @@ for folder in (REPO, REPO / "scripts", REPO / "tests"):
 from ins_gnss import evaluate, io  # noqa: E402
 from ins_gnss.errors import InputError  # noqa: E402
 from consistency_table import with_settings  # noqa: E402  (same folder)
-from test_real_data import DATA, solve, withheld_drift  # noqa: E402  (the tests' runs)
+from test_real_data import DATA, SOURCE_OUTAGES, solve, withheld_drift  # noqa: E402  (the tests' runs)
 
-SOURCE_OUTAGES = 243258.5 + 40.0 + 45.0 * np.arange(11)   # s, drive_config.py's pattern
 
 
 def protocols():

@@ -29,10 +29,12 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tests"))
+sys.path.insert(0, str(REPO / "scripts"))
 
 from ins_gnss import frames, io, pipeline, simulate  # noqa: E402
 from ins_gnss.config import load_config, parse_config  # noqa: E402
 from ins_gnss.errors import InputError  # noqa: E402
+from consistency_table import apply_settings, with_settings  # noqa: E402  (same folder)
 
 from helpers import solution_errors  # noqa: E402
 
@@ -117,11 +119,7 @@ def rtk_case(vehicle, windows, settings=()):
     """(largest horizontal error per window (m), share of the withheld epochs inside 3 sigma)
     of rtklibexplorer_drive with its config, the [vehicle] keys `vehicle` and `settings`
     ("SECTION.KEY=VALUE", the value in TOML) and its fixes withheld in `windows`."""
-    document = tomllib.loads((RTKLIB / "config.toml").read_text())
-    for setting in settings:
-        key, _, value = setting.partition("=")
-        section, _, name = key.partition(".")
-        document.setdefault(section, {})[name] = tomllib.loads(f"v = {value}")["v"]
+    document = apply_settings(tomllib.loads((RTKLIB / "config.toml").read_text()), settings)
     document["vehicle"] = vehicle
     g = io.read_gnss(RTKLIB / "gnss.csv")
     keep = np.ones(len(g), bool)
@@ -170,8 +168,7 @@ def main(argv=None):
     both = not (args.sim or args.rtklib)
     load_config(RTKLIB / "config.toml")               # fail early on a broken checkout
     if args.set:
-        from consistency_table import with_settings    # same folder: checks every --set
-        try:
+        try:                                           # every --set checked before the runs
             with_settings(RTKLIB / "config.toml", args.set)
         except InputError as exc:                      # a bad key or value: exit 2, no traceback
             parser.error(str(exc))

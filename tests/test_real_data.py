@@ -16,6 +16,9 @@ from helpers import solution_errors
 DATA = Path(__file__).resolve().parent.parent / "data" / "real"
 DEG_PER_HOUR = np.pi / 180 / 3600
 MILLI_G = 9.80665e-3
+# rtklibexplorer_drive: the source's 11 outages of 15 s (drive_config.py's pattern, the gaps
+# of gnss_outages.csv): from 40 s after 243258.5, every 45 s (s, GPS seconds of week)
+SOURCE_OUTAGES = 243258.5 + 40.0 + 45.0 * np.arange(11)
 
 
 def solve(name, gnss_file="gnss.csv", gnss=None, config=None):
@@ -78,8 +81,7 @@ def test_rtklib_source_outages_meet_the_honest_sigma_criterion():
     covered then). Measured: 91 %, RMS 5.86 m, worst 10.7 m (mean 4.97 m against 4.95 m then);
     with the config before the likelihood fit (time_offset 0, gyro_arw_per_vibration 0,
     accel_vrw 1.6) 90 % and worst 13.4 m, which fails here."""
-    starts = 243258.5 + 40.0 + 45.0 * np.arange(11)
-    drift, covered = withheld_drift(15.0, starts=starts)
+    drift, covered = withheld_drift(15.0, starts=SOURCE_OUTAGES)
     drift = np.array(drift)
     assert covered >= 0.8, covered
     assert np.sqrt(np.mean(drift ** 2)) <= 5.87 and drift.max() <= 12.8, np.round(drift, 2)
