@@ -8,6 +8,8 @@
  *   discretize(...)   Phi and Q_d of m covariance epochs (7th-order Taylor series with step
  *                     doubling) composed from the first epoch, Phi_0k = Phi_k ... Phi_1,
  *                     Q_0k = Phi_k Q_0(k-1) Phi_k^T + Q_k, for any state count;
+ *   interval(...)     Phi and Q_d of one covariance interval of the bias-only model with a
+ *                     diagonal G Q G^T (every GNSS fix's), F built from the interval's sums;
  *   user_frames(...)  NED velocity, Euler angles and the rotated sigmas of each solution row.
  *
  * Arrays arrive through the buffer protocol and the outputs are written into buffers the
@@ -471,6 +473,76 @@ static PyObject *discretize(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
+/* interval(n, F0 (n,n), dv_t (3,), C_dt (3,3), T, q_diag (n,), Phi out (n,n), Q out (n,n)):
+   Phi and Q_d of one covariance interval of length T (s) whose F is F0 (the constant part)
+   with the motion blocks of error_model.system_matrices written from the interval's sums
+   (Navigator._OpenInterval): the mean specific force f = dv_t / T and the mean attitude
+   C = orthonormalize(C_dt / T) = C (3/2 I - 1/2 C^T C),
+       F[v, psi] = -[f x],   F[psi, b_g] = F[v, b_a] = -C,
+   and G Q G^T = diag(q_diag) (G = I: the model without scale factors or misalignment, whose
+   noise is the same on every axis of a sensor). n >= 15, the 15 core states first. */
+static PyObject *interval(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *o[6];
+    Buf b[6];
+    int n;
+    double T;
+    if (!PyArg_ParseTuple(args, "iOOOdOOO", &n, &o[0], &o[1], &o[2], &T, &o[3], &o[4], &o[5]))
+        return NULL;
+    if (n < 15 || n > MAX_STATES || !(T > 0.0)) {
+        PyErr_SetString(PyExc_ValueError, "interval: needs 15 <= n and T > 0");
+        return NULL;
+    }
+    const Py_ssize_t nn = (Py_ssize_t)n * n;
+    const Spec specs[6] = {{"F0", nn, n}, {"dv_t", 3, 0}, {"C_dt", 9, 0}, {"q_diag", n, 0},
+                           {"Phi", nn, n}, {"Q", nn, n}};
+    if (get_buffers(o, b, 6, 0x30u, specs) < 0)
+        return NULL;
+    const double *F0 = D(b[0]), *dv_t = D(b[1]), *C_dt = D(b[2]), *q = D(b[3]);
+    double *Phi = D(b[4]), *Q = D(b[5]);
+    double *work = PyMem_Malloc((size_t)(14 * nn) * sizeof(double));
+    if (work == NULL) {
+        release(b, 6);
+        return PyErr_NoMemory();
+    }
+    double *F = work + 12 * nn, *G = work + 13 * nn;
+    Py_BEGIN_ALLOW_THREADS
+    const double inv_T = 1.0 / T;
+    double f[3], C[9], CtC[9], A[9], Cm[9];
+    for (int i = 0; i < 3; i++)
+        f[i] = dv_t[i] * inv_T;
+    for (int i = 0; i < 9; i++)
+        C[i] = C_dt[i] * inv_T;
+    for (int i = 0; i < 3; i++)             /* C^T C */
+        for (int j = 0; j < 3; j++)
+            CtC[3 * i + j] = C[i] * C[j] + C[3 + i] * C[3 + j] + C[6 + i] * C[6 + j];
+    for (int i = 0; i < 9; i++)
+        A[i] = (i % 4 == 0 ? 1.5 : 0.0) - 0.5 * CtC[i];
+    matmul3(C, A, Cm);
+    memcpy(F, F0, (size_t)nn * sizeof(double));
+    const double skew[9] = {0.0, -f[2], f[1], f[2], 0.0, -f[0], -f[1], f[0], 0.0};
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) {
+            F[(3 + i) * n + j] = -skew[3 * i + j];          /* v, psi */
+            F[i * n + 12 + j] = -Cm[3 * i + j];             /* psi, b_g */
+            F[(3 + i) * n + 9 + j] = -Cm[3 * i + j];        /* v, b_a */
+        }
+    memset(G, 0, (size_t)nn * sizeof(double));
+    for (int i = 0; i < n; i++)
+        G[i * n + i] = 1.0;
+    if (n == 15)
+        discretize_step(F, G, q, T, 15, 15, 0, Phi, Q, work);
+    else if (n == 18)
+        discretize_step(F, G, q, T, 18, 18, 0, Phi, Q, work);
+    else
+        discretize_step(F, G, q, T, n, n, 0, Phi, Q, work);
+    Py_END_ALLOW_THREADS
+    PyMem_Free(work);
+    release(b, 6);
+    Py_RETURN_NONE;
+}
+
 /* ------------------------------------------------------------------ user frames */
 /* Per solution row (solution.to_user_frames): C_t^n = C_e^n(lat, lon) C_t^e, then
  *   v_n = C_t^n v_tb_t;  roll, pitch, yaw (deg, yaw in [0, 360)) of C_b^n = C_t^n C_b_t;
@@ -568,6 +640,9 @@ static PyMethodDef methods[] = {
      "omega_ib_b, f_ib_b): one chunk of the tangential-frame strapdown (outputs written in place)"},
     {"discretize", discretize, METH_VARARGS,
      "discretize(m, n, p, F, G, q_diag, T, Phi_0, Q_0): composed Phi and Q_d of m epochs"},
+    {"interval", interval, METH_VARARGS,
+     "interval(n, F0, dv_t, C_dt, T, q_diag, Phi, Q): Phi and Q_d of one covariance interval "
+     "of the bias-only model from its sums (G Q G^T diagonal)"},
     {"user_frames", user_frames, METH_VARARGS,
      "user_frames(n, stride, lat, lon, C_t_e, C_b_t, v_tb_t, P_compact, out): velocity, "
      "attitude and sigmas of n solution rows in local NED (out: n x 15)"},

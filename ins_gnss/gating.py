@@ -23,8 +23,8 @@ gate_recovery_time is coasted through.
 """
 from __future__ import annotations
 
+import bisect
 import collections
-import statistics
 from dataclasses import dataclass, field
 
 from .consistency import chi_square_quantile
@@ -49,16 +49,32 @@ ACCEPT, REJECT, RECOVER = "accept", "reject", "recover"
 class KindState:
     """Gate memory of one measurement kind (copied into the engine's checkpoints): rejections
     since the run of rejections began (at rejecting_since), acceptances in a row since the last
-    rejection, and the window of recent accepted NIS ratios."""
+    rejection, and the window of recent accepted NIS ratios, in arrival order (window) and
+    sorted (ordered), so that its median is read, not sorted, at every measurement."""
     rejected: int = 0
     rejecting_since: float = 0.0
     accepted_in_a_row: int = 0
     window: collections.deque = field(default_factory=lambda: collections.deque(maxlen=WINDOW))
-    median: float | None = None          # of the window, cached until it changes
+    ordered: list = field(default_factory=list)
 
     def copy(self) -> "KindState":
         return KindState(self.rejected, self.rejecting_since, self.accepted_in_a_row,
-                         collections.deque(self.window, maxlen=WINDOW), self.median)
+                         collections.deque(self.window, maxlen=WINDOW), list(self.ordered))
+
+    def add(self, ratio: float):
+        """One accepted NIS ratio into the window (the oldest leaves a full one)."""
+        if len(self.window) == WINDOW:
+            oldest = self.window[0]
+            del self.ordered[bisect.bisect_left(self.ordered, oldest)]
+        self.window.append(ratio)
+        bisect.insort(self.ordered, ratio)
+
+    def median(self) -> float:
+        """The window's median (statistics.median's: the mean of the middle two of an even
+        count)."""
+        ordered, n = self.ordered, len(self.ordered)
+        half = n // 2
+        return ordered[half] if n % 2 else (ordered[half - 1] + ordered[half]) / 2
 
 
 class Gate:
@@ -82,9 +98,8 @@ class Gate:
         state = self.kinds.get(kind)
         if state is None or len(state.window) < MIN_WINDOW:
             return 1.0
-        if state.median is None:
-            state.median = statistics.median(state.window)   # 30 floats: faster than np.median
-        return state.median if state.median > ADAPT_THRESHOLD else 1.0
+        median = state.median()
+        return median if median > ADAPT_THRESHOLD else 1.0
 
     def noise_scale(self, kind) -> float:
         """The factor R is multiplied by before the test (the ratio with adaptive_noise, else 1)."""
@@ -117,6 +132,5 @@ class Gate:
         if state.accepted_in_a_row >= REACCEPT_RUN:
             state.rejected = 0
         if nis_file == nis_file:       # not NaN (an ungated measurement may still be NaN-free)
-            state.window.append(nis_file / (dof * chi2_median_per_dof(dof)))
-            state.median = None
+            state.add(nis_file / (dof * chi2_median_per_dof(dof)))
         return ACCEPT

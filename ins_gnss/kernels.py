@@ -6,6 +6,9 @@ statement (the test oracle of the extension: tests/test_navkernels.py compares t
               omega_ib_b, f_ib_b)         one chunk of the strapdown, sample by sample
     discretize(m, n, p, F, G, q_diag, T, Phi_0, Q_0)
                                           Phi, Q_d of m covariance epochs, composed
+    interval(n, F0, dv_t, C_dt, T, q_diag, Phi, Q)
+                                          Phi, Q_d of one covariance interval from its sums
+                                          (bias-only model, G Q G^T diagonal: every fix's)
     user_frames(n, stride, lat, lon, C_t_e, C_b_t, v_tb_t, P_compact, out)
                                           solution rows in local NED / Euler / sigmas
 
@@ -186,6 +189,21 @@ def _discretize_python(m, n, p, F, G, q_diag, T, Phi_0, Q_0):
             Q_0[k] = Phi @ Q_0[k - 1] @ Phi.T + Qd
 
 
+def _interval_python(n, F0, dv_t, C_dt, T, q_diag, Phi, Q):
+    """Phi, Q_d of one covariance interval of length T (s): F = F0 with F[v, psi] = -[f x],
+    F[psi, b_g] = F[v, b_a] = -C for the mean specific force f = dv_t / T and the mean
+    attitude C = orthonormalize(C_dt / T) (error_model.system_matrices, Navigator._OpenInterval),
+    G Q G^T = diag(q_diag); written into Phi, Q (n, n)."""
+    inv_T = 1.0 / T
+    F = np.array(F0, dtype=float).reshape(n, n)
+    f = np.asarray(dv_t, dtype=float).reshape(3) * inv_T
+    C = np.asarray(C_dt, dtype=float).reshape(3, 3) * inv_T
+    C = C.dot(1.5 * np.eye(3) - 0.5 * C.T.dot(C))
+    F[3:6, 0:3] = -np.array(((0.0, -f[2], f[1]), (f[2], 0.0, -f[0]), (-f[1], f[0], 0.0)))
+    F[0:3, 12:15] = F[3:6, 9:12] = -C
+    _discretize_python(1, n, n, F, np.eye(n), q_diag, np.array([T]), Phi, Q)
+
+
 # ---------------------------------------------------------------------------- user frames
 def _user_frames_python(n, stride, lat, lon, C_t_e, C_b_t, v_tb_t, P_compact, out):
     """Per row: C_t^n = C_e^n(lat, lon) C_t^e; v_n = C_t^n v; roll, pitch, yaw (deg, yaw in
@@ -224,7 +242,8 @@ def _user_frames_python(n, stride, lat, lon, C_t_e, C_b_t, v_tb_t, P_compact, ou
 
 
 PYTHON = {"mechanize": _mechanize_python, "discretize": _discretize_python,
-          "user_frames": _user_frames_python}
+          "interval": _interval_python, "user_frames": _user_frames_python}
 mechanize = EXTENSION.mechanize if EXTENSION is not None else _mechanize_python
 discretize = EXTENSION.discretize if EXTENSION is not None else _discretize_python
+interval = EXTENSION.interval if EXTENSION is not None else _interval_python
 user_frames = EXTENSION.user_frames if EXTENSION is not None else _user_frames_python

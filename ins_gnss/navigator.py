@@ -601,6 +601,8 @@ class Navigator:
         covariance_interval after the previous interval's end (the open interval's start)."""
         ends, t_ref, lo = [], self._open.t_start, 0
         step = self._interval * (1.0 - 1e-9)
+        if not time[-1] >= t_ref + step:          # no interval ends here (most fixes' chunks)
+            return ends
         while True:
             k = lo + int(np.searchsorted(time[lo:], t_ref + step))
             if k >= len(time):
@@ -635,11 +637,12 @@ class Navigator:
             previous_rate = self._rates[0]
         rate_before_last = chunk.omega_ib_b[-2] if len(time) > 1 else previous_rate
         self._rates = (chunk.omega_ib_b[-1], chunk.f_ib_b[-1])
-        if self.recorder is not None and keep.any():
+        kept = np.count_nonzero(keep)      # (ndarray.any costs 3x as much: every fix passes here)
+        if self.recorder is not None and kept:
             self.recorder.add(time[keep], chunk.C_b_t[keep], chunk.v_tb_t[keep],
                               chunk.r_tb_t[keep], state.b_a, state.b_g, state.s_a, state.s_g,
                               state.m_a, state.m_g)
-        if self._epoch_log is not None and keep.any():
+        if self._epoch_log is not None and kept:
             self._log_rows(time[keep], chunk.C_b_t[keep], chunk.v_tb_t[keep],
                            chunk.r_tb_t[keep], state)
         dt = _steps(state.time, time)
@@ -756,16 +759,12 @@ class Navigator:
                 q_iso = q_iso.copy()
                 q_iso[em.PSI] = q_gyro[0] if len(T) == 1 else 1.0
         if len(T) == 1 and not layout.motion_coupled:
-            # one interval (every measurement epoch): F written into a copy of its constant part
-            # (system_matrices' equations), G Q G^T = diag(q_iso)
-            inv_T = 1.0 / float(T[0])
-            F = self._F0.copy()
-            F[em.VEL, em.PSI] = -frames.skew(dv_t[0] * inv_T)
-            F[em.PSI, em.BG] = F[em.VEL, em.BA] = -frames.orthonormalize(C_dt[0] * inv_T)
+            # one interval (every measurement epoch): F from its constant part and the sums
+            # (system_matrices' equations) and G Q G^T = diag(q_iso), in one kernel call
             n = layout.n
             Phi_0, Q_0 = np.empty((1, n, n)), np.empty((1, n, n))
-            kernels.discretize(1, n, n, F[None], self._G_iso[None], q_iso,
-                               np.ascontiguousarray(T, dtype=float), Phi_0, Q_0)
+            kernels.interval(n, self._F0, dv_t[0], C_dt[0], float(T[0]), q_iso, Phi_0[0],
+                             Q_0[0])
             return Phi_0, Q_0
         inv_T = 1.0 / T
         f_ib_t = dv_t * inv_T[:, None]
@@ -905,7 +904,7 @@ class Navigator:
             row += dof
             ratio = gate.ratio(kind)
             scale = ratio if gate.adaptive_noise else 1.0
-            if np.isfinite(dz).all():
+            if all(map(math.isfinite, dz.tolist())):       # (np.isfinite().all(): 4x)
                 nis_file = float(dz.dot(solve(S, dz)))
                 nis = nis_file if scale == 1.0 else float(dz.dot(solve(S + (scale - 1.0) * R, dz)))
                 decision = gate.decide(kind, t, nis, dof, nis_file, ratio,

@@ -141,23 +141,17 @@ class Strapdown:
             gravity = self.gravity_near(state.r_tb_t)
         time = np.ascontiguousarray(time, dtype=float)
         n = len(time)
-        packed = np.empty(kernels.STATE_LEN)
-        packed[0] = state.time
-        packed[1:10] = state.C_b_t.ravel()
-        packed[10:13], packed[13:16] = state.v_tb_t, state.r_tb_t
-        packed[16:19], packed[19:22] = state.b_a, state.b_g
-        packed[22:25], packed[25:28] = state.s_a, state.s_g
-        if state.m_a.any() or state.m_g.any():
+        packed = np.concatenate(((state.time,), state.C_b_t.ravel(), state.v_tb_t,
+                                 state.r_tb_t, state.b_a, state.b_g, state.s_a, state.s_g))
+        if np.count_nonzero(state.m_a) or np.count_nonzero(state.m_g):   # (ndarray.any: 3x)
             # D (x - b dt) = D x - (D b) dt: corrected increments and biases, s = 0
             D_a = error_model.correction_matrix(state.s_a, state.m_a)
             D_g = error_model.correction_matrix(state.s_g, state.m_g)
             dtheta_b, dv_b = np.asarray(dtheta_b, float) @ D_g.T, np.asarray(dv_b, float) @ D_a.T
             packed[16:19], packed[19:22] = D_a @ state.b_a, D_g @ state.b_g
             packed[22:28] = 0.0
-        history = np.zeros(kernels.HISTORY_LEN)
-        if self.prev_dtheta_b is not None:
-            history[0] = 1.0
-            history[1:4], history[4:7] = self.prev_dtheta_b, self.prev_dv_b
+        history = (np.zeros(kernels.HISTORY_LEN) if self.prev_dtheta_b is None else
+                   np.concatenate(((1.0,), self.prev_dtheta_b, self.prev_dv_b)))
         if self._packed_gravity[0] is not gravity:          # packed once per linearization
             r_ref, g_ref, Gamma = gravity
             self._packed_gravity = (gravity, np.concatenate((self.omega_ie_t, r_ref, g_ref,

@@ -1,5 +1,5 @@
 """The per-fix shortcuts (issue 13) compute what the general code computes: the direct path of
-one covariance interval against system_matrices + discretize_composed, LAPACK's dgesv against
+one covariance interval (kernels.interval) against system_matrices + discretize_composed, LAPACK's dgesv against
 np.linalg, and the float-arithmetic GNSS innovations against the same equations in numpy."""
 import numpy as np
 import pytest
@@ -37,7 +37,10 @@ def test_one_interval_path_equals_the_composed_one(navigator, rng):
                                constant=nav._F0)
         Phi_ref, Q_ref = em.discretize_composed(F, nav._G_iso[None], nav._q_iso, [T])
         np.testing.assert_allclose(Phi[0], Phi_ref[0], rtol=0, atol=1e-14)
-        np.testing.assert_allclose(Q[0], Q_ref[0], rtol=1e-13, atol=1e-30)
+        # Q to 1e-13 of sqrt(Q_ii Q_jj): the kernel (kernels.interval) sums in another order
+        # than numpy, so the cross terms that cancel to ~1e-24 differ in their own digits
+        scale = np.sqrt(np.outer(np.diag(Q_ref[0]), np.diag(Q_ref[0])))
+        assert (np.abs(Q[0] - Q_ref[0]) / scale).max() < 1e-13
 
 
 def test_lapack_solve_and_inverse_match_numpy(rng):

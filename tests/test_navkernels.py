@@ -211,6 +211,71 @@ def test_discretize_refuses_wrong_buffers(rng):
             KERNELS.discretize(*args)
 
 
+def _interval_inputs(rng, n_states):
+    """A constant part F0 (Earth rate, gravity gradient, r_dot = v, Gauss-Markov decays beyond
+    the 15 core states), an interval's sums dv_t, C_dt for T = 0.05 s and a diagonal q."""
+    extra = n_states - em.N_STATES
+    layout = em.StateLayout(augmented=(em.AugmentedState("u", extra, 1.0, 30.0),) if extra
+                            else ())
+    F0 = em.constant_part(layout, np.array([0.0, 5.9e-5, -4.2e-5]),
+                          np.diag([-1.5e-6, -1.5e-6, 3.1e-6]))
+    T = 0.05
+    C_dt = (random_rotation(rng) + 1e-4 * rng.normal(size=(3, 3))) * T   # slightly off
+    dv_t = (np.array([1.2, -0.4, -9.8]) + rng.normal(size=3)) * T
+    q = rng.uniform(1e-12, 1e-4, n_states)
+    return F0, dv_t, C_dt, T, q
+
+
+@needs_kernels
+@pytest.mark.parametrize("n_states", [em.N_STATES, 18, 24])
+@pytest.mark.parametrize("T", [0.001, 0.05, 0.3, 2.0])
+def test_interval_matches_python(rng, n_states, T):
+    """One covariance interval from its sums (every fix's): Phi and Q_d of the kernel agree with
+    the Python implementation to 1e-12, for 15 states, the default 18 and 24 (0 to 5 step
+    doublings); and both are the general path's F (system_matrices) discretized."""
+    F0, dv_t, C_dt, _, q = _interval_inputs(rng, n_states)
+    C_dt, dv_t = C_dt / 0.05 * T, dv_t / 0.05 * T
+    out = {}
+    for name, implementation in (("python", kernels.PYTHON["interval"]),
+                                 ("kernel", KERNELS.interval)):
+        Phi, Q = np.empty((n_states, n_states)), np.empty((n_states, n_states))
+        implementation(n_states, F0, dv_t, C_dt, T, q, Phi, Q)
+        out[name] = Phi, Q
+    (Phi_ref, Q_ref), (Phi, Q) = out["python"], out["kernel"]
+    np.testing.assert_allclose(Phi, Phi_ref, rtol=0, atol=1e-12 * np.abs(Phi_ref).max())
+    scale = np.sqrt(np.outer(np.diag(Q_ref), np.diag(Q_ref)))
+    assert (np.abs(Q - Q_ref) / scale).max() < 1e-12
+    layout = em.StateLayout(augmented=(em.AugmentedState("u", n_states - 15, 1.0, 30.0),)
+                            if n_states > 15 else ())
+    F = em.system_matrices(layout, frames.orthonormalize(C_dt / T)[None], (dv_t / T)[None],
+                           None, None, constant=F0)
+    Phi_g, Q_g = em.discretize_composed(F, np.eye(n_states)[None], q, [T])
+    np.testing.assert_allclose(Phi, Phi_g[0], rtol=0, atol=1e-12 * np.abs(Phi_g).max())
+    assert (np.abs(Q - Q_g[0]) / scale).max() < 1e-12
+
+
+@needs_kernels
+def test_interval_refuses_wrong_buffers(rng):
+    F0, dv_t, C_dt, T, q = _interval_inputs(rng, 15)
+    out = np.empty((15, 15)), np.empty((15, 15))
+    KERNELS.interval(15, F0, dv_t, C_dt, T, q, *out)
+    for args in ((15, F0.astype(np.float32), dv_t, C_dt, T, q, *out),
+                 (15, F0, dv_t[:2], C_dt, T, q, *out),
+                 (15, F0, dv_t, C_dt.T, T, q, *out),                  # not contiguous
+                 (15, F0, dv_t, C_dt, T, q[:14], *out),
+                 (15, F0, dv_t, C_dt, T, q.astype(np.int64), *out),
+                 (18, F0, dv_t, C_dt, T, q, *out),
+                 (14, F0[:14, :14].copy(), dv_t, C_dt, T, q[:14], *out),
+                 (15, F0, dv_t, C_dt, 0.0, q, *out),
+                 (15, F0, dv_t, C_dt, float("nan"), q, *out)):
+        with pytest.raises((ValueError, BufferError)):
+            KERNELS.interval(*args)
+    with pytest.raises((ValueError, BufferError)):        # a read-only output
+        Phi = np.empty((15, 15))
+        Phi.flags.writeable = False
+        KERNELS.interval(15, F0, dv_t, C_dt, T, q, Phi, out[1])
+
+
 def _random_solution(rng, n, frame):
     euler = np.stack([rng.uniform(-np.pi, np.pi, n), rng.uniform(-np.pi / 2, np.pi / 2, n),
                       rng.uniform(-np.pi, np.pi, n)])
@@ -333,7 +398,8 @@ def test_kernels_are_built_where_a_compiler_exists():
 
 
 SANITIZED_TESTS = ("test_mechanize_matches_python or test_mechanize_refuses or "
-                   "test_discretize or test_user_frames_match or test_user_frames_refuses")
+                   "test_discretize or test_interval or test_user_frames_match or "
+                   "test_user_frames_refuses")
 
 
 def test_kernels_clean_under_address_and_undefined_behaviour_sanitizers(tmp_path):
