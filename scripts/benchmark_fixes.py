@@ -13,10 +13,16 @@ Seeded simulated logs, cached beside benchmark.py's (--cache-dir):
 * streaming: the 10 min log pushed through the Python API one sample at a time
          (Navigator.push_imu), the 1 Hz fixes handed over 0.1 s late, the position read at
          10 Hz (every 20th sample; issue 9's case): IMU samples per second of CPU time of the loop (time.process_time).
+* pieces (--pieces, instead of the cases above): where an extra fix's time goes. The 1 Hz and
+         the 20 Hz runs of the rates log, in one interpreter, each engine function of PIECES
+         wrapped in a timer; per piece the time (inclusive of the pieces it calls) of the 20 Hz
+         run minus the 1 Hz run's, divided by the extra fixes. The wrappers add ~0.5 us a call,
+         so the run is slower than unwrapped; read the shares.
 
 Each case runs in a fresh subprocess; best of --repeat. No assertions: it prints the figures.
 
     python scripts/benchmark_fixes.py [--repeat 3] [--json] [--baseline ROOT]
+    python scripts/benchmark_fixes.py --pieces [--json] [--package-root ROOT]
 """
 from __future__ import annotations
 
@@ -143,6 +149,79 @@ print(best(predict), best(update))
 """
 
 
+# (module, class or None, function): the engine's pieces on a fix's path, for --pieces
+PIECES = (
+    ("ins_gnss.navigator", "Navigator", "_run"),
+    ("ins_gnss.navigator", "Navigator", "_apply_due"),
+    ("ins_gnss.navigator", "Navigator", "_update"),
+    ("ins_gnss.navigator", "Navigator", "_mechanize"),
+    ("ins_gnss.navigator", "Navigator", "_propagate"),
+    ("ins_gnss.navigator", "Navigator", "_interval_matrices"),
+    ("ins_gnss.navigator", None, "end_state"),
+    ("ins_gnss.strapdown", "Strapdown", "mechanize"),
+    ("ins_gnss.strapdown", "NavState", "corrected"),
+    ("ins_gnss.filter", "ClosedLoopFilter", "predict"),
+    ("ins_gnss.filter", "ClosedLoopFilter", "update"),
+    ("ins_gnss.measurements.gnss", "GnssPosition", "innovation"),
+    ("ins_gnss.measurements.gnss", "GnssVelocity", "innovation"),
+    ("ins_gnss.gating", "Gate", "ratio"),
+    ("ins_gnss.gating", "Gate", "decide"),
+    ("ins_gnss.update_log", "UpdateLog", "append"),
+    ("ins_gnss.solution", "Recorder", "add"),
+    ("ins_gnss.solution", "Recorder", "fill"),
+    ("ins_gnss.solution", "Recorder", "replace_last"),
+)
+
+PIECES_RUN = r"""
+import functools, importlib, json, sys, time
+from ins_gnss import cli
+pieces, folder = json.loads(sys.argv[1]), sys.argv[2]
+total, calls = {}, {}
+def timed(label, f):
+    @functools.wraps(f)
+    def wrapper(*args, **kwargs):
+        t = time.perf_counter()
+        try:
+            return f(*args, **kwargs)
+        finally:
+            total[label] += time.perf_counter() - t
+            calls[label] += 1
+    return wrapper
+for module, owner, name in pieces:
+    target = importlib.import_module(module)
+    target = target if owner is None else getattr(target, owner)
+    label = name if owner is None else owner + "." + name
+    setattr(target, name, timed(label, getattr(target, name)))
+out = {}
+for rate in (1, 20):
+    for k in [p[2] if p[1] is None else p[1] + "." + p[2] for p in pieces]:
+        total[k], calls[k] = 0.0, 0
+    t = time.perf_counter()
+    cli.main(["run", folder + "/imu.csv", folder + f"/gnss_{rate}hz.csv", "-c",
+              folder + "/config.toml", "-o", "sol.csv", "-q"])
+    out[rate] = {"wall": time.perf_counter() - t, "total": dict(total), "calls": dict(calls)}
+print(json.dumps(out))
+"""
+
+
+def measure_pieces(folder: Path, env) -> dict:
+    """--pieces: per piece of PIECES, (us per extra fix, calls per extra fix) between the 1 Hz
+    and 20 Hz runs, with the run's own us per extra fix under "whole run"."""
+    with tempfile.TemporaryDirectory() as tmp:
+        p = subprocess.run([sys.executable, "-c", PIECES_RUN, json.dumps(PIECES), str(folder)],
+                           env=env, capture_output=True, text=True, cwd=tmp)
+    if p.returncode:
+        raise RuntimeError(p.stderr[-800:])
+    runs = {int(k): v for k, v in json.loads(p.stdout.strip().splitlines()[-1]).items()}
+    extra = runs[20]["calls"]["Navigator._update"] - runs[1]["calls"]["Navigator._update"]
+    per_fix = lambda a, b: 1e6 * (a - b) / extra
+    out = {"whole run": (per_fix(runs[20]["wall"], runs[1]["wall"]), 1.0)}
+    for label in runs[20]["total"]:
+        out[label] = (per_fix(runs[20]["total"][label], runs[1]["total"][label]),
+                      (runs[20]["calls"][label] - runs[1]["calls"][label]) / extra)
+    return out
+
+
 def filterpy_floor(env):
     """(predict, update) us of filterpy's KalmanFilter alone, 15 states and a 6-row fix: what
     every GNSS fix costs at the least while the filter is filterpy's."""
@@ -191,6 +270,8 @@ def main(argv=None) -> int:
     parser.add_argument("--cache-dir")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--package-root", default=str(REPO))
+    parser.add_argument("--pieces", action="store_true",
+                        help="where an extra fix's time goes, piece by piece (only that)")
     parser.add_argument("--baseline", metavar="ROOT",
                         help="also measure the ins_gnss package in ROOT (e.g. the previous "
                              "version, its kernels built in place), interleaved, with ratios")
@@ -199,6 +280,16 @@ def main(argv=None) -> int:
     root.mkdir(parents=True, exist_ok=True)
     folders = generate(root)
     envs = {"this": _env_for(args.package_root)}
+    if args.pieces:
+        pieces = measure_pieces(folders["rates"], envs["this"])
+        if args.json:
+            print(json.dumps({"machine": machine(envs["this"]), "pieces": pieces}, indent=1))
+            return 0
+        print("where an extra fix goes (20 Hz run minus 1 Hz run, per extra fix; inclusive "
+              "times, so a piece holds the pieces it calls; timers add ~0.5 us a call):")
+        for label, (us, n) in sorted(pieces.items(), key=lambda item: -item[1][0]):
+            print(f"  {label:32s} {us:7.1f} us  ({n:.2f} calls)")
+        return 0
     if args.baseline:
         envs["baseline"] = _env_for(args.baseline)
     fixes = {rate: sum(1 for _ in open(folders["rates"] / f"gnss_{rate}hz.csv")) - 1
