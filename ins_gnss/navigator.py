@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -884,7 +884,7 @@ class Navigator:
         """Gate each measurement of one epoch on its own NIS (all on the prior P), apply the
         accepted ones together in one filterpy update, feed the estimate back."""
         t = self._state.time
-        state = self._state if not self._state.aux else replace(self._state, aux=self._aux_now(t))
+        state = self._state if not self._state.aux else self._state.with_aux(self._aux_now(t))
         layout = self.layout
         ctx = ImuContext(t, state.C_b_t, self._rates[0], self._rates[1], self.strapdown.omega_ie_t,
                          self.frame, layout)
@@ -1023,7 +1023,7 @@ class Navigator:
     def state(self) -> NavState:
         """The nominal state at the latest pushed IMU time (a copy)."""
         state = self._read_state()
-        return replace(state, aux=self._aux_now(state.time)).copy()
+        return state.with_aux(self._aux_now(state.time)).copy()
 
     @property
     def time(self):

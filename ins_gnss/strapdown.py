@@ -69,6 +69,12 @@ class NavState:
                         {k: v.copy() for k, v in self.aux.items()}, self.m_a.copy(),
                         self.m_g.copy())
 
+    def with_aux(self, aux) -> "NavState":
+        """The same state with other augmented-state values (dataclasses.replace, at a fifth
+        of its cost: it runs at every fix of the default model)."""
+        return NavState(self.time, self.C_b_t, self.v_tb_t, self.r_tb_t, self.b_a, self.b_g,
+                        self.s_a, self.s_g, aux, self.m_a, self.m_g)
+
     def corrected(self, dx, layout=None) -> "NavState":
         """The closed-loop correction with an error estimate dx in the order of `layout`
         (error_model.StateLayout; None: [dpsi, dv, dr, db_a, db_g] (15) or [..., ds_a, ds_g] (21)):

@@ -246,17 +246,14 @@ class GnssPosition:
 
     def innovation(self, state: NavState, imu):
         layout = imu.layout
-        dz, H = position_innovation(state, self.r_ta_t, self.lever_arm_b, layout.n_sensor)
         L = self.L_correlated
-        if L is None:
-            return dz, H, self.R
-        if CORRELATED_ERROR_BLOCK not in layout:
-            return dz, H, self.R + L @ L.T
+        if L is None or CORRELATED_ERROR_BLOCK not in layout:
+            dz, H = position_innovation(state, self.r_ta_t, self.lever_arm_b, layout.n_sensor)
+            return dz, H, (self.R if L is None else self.R + L @ L.T)
         block = layout[CORRELATED_ERROR_BLOCK]
-        H_full = np.zeros((3, block.stop))
-        H_full[:, :H.shape[1]] = H
-        H_full[:, block] = L
-        return dz - L @ state.aux[CORRELATED_ERROR_BLOCK], H_full, self.R
+        dz, H = position_innovation(state, self.r_ta_t, self.lever_arm_b, block.stop)
+        H[:, block] = L
+        return dz - L @ state.aux[CORRELATED_ERROR_BLOCK], H, self.R
 
     def fingerprint(self):
         return (self.kind, self.time, self.r_ta_t.tobytes(), self.R.tobytes())
