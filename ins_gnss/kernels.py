@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from . import compiled
+from . import compiled, frames
 
 EXTENSION = compiled.load("_navkernels")     # None: the Python implementation below
 
@@ -196,11 +196,9 @@ def _interval_python(n, F0, dv_t, C_dt, T, q_diag, Phi, Q):
     G Q G^T = diag(q_diag); written into Phi, Q (n, n)."""
     inv_T = 1.0 / T
     F = np.array(F0, dtype=float).reshape(n, n)
-    f = np.asarray(dv_t, dtype=float).reshape(3) * inv_T
-    C = np.asarray(C_dt, dtype=float).reshape(3, 3) * inv_T
-    C = C.dot(1.5 * np.eye(3) - 0.5 * C.T.dot(C))
-    F[3:6, 0:3] = -np.array(((0.0, -f[2], f[1]), (f[2], 0.0, -f[0]), (-f[1], f[0], 0.0)))
-    F[0:3, 12:15] = F[3:6, 9:12] = -C
+    F[3:6, 0:3] = -frames.skew(np.asarray(dv_t, dtype=float).reshape(3) * inv_T)
+    F[0:3, 12:15] = F[3:6, 9:12] = -frames.orthonormalize(
+        np.asarray(C_dt, dtype=float).reshape(3, 3) * inv_T)
     _discretize_python(1, n, n, F, np.eye(n), q_diag, np.array([T]), Phi, Q)
 
 

@@ -187,14 +187,15 @@ def timed(label, f):
             total[label] += time.perf_counter() - t
             calls[label] += 1
     return wrapper
+labels = []
 for module, owner, name in pieces:
     target = importlib.import_module(module)
     target = target if owner is None else getattr(target, owner)
-    label = name if owner is None else owner + "." + name
-    setattr(target, name, timed(label, getattr(target, name)))
+    labels.append(name if owner is None else owner + "." + name)
+    setattr(target, name, timed(labels[-1], getattr(target, name)))
 out = {}
 for rate in (1, 20):
-    for k in [p[2] if p[1] is None else p[1] + "." + p[2] for p in pieces]:
+    for k in labels:
         total[k], calls[k] = 0.0, 0
     t = time.perf_counter()
     cli.main(["run", folder + "/imu.csv", folder + f"/gnss_{rate}hz.csv", "-c",
