@@ -104,7 +104,8 @@ def white_model(config):
 
 
 def score(solution, truth, mask=None):
-    """Figures of one run: RMS, share of epochs inside 3 sigma per group, group NEES."""
+    """Figures of one run: RMS, share of epochs inside 3 sigma per group, group NEES; for yaw
+    also its mean sigma (deg) and its own NEES (expected 1)."""
     al = evaluate.align(solution, truth)
     keep = np.ones(al.time.size, bool) if mask is None else mask(al.time)
     out = {"epochs": int(keep.sum())}
@@ -112,6 +113,9 @@ def score(solution, truth, mask=None):
         out["horizontal_rms"] = float(np.sqrt(np.mean(al.mag["horizontal"][keep] ** 2)))
     if "yaw" in al.err:
         out["yaw_rms"] = float(np.sqrt(np.mean(al.err["yaw"][keep] ** 2)))
+        if "yaw" in al.sigma:
+            out["yaw_sigma_mean"] = float(np.mean(al.sigma["yaw"][keep]))
+            out["nees_yaw"] = float(np.mean((al.err["yaw"][keep] / al.sigma["yaw"][keep]) ** 2))
     for group, states in GROUPS.items():
         if not all(s in al.err and s in al.sigma for s in states):
             continue
