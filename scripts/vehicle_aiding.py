@@ -37,6 +37,7 @@ from ins_gnss.errors import InputError  # noqa: E402
 from consistency_table import apply_settings, with_settings  # noqa: E402  (same folder)
 
 from helpers import solution_errors  # noqa: E402
+from test_real_data import SOURCE_OUTAGES, withheld_drift  # noqa: E402  (the tests' runs)
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -110,32 +111,24 @@ def sim_table(seeds, outage_start):
 
 
 def rtk_windows(kind):
+    """(start times (s, GPS seconds of week), length (s)) of a withheld-window protocol."""
     if kind == "15 s every 45 s":
-        return [(RTK_T0 + a, RTK_T0 + a + 15.0) for a in range(40, 500, 45)]
-    return [(RTK_T0 + a, RTK_T0 + a + 60.0) for a in (60.0, 210.0, 360.0)]
+        return SOURCE_OUTAGES, 15.0
+    return RTK_T0 + np.array([60.0, 210.0, 360.0]), 60.0
 
 
 def rtk_case(vehicle, windows, settings=()):
     """(largest horizontal error per window (m), share of the withheld epochs inside 3 sigma)
     of rtklibexplorer_drive with its config, the [vehicle] keys `vehicle` and `settings`
-    ("SECTION.KEY=VALUE", the value in TOML) and its fixes withheld in `windows`."""
+    ("SECTION.KEY=VALUE", the value in TOML) and its fixes withheld in `windows` (rtk_windows):
+    the tests' withheld_drift, so every protocol the README quotes withholds and scores the
+    same epochs."""
     document = apply_settings(tomllib.loads((RTKLIB / "config.toml").read_text()), settings)
     document["vehicle"] = vehicle
-    g = io.read_gnss(RTKLIB / "gnss.csv")
-    keep = np.ones(len(g), bool)
-    for a, b in windows:
-        keep &= ~((g.time >= a) & (g.time < b))
-    withheld = g.subset(keep)
-    blocks = []
-    pipeline.navigate(parse_config(document, "rtklib"), io.read_imu(RTKLIB / "imu.csv"), withheld,
-                      sink=blocks.append)
-    err = solution_errors(_solution(blocks), io.read_table(RTKLIB / "reference.csv"))
-    drift, inside3 = [], []
-    for a, b in windows:
-        i = (err["time"] >= a) & (err["time"] < b)
-        drift.append(np.hypot(err["pos_ned"][i, 0], err["pos_ned"][i, 1]).max())
-        inside3.append(np.all(np.abs(err["pos_ned"][i, :2]) <= 3 * err["pos_std"][i, :2], axis=1))
-    return np.array(drift), float(np.mean(np.concatenate(inside3)))
+    starts, length = windows
+    drift, covered = withheld_drift(length, starts=starts,
+                                    config=parse_config(document, "rtklib"))
+    return np.array(drift), covered
 
 
 def rtk_table(settings=()):
