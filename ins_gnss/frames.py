@@ -174,6 +174,16 @@ def geodetic_from_ecef(x, y, z):
     return math.degrees(lat), math.degrees(math.atan2(y, x)), h
 
 
+def ecef_from_geodetic(lat_deg, lon_deg, h):
+    """(x, y, z) ECEF (m, floats) of one geodetic point (deg, deg, m): r = ((N + h) cos L cos l,
+    (N + h) cos L sin l, (N (1 - e^2) + h) sin L), N = a / sqrt(1 - e^2 sin^2 L), the closed
+    form pymap3d.geodetic2ecef evaluates for arrays."""
+    lat, lon = math.radians(lat_deg), math.radians(lon_deg)
+    sl, cl = math.sin(lat), math.cos(lat)
+    N = _A / math.sqrt(1.0 - _E2 * sl * sl)
+    return ((N + h) * cl * math.cos(lon), (N + h) * cl * math.sin(lon), (N * (1.0 - _E2) + h) * sl)
+
+
 @dataclass(frozen=True)
 class TangentialFrame:
     """The t frame: Earth-fixed, origin at (lat0, lon0, h0), axes north-east-down at the origin.
@@ -213,6 +223,12 @@ class TangentialFrame:
         """r_tb^t (m) of geodetic points (deg, deg, m), scalars or arrays (shape (..., 3))."""
         n, e, d = pymap3d.geodetic2ned(lat_deg, lon_deg, h, self.lat0_deg, self.lon0_deg, self.h0)
         return np.stack([np.asarray(n, float), np.asarray(e, float), np.asarray(d, float)], -1)
+
+    def point_from_geodetic(self, lat_deg, lon_deg, h):
+        """r_tb^t (m, shape (3,)) of one geodetic point (floats: deg, deg, m): from_geodetic for
+        a single point (a fix pushed alone), C_e^t (r_eb^e - r_et^e) with r_eb^e from
+        ecef_from_geodetic; agrees with pymap3d to < 1e-8 m (tests/test_frames.py)."""
+        return self.C_e_t @ (np.array(ecef_from_geodetic(lat_deg, lon_deg, h)) - self.r_et_e)
 
     def to_geodetic(self, r_tb_t):
         """(lat_deg, lon_deg, h) of points r_tb^t (m), shape (3,) or (N, 3)."""

@@ -21,6 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from . import tables
+from .limits import (MAX_ABS_LAT_DEG, MAX_ABS_LON_DEG, MAX_PLAUSIBLE_GNSS_VELOCITY,
+                     MAX_PLAUSIBLE_HEIGHT, MAX_PLAUSIBLE_RATE)
 from .errors import InputError
 
 IMU_INCREMENT_COLUMNS = ("time", "dtheta_x", "dtheta_y", "dtheta_z", "dvel_x", "dvel_y", "dvel_z")
@@ -124,7 +126,6 @@ def write_table(path, columns: dict[str, np.ndarray], fmt: dict[str, str] | None
 
 # ---------------------------------------------------------------------------- IMU and GNSS files
 STANDARD_GRAVITY = 9.80665               # m/s^2 per g
-MAX_PLAUSIBLE_RATE = 35.0                # rad/s (2000 deg/s, the largest common MEMS range)
 PLAUSIBLE_SPECIFIC_FORCE = (2.0, 40.0)   # m/s^2: median |f| of any log on Earth lies inside
 MAX_IMU_INTERVAL = 0.5                   # s: a median interval this long is no strapdown IMU
 MILLISECOND = 1e-3                       # s per ms
@@ -420,12 +421,12 @@ def read_gnss(path) -> GnssData:
     time = table["time"]
     check_time(path, time, rows=label)
     lat, lon, height = table["lat"], table["lon"], table["height"]
-    for name, values, bound in (("lat", lat, 90.0), ("lon", lon, 360.0)):
+    for name, values, bound in (("lat", lat, MAX_ABS_LAT_DEG), ("lon", lon, MAX_ABS_LON_DEG)):
         bad = np.flatnonzero(np.abs(values) > bound)
         if bad.size:
             raise InputError(f"{path}: {label(bad[0])}: {name} {float(values[bad[0]])!r} is out "
                              "of range for degrees")
-    bad = np.flatnonzero(np.abs(height) > 1.0e6)
+    bad = np.flatnonzero(np.abs(height) > MAX_PLAUSIBLE_HEIGHT)
     if bad.size:
         raise InputError(f"{path}: {label(bad[0])}: height {float(height[bad[0]])!r} m is "
                          "implausible")
@@ -437,7 +438,7 @@ def read_gnss(path) -> GnssData:
             r, c = np.argwhere(block <= 0)[0]
             raise InputError(f"{path}: {label(r)}: {cols[c]} must be > 0, got "
                              f"{float(block[r, c])!r}")
-    if vel is not None and np.abs(vel).max() > 1000.0:
+    if vel is not None and np.abs(vel).max() > MAX_PLAUSIBLE_GNSS_VELOCITY:
         r, c = np.unravel_index(np.argmax(np.abs(vel)), vel.shape)
         raise InputError(f"{path}: {label(r)}: {GNSS_VELOCITY_COLUMNS[c]} {float(vel[r, c])!r} "
                          "m/s is implausible")

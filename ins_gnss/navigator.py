@@ -44,8 +44,8 @@ from .config import Config
 from .filter import ClosedLoopFilter, solve
 from .gating import RECOVER, REJECT, Gate
 from .measurements.base import ImuContext, fingerprint, padded
-from .measurements.gnss import (GnssObservation, correlated_error_states, measurements_from,
-                                measurements_from_arrays)
+from .measurements.gnss import (GnssObservation, check_fixes, correlated_error_states,
+                                measurements_from, measurements_from_arrays)
 from .solution import Recorder, compact_covariance, compact_index, to_user_frames
 from .strapdown import NavState, Strapdown, end_state
 from .update_log import UpdateLog, UpdateRecord
@@ -316,36 +316,24 @@ class Navigator:
         all of them together): time (m,) s; lat_deg, lon_deg (deg), height (m) (m,) and
         sigma_ned (m, 3) m, or None for velocity-only fixes; velocity_n, sigma_velocity_ned
         (m, 3) m/s or None; index (m,) source rows. ValueError naming the field and fix for a
-        value that is not finite or a sigma <= 0."""
+        value that is not finite or beyond its bound (measurements.gnss.check_fixes: those of
+        the file reader), or a sigma <= 0."""
         time = np.asarray(time, float).ravel()
         m = len(time)
         if m == 0:
             return
-        checks = [("time", time, False)]
+        checks = [("time", time)]
         position = velocity = None
         if lat_deg is not None:
             position = (np.asarray(lat_deg, float).reshape(m), np.asarray(lon_deg, float).reshape(m),
                         np.asarray(height, float).reshape(m),
                         np.asarray(sigma_ned, float).reshape(m, 3))
-            checks += [("lat_deg", position[0], False), ("lon_deg", position[1], False),
-                       ("height", position[2], False), ("sigma_ned", position[3], True)]
+            checks += zip(("lat_deg", "lon_deg", "height", "sigma_ned"), position)
         if velocity_n is not None:
             velocity = (np.asarray(velocity_n, float).reshape(m, 3),
                         np.asarray(sigma_velocity_ned, float).reshape(m, 3))
-            checks += [("velocity_n", velocity[0], False),
-                       ("sigma_velocity_ned", velocity[1], True)]
-        for name, values, sigma in checks:
-            bad = ~np.isfinite(values.reshape(m, -1)).all(axis=1)
-            if sigma:
-                bad |= ~(values.reshape(m, -1) > 0).all(axis=1)
-            if name == "lat_deg":
-                bad |= np.abs(values) > 90.0
-            if bad.any():
-                k = int(np.argmax(bad))
-                raise ValueError(f"GNSS fix at t={float(time[k])!r}: {name} must be "
-                                 f"{'finite and > 0' if sigma else 'finite'}"
-                                 f"{' within [-90, 90]' if name == 'lat_deg' else ''}, got "
-                                 f"{np.asarray(values[k]).tolist()}")
+            checks += zip(("velocity_n", "sigma_velocity_ned"), velocity)
+        check_fixes(time, checks)
         for parts in measurements_from_arrays(time, position, velocity, self.frame,
                                               self.lever_arm_b, index,
                                               self.config.gnss_correlated_fraction,

@@ -87,3 +87,22 @@ def test_point_to_geodetic_matches_pymap3d(frame, rng):
     got = frame.point_to_geodetic(r)
     np.testing.assert_allclose(got[:2], [float(ref[0]), float(ref[1])], rtol=0, atol=1e-13)
     assert abs(got[2] - float(ref[2])) < 1e-8
+
+
+def test_point_from_geodetic_matches_pymap3d(frame, rng):
+    """The one-point geodetic -> ECEF -> t conversion (a fix pushed alone) equals pymap3d's
+    (from_geodetic, the array path) to 1e-8 m, near the origin and 1000 km from it, from 100 km
+    below to 1000 km above the ellipsoid, at every latitude."""
+    import pymap3d
+    for _ in range(200):
+        lat, lon = rng.uniform(-89.9, 89.9), rng.uniform(-180, 180)
+        h = rng.uniform(-1e5, 1e6)
+        np.testing.assert_allclose(frames.ecef_from_geodetic(lat, lon, h),
+                                   pymap3d.geodetic2ecef(lat, lon, h), rtol=0, atol=1e-8)
+    for scale in (1e-3, 0.1, 10.0):
+        lat = 35.0 + rng.uniform(-scale, scale, 20)
+        lon = 139.0 + rng.uniform(-scale, scale, 20)
+        h = rng.uniform(-100.0, 1e4, 20)
+        ref = frame.from_geodetic(lat, lon, h)
+        got = np.array([frame.point_from_geodetic(*p) for p in zip(lat, lon, h)])
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-8)

@@ -2,6 +2,7 @@
 import numpy as np
 import pytest
 
+from ins_gnss import frames
 from ins_gnss.measurements import gnss
 from ins_gnss.strapdown import NavState
 
@@ -150,3 +151,32 @@ def test_velocity_measurement_misalignment_columns(rng, frame, trial, nominal_m)
 
         numeric = (v_of(1.0) - v_of(-1.0)) / 2.0
         np.testing.assert_allclose(numeric, H @ dx, rtol=1e-5, atol=1e-15)
+
+
+@pytest.mark.parametrize("share", [0.0, 0.6])
+def test_one_fix_takes_the_one_point_path_to_the_same_measurement(rng, share):
+    """measurements_from_arrays converts a single fix (push_gnss) with the one-point forms
+    (TangentialFrame.point_from_geodetic, C_t_n) and several with the array forms (pymap3d):
+    the same r_ta_t (to 1e-8 m, 6 km to 300 km from the origin), R, L and v_ta_t."""
+    frame = frames.TangentialFrame(35.0, 139.0, 40.0)
+    m = 6
+    lat = 35.0 + rng.uniform(-3.0, 3.0, m)
+    lon = 139.0 + rng.uniform(-3.0, 3.0, m)
+    h = rng.uniform(-100.0, 1e4, m)
+    sigma = rng.uniform(0.5, 3.0, (m, 3))
+    vel, sigma_v = rng.normal(0, 30, (m, 3)), rng.uniform(0.05, 0.5, (m, 3))
+    many = gnss.measurements_from_arrays(np.arange(m, dtype=float), (lat, lon, h, sigma),
+                                         (vel, sigma_v), frame, LEVER, None, share)
+    for k in range(m):
+        (one,) = gnss.measurements_from_arrays(
+            np.array([float(k)]), (lat[k:k + 1], lon[k:k + 1], h[k:k + 1], sigma[k:k + 1]),
+            (vel[k:k + 1], sigma_v[k:k + 1]), frame, LEVER, None, share)
+        (p1, v1), (p, v) = one, many[k]
+        np.testing.assert_allclose(p1.r_ta_t, p.r_ta_t, rtol=0, atol=1e-8)
+        np.testing.assert_allclose(p1.R, p.R, rtol=1e-13, atol=1e-14)
+        np.testing.assert_allclose(v1.v_ta_t, v.v_ta_t, rtol=1e-13, atol=1e-12)
+        np.testing.assert_allclose(v1.R, v.R, rtol=1e-13, atol=1e-16)
+        if share:
+            np.testing.assert_allclose(p1.L_correlated, p.L_correlated, rtol=1e-13, atol=1e-14)
+        else:
+            assert p1.L_correlated is None and p.L_correlated is None

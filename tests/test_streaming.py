@@ -7,7 +7,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from ins_gnss import simulate
+from ins_gnss import io, simulate
+from ins_gnss.errors import InputError
 from ins_gnss.initialization import find_start
 from ins_gnss.navigator import GnssObservation, Navigator
 from ins_gnss.error_model import OFF_DIAGONAL
@@ -186,7 +187,10 @@ def test_nan_fixes_are_refused_and_duplicates_ignored(case):
 @pytest.mark.parametrize("field, value", [("sigma_ned", [1.0, 0.0, 1.0]),
                                           ("sigma_ned", [1.0, math.inf, 1.0]),
                                           ("height", math.inf),
-                                          ("velocity_n", [1.0, math.nan, 0.0])])
+                                          ("velocity_n", [1.0, math.nan, 0.0]),
+                                          ("lat_deg", 90.5), ("lon_deg", 1e30),
+                                          ("height", -2.0e6),
+                                          ("velocity_n", [1.0, 1500.0, 0.0])])
 def test_bad_values_are_refused_with_the_field_named(case, field, value):
     imu, gnss, config, _, _ = case
     start = find_start(config, imu, gnss)
@@ -196,6 +200,33 @@ def test_bad_values_are_refused_with_the_field_named(case, field, value):
         nav.push_gnss(replace(fix, **{field: value}))
     with pytest.raises(ValueError, match="dv_b"):
         nav.push_imu(start.initial.time + 0.01, [0.0, 0.0, 0.0], [0.0, math.nan, 0.0])
+
+
+@pytest.mark.parametrize("field, value, reader_bound", [("lat", 90.5, "lat"), ("lon", -400.0, "lon"),
+                                                        ("height", 2.0e6, "height"),
+                                                        ("vel_e", 1500.0, "vel_e")])
+def test_the_api_refuses_what_the_file_reader_refuses(case, tmp_path, field, value, reader_bound):
+    """One value beyond the limits: io.read_gnss refuses it in a file (InputError naming the
+    column), push_gnss_array refuses the same value (ValueError naming the field)."""
+    imu, gnss, config, _, _ = case
+    table = {"time": gnss.time[:3], "lat": gnss.lat[:3], "lon": gnss.lon[:3],
+             "height": gnss.height[:3], "vel_n": gnss.vel_ned[:3, 0], "vel_e": gnss.vel_ned[:3, 1],
+             "vel_d": gnss.vel_ned[:3, 2]}
+    table[field] = table[field].copy()
+    table[field][1] = value
+    path = tmp_path / "gnss.csv"
+    rows = [",".join(repr(float(table[k][i])) for k in table) for i in range(3)]
+    path.write_text(",".join(table) + "\n" + "\n".join(rows) + "\n")
+    with pytest.raises(InputError, match=reader_bound):
+        io.read_gnss(path)
+    start = find_start(config, imu, gnss)
+    nav = Navigator(config, start.initial, frame=start.frame)
+    api_name = {"lat": "lat_deg", "lon": "lon_deg", "height": "height", "vel_e": "velocity_n"}
+    with pytest.raises(ValueError, match=api_name[field]):
+        nav.push_gnss_array(table["time"] + 1e3, table["lat"], table["lon"], table["height"],
+                            np.ones((3, 3)),
+                            np.column_stack([table["vel_n"], table["vel_e"], table["vel_d"]]),
+                            np.full((3, 3), 0.1))
 
 
 def test_too_late_is_refused(case):

@@ -65,7 +65,7 @@ def finite_vector(owner: str, name: str, value, size: int) -> np.ndarray:
         array = np.asarray(value, dtype=float).reshape(size)
     except (TypeError, ValueError):
         raise ValueError(f"{owner}: {name} must be {size} numbers, got {value!r}") from None
-    if not np.all(np.isfinite(array)):
+    if not all(map(math.isfinite, array.tolist())):      # 1 us, np.isfinite().all() 4 us
         raise ValueError(f"{owner}: {name} must be finite, got {array.tolist()}")
     return array
 
@@ -73,7 +73,7 @@ def finite_vector(owner: str, name: str, value, size: int) -> np.ndarray:
 def positive_sigma(owner: str, name: str, value, size: int) -> np.ndarray:
     """A 1-sigma vector: `size` finite numbers > 0, else ValueError naming owner.name."""
     sigma = finite_vector(owner, name, value, size)
-    if np.any(sigma <= 0):
+    if not min(sigma.tolist()) > 0.0:
         raise ValueError(f"{owner}: {name} must be > 0, got {sigma.tolist()}")
     return sigma
 

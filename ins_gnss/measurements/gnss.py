@@ -36,6 +36,8 @@ import math
 from ..error_model import (BG, N_STATES, N_STATES_SF, POS, PSI, SG, VEL, AugmentedState,
                            StateLayout, misalignment_jacobian, times_correction)
 from ..frames import as_floats, skew
+from ..limits import (MAX_ABS_LAT_DEG, MAX_ABS_LON_DEG, MAX_PLAUSIBLE_GNSS_VELOCITY,
+                      MAX_PLAUSIBLE_HEIGHT)
 from ..strapdown import NavState
 from .base import finite_time, finite_vector, positive_sigma, widened
 
@@ -153,11 +155,47 @@ def correlated_error_states(config) -> tuple:
     return ()
 
 
+# The bound of each field of a fix (deg, deg, m, m/s per component): the file reader's (limits)
+FIX_LIMITS = {"lat_deg": MAX_ABS_LAT_DEG, "lon_deg": MAX_ABS_LON_DEG,
+              "height": MAX_PLAUSIBLE_HEIGHT, "velocity_n": MAX_PLAUSIBLE_GNSS_VELOCITY}
+
+
+def _refusal(time, name, got) -> ValueError:
+    need = ("finite and > 0" if name.startswith("sigma") else
+            f"finite within [-{FIX_LIMITS[name]:g}, {FIX_LIMITS[name]:g}]" if name in FIX_LIMITS
+            else "finite")
+    got = got[0] if len(got) == 1 else got
+    return ValueError(f"GNSS fix at t={float(time)!r}: {name} must be {need}, got {got}")
+
+
+def check_fixes(time, fields):
+    """ValueError naming the field and the first fix (by its time) with a value that is not
+    finite, beyond its FIX_LIMITS bound, or, for a sigma (a name that starts so), not > 0:
+    what io.read_gnss refuses in a file. time (m,) s; fields: (name, values (m,) or (m, k))."""
+    m = len(time)
+    for name, values in fields:
+        values = np.asarray(values, float).reshape(m, -1)
+        bad = ~np.isfinite(values).all(axis=1)
+        if name.startswith("sigma"):
+            bad |= ~(values > 0).all(axis=1)
+        elif name in FIX_LIMITS:
+            bad |= (np.abs(values) > FIX_LIMITS[name]).any(axis=1)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise _refusal(time[k], name, values[k].tolist())
+
+
+def _check_bound(time, name, values):
+    """check_fixes for one fix's field whose values (a list of floats) are known finite."""
+    if max(map(abs, values)) > FIX_LIMITS[name]:
+        raise _refusal(time, name, values)
+
+
 def measurements_from(fix: GnssObservation, frame, lever_arm_b, correlated_fraction=0.0,
                       velocity_latency=0.0) -> list:
     """The GnssPosition and/or GnssVelocity of a user's fix, in the t frame of `frame` (see
-    measurements_from_arrays). Refuses (ValueError naming the field) NaN/inf values and sigmas
-    <= 0 or not finite, and a fix with neither part."""
+    measurements_from_arrays). Refuses (ValueError naming the field) NaN/inf values, values
+    beyond FIX_LIMITS, sigmas <= 0 or not finite, and a fix with neither part."""
     owner = f"GNSS fix at t={fix.time!r}"
     time = finite_time(owner, fix.time)
     has_position = fix.lat_deg is not None or fix.lon_deg is not None or fix.height is not None
@@ -170,11 +208,12 @@ def measurements_from(fix: GnssObservation, frame, lever_arm_b, correlated_fract
                     finite_vector(owner, "lon_deg", fix.lon_deg, 1),
                     finite_vector(owner, "height", fix.height, 1),
                     positive_sigma(owner, "sigma_ned", fix.sigma_ned, 3)[None])
-        if abs(position[0][0]) > 90.0:
-            raise ValueError(f"{owner}: lat_deg must be within [-90, 90], got {position[0][0]!r}")
+        for name, value in zip(("lat_deg", "lon_deg", "height"), position):
+            _check_bound(time, name, value.tolist())
     if has_velocity:
         velocity = (finite_vector(owner, "velocity_n", fix.velocity_n, 3)[None],
                     positive_sigma(owner, "sigma_velocity_ned", fix.sigma_velocity_ned, 3)[None])
+        _check_bound(time, "velocity_n", velocity[0][0].tolist())
     return measurements_from_arrays(np.array([time]), position, velocity, frame, lever_arm_b,
                                     np.array([fix.index]), correlated_fraction,
                                     velocity_latency)[0]
@@ -205,8 +244,13 @@ def measurements_from_arrays(time, position, velocity, frame, lever_arm_b, index
     index = np.full(m, -1) if index is None else np.asarray(index)
     if position is not None:
         lat, lon, h, sigma = position
-        r_ta_t = frame.from_geodetic(lat, lon, h).reshape(m, 3)
-        C_n_t = np.swapaxes(frame.C_t_n_many(lat, lon), 1, 2)
+        if m == 1:              # a fix pushed alone: the one-point forms, 1/20 of the array ones
+            point = (float(lat[0]), float(lon[0]))
+            r_ta_t = frame.point_from_geodetic(*point, float(h[0]))[None]
+            C_n_t = frame.C_t_n(*point).T[None]
+        else:
+            r_ta_t = frame.from_geodetic(lat, lon, h).reshape(m, 3)
+            C_n_t = np.swapaxes(frame.C_t_n_many(lat, lon), 1, 2)
         share = float(correlated_fraction)
         R_r = (C_n_t * (sigma ** 2 * (1.0 - share))[:, None, :]) @ np.swapaxes(C_n_t, 1, 2)
         L = None if share <= 0.0 else C_n_t * (sigma * math.sqrt(share))[:, None, :]

@@ -1,0 +1,9 @@
+"""What no navigation input can be: the bounds the file readers (io) and the push_* API
+(Navigator, measurements.gnss) share, so that a value refused in a file is refused when a
+pipeline pushes it, and the reverse."""
+
+MAX_ABS_LAT_DEG = 90.0                   # deg
+MAX_ABS_LON_DEG = 360.0                  # deg: both the -180..180 and the 0..360 conventions
+MAX_PLAUSIBLE_HEIGHT = 1.0e6             # m above the ellipsoid, either way (1000 km)
+MAX_PLAUSIBLE_GNSS_VELOCITY = 1000.0     # m/s per NED component
+MAX_PLAUSIBLE_RATE = 35.0                # rad/s (2000 deg/s, the largest common MEMS range)
