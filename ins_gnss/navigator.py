@@ -298,7 +298,7 @@ class Navigator:
 
     def _after_imu(self):
         if self._pending and self._pending[0][0] <= self._latest_imu_time + _TIME_EPS:
-            self._process()
+            self._process(self._due_stop())
         elif self._raw.end - self._next_raw >= MAX_CHUNK_SAMPLES:
             self._process()
 
@@ -350,7 +350,7 @@ class Navigator:
                      if m.kind != "gnss_velocity" or m.time >= self._t0 - _TIME_EPS]
         for m in parts:
             self._check(m)
-        if parts and not any([self._push(m) for m in parts]):
+        if parts and not self._push(parts):
             self.duplicates += 1
 
     def push_measurement(self, measurement):
@@ -360,7 +360,7 @@ class Navigator:
         a measurement pushed before is ignored and counted (self.duplicates). ValueError for a
         measurement that is invalid (its validate()), too late, or before the start."""
         self._check(measurement)
-        if not self._push(measurement):
+        if not self._push([measurement]):
             self.duplicates += 1
 
     def _check(self, measurement):
@@ -379,23 +379,47 @@ class Navigator:
             raise ValueError(f"{measurement.kind} measurement at {t!r} is {late:.3f} s older than "
                              f"the IMU data, more than [filter] max_latency = {self.max_latency} s")
 
-    def _push(self, measurement) -> bool:
-        """Queue (or re-run for) a checked measurement; False if it is an exact duplicate."""
-        key = fingerprint(measurement)
-        if key in self._fingerprints:
+    def _push(self, measurements) -> bool:
+        """Queue checked measurements (one fix's parts together) and run once for them: a re-run
+        from before the earliest if the state has passed it, else the samples up to them if
+        the IMU data reach them. False if every one is an exact duplicate."""
+        entries = []
+        for measurement in measurements:
+            key = fingerprint(measurement)
+            if key in self._fingerprints:
+                continue
+            t = float(measurement.time)
+            self._fingerprints[key] = t
+            self._seq += 1
+            entries.append((t, self._seq, measurement))
+        if not entries:
             return False
-        t = float(measurement.time)
-        self._fingerprints[key] = t
-        self._seq += 1
-        entry = (t, self._seq, measurement)
+        t = min(e[0] for e in entries)
         if t < self._state.time - _TIME_EPS or (t <= self._state.time + _TIME_EPS
                                                  and self._applied_at(self._state.time)):
-            self._rerun_from_before(t, entry)
+            self._rerun_from_before(t, entries)
             return True
-        bisect.insort(self._pending, entry, key=lambda e: (e[0], e[1]))
+        for entry in entries:
+            bisect.insort(self._pending, entry, key=lambda e: (e[0], e[1]))
         if t <= self._latest_imu_time + _TIME_EPS:
-            self._process()
+            self._process(self._due_stop())
         return True
+
+    def _due_stop(self):
+        """The global index one past the sample that reaches the last pending measurement the
+        pushed samples reach (self._next_raw if none is due). Samples after it wait for what
+        needs them: a measurement pushed late for them then needs no re-run."""
+        k = bisect.bisect_right(self._pending, self._latest_imu_time + _TIME_EPS,
+                                key=lambda e: e[0])
+        return self._next_raw if k == 0 else self._stop_after(self._pending[k - 1][0])
+
+    def _stop_after(self, t):
+        """The global index one past the first pushed sample at or after time t (s), or one
+        past the last sample if none is."""
+        first = self._raw.first
+        times = self._raw.data[self._next_raw - first:self._raw.end - first, 0]
+        j = int(np.searchsorted(times, t - _TIME_EPS, side="left"))
+        return min(self._next_raw + j + 1, self._raw.end)
 
     def _applied_at(self, t):
         """Whether a measurement at time t has been applied already (a late one then joins it)."""
@@ -438,9 +462,9 @@ class Navigator:
             self.recorder.unfill_after(c.t_cov)        # rows whose interval had not closed at c
         self._relinearized()
 
-    def _rerun_from_before(self, t, entry):
+    def _rerun_from_before(self, t, entries):
         """Restore the latest checkpoint before t, queue every measurement applied since it
-        again (with the new one) and process the IMU samples from there."""
+        again (with the new entries) and process the IMU samples from there up to them."""
         k = len(self._checkpoints) - 1
         while k > 0 and not self._checkpoints[k].time < t - _TIME_EPS:
             k -= 1
@@ -454,8 +478,21 @@ class Navigator:
         applied_until = c.time - _TIME_EPS if c.initial else c.time + _TIME_EPS
         again = [e for e in self._history if e[0] > applied_until]
         self._history = [e for e in self._history if e[0] <= applied_until]
-        self._pending = sorted(self._pending + again + [entry], key=lambda e: (e[0], e[1]))
-        self._process()
+        self._pending = sorted(self._pending + again + entries, key=lambda e: (e[0], e[1]))
+        self._process_in_steps(self._due_stop())
+
+    def _process_in_steps(self, stop):
+        """_process the samples up to global index `stop` in steps of the checkpoint spacing,
+        so that a re-run leaves checkpoints behind it as the first run did. In one step every
+        checkpoint after the restored one would be gone, and the next late measurement would
+        re-run from that one again, over a span that grows with every measurement."""
+        while self._next_raw < stop:
+            first = self._raw.first
+            times = self._raw.data[self._next_raw - first:stop - first, 0]
+            step = int(np.searchsorted(times, self._state.time + self._checkpoint_spacing,
+                                       side="right"))
+            self._process(self._next_raw + max(step, 1))
+        self._process(stop)
 
     def _prune(self):
         """Forget what no re-run can need: checkpoints, history and raw samples older than the
@@ -489,16 +526,19 @@ class Navigator:
         self._finished = True
         self._emit_log()
 
-    def _process(self):
-        if self._next_raw == self._raw.end:
+    def _process(self, stop=None):
+        """Mechanize the pushed samples up to global index `stop` (all of them by default) and
+        apply the measurements they reach; a checkpoint first, if the last is spacing old."""
+        stop = self._raw.end if stop is None else stop
+        if self._next_raw == stop:
             self._apply_due()
             return
         if self._state.time - self._checkpoints[-1].time >= self._checkpoint_spacing:
             self._prune()
             self._checkpoints.append(self._snapshot())
-        rows = self._raw.rows(self._next_raw, self._raw.end)
+        rows = self._raw.rows(self._next_raw, stop)
         first_index = self._next_raw
-        self._next_raw = self._raw.end
+        self._next_raw = stop
         time, dtheta, dv = rows[:, 0], rows[:, 1:4], rows[:, 4:7]
         dt_raw = _steps(self._raw_prev_time, time)
         self._raw_prev_time = float(time[-1])
@@ -1090,6 +1130,9 @@ class Navigator:
         max_latency, or all after finish()), in user frames (see solution.to_user_frames)."""
         if self.recorder is None:
             raise RuntimeError("Navigator(record=True) is needed to record a solution")
-        self._process()
-        data = self.recorder.take(self._final_horizon())
+        horizon = self._final_horizon()
+        # the samples up to the covariance interval that holds the horizon (its rows' sigma
+        # is known once it closes), and no further: a fix pushed late then needs no re-run
+        self._process(max(self._due_stop(), self._stop_after(horizon + self._interval)))
+        data = self.recorder.take(horizon)
         return None if data is None else to_user_frames(self.frame, data)

@@ -13,6 +13,8 @@ Seeded simulated logs, cached beside benchmark.py's (--cache-dir):
 * streaming: the 10 min log pushed through the Python API one sample at a time
          (Navigator.push_imu), the 1 Hz fixes handed over 0.1 s late, the position read at
          10 Hz (every 20th sample; issue 9's case): IMU samples per second of CPU time of the loop (time.process_time).
+         streaming 20 Hz: the same with the 20 Hz fixes, over the log's first STREAM_20HZ_SAMPLES
+         samples (15 s: a version that re-runs from old checkpoints takes minutes over them).
 * pieces (--pieces, instead of the cases above): where an extra fix's time goes. The 1 Hz and
          the 20 Hz runs of the rates log, in one interpreter, each engine function of PIECES
          wrapped in a timer; per piece the time (inclusive of the pieces it calls) of the 20 Hz
@@ -100,7 +102,8 @@ from ins_gnss.navigator import Navigator
 from ins_gnss.pipeline import observations
 folder = Path(sys.argv[1])
 config = load_config(folder / "config.toml")
-imu, gnss = io.read_imu(folder / "imu.csv"), io.read_gnss(folder / "gnss_1hz.csv")
+imu, gnss = io.read_imu(folder / "imu.csv"), io.read_gnss(folder / sys.argv[2])
+limit = int(sys.argv[3])
 start = find_start(config, imu, gnss)
 nav = Navigator(config, start.initial, frame=start.frame, previous_imu_time=start.previous_imu_time)
 fixes = list(observations(config, gnss, range(start.next_fix, len(gnss))))
@@ -108,7 +111,7 @@ times, dth, dv = imu.time, imu.dtheta_b, imu.dv_b
 every = max(1, round(0.1 / float(np.median(np.diff(times[:1000])))))   # reads at 10 Hz
 k, n = 0, 0
 t0 = time.process_time()
-for i in range(start.first_imu, len(imu)):
+for i in range(start.first_imu, min(len(imu), limit)):
     while k < len(fixes) and fixes[k].time <= times[i] - 0.1:
         nav.push_gnss(fixes[k]); k += 1
     nav.push_imu(times[i], dth[i], dv[i])
@@ -120,10 +123,16 @@ print(n / (time.process_time() - t0))
 """
 
 
-def run_stream(folder, env, repeat) -> float:
+STREAM_20HZ_SAMPLES = 3000
+
+
+def run_stream(folder, env, repeat, gnss="gnss_1hz.csv", limit=None) -> float:
+    """IMU samples per second of CPU time of the STREAM loop (best of `repeat`), over the
+    first `limit` samples (all by default)."""
     best = 0.0
+    limit = str(2 ** 62 if limit is None else limit)
     for _ in range(repeat):
-        p = subprocess.run([sys.executable, "-c", STREAM, str(folder)], env=env,
+        p = subprocess.run([sys.executable, "-c", STREAM, str(folder), gnss, limit], env=env,
                            capture_output=True, text=True, cwd=tempfile.gettempdir())
         if p.returncode:
             raise RuntimeError(p.stderr[-800:])
@@ -262,6 +271,8 @@ def measure(folders, envs, repeat) -> dict:
         out[label]["aircraft_epochs_per_s"] = 180001 / out[label]["aircraft_s"]
     for label, env in envs.items():
         out[label]["streaming_samples_per_s"] = run_stream(rates, env, repeat)
+        out[label]["streaming_20hz_samples_per_s"] = run_stream(
+            rates, env, repeat, "gnss_20hz.csv", STREAM_20HZ_SAMPLES)
     return out
 
 
@@ -327,6 +338,8 @@ def main(argv=None) -> int:
               f"end to end")
         print(f"  streaming (push_imu one sample at a time, position read at 10 Hz, fixes 0.1 s "
               f"late): {r['streaming_samples_per_s']:,.0f} samples/s of CPU time")
+        print(f"  streaming with the 20 Hz fixes (the first {STREAM_20HZ_SAMPLES} samples): "
+              f"{r['streaming_20hz_samples_per_s']:,.0f} samples/s of CPU time")
     if args.baseline:
         this, before = results["this"], results["baseline"]
         for key, name in (("", "wall"), ("_cpu", "CPU")):
@@ -336,7 +349,9 @@ def main(argv=None) -> int:
             print(f"speed-up against the baseline, {name} (its time / this time): "
                   + ", ".join(cells))
         print(f"streaming: {this['streaming_samples_per_s'] / before['streaming_samples_per_s']:.2f}x "
-              f"the baseline's samples/s")
+              f"the baseline's samples/s with 1 Hz fixes, "
+              f"{this['streaming_20hz_samples_per_s'] / before['streaming_20hz_samples_per_s']:.1f}x "
+              f"with 20 Hz fixes")
     predict, update = out["filterpy_predict_update_us"]
     print(f"filterpy KalmanFilter alone (15 states, 6-row fix): predict {predict:.0f} us, update "
           f"{update:.0f} us per call")

@@ -87,6 +87,88 @@ def test_late_fixes_and_reads_give_the_batch_solution(case):
     assert len(reads) > 800
 
 
+@pytest.fixture(scope="module")
+def case_10hz():
+    """30 s of the car with 10 Hz fixes: a late fix then comes before the next one is due."""
+    result = simulate.simulate(**dict(SCENARIO, duration=30.0, gnss_rate=10.0))
+    imu, gnss, config = as_inputs(result)
+    blocks = []
+    navigate(config, imu, gnss, sink=blocks.append)
+    return imu, gnss, config, {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
+
+
+def counting_updates(monkeypatch):
+    """Count Navigator._update calls (every measurement applied, re-runs included) and
+    re-runs."""
+    counts = {"updates": 0, "reruns": 0}
+    update, rerun = Navigator._update, Navigator._rerun_from_before
+
+    def counted_update(self, *args, **kwargs):
+        counts["updates"] += 1
+        return update(self, *args, **kwargs)
+
+    def counted_rerun(self, *args, **kwargs):
+        counts["reruns"] += 1
+        return rerun(self, *args, **kwargs)
+    monkeypatch.setattr(Navigator, "_update", counted_update)
+    monkeypatch.setattr(Navigator, "_rerun_from_before", counted_rerun)
+    return counts
+
+
+def test_fixes_late_by_two_fix_intervals_need_no_rerun(case_10hz, monkeypatch):
+    """10 Hz fixes, each pushed 0.1 s late (one sample at a time): a fix makes the engine
+    mechanize the samples up to it, not to the newest, so the next one (0.1 s later, pushed
+    0.1 s late) is never behind the state: no re-run, each measurement applied once, and the
+    batch solution. (The engine used to mechanize to the newest sample, then re-run from the
+    first checkpoint before the next fix, over a span that grew with every fix: 20 Hz fixes
+    streamed at 50 samples/s.)"""
+    imu, gnss, config, batch = case_10hz
+    counts = counting_updates(monkeypatch)
+    stream(imu, gnss, config, late=0.0)              # each fix before the sample reaching it
+    in_order = dict(counts)
+    counts.update(updates=0, reruns=0)
+    _, sol, _ = stream(imu, gnss, config, late=0.1)
+    assert in_order["reruns"] == 0 and counts["reruns"] == 0
+    # each fix applied once: all of them, but the last (less than 0.1 s before the end)
+    assert counts["updates"] == in_order["updates"] - 1 > 250
+    before_last = {k: v[sol["time"] < gnss.time[-1]] for k, v in sol.items()}
+    assert position_difference(before_last, {k: v[:len(before_last["time"])]
+                                             for k, v in batch.items()}) < 1e-6
+
+
+def test_out_of_order_fixes_rerun_a_bounded_span(case_10hz, monkeypatch):
+    """Fixes pushed in swapped pairs (fix k + 1, then fix k, each pair 0.15 s late), so every
+    second fix makes the engine re-run: the re-run leaves checkpoints behind it, so each one
+    starts at most a checkpoint spacing (max_latency / 4) before its fix, re-applying a few
+    measurements, not every one since an old checkpoint; the solution is the batch one."""
+    imu, gnss, config, batch = case_10hz
+    start = find_start(config, imu, gnss)
+    fixes = list(observations(config, gnss, range(start.next_fix, len(gnss))))
+    swapped = []
+    for k in range(0, len(fixes) - 1, 2):
+        swapped += [fixes[k + 1], fixes[k]]
+    swapped += fixes[len(swapped):]
+    counts = counting_updates(monkeypatch)
+    nav = Navigator(config, start.initial, frame=start.frame,
+                    previous_imu_time=start.previous_imu_time, record=True)
+    k, blocks = 0, []
+    for i in range(start.first_imu, len(imu)):
+        while k < len(swapped) and max(swapped[k].time, swapped[k - k % 2].time) <= imu.time[i] - 0.15:
+            nav.push_gnss(swapped[k])
+            k += 1
+        nav.push_imu(imu.time[i], imu.dtheta_b[i], imu.dv_b[i])
+    for fix in swapped[k:]:                          # the last, less than 0.15 s before the end
+        nav.push_gnss(fix)
+    nav.finish()
+    sol = nav.take_solution()
+    assert counts["reruns"] >= len(swapped) // 2 - 2
+    spacing_fixes = nav._checkpoint_spacing * 10.0          # 10 Hz fixes
+    # per re-run: the swapped pair again, plus at most the fixes of one spacing + the lateness
+    per_rerun = (counts["updates"] - len(nav.updates)) / counts["reruns"]
+    assert per_rerun <= 2 * (2 + spacing_fixes + 0.15 * 10.0), per_rerun
+    assert position_difference(sol, batch) < 1e-6
+
+
 def test_reading_never_changes_the_result(case):
     """Reading every sample (position, covariance, std) or never gives the same solution, to
     rounding (0.1 um; a latitude's last digit is 1 nm): a read propagates a copy of P and never
