@@ -348,10 +348,10 @@ def main(argv=None) -> int:
             cells.append(f"aircraft {before['aircraft' + key + '_s'] / this['aircraft' + key + '_s']:.2f}x")
             print(f"speed-up against the baseline, {name} (its time / this time): "
                   + ", ".join(cells))
-        print(f"streaming: {this['streaming_samples_per_s'] / before['streaming_samples_per_s']:.2f}x "
-              f"the baseline's samples/s with 1 Hz fixes, "
-              f"{this['streaming_20hz_samples_per_s'] / before['streaming_20hz_samples_per_s']:.1f}x "
-              f"with 20 Hz fixes")
+        ratio = {key: this[key] / before[key]
+                 for key in ("streaming_samples_per_s", "streaming_20hz_samples_per_s")}
+        print(f"streaming: {ratio['streaming_samples_per_s']:.2f}x the baseline's samples/s with "
+              f"1 Hz fixes, {ratio['streaming_20hz_samples_per_s']:.1f}x with 20 Hz fixes")
     predict, update = out["filterpy_predict_update_us"]
     print(f"filterpy KalmanFilter alone (15 states, 6-row fix): predict {predict:.0f} us, update "
           f"{update:.0f} us per call")

@@ -153,7 +153,8 @@ def test_out_of_order_fixes_rerun_a_bounded_span(case_10hz, monkeypatch):
                     previous_imu_time=start.previous_imu_time, record=True)
     k, blocks = 0, []
     for i in range(start.first_imu, len(imu)):
-        while k < len(swapped) and max(swapped[k].time, swapped[k - k % 2].time) <= imu.time[i] - 0.15:
+        pair_end = lambda k: max(swapped[k].time, swapped[k - k % 2].time)   # noqa: E731
+        while k < len(swapped) and pair_end(k) <= imu.time[i] - 0.15:
             nav.push_gnss(swapped[k])
             k += 1
         nav.push_imu(imu.time[i], imu.dtheta_b[i], imu.dv_b[i])
@@ -284,7 +285,8 @@ def test_bad_values_are_refused_with_the_field_named(case, field, value):
         nav.push_imu(start.initial.time + 0.01, [0.0, 0.0, 0.0], [0.0, math.nan, 0.0])
 
 
-@pytest.mark.parametrize("field, value, reader_bound", [("lat", 90.5, "lat"), ("lon", -400.0, "lon"),
+@pytest.mark.parametrize("field, value, reader_bound", [("lat", 90.5, "lat"),
+                                                        ("lon", -400.0, "lon"),
                                                         ("height", 2.0e6, "height"),
                                                         ("vel_e", 1500.0, "vel_e")])
 def test_the_api_refuses_what_the_file_reader_refuses(case, tmp_path, field, value, reader_bound):
