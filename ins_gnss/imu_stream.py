@@ -67,6 +67,10 @@ class RawImu:
         """A copy of the rows with global indices [start, stop)."""
         return self.data[start - self.first:stop - self.first].copy()
 
+    def times(self, start, stop) -> np.ndarray:
+        """The time stamps (s) of the rows with global indices [start, stop): a view."""
+        return self.data[start - self.first:stop - self.first, 0]
+
     def drop_before(self, index):
         """Forget the rows before global `index` (moves data only when it frees half the store)."""
         k = index - self.first

@@ -416,8 +416,7 @@ class Navigator:
     def _stop_after(self, t):
         """The global index one past the first pushed sample at or after time t (s), or one
         past the last sample if none is."""
-        first = self._raw.first
-        times = self._raw.data[self._next_raw - first:self._raw.end - first, 0]
+        times = self._raw.times(self._next_raw, self._raw.end)
         j = int(np.searchsorted(times, t - _TIME_EPS, side="left"))
         return min(self._next_raw + j + 1, self._raw.end)
 
@@ -487,9 +486,8 @@ class Navigator:
         checkpoint after the restored one would be gone, and the next late measurement would
         re-run from that one again, over a span that grows with every measurement."""
         while self._next_raw < stop:
-            first = self._raw.first
-            times = self._raw.data[self._next_raw - first:stop - first, 0]
-            step = int(np.searchsorted(times, self._state.time + self._checkpoint_spacing,
+            step = int(np.searchsorted(self._raw.times(self._next_raw, stop),
+                                       self._state.time + self._checkpoint_spacing,
                                        side="right"))
             self._process(self._next_raw + max(step, 1))
         self._process(stop)
