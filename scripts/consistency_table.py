@@ -16,11 +16,19 @@ mean NEES of the group's diagonal (`nees`, expected 3).
     python scripts/consistency_table.py --case robot_consumer --seed 21 --set vehicle.non_holonomic=true
     python scripts/consistency_table.py --case car_mems_1h_outage --sim gnss_correlated_fraction=0
                             # another seed of a simulated case; a config key set (TOML value)
+    python scripts/consistency_table.py --case robot_consumer --from 60 --smooth
+                            # only epochs from 60 s after the start; the smoothed solution
 
 A simulated case writes its scenario (`ins-gnss simulate` files) to a temporary folder.
 rtklibexplorer_drive is scored on withheld fixes: GNSS withheld 15 s every 45 s from 60 s after
 the first fix (until 20 s before the last), against the withheld RTK fixes (its reference),
 with `drift_median`/`drift_worst` the horizontal drift over the windows (m).
+
+`yaw_sigma_rms` is the root of the mean yaw variance the filter reports (deg): the yaw RMS it
+expects. When the filter's model is the truth's (a simulated case run with the simulator's
+figures), that is, to the filter's linearisation, the least mean-square yaw error that any
+estimator working from the data up to each epoch can expect; only more information (vehicle
+aiding) or later data (`--smooth`, the fixed-interval smoother) can go below it.
 """
 from __future__ import annotations
 
@@ -103,11 +111,13 @@ def white_model(config):
                                gnss_correlated_fraction=0.0)
 
 
-def score(solution, truth, mask=None):
+def score(solution, truth, mask=None, start=0.0):
     """Figures of one run: RMS, share of epochs inside 3 sigma per group, group NEES; for yaw
-    also its mean sigma (deg) and its own NEES (expected 1)."""
+    also its mean sigma and the root of its mean variance (deg) and its own NEES (expected 1).
+    Only epochs where mask(time) holds, and from `start` s after the first scored one."""
     al = evaluate.align(solution, truth)
     keep = np.ones(al.time.size, bool) if mask is None else mask(al.time)
+    keep &= al.time >= al.time[0] + start
     out = {"epochs": int(keep.sum())}
     if "pos_n" in al.err:
         out["horizontal_rms"] = float(np.sqrt(np.mean(al.mag["horizontal"][keep] ** 2)))
@@ -115,6 +125,7 @@ def score(solution, truth, mask=None):
         out["yaw_rms"] = float(np.sqrt(np.mean(al.err["yaw"][keep] ** 2)))
         if "yaw" in al.sigma:
             out["yaw_sigma_mean"] = float(np.mean(al.sigma["yaw"][keep]))
+            out["yaw_sigma_rms"] = float(np.sqrt(np.mean(al.sigma["yaw"][keep] ** 2)))
             out["nees_yaw"] = float(np.mean((al.err["yaw"][keep] / al.sigma["yaw"][keep]) ** 2))
     for group, states in GROUPS.items():
         if not all(s in al.err and s in al.sigma for s in states):
@@ -125,9 +136,14 @@ def score(solution, truth, mask=None):
     return out
 
 
-def run(config, imu, gnss):
+def run(config, imu, gnss, smooth=False):
+    """The solution's columns (arrays) of the forward filter, or with `smooth` of the
+    fixed-interval smoother (`ins-gnss run --smooth`)."""
     blocks = []
-    pipeline.navigate(config, imu, gnss, sink=blocks.append)
+    if smooth:
+        pipeline.smooth_navigate(config, imu, gnss, blocks.append)
+    else:
+        pipeline.navigate(config, imu, gnss, sink=blocks.append)
     return {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
 
 
@@ -168,15 +184,17 @@ def simulated_inputs(name, workdir=None, seed=None, settings=(), simulation=None
                 io.read_gnss(paths["gnss"]), io.read_table(paths["truth"]))
 
 
-def simulated_case(name, model="shipped", workdir=None, seed=None, settings=(), simulation=None):
-    """score() of a simulated case; with outages also the horizontal RMS inside them
-    (`horizontal_rms_outages`) and outside (`horizontal_rms_fixes`), and the outages' share of
-    the mean square (`outage_share`)."""
+def simulated_case(name, model="shipped", workdir=None, seed=None, settings=(), simulation=None,
+                   smooth=False, start=0.0):
+    """score() of a simulated case (the smoothed solution with `smooth`, epochs from `start` s
+    on); with outages also the horizontal RMS inside them (`horizontal_rms_outages`) and outside
+    (`horizontal_rms_fixes`), and the outages' share of the mean square (`outage_share`), over
+    every epoch."""
     config, imu, gnss, truth = simulated_inputs(name, workdir, seed, settings, simulation)
     if model == "white":
         config = white_model(config)
-    solution = run(config, imu, gnss)
-    out = score(solution, truth)
+    solution = run(config, imu, gnss, smooth)
+    out = score(solution, truth, start=start)
     outages = CASES[name][0].get("outages", ())
     if outages:
         al = evaluate.align(solution, truth)
@@ -195,7 +213,8 @@ def withheld_windows(times, length=15.0, period=45.0, first=60.0, tail=20.0):
     return np.arange(times[0] + first, times[-1] - length - tail, period)
 
 
-def real_case(name, model="shipped", length=15.0, period=45.0, settings=()):
+def real_case(name, model="shipped", length=15.0, period=45.0, settings=(), smooth=False,
+              start=0.0):
     folder = DATA / name
     config = with_settings(folder / "config.toml", settings)
     if model == "white":
@@ -203,15 +222,16 @@ def real_case(name, model="shipped", length=15.0, period=45.0, settings=()):
     imu = io.read_imu(folder / "imu.csv")
     gnss = io.read_gnss(folder / "gnss.csv")
     if name != "rtklibexplorer_drive":
-        return score(run(config, imu, gnss), io.read_table(folder / "truth.csv"))
+        return score(run(config, imu, gnss, smooth), io.read_table(folder / "truth.csv"),
+                     start=start)
     starts = withheld_windows(gnss.time, length, period)
     keep = np.ones(len(gnss), bool)
     for s0 in starts:
         keep &= ~((gnss.time > s0) & (gnss.time < s0 + length))
     withheld = gnss.subset(keep)
-    solution = run(config, imu, withheld)
+    solution = run(config, imu, withheld, smooth)
     inside = lambda t: np.any([(t > s0) & (t < s0 + length) for s0 in starts], axis=0)  # noqa
-    out = score(solution, io.read_table(folder / "reference.csv"), inside)
+    out = score(solution, io.read_table(folder / "reference.csv"), inside, start)
     al = evaluate.align(solution, io.read_table(folder / "reference.csv"))
     drift = [al.mag["horizontal"][(al.time > s0) & (al.time < s0 + length)].max()
              for s0 in starts]
@@ -247,7 +267,14 @@ def main(argv=None):
     p.add_argument("--sim", action="append", default=[], metavar="ARGUMENT=VALUE",
                    help="simulated cases: a simulate() argument to change (TOML value, e.g. "
                         "gnss_correlated_fraction=0; repeatable)")
+    p.add_argument("--smooth", action="store_true",
+                   help="score the fixed-interval smoother's solution (ins-gnss run --smooth)")
+    p.add_argument("--from", dest="start", type=float, default=0.0, metavar="SECONDS",
+                   help="score only the epochs from this many seconds after the first one "
+                        "(the outage figures still cover every epoch)")
     args = p.parse_args(argv)
+    if not args.start >= 0.0:
+        p.error(f"--from {args.start}: expected seconds >= 0")
     names = args.case or list(CASES) + list(REAL)
     simulation = {}
     for item in args.sim:
@@ -264,9 +291,11 @@ def main(argv=None):
         try:
             if name in CASES:
                 rows[name] = simulated_case(name, args.model, seed=args.seed, settings=args.set,
-                                            simulation=simulation)
+                                            simulation=simulation, smooth=args.smooth,
+                                            start=args.start)
             elif name in REAL:
-                rows[name] = real_case(name, args.model, settings=args.set)
+                rows[name] = real_case(name, args.model, settings=args.set, smooth=args.smooth,
+                                       start=args.start)
             else:
                 p.error(f"unknown case {name!r}")
         except InputError as error:
