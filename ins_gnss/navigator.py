@@ -43,6 +43,7 @@ from . import imu_stream, kernels
 from .config import Config
 from .filter import ClosedLoopFilter, solve
 from .gating import RECOVER, REJECT, Gate
+from .limits import MAX_PLAUSIBLE_RATE
 from .measurements.base import ImuContext, fingerprint, padded
 from .measurements.gnss import (GnssObservation, check_fixes, correlated_error_states,
                                 measurements_from, measurements_from_arrays)
@@ -253,15 +254,23 @@ class Navigator:
 
     # ---------------------------------------------------------------- input
     def push_imu(self, time, dtheta_b, dv_b):
-        """One IMU sample: angle (rad) and velocity (m/s) increments over (previous time, time]."""
+        """One IMU sample: angle (rad) and velocity (m/s) increments over (previous time, time]
+        (the first one over (previous_imu_time, time]). ValueError for a value that is not
+        finite, a time that does not increase, or an angular rate beyond the file reader's bound
+        (limits.MAX_PLAUSIBLE_RATE per axis)."""
         a0, a1, a2 = dtheta_b
         b0, b1, b2 = dv_b
         row = (float(time), float(a0), float(a1), float(a2), float(b0), float(b1), float(b2))
         if not math.isfinite(row[0] + a0 + a1 + a2 + b0 + b1 + b2):      # NaN and inf propagate
             self._refuse_imu(np.array([row[0]]), np.array([row[1:4]]), np.array([row[4:7]]))
-        if not row[0] > self._latest_imu_time:
+        dt = row[0] - self._latest_imu_time
+        if not dt > 0.0:
             raise ValueError(f"IMU time must increase strictly (got {row[0]!r} after "
                              f"{self._latest_imu_time!r})")
+        bound = MAX_PLAUSIBLE_RATE * dt
+        if not (-bound <= row[1] <= bound and -bound <= row[2] <= bound
+                and -bound <= row[3] <= bound):
+            self._refuse_rate(np.array([row[0]]), np.array([row[1:4]]), np.array([dt]))
         self._raw.append(row)
         self._latest_imu_time = row[0]
         self._after_imu()
@@ -283,6 +292,9 @@ class Navigator:
         if not time[0] > self._latest_imu_time or np.any(np.diff(time) <= 0):
             raise ValueError(f"IMU time must increase strictly (got {float(time[0])!r} after "
                              f"{self._latest_imu_time!r})")
+        dt = np.diff(time, prepend=self._latest_imu_time)
+        if np.count_nonzero(np.abs(dtheta_b).max(axis=1) > MAX_PLAUSIBLE_RATE * dt):
+            self._refuse_rate(time, dtheta_b, dt)
         self._raw.extend(time, dtheta_b, dv_b)
         self._latest_imu_time = float(time[-1])
         self._after_imu()
@@ -295,6 +307,15 @@ class Navigator:
                 k = int(np.argmax(bad))
                 raise ValueError(f"IMU sample {k} (time {float(time[k])!r}): {name} is not "
                                  f"finite ({np.asarray(values[k]).tolist()})")
+
+    @staticmethod
+    def _refuse_rate(time, dtheta_b, dt):
+        rate = np.abs(dtheta_b) / dt[:, None]
+        k, axis = np.unravel_index(int(np.argmax(rate)), rate.shape)
+        raise ValueError(f"IMU sample {k} (time {float(time[k])!r}): dtheta_b[{axis}] is "
+                         f"{float(dtheta_b[k, axis]):.4g} rad over {float(dt[k]):.4g} s, an angular "
+                         f"rate of {float(rate[k, axis]):.4g} rad/s beyond {MAX_PLAUSIBLE_RATE:g} "
+                         "rad/s (deg instead of rad, or rates given as increments?)")
 
     def _after_imu(self):
         if self._pending and self._pending[0][0] <= self._latest_imu_time + _TIME_EPS:

@@ -10,6 +10,7 @@ import pytest
 from ins_gnss import io, simulate
 from ins_gnss.errors import InputError
 from ins_gnss.initialization import find_start
+from ins_gnss.limits import MAX_PLAUSIBLE_RATE
 from ins_gnss.navigator import GnssObservation, Navigator
 from ins_gnss.error_model import OFF_DIAGONAL
 from ins_gnss.pipeline import navigate, observations, smooth_navigate
@@ -311,6 +312,39 @@ def test_the_api_refuses_what_the_file_reader_refuses(case, tmp_path, field, val
                             np.ones((3, 3)),
                             np.column_stack([table["vel_n"], table["vel_e"], table["vel_d"]]),
                             np.full((3, 3), 0.1))
+
+
+def test_the_api_refuses_the_readers_angular_rate_bound(case):
+    """An angular rate beyond limits.MAX_PLAUSIBLE_RATE (the file reader's bound) is refused by
+    push_imu, push_imu_rates and push_imu_array (ValueError naming the sample and the rate), on
+    the first sample (its interval from previous_imu_time) and later; a rate just below passes."""
+    imu, gnss, config, _, _ = case
+    start = find_start(config, imu, gnss)
+    j = start.first_imu
+
+    def navigator():
+        return Navigator(config, start.initial, frame=start.frame,
+                         previous_imu_time=start.previous_imu_time)
+
+    spin = np.array([0.0, 0.0, 1.01 * MAX_PLAUSIBLE_RATE])       # rad/s
+    for first in (True, False):
+        nav = navigator()
+        if not first:
+            nav.push_imu_array(imu.time[j:j + 10], imu.dtheta_b[j:j + 10], imu.dv_b[j:j + 10])
+        k = j if first else j + 10
+        t = float(imu.time[k])
+        step = t - (start.previous_imu_time if first else float(imu.time[k - 1]))
+        with pytest.raises(ValueError, match=r"angular rate of 35\.35 rad/s beyond 35"):
+            nav.push_imu(t, spin * step, imu.dv_b[k])
+        with pytest.raises(ValueError, match="angular rate"):
+            nav.push_imu_rates(t, spin, imu.dv_b[k] / step)
+        dtheta = imu.dtheta_b[k:k + 5].copy()
+        dtheta[3, 1] = -spin[2] * float(imu.time[k + 3] - imu.time[k + 2])
+        with pytest.raises(ValueError, match=r"IMU sample 3 .*dtheta_b\[1\]"):
+            nav.push_imu_array(imu.time[k:k + 5], dtheta, imu.dv_b[k:k + 5])
+        nav.push_imu(t, 0.99 * spin * step, imu.dv_b[k])           # within the bound: taken
+        with pytest.raises(ValueError, match="increase strictly"):
+            nav.push_imu(t, imu.dtheta_b[k], imu.dv_b[k])
 
 
 def test_too_late_is_refused(case):
