@@ -133,6 +133,20 @@ _NON_NEGATIVE = {"gyro_arw", "accel_vrw", "gyro_bias_std", "accel_bias_std",
                  "max_latency", "accel_misalignment_std", "gyro_misalignment_std",
                  "correlation_time", "nhc_mounting_std", "odometer_scale_std",
                  "gyro_arw_per_vibration"}
+# Upper bounds (config units) far beyond any inertial sensor or receiver, so that a value off by
+# orders of magnitude (a unit slip, 1e30) is refused by name instead of overflowing the
+# covariance: white noise 10 deg/s/sqrt(Hz) and 10 m/s^2/sqrt(Hz) (the worst MEMS: ~0.05 and
+# ~0.003), biases 100 deg/s and 2 g, scale factors 100 %, misalignment 0.1 rad (5.7 deg).
+_PLAUSIBLE_MAX = {
+    "gyro_arw": (600.0, "deg/sqrt(h)"), "accel_vrw": (600.0, "m/s/sqrt(h)"),
+    "gyro_bias_std": (360000.0, "deg/h"), "gyro_bias_instability": (360000.0, "deg/h"),
+    "accel_bias_std": (2000.0, "mg"), "accel_bias_instability": (2000.0, "mg"),
+    "gyro_scale_factor_std": (1.0e6, "ppm"), "accel_scale_factor_std": (1.0e6, "ppm"),
+    "gyro_misalignment_std": (1.0e5, "ppm"), "accel_misalignment_std": (1.0e5, "ppm"),
+    "gyro_arw_per_vibration": (100.0, "deg/sqrt(h) per deg/s"),
+    "sigma_horizontal": (1.0e5, "m"), "sigma_vertical": (1.0e5, "m"),
+    "sigma_velocity": (1000.0, "m/s"),
+}
 _POSITIVE = {"gate_probability", "bias_corr_time", "sigma_horizontal", "sigma_vertical", "sigma_velocity",
              "covariance_interval", "nhc_std", "odometer_std"}
 
@@ -257,6 +271,10 @@ def _validate(section: str, key: str, value, where: str):
         raise InputError(f"{where}: must be >= 0, got {value!r}")
     if key in _POSITIVE and number <= 0:
         raise InputError(f"{where}: must be > 0, got {value!r}")
+    if key in _PLAUSIBLE_MAX and number > _PLAUSIBLE_MAX[key][0]:
+        limit, unit = _PLAUSIBLE_MAX[key]
+        raise InputError(f"{where}: {value!r} {unit} is beyond any sensor (at most {limit:g} "
+                         f"{unit}); check the units")
     return number
 
 

@@ -158,6 +158,28 @@ def test_config_value_of_wrong_type(capsys, good):
     assert_bad(capsys, good, "gyro_arw", config=cfg, also=["type.toml"])
 
 
+@pytest.mark.parametrize("section, key, value", [("imu", "gyro_arw", "1e30"),
+                                                ("imu", "accel_bias_std", "5000.0"),
+                                                ("imu", "gyro_misalignment_std", "2e5"),
+                                                ("gnss", "sigma_horizontal", "1e9")])
+def test_config_value_orders_of_magnitude_off(capsys, good, section, key, value):
+    """A figure beyond any sensor (a unit slip, 1e30) is refused by name, not navigated with."""
+    cfg = good["dir"] / "huge.toml"
+    text = good["config"].read_text().replace("gyro_arw = 0.3\n", "")
+    cfg.write_text(text.replace(f"[{section}]\n", f"[{section}]\n{key} = {value}\n")
+                   if f"[{section}]" in text else text + f"\n[{section}]\n{key} = {value}\n")
+    assert_bad(capsys, good, key, config=cfg, also=["huge.toml", "beyond any sensor"])
+
+
+def test_config_figures_of_real_sensors_pass():
+    """The bounds leave every real grade room: the worst shipped or typical figures parse."""
+    from ins_gnss.config import parse_config
+    parse_config({"imu": {"gyro_arw": 60.0, "accel_vrw": 60.0, "gyro_bias_std": 36000.0,
+                          "accel_bias_std": 1000.0, "gyro_scale_factor_std": 1.0e5,
+                          "gyro_misalignment_std": 3.0e4, "gyro_arw_per_vibration": 5.0},
+                  "gnss": {"sigma_horizontal": 1000.0, "sigma_velocity": 50.0}})
+
+
 def test_config_not_toml(capsys, good):
     cfg = good["dir"] / "broken.toml"
     cfg.write_text("[imu\ngyro_arw = 0.3\n")
