@@ -22,7 +22,7 @@ import numpy as np
 
 from . import tables
 from .limits import (MAX_ABS_LAT_DEG, MAX_ABS_LON_DEG, MAX_PLAUSIBLE_GNSS_VELOCITY,
-                     MAX_PLAUSIBLE_HEIGHT, MAX_PLAUSIBLE_RATE)
+                     MAX_PLAUSIBLE_HEIGHT, MAX_PLAUSIBLE_RATE, PLAUSIBLE_SPECIFIC_FORCE)
 from .errors import InputError
 
 IMU_INCREMENT_COLUMNS = ("time", "dtheta_x", "dtheta_y", "dtheta_z", "dvel_x", "dvel_y", "dvel_z")
@@ -126,7 +126,6 @@ def write_table(path, columns: dict[str, np.ndarray], fmt: dict[str, str] | None
 
 # ---------------------------------------------------------------------------- IMU and GNSS files
 STANDARD_GRAVITY = 9.80665               # m/s^2 per g
-PLAUSIBLE_SPECIFIC_FORCE = (2.0, 40.0)   # m/s^2: median |f| of any log on Earth lies inside
 MAX_IMU_INTERVAL = 0.5                   # s: a median interval this long is no strapdown IMU
 MILLISECOND = 1e-3                       # s per ms
 

@@ -7,3 +7,4 @@ MAX_ABS_LON_DEG = 360.0                  # deg: both the -180..180 and the 0..36
 MAX_PLAUSIBLE_HEIGHT = 1.0e6             # m above the ellipsoid, either way (1000 km)
 MAX_PLAUSIBLE_GNSS_VELOCITY = 1000.0     # m/s per NED component
 MAX_PLAUSIBLE_RATE = 35.0                # rad/s (2000 deg/s, the largest common MEMS range)
+PLAUSIBLE_SPECIFIC_FORCE = (2.0, 40.0)   # m/s^2: median |f| of any log on Earth lies inside

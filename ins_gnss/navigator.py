@@ -43,7 +43,7 @@ from . import imu_stream, kernels
 from .config import Config
 from .filter import ClosedLoopFilter, solve
 from .gating import RECOVER, REJECT, Gate
-from .limits import MAX_PLAUSIBLE_RATE
+from .limits import MAX_PLAUSIBLE_RATE, PLAUSIBLE_SPECIFIC_FORCE
 from .measurements.base import ImuContext, fingerprint, padded
 from .measurements.gnss import (GnssObservation, check_fixes, correlated_error_states,
                                 measurements_from, measurements_from_arrays)
@@ -54,6 +54,7 @@ from .update_log import UpdateLog, UpdateRecord
 __all__ = ["Navigator", "InitialState", "GnssObservation", "UpdateRecord"]
 
 MAX_CHUNK_SAMPLES = 4096       # samples mechanized per kernel call at most (bounds memory)
+UNIT_CHECK_SAMPLES = 200       # pushed samples whose median |f| the units check reads (1-2 s)
 GRAVITY_RELINEARIZE_TIME = 5.0     # s: gravity linearized afresh this often (a covariance epoch)
 _TIME_EPS = 1e-9               # s: times closer than this are the same epoch
 _HALF_THREE_I = 1.5 * np.eye(3)
@@ -204,6 +205,7 @@ class Navigator:
         self._next_raw = 0
         self._raw_prev_time = float(t0 if previous_imu_time is None else previous_imu_time)
         self._latest_imu_time = self._raw_prev_time
+        self._first_f = []                    # |f_ib_b| (m/s^2) of the first UNIT_CHECK_SAMPLES
         self._intervals = imu_stream.NominalInterval()
         self.gaps: list[tuple[float, float]] = []
         self._pending_gaps: list[imu_stream.Gap] = []
@@ -271,6 +273,8 @@ class Navigator:
         if not (-bound <= row[1] <= bound and -bound <= row[2] <= bound
                 and -bound <= row[3] <= bound):
             self._refuse_rate(np.array([row[0]]), np.array([row[1:4]]), np.array([dt]))
+        if self._first_f is not None:
+            self._check_units([math.sqrt(b0 * b0 + b1 * b1 + b2 * b2) / dt])
         self._raw.append(row)
         self._latest_imu_time = row[0]
         self._after_imu()
@@ -295,6 +299,9 @@ class Navigator:
         dt = np.diff(time, prepend=self._latest_imu_time)
         if np.count_nonzero(np.abs(dtheta_b).max(axis=1) > MAX_PLAUSIBLE_RATE * dt):
             self._refuse_rate(time, dtheta_b, dt)
+        if self._first_f is not None:
+            n = UNIT_CHECK_SAMPLES - len(self._first_f)
+            self._check_units(np.sqrt(np.einsum("ij,ij->i", dv_b[:n], dv_b[:n])) / dt[:n])
         self._raw.extend(time, dtheta_b, dv_b)
         self._latest_imu_time = float(time[-1])
         self._after_imu()
@@ -307,6 +314,23 @@ class Navigator:
                 k = int(np.argmax(bad))
                 raise ValueError(f"IMU sample {k} (time {float(time[k])!r}): {name} is not "
                                  f"finite ({np.asarray(values[k]).tolist()})")
+
+    def _check_units(self, f_norm):
+        """The IMU file reader's units check on the pushed samples: the median specific force of
+        the first UNIT_CHECK_SAMPLES lies within limits.PLAUSIBLE_SPECIFIC_FORCE (about 1 g for
+        any vehicle on Earth); ValueError (the samples not taken) otherwise."""
+        first = self._first_f + [float(f) for f in f_norm]
+        if len(first) < UNIT_CHECK_SAMPLES:
+            self._first_f = first
+            return
+        median = float(np.median(first))
+        low, high = PLAUSIBLE_SPECIFIC_FORCE
+        if not low <= median <= high:
+            hint = " (in g instead of m/s^2?)" if 0.5 < median < low else ""
+            raise ValueError(f"IMU samples 0-{UNIT_CHECK_SAMPLES - 1}: median specific force "
+                             f"{median:.4g} m/s^2 is far {'below' if median < low else 'above'} "
+                             f"gravity, wrong dv_b (or f_ib_b) units{hint}")
+        self._first_f = None
 
     @staticmethod
     def _refuse_rate(time, dtheta_b, dt):

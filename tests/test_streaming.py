@@ -11,7 +11,7 @@ from ins_gnss import io, simulate
 from ins_gnss.errors import InputError
 from ins_gnss.initialization import find_start
 from ins_gnss.limits import MAX_PLAUSIBLE_RATE
-from ins_gnss.navigator import GnssObservation, Navigator
+from ins_gnss.navigator import UNIT_CHECK_SAMPLES, GnssObservation, Navigator
 from ins_gnss.error_model import OFF_DIAGONAL
 from ins_gnss.pipeline import navigate, observations, smooth_navigate
 
@@ -345,6 +345,29 @@ def test_the_api_refuses_the_readers_angular_rate_bound(case):
         nav.push_imu(t, 0.99 * spin * step, imu.dv_b[k])           # within the bound: taken
         with pytest.raises(ValueError, match="increase strictly"):
             nav.push_imu(t, imu.dtheta_b[k], imu.dv_b[k])
+
+
+@pytest.mark.parametrize("scale, where", [(1.0 / 9.80665, "below"), (1000.0, "above")])
+def test_the_api_refuses_specific_force_in_other_units(case, scale, where):
+    """Velocity increments in g (or mm/s) are refused once UNIT_CHECK_SAMPLES are in, as the file
+    reader refuses such a file, whether pushed one at a time or as an array; in m/s they pass."""
+    imu, gnss, config, _, _ = case
+    start = find_start(config, imu, gnss)
+    j, n = start.first_imu, UNIT_CHECK_SAMPLES
+    for one_at_a_time in (True, False):
+        nav = Navigator(config, start.initial, frame=start.frame,
+                        previous_imu_time=start.previous_imu_time)
+        dv = imu.dv_b[j:j + n] * scale
+        with pytest.raises(ValueError, match=f"median specific force .* far {where} gravity"):
+            if one_at_a_time:
+                for i in range(n):
+                    nav.push_imu(imu.time[j + i], imu.dtheta_b[j + i], dv[i])
+            else:
+                nav.push_imu_array(imu.time[j:j + n], imu.dtheta_b[j:j + n], dv)
+    nav = Navigator(config, start.initial, frame=start.frame,
+                    previous_imu_time=start.previous_imu_time)
+    for i in range(j, j + n + 10):
+        nav.push_imu(imu.time[i], imu.dtheta_b[i], imu.dv_b[i])
 
 
 def test_too_late_is_refused(case):
