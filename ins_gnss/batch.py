@@ -37,6 +37,9 @@ Case keys:
 * `outages` -- GNSS outages for the evaluation, "START:END,..." or [[start, end], ...] in
   absolute time (s); default: the gaps of the case's GNSS file longer than `gap_factor` (3) x its
   median fix interval.
+* `skip` -- seconds after the solution's first epoch left out of every figure (the filter's
+  convergence; default 0); `window` -- "START:END" or [start, end], absolute times (s): only
+  the epochs inside are scored (`ins-gnss evaluate --skip`, `--window`).
 * `max`, `min` -- thresholds on evaluate's figure keys ({horizontal_rms = 1.5}); a violated
   threshold makes the case fail.
 * `timeout` -- seconds; a case still running then is stopped and reported as an error (local
@@ -86,7 +89,7 @@ else:                                            # pragma: no cover - Python 3.1
     import tomli as tomllib
 
 CASE_KEYS = ("name", "imu", "gnss", "truth", "config", "simulate", "outages", "gap_factor",
-             "max", "min", "timeout")
+             "skip", "window", "max", "min", "timeout")
 PATH_KEYS = ("imu", "gnss", "truth", "config")
 SUMMARY_FIGURES = ("epochs_scored", "horizontal_rms", "horizontal_p95", "horizontal_max",
                    "pos_3d_rms", "pos_3d_max", "vel_3d_rms", "roll_rms", "pitch_rms", "yaw_rms",
@@ -177,6 +180,18 @@ def _resolve_case(raw, defaults, base: Path, where) -> dict:
                              "[[start, end], ...]")
         outages = ev.parse_outages(outages, f"{where}: outages")
     case["outages"] = outages
+    skip = case.get("skip", 0.0)
+    if isinstance(skip, bool) or not isinstance(skip, (int, float)) or not (
+            math.isfinite(skip) and skip >= 0.0):
+        raise InputError(f"{where}: 'skip' must be seconds >= 0, got {skip!r}")
+    case["skip"] = float(skip)
+    window = case.get("window")
+    if window is not None:
+        if not isinstance(window, (str, list)):
+            raise InputError(f"{where}: 'window' must be \"START:END\" or [start, end]")
+        window = ev.parse_window(window if isinstance(window, str) else [window],
+                                 f"{where}: window")
+    case["window"] = window
     for key, default in (("gap_factor", 3.0), ("timeout", None)):
         value = case.get(key, default)
         if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
@@ -269,7 +284,8 @@ def run_case(case: dict, workdir, navigate=None) -> dict:
         navigate(files["imu"], files["gnss"], files["config"], solution)
         figures = ev.evaluate_files(solution, files["truth"], outages=case.get("outages"),
                                     gnss_csv=files["gnss"] if case.get("outages") is None
-                                    else None, gap_factor=case.get("gap_factor") or 3.0)
+                                    else None, gap_factor=case.get("gap_factor") or 3.0,
+                                    skip=case.get("skip", 0.0), window=case.get("window"))
         violations = ev.check_thresholds(figures, case.get("max"), case.get("min"))
         with io.atomic_output(workdir / "evaluation.json") as fh:
             fh.write(ev.to_json(figures))

@@ -5,6 +5,8 @@ What is computed
 Errors are **solution minus truth** (the estimate's error as a user sees it; note the filter's
 error *state* is truth minus estimate, MATH.md).
 
+* Selection: `skip` s after the solution's first epoch (the filter's convergence) and the epochs
+  outside `window` (START, END absolute times) are left out of every figure.
 * Alignment: the truth is interpolated linearly in time to each solution epoch. Angles are
   unwrapped (period 360 deg) before interpolating, so a yaw going 359 -> 1 deg interpolates
   through 0, not through 180. Solution epochs outside the truth's time span, or inside a gap of
@@ -46,8 +48,9 @@ Figure keys (JSON, and names for `--max NAME=VALUE` / `--min NAME=VALUE`)
 Units: m, m/s, deg, deg/h (gyro bias), mg (accelerometer bias), s. A key is present only when
 the inputs allow it (a reference without attitude has no `roll_*`, `yaw_*`, ...).
 
-* counts: `epochs_solution`, `epochs_scored`, `epochs_outside_truth` (outside the truth span),
-  `epochs_in_truth_gaps`, `scored_span_s` (time from the first to the last scored epoch)
+* counts: `epochs_solution`, `epochs_scored`, `epochs_left_out` (by `skip` and `window`),
+  `epochs_outside_truth` (outside the truth span), `epochs_in_truth_gaps`, `scored_span_s` (time
+  from the first to the last scored epoch)
 * components `pos_n, pos_e, pos_d, vel_n, vel_e, vel_d, roll, pitch, yaw, gyro_bias_x..z,
   accel_bias_x..z`: `<q>_mean`, `<q>_rms`, `<q>_p95`, `<q>_max`
 * magnitudes `horizontal, pos_3d, vel_horizontal, vel_3d, tilt, att_angle`: `<q>_rms`, `<q>_p95`,
@@ -126,8 +129,8 @@ _MAGNITUDES = {
 _OUTAGE_QUANTITIES = ("pos_n", "pos_e", "pos_d", "horizontal", "pos_3d", "vel_n", "vel_e",
                       "vel_d", "vel_horizontal", "vel_3d", "roll", "pitch", "yaw", "tilt",
                       "att_angle")
-_COUNT_KEYS = ("epochs_solution", "epochs_scored", "epochs_outside_truth", "epochs_in_truth_gaps",
-               "scored_span_s")
+_COUNT_KEYS = ("epochs_solution", "epochs_scored", "epochs_left_out", "epochs_outside_truth",
+               "epochs_in_truth_gaps", "scored_span_s")
 _OUTAGE_KEYS = ("outage_count", "outage_total_s", "outage_epochs", "outage_growth_linear",
                 "outage_growth_quadratic")
 
@@ -377,17 +380,49 @@ def _outage_figures(figures, al: AlignedErrors, outages):
 
 # ----------------------------------------------------------------------------- public API
 
+def parse_window(text, option: str = "--window") -> tuple[float, float]:
+    """'START:END' or (start, end) (absolute times, s) -> (start, end); InputError naming
+    option."""
+    spans = parse_outages(text, option)
+    if len(spans) != 1:
+        raise InputError(f"{option} {text!r}: expected one START:END span")
+    return spans[0]
+
+
+def select_epochs(solution: dict, skip: float = 0.0, window=None) -> tuple[dict, int]:
+    """The solution without its first `skip` s (from its first epoch) and without the epochs
+    outside `window` (start, end) (absolute s, inclusive); and how many were left out.
+    InputError when none is left."""
+    if not (math.isfinite(skip) and skip >= 0.0):
+        raise InputError(f"--skip {skip!r}: expected seconds >= 0")
+    time = np.asarray(solution["time"], dtype=float)
+    keep = time >= time[0] + skip
+    if window is not None:
+        keep &= (time >= window[0]) & (time <= window[1])
+    if not keep.any():
+        span = "" if window is None else f" and window [{window[0]!r}, {window[1]!r}]"
+        raise InputError(f"no solution epoch left by skip {skip!r} s{span} (solution: "
+                         f"[{float(time[0])!r}, {float(time[-1])!r}])")
+    if keep.all():
+        return solution, 0
+    return {k: np.asarray(v)[keep] for k, v in solution.items()}, int(keep.size - keep.sum())
+
+
 def evaluate(solution: dict, truth: dict, outages=None, max_truth_gap: float | None = None,
-             ) -> dict:
+             skip: float = 0.0, window=None) -> dict:
     """Figures of the solution against the truth (keys and units: module docstring).
 
     solution, truth: {CSV column: array} in file units. outages: [(start, end)] absolute times
-    (s) or None. Pure: reads nothing, writes nothing.
+    (s) or None. skip (s), window (start, end) absolute s or None: the epochs scored
+    (select_epochs). Pure: reads nothing, writes nothing.
     """
+    epochs = int(np.asarray(solution["time"]).size)
+    solution, left_out = select_epochs(solution, skip, window)
     al = align(solution, truth, max_truth_gap)
     figures: dict = {
-        "epochs_solution": al.epochs_solution,
+        "epochs_solution": epochs,
         "epochs_scored": int(al.time.size),
+        "epochs_left_out": left_out,
         "epochs_outside_truth": al.epochs_outside_truth,
         "epochs_in_truth_gaps": al.epochs_in_truth_gaps,
         "scored_span_s": float(al.time[-1] - al.time[0]),
@@ -430,12 +465,15 @@ def read_gnss_outages(path, gap_factor: float = 3.0):
 
 
 def evaluate_files(solution_csv, truth_csv, outages=None, gnss_csv=None, gap_factor: float = 3.0,
-                   max_truth_gap: float | None = None, forward_csv=None) -> dict:
+                   max_truth_gap: float | None = None, forward_csv=None, skip: float = 0.0,
+                   window=None) -> dict:
     """evaluate() on CSV files; outages: [(start, end)] or a 'START:END,...' string; gnss_csv:
     outages from the gaps of that GNSS file (gap_factor x median interval). forward_csv: the
     forward filter's solution of a smoothed run (`run --smooth --forward-output`), evaluated the
-    same way into figures["forward"] (see compare_forward). InputError on bad files, naming
-    the file."""
+    same way into figures["forward"] (see compare_forward). skip (s), window ((start, end) or
+    'START:END'): the epochs scored, in both. InputError on bad files, naming the file."""
+    if isinstance(window, str):
+        window = parse_window(window)
     solution = read_solution(solution_csv)
     truth = read_truth(truth_csv)
     forward = read_solution(forward_csv) if forward_csv is not None else None
@@ -443,21 +481,22 @@ def evaluate_files(solution_csv, truth_csv, outages=None, gnss_csv=None, gap_fac
         outages = parse_outages(outages)
     if gnss_csv is not None:
         outages = sorted((outages or []) + read_gnss_outages(gnss_csv, gap_factor))
-    figures = _evaluated(solution, solution_csv, truth, truth_csv, outages, max_truth_gap)
+    selection = dict(max_truth_gap=max_truth_gap, skip=skip, window=window)
+    figures = _evaluated(solution, solution_csv, truth, truth_csv, outages, selection)
     figures["info"].update(solution=str(solution_csv), truth=str(truth_csv))
     if gnss_csv is not None:
         figures["info"]["gnss"] = str(gnss_csv)
     if forward is not None:
         figures["forward"] = _evaluated(forward, forward_csv, truth, truth_csv, outages,
-                                        max_truth_gap)
+                                        selection)
         del figures["forward"]["info"]
         figures["info"]["forward"] = str(forward_csv)
     return figures
 
 
-def _evaluated(solution, solution_csv, truth, truth_csv, outages, max_truth_gap):
+def _evaluated(solution, solution_csv, truth, truth_csv, outages, selection):
     try:
-        return evaluate(solution, truth, outages, max_truth_gap)
+        return evaluate(solution, truth, outages, **selection)
     except InputError as exc:
         raise InputError(f"{solution_csv} against {truth_csv}: {exc}") from None
 
@@ -570,6 +609,7 @@ def format_table(figures: dict) -> str:
     dropped = figures["epochs_solution"] - figures["epochs_scored"]
     lines.append(f"scored {figures['epochs_scored']} of {figures['epochs_solution']} solution "
                  f"epochs over {figures['scored_span_s']:.1f} s ({dropped} dropped: "
+                 f"{figures['epochs_left_out']} left out by --skip/--window, "
                  f"{figures['epochs_outside_truth']} outside the truth span, "
                  f"{figures['epochs_in_truth_gaps']} in truth gaps)")
     lines.append("error = solution - truth; position in local NED at the truth point; angles "
@@ -663,6 +703,11 @@ def add_subcommand(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--max-truth-gap", type=float, default=None, metavar="S",
                    help="drop solution epochs inside truth gaps longer than S seconds "
                         "(default 3x the truth's median interval)")
+    p.add_argument("--skip", type=float, default=0.0, metavar="S",
+                   help="leave out the first S seconds of the solution (the filter's "
+                        "convergence) from every figure (default 0)")
+    p.add_argument("--window", metavar="START:END",
+                   help="score only the solution epochs from START to END (absolute times, s)")
     p.add_argument("--max", action="append", default=[], metavar="NAME=VALUE",
                    help="fail (exit 1) if figure NAME exceeds VALUE, e.g. horizontal_rms=1.5; "
                         "repeatable")
@@ -682,9 +727,13 @@ def run_evaluate_command(args) -> int:
         raise InputError(f"--gap-factor {args.gap_factor}: must be greater than 1")
     if args.max_truth_gap is not None and not args.max_truth_gap > 0.0:
         raise InputError(f"--max-truth-gap {args.max_truth_gap}: must be positive (s)")
+    if not (math.isfinite(args.skip) and args.skip >= 0.0):
+        raise InputError(f"--skip {args.skip}: expected seconds >= 0")
+    window = None if args.window is None else parse_window(args.window)
     figures = evaluate_files(args.solution, args.truth, outages=args.outages,
                              gnss_csv=args.gnss, gap_factor=args.gap_factor,
-                             max_truth_gap=args.max_truth_gap, forward_csv=args.forward)
+                             max_truth_gap=args.max_truth_gap, forward_csv=args.forward,
+                             skip=args.skip, window=window)
     violations = check_thresholds(figures, maxima, minima)
     if args.output:
         with io.atomic_output(Path(args.output)) as fh:

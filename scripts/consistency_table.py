@@ -16,7 +16,7 @@ mean NEES of the group's diagonal (`nees`, expected 3).
     python scripts/consistency_table.py --case robot_consumer --seed 21 --set vehicle.non_holonomic=true
     python scripts/consistency_table.py --case car_mems_1h_outage --sim gnss_correlated_fraction=0
                             # another seed of a simulated case; a config key set (TOML value)
-    python scripts/consistency_table.py --case robot_consumer --from 60 --smooth
+    python scripts/consistency_table.py --case robot_consumer --skip 60 --smooth
                             # only epochs from 60 s after the start; the smoothed solution
 
 A simulated case writes its scenario (`ins-gnss simulate` files) to a temporary folder.
@@ -114,10 +114,11 @@ def white_model(config):
 def score(solution, truth, mask=None, start=0.0):
     """Figures of one run: RMS, share of epochs inside 3 sigma per group, group NEES; for yaw
     also its mean sigma and the root of its mean variance (deg) and its own NEES (expected 1).
-    Only epochs where mask(time) holds, and from `start` s after the first scored one."""
+    Only epochs where mask(time) holds, and from `start` s after the solution's first one
+    (`ins-gnss evaluate --skip`)."""
+    solution, _ = evaluate.select_epochs(solution, start)
     al = evaluate.align(solution, truth)
     keep = np.ones(al.time.size, bool) if mask is None else mask(al.time)
-    keep &= al.time >= al.time[0] + start
     out = {"epochs": int(keep.sum())}
     if "pos_n" in al.err:
         out["horizontal_rms"] = float(np.sqrt(np.mean(al.mag["horizontal"][keep] ** 2)))
@@ -269,12 +270,13 @@ def main(argv=None):
                         "gnss_correlated_fraction=0; repeatable)")
     p.add_argument("--smooth", action="store_true",
                    help="score the fixed-interval smoother's solution (ins-gnss run --smooth)")
-    p.add_argument("--from", dest="start", type=float, default=0.0, metavar="SECONDS",
-                   help="score only the epochs from this many seconds after the first one "
-                        "(the outage figures still cover every epoch)")
+    p.add_argument("--skip", dest="start", type=float, default=0.0, metavar="SECONDS",
+                   help="score only the epochs from this many seconds after the solution's "
+                        "first one, as ins-gnss evaluate --skip (the outage figures still "
+                        "cover every epoch)")
     args = p.parse_args(argv)
     if not args.start >= 0.0:
-        p.error(f"--from {args.start}: expected seconds >= 0")
+        p.error(f"--skip {args.start}: expected seconds >= 0")
     names = args.case or list(CASES) + list(REAL)
     simulation = {}
     for item in args.sim:

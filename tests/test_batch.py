@@ -231,11 +231,12 @@ def test_run_case_simulates_then_navigates_then_evaluates(tmp_path, monkeypatch)
     (tmp_path / "m.toml").write_text(
         '[[case]]\nname = "sim"\n'
         'simulate = { profile = "car", duration = 20, imu = "mems", seed = 3, '
-        'imu_rate = 50, outages = [[8, 5]] }\nmax = { horizontal_rms = 1.0 }\n')
+        'imu_rate = 50, outages = [[8, 5]] }\nmax = { horizontal_rms = 1.0 }\nskip = 2\n')
     (case,) = batch.load_manifest(tmp_path / "m.toml")
     result = batch.run_case(case, tmp_path / "work")
     assert calls == [("imu.csv", "gnss.csv", "config.toml")]
     assert result["status"] == "passed", result
+    assert result["figures"]["epochs_left_out"] > 0          # the case's skip reached evaluate
     assert result["figures"]["horizontal_rms"] == pytest.approx(0.25, abs=1e-5)
     assert result["figures"]["outage_count"] == 1
     assert result["figures"]["outages"][0]["duration"] == pytest.approx(6.0)   # 1 Hz fixes
@@ -254,6 +255,9 @@ def test_run_case_simulates_then_navigates_then_evaluates(tmp_path, monkeypatch)
     ('[[case]]\nname = "a"\nsimulate = { durtion = 5 }\n', "unknown simulate key 'durtion'"),
     ('[[case]]\nname = "a"\nsimulate = {}\noutages = "5"\n', "outages '5'"),
     ('[[case]]\nname = "a"\nsimulate = {}\ntimeout = -1\n', "'timeout' must be a positive"),
+    ('[[case]]\nname = "a"\nsimulate = {}\nskip = -1\n', "'skip' must be seconds >= 0"),
+    ('[[case]]\nname = "a"\nsimulate = {}\nwindow = "9:3"\n', "window '9:3'"),
+    ('[[case]]\nname = "a"\nsimulate = {}\nwindow = 3\n', "'window' must be"),
     ('[case\n', "not a valid TOML manifest"),
     ('[defaults]\nmax = {}\n', "no \\[\\[case\\]\\] entries"),
 ])
@@ -270,13 +274,14 @@ def test_manifest_paths_are_relative_to_the_manifest_and_thresholds_merge(tmp_pa
         '[defaults]\nmax = { horizontal_rms = 5.0, yaw_rms = 1.0 }\ngap_factor = 4\n'
         '[[case]]\nname = "a"\nimu = "d/imu.csv"\ngnss = "d/gnss.csv"\ntruth = "../t.csv"\n'
         'max = { horizontal_rms = 2.0 }\nmin = { within_3sigma_pos_n = 0.9 }\n'
-        'outages = [[10, 20], [1, 2]]\n')
+        'outages = [[10, 20], [1, 2]]\nskip = 30\nwindow = [5, 500]\n')
     (case,) = batch.load_manifest(tmp_path / "sub" / "m.toml")
     assert case["imu"] == str(tmp_path / "sub" / "d" / "imu.csv")
     assert case["truth"] == str(tmp_path / "t.csv") and case["config"] is None
     assert case["max"] == {"horizontal_rms": 2.0, "yaw_rms": 1.0}
     assert case["min"] == {"within_3sigma_pos_n": 0.9}
     assert case["outages"] == [(1.0, 2.0), (10.0, 20.0)] and case["gap_factor"] == 4.0
+    assert case["skip"] == 30.0 and case["window"] == (5.0, 500.0)
 
 
 def test_progress_bar_only_on_a_terminal():

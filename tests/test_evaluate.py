@@ -354,6 +354,46 @@ def test_outages_option_and_gnss_file(tmp_path):
     assert by_gnss["outage_count"] == 3
 
 
+def test_skip_and_window_leave_epochs_out_of_every_figure(tmp_path, capsys):
+    """A 5 m north error in the first 10 s (convergence), 1 m after: --skip 10 scores 1 m only,
+    --window scores the span asked for; counts say how many were left out; the same through
+    evaluate_files and the command line."""
+    truth = straight_track(duration=60.0)
+    sol = offset(truth, dn=1.0)
+    early = sol["time"] < truth["time"][0] + 10.0 - 1e-9
+    first = offset(truth, dn=5.0)
+    for k in ("lat", "lon", "height"):
+        sol[k][early] = first[k][early]
+    whole = ev.evaluate(sol, truth)
+    assert whole["pos_n_max"] == pytest.approx(5.0, abs=1e-6) and whole["epochs_left_out"] == 0
+    skipped = ev.evaluate(sol, truth, skip=10.0)
+    assert skipped["pos_n_max"] == pytest.approx(1.0, abs=1e-6)
+    assert skipped["pos_n_rms"] == pytest.approx(1.0, abs=1e-6)
+    assert skipped["epochs_left_out"] == int(early.sum()) == 100
+    assert skipped["epochs_scored"] + 100 == skipped["epochs_solution"] == sol["time"].size
+    t0 = float(truth["time"][0])
+    inside = ev.evaluate(sol, truth, window=(t0 + 2.0, t0 + 4.0))
+    assert inside["epochs_scored"] == 21 and inside["pos_n_max"] == pytest.approx(5.0, abs=1e-6)
+    assert inside["scored_span_s"] == pytest.approx(2.0)
+    with pytest.raises(InputError, match="no solution epoch left"):
+        ev.evaluate(sol, truth, skip=100.0)
+    with pytest.raises(InputError, match="--skip"):
+        ev.evaluate(sol, truth, skip=-1.0)
+    for name, table in (("truth.csv", truth), ("solution.csv", sol)):
+        io.write_table(tmp_path / name, table, fmt={"lat": "%.11f", "lon": "%.11f"})
+    by_files = ev.evaluate_files(tmp_path / "solution.csv", tmp_path / "truth.csv",
+                                 window=f"{t0 + 2.0}:{t0 + 4.0}")
+    assert by_files["epochs_scored"] == 21
+    from ins_gnss import cli
+    code = cli.main(["evaluate", str(tmp_path / "solution.csv"), str(tmp_path / "truth.csv"),
+                     "--skip", "10", "--json", "--max", "pos_n_max=1.01"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and out["epochs_left_out"] == 100
+    code = cli.main(["evaluate", str(tmp_path / "solution.csv"), str(tmp_path / "truth.csv"),
+                     "--window", "5:1"])
+    assert code == 2 and "--window" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("text", ["10", "10:5", "a:b", ",", "1:2:3", "5:nan"])
 def test_bad_outages_option(text):
     with pytest.raises(InputError, match="--outages"):
