@@ -258,8 +258,9 @@ class Navigator:
     def push_imu(self, time, dtheta_b, dv_b):
         """One IMU sample: angle (rad) and velocity (m/s) increments over (previous time, time]
         (the first one over (previous_imu_time, time]). ValueError for a value that is not
-        finite, a time that does not increase, or an angular rate beyond the file reader's bound
-        (limits.MAX_PLAUSIBLE_RATE per axis)."""
+        finite, a time that does not increase, an angular rate beyond the file reader's bound
+        (limits.MAX_PLAUSIBLE_RATE per axis), or a median specific force of the first
+        UNIT_CHECK_SAMPLES far from 1 g (_check_units)."""
         a0, a1, a2 = dtheta_b
         b0, b1, b2 = dv_b
         row = (float(time), float(a0), float(a1), float(a2), float(b0), float(b1), float(b2))
