@@ -14,6 +14,10 @@ same test (misalignment estimated, or as consider states), and fails when the fi
 the correlation or the misalignment; the 12 estimated misalignment states' own NEES at the end
 of the runs is inside its chi-square interval, and outside it with a 3x too small prior.
 
+Issue 10's consumer robot: 12 runs with turns in place, 5000 ppm gyro scale factors and 3 mrad
+misalignment: the attitude, yaw and 15-state NEES pass, and the attitude's fails when the
+model leaves the scale factors and misalignment out.
+
 [imu] gyro_arw_per_vibration: 12 drives whose gyro, for the last 100 s, vibrates (a rate that
 alternates sign sample by sample, which the gyro reads and the vehicle does not do) and has
 extra white noise in proportion: the NEES passes with the key at the truth's figure and fails
@@ -345,6 +349,46 @@ def test_monte_carlo_nees_fails_when_the_model_ignores_them(honest_scenarios, ig
     inside, average, bounds = fraction_inside_bounds(honest_scenarios, scale_factor_std=None,
                                                      configure=ignore)
     assert inside < 0.90, (inside, bounds, average.mean())
+
+
+RUNS_ROBOT = 12
+ROBOT = dict(profile="robot", duration=260.0, imu_rate=50.0, gnss_rate=1.0, gnss_sigma_h=0.5,
+             gnss_sigma_v=1.0, gnss_sigma_vel=0.05, gnss_correlation_time=30.0,
+             gnss_correlated_fraction=0.5, perturb_initial=True, align_gnss=True)
+
+
+@pytest.fixture(scope="module")
+def robot_scenarios():
+    """Issue 10's consumer robot (scripts/consistency_table.py robot_consumer, shorter): turns
+    in place at 55 deg/s, 5000 / 3000 ppm scale factors, 3 mrad misalignment, correlated GNSS."""
+    errors = simulate.ImuErrorModel.preset("consumer", gyro_scale_factor=5000.0,
+                                           accel_scale_factor=3000.0, gyro_misalignment=3.0,
+                                           accel_misalignment=3.0)
+    return [simulate.simulate(seed=400 + k, **dict(ROBOT, imu_errors=errors))
+            for k in range(RUNS_ROBOT)]
+
+
+def ignore_scale_and_misalignment(config):
+    return replace(config, imu=replace(config.imu, accel_scale_factor_std=0.0,
+                                       gyro_scale_factor_std=0.0, accel_misalignment_std=0.0,
+                                       gyro_misalignment_std=0.0))
+
+
+def test_monte_carlo_attitude_nees_of_the_consumer_robot(robot_scenarios):
+    """The robot's attitude sigma is honest with the true figures in the config: the run-average
+    NEES of the attitude (3 states), of the yaw alone and of the 15 states is inside its 99 %
+    interval on >= 90 % of the fixes (measured 100 %, 100 %, 97 %); with the scale factors and
+    misalignment left out of the model the attitude's is on 13 % (NEES 50 against 3), while the
+    yaw's stays inside: they are not what limits the robot's yaw (README, "Honest sigma")."""
+    honest = [run_errors(r, scale_factor_std=None)[1:3] for r in robot_scenarios]
+    for states in (slice(0, 3), slice(2, 3), slice(0, 15)):
+        inside, average, bounds = nees_inside_bounds(honest, states)
+        assert inside >= 0.90, (states, inside, bounds, average.mean())
+    ignored = [run_errors(r, scale_factor_std=None, configure=ignore_scale_and_misalignment)[1:3]
+               for r in robot_scenarios]
+    inside, average, bounds = nees_inside_bounds(ignored, slice(0, 3))
+    assert inside < 0.90, (inside, bounds, average.mean())
+    assert nees_inside_bounds(ignored, slice(2, 3))[0] >= 0.90
 
 
 RUNS_LATENCY = 12
