@@ -143,6 +143,8 @@ class Navigator:
     when that sample straddles the initial time (its increments are then cut to the part after
     the initial time); by default the first pushed sample's interval starts at initial.time.
     `states`: extra error_model.AugmentedState blocks for your own measurements.
+    `check_imu_units`: False when the samples come from io.read_imu / io.open_imu, whose unit
+    checks they passed (the median |f| of the first UNIT_CHECK_SAMPLES is then not checked).
     `epoch_log(event)`: called with every final event, in the order the engine made them,
     for a smoother (ins_gnss.smoother.EpochStore is one):
       {"type": "propagate", "start", "times", "Phi", "Q", "P_start"}: P propagated from
@@ -162,7 +164,7 @@ class Navigator:
 
     def __init__(self, config: Config, initial: InitialState, frame=None,
                  previous_imu_time=None, record=False, output_interval=None, states=(),
-                 epoch_log=None):
+                 epoch_log=None, check_imu_units=True):
         self.config = config
         if frame is None:
             origin = config.origin or (initial.lat_deg, initial.lon_deg, initial.height)
@@ -205,7 +207,8 @@ class Navigator:
         self._next_raw = 0
         self._raw_prev_time = float(t0 if previous_imu_time is None else previous_imu_time)
         self._latest_imu_time = self._raw_prev_time
-        self._first_f = []                    # |f_ib_b| (m/s^2) of the first UNIT_CHECK_SAMPLES
+        self._first_f = [] if check_imu_units else None   # |f_ib_b| (m/s^2) of the first
+                                                           # UNIT_CHECK_SAMPLES
         self._intervals = imu_stream.NominalInterval()
         self.gaps: list[tuple[float, float]] = []
         self._pending_gaps: list[imu_stream.Gap] = []

@@ -337,7 +337,8 @@ def navigate(config: Config, imu, gnss: io.GnssData, sink=None,
     nav = Navigator(config, start.initial, frame=start.frame,
                     previous_imu_time=start.previous_imu_time, record=sink is not None,
                     output_interval=output_interval, epoch_log=epoch_log,
-                    states=vehicle_states(vehicle, odometer is not None))
+                    states=vehicle_states(vehicle, odometer is not None),
+                    check_imu_units=False)           # the IMU reader checked them
     fix_times = gnss.time
     next_fix = start.next_fix
     epochs = 0
