@@ -144,7 +144,8 @@ class Navigator:
     the initial time); by default the first pushed sample's interval starts at initial.time.
     `states`: extra error_model.AugmentedState blocks for your own measurements.
     `check_imu_units`: False when the samples come from io.read_imu / io.open_imu, whose unit
-    checks they passed (the median |f| of the first UNIT_CHECK_SAMPLES is then not checked).
+    checks they passed (push_imu's rate bound and specific-force median are then skipped; a
+    mounting rotation or a different first span could otherwise refuse what the reader took).
     `epoch_log(event)`: called with every final event, in the order the engine made them,
     for a smoother (ins_gnss.smoother.EpochStore is one):
       {"type": "propagate", "start", "times", "Phi", "Q", "P_start"}: P propagated from
@@ -207,6 +208,7 @@ class Navigator:
         self._next_raw = 0
         self._raw_prev_time = float(t0 if previous_imu_time is None else previous_imu_time)
         self._latest_imu_time = self._raw_prev_time
+        self._check_imu_units = bool(check_imu_units)
         self._first_f = [] if check_imu_units else None   # |f_ib_b| (m/s^2) of the first
                                                            # UNIT_CHECK_SAMPLES
         self._intervals = imu_stream.NominalInterval()
@@ -273,12 +275,13 @@ class Navigator:
         if not dt > 0.0:
             raise ValueError(f"IMU time must increase strictly (got {row[0]!r} after "
                              f"{self._latest_imu_time!r})")
-        bound = MAX_PLAUSIBLE_RATE * dt
-        if not (-bound <= row[1] <= bound and -bound <= row[2] <= bound
-                and -bound <= row[3] <= bound):
-            self._refuse_rate(np.array([row[0]]), np.array([row[1:4]]), np.array([dt]))
-        if self._first_f is not None:
-            self._check_units([math.sqrt(b0 * b0 + b1 * b1 + b2 * b2) / dt])
+        if self._check_imu_units:
+            bound = MAX_PLAUSIBLE_RATE * dt
+            if not (-bound <= row[1] <= bound and -bound <= row[2] <= bound
+                    and -bound <= row[3] <= bound):
+                self._refuse_rate(np.array([row[0]]), np.array([row[1:4]]), np.array([dt]))
+            if self._first_f is not None:
+                self._check_units([math.sqrt(b0 * b0 + b1 * b1 + b2 * b2) / dt])
         self._raw.append(row)
         self._latest_imu_time = row[0]
         self._after_imu()
@@ -300,12 +303,13 @@ class Navigator:
         if not time[0] > self._latest_imu_time or np.any(np.diff(time) <= 0):
             raise ValueError(f"IMU time must increase strictly (got {float(time[0])!r} after "
                              f"{self._latest_imu_time!r})")
-        dt = np.diff(time, prepend=self._latest_imu_time)
-        if np.count_nonzero(np.abs(dtheta_b).max(axis=1) > MAX_PLAUSIBLE_RATE * dt):
-            self._refuse_rate(time, dtheta_b, dt)
-        if self._first_f is not None:
-            n = UNIT_CHECK_SAMPLES - len(self._first_f)
-            self._check_units(np.sqrt(np.einsum("ij,ij->i", dv_b[:n], dv_b[:n])) / dt[:n])
+        if self._check_imu_units:
+            dt = np.diff(time, prepend=self._latest_imu_time)
+            if np.count_nonzero(np.abs(dtheta_b).max(axis=1) > MAX_PLAUSIBLE_RATE * dt):
+                self._refuse_rate(time, dtheta_b, dt)
+            if self._first_f is not None:
+                n = UNIT_CHECK_SAMPLES - len(self._first_f)
+                self._check_units(np.sqrt(np.einsum("ij,ij->i", dv_b[:n], dv_b[:n])) / dt[:n])
         self._raw.extend(time, dtheta_b, dv_b)
         self._latest_imu_time = float(time[-1])
         self._after_imu()

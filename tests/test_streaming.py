@@ -368,6 +368,11 @@ def test_the_api_refuses_specific_force_in_other_units(case, scale, where):
                     previous_imu_time=start.previous_imu_time)
     for i in range(j, j + n + 10):
         nav.push_imu(imu.time[i], imu.dtheta_b[i], imu.dv_b[i])
+    unchecked = Navigator(config, start.initial, frame=start.frame,      # samples io.read_imu
+                          previous_imu_time=start.previous_imu_time,    # checked: no check here
+                          check_imu_units=False)
+    unchecked.push_imu_array(imu.time[j:j + n], imu.dtheta_b[j:j + n] * 1e4,
+                             imu.dv_b[j:j + n] * scale)
 
 
 def test_too_late_is_refused(case):
