@@ -276,14 +276,19 @@ HONEST = dict(SCENARIO, duration=150.0, imu_rate=20.0, gnss_rate=2.0, gnss_corre
               gnss_correlated_fraction=0.6)
 
 
+def seeded_runs(scenario, runs, first_seed, grade, **imu_terms):
+    """`runs` simulations of scenario (seeds from first_seed), the IMU of that grade with the
+    terms given (simulate.ImuErrorModel.preset)."""
+    errors = simulate.ImuErrorModel.preset(grade, **imu_terms)
+    return [simulate.simulate(seed=first_seed + k, **dict(scenario, imu_errors=errors))
+            for k in range(runs)]
+
+
 @pytest.fixture(scope="module")
 def honest_scenarios():
     """Correlated GNSS error, scale factors and misalignment, the true figures in the config."""
-    errors = simulate.ImuErrorModel.preset("mems", gyro_scale_factor=1000.0,
-                                           accel_scale_factor=1000.0, gyro_misalignment=3.0,
-                                           accel_misalignment=3.0)
-    return [simulate.simulate(seed=300 + k, **dict(HONEST, imu_errors=errors))
-            for k in range(RUNS_HONEST)]
+    return seeded_runs(HONEST, RUNS_HONEST, 300, "mems", gyro_scale_factor=1000.0,
+                       accel_scale_factor=1000.0, gyro_misalignment=3.0, accel_misalignment=3.0)
 
 
 def ignore_correlation(config):
@@ -361,11 +366,8 @@ ROBOT = dict(profile="robot", duration=260.0, imu_rate=50.0, gnss_rate=1.0, gnss
 def robot_scenarios():
     """Issue 10's consumer robot (scripts/consistency_table.py robot_consumer, shorter): turns
     in place at 55 deg/s, 5000 / 3000 ppm scale factors, 3 mrad misalignment, correlated GNSS."""
-    errors = simulate.ImuErrorModel.preset("consumer", gyro_scale_factor=5000.0,
-                                           accel_scale_factor=3000.0, gyro_misalignment=3.0,
-                                           accel_misalignment=3.0)
-    return [simulate.simulate(seed=400 + k, **dict(ROBOT, imu_errors=errors))
-            for k in range(RUNS_ROBOT)]
+    return seeded_runs(ROBOT, RUNS_ROBOT, 400, "consumer", gyro_scale_factor=5000.0,
+                       accel_scale_factor=3000.0, gyro_misalignment=3.0, accel_misalignment=3.0)
 
 
 def ignore_scale_and_misalignment(config):
