@@ -9,6 +9,10 @@ Seeded simulated logs, cached beside benchmark.py's (--cache-dir):
          and the cost of one more fix, (t(rate) - t(1 Hz)) / (fixes(rate) - fixes(1 Hz)).
 * vibration: the 20 Hz run again with `[imu] gyro_arw_per_vibration = 0.42` (a copy of the
          config beside the cached log; this version only): its cost against the 20 Hz run.
+* default GNSS model: the 20 Hz run again with the config's [gnss] correlation_time and
+         correlated_fraction left out, i.e. the defaults (10 s, 0.8: 3 more error states, 18 in
+         all; the cached log's config says white fixes, 15 states, as the simulator made them):
+         what a user with the default config pays per fix (this version only).
 * aircraft: a 15 min aircraft log, 200 Hz IMU (180,001 rows), 5 Hz fixes: end to end, epochs/s.
 * streaming: the 10 min log pushed through the Python API one sample at a time
          (Navigator.push_imu), the 1 Hz fixes handed over 0.1 s late, the position read at
@@ -253,6 +257,16 @@ def vibration_config(folder: Path) -> Path:
     return path
 
 
+def default_gnss_config(folder: Path) -> Path:
+    """The log's config without its [gnss] correlation_time and correlated_fraction (so the
+    defaults hold: the 18-state filter), written beside it."""
+    lines = [line for line in (folder / "config.toml").read_text().splitlines(keepends=True)
+             if not line.startswith(("correlation_time", "correlated_fraction"))]
+    path = folder / "config_default_gnss.toml"
+    path.write_text("".join(lines))
+    return path
+
+
 def measure(folders, envs, repeat) -> dict:
     """Every case for every package root (label -> env), interleaved case by case, so that a
     ratio between two roots compares runs made minutes apart on the same machine."""
@@ -265,6 +279,10 @@ def measure(folders, envs, repeat) -> dict:
     out["this"]["vibration_20hz"], out["this"]["vibration_20hz_cpu"] = run_e2e(
         rates / "imu.csv", rates / "gnss_20hz.csv", vibration_config(rates), envs["this"],
         repeat)
+    for rate in (1, 20):
+        out["this"][f"default_gnss_{rate}hz"], out["this"][f"default_gnss_{rate}hz_cpu"] = run_e2e(
+            rates / "imu.csv", rates / f"gnss_{rate}hz.csv", default_gnss_config(rates),
+            envs["this"], repeat)
     for label, env in envs.items():
         out[label]["aircraft_s"], out[label]["aircraft_cpu_s"] = run_e2e(
             air / "imu.csv", air / "gnss.csv", air / "config.toml", env, repeat)
@@ -333,6 +351,13 @@ def main(argv=None) -> int:
                   f"{r['vibration_20hz']:6.2f} s, {r['vibration_20hz'] / r['rates'][20]:4.2f} x "
                   f"the 20 Hz run | CPU {r['vibration_20hz_cpu']:6.2f} s, "
                   f"{r['vibration_20hz_cpu'] / r['rates_cpu'][20]:4.2f} x")
+        if "default_gnss_20hz" in r:
+            cells = []
+            for key in ("", "_cpu"):
+                t1, t20 = r[f"default_gnss_1hz{key}"], r[f"default_gnss_20hz{key}"]
+                cells.append(f"1 Hz {t1:6.2f} s, 20 Hz {t20:6.2f} s, "
+                             f"{1e6 * (t20 - t1) / (fixes[20] - fixes[1]):4.0f} us/extra fix")
+            print("  default [gnss] correlation model (18 states): " + " | ".join(cells))
         print(f"  aircraft, 15 min, 200 Hz IMU, 5 Hz fixes: {r['aircraft_s']:.2f} s "
               f"(CPU {r['aircraft_cpu_s']:.2f} s), {r['aircraft_epochs_per_s']:,.0f} epochs/s "
               f"end to end")
