@@ -22,7 +22,8 @@ import numpy as np
 
 from . import tables
 from .limits import (MAX_ABS_LAT_DEG, MAX_ABS_LON_DEG, MAX_PLAUSIBLE_GNSS_VELOCITY,
-                     MAX_PLAUSIBLE_HEIGHT, MAX_PLAUSIBLE_RATE, PLAUSIBLE_SPECIFIC_FORCE)
+                     MAX_PLAUSIBLE_HEIGHT, MAX_PLAUSIBLE_RATE, PLAUSIBLE_SPECIFIC_FORCE,
+                     specific_force_verdict)
 from .errors import InputError
 
 IMU_INCREMENT_COLUMNS = ("time", "dtheta_x", "dtheta_y", "dtheta_z", "dvel_x", "dvel_y", "dvel_z")
@@ -366,16 +367,11 @@ def _check_interval(path, dt):
 
 
 def _check_specific_force(path, form, columns, f_median):
-    low, high = PLAUSIBLE_SPECIFIC_FORCE
-    what = "accelerometer" if form == "rates" else "velocity increment"
-    cols = ",".join(columns[4:7])
-    if f_median < low:
-        hint = " (in g instead of m/s^2?)" if 0.5 < f_median < 2.0 else ""
-        raise InputError(f"{path}: columns {cols}: median specific force {f_median:.4g} m/s^2 is "
-                         f"far below gravity, wrong {what} units{hint}")
-    if f_median > high:
-        raise InputError(f"{path}: columns {cols}: median specific force {f_median:.4g} m/s^2 is "
-                         f"far above gravity, wrong {what} units")
+    verdict = specific_force_verdict(f_median)
+    if verdict is not None:
+        what = "accelerometer" if form == "rates" else "velocity increment"
+        raise InputError(f"{path}: columns {','.join(columns[4:7])}: median specific force "
+                         f"{f_median:.4g} m/s^2 is {verdict[0]}, wrong {what} units{verdict[1]}")
 
 
 class GnssData:

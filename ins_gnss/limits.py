@@ -8,3 +8,15 @@ MAX_PLAUSIBLE_HEIGHT = 1.0e6             # m above the ellipsoid, either way (10
 MAX_PLAUSIBLE_GNSS_VELOCITY = 1000.0     # m/s per NED component
 MAX_PLAUSIBLE_RATE = 35.0                # rad/s (2000 deg/s, the largest common MEMS range)
 PLAUSIBLE_SPECIFIC_FORCE = (2.0, 40.0)   # m/s^2: median |f| of any log on Earth lies inside
+
+
+def specific_force_verdict(f_median):
+    """None when a log's median |f| (m/s^2) lies within PLAUSIBLE_SPECIFIC_FORCE (about 1 g);
+    else what is wrong, as "far below gravity" or "far above gravity", and a unit hint ("" or
+    " (in g instead of m/s^2?)")."""
+    low, high = PLAUSIBLE_SPECIFIC_FORCE
+    if f_median < low:
+        return "far below gravity", " (in g instead of m/s^2?)" if 0.5 < f_median else ""
+    if f_median > high:
+        return "far above gravity", ""
+    return None

@@ -43,7 +43,7 @@ from . import imu_stream, kernels
 from .config import Config
 from .filter import ClosedLoopFilter, solve
 from .gating import RECOVER, REJECT, Gate
-from .limits import MAX_PLAUSIBLE_RATE, PLAUSIBLE_SPECIFIC_FORCE
+from .limits import MAX_PLAUSIBLE_RATE, specific_force_verdict
 from .measurements.base import ImuContext, fingerprint, padded
 from .measurements.gnss import (GnssObservation, check_fixes, correlated_error_states,
                                 measurements_from, measurements_from_arrays)
@@ -326,18 +326,18 @@ class Navigator:
     def _check_units(self, f_norm):
         """The IMU file reader's units check on the pushed samples: the median specific force of
         the first UNIT_CHECK_SAMPLES lies within limits.PLAUSIBLE_SPECIFIC_FORCE (about 1 g for
-        any vehicle on Earth); ValueError (the samples not taken) otherwise."""
+        any vehicle on Earth; limits.specific_force_verdict, as the reader's); ValueError (the
+        samples not taken) otherwise."""
         first = self._first_f + [float(f) for f in f_norm]
         if len(first) < UNIT_CHECK_SAMPLES:
             self._first_f = first
             return
         median = float(np.median(first))
-        low, high = PLAUSIBLE_SPECIFIC_FORCE
-        if not low <= median <= high:
-            hint = " (in g instead of m/s^2?)" if 0.5 < median < low else ""
+        verdict = specific_force_verdict(median)
+        if verdict is not None:
             raise ValueError(f"IMU samples 0-{UNIT_CHECK_SAMPLES - 1}: median specific force "
-                             f"{median:.4g} m/s^2 is far {'below' if median < low else 'above'} "
-                             f"gravity, wrong dv_b (or f_ib_b) units{hint}")
+                             f"{median:.4g} m/s^2 is {verdict[0]}, wrong dv_b (or f_ib_b) "
+                             f"units{verdict[1]}")
         self._first_f = None
 
     @staticmethod
@@ -345,9 +345,10 @@ class Navigator:
         rate = np.abs(dtheta_b) / dt[:, None]
         k, axis = np.unravel_index(int(np.argmax(rate)), rate.shape)
         raise ValueError(f"IMU sample {k} (time {float(time[k])!r}): dtheta_b[{axis}] is "
-                         f"{float(dtheta_b[k, axis]):.4g} rad over {float(dt[k]):.4g} s, an angular "
-                         f"rate of {float(rate[k, axis]):.4g} rad/s beyond {MAX_PLAUSIBLE_RATE:g} "
-                         "rad/s (deg instead of rad, or rates given as increments?)")
+                         f"{float(dtheta_b[k, axis]):.4g} rad over {float(dt[k]):.4g} s, an "
+                         f"angular rate of {float(rate[k, axis]):.4g} rad/s beyond "
+                         f"{MAX_PLAUSIBLE_RATE:g} rad/s (deg instead of rad, or rates given as "
+                         "increments?)")
 
     def _after_imu(self):
         if self._pending and self._pending[0][0] <= self._latest_imu_time + _TIME_EPS:
