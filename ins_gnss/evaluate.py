@@ -389,12 +389,18 @@ def parse_window(text, option: str = "--window") -> tuple[float, float]:
     return spans[0]
 
 
+def check_skip(skip) -> float:
+    """`skip` (s) as a float; InputError unless it is a finite number >= 0."""
+    if not (math.isfinite(skip) and skip >= 0.0):
+        raise InputError(f"--skip {skip!r}: expected seconds >= 0")
+    return float(skip)
+
+
 def select_epochs(solution: dict, skip: float = 0.0, window=None) -> tuple[dict, int]:
     """The solution without its first `skip` s (from its first epoch) and without the epochs
     outside `window` (start, end) (absolute s, inclusive); and how many were left out.
     InputError when none is left."""
-    if not (math.isfinite(skip) and skip >= 0.0):
-        raise InputError(f"--skip {skip!r}: expected seconds >= 0")
+    skip = check_skip(skip)
     time = np.asarray(solution["time"], dtype=float)
     keep = time >= time[0] + skip
     if window is not None:
@@ -727,8 +733,7 @@ def run_evaluate_command(args) -> int:
         raise InputError(f"--gap-factor {args.gap_factor}: must be greater than 1")
     if args.max_truth_gap is not None and not args.max_truth_gap > 0.0:
         raise InputError(f"--max-truth-gap {args.max_truth_gap}: must be positive (s)")
-    if not (math.isfinite(args.skip) and args.skip >= 0.0):
-        raise InputError(f"--skip {args.skip}: expected seconds >= 0")
+    check_skip(args.skip)
     window = None if args.window is None else parse_window(args.window)
     figures = evaluate_files(args.solution, args.truth, outages=args.outages,
                              gnss_csv=args.gnss, gap_factor=args.gap_factor,

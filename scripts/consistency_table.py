@@ -275,8 +275,10 @@ def main(argv=None):
                         "first one, as ins-gnss evaluate --skip (the outage figures still "
                         "cover every epoch)")
     args = p.parse_args(argv)
-    if not args.start >= 0.0:
-        p.error(f"--skip {args.start}: expected seconds >= 0")
+    try:
+        evaluate.check_skip(args.start)
+    except InputError as error:
+        p.error(str(error))
     names = args.case or list(CASES) + list(REAL)
     simulation = {}
     for item in args.sim:
