@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from . import tables
-from .limits import (MAX_ABS_LAT_DEG, MAX_ABS_LON_DEG, MAX_PLAUSIBLE_GNSS_VELOCITY,
+from .limits import (MAX_ABS_LAT_DEG, MAX_ABS_LON_DEG, MAX_PLAUSIBLE_GNSS_SIGMA,
+                     MAX_PLAUSIBLE_GNSS_VELOCITY, MAX_PLAUSIBLE_GNSS_VELOCITY_SIGMA,
                      MAX_PLAUSIBLE_HEIGHT, MAX_PLAUSIBLE_RATE, PLAUSIBLE_SPECIFIC_FORCE,
                      specific_force_verdict)
 from .errors import InputError
@@ -406,7 +407,8 @@ def _optional_block(path, table, names, columns, what):
 
 
 def read_gnss(path) -> GnssData:
-    """Read and validate a GNSS table (docs/formats.md): lat/lon in degrees, sigmas > 0.
+    """Read and validate a GNSS table (docs/formats.md): lat/lon in degrees, sigmas > 0 and
+    within any receiver's (MAX_PLAUSIBLE_GNSS_SIGMA m, MAX_PLAUSIBLE_GNSS_VELOCITY_SIGMA m/s).
     Columns other than the schema's are ignored."""
     path = Path(path)
     table, line = tables.read_columns(path, GNSS_POSITION_COLUMNS, GNSS_COLUMNS, "GNSS")
@@ -428,11 +430,17 @@ def read_gnss(path) -> GnssData:
     sigma = _optional_block(path, table, names, GNSS_SIGMA_COLUMNS, "sigma")
     vel = _optional_block(path, table, names, GNSS_VELOCITY_COLUMNS, "velocity")
     sigma_vel = _optional_block(path, table, names, GNSS_VELOCITY_SIGMA_COLUMNS, "velocity sigma")
-    for block, cols in ((sigma, GNSS_SIGMA_COLUMNS), (sigma_vel, GNSS_VELOCITY_SIGMA_COLUMNS)):
+    for block, cols, bound, unit in (
+            (sigma, GNSS_SIGMA_COLUMNS, MAX_PLAUSIBLE_GNSS_SIGMA, "m"),
+            (sigma_vel, GNSS_VELOCITY_SIGMA_COLUMNS, MAX_PLAUSIBLE_GNSS_VELOCITY_SIGMA, "m/s")):
         if block is not None and np.any(block <= 0):
             r, c = np.argwhere(block <= 0)[0]
             raise InputError(f"{path}: {label(r)}: {cols[c]} must be > 0, got "
                              f"{float(block[r, c])!r}")
+        if block is not None and np.any(block > bound):
+            r, c = np.argwhere(block > bound)[0]
+            raise InputError(f"{path}: {label(r)}: {cols[c]} {float(block[r, c])!r} {unit} is "
+                             f"beyond any receiver (at most {bound:g} {unit})")
     if vel is not None and np.abs(vel).max() > MAX_PLAUSIBLE_GNSS_VELOCITY:
         r, c = np.unravel_index(np.argmax(np.abs(vel)), vel.shape)
         raise InputError(f"{path}: {label(r)}: {GNSS_VELOCITY_COLUMNS[c]} {float(vel[r, c])!r} "

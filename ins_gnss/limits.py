@@ -6,6 +6,8 @@ MAX_ABS_LAT_DEG = 90.0                   # deg
 MAX_ABS_LON_DEG = 360.0                  # deg: both the -180..180 and the 0..360 conventions
 MAX_PLAUSIBLE_HEIGHT = 1.0e6             # m above the ellipsoid, either way (1000 km)
 MAX_PLAUSIBLE_GNSS_VELOCITY = 1000.0     # m/s per NED component
+MAX_PLAUSIBLE_GNSS_SIGMA = 1.0e5         # m: a fix's position 1-sigma per NED axis (100 km)
+MAX_PLAUSIBLE_GNSS_VELOCITY_SIGMA = 1.0e3    # m/s: a fix's velocity 1-sigma per NED axis
 MAX_PLAUSIBLE_RATE = 35.0                # rad/s (2000 deg/s, the largest common MEMS range)
 PLAUSIBLE_SPECIFIC_FORCE = (2.0, 40.0)   # m/s^2: median |f| of any log on Earth lies inside
 

@@ -12,6 +12,11 @@ text or empty value (a receiver's `RTK` status column, an empty column left by a
 bad value in a known column is an error naming the file, the row and the column. Rows are named
 by file line (the header is line 1) in CSV files and by data row (the first is 1) in Parquet.
 
+A CSV file may be compressed with gzip, bz2 or zstd (known by its first bytes, whatever its
+name: `imu.csv.gz`, `.bz2`, `.zst`), and may be a pipe or stdin (`-`, `<(zcat imu.csv.gz)`): it
+is read once, front to back (_CsvSource); a run that would need a pipe's rows a second time is
+refused by name. Lines may end in LF, CR LF or (old Mac files) CR alone.
+
 CSV is parsed by pyarrow block by block (whole lines, about BLOCK_BYTES each); a block that
 pyarrow refuses or that holds a non-finite value is parsed again line by line in Python, which
 names the offending line. Values are exactly those of float() (correctly rounded).
@@ -23,6 +28,9 @@ from __future__ import annotations
 import math
 import os
 import re
+import stat
+import sys
+import weakref
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -35,6 +43,7 @@ from .errors import InputError
 
 BLOCK_BYTES = 1 << 22          # CSV text parsed per block (bounds the temporaries)
 PARQUET_BLOCK_ROWS = 1 << 16   # rows per block read from Parquet
+HEADER_BYTES = 1 << 16         # CSV text read at a time while looking for the header's end
 _NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
                      r"|[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
 
@@ -69,6 +78,119 @@ def _unreadable(path, exc) -> InputError:
     if isinstance(exc, IsADirectoryError):
         return InputError(f"{path}: is a directory, not a data file")
     return InputError(f"{path}: cannot be read ({exc.__class__.__name__}: {exc})")
+
+
+# The first bytes of the compressed forms read (by the stdlib's gzip and bz2, pyarrow's zstd
+# codec) and of those refused with a hint.
+_COMPRESSED = ((b"\x1f\x8b", "gzip"), (b"BZh", "bz2"), (b"\x28\xb5\x2f\xfd", "zstd"))
+_NOT_READ = ((b"\xfd7zXZ\x00", "xz-compressed: not read (gzip, bz2 and zstd are); "
+                                 "decompress it first (xz -d)"),
+             (b"PK\x03\x04", "a zip archive, not a CSV file: unzip it first"),
+             (b"PAR1", "a Parquet file, which is read from its end: give it as a regular "
+                       "file named .parquet, not through a pipe or stdin"))
+_PIPES_READ = weakref.WeakValueDictionary()     # (st_dev, st_ino) of a pipe -> its _CsvSource
+
+
+class _CsvSource:
+    """The bytes of a CSV file in order, read once: a regular file, a pipe or stdin ('-'),
+    gzip/bz2/zstd-compressed or not (by its first bytes). read(n) gives up to about n bytes
+    (b"" at the end) with CR-only line ends turned into LF once set_cr_only() is called;
+    errors (a truncated or corrupt compressed stream, an I/O error) are InputErrors naming the
+    file. A pipe (anything but a regular file) can be opened once while the source that read
+    it lives: a second open (the same pipe given twice, or a run that reads a file again) is
+    refused, as its rows are gone."""
+
+    def __init__(self, path):
+        self.path = path
+        self.stdin = str(path) == "-"
+        try:
+            raw = sys.stdin.buffer if self.stdin else open(path, "rb")
+        except (OSError, AttributeError) as exc:
+            raise _unreadable(path, exc) from None
+        self._raw, self._stream, self._cr_only, self._held, self._pushed = raw, raw, False, b"", b""
+        try:
+            info = os.fstat(raw.fileno())
+        except (OSError, ValueError):
+            info = None
+        self.regular = not self.stdin and info is not None and stat.S_ISREG(info.st_mode)
+        if not self.regular and info is not None:
+            key = (info.st_dev, info.st_ino)
+            if key in _PIPES_READ:
+                self.close()
+                raise InputError(f"{path}: a pipe or stdin is read once, and its rows were read "
+                                 "already (the same pipe given twice, or a run that reads the "
+                                 "file again: [imu] time_offset, [vehicle] zero_velocity); save "
+                                 "it to a file first")
+            _PIPES_READ[key] = self
+        self.compression = None
+        try:
+            magic = raw.peek(8)[:8]
+        except OSError as exc:
+            self.close()
+            raise _unreadable(path, exc) from None
+        for prefix, hint in _NOT_READ:
+            if magic.startswith(prefix):
+                self.close()
+                raise InputError(f"{path}: {hint}")
+        for prefix, kind in _COMPRESSED:
+            if magic.startswith(prefix):
+                self.compression = kind
+                self._stream = self._decompressed(kind)
+
+    def _decompressed(self, kind):
+        if kind == "gzip":
+            import gzip
+            return gzip.GzipFile(fileobj=self._raw, mode="rb")
+        if kind == "bz2":
+            import bz2
+            return bz2.BZ2File(self._raw, "rb")
+        if not pa.Codec.is_available("zstd"):
+            self.close()
+            raise InputError(f"{self.path}: zstd-compressed, and this pyarrow was built without "
+                             "zstd: decompress it first (zstd -d) or install a pyarrow wheel")
+        return pa.CompressedInputStream(pa.PythonFile(self._raw, mode="r"), "zstd")
+
+    def push_back(self, data: bytes):
+        """Give `data` (bytes read from this source) back: the next read starts with them."""
+        self._pushed, self._held = data + self._held, b""
+
+    def set_cr_only(self):
+        """From now on CR ends a line (CR LF stays one line end)."""
+        self._cr_only = True
+
+    def read(self, n) -> bytes:
+        if not self._cr_only:
+            return self._read(n)
+        while True:
+            chunk = self._read(n)
+            data, self._held = self._held + chunk, b""
+            if chunk and data.endswith(b"\r"):                 # a '\n' may come next
+                data, self._held = data[:-1], b"\r"
+                if not data:
+                    continue
+            return data.replace(b"\r\n", b"\n").replace(b"\r", b"\n")
+
+    def _read(self, n) -> bytes:
+        if self._pushed:
+            data, self._pushed = self._pushed, b""
+            return data
+        try:
+            return self._stream.read(n)
+        except (OSError, EOFError, ValueError, pa.ArrowException) as exc:
+            if self.compression is None:
+                raise _unreadable(self.path, exc) from None
+            raise InputError(f"{self.path}: {self.compression} data is truncated or corrupt "
+                             f"({exc.__class__.__name__}: {exc})") from None
+
+    def close(self):
+        """Release the file (stdin stays open: pyarrow's zstd stream would close it too)."""
+        for stream in () if self.stdin else (self._stream, self._raw):
+            if stream is not None:
+                try:
+                    stream.close()
+                except Exception:                             # closing after an error
+                    pass
+        self._stream = self._raw = None
 
 
 class Block:
@@ -112,20 +234,53 @@ class TableReader:
 
     # ------------------------------------------------------------------ header / schema
     def _csv_header(self) -> list[str]:
-        try:
-            with open(self.path, "rb") as fh:
-                line = fh.readline()
-        except OSError as exc:
-            raise _unreadable(self.path, exc) from None
-        self._data_offset = len(line)
+        source, line = self._open_csv()
+        if source.regular:
+            source.close()                   # blocks() opens it again
+            self._source = None
+        else:
+            self._source = source            # a pipe: its rows follow, read once
+        self._pipe = None if source.regular else source    # lives as long as the reader
         try:
             text = line.decode("utf-8-sig")
         except UnicodeDecodeError as exc:
-            raise _unreadable(self.path, exc) from None
+            if self._source is not None:
+                self._source.close()
+            raise InputError(f"{self.path}: not a text CSV file: the header is not UTF-8 "
+                             f"({exc.reason} at byte {exc.start})") from None
         names = [h.strip().strip('"').strip() for h in text.strip().split(",")]
         if not text.strip() or names == [""]:
             raise InputError(f"{self.path}: empty file, expected a header row")
         return names
+
+    def _open_csv(self):
+        """(a _CsvSource of the file whose next read gives the line after the header, the
+        header line's bytes). The first line end decides the file's line ends: a CR alone
+        makes it an old-Mac file, read with every CR a line end."""
+        source = _CsvSource(self.path)
+        data, size = b"", min(BLOCK_BYTES, HEADER_BYTES)
+        while True:
+            chunk = source.read(size)
+            data += chunk
+            lf, cr = data.find(b"\n"), data.find(b"\r")
+            if cr >= 0 and (lf < 0 or cr < lf):
+                if cr + 1 < len(data) or not chunk:
+                    if data[cr + 1:cr + 2] != b"\n":
+                        source.set_cr_only()
+                    break
+            elif lf >= 0 or not chunk:
+                break
+        source.push_back(data)               # read again, through the line-end rule
+        data = b""
+        while True:
+            chunk = source.read(size)
+            data += chunk
+            end = data.find(b"\n")
+            if end >= 0 or not chunk:
+                end = len(data) if end < 0 else end + 1
+                break
+        source.push_back(data[end:])
+        return source, data[:end]
 
     def _parquet_names(self) -> list[str]:
         try:
@@ -171,8 +326,17 @@ class TableReader:
             raise InputError(f"{self.path}: cannot be read as Parquet ({exc})") from None
 
     def _csv_blocks(self):
-        for first_line, data in _line_blocks(self.path, self._data_offset):
-            yield self._csv_block(first_line, data)
+        source, self._source = self._source, None
+        if source is None:
+            if self._pipe is not None:
+                raise InputError(f"{self.path}: a pipe or stdin is read once, and its rows "
+                                 "were read already")
+            source, _ = self._open_csv()
+        try:
+            for first_line, data in _line_blocks(source):
+                yield self._csv_block(first_line, data)
+        finally:
+            source.close()
 
     def _csv_block(self, first_line: int, data: bytes) -> Block:
         if self.unknown_numeric is None:
@@ -253,31 +417,30 @@ class TableReader:
                                  f"{float(block.columns[name][i])!r}, expected a finite number")
 
 
-def _line_blocks(path, offset):
-    """(line number of the first line, bytes) of the file from `offset` in blocks of whole lines
-    of about BLOCK_BYTES, each ending in '\\n'; the blank lines at the end of the file left out."""
+def _line_blocks(source):
+    """(line number of the first line, bytes) of the rest of a _CsvSource (from the line after
+    the header) in blocks of whole lines of about BLOCK_BYTES, each ending in '\\n'; the blank
+    lines at the end of the file left out."""
     line = 2
     pending = None
-    with open(path, "rb") as fh:
-        fh.seek(offset)
-        tail = b""
-        while True:
-            data = fh.read(BLOCK_BYTES)
-            if not data:
-                break
-            data = tail + data if tail else data
-            cut = data.rfind(b"\n") + 1
-            if not cut:
-                tail = data
-                continue
-            if pending is not None:
-                yield pending
-                line += pending[1].count(b"\n")
-            pending, tail = (line, data[:cut]), data[cut:]
-        last = (pending[1] if pending is not None else b"") + tail
-        last = last.rstrip(b"\r\n\t ")
-        if last:
-            yield (pending[0] if pending is not None else line), last + b"\n"
+    tail = b""
+    while True:
+        data = source.read(BLOCK_BYTES)
+        if not data:
+            break
+        data = tail + data if tail else data
+        cut = data.rfind(b"\n") + 1
+        if not cut:
+            tail = data
+            continue
+        if pending is not None:
+            yield pending
+            line += pending[1].count(b"\n")
+        pending, tail = (line, data[:cut]), data[cut:]
+    last = (pending[1] if pending is not None else b"") + tail
+    last = last.rstrip(b"\r\n\t ")
+    if last:
+        yield (pending[0] if pending is not None else line), last + b"\n"
 
 
 def read_columns(path, required=(), optional=(), what="CSV", with_rows=True):

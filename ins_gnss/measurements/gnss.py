@@ -36,7 +36,8 @@ import math
 from ..error_model import (BG, N_STATES, N_STATES_SF, POS, PSI, SG, VEL, AugmentedState,
                            StateLayout, misalignment_jacobian, times_correction)
 from ..frames import as_floats, skew
-from ..limits import (MAX_ABS_LAT_DEG, MAX_ABS_LON_DEG, MAX_PLAUSIBLE_GNSS_VELOCITY,
+from ..limits import (MAX_ABS_LAT_DEG, MAX_ABS_LON_DEG, MAX_PLAUSIBLE_GNSS_SIGMA,
+                      MAX_PLAUSIBLE_GNSS_VELOCITY, MAX_PLAUSIBLE_GNSS_VELOCITY_SIGMA,
                       MAX_PLAUSIBLE_HEIGHT)
 from ..strapdown import NavState
 from .base import finite_time, finite_vector, positive_sigma, widened
@@ -155,16 +156,24 @@ def correlated_error_states(config) -> tuple:
     return ()
 
 
-# The bound of each field of a fix (deg, deg, m, m/s per component): the file reader's (limits)
+# The bound of each field of a fix (deg, deg, m, m/s per component; sigmas in m and m/s per
+# NED axis): the file reader's (limits)
 FIX_LIMITS = {"lat_deg": MAX_ABS_LAT_DEG, "lon_deg": MAX_ABS_LON_DEG,
-              "height": MAX_PLAUSIBLE_HEIGHT, "velocity_n": MAX_PLAUSIBLE_GNSS_VELOCITY}
+              "height": MAX_PLAUSIBLE_HEIGHT, "velocity_n": MAX_PLAUSIBLE_GNSS_VELOCITY,
+              "sigma_ned": MAX_PLAUSIBLE_GNSS_SIGMA,
+              "sigma_velocity_ned": MAX_PLAUSIBLE_GNSS_VELOCITY_SIGMA}
+_SIGMA_UNITS = {"sigma_ned": "m", "sigma_velocity_ned": "m/s"}
 
 
 def _refusal(time, name, got) -> ValueError:
+    got = got[0] if len(got) == 1 else got
+    if name in _SIGMA_UNITS and all(map(math.isfinite, np.ravel(got))) and min(np.ravel(got)) > 0:
+        unit = _SIGMA_UNITS[name]
+        return ValueError(f"GNSS fix at t={float(time)!r}: {name} {got} {unit} is beyond any "
+                          f"receiver (at most {FIX_LIMITS[name]:g} {unit})")
     need = ("finite and > 0" if name.startswith("sigma") else
             f"finite within [-{FIX_LIMITS[name]:g}, {FIX_LIMITS[name]:g}]" if name in FIX_LIMITS
             else "finite")
-    got = got[0] if len(got) == 1 else got
     return ValueError(f"GNSS fix at t={float(time)!r}: {name} must be {need}, got {got}")
 
 
@@ -178,7 +187,7 @@ def check_fixes(time, fields):
         bad = ~np.isfinite(values).all(axis=1)
         if name.startswith("sigma"):
             bad |= ~(values > 0).all(axis=1)
-        elif name in FIX_LIMITS:
+        if name in FIX_LIMITS:
             bad |= (np.abs(values) > FIX_LIMITS[name]).any(axis=1)
         if bad.any():
             k = int(np.argmax(bad))
@@ -208,12 +217,13 @@ def measurements_from(fix: GnssObservation, frame, lever_arm_b, correlated_fract
                     finite_vector(owner, "lon_deg", fix.lon_deg, 1),
                     finite_vector(owner, "height", fix.height, 1),
                     positive_sigma(owner, "sigma_ned", fix.sigma_ned, 3)[None])
-        for name, value in zip(("lat_deg", "lon_deg", "height"), position):
-            _check_bound(time, name, value.tolist())
+        for name, value in zip(("lat_deg", "lon_deg", "height", "sigma_ned"), position):
+            _check_bound(time, name, value.ravel().tolist())
     if has_velocity:
         velocity = (finite_vector(owner, "velocity_n", fix.velocity_n, 3)[None],
                     positive_sigma(owner, "sigma_velocity_ned", fix.sigma_velocity_ned, 3)[None])
         _check_bound(time, "velocity_n", velocity[0][0].tolist())
+        _check_bound(time, "sigma_velocity_ned", velocity[1][0].tolist())
     return measurements_from_arrays(np.array([time]), position, velocity, frame, lever_arm_b,
                                     np.array([fix.index]), correlated_fraction,
                                     velocity_latency)[0]
