@@ -15,7 +15,9 @@
  * Arrays arrive through the buffer protocol and the outputs are written into buffers the
  * caller allocated, so no numpy headers are needed. Every buffer must be C-contiguous float64
  * (format 'd') with the documented shape: anything else raises ValueError (or BufferError for
- * a non-contiguous or read-only one). Only the public CPython API is used.
+ * a non-contiguous or read-only one), and so do dimensions whose products (the sizes checked)
+ * would overflow Py_ssize_t: they are checked before they are multiplied. Only the public
+ * CPython API is used.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -440,7 +442,12 @@ static PyObject *discretize(PyObject *self, PyObject *args)
         PyErr_SetString(PyExc_ValueError, "discretize: bad dimensions");
         return NULL;
     }
-    const Py_ssize_t nn = (Py_ssize_t)n * n;
+    const Py_ssize_t nn = (Py_ssize_t)n * n;     /* <= MAX_STATES^2: no overflow */
+    if (m > PY_SSIZE_T_MAX / nn || m > PY_SSIZE_T_MAX / ((Py_ssize_t)n * p)) {
+        PyErr_Format(PyExc_ValueError, "discretize: m x n x n or m x n x p overflows "
+                     "(m = %zd, n = %d, p = %d)", m, n, p);
+        return NULL;
+    }
     const Spec specs[6] = {{"F", m * nn, m}, {"G", m * n * p, m}, {"q_diag", p, 0},
                            {"T", m, m}, {"Phi_0", m * nn, m}, {"Q_0", m * nn, m}};
     if (get_buffers(o, b, 6, 0x30u, specs) < 0)
@@ -577,6 +584,11 @@ static PyObject *user_frames(PyObject *self, PyObject *args)
         return NULL;
     if (n < 0 || stride < 27) {
         PyErr_SetString(PyExc_ValueError, "user_frames: bad dimensions");
+        return NULL;
+    }
+    if (n > 0 && (stride > PY_SSIZE_T_MAX / n || n > PY_SSIZE_T_MAX / USER_COLUMNS)) {
+        PyErr_Format(PyExc_ValueError, "user_frames: n x stride or %d n overflows "
+                     "(n = %zd, stride = %zd)", (int)USER_COLUMNS, n, stride);
         return NULL;
     }
     const Spec specs[7] = {{"lat", n, n}, {"lon", n, n}, {"C_t_e", 9, 0}, {"C_b_t", 9 * n, n},

@@ -444,3 +444,49 @@ def test_kernels_clean_under_address_and_undefined_behaviour_sanitizers(tmp_path
     summary = run.stdout.strip().splitlines()[-1]
     assert "passed" in summary and "skipped" not in summary, report
     assert "ERROR: AddressSanitizer" not in run.stderr and "runtime error" not in run.stderr
+
+
+def _kernel_call_in_a_child(call: str) -> str:
+    """Run `call` (Python code with K the compiled kernels, np numpy) in a fresh interpreter, so
+    that a kernel that reads past a buffer crashes the child and not this test session (under
+    the sanitizer run the child inherits its build and runtimes); its stdout: the exception's
+    type and message."""
+    code = ("import numpy as np\nfrom ins_gnss import compiled\n"
+            "K = compiled.load('_navkernels')\n"
+            f"try:\n    {call}\nexcept Exception as exc:\n"
+            "    print(type(exc).__name__ + ': ' + str(exc))\nelse:\n    print('no error')\n")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=REPO, timeout=120)
+    assert run.returncode == 0, f"the kernel crashed (status {run.returncode}): {run.stderr[-2000:]}"
+    return run.stdout.strip()
+
+
+@needs_kernels
+@pytest.mark.parametrize("n, stride", [(16, 2 ** 60 + 33),       # 16 stride wraps to 16 x 33
+                                       (4, 2 ** 62 + 33),        # so does 4 stride
+                                       (2 ** 61, 33),            # 15 n and 9 n wrap
+                                       (3, 2 ** 63 // 3 + 1)])   # 3 stride just past the top
+def test_user_frames_refuses_overflowing_sizes(n, stride):
+    """Sizes whose product wraps (stride x n, 15 n) are refused before they are multiplied:
+    with a (16, 33) P_compact and stride 2^60 + 33, 16 x stride wraps to the buffer's 528
+    values and the second row would be read 2^63 bytes away."""
+    rows = n if n < 100 else 4
+    got = _kernel_call_in_a_child(
+        f"K.user_frames({n}, {stride}, np.zeros({rows}), np.zeros({rows}), np.eye(3), "
+        f"np.zeros(({rows}, 3, 3)), np.zeros(({rows}, 3)), np.zeros(({rows}, 33)), "
+        f"np.empty(({rows}, 15)))")
+    assert got.startswith("ValueError: user_frames:") and "overflow" in got, got
+    with pytest.raises(ValueError):                        # the Python kernel refuses it too
+        kernels._user_frames_python(n, stride, np.zeros(rows), np.zeros(rows), np.eye(3),
+                                    np.zeros((rows, 3, 3)), np.zeros((rows, 3)),
+                                    np.zeros((rows, 33)), np.empty((rows, 15)))
+
+
+@needs_kernels
+@pytest.mark.parametrize("m", [2 ** 56 + 3, 2 ** 62])
+def test_discretize_refuses_overflowing_sizes(m):
+    """m x n^2 and m x n x p are checked against PY_SSIZE_T_MAX before they are formed."""
+    got = _kernel_call_in_a_child(
+        f"K.discretize({m}, 16, 16, np.zeros((3, 16, 16)), np.zeros((3, 16, 16)), np.ones(16), "
+        "np.full(3, 0.1), np.empty((3, 16, 16)), np.empty((3, 16, 16)))")
+    assert got.startswith("ValueError: discretize:") and "overflow" in got, got
