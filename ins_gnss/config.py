@@ -39,6 +39,10 @@ Extensions (ours):
                                         rate change / sqrt(2) over each covariance interval): the
                                         filter's angle random walk there is
                                         sqrt(gyro_arw^2 + (gyro_arw_per_vibration v)^2); 0: none
+    max_gap = 2                    s    an IMU gap longer than this is not trusted to the bridge:
+                                        the fixes after it are held until they agree with each
+                                        other, and the run re-anchors on them (position, velocity
+                                        and the yaw their velocity changes show; reanchor.py)
     time_offset = 0                s    added to the IMU file's time stamps where a run reads them
                                         (pipeline.navigate): IMU time + time_offset = GNSS time,
                                         for an IMU clock that runs behind (< 0: ahead of) the fixes
@@ -53,8 +57,11 @@ Extensions (ours):
                                         widened by hand (until then P grows by the model, as in an
                                         outage, and readmits fixes that fit it): longer faults are
                                         followed, shorter ones coasted through
-    adaptive_noise = false         scale the fixes' R by the recent median NIS/dof when it
-                                   exceeds 1.5 (for files whose sigmas are optimistic)
+    adaptive_noise = true          learn a scale of each kind of fix's R (the receiver's sigma)
+                                   and one of Q (the [imu] figures) from every innovation,
+                                   rejected ones too (adaptive.py); false: the figures as given,
+                                   with the gate widened by the recent median NIS/dof when it
+                                   exceeds 1.5
     correlation_time = 10          s    correlation time of the time-correlated part of the fixes'
                                         position error (0: the fixes' error is white)
     correlated_fraction = 0.8      share (0..1) of each fix's position variance (sigma from the
@@ -112,10 +119,11 @@ _SCHEMA = {
             "gyro_bias_instability": 3.0, "accel_bias_instability": 0.2,
             "bias_corr_time": 1000.0, "accel_scale_factor_std": 0.0, "gyro_scale_factor_std": 0.0,
             "accel_misalignment_std": 0.0, "gyro_misalignment_std": 0.0,
-            "estimate_misalignment": True, "gyro_arw_per_vibration": 0.0, "time_offset": 0.0},
+            "estimate_misalignment": True, "gyro_arw_per_vibration": 0.0, "time_offset": 0.0,
+            "max_gap": 2.0},
     "gnss": {"lever_arm": [0.0, 0.0, 0.0], "sigma_horizontal": 2.0, "sigma_vertical": 4.0,
              "sigma_velocity": 0.2, "use_velocity": True, "gate_probability": 0.9999,
-             "gate_max_rejections": 5, "gate_recovery_time": 90.0, "adaptive_noise": False,
+             "gate_max_rejections": 5, "gate_recovery_time": 90.0, "adaptive_noise": True,
              "correlation_time": 10.0, "correlated_fraction": 0.8,
              "velocity_latency": 0.0},
     "initial": {"attitude": None, "attitude_std": [1.0, 1.0, 5.0], "velocity": None,
@@ -147,7 +155,7 @@ _PLAUSIBLE_MAX = {
     "sigma_horizontal": (1.0e5, "m"), "sigma_vertical": (1.0e5, "m"),
     "sigma_velocity": (1000.0, "m/s"),
 }
-_POSITIVE = {"gate_probability", "bias_corr_time", "sigma_horizontal", "sigma_vertical", "sigma_velocity",
+_POSITIVE = {"max_gap", "gate_probability", "bias_corr_time", "sigma_horizontal", "sigma_vertical", "sigma_velocity",
              "covariance_interval", "nhc_std", "odometer_std"}
 
 
@@ -227,6 +235,7 @@ class Config:
                                            # Gauss-Markov with gnss_correlation_time
     gnss_velocity_latency: float = 0.0     # s; a fix's velocity is that of time - latency
     imu_time_offset: float = 0.0           # s added to the IMU file's time stamps
+    max_imu_gap: float = 2.0               # s: a longer IMU gap holds the fixes until a re-anchor
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)     # [vehicle] aiding
 
     def __hash__(self):
@@ -333,6 +342,7 @@ def parse_config(document: dict, source: str = "config") -> Config:
         gnss_correlated_fraction=gnss["correlated_fraction"],
         gnss_velocity_latency=gnss["velocity_latency"],
         imu_time_offset=imu["time_offset"],
+        max_imu_gap=imu["max_gap"],
         vehicle=VehicleConfig(
             non_holonomic=car["non_holonomic"], nhc_std=car["nhc_std"],
             nhc_lever_arm_b=np.asarray(car["nhc_lever_arm"], float),

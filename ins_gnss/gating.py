@@ -12,7 +12,8 @@ m_dof) over the last WINDOW accepted measurements (m_dof = median(chi2_dof) / do
 that median is below ADAPT_THRESHOLD; a filter that real data show to be optimistic (time-tag
 errors, optimistic receiver sigmas) then does not reject good fixes wholesale. Only accepted
 measurements enter the window, so a run of faulty fixes cannot widen the gate for itself.
-With adaptive_noise the same ratio scales R instead (and the gate is the plain quantile).
+With adaptive_noise (the default) the ratio is 1 and the gate the plain quantile: R and Q are
+scaled instead by what the innovations show, rejected ones included (adaptive.py).
 
 Recovery. After rejections the prior keeps growing by the model, as in an outage, and a fix that
 fits the grown P is readmitted by the test itself. Only when a kind has been rejecting for
@@ -27,7 +28,9 @@ import bisect
 import collections
 from dataclasses import dataclass, field
 
+from .adaptive import NoiseScales
 from .consistency import chi_square_quantile
+from .reanchor import FixTrack
 
 WINDOW = 30                    # accepted measurements in the median of the innovation ratio
 ADAPT_THRESHOLD = 1.5          # median ratio above which the gate (or R) is scaled: a consistent
@@ -35,6 +38,20 @@ ADAPT_THRESHOLD = 1.5          # median ratio above which the gate (or R) is sca
 MIN_WINDOW = WINDOW // 2       # accepted measurements before the ratio is trusted
 REACCEPT_RUN = 3               # acceptances in a row that end a run of rejections: one fix that
                                # slips through a grown P does not restart the recovery clock
+
+
+HUBER_PROBABILITY = 0.99       # accepted measurements whose NIS exceeds this chi-square quantile
+                               # are down-weighted (R / w, w = sqrt(limit / NIS): Huber's weight
+                               # on the Mahalanobis distance); the gate stays for gross outliers
+_HUBER_LIMITS: dict = {}
+
+
+def huber_limit(dof) -> float:
+    """The NIS above which an accepted measurement of `dof` components is down-weighted."""
+    limit = _HUBER_LIMITS.get(dof)
+    if limit is None:
+        limit = _HUBER_LIMITS[dof] = chi_square_quantile(HUBER_PROBABILITY, dof)
+    return limit
 
 
 def chi2_median_per_dof(dof):
@@ -86,15 +103,34 @@ class Gate:
         self.min_rejections = int(min_rejections)
         self.adaptive_noise = bool(adaptive_noise)
         self.kinds: dict[str, KindState] = {}
+        # what else a re-run must find as it was: the online noise scales (adaptive.py), the
+        # fixes' own track (reanchor.py), the re-anchors so far and whether the fixes are held
+        # until one (after an IMU gap longer than [imu] max_gap)
+        self.scales = NoiseScales(enabled=self.adaptive_noise)
+        self.track = FixTrack()
+        self.reanchors = 0
+        self.hold_for_reanchor = False
 
     def snapshot(self):
-        return {k: s.copy() for k, s in self.kinds.items()}
+        return ({k: s.copy() for k, s in self.kinds.items()}, self.scales.copy(),
+                self.track.copy(), self.reanchors, self.hold_for_reanchor)
 
     def restore(self, snapshot):
-        self.kinds = {k: s.copy() for k, s in snapshot.items()}
+        kinds, scales, track, self.reanchors, self.hold_for_reanchor = snapshot
+        self.kinds = {k: s.copy() for k, s in kinds.items()}
+        self.scales, self.track = scales.copy(), track.copy()
+
+    def reset_kinds(self):
+        """Forget every kind's run of rejections (after a re-anchor)."""
+        for state in self.kinds.values():
+            state.rejected = 0
+            state.accepted_in_a_row = 0
 
     def ratio(self, kind) -> float:
-        """The kind's recent innovation ratio s >= 1 (1 until MIN_WINDOW accepted ones)."""
+        """The kind's recent innovation ratio s >= 1 (1 until MIN_WINDOW accepted ones); 1
+        with adaptive_noise, whose scales (adaptive.py) take its place."""
+        if self.adaptive_noise:
+            return 1.0
         state = self.kinds.get(kind)
         if state is None or len(state.window) < MIN_WINDOW:
             return 1.0
@@ -102,8 +138,9 @@ class Gate:
         return median if median > ADAPT_THRESHOLD else 1.0
 
     def noise_scale(self, kind) -> float:
-        """The factor R is multiplied by before the test (the ratio with adaptive_noise, else 1)."""
-        return self.ratio(kind) if self.adaptive_noise else 1.0
+        """The factor R is multiplied by before the test (the learnt scale with
+        adaptive_noise, else 1)."""
+        return self.scales.beta(kind) if self.adaptive_noise else 1.0
 
     def decide(self, kind, time, nis, dof, nis_file, ratio=None, gated=True,
                can_recover=True) -> str:
@@ -115,8 +152,7 @@ class Gate:
             state = self.kinds[kind] = KindState()
         if ratio is None:
             ratio = self.ratio(kind)
-        scale = ratio if self.adaptive_noise else 1.0
-        threshold = (chi_square_quantile(self.probability, dof) * ratio / scale
+        threshold = (chi_square_quantile(self.probability, dof) * ratio
                      if self.probability < 1.0 else float("inf"))
         if gated and not (nis <= threshold):
             if state.rejected == 0:

@@ -24,6 +24,8 @@ GAP_FACTOR = 5.0               # an IMU interval longer than this many nominal o
 HELD_RATE_FRACTION = 0.5       # |dv| below this share of g dt over a gap: a dropped-samples row
 G_FOR_GAPS = 9.8               # m/s^2: the specific force a gap's velocity increment is held to
 RATE_MEMORY = 100              # samples before a gap whose rate scatter sizes its uncertainty
+ANGULAR_ACCEL_ALLOWANCE = 0.1  # rad/s^2: how fast a vehicle's angular rate may change over a gap
+JERK_ALLOWANCE = 1.0           # m/s^3: how fast its specific force may change over a gap
 
 
 class RawImu:

@@ -42,7 +42,9 @@ from . import error_model as em
 from . import imu_stream, kernels
 from .config import Config
 from .filter import ClosedLoopFilter, solve
-from .gating import RECOVER, REJECT, Gate
+from .gating import ACCEPT, RECOVER, REJECT, Gate, huber_limit
+from .reanchor import (HOLD_SETTLE, REANCHOR, TrackFix, reanchor_covariance,
+                       yaw_from_velocity_changes)
 from .limits import MAX_PLAUSIBLE_RATE, specific_force_verdict
 from .measurements.base import ImuContext, fingerprint, padded
 from .measurements.gnss import (GnssObservation, check_fixes, correlated_error_states,
@@ -58,6 +60,7 @@ UNIT_CHECK_SAMPLES = 200       # pushed samples whose median |f| the units check
 GRAVITY_RELINEARIZE_TIME = 5.0     # s: gravity linearized afresh this often (a covariance epoch)
 _TIME_EPS = 1e-9               # s: times closer than this are the same epoch
 _HALF_THREE_I = 1.5 * np.eye(3)
+_GNSS_KINDS = ("gnss_position", "gnss_velocity")
 
 
 def _steps(first, x):
@@ -193,7 +196,9 @@ class Navigator:
             r_tb_t=frame.from_geodetic(initial.lat_deg, initial.lon_deg, initial.height),
             b_a=np.array(initial.accel_bias, float), b_g=np.array(initial.gyro_bias, float),
             aux={a.name: np.zeros(a.size) for a in self.layout.augmented})
-        self.filter = ClosedLoopFilter(self._initial_covariance(initial, C_n_t), self.layout.consider)
+        P0 = self._initial_covariance(initial, C_n_t)
+        self._prior_variance = np.diag(P0).copy()   # what a re-anchor widens back to
+        self.filter = ClosedLoopFilter(P0, self.layout.consider)
         self._t0 = t0
         self._t_cov = t0                      # the time P is committed at
         self._aux_time = t0                   # the time state.aux values hold at
@@ -884,6 +889,7 @@ class Navigator:
         """P over consecutive complete intervals ending at t_end (m,): one composed predict, the
         covariance of the rows inside them, the log event."""
         Phi_0, Q_0 = self._interval_matrices(T, dv_t, C_dt, f_dt, w_dt, state, vib_dt)
+        Q_0 = self._scaled_Q(Q_0)
         P0 = self.filter.P
         if self._epoch_log is not None:
             self._log_event(float(t_end[-1]), {
@@ -909,20 +915,40 @@ class Navigator:
         Phi_0, Q_0 = self._interval_matrices(np.array([op.T]), one(op.dv_t), one(op.C_dt),
                                              one(op.f_dt), one(op.w_dt), self._state,
                                              self._open_vibration(op))
-        P = Phi_0[0] @ self.filter.P @ Phi_0[0].T + Q_0[0]
+        P = Phi_0[0] @ self.filter.P @ Phi_0[0].T + self._scaled_Q(Q_0)[0]
         return 0.5 * (P + P.T)
+
+    def _scaled_Q(self, Q):
+        """Q (m, n, n) with the IMU's states' block times the learnt process-noise scale
+        (adaptive.py; the augmented states, e.g. the fixes' correlated error, keep theirs)."""
+        alpha = self.gate.scales.alpha
+        if alpha == 1.0:
+            return Q
+        Q = Q.copy()
+        ns = self.layout.n_sensor
+        Q[:, :ns, :ns] *= alpha
+        return Q
 
     def _inflate_for_gap(self, gap: imu_stream.Gap):
         """Add a bridged gap's constant-rate uncertainty to P at its end: psi by sigma_omega T,
         v by sigma_f T, r by sigma_f T^2 / 2 (body axes, rotated to t)."""
         T = gap.length
-        omega_T, f_T = gap.omega_std * T, gap.f_std * T
+        # the rate scatter before the gap, or at least the change the vehicle's dynamics allow
+        # over it (the bridge holds one rate: its angle error grows as accel T^2 / 2)
+        omega_T = np.maximum(gap.omega_std, imu_stream.ANGULAR_ACCEL_ALLOWANCE * T / 2.0) * T
+        f_T = np.maximum(gap.f_std, imu_stream.JERK_ALLOWANCE * T / 2.0) * T
         C = self._state.C_b_t
         P = self.filter.P.copy()
         P[em.PSI, em.PSI] += (C * omega_T ** 2) @ C.T
         P[em.VEL, em.VEL] += (C * f_T ** 2) @ C.T
         P[em.POS, em.POS] += (C * (f_T * T / 2.0) ** 2) @ C.T
         self.filter.P = P
+        if T > self.config.max_imu_gap:
+            # past [imu] max_gap the bridge is not trusted: the fixes from here on are held
+            # until they show where the INS is (a re-anchor, reanchor.py), the yaw with them;
+            # those held inside the gap judged the bridge, not the INS, and are forgotten
+            self.gate.hold_for_reanchor = True
+            self.gate.track.restart()
         if self._epoch_log is not None:
             self._log_event(self._t_cov, {"type": "widen", "time": self._t_cov,
                                           "reason": "imu_gap", "P": P.copy()})
@@ -961,8 +987,11 @@ class Navigator:
         return {a.name: aux[a.name] * math.exp(-dt * a.decay_rate) for a in self.layout.augmented}
 
     def _update(self, measurements):
-        """Gate each measurement of one epoch on its own NIS (all on the prior P), apply the
-        accepted ones together in one filterpy update, feed the estimate back."""
+        """Gate each measurement of one epoch on its own NIS (all on the prior P, R scaled by
+        the learnt noise scale), learn the scales from every innovation, accepted or not,
+        down-weight the large accepted ones (robust update), re-anchor on the fixes when they
+        agree with each other but not with the INS (reanchor.py), apply the accepted ones
+        together in one filterpy update and feed the estimate back."""
         t = self._state.time
         state = self._state if not self._state.aux else self._state.with_aux(self._aux_now(t))
         layout = self.layout
@@ -977,31 +1006,61 @@ class Navigator:
         P = self.filter.P
         HPHt = H_all.dot(P).dot(H_all.T)
         gate = self.gate
-        used, row = [], 0
+        scales = gate.scales
+        # inside a bridged IMU gap (its end not reached yet) the INS is the bridge: a fix there
+        # teaches the noise scales nothing, and past [imu] max_gap it is held for the re-anchor
+        in_gap = any(g.start < t <= g.end + _TIME_EPS for g in self._pending_gaps)
+        if in_gap and any(g.length > self.config.max_imu_gap and g.start < t
+                          for g in self._pending_gaps) and not gate.hold_for_reanchor:
+            gate.hold_for_reanchor = True
+            gate.track.restart()
+        outcomes, row = [], 0
         for m, dz, H, R in parts:
             kind, dof = m.kind, dz.size
             S = HPHt[row:row + dof, row:row + dof] + R
             row += dof
             ratio = gate.ratio(kind)
-            scale = ratio if gate.adaptive_noise else 1.0
+            scale = gate.noise_scale(kind)
             if all(map(math.isfinite, dz.tolist())):       # (np.isfinite().all(): 4x)
                 nis_file = float(dz.dot(solve(S, dz)))
-                nis = nis_file if scale == 1.0 else float(dz.dot(solve(S + (scale - 1.0) * R, dz)))
-                decision = gate.decide(kind, t, nis, dof, nis_file, ratio,
-                                       getattr(m, "gated", True), hasattr(m, "widen"))
+                if scale != 1.0:
+                    S = S + (scale - 1.0) * R
+                nis = nis_file if scale == 1.0 else float(dz.dot(solve(S, dz)))
+                if gate.hold_for_reanchor and kind in _GNSS_KINDS:
+                    decision = REJECT                       # held until the re-anchor
+                else:
+                    decision = gate.decide(kind, t, nis, dof, nis_file, ratio,
+                                           getattr(m, "gated", True), hasattr(m, "widen"))
             else:
                 nis_file = nis = math.nan
                 decision = REJECT
-            self.updates.append(t, getattr(m, "index", -1), nis, dof, dz, decision != REJECT,
-                                decision == RECOVER, scale, kind)
-            if decision == RECOVER:
+            outcomes.append([m, dz, H, R if scale == 1.0 else R * scale, S, nis, decision,
+                             scale, 1.0])
+        verdict, position = self._follow_track(outcomes, state)
+        if verdict == REANCHOR and in_gap:
+            verdict = None                  # the INS is still the bridge: no anchor yet
+        for m, dz, H, R, S, nis, decision, scale, _ in outcomes:
+            learnable = not in_gap and not (gate.hold_for_reanchor and m.kind in _GNSS_KINDS) \
+                and not (m.kind == "gnss_position" and gate.track.broken)
+            scales.learn(m.kind, t, dz, S, nis, decision != REJECT, learnable)
+        extra = []
+        if verdict == REANCHOR:
+            P = self._reanchor(P, outcomes, position, extra)
+        for o in outcomes:
+            m, dz, H, R, S, nis, decision, scale, _ = o
+            if decision == ACCEPT and nis > huber_limit(dz.size):
+                o[8] = math.sqrt(huber_limit(dz.size) / nis)     # Huber: R / weight
+            self.updates.append(t, getattr(m, "index", -1), nis, dz.size, dz,
+                                decision != REJECT, decision == RECOVER, scale, m.kind,
+                                scales.alpha, o[8])
+            if decision == RECOVER and verdict != REANCHOR:
                 P = m.widen(P, dz, layout)
                 self.recoveries += 1
                 if self._epoch_log is not None:
                     self._log_event(t, {"type": "widen", "time": t, "reason": "gate_recovery",
-                                        "kind": kind, "P": np.array(P, float)})
-            if decision != REJECT:
-                used.append((dz, H, R if scale == 1.0 else R * scale))
+                                        "kind": m.kind, "P": np.array(P, float)})
+        used = [(o[1], o[2], o[3] if o[8] == 1.0 else o[3] / o[8]) for o in outcomes
+                if o[6] != REJECT] + extra
         if not used:
             return
         if P is not self.filter.P:
@@ -1025,10 +1084,75 @@ class Navigator:
         dx = self.filter.update(dz, H, R)
         self._state = state.corrected(dx, layout)
         self._aux_time = t
+        if position is not None and position.v_ins is not None:
+            position.v_ins_post = self._state.v_tb_t
+        velocity = gate.track.last_velocity
+        if velocity is not None and velocity.time == t:     # made by this epoch
+            velocity.v_ins_post = self._state.v_tb_t
         if self._epoch_log is not None:
             self._log_event(t, {"type": "update", "time": t, "P_prior": P_prior,
                                 "P_post": self.filter.P.copy(), "dx": dx, "dz": dz, "H": H,
                                 "R": R})
+
+    def _follow_track(self, outcomes, state):
+        """Add this epoch's GNSS fix to the fixes' own track (reanchor.FixTrack): the position
+        part with the velocity part of the same fix (kept from its own, earlier epoch when
+        [gnss] velocity_latency applies it there). Returns (the track's verdict or None, the
+        position part's TrackFix or None)."""
+        track = self.gate.track
+        position = None
+        for m, dz, H, R, S, nis, decision, scale, _ in outcomes:
+            if m.kind == "gnss_velocity":
+                track.last_velocity = TrackFix(m.time, v=m.v_ta_t, Rv=R, v_ins=state.v_tb_t,
+                                               index=m.index)
+            elif m.kind == "gnss_position":
+                position = (m, dz, R, decision)
+        if position is None:
+            return None, None
+        m, dz, R, decision = position
+        fix = TrackFix(m.time, p=m.r_ta_t, Rp=R if m.L_correlated is None
+                       else R + m.L_correlated @ m.L_correlated.T, dz_p=dz, index=m.index)
+        v = track.last_velocity
+        if v is not None and (v.index == m.index if m.index >= 0
+                              else abs(v.time + self.config.gnss_velocity_latency - m.time)
+                              < 1e-6):
+            fix.v, fix.Rv, fix.v_ins, fix.v_ins_post = v.v, v.Rv, v.v_ins, v.v_ins_post
+        if decision != REJECT:
+            track.accepted(fix)
+            return None, fix
+        return track.rejected(fix, self.gate.hold_for_reanchor), fix
+
+    def _reanchor(self, P, outcomes, fix, extra):
+        """The re-anchor (reanchor.py): P widened, the epoch's GNSS parts accepted (as
+        recoveries), a yaw pseudo-measurement appended to `extra` where the run shows the yaw;
+        the gate's memory of the run forgotten. Returns the widened P."""
+        gate = self.gate
+        velocity = next(((o[1], o[3]) for o in outcomes if o[0].kind == "gnss_velocity"), None)
+        run = gate.track.run
+        P = reanchor_covariance(P, self._prior_variance, fix, run, velocity)
+        yaw = yaw_from_velocity_changes(run)
+        holding = gate.hold_for_reanchor and yaw is None and run[-1].time - run[0].time \
+            < HOLD_SETTLE
+        if yaw is not None:
+            psi, sigma = yaw
+            H = np.zeros((1, self.layout.n))
+            H[0, em.PSI.start + 2] = 1.0
+            P[em.PSI.start + 2, em.PSI.start + 2] += psi ** 2
+            extra.append((np.array([psi]), H, np.array([[sigma ** 2]])))
+        for o in outcomes:
+            if o[0].kind in _GNSS_KINDS:
+                o[6] = RECOVER
+        gate.scales.forget_pairs()
+        gate.reset_kinds()
+        if not holding:                  # (holding: the run goes on, to show the yaw)
+            gate.track.forget()
+            gate.hold_for_reanchor = False
+        gate.reanchors += 1
+        if self._epoch_log is not None:
+            t = self._state.time
+            self._log_event(t, {"type": "widen", "time": t, "reason": "reanchor",
+                                "P": np.array(P, float)})
+        return P
 
     def _log_event(self, t, event):
         """Queue an epoch-log event until it is final (a re-run reproduces the ones handed out

@@ -28,11 +28,13 @@ class UpdateRecord:
     recovery: bool = False        # applied after rejections for gate_recovery_time, P widened
     noise_scale: float = 1.0      # R used = noise_scale * the measurement's R (adaptive noise)
     kind: str = ""
+    process_scale: float = 1.0    # Q in use = process_scale * the [imu] figures' Q (adaptive)
+    weight: float = 1.0           # the robust update's weight: R applied = R used / weight
 
 
 _SCALARS = (("time", float), ("index", np.int64), ("nis", float), ("dof", np.int32),
             ("accepted", bool), ("recovery", bool), ("noise_scale", float), ("kind_code", np.int16),
-            ("start", np.int64))
+            ("start", np.int64), ("process_scale", float), ("weight", float))
 
 
 class UpdateLog:
@@ -51,7 +53,7 @@ class UpdateLog:
         return self._n
 
     def append(self, time, index, nis, dof, innovation, accepted=True, recovery=False,
-               noise_scale=1.0, kind=""):
+               noise_scale=1.0, kind="", process_scale=1.0, weight=1.0):
         n = self._n
         if n == len(self._cols["time"]):
             self._cols = {k: np.resize(v, 2 * n) for k, v in self._cols.items()}
@@ -66,6 +68,7 @@ class UpdateLog:
         c["time"][n], c["index"][n], c["nis"][n], c["dof"][n] = time, index, nis, dof
         c["accepted"][n], c["recovery"][n] = accepted, recovery
         c["noise_scale"][n], c["kind_code"][n], c["start"][n] = noise_scale, code, self._used
+        c["process_scale"][n], c["weight"][n] = process_scale, weight
         self._values[self._used:self._used + size] = innovation
         self._used += size
         self._n = n + 1
@@ -84,7 +87,8 @@ class UpdateLog:
 
     def column(self, name: str) -> np.ndarray:
         """One column (a read-only view) of the entries: time, index, nis, dof, accepted,
-        recovery, noise_scale or kind_code (kinds[kind_code] is the kind)."""
+        recovery, noise_scale, process_scale, weight or kind_code (kinds[kind_code] is the
+        kind)."""
         view = self._cols[name][:self._n]
         view.flags.writeable = False
         return view
@@ -118,7 +122,8 @@ class UpdateLog:
         return UpdateRecord(float(c["time"][k]), int(c["index"][k]), float(c["nis"][k]),
                             int(c["dof"][k]), self.innovation(k), bool(c["accepted"][k]),
                             bool(c["recovery"][k]), float(c["noise_scale"][k]),
-                            self.kinds[c["kind_code"][k]])
+                            self.kinds[c["kind_code"][k]], float(c["process_scale"][k]),
+                            float(c["weight"][k]))
 
     def __iter__(self):
         for k in range(self._n):

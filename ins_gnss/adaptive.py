@@ -1,0 +1,157 @@
+"""Online noise scales learnt from the innovation sequence, accepted and rejected measurements
+alike: one scale beta_k of R per measurement kind (the receiver's sigma) and one scale alpha of
+Q (the IMU's figures), so that a wrong figure costs some accuracy but never the track.
+
+The level. For a consistent filter the normalized innovation squared NIS = dz^T S^-1 dz of a
+measurement of dof components is chi-square(dof), so
+
+    l = log(NIS) - E[log chi2(dof)],        E[log chi2(d)] = digamma(d / 2) + log 2,
+
+has mean 0. S too small (optimistic figures) makes l > 0 on average, S too large l < 0. Each
+measurement's l is clipped to +-CLIP (one outlier moves nothing by more than that) and kept in
+an exponentially weighted mean m (weight RATE): the scales move only while |m| > DEADBAND, a
+level that a consistent filter's m passes rarely, so a well-tuned run is left alone.
+
+Which scale. S = H P H^T + R is too small either because R is (the fixes are noisier than
+their sigma) or because P is (the IMU drifts more than Q says). Mehra (1970) gave the test that
+tells them apart: an optimal filter's innovations are white, a filter whose gain is too low has
+positively correlated innovations (it follows the truth late), one whose gain is too high
+negatively correlated ones (it follows the fixes' noise). With whitened innovations
+w = chol(S)^-1 dz (components clipped to +-W_CLIP), rho is the weighted mean of
+w_k . w_(k-1) / dof over consecutive measurements of a kind. Then, per measurement while
+|m| > DEADBAND, with step = GAIN l:
+
+    m > 0 (S too small), rho >  RHO: gain too low   -> alpha *= exp(step) (more Q)
+    m > 0,               rho <= RHO: gain too high  -> beta_k *= exp(step) (more R)
+    m < 0 (S too large), rho < -RHO: gain too high  -> alpha *= exp(step) (less Q)
+    m < 0,               rho >= -RHO: gain too low  -> beta_k *= exp(step) (less R)
+
+The step uses the measurement's own l (not m), so the scale stops moving as soon as the
+innovations fit: there is no integrator to wind up. Both scales stay within [SCALE_MIN,
+SCALE_MAX]. This is the covariance matching of Mohamed & Schwarz (1999), reduced to one scalar
+per noise source and made robust by the clipping.
+
+Measurements the caller marks as not learnable (a fix that broke from the fixes' own track:
+reanchor.py) leave every figure as it was, so a fault in the fixes does not teach the filter to
+accept the fault.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+CLIP = 3.0                 # |l| beyond this counts as this (a factor e^3 = 20 in NIS)
+RATE = 0.1                 # weight of one measurement in m (a memory of ~10)
+RHO_RATE = 0.02            # weight of one pair in rho (a memory of ~50: its noise is 0.06 for
+                           # 3 dof, against RHO)
+MIN_PAIRS = 20             # accepted pairs before rho is trusted (until then: R's scale moves)
+SHIFT_GAIN = 0.1           # log-scale shift of alpha against beta per unit of rho beyond RHO
+DEADBAND = 0.5             # |m| below this: the scales stay (NIS within a factor 1.65)
+GAIN = 0.1                 # log-scale step per unit of l
+RHO = 0.15                 # |rho| beyond which the innovations are not white
+W_CLIP = 3.0               # whitened innovation components clipped to +-this
+SCALE_MIN, SCALE_MAX = 1e-2, 1e4
+MAX_PAIR_GAP = 5.0         # s: measurements of a kind further apart are not consecutive
+_EULER_GAMMA = 0.5772156649015329
+
+
+def expected_log_chi2(dof: int) -> float:
+    """E[log X] for X ~ chi-square(dof): digamma(dof / 2) + log 2, digamma of integers and
+    half-integers in closed form."""
+    if dof % 2 == 0:
+        psi = -_EULER_GAMMA + sum(1.0 / k for k in range(1, dof // 2))
+    else:
+        psi = -_EULER_GAMMA - 2.0 * math.log(2.0) + sum(2.0 / (2 * k - 1)
+                                                       for k in range(1, (dof - 1) // 2 + 1))
+    return psi + math.log(2.0)
+
+
+_EXPECTED = {d: expected_log_chi2(d) for d in range(1, 13)}
+
+
+@dataclass
+class KindScale:
+    """What the estimator keeps for one measurement kind: R's scale beta, the level m, the
+    whiteness rho, the last whitened innovation and its time."""
+    beta: float = 1.0
+    level: float = 0.0
+    rho: float = 0.0
+    last_w: np.ndarray | None = None
+    last_time: float = -math.inf
+    count: int = 0
+    pairs: int = 0
+
+    def copy(self) -> "KindScale":
+        return KindScale(self.beta, self.level, self.rho, self.last_w, self.last_time, self.count,
+                         self.pairs)
+
+
+@dataclass
+class NoiseScales:
+    """The online scales: alpha of Q, beta per kind of R (module docstring). `enabled` False
+    keeps every scale at 1 (the [gnss] adaptive_noise = false of a user who wants the figures
+    as given)."""
+    enabled: bool = True
+    alpha: float = 1.0
+    kinds: dict = field(default_factory=dict)
+
+    def copy(self) -> "NoiseScales":
+        return NoiseScales(self.enabled, self.alpha, {k: s.copy() for k, s in self.kinds.items()})
+
+    def beta(self, kind) -> float:
+        s = self.kinds.get(kind)
+        return 1.0 if s is None else s.beta
+
+    def learn(self, kind, time, dz, S, nis, accepted, learnable=True) -> None:
+        """One measurement of `kind` at `time` (s): innovation dz, its covariance S (with the
+        scales in use), NIS, and whether the gate accepted it. Updates the level, the
+        whiteness (from consecutive accepted measurements only: a rejected one is not fed
+        back, so the next innovation repeats it) and one of the scales."""
+        if not self.enabled or not learnable or not math.isfinite(nis):
+            return
+        dof = dz.size
+        s = self.kinds.get(kind)
+        if s is None:
+            s = self.kinds[kind] = KindScale()
+        ell = math.log(max(nis, 1e-12)) - _EXPECTED.get(dof, math.log(dof))
+        ell = min(CLIP, max(-CLIP, ell))
+        s.level += RATE * (ell - s.level)
+        s.count += 1
+        if accepted:
+            try:
+                w = np.linalg.solve(np.linalg.cholesky(S), dz)
+            except np.linalg.LinAlgError:
+                w = None
+            if w is not None:
+                np.clip(w, -W_CLIP, W_CLIP, out=w)
+                if s.last_w is not None and s.last_w.size == dof \
+                        and time - s.last_time <= MAX_PAIR_GAP:
+                    s.rho += RHO_RATE * (float(w @ s.last_w) / dof - s.rho)
+                    s.pairs += 1
+            s.last_w, s.last_time = w, time
+        else:
+            s.last_w = None
+        white_known = s.pairs >= MIN_PAIRS
+        if abs(s.level) > DEADBAND:
+            step = GAIN * ell
+            gain_wrong = white_known and (s.rho > RHO if s.level > 0.0 else s.rho < -RHO)
+            if gain_wrong:
+                self.alpha = _bounded(self.alpha * math.exp(step))
+            else:
+                s.beta = _bounded(s.beta * math.exp(step))
+        elif white_known and abs(s.rho) > RHO:
+            # the level fits but the gain does not: move Q against R, S about as it is
+            shift = math.exp(SHIFT_GAIN * (s.rho - math.copysign(RHO, s.rho)))
+            self.alpha = _bounded(self.alpha * shift)
+            s.beta = _bounded(s.beta / shift)
+
+    def forget_pairs(self):
+        """After a re-anchor: no innovation pairs across it."""
+        for s in self.kinds.values():
+            s.last_w = None
+
+
+def _bounded(x):
+    return min(SCALE_MAX, max(SCALE_MIN, x))

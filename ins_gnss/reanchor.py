@@ -1,0 +1,218 @@
+"""A gate that cannot deadlock: when the fixes agree with each other but not with the INS, the
+INS is wrong, and the run re-anchors on the fixes.
+
+The fixes' own track. Consecutive GNSS fixes i, j (antenna positions p (m, t frame) with
+covariance Rp, velocities v (m/s) with covariance Rv, dt = t_j - t_i) agree with each other,
+with no INS in the test, when the trapezoid rule carries one to the other:
+
+    e = p_j - p_i - (v_i + v_j) dt / 2,   C = Rp_i + Rp_j + dt^2 / 4 (Rv_i + Rv_j) + (A dt^2 / 4)^2 I
+    agree  <=>  e^T C^-1 e <= chi2_3(PAIR_PROBABILITY)
+
+with A = ACCEL_ALLOWANCE (m/s^2) for what the trapezoid misses (the acceleration's change,
+latency). A fix without a velocity is carried by the previous pair's mean velocity (the
+positions' difference quotient), with the allowance of a change of velocity A dt.
+
+The decision (FixTrack.verdict), after each rejected fix:
+- a run of >= RUN_LENGTH rejected fixes, each agreeing with the one before, that either
+  continues the last accepted fix without a jump or began more than CONNECT_TIME after it (an
+  outage, an IMU gap: no fix to compare with) -> REANCHOR: the INS drifted away from a track
+  the fixes keep;
+- a run whose first fix jumps away from the last accepted fix -> BREAK: the fixes stepped, the
+  INS did not; the run is coasted through (gating.py's recovery follows a step that persists
+  for gate_recovery_time), and its innovations teach the noise scales nothing (adaptive.py).
+
+Re-anchoring is a Kalman update, so the smoother and every log see it as one: P is widened
+(position and velocity by the squared innovation and the fix's own covariance, attitude and
+biases to the prior figures of the configuration, at least), then the fix is applied, together
+with a yaw pseudo-measurement where the fixes show the yaw (`yaw_from_velocity_changes`).
+
+The yaw. Over a run in which the INS ran free with a constant heading error psi about the
+vertical, its velocity changes between fixes are those of the truth rotated by -psi (gravity,
+Coriolis and the biases aside, which are the same or small): with u = (delta v) horizontal,
+
+    psi = atan2(sum u_ins x u_fix, sum u_ins . u_fix),   sigma_psi = sigma_u / sqrt(sum |u|^2)
+
+(the two-dimensional orthogonal Procrustes solution), sigma_u the velocity changes' noise.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .consistency import chi_square_quantile
+
+RUN_LENGTH = 4                 # rejected fixes in a row, agreeing, before re-anchoring
+CONNECT_TIME = 10.0            # s: a run starting later than this after the last accepted fix
+                               # is not tested against it (an outage lies between)
+PAIR_PROBABILITY = 0.9999      # of the pair test
+ACCEL_ALLOWANCE = 2.0          # m/s^2, what the trapezoid rule misses over a fix interval
+MAX_RUN = 64                   # fixes kept per run
+MAX_YAW_STD = math.radians(15.0)   # rad: beyond this the fixes do not show the yaw
+MIN_YAW_STD = math.radians(0.5)    # rad: floor of the yaw pseudo-measurement's sigma
+HOLD_SETTLE = 10.0             # s: a hold that has not shown the yaw by then ends without it
+MAX_ATTITUDE_STD = math.radians(45.0)   # rad: a re-anchor's attitude sigma at most (beyond,
+                                        # the linear error model means nothing)
+REANCHOR, BREAK, WAIT = "reanchor", "break", "wait"
+_PAIR_LIMIT = chi_square_quantile(PAIR_PROBABILITY, 3)
+
+
+@dataclass
+class TrackFix:
+    """One GNSS fix as the track test needs it: time (s), antenna position p (3,) m and its
+    covariance Rp (3, 3) m^2 (None: velocity only), velocity v (3,) m/s and Rv (None: position
+    only), and the INS's nominal velocity at the fix's time (m/s, t) before any update."""
+    time: float
+    p: np.ndarray | None = None
+    Rp: np.ndarray | None = None
+    v: np.ndarray | None = None
+    Rv: np.ndarray | None = None
+    v_ins: np.ndarray | None = None
+    v_ins_post: np.ndarray | None = None    # the nominal velocity after the fix's update
+    dz_p: np.ndarray | None = None          # the position innovation (m) at this fix
+    index: int = -1                         # the source row
+
+
+def pair_statistic(a: TrackFix, b: TrackFix, v_between=None) -> float:
+    """e^T C^-1 e of the trapezoid test (module docstring) for consecutive fixes a, b; nan when
+    neither fix nor v_between gives a velocity, or a fix has no position."""
+    if a.p is None or b.p is None:
+        return math.nan
+    dt = b.time - a.time
+    allowance = ACCEL_ALLOWANCE * dt * dt / 4.0
+    if a.v is not None and b.v is not None:
+        e = b.p - a.p - 0.5 * (a.v + b.v) * dt
+        C = a.Rp + b.Rp + 0.25 * dt * dt * (a.Rv + b.Rv)
+    elif v_between is not None:
+        e = b.p - a.p - v_between * dt
+        C = a.Rp + b.Rp + np.zeros((3, 3))
+        allowance = ACCEL_ALLOWANCE * dt * dt
+    else:
+        return math.nan
+    C = C + allowance ** 2 * np.eye(3)
+    try:
+        return float(e @ np.linalg.solve(C, e))
+    except np.linalg.LinAlgError:
+        return math.nan
+
+
+def agree(a: TrackFix, b: TrackFix, v_between=None) -> bool:
+    """Do fixes a, b agree with each other (nan: the test cannot tell, taken as agreeing)?"""
+    stat = pair_statistic(a, b, v_between)
+    return not stat > _PAIR_LIMIT
+
+
+def yaw_from_velocity_changes(run) -> tuple[float, float] | None:
+    """(psi, sigma_psi) rad, the INS's heading error about the vertical shown by the run's
+    velocity changes (module docstring), or None when the run has fewer than two velocity
+    pairs or its horizontal velocity changes do not show the yaw within MAX_YAW_STD."""
+    u_fix, u_ins, noise = [], [], []
+    with_velocity = [f for f in run if f.v is not None and f.v_ins is not None]
+    for a, b in zip(with_velocity, with_velocity[1:]):
+        u_fix.append((b.v - a.v)[:2])
+        u_ins.append((b.v_ins - (a.v_ins if a.v_ins_post is None else a.v_ins_post))[:2])
+        noise.append(0.5 * (np.trace(a.Rv[:2, :2]) + np.trace(b.Rv[:2, :2])))
+    if len(u_fix) < 2:
+        return None
+    u_fix, u_ins = np.array(u_fix), np.array(u_ins)
+    cross = float(np.sum(u_ins[:, 0] * u_fix[:, 1] - u_ins[:, 1] * u_fix[:, 0]))
+    dot = float(np.sum(u_ins * u_fix))
+    excitation = float(np.sum(u_fix ** 2))
+    if excitation <= 0.0:
+        return None
+    sigma = math.sqrt(float(np.mean(noise)) + 1e-4) / math.sqrt(excitation)
+    if sigma > MAX_YAW_STD:
+        return None
+    return math.atan2(cross, dot), max(sigma, MIN_YAW_STD)
+
+
+@dataclass
+class FixTrack:
+    """The GNSS fixes since the last accepted one, and the last accepted one (module
+    docstring). `run`: the rejected fixes in a row; `broken`: the run jumped away from the
+    last accepted fix."""
+    last_accepted: TrackFix | None = None
+    run: list = field(default_factory=list)
+    broken: bool = False
+    last_velocity: TrackFix | None = None   # the latest velocity part, for its fix's position
+
+    def copy(self) -> "FixTrack":
+        return FixTrack(self.last_accepted, list(self.run), self.broken, self.last_velocity)
+
+    def restart(self):
+        """Forget the track (after an IMU gap the INS is not to be compared with it)."""
+        self.last_accepted = None
+        self.run = []
+        self.broken = False
+
+    def accepted(self, fix: TrackFix):
+        self.last_accepted = fix
+        self.run = []
+        self.broken = False
+
+    def forget(self):
+        """After a re-anchor: the run is used up."""
+        self.run = []
+        self.broken = False
+
+    def rejected(self, fix: TrackFix, holding=False) -> str:
+        """Add a rejected fix; REANCHOR, BREAK or WAIT (module docstring). `holding`: the
+        fixes are held after a long IMU gap, whose end the INS left in the bridge's state:
+        every fix re-anchors the position and velocity, and the run goes on until it shows the
+        yaw (Navigator._reanchor)."""
+        run = self.run
+        if run and not self._continues(run[-1], fix, run[-2] if len(run) > 1 else None):
+            # the run itself broke: start a new one from this fix (the previous ones were the
+            # odd ones out, or this one is)
+            run.clear()
+            self.broken = False
+        run.append(fix)
+        if len(run) > MAX_RUN:
+            del run[0]
+        if len(run) == 1 and self.last_accepted is not None and fix.p is not None:
+            gap = fix.time - self.last_accepted.time
+            if gap <= CONNECT_TIME and not self._continues(self.last_accepted, fix, None):
+                self.broken = True
+        if self.broken:
+            return BREAK
+        if holding or len(run) >= RUN_LENGTH:
+            return REANCHOR
+        return WAIT
+
+    @staticmethod
+    def _continues(a: TrackFix, b: TrackFix, before: TrackFix | None) -> bool:
+        v_between = None
+        if (a.v is None or b.v is None) and before is not None and before.p is not None \
+                and a.p is not None and a.time > before.time:
+            v_between = (a.p - before.p) / (a.time - before.time)
+        return agree(a, b, v_between)
+
+
+def reanchor_covariance(P, prior_variance, fix: TrackFix, run, velocity=None):
+    """P widened for a re-anchor (module docstring): the position block by the squared
+    innovation and the fix's covariance; the velocity block by the velocity part's squared
+    innovation and covariance (velocity = (dz_v, Rv)), else by the square of the position
+    innovation's rate over the run; every other state's variance raised to its prior
+    (prior_variance (n,): the diagonal of the initial covariance) where it is below."""
+    from .error_model import POS, VEL
+    P = P.copy()
+    P[POS, POS] += np.diag(fix.dz_p ** 2) + fix.Rp
+    if velocity is not None:
+        dz_v, Rv = velocity
+        P[VEL, VEL] += np.diag(dz_v ** 2) + Rv
+    else:
+        first = next((f for f in run if f.dz_p is not None), fix)
+        span = fix.time - first.time
+        rate = (fix.dz_p - first.dz_p) / span if span > 0.5 else np.full(3, 1.0)
+        P[VEL, VEL] += np.diag(rate ** 2 + 0.01)
+    others = np.r_[0:3, 9:len(prior_variance)]
+    d = np.diagonal(P)[others]
+    raise_to = np.maximum(d, prior_variance[others])
+    P[others, others] += raise_to - d
+    attitude = np.diagonal(P)[0:3]
+    if attitude.max() > MAX_ATTITUDE_STD ** 2:      # (after a long IMU gap's widening)
+        keep = np.sqrt(np.minimum(attitude, MAX_ATTITUDE_STD ** 2) / attitude)
+        P[0:3, :] *= keep[:, None]
+        P[:, 0:3] *= keep[None, :]
+    return P

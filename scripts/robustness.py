@@ -1,0 +1,178 @@
+#!/usr/bin/env python3
+"""Mis-tuned and gappy runs, as a user's own logs are: does the filter keep the track?
+
+Each case is a simulated scenario (`ins-gnss simulate` files in a temporary folder) run through
+`ins-gnss run`'s own path (pipeline.run_files) twice: once with the simulator's figures (the
+right ones) and once spoiled the way users' files are spoiled:
+
+    imu_x0.1 / imu_x10    every [imu] noise and bias figure of the config times 0.1 / 10
+    sigma_x0.2 / sigma_x5 the receiver's sigma columns of gnss.csv times 0.2 / 5
+    gap_1 / gap_10 / gap_60   IMU rows missing for 1, 10 or 60 s while the vehicle turns
+                          (fixes go on)
+
+Printed per case: how the run ended (exit 0, or 2 with the refusal), the horizontal RMS after
+the first 60 s (m), the worst horizontal error after 60 s outside the IMU gap and 10 s after it
+(m; the issue's divergence bound is 3 m), the share of fixes the gate rejected, and the ratio of
+the spoiled run's RMS to the right run's (target <= 1.5).
+
+    python scripts/robustness.py                      # every case
+    python scripts/robustness.py --case car --spoil gap_10
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io as _io
+import math
+import re
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+from ins_gnss import evaluate, io, pipeline, simulate  # noqa: E402
+from ins_gnss.errors import InputError  # noqa: E402
+
+CASES = {
+    "car": dict(profile="car", duration=420.0, imu_rate=100.0, gnss_rate=1.0, imu="mems", seed=31),
+    "aircraft": dict(profile="aircraft", duration=420.0, imu_rate=100.0, gnss_rate=5.0,
+                     imu="tactical", seed=32),
+    "robot": dict(profile="robot", duration=420.0, imu_rate=100.0, gnss_rate=1.0, imu="consumer",
+                  seed=33, gnss_sigma_h=0.5, gnss_sigma_v=1.0, gnss_sigma_vel=0.05),
+}
+SPOILS = ("imu_x0.1", "imu_x10", "sigma_x0.2", "sigma_x5", "gap_1", "gap_10", "gap_60")
+IMU_FIGURES = ("gyro_arw", "accel_vrw", "gyro_bias_std", "accel_bias_std",
+               "gyro_bias_instability", "accel_bias_instability", "accel_scale_factor_std",
+               "gyro_scale_factor_std", "accel_misalignment_std", "gyro_misalignment_std")
+SIGMA_COLUMNS = ("sigma_n", "sigma_e", "sigma_d", "sigma_vn", "sigma_ve", "sigma_vd")
+SKIP = 60.0                  # s: convergence left out of every figure
+AFTER_GAP = 10.0             # s after a gap left out of the worst error
+DIVERGED = 3.0               # m: horizontal error that counts as a lost track
+
+
+def scale_config(path, factor):
+    """Multiply every [imu] figure of the config file at path by factor (text edit)."""
+    lines = []
+    section = None
+    for line in Path(path).read_text().splitlines():
+        head = re.match(r"\s*\[(\w+)\]", line)
+        if head:
+            section = head.group(1)
+        m = re.match(r"(\s*(\w+)\s*=\s*)([-+0-9.eE]+)(.*)$", line)
+        if section == "imu" and m and m.group(2) in IMU_FIGURES:
+            line = f"{m.group(1)}{float(m.group(3)) * factor!r}{m.group(4)}"
+        lines.append(line)
+    Path(path).write_text("\n".join(lines) + "\n")
+
+
+def scale_sigmas(path, factor):
+    table = io.read_table(path)
+    for name in SIGMA_COLUMNS:
+        if name in table:
+            table[name] = table[name] * factor
+    io.write_table(path, table, {n: "%.10f" if n in ("lat", "lon") else "%.9g" for n in table})
+
+
+def turning_time(truth, after):
+    """The truth epoch after `after` (s) where the yaw changes fastest (s)."""
+    t = truth["time"]
+    yaw = np.unwrap(np.radians(truth["yaw"]))
+    rate = np.abs(np.gradient(yaw, t))
+    ok = t > t[0] + after
+    return float(t[ok][np.argmax(rate[ok])])
+
+
+def cut_imu(path, start, length):
+    table = io.read_table(path)
+    keep = ~((table["time"] > start) & (table["time"] <= start + length))
+    io.write_table(path, {k: v[keep] for k, v in table.items()},
+                   {n: "%.6f" if n == "time" else "%.12e" for n in table})
+
+
+def spoil(paths, name, truth):
+    """Spoil the scenario's files in place; returns the (start, end) of an IMU gap or None."""
+    kind, _, value = name.partition("_")
+    factor = float(value.lstrip("x"))
+    if kind == "imu":
+        scale_config(paths["config"], factor)
+    elif kind == "sigma":
+        scale_sigmas(paths["gnss"], factor)
+    elif kind == "gap":
+        t_gap = turning_time(truth, 120.0) - factor / 2
+        cut_imu(paths["imu"], t_gap, factor)
+        return (t_gap, t_gap + factor)
+    return None
+
+
+def score(solution_csv, truth, gap=None):
+    sol = io.read_table(solution_csv)
+    sol, _ = evaluate.select_epochs(sol, SKIP)
+    al = evaluate.align(sol, truth)
+    h = al.mag["horizontal"]
+    keep = np.ones(h.size, bool)
+    if gap is not None:
+        keep &= ~((al.time >= gap[0]) & (al.time <= gap[1] + AFTER_GAP))
+    return float(np.sqrt(np.mean(h[keep] ** 2))), float(h[keep].max())
+
+
+def run_case(case, spoiled, workdir):
+    kwargs = dict(CASES[case])
+    errors = simulate.ImuErrorModel.preset(kwargs.pop("imu"))
+    result = simulate.simulate(imu_errors=errors, **kwargs)
+    out = {}
+    for name in (None, spoiled):
+        with tempfile.TemporaryDirectory(dir=workdir) as tmp:
+            paths = simulate.write_scenario(result, tmp)
+            truth = io.read_table(paths["truth"])
+            gap = spoil(paths, name, truth) if name else None
+            solution = Path(tmp) / "solution.csv"
+            log = _io.StringIO()
+            try:
+                with contextlib.redirect_stderr(log):
+                    summary = pipeline.run_files(paths["imu"], paths["gnss"], paths["config"],
+                                                 solution, log=None, warn=log)
+            except InputError as error:
+                out[name] = dict(exit=2, message=str(error)[:160])
+                continue
+            rms, worst = score(solution, truth, gap)
+            n_fix = summary.fixes_used + summary.fixes_rejected
+            out[name] = dict(exit=0, rms=rms, worst=worst,
+                             rejected=summary.fixes_rejected / max(n_fix, 1),
+                             describe=summary.describe())
+    return out[None], out[spoiled]
+
+
+def line(case, spoiled, right, bad):
+    if bad["exit"] != 0:
+        return f"{case:<9}{spoiled:<11} exit 2: {bad['message']}"
+    ratio = bad["rms"] / right["rms"] if right.get("exit") == 0 else math.nan
+    flag = "LOST" if bad["worst"] > DIVERGED else "ok"
+    return (f"{case:<9}{spoiled:<11} exit 0  rms {bad['rms']:8.3f} m  worst {bad['worst']:9.2f} m"
+            f"  rejected {100 * bad['rejected']:5.1f} %  right {right.get('rms', math.nan):6.3f} m"
+            f"  ratio {ratio:6.2f}  {flag}")
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--case", action="append", choices=list(CASES))
+    p.add_argument("--spoil", action="append", choices=list(SPOILS))
+    p.add_argument("-v", "--verbose", action="store_true", help="print each run's summary")
+    args = p.parse_args(argv)
+    for case in args.case or CASES:
+        for spoiled in args.spoil or SPOILS:
+            if spoiled.startswith("gap") and case != "car" and not args.spoil:
+                continue
+            right, bad = run_case(case, spoiled, None)
+            print(line(case, spoiled, right, bad), flush=True)
+            if args.verbose and bad["exit"] == 0:
+                print("    " + bad["describe"], flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
