@@ -186,7 +186,9 @@ def console_main() -> None:
     134, apache/arrow#34314) after the right message and status were already decided. Every
     output is complete or removed before main() returns; only the standard streams need
     flushing. A reader that closes the pipe early (`ins-gnss --version | head -0`) ends it
-    quietly with status 1, as a broken pipe has nothing left to say."""
+    quietly with status 1, as a broken pipe has nothing left to say. multiprocessing's exit
+    handlers, which the teardown would run, are run here (_release_multiprocessing): without
+    them every `ins-gnss batch` left its pymp-* folder in the temporary folder."""
     try:
         code = main()
     except SystemExit as exc:            # argparse: --help, --version (0), a usage error (2)
@@ -194,13 +196,28 @@ def console_main() -> None:
         if isinstance(exc.code, str):
             print(exc.code, file=sys.stderr)
     except BrokenPipeError:
+        _release_multiprocessing()
         os._exit(1)
+    _release_multiprocessing()
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
         except (OSError, ValueError):       # a closed pipe: nothing more can be said there
             pass
     os._exit(code)
+
+
+def _release_multiprocessing() -> None:
+    """What multiprocessing does at interpreter exit (util._exit_function, its atexit
+    handler), for a process that ends with os._exit: stop the children left running and run
+    the finalizers, among them the removal of its pymp-* temporary folder (the batch fork
+    server's socket). Nothing when multiprocessing was never imported."""
+    util = sys.modules.get("multiprocessing.util")
+    if util is not None:
+        try:
+            util._exit_function()
+        except Exception:                # pragma: no cover - best effort on the way out
+            pass
 
 
 if __name__ == "__main__":

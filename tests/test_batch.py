@@ -7,6 +7,8 @@ import io as stdio
 import json
 import math
 import os
+import subprocess
+import sys
 import time
 import tomllib
 import xml.etree.ElementTree as ET
@@ -361,6 +363,23 @@ def test_gate_end_to_end_with_fake_engines(tmp_path, capsys):
 
 
 # ----------------------------------------------------------------------------- the real engine
+
+def test_the_command_leaves_nothing_in_the_temporary_folder(tmp_path):
+    """`ins-gnss batch` left a pymp-* folder (the fork server's socket) in the temporary folder
+    on every run: the command ends with os._exit, which skipped multiprocessing's clean-up."""
+    temp = tmp_path / "tmp"
+    temp.mkdir()
+    (tmp_path / "m.toml").write_text('[[case]]\nname = "missing"\nimu = "imu.csv"\n'
+                                     'gnss = "gnss.csv"\ntruth = "truth.csv"\n')
+    env = dict(os.environ, TMPDIR=str(temp))
+    p = subprocess.run([sys.executable, "-m", "ins_gnss", "batch", str(tmp_path / "m.toml"),
+                        "-o", str(tmp_path / "out"), "-j", "1", "-q"], capture_output=True,
+                       text=True, env=env, timeout=300)
+    assert p.returncode == 1, p.stderr                     # the case's files are missing
+    assert "1 cases: 0 passed, 0 failed, 1 errors" in p.stdout
+    assert (tmp_path / "out" / "summary.json").exists()
+    assert os.listdir(temp) == []
+
 
 def _have_navigator():
     return importlib.util.find_spec("ins_gnss.navigator") is not None
