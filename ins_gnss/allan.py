@@ -293,6 +293,9 @@ def add_subcommand(subparsers):
 
 def run_allan_command(args) -> int:
     segments = parse_segments(args.segment)
+    if args.out is not None:
+        from .outputs import check_output_folder
+        check_output_folder(args.out, "-o", ("allan.png",))      # before the log is read
     imu = io.read_imu(args.imu_csv)
     if segments:
         for s, e in segments:

@@ -82,6 +82,7 @@ from pathlib import Path
 from . import evaluate as ev
 from . import io
 from .errors import InputError
+from .outputs import check_output_folder
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -96,6 +97,7 @@ SUMMARY_FIGURES = ("epochs_scored", "horizontal_rms", "horizontal_p95", "horizon
                    "att_angle_rms", "outage_count", "outage_horizontal_max",
                    "outage_growth_quadratic", "nees_pos_mean", "nees_vel_mean", "nees_att_mean")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+REPORT_FILES = ("summary.csv", "summary.json", "junit.xml")          # written into OUTDIR
 
 
 # ----------------------------------------------------------------------------- manifest
@@ -506,6 +508,7 @@ def run_batch(manifest, outdir, jobs=None, scheduler=None, quiet=False, navigate
     the real engine). jobs: parallel processes (default: the CPU count). scheduler: a Dask
     scheduler address instead of local processes.
     """
+    check_output_folder(outdir, "-o", REPORT_FILES, ("cases",))    # before anything is read
     cases = load_manifest(manifest)
     outdir = Path(outdir).resolve()
     try:

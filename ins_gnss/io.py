@@ -13,8 +13,6 @@ run block by block, and those that look at the whole log finish at its end.
 from __future__ import annotations
 
 import itertools
-import os
-import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -26,6 +24,7 @@ from .limits import (MAX_ABS_LAT_DEG, MAX_ABS_LON_DEG, MAX_PLAUSIBLE_GNSS_SIGMA,
                      MAX_PLAUSIBLE_HEIGHT, MAX_PLAUSIBLE_RATE, PLAUSIBLE_SPECIFIC_FORCE,
                      specific_force_verdict)
 from .errors import InputError
+from .outputs import OutputSet
 
 IMU_INCREMENT_COLUMNS = ("time", "dtheta_x", "dtheta_y", "dtheta_z", "dvel_x", "dvel_y", "dvel_z")
 IMU_RATE_COLUMNS = ("time", "gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z")
@@ -75,46 +74,34 @@ def check_time(path, time, what="time", rows=None, previous=None) -> None:
 def atomic_output(path, binary=False):
     """Open `path` for writing (text, or bytes with binary=True) through a temporary file in the
     same folder; rename on success, with the permissions a plain open() would give (umask).
+    A folder, a special file, a link to anything but a regular file (a link to one is written
+    through) or a missing or unwritable folder is refused with InputError (outputs.py).
 
-    On any exception the temporary file is removed and `path` is left untouched.
+    On any exception the temporary file is removed and `path` is left untouched. Several files
+    that must appear together: outputs.OutputSet (write_table's `output`).
     """
-    path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise InputError(f"{path}: output folder {folder} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    try:
-        with (os.fdopen(fd, "wb") if binary else os.fdopen(fd, "w", newline="")) as fh:
+    with OutputSet() as group:
+        with group.file(path, binary) as fh:
             yield fh
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-
-
-def _umask():
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+        group.commit()
 
 
 WRITE_BLOCK_ROWS = 65536        # rows converted at a time by write_table
 
 
-def write_table(path, columns: dict[str, np.ndarray], fmt: dict[str, str] | None = None) -> None:
+def write_table(path, columns: dict[str, np.ndarray], fmt: dict[str, str] | None = None,
+                output: OutputSet | None = None) -> None:
     """Write {column: array} atomically as CSV, or Parquet for a `.parquet` path. fmt maps a
     column to its precision as a printf format (default '%.9g'): CSV values are rounded to it
     and written as the shortest text of the rounded double (tables.rounded); Parquet keeps
-    every double as it is."""
+    every double as it is. With `output` (an outputs.OutputSet) the table goes to a temporary
+    that the set's commit() renames with the others."""
     fmt = fmt or {}
     names = list(columns)
     arrays = {n: np.atleast_1d(np.asarray(columns[n], dtype=float)) for n in names}
     rows = len(arrays[names[0]]) if names else 0
-    with atomic_output(path, binary=True) as fh:
+    with (atomic_output(path, binary=True) if output is None
+          else output.file(path, binary=True)) as fh:
         writer = tables.TableWriter(fh, {n: fmt.get(n, "%.9g") for n in names},
                                     parquet=tables.is_parquet(path))
         try:

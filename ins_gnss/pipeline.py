@@ -4,11 +4,13 @@ Memory stays bounded: the IMU file is read in blocks (io.ImuStream: the start of
 the alignment needs, then one block at a time), each block is fed to the Navigator, and its
 solution rows are converted and written before the next is read (the rows go to a temporary
 file that is renamed only when the run succeeds, so an input error found late leaves no output).
+Every output path is checked before the inputs are read (outputs.py), and a run's files (the
+solution, NAME.gnss.csv, NAME.events.csv, the forward solution) are renamed into place
+together, the solution last (outputs.OutputSet): all of them or none.
 """
 from __future__ import annotations
 
 import contextlib
-import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -17,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from . import frames, io, plausibility, tables
+from . import outputs as out_files
 from .aiding import VehicleAiding, check_odometer, no_overlap, stop_periods
 from .config import Config, load_config
 from .errors import InputError
@@ -250,19 +253,25 @@ def quality_path(solution_csv, kind="gnss") -> Path:
     return path.with_name(f"{path.stem}.{kind}" + (".parquet" if tables.is_parquet(path) else ".csv"))
 
 
-def write_events(path, events) -> None:
-    """NAME.events.csv (or .parquet): `start,end,kind` (s, s, text), one row per aiding.Event."""
+def write_events(path, events, output: out_files.OutputSet | None = None) -> None:
+    """NAME.events.csv (or .parquet): `start,end,kind` (s, s, text), one row per aiding.Event.
+    With `output` the file is a temporary of that set, renamed by its commit()."""
     path = Path(path)
+
+    def opened(binary):
+        return (io.atomic_output(path, binary=binary) if output is None
+                else output.file(path, binary=binary))
+
     if tables.is_parquet(path):
         import pyarrow as pa
         import pyarrow.parquet as pq
 
         table = pa.table({"start": [e.start for e in events], "end": [e.end for e in events],
                           "kind": pa.array([e.kind for e in events], pa.string())})
-        with io.atomic_output(path, binary=True) as fh:
+        with opened(True) as fh:
             pq.write_table(table, fh)
         return
-    with io.atomic_output(path) as fh:
+    with opened(False) as fh:
         fh.write("start,end,kind\n")
         for e in events:
             fh.write(f"{e.start:.6f},{e.end:.6f},{e.kind}\n")
@@ -407,23 +416,8 @@ def smooth_navigate(config: Config, imu, gnss: io.GnssData, sink, forward_sink=N
     return summary
 
 
-def _same_file(a, b) -> bool:
-    """Do paths a and b name one file (os.path.samefile when both exist: links, case-folding
-    file systems; else the resolved paths)?"""
-    try:
-        return os.path.samefile(a, b)
-    except OSError:
-        return Path(a).resolve() == Path(b).resolve()
-
-
-def refuse_overwriting_inputs(option: str, outputs: dict, inputs: dict) -> None:
-    """InputError when an output ({what: path}, from the command-line `option`) would replace
-    an input ({what: path or None}); checked before anything is written."""
-    for out_name, out in outputs.items():
-        for in_name, source in inputs.items():
-            if source is not None and _same_file(out, source):
-                raise InputError(f"{option}: the {out_name} {out} would overwrite the {in_name} "
-                                 f"input {source}; choose another name")
+_same_file = out_files.same_file                            # the rules live in outputs.py
+refuse_overwriting_inputs = out_files.refuse_overwriting_inputs
 
 
 def _warn(stream, finding: plausibility.Finding, kept: str) -> None:
@@ -451,6 +445,11 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
     (progress.Bar)."""
     warn = sys.stderr if warn is None else warn
     inputs = {"IMU": imu_csv, "GNSS": gnss_csv, "config": config_toml, "odometer": odometer_csv}
+    out_files.check_output_file(solution_csv, "-o")       # before anything is read
+    out_files.check_output_files("-o", (quality_path(solution_csv),
+                                        quality_path(solution_csv, "events")))
+    if forward_output is not None:
+        out_files.check_output_file(forward_output, "--forward-output")
     refuse_overwriting_inputs(
         f"-o {solution_csv}",
         {"solution": solution_csv, "GNSS quality file": quality_path(solution_csv),
@@ -485,9 +484,10 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
     interval = None if output_rate is None else 1.0 / float(output_rate)
     if progress is not None:
         progress.total = len(imu) if isinstance(imu, io.ImuData) else None
-    with io.atomic_output(solution_csv, binary=True) as fh, \
+    with out_files.OutputSet() as written, \
+            written.file(solution_csv, binary=True, last=True) as fh, \
             SolutionWriter(fh, parquet=tables.is_parquet(solution_csv)) as sink, \
-            _forward_writer(forward_output) as forward_sink:
+            _forward_writer(written, forward_output) as forward_sink:
         if smooth:
             summary = smooth_navigate(config, imu, gnss, sink, forward_sink, interval,
                                       progress=progress, odometer=odometer)
@@ -512,9 +512,10 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
         quality = gnss_quality(summary.navigator)
         io.write_table(quality_path(solution_csv), quality,
                        {"time": "%.6f", "row": "%d", "accepted": "%d", "recovery": "%d", "dof": "%d",
-                        "accepted_pos": "%.0f", "accepted_vel": "%.0f"})
+                        "accepted_pos": "%.0f", "accepted_vel": "%.0f"}, output=written)
         if summary.aiding is not None:
-            write_events(quality_path(solution_csv, "events"), summary.aiding.events)
+            write_events(quality_path(solution_csv, "events"), summary.aiding.events, written)
+        written.commit()                 # the side files, then the solution: all or none
     summary.warnings = warnings
     if log is not None:
         done = f" -> {solution_csv}"
@@ -529,11 +530,11 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
 
 
 @contextlib.contextmanager
-def _forward_writer(path):
-    """The --forward-output sink (a SolutionWriter on its own atomic output), or None."""
+def _forward_writer(written: out_files.OutputSet, path):
+    """The --forward-output sink (a SolutionWriter on a temporary of `written`), or None."""
     if path is None:
         yield None
         return
-    with io.atomic_output(path, binary=True) as fh, \
+    with written.file(path, binary=True) as fh, \
             SolutionWriter(fh, parquet=tables.is_parquet(path)) as sink:
         yield sink

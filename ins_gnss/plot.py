@@ -519,8 +519,10 @@ def add_subcommand(subparsers) -> argparse.ArgumentParser:
 
 
 def run_plot_command(args) -> int:
+    from .outputs import check_output_folder
     from .progress import Bar
 
+    check_output_folder(args.output, "-o")           # before the solution is read
     gate = DEFAULT_GATE_PROBABILITY
     if args.config is not None:
         from .config import load_config

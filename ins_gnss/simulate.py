@@ -962,12 +962,13 @@ def _stepper(progress):
 
 
 SIMULATE_STAGES = 5            # progress steps of simulate(); write_scenario adds WRITE_STAGES
+SCENARIO_FILES = ("imu.csv", "gnss.csv", "truth.csv", "config.toml")     # write_scenario's
 WRITE_STAGES = 3
 
 
 def write_scenario(result: SimulationResult, out_dir, imu_form="increments",
                    include_origin=True, *, progress=None) -> dict:
-    """Write imu.csv, gnss.csv, truth.csv and config.toml (INTERFACE.md schemas) into out_dir,
+    """Write imu.csv, gnss.csv, truth.csv and config.toml (docs/formats.md schemas) into out_dir,
     each atomically; returns {name: path}. imu_form: 'increments' or 'rates'. progress: a
     progress.Bar (or None), given WRITE_STAGES steps."""
     step = _stepper(progress)
@@ -1135,7 +1136,11 @@ def run_simulate_command(args) -> int:
                              f"(known: {', '.join(sorted(fields))})")
         overrides[key] = _numbers(value, f"--imu-param {key}", 1)[0]
     model = ImuErrorModel.preset(_choice(args.imu, "--imu", tuple(IMU_PRESETS)), **overrides)
+    from .outputs import check_output_folder
     from .progress import Bar
+
+    check_output_folder(args.out, "-o", SCENARIO_FILES + (("odometer.csv",) if args.odometer
+                                                          else ()))    # before simulating
 
     with Bar("simulating", unit=" steps", total=SIMULATE_STAGES + WRITE_STAGES,
              quiet=args.quiet) as bar:
