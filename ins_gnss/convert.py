@@ -12,17 +12,26 @@ each file atomically and only after every source has been read and checked:
     truth.csv      time,lat,lon,height,vel_n,vel_e,vel_d,roll,pitch,yaw (i2Nav trajectories)
     config.toml    a skeleton holding what the sources tell (lever arm where known; noise and
                    sigma figures as comments), valid for `ins-gnss run -c`
+    convert.log    every record a source held that is in none of the files above (a bad
+                   checksum, a truncated last message, a fix flagged invalid, ...), one line each
+                   under a count by cause per source (format_log; docs/formats.md)
 
-and prints what it found (sources, topics or messages, counts, rates, time spans) unless -q.
+and prints what it found (sources, topics or messages, counts, rates, time spans, what was
+skipped by cause) unless -q. The output folder and every file it will hold are checked before
+a source is read (outputs.py), an output that would replace a source is refused, and the
+files appear together or not at all (outputs.OutputSet).
 """
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import numpy as np
 
 from . import io
 from .config import parse_config
+from .errors import InputError
+from .outputs import OutputSet, check_output_folder, same_file
 from .simulate import ANGLE_FORMAT, DATA_FORMAT, TIME_FORMAT, output_folder
 
 if sys.version_info >= (3, 11):
@@ -32,6 +41,7 @@ else:                                            # pragma: no cover - Python 3.1
 
 VELOCITY_FORMAT = "%.9f"
 HEIGHT_FORMAT = "%.6f"
+OUTPUT_FILES = ("imu.csv", "gnss.csv", "odometer.csv", "truth.csv", "config.toml", "convert.log")
 
 
 def add_subcommand(subparsers):
@@ -68,8 +78,24 @@ def add_subcommand(subparsers):
     return p
 
 
+def check_outputs(specs, out, option="-o") -> None:
+    """Before any source is read: the output folder and the OUTPUT_FILES it may hold pass
+    outputs.check_output_folder, and none of them is one of the sources (an i2Nav prefix
+    imu:/gnss:/truth: stripped)."""
+    from .sources.i2nav import parse_kind
+
+    check_output_folder(out, option, OUTPUT_FILES)
+    for spec in specs:
+        source = parse_kind(str(spec))[1]
+        for name in OUTPUT_FILES:
+            if same_file(Path(out) / name, source):
+                raise InputError(f"{option} {out}: {Path(out) / name} would overwrite the "
+                                 f"source {source}; choose another output folder")
+
+
 def run_convert_command(args) -> int:
     from .sources import load
+    check_outputs(args.sources, args.out)
     data = load(args.sources, time_base=args.time_base, gps_week=args.gps_week,
                 leap=args.leap_seconds, imu_topic=args.imu_topic, gnss_topic=args.gnss_topic,
                 velocity_topic=args.velocity_topic, odometer_topic=args.odometer_topic,
@@ -82,31 +108,53 @@ def run_convert_command(args) -> int:
 
 
 def write(data, out) -> dict:
-    """Write the files of the module docstring into `out`; returns {name: path}."""
+    """Write the files of the module docstring into `out`, all of them or none; returns
+    {name: path}."""
     out = output_folder(out, "-o")
     written = {}
-    if data.imu is not None:
-        written["imu"] = out / "imu.csv"
-        io.write_table(written["imu"], data.imu_columns,
-                       {n: TIME_FORMAT if n == "time" else DATA_FORMAT for n in data.imu_columns})
-    if data.gnss is not None:
-        written["gnss"] = out / "gnss.csv"
-        io.write_table(written["gnss"], *gnss_columns(data))
-    if data.odometer is not None:
-        written["odometer"] = out / "odometer.csv"
-        io.write_table(written["odometer"], data.odometer, {"time": TIME_FORMAT, "speed": DATA_FORMAT})
-    if data.truth is not None:
-        written["truth"] = out / "truth.csv"
-        fmt = {n: ANGLE_FORMAT for n in ("lat", "lon", "roll", "pitch", "yaw")}
-        fmt.update({"time": TIME_FORMAT, "height": HEIGHT_FORMAT})
-        fmt.update({n: VELOCITY_FORMAT for n in io.GNSS_VELOCITY_COLUMNS})
-        io.write_table(written["truth"], data.truth, fmt)
-    written["config"] = out / "config.toml"
-    text = config_skeleton(data)
-    parse_config(tomllib.loads(text), "config skeleton")       # valid by construction
-    with io.atomic_output(written["config"]) as fh:
-        fh.write(text)
+    with OutputSet() as files:
+        if data.imu is not None:
+            written["imu"] = out / "imu.csv"
+            io.write_table(written["imu"], data.imu_columns,
+                           {n: TIME_FORMAT if n == "time" else DATA_FORMAT
+                            for n in data.imu_columns}, output=files)
+        if data.gnss is not None:
+            written["gnss"] = out / "gnss.csv"
+            io.write_table(written["gnss"], *gnss_columns(data), output=files)
+        if data.odometer is not None:
+            written["odometer"] = out / "odometer.csv"
+            io.write_table(written["odometer"], data.odometer,
+                           {"time": TIME_FORMAT, "speed": DATA_FORMAT}, output=files)
+        if data.truth is not None:
+            written["truth"] = out / "truth.csv"
+            fmt = {n: ANGLE_FORMAT for n in ("lat", "lon", "roll", "pitch", "yaw")}
+            fmt.update({"time": TIME_FORMAT, "height": HEIGHT_FORMAT})
+            fmt.update({n: VELOCITY_FORMAT for n in io.GNSS_VELOCITY_COLUMNS})
+            io.write_table(written["truth"], data.truth, fmt, output=files)
+        written["config"] = out / "config.toml"
+        text = config_skeleton(data)
+        parse_config(tomllib.loads(text), "config skeleton")       # valid by construction
+        with files.file(written["config"]) as fh:
+            fh.write(text)
+        written["log"] = out / "convert.log"
+        with files.file(written["log"]) as fh:
+            fh.write(format_log(data.sources))
+        files.commit()
     return written
+
+
+def format_log(sources) -> str:
+    """convert.log (docs/formats.md): two '#' lines, then per source (in the order given) the
+    line 'SOURCE (KIND): N skipped: CAUSE xK, ...' (or 'nothing skipped') followed by one line
+    'SOURCE: WHERE: CAUSE: DETAIL' per record left out, in the order the reader met them."""
+    lines = ["# ins-gnss convert: the records of each source that are in none of the files "
+             "written",
+             "# SOURCE (KIND): count by cause, then SOURCE: WHERE: CAUSE: DETAIL per record"]
+    for s in sources:
+        lines.append(f"{s.path} ({s.kind}): {s.skipped.summary()}")
+        lines += [f"{s.path}: {where}: {cause}" + (f": {detail}" if detail else "")
+                  for where, cause, detail in s.skipped.records]
+    return "\n".join(lines) + "\n"
 
 
 def gnss_columns(data):
@@ -181,6 +229,8 @@ def describe(data, written) -> str:
     for s in data.sources:
         lines.append(f"{s.path} ({s.kind}):")
         lines += [f"  {note}" for note in s.notes]
+        lines.append(f"  {s.skipped.summary()}" + (f" (each in {written['log']})"
+                                                    if s.skipped else ""))
     lines.append(f"time base: {data.time_base}")
     for name, t in (("imu", None if data.imu is None else data.imu.time),
                     ("gnss", None if data.gnss is None else data.gnss.time),
@@ -190,4 +240,7 @@ def describe(data, written) -> str:
             lines.append(f"{written[name]}: {_rate(t)}, {t[0]:.3f} .. {t[-1]:.3f} s "
                          f"({t[-1] - t[0]:.1f} s)")
     lines.append(f"{written['config']}: skeleton")
+    skipped = sum(len(s.skipped) for s in data.sources)
+    lines.append(f"{written['log']}: " + (f"{skipped} skipped record{'s' * (skipped != 1)} "
+                                           "listed" if skipped else "nothing skipped"))
     return "\n".join(lines) + "\n"

@@ -2,6 +2,7 @@
 (rosbags, pyubx2, pynmeagps) or after its published layout (RTKLIB .pos, i2Nav text), frames,
 time systems, and bad input."""
 import datetime as dt
+import os
 import sys
 
 import numpy as np
@@ -382,13 +383,14 @@ def test_bad_sources_end_with_one_line(scenario, tmp_path, capsys):
     out = tmp_path / "out"
     ubx = W.write_ubx(tmp_path / "pvt.ubx", result)
     data = ubx.read_bytes()
-    (tmp_path / "cut.ubx").write_bytes(data[:len(data) - 40])
+    (tmp_path / "cut.ubx").write_bytes(data[:60])                  # not one whole message
     _one_line_error(capsys, tmp_path / "cut.ubx", "-o", out,
-                    contains=("cut.ubx: byte", "truncated or corrupt"))
+                    contains=("cut.ubx: no readable UBX message in 60 bytes",
+                              "truncated final message x1"))
     assert not out.exists() or not any(out.iterdir())             # nothing half-written
     (tmp_path / "garbage.nmea").write_text("$GPGGA,123519,4807.038,N*00\nhello world\n")
-    _one_line_error(capsys, tmp_path / "garbage.nmea", "-o", out,
-                    contains=("garbage.nmea: line 1:", "checksum"))
+    _one_line_error(capsys, tmp_path / "garbage.nmea", "-o", out,    # line 1: a bad checksum
+                    contains=("garbage.nmea: line 2: not an NMEA sentence",))
     (tmp_path / "text.nmea").write_text("hello world\n")
     _one_line_error(capsys, tmp_path / "text.nmea", "-o", out,
                     contains=("text.nmea: line 1: not an NMEA sentence",))
@@ -440,3 +442,143 @@ def test_gps_week_for_seconds_of_week_sources(scenario, tmp_path, capsys):
     fixes = io.read_gnss(tmp_path / "out" / "gnss.csv")
     np.testing.assert_allclose(fixes.time, 315964800 + 604800 * W.WEEK + result.gnss.time - 18,
                                rtol=0, atol=1e-6)
+
+
+# ------------------------------------------------------------------ nothing dropped silently
+
+def _log(folder):
+    """convert.log's record lines (after the two '#' lines and the source's count line)."""
+    lines = (folder / "convert.log").read_text().splitlines()
+    assert lines[0].startswith("# ins-gnss convert") and lines[1].startswith("# SOURCE")
+    return lines[2], lines[3:]
+
+
+def test_corrupt_ubx_messages_are_skipped_and_counted(scenario, tmp_path, capsys):
+    """A damaged sync byte (message 11) was lost silently ("0 epochs skipped"), a damaged
+    payload (message 31) or a cut last message refused the whole log: now each is skipped,
+    counted by cause on the summary and listed in convert.log with its byte."""
+    _, result, _, _ = scenario
+    data = bytearray(W.write_ubx(tmp_path / "pvt.ubx", result).read_bytes())
+    size = len(data) // FIXES                                    # 100 bytes per NAV-PVT
+    data[10 * size] ^= 0xFF                                      # the sync of message 11
+    data[30 * size + 20] ^= 0xFF                                 # a payload byte of message 31
+    (tmp_path / "bad.ubx").write_bytes(bytes(data[:-40]))        # the last message cut
+    code, out, err = convert(capsys, tmp_path / "bad.ubx", "-o", tmp_path / "out")
+    assert code == 0, err
+    assert f"gnss.csv: {FIXES - 3} rows" in out
+    assert ("3 skipped: bytes outside any UBX message x1, bad checksum x1, truncated final "
+            "message x1") in out
+    head, records = _log(tmp_path / "out")
+    assert head == (f"{tmp_path / 'bad.ubx'} (ubx): 3 skipped: bytes outside any UBX message "
+                    "x1, bad checksum x1, truncated final message x1")
+    assert [r.split(": ")[1:3] for r in records] == [
+        [f"byte {10 * size}", "bytes outside any UBX message"],
+        [f"byte {30 * size}", "bad checksum"], [f"byte {79 * size}", "truncated final message"]]
+    fixes = io.read_gnss(tmp_path / "out" / "gnss.csv")
+    missing = sorted(set(np.round(result.gnss.time, 3)) - set(np.round(fixes.time, 3)))
+    np.testing.assert_allclose(missing, result.gnss.time[[10, 30, 79]], atol=1e-6)
+
+
+def test_nmea_bad_checksum_skips_the_sentence_as_ubx_does(scenario, tmp_path, capsys):
+    """One bad checksum refused the whole NMEA file; now that sentence is skipped (its epoch,
+    left without GGA, too) and both are counted."""
+    _, result, _, _ = scenario
+    lines = W.write_nmea(tmp_path / "log.nmea", result).read_bytes().split(b"\n")
+    k = 3 * 20                                                   # the GGA of epoch 21
+    assert lines[k].startswith(b"$GPGGA")
+    lines[k] = lines[k].replace(b",N,", b",S,", 1)               # the checksum no longer holds
+    (tmp_path / "bad.nmea").write_bytes(b"\n".join(lines))
+    code, out, err = convert(capsys, tmp_path / "bad.nmea", "-o", tmp_path / "out")
+    assert code == 0, err
+    assert f"gnss.csv: {FIXES - 1} rows" in out
+    assert "2 skipped: bad checksum x1, epoch without GGA x1" in out
+    _, records = _log(tmp_path / "out")
+    assert records[0].split(": ")[1:3] == [f"line {k + 1}", "bad checksum"]
+    assert records[1].split(": ")[1:3] == [f"line {k + 2}", "epoch without GGA"]
+
+
+def test_truncated_final_nmea_sentence_is_dropped_and_counted(scenario, tmp_path, capsys):
+    """A file cut inside its last RMC wrote that epoch as a fix with velocity 0 +- 1000 m/s;
+    now the cut sentence and its incomplete epoch are left out and counted. A cut GGA whose
+    time shows a new epoch leaves the epoch before it whole."""
+    _, result, _, _ = scenario
+    text = W.write_nmea(tmp_path / "log.nmea", result).read_bytes()
+    (tmp_path / "cut.nmea").write_bytes(text[:-30])
+    code, out, err = convert(capsys, tmp_path / "cut.nmea", "-o", tmp_path / "cut")
+    assert code == 0, err
+    assert "2 skipped: truncated final sentence x1, incomplete final epoch x1" in out
+    fixes = io.read_gnss(tmp_path / "cut" / "gnss.csv")
+    assert len(fixes.time) == FIXES - 1
+    assert np.all(fixes.sigma_vel[:, 0] < 1.0)                   # no row without its velocity
+    _, records = _log(tmp_path / "cut")
+    last_line = text[:-30].count(b"\n") + 1
+    assert records[0].split(": ")[1:3] == [f"line {last_line}", "truncated final sentence"]
+    assert records[1].split(": ")[1:3] == [f"line {last_line - 2}", "incomplete final epoch"]
+    (tmp_path / "new.nmea").write_bytes(text + b"$GPGGA,000200.00,3459.95")
+    code, out, err = convert(capsys, tmp_path / "new.nmea", "-o", tmp_path / "new")
+    assert code == 0, err
+    assert "1 skipped: truncated final sentence x1" in out
+    assert len(io.read_gnss(tmp_path / "new" / "gnss.csv").time) == FIXES
+
+
+def test_convert_log_is_written_when_nothing_is_skipped(scenario, tmp_path, capsys):
+    _, result, _, _ = scenario
+    ubx = W.write_ubx(tmp_path / "pvt.ubx", result)
+    code, out, err = convert(capsys, ubx, "-o", tmp_path / "out")
+    assert code == 0, err
+    head, records = _log(tmp_path / "out")
+    assert head == f"{ubx} (ubx): nothing skipped" and records == []
+    assert f"{tmp_path / 'out' / 'convert.log'}: nothing skipped" in out
+
+
+# ------------------------------------------------------------------ outputs (issue 32)
+
+def _cli(capsys, *argv):
+    code = main([str(a) for a in argv])
+    captured = capsys.readouterr()
+    return code, captured.err.strip(), captured.out
+
+
+def assert_refused(code, err, name):
+    assert code == 2, err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert str(name) in err, err
+
+
+def test_convert_refuses_to_overwrite_its_sources(capsys, tmp_path):
+    """`ins-gnss convert imu:d/imu.csv gnss:d/gnss.csv -o d` exited 0 with the raw logs gone."""
+    d = tmp_path / "d"
+    d.mkdir()
+    t = 345600.0 + 0.01 * np.arange(200)
+    imu = np.column_stack([t, np.full((200, 3), 1e-6), np.tile([0.0, 0.0, -0.098], (200, 1))])
+    np.savetxt(d / "imu.csv", imu, fmt="%.9f")
+    g = 345600.0 + np.arange(2)
+    np.savetxt(d / "gnss.csv", np.column_stack([g, [35.0, 35.0], [139.0, 139.0], [40.0, 40.0],
+                                                np.ones((2, 3))]), fmt="%.9f")
+    raw = {p: p.read_bytes() for p in d.iterdir()}
+    code, err, _ = _cli(capsys, "convert", f"imu:{d / 'imu.csv'}", f"gnss:{d / 'gnss.csv'}",
+                           "-o", d)
+    assert_refused(code, err, d / "imu.csv")
+    assert "would overwrite" in err
+    assert {p: p.read_bytes() for p in d.iterdir()} == raw
+
+
+def test_convert_checks_its_output_before_reading(capsys, tmp_path, monkeypatch):
+    """A file as -o, a folder that cannot be written, a folder where convert writes a file, an
+    empty name: refused before any source is read, nothing left behind."""
+    import ins_gnss.sources
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("a source was read before the output was checked")
+    monkeypatch.setattr(ins_gnss.sources, "load", forbidden)
+    a_file = tmp_path / "file.txt"
+    a_file.write_text("x")
+    blocked = tmp_path / "blocked"
+    blocked.mkdir()
+    (blocked / "convert.log").mkdir()
+    for out, name in ((a_file, a_file), ("/sys/out", "/sys/out"),
+                      (blocked, blocked / "convert.log"), ("", "-o")):
+        before = sorted(os.listdir(tmp_path))
+        code, err, _ = _cli(capsys, "convert", "x.ubx", "-o", out)
+        assert_refused(code, err, name)
+        assert sorted(os.listdir(tmp_path)) == before

@@ -24,6 +24,16 @@ velocities is within 1 % of the run on the full CSV when the assumed sigma match
 receiver's (0.1 m/s there), 12-20 % worse at twice it, and position only is 75-120 % worse,
 so velocity is written by default. `velocity=False` writes position only.
 
+Nothing is dropped silently: each of these is skipped and counted by cause (Source.skipped,
+convert.log), with its line: a sentence whose `*hh` checksum does not match ('bad checksum'),
+the same rule as a UBX message's, a last line the file ends inside, without its checksum
+('truncated final sentence': the epoch it belongs to is then incomplete and left out too,
+'incomplete final epoch', unless the cut sentence's own time shows it began a new epoch), a
+sentence without a checksum elsewhere or that pynmeagps cannot frame ('unreadable
+sentence'), a GGA/GST/RMC with an empty time, a VTG before any epoch, an epoch without GGA
+and a GGA with quality 0 or an empty position. A line that is no NMEA sentence at all (not
+starting with '$' or '!') is refused, naming it: the file is then not an NMEA log.
+
 Time: the GGA UTC time of day on the date of the RMC of the same epoch (the previous RMC's
 date, advanced at midnight, where an epoch has none), turned into GPS time with the leap
 seconds of that date (timebase.LEAP_SECONDS, or `leap`): GPS seconds of week.
@@ -32,6 +42,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +58,9 @@ EPE_BY_QUALITY = {1: 4.0, 2: 0.1, 4: 0.02, 5: 4.0, 9: 3.0}
 EPE_DEFAULT = 4.0                 # m, other qualities
 NMEA_SIGMA_VH = 0.1               # m/s, 1-sigma of the RMC/VTG north and east velocity
 NMEA_SIGMA_VD = 10.0              # m/s, 1-sigma of the vel_d = 0 the log does not give
+TIMED = ("GGA", "GST", "RMC")      # the sentences with a UTC time field (the second field)
+_TIME = re.compile(rb"^(\d\d)(\d\d)(\d\d(?:\.\d+)?)$")
+_CHECKSUM = re.compile(rb"\*([0-9A-Fa-f]{2})$")
 
 
 def is_nmea(path: Path) -> bool:
@@ -58,30 +72,78 @@ def is_nmea(path: Path) -> bool:
     return bool(lines) and sum(l.lstrip().startswith((b"$", b"!")) for l in lines) >= len(lines) / 2
 
 
-def _parse_lines(path: Path):
-    """(line number, parsed sentence) of every sentence; a line that is not a valid NMEA
-    sentence raises InputError naming it."""
+def _checksum_ok(line: bytes):
+    """True/False for a sentence ending in '*hh' (the XOR of the bytes between '$' and '*'),
+    None for one without a complete checksum field."""
+    match = _CHECKSUM.search(line)
+    if match is None:
+        return None
+    computed = 0
+    for byte in line[1:match.start()]:
+        computed ^= byte
+    return computed == int(match.group(1), 16)
+
+
+def _cut_time(line: bytes):
+    """The UTC time (datetime.time) of a cut GGA/GST/RMC whose time field arrived whole (a comma
+    after it), else None."""
+    fields = line.split(b",")
+    if len(fields) < 3 or fields[0][-3:].decode("ascii", "replace") not in TIMED:
+        return None
+    match = _TIME.match(fields[1])
+    if match is None:
+        return None
+    seconds = float(match.group(3))
+    try:
+        return _dt.time(int(match.group(1)), int(match.group(2)), int(seconds),
+                        round((seconds - int(seconds)) * 1e6))
+    except ValueError:
+        return None
+
+
+def _parse_lines(path: Path, skipped):
+    """([(line number, parsed sentence)], cut): every sentence that reads, in order; those
+    that do not are added to `skipped` (the module docstring). `cut`: None, or (line number,
+    the time of the cut sentence or None) when the file ends inside its last sentence. A
+    line that is not an NMEA sentence raises InputError naming it."""
     pynmeagps = require("pynmeagps", "nmea", "NMEA 0183 logs", path)
     try:
         data = path.read_bytes()
     except OSError as exc:
         raise InputError(f"{path}: cannot be read ({exc.strerror})") from None
-    out = []
-    for lineno, line in enumerate(data.split(b"\n"), start=1):
+    out, cut = [], None
+    lines = data.split(b"\n")
+    last = len(lines)                    # the line the file may end inside (no line break)
+    for lineno, line in enumerate(lines, start=1):
         line = line.strip()
         if not line:
             continue
         if not line.startswith((b"$", b"!")):
             raise InputError(f"{path}: line {lineno}: not an NMEA sentence "
                              f"({line[:40].decode('ascii', 'replace')!r})")
+        text = line[:40].decode("ascii", "replace")
+        valid = _checksum_ok(line)
+        if valid is None and lineno == last:
+            skipped.add(f"line {lineno}", "truncated final sentence",
+                        f"{text!r}: the file ends before its checksum")
+            cut = (lineno, _cut_time(line))
+            continue
+        if valid is False:
+            skipped.add(f"line {lineno}", "bad checksum", repr(text))
+            continue
+        if valid is None:
+            skipped.add(f"line {lineno}", "unreadable sentence", f"{text!r}: no *hh checksum")
+            continue
         try:
             msg = pynmeagps.NMEAReader.parse(line + b"\r\n", validate=pynmeagps.VALCKSUM,
                                              msgmode=pynmeagps.GET)
         except Exception as exc:
             raise InputError(f"{path}: line {lineno}: {exc}".replace("\n", " ")) from None
-        if msg is not None:
-            out.append((lineno, msg))
-    return out
+        if msg is None:
+            skipped.add(f"line {lineno}", "unreadable sentence", repr(text))
+            continue
+        out.append((lineno, msg))
+    return out, cut
 
 
 def _number(value):
@@ -94,9 +156,12 @@ def _number(value):
 def read(path, leap=None, velocity=True, sigma_velocity=None) -> Source:
     """GGA (+ GST, RMC, VTG) epochs of an NMEA log (see the module docstring)."""
     path = Path(path)
-    sentences = _parse_lines(path)
+    source = Source(path, "nmea", "gps-tow")
+    skipped = source.skipped
+    sentences, cut = _parse_lines(path, skipped)
     if not sentences:
-        raise InputError(f"{path}: no NMEA sentence found")
+        raise InputError(f"{path}: no NMEA sentence found"
+                         + (f" that reads ({skipped.summary()})" if skipped else ""))
     epochs = []               # dicts: time, GGA, GST, RMC, VTG, line
     counts = {}
     for lineno, msg in sentences:
@@ -105,29 +170,45 @@ def read(path, leap=None, velocity=True, sigma_velocity=None) -> Source:
         if kind == "VTG":
             if epochs:
                 epochs[-1]["VTG"] = msg
+            else:
+                skipped.add(f"line {lineno}", "VTG before any epoch",
+                            "a VTG belongs to the epoch of the sentence before it")
             continue
-        if kind not in ("GGA", "GST", "RMC"):
+        if kind not in TIMED:
             continue
         t = msg.time
         if not isinstance(t, _dt.time):
-            continue                                  # a sentence with an empty time field
+            skipped.add(f"line {lineno}", "sentence without a time", f"{kind} with an empty "
+                        "time field")
+            continue
         if not epochs or epochs[-1]["time"] != t:
             epochs.append({"time": t, "line": lineno})
         epochs[-1][kind] = msg
+    if cut is not None and epochs and (cut[1] is None or cut[1] == epochs[-1]["time"]):
+        last = epochs.pop()           # the cut sentence was (or may have been) part of it
+        skipped.add(f"line {last['line']}", "incomplete final epoch",
+                    f"{last['time'].isoformat()} UTC ("
+                    + ", ".join(k for k in ("GGA", "GST", "RMC", "VTG") if k in last)
+                    + f" read, line {cut[0]} cut)")
     if not any("GGA" in e for e in epochs):
         found = ", ".join(f"{k} x{v}" for k, v in sorted(counts.items()))
         raise InputError(f"{path}: no GGA sentence with a time (found: {found})")
     _assign_dates(path, epochs)
-    rows, skipped, no_velocity, from_hdop = [], 0, 0, 0
+    rows, invalid, no_velocity, from_hdop = [], 0, 0, 0
     for e in epochs:
         gga = e.get("GGA")
         if gga is None:
+            skipped.add(f"line {e['line']}", "epoch without GGA",
+                        f"{e['time'].isoformat()} UTC: "
+                        + ", ".join(k for k in ("GST", "RMC", "VTG") if k in e) + " only")
             continue
         quality = int(_number(gga.quality)) if gga.quality != "" else 0
         lat, lon, alt, sep = (_number(gga.lat), _number(gga.lon), _number(gga.alt),
                               _number(gga.sep))
         if quality == 0 or not (math.isfinite(lat) and math.isfinite(lon) and math.isfinite(alt)):
-            skipped += 1
+            invalid += 1
+            skipped.add(f"line {e['line']}", "GGA fix invalid",
+                        "quality 0" if quality == 0 else "empty position")
             continue
         height = alt + (sep if math.isfinite(sep) else 0.0)
         gst = e.get("GST")
@@ -165,11 +246,11 @@ def read(path, leap=None, velocity=True, sigma_velocity=None) -> Source:
         gnss.sigma_vel = np.tile([vh, vh, NMEA_SIGMA_VD], (len(rows), 1))
         missing = np.array([r[7] is None for r in rows])
         gnss.sigma_vel[missing] = NO_VELOCITY_SIGMA
-    source = Source(path, "nmea", "gps-tow", gnss=gnss)
+    source.gnss = gnss
     listing = ", ".join(f"{k} x{v}" for k, v in sorted(counts.items()))
     source.notes.append(f"NMEA sentences: {listing}")
     source.notes.append(
-        f"GNSS: {len(rows)} GGA fixes, {skipped} invalid skipped; sigma from GST on "
+        f"GNSS: {len(rows)} GGA fixes, {invalid} invalid skipped; sigma from GST on "
         f"{len(rows) - from_hdop}, from HDOP x epe on {from_hdop}; horizontal velocity from "
         f"RMC/VTG on {len(rows) - no_velocity}"
         + ("" if velocity and no_velocity < len(rows) else " (velocity not written)")

@@ -135,11 +135,11 @@ def read(path, imu_topic=None, gnss_topic=None, velocity_topic=None, odometer_to
                              f"topic (topics: {found})")
         imu_frame = None
         if imu_name is not None:
-            source.imu, imu_frame = _imu(path, reader, imu_name, imu_axes, leap)
+            source.imu, imu_frame = _imu(path, reader, imu_name, imu_axes, leap, source.skipped)
             source.notes.append(f"IMU: {imu_name} (sensor_msgs/Imu, {imu_axes.upper()} axes"
                                 f"{' -> FRD' if imu_axes == 'flu' else ''})")
         if fix_name is not None:
-            source.gnss, frame_id = _fixes(path, reader, fix_name, leap)
+            source.gnss, frame_id = _fixes(path, reader, fix_name, leap, source.skipped)
             source.notes.append(f"GNSS: {fix_name} (sensor_msgs/NavSatFix){source.gnss.what}")
             twist = _velocity_topic(path, reader, topics, velocity_topic, frame_id)
             if twist is not None:
@@ -157,14 +157,19 @@ def read(path, imu_topic=None, gnss_topic=None, velocity_topic=None, odometer_to
         if odometer_topic is not None:
             name = _pick(path, topics, ODOMETER_TYPES, odometer_topic, "odometer",
                          "--odometer-topic")
-            source.odometer = _odometer(path, reader, name, leap)
+            source.odometer = _odometer(path, reader, name, leap, source.skipped)
             source.notes.append(f"odometer: {name} (twist linear.x, m/s)")
     finally:
         reader.close()
     return source
 
 
-def _imu(path, reader, topic, imu_axes, leap) -> ImuStream:
+def _stamp_of(topic, sec, nsec):
+    """where(k) for drop_repeats: the topic and the stamp of message k (in stamp order)."""
+    return lambda k: f"topic {topic} stamp {int(sec[k])}.{int(nsec[k]):09d}"
+
+
+def _imu(path, reader, topic, imu_axes, leap, skipped) -> ImuStream:
     sec, nsec, msgs = _messages(path, reader, topic)
     if not msgs:
         raise InputError(f"{path}: topic {topic}: no messages")
@@ -180,7 +185,8 @@ def _imu(path, reader, topic, imu_axes, leap) -> ImuStream:
     if imu_axes == "flu":
         gyro, accel = axes.flu_to_frd(gyro), axes.flu_to_frd(accel)
     times = GpsTime.from_unix(sec, nsec, str(path), leap)
-    times, gyro, accel, cov_g, cov_a, dropped = drop_repeats(times, gyro, accel, cov_g, cov_a)
+    times, gyro, accel, cov_g, cov_a, dropped = drop_repeats(
+        times, gyro, accel, cov_g, cov_a, skipped=skipped, where=_stamp_of(topic, sec, nsec))
     stream = ImuStream(times, gyro, accel, "rates",
                        f", {dropped} repeated stamps dropped" if dropped else "")
     stream.noise = _noise(times, cov_g, cov_a)
@@ -226,7 +232,7 @@ def _noise(times, cov_g, cov_a):
     return out
 
 
-def _fixes(path, reader, topic, leap):
+def _fixes(path, reader, topic, leap, skipped):
     sec, nsec, msgs = _messages(path, reader, topic)
     status = np.array([m.status.status for m in msgs], dtype=int)
     llh = np.array([(m.latitude, m.longitude, m.altitude) for m in msgs], dtype=float).reshape(-1, 3)
@@ -237,9 +243,14 @@ def _fixes(path, reader, topic, leap):
     if not keep.any():
         raise InputError(f"{path}: topic {topic}: no usable fix among {len(msgs)} messages "
                          f"({no_fix} with status NO_FIX, {nan} with NaN coordinates)")
+    for k in np.flatnonzero(~keep).tolist():
+        skipped.add(_stamp_of(topic, sec, nsec)(k), "NavSatFix without a fix",
+                    "status NO_FIX" if status[k] == STATUS_NO_FIX else "NaN coordinates")
     times = GpsTime.from_unix(sec[keep], nsec[keep], str(path), leap)
     llh, cov, cov_type, status = llh[keep], cov[keep], cov_type[keep], status[keep]
-    times, llh, cov, cov_type, status, dropped = drop_repeats(times, llh, cov, cov_type, status)
+    times, llh, cov, cov_type, status, dropped = drop_repeats(
+        times, llh, cov, cov_type, status, skipped=skipped,
+        where=_stamp_of(topic, sec[keep], nsec[keep]))
     known = cov_type != COVARIANCE_TYPE_UNKNOWN
     sigma = None
     if known.any():
@@ -309,11 +320,12 @@ def _attach_velocity(path, reader, topic, gnss: GnssStream, leap) -> int:
     return int(ok.sum())
 
 
-def _odometer(path, reader, topic, leap) -> OdometerStream:
+def _odometer(path, reader, topic, leap, skipped) -> OdometerStream:
     sec, nsec, msgs = _messages(path, reader, topic)
     if not msgs:
         raise InputError(f"{path}: topic {topic}: no messages")
     speed = np.array([(m.twist.twist.linear.x if hasattr(m.twist, "twist") else m.twist.linear.x)
                       for m in msgs], dtype=float)
-    times, speed, _ = drop_repeats(GpsTime.from_unix(sec, nsec, str(path), leap), speed)
+    times, speed, _ = drop_repeats(GpsTime.from_unix(sec, nsec, str(path), leap), speed,
+                                   skipped=skipped, where=_stamp_of(topic, sec, nsec))
     return OdometerStream(times, speed)

@@ -116,7 +116,7 @@ def read(path, leap=None) -> Source:
     system, names, ellipsoidal, first = _header(path, lines)
     col = {n: i for i, n in enumerate(names)}
     ncols = 2 + len(names)
-    weeks, tows, rows, last_utc = [], [], [], None
+    weeks, tows, rows, linenos, last_utc = [], [], [], [], None
     for lineno, line in enumerate(lines[first:], start=first + 1):
         if not line.strip() or line.startswith("%"):
             continue
@@ -136,6 +136,7 @@ def read(path, leap=None) -> Source:
         weeks.append(week)
         tows.append(tow)
         rows.append(values)
+        linenos.append(lineno)
     if not rows:
         raise InputError(f"{path}: no solution rows after the header")
     data = np.array(rows)
@@ -163,11 +164,13 @@ def read(path, leap=None) -> Source:
     order = np.argsort(times.seconds("gps"), kind="stable")      # rows need not be in order
     times = GpsTime(times.week[order], times.tow[order], times.source, times.leap)
     pick = (lambda a: None if a is None else a[order])
+    source = Source(path, "rtklib", "gps-tow")
+    line_of = np.array(linenos)[order]
     times, lat, lon, height, sigma, vel, sigma_vel, q, ns, dropped = drop_repeats(
         times, lat[order], lon[order], height[order], pick(sigma), pick(vel), pick(sigma_vel),
-        extra["q"][order], extra["ns"][order])
-    gnss = GnssStream(times, lat, lon, height, sigma, vel, sigma_vel, {"q": q, "ns": ns})
-    source = Source(path, "rtklib", "gps-tow", gnss=gnss)
+        extra["q"][order], extra["ns"][order], skipped=source.skipped,
+        where=lambda k: f"line {line_of[k]}")
+    source.gnss = GnssStream(times, lat, lon, height, sigma, vel, sigma_vel, {"q": q, "ns": ns})
     by_q = ", ".join(f"Q={int(k)} ({Q_NAMES.get(int(k), '?')}) x{int(np.sum(q == k))}"
                      for k in np.unique(q))
     source.notes.append(f"GNSS: RTKLIB solution, {system} time, {len(lat)} rows: {by_q}"

@@ -65,10 +65,41 @@ class TruthStream:
 
 
 @dataclass
+class Skipped:
+    """The records a reader left out, in file order: (where, cause, detail) each, `where` the
+    byte, line, message or epoch (as an error names it), `cause` one of the reader's fixed
+    phrases ('bad checksum', 'truncated final message', ...) and `detail` what was there.
+    Nothing a source holds is dropped without an entry: `ins-gnss convert` counts them by cause
+    on its summary and lists them one by one in convert.log."""
+    records: list = field(default_factory=list)
+
+    def add(self, where: str, cause: str, detail: str = "") -> None:
+        self.records.append((where, cause, detail))
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+    def counts(self) -> dict:
+        """{cause: number of records}, causes in the order first met."""
+        out = {}
+        for _, cause, _ in self.records:
+            out[cause] = out.get(cause, 0) + 1
+        return out
+
+    def summary(self) -> str:
+        """'nothing skipped', or '3 skipped: bad checksum x2, truncated final message x1'."""
+        if not self.records:
+            return "nothing skipped"
+        causes = ", ".join(f"{cause} x{n}" for cause, n in self.counts().items())
+        return f"{len(self.records)} skipped: {causes}"
+
+
+@dataclass
 class Source:
     """One source file (or bag) as read: its streams, the time base its own tags use
     ('unix' for ROS bags, 'gps-tow' for the others), the lever arm (m, body FRD, IMU to antenna)
-    where the source tells it, and lines describing what was found."""
+    where the source tells it, lines describing what was found, and the records left out
+    (`skipped`)."""
     path: Path
     kind: str
     natural_base: str
@@ -78,6 +109,7 @@ class Source:
     truth: TruthStream | None = None
     lever_arm_b: np.ndarray | None = None
     notes: list = field(default_factory=list)
+    skipped: Skipped = field(default_factory=Skipped)
 
     def streams(self):
         return [s for s in (self.imu, self.gnss, self.odometer, self.truth) if s is not None]
@@ -105,14 +137,19 @@ def strictly_increasing(path, times: GpsTime, lines):
                          f"{absolute[k - 1]!r} s)")
 
 
-def drop_repeats(times: GpsTime, *arrays):
+def drop_repeats(times: GpsTime, *arrays, skipped: Skipped | None = None, where=None):
     """Keep the first of samples whose tags repeat exactly (a logger writing a message twice);
-    returns (times, arrays..., number dropped)."""
+    returns (times, arrays..., number dropped). Each dropped sample is added to `skipped`
+    (cause 'repeated time tag'), named by where(k) (k: its index; default 'sample k+1')."""
     absolute = times.seconds("gps-tow")
     keep = np.concatenate([[True], np.diff(absolute) != 0])
     dropped = int(np.count_nonzero(~keep))
     if not dropped:
         return (times, *arrays, 0)
+    if skipped is not None:
+        for k in np.flatnonzero(~keep).tolist():
+            skipped.add(where(k) if where is not None else f"sample {k + 1}",
+                        "repeated time tag", f"{absolute[k]:.3f} s of week, as the one before")
     week = None if times.week is None else times.week[keep]
     kept = GpsTime(week, times.tow[keep], times.source, times.leap)
     return (kept, *[None if a is None else a[keep] for a in arrays], dropped)
