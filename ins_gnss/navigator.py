@@ -43,7 +43,7 @@ from . import imu_stream, kernels
 from .config import Config
 from .filter import ClosedLoopFilter, solve
 from .gating import ACCEPT, RECOVER, REJECT, Gate, huber_limit
-from .reanchor import (HOLD_SETTLE, REANCHOR, TrackFix, reanchor_covariance,
+from .reanchor import (HOLD_SETTLE, HOLD_YAW_STD, REANCHOR, TrackFix, reanchor_covariance,
                        yaw_from_velocity_changes)
 from .limits import MAX_PLAUSIBLE_RATE, specific_force_verdict
 from .measurements.base import ImuContext, fingerprint, padded
@@ -1036,6 +1036,7 @@ class Navigator:
                 decision = REJECT
             outcomes.append([m, dz, H, R if scale == 1.0 else R * scale, S, nis, decision,
                              scale, 1.0])
+        alpha_before = scales.alpha
         verdict, position = self._follow_track(outcomes, state)
         if verdict == REANCHOR and in_gap:
             verdict = None                  # the INS is still the bridge: no anchor yet
@@ -1043,6 +1044,15 @@ class Navigator:
             learnable = not in_gap and not (gate.hold_for_reanchor and m.kind in _GNSS_KINDS) \
                 and not (m.kind == "gnss_position" and gate.track.broken)
             scales.learn(m.kind, t, dz, S, nis, decision != REJECT, learnable)
+        if scales.alpha > alpha_before:
+            # Q's scale grew: so does the IMU states' P at once, by the root of the factor (the
+            # steady state's order), so that S answers now and the scale does not overshoot
+            P = P.copy()
+            ns = layout.n_sensor
+            P[:ns, :ns] *= math.sqrt(scales.alpha / alpha_before)
+            if self._epoch_log is not None:
+                self._log_event(t, {"type": "widen", "time": t, "reason": "process_noise",
+                                    "P": P.copy()})
         extra = []
         if verdict == REANCHOR:
             P = self._reanchor(P, outcomes, position, extra)
@@ -1131,8 +1141,10 @@ class Navigator:
         run = gate.track.run
         P = reanchor_covariance(P, self._prior_variance, fix, run, velocity)
         yaw = yaw_from_velocity_changes(run)
-        holding = gate.hold_for_reanchor and yaw is None and run[-1].time - run[0].time \
-            < HOLD_SETTLE
+        holding = gate.hold_for_reanchor and (yaw is None or yaw[1] > HOLD_YAW_STD) \
+            and run[-1].time - run[0].time < HOLD_SETTLE
+        if holding:
+            yaw = None                   # (not yet: the hold goes on until it is clear)
         if yaw is not None:
             psi, sigma = yaw
             H = np.zeros((1, self.layout.n))

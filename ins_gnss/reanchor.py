@@ -51,7 +51,8 @@ ACCEL_ALLOWANCE = 2.0          # m/s^2, what the trapezoid rule misses over a fi
 MAX_RUN = 64                   # fixes kept per run
 MAX_YAW_STD = math.radians(15.0)   # rad: beyond this the fixes do not show the yaw
 MIN_YAW_STD = math.radians(0.5)    # rad: floor of the yaw pseudo-measurement's sigma
-HOLD_SETTLE = 10.0             # s: a hold that has not shown the yaw by then ends without it
+HOLD_SETTLE = 120.0            # s: a hold that has not shown the yaw by then ends without it
+HOLD_YAW_STD = math.radians(5.0)   # rad: a hold ends once the fixes show the yaw this well
 MAX_ATTITUDE_STD = math.radians(45.0)   # rad: a re-anchor's attitude sigma at most (beyond,
                                         # the linear error model means nothing)
 REANCHOR, BREAK, WAIT = "reanchor", "break", "wait"
@@ -106,7 +107,9 @@ def agree(a: TrackFix, b: TrackFix, v_between=None) -> bool:
 def yaw_from_velocity_changes(run) -> tuple[float, float] | None:
     """(psi, sigma_psi) rad, the INS's heading error about the vertical shown by the run's
     velocity changes (module docstring), or None when the run has fewer than two velocity
-    pairs or its horizontal velocity changes do not show the yaw within MAX_YAW_STD."""
+    pairs or its horizontal velocity changes do not show the yaw within MAX_YAW_STD. The INS's
+    change over a pair is from the nominal velocity after the first fix's update (if any) to
+    the one before the second's."""
     u_fix, u_ins, noise = [], [], []
     with_velocity = [f for f in run if f.v is not None and f.v_ins is not None]
     for a, b in zip(with_velocity, with_velocity[1:]):
