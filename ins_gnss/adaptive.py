@@ -9,7 +9,7 @@ measurement of dof components is chi-square(dof), so
 
 has mean 0. S too small (optimistic figures) makes l > 0 on average, S too large l < 0. Each
 measurement's l is clipped to +-CLIP (one outlier moves nothing by more than that) and kept in
-an exponentially weighted mean m (weight RATE): the scales move only while |m| > DEADBAND, a
+an exponentially weighted mean m (weight RATE, l clipped to +-LEVEL_CLIP there): the scales move only while |m| > DEADBAND, a
 level that a consistent filter's m passes rarely, so a well-tuned run is left alone.
 
 Which scale. S = H P H^T + R is too small either because R is (the fixes are noisier than
@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 CLIP = 3.0                 # |l| beyond this counts as this (a factor e^3 = 20 in NIS)
+LEVEL_CLIP = 1.5           # |l| beyond this counts as this in m: one outlier moves m by 0.15
 RATE = 0.1                 # weight of one measurement in m (a memory of ~10)
 RHO_RATE = 0.02            # weight of one pair in rho (a memory of ~50: its noise is 0.06 for
                            # 3 dof, against RHO)
@@ -117,7 +118,7 @@ class NoiseScales:
             s = self.kinds[kind] = KindScale()
         ell = math.log(max(nis, 1e-12)) - _EXPECTED.get(dof, math.log(dof))
         ell = min(CLIP, max(-CLIP, ell))
-        s.level += RATE * (ell - s.level)
+        s.level += RATE * (min(LEVEL_CLIP, max(-LEVEL_CLIP, ell)) - s.level)
         s.count += 1
         if accepted:
             try:

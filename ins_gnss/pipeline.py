@@ -10,6 +10,8 @@ together, the solution last (outputs.OutputSet): all of them or none.
 """
 from __future__ import annotations
 
+import math
+
 import contextlib
 import sys
 import time
@@ -83,13 +85,17 @@ class FixRecord:
     accepted: bool
     recovery: bool
     noise_scale: float
+    process_noise_scale: float = 1.0
+    weight: float = 1.0
 
 
 class FixTable:
     """The per-fix records of a run as columns (time, index, nis, dof, accepted, recovery,
-    noise_scale: arrays of one entry per fix, in time order); iterating gives FixRecord."""
+    noise_scale, process_noise_scale, weight: arrays of one entry per fix, in time order);
+    iterating gives FixRecord."""
 
-    FIELDS = ("time", "index", "nis", "dof", "accepted", "recovery", "noise_scale")
+    FIELDS = ("time", "index", "nis", "dof", "accepted", "recovery", "noise_scale",
+              "process_noise_scale", "weight")
 
     def __init__(self, **columns):
         for name in self.FIELDS:
@@ -121,7 +127,9 @@ def update_records(nav: Navigator, parts=None) -> FixTable:
                     nis=column("nis", 0.0).sum(axis=1), dof=column("dof", 0).sum(axis=1),
                     accepted=column("accepted", True).all(axis=1),
                     recovery=column("recovery", False).any(axis=1),
-                    noise_scale=column("noise_scale", -np.inf).max(axis=1))
+                    noise_scale=column("noise_scale", -np.inf).max(axis=1),
+                    process_noise_scale=column("process_scale", -np.inf).max(axis=1),
+                    weight=column("weight", np.inf).min(axis=1))
 
 
 @dataclass
@@ -143,11 +151,7 @@ class RunSummary:
         text = (f"{self.start}; {self.epochs} epochs, {self.fixes_used} GNSS fixes used, "
                 f"{self.fixes_rejected} rejected by the innovation gate "
                 f"({nav.recoveries} recoveries), {self.fixes_skipped} outside the run")
-        scales = update_records(nav).noise_scale
-        if scales.size and scales.max() > 1.0:
-            text += (f"; fix sigmas scaled by the adaptive noise estimate on "
-                     f"{np.mean(scales > 1.0) * 100:.0f} % of fixes (median "
-                     f"{np.median(scales):.2f}, max {scales.max():.1f})")
+        text += noise_scales_text(nav)
         if gaps:
             longest = max(gaps, key=lambda g: g[1] - g[0])
             text += (f"; {len(gaps)} IMU gaps bridged, {sum(b - a for a, b in gaps):.3f} s in "
@@ -155,6 +159,28 @@ class RunSummary:
         if self.aiding is not None:
             text += self.aiding.describe(nav.updates)
         return text
+
+
+def noise_scales_text(nav: Navigator) -> str:
+    """The summary's words on the learnt noise scales (adaptive.py) and re-anchors, or ""."""
+    gate = nav.gate
+    text = ""
+    if gate.adaptive_noise:
+        betas = {kind.replace("gnss_", ""): s.beta for kind, s in gate.scales.kinds.items()}
+        moved = {k: b for k, b in betas.items() if abs(math.log(b)) > 0.01}
+        if moved or abs(math.log(gate.scales.alpha)) > 0.01:
+            text += ("; noise scales learnt at the end: "
+                     + ", ".join(f"R {kind} x{b:.3g}" for kind, b in sorted(betas.items()))
+                     + f", Q x{gate.scales.alpha:.3g}")
+    else:
+        scales = update_records(nav).noise_scale
+        if scales.size and scales.max() > 1.0:
+            text += (f"; fix sigmas scaled by the adaptive noise estimate on "
+                     f"{np.mean(scales > 1.0) * 100:.0f} % of fixes (median "
+                     f"{np.median(scales):.2f}, max {scales.max():.1f})")
+    if gate.reanchors:
+        text += f"; re-anchored on the fixes {gate.reanchors} times"
+    return text
 
 
 def mounted(imu: io.ImuData, mounting) -> io.ImuData:
@@ -243,6 +269,8 @@ def gnss_quality(nav: Navigator) -> dict:
         if np.isfinite(innovation[:, k]).any():
             out[name] = innovation[:, k]
     out.update(part_columns)             # after the innovations: the file's column order
+    out["process_noise_scale"] = table.process_noise_scale
+    out["weight"] = table.weight
     return out
 
 
@@ -526,6 +554,8 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
                     f"{m['store_mb']:.0f} MB on disk)" + done
                     + (f", forward solution -> {forward_output}" if forward_output else ""))
         print(f"ins-gnss: {summary.describe()}{done}", file=log)
+        for note in plausibility.notes(findings, warnings):
+            print(f"ins-gnss: note: {note}", file=log)
     return summary
 
 

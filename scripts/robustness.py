@@ -24,7 +24,6 @@ import argparse
 import contextlib
 import io as _io
 import math
-import re
 import sys
 import tempfile
 from pathlib import Path
@@ -36,6 +35,7 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from ins_gnss import evaluate, io, pipeline, simulate  # noqa: E402
+from ins_gnss.mistune import spoil  # noqa: E402
 from ins_gnss.errors import InputError  # noqa: E402
 
 CASES = {
@@ -46,67 +46,9 @@ CASES = {
                   seed=33, gnss_sigma_h=0.5, gnss_sigma_v=1.0, gnss_sigma_vel=0.05),
 }
 SPOILS = ("imu_x0.1", "imu_x10", "sigma_x0.2", "sigma_x5", "gap_1", "gap_10", "gap_60")
-IMU_FIGURES = ("gyro_arw", "accel_vrw", "gyro_bias_std", "accel_bias_std",
-               "gyro_bias_instability", "accel_bias_instability", "accel_scale_factor_std",
-               "gyro_scale_factor_std", "accel_misalignment_std", "gyro_misalignment_std")
-SIGMA_COLUMNS = ("sigma_n", "sigma_e", "sigma_d", "sigma_vn", "sigma_ve", "sigma_vd")
 SKIP = 60.0                  # s: convergence left out of every figure
 AFTER_GAP = 10.0             # s after a gap left out of the worst error
 DIVERGED = 3.0               # m: horizontal error that counts as a lost track
-
-
-def scale_config(path, factor):
-    """Multiply every [imu] figure of the config file at path by factor (text edit)."""
-    lines = []
-    section = None
-    for line in Path(path).read_text().splitlines():
-        head = re.match(r"\s*\[(\w+)\]", line)
-        if head:
-            section = head.group(1)
-        m = re.match(r"(\s*(\w+)\s*=\s*)([-+0-9.eE]+)(.*)$", line)
-        if section == "imu" and m and m.group(2) in IMU_FIGURES:
-            line = f"{m.group(1)}{float(m.group(3)) * factor!r}{m.group(4)}"
-        lines.append(line)
-    Path(path).write_text("\n".join(lines) + "\n")
-
-
-def scale_sigmas(path, factor):
-    table = io.read_table(path)
-    for name in SIGMA_COLUMNS:
-        if name in table:
-            table[name] = table[name] * factor
-    io.write_table(path, table, {n: "%.10f" if n in ("lat", "lon") else "%.9g" for n in table})
-
-
-def turning_time(truth, after):
-    """The truth epoch after `after` (s) where the yaw changes fastest (s)."""
-    t = truth["time"]
-    yaw = np.unwrap(np.radians(truth["yaw"]))
-    rate = np.abs(np.gradient(yaw, t))
-    ok = t > t[0] + after
-    return float(t[ok][np.argmax(rate[ok])])
-
-
-def cut_imu(path, start, length):
-    table = io.read_table(path)
-    keep = ~((table["time"] > start) & (table["time"] <= start + length))
-    io.write_table(path, {k: v[keep] for k, v in table.items()},
-                   {n: "%.6f" if n == "time" else "%.12e" for n in table})
-
-
-def spoil(paths, name, truth):
-    """Spoil the scenario's files in place; returns the (start, end) of an IMU gap or None."""
-    kind, _, value = name.partition("_")
-    factor = float(value.lstrip("x"))
-    if kind == "imu":
-        scale_config(paths["config"], factor)
-    elif kind == "sigma":
-        scale_sigmas(paths["gnss"], factor)
-    elif kind == "gap":
-        t_gap = turning_time(truth, 120.0) - factor / 2
-        cut_imu(paths["imu"], t_gap, factor)
-        return (t_gap, t_gap + factor)
-    return None
 
 
 def score(solution_csv, truth, gap=None):
