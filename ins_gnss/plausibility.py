@@ -20,7 +20,16 @@ Two layers (pipeline.run_files uses both; `--force` turns their errors into warn
      vertical (ratio 1; 1/57 for gyro in degrees; negative for a mirrored track, i.e. swapped
      lat/lon), and the GNSS speed against the speed the IMU implies, v = f_lateral / omega_down
      (ratio 1; 1/57 for positions in radians, 57 for gyro in degrees).
-   * `start_heading` -- the configured yaw carried by the gyros against the GNSS course.
+   * `start_heading` -- the configured yaw carried by the gyros against the GNSS course (a
+     course about 180 deg off it is named as a yaw 180 deg off: a hint, as a vehicle may start
+     by reversing; the filter usually turns it around, so pipeline.run_files prints it as a
+     note when the run passes).
+   * `imu_axes` -- the mean specific force of the first VERTICAL_WINDOW s against the gravity
+     direction of the [initial] attitude roll/pitch: far off, while the forward-left-up
+     reading (y and z negated, ROS's REP 103 axes) or the backward-right-up one (x and z) puts
+     it back, the axes are named with the [imu] mounting that undoes them; the IMU's x
+     specific force against the GNSS along-track acceleration (forward_slope) tells the two
+     apart.
 2. After the run, the universal test on the innovations (`check_innovations`): most fixes
    rejected, or a median NIS/dof orders of magnitude above 1, fails the run; the cause is
    named from the layer-1 evidence when there is any (suggestive findings count here), else
@@ -37,7 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import alignment, earth
+from . import alignment, earth, frames
 from .errors import InputError
 from .io import GnssData, ImuData
 
@@ -82,6 +91,13 @@ HEADING_OFF = 45.0 * DEG   # course this far from the yaw (and not reversing): w
 HEADING_ON = 15.0 * DEG    # a hypothesis this close explains it
 HEADING_COURSE_STD = 20.0 * DEG   # course epochs noisier than this are left out (a median of many)
 
+# imu_axes
+AXES_OFF = 60.0 * DEG      # measured gravity this far from the configured attitude's: wrong
+AXES_ON = 20.0 * DEG       # ... and a reading of the axes this close explains it
+MIN_ALONG_TRACK = 0.3      # m/s^2: spread of the GNSS along-track acceleration the slope needs
+FLU = np.diag([1.0, -1.0, -1.0])   # forward-left-up <-> forward-right-down (roll 180 deg)
+BRU = np.diag([-1.0, 1.0, -1.0])   # backward-right-up <-> forward-right-down (pitch 180 deg)
+
 # velocity_latency
 LATENCY_MIN_PAIRS = 100
 LATENCY_RESOLVED = 0.01    # s: standard error below which an estimate counts (RTK fixes at
@@ -97,11 +113,13 @@ MIN_FIXES = 10
 @dataclass(frozen=True)
 class Finding:
     """What the files show (`problem`) and the likely cause; `path` is the file blamed.
-    Decisive findings stop a run before it starts; the others only help name a cause."""
+    Decisive findings stop a run before it starts; the others only help name a cause, and
+    those with `note` are worth a note line even when the run passes (its start is wrong)."""
     path: str
     problem: str
     cause: str
     decisive: bool = True
+    note: bool = False
 
     def message(self) -> str:
         return f"{self.path}: {self.problem}; likely cause: {self.cause}"
@@ -553,10 +571,17 @@ def start_heading(config, imu: ImuData, gnss: GnssData,
         return None
     yaw0 = float(config.attitude[2])
     given = heading_offset(yaw0, b, gnss, gnss.lat, gnss.lon)
-    if given is None or abs(given) < HEADING_OFF or abs(given) > math.pi - HEADING_OFF:
+    if given is None or abs(given) < HEADING_OFF:
         return None
     what = (f"the GNSS course is {math.degrees(given):.0f} deg off the [initial] attitude yaw "
             f"carried by the gyros (median over the first {HEADING_SPAN:g} s of motion)")
+    if abs(given) > math.pi - HEADING_ON:
+        course = math.degrees(yaw0 + given) % 360.0
+        return Finding(str(gnss.path), what, "[initial] attitude yaw looks 180 deg off: the "
+                       f"GNSS course says about {course:.0f} deg (or the vehicle starts by "
+                       "reversing)", decisive=False, note=True)
+    if abs(given) > math.pi - HEADING_OFF:
+        return None
     hyp = _hypotheses(gnss)
     if "swapped" in hyp:
         back = heading_offset(yaw0, b, gnss, *hyp["swapped"], use_velocity=False)
@@ -565,6 +590,110 @@ def start_heading(config, imu: ImuData, gnss: GnssData,
                            f"and yaw agree to {abs(math.degrees(back)):.1f} deg)")
     return Finding(str(gnss.path), what, "a wrong [initial] attitude yaw or a mirrored GNSS "
                    "track", decisive=False)
+
+
+def forward_slope(b: _Blocks, gnss: GnssData) -> float | None:
+    """Least-squares slope of the IMU's x specific force (m/s^2, block sums over spans of
+    TURN_SPAN s) against the GNSS along-track acceleration (m/s^2, the speed's change over the
+    same spans) while moving faster than MIN_SPEED: about +1 with x forward, -1 with x
+    backward; None with fewer than MIN_WINDOWS spans or an acceleration spread below
+    MIN_ALONG_TRACK."""
+    series = alignment.course_over_ground(gnss)
+    t, speed = series.time, series.speed
+    inside = (t > b.time[0]) & (t < b.time[-1])
+    t, speed = t[inside], speed[inside]
+    if t.size < 2:
+        return None
+    q = np.searchsorted(t, t + TURN_SPAN - 1e-6)
+    p = np.flatnonzero(q < t.size)
+    q = q[p]
+    span = t[q] - t[p]
+    ok = (span <= 1.5 * TURN_SPAN) & (speed[p] > MIN_SPEED) & (speed[q] > MIN_SPEED)
+    p, q, span = p[ok], q[ok], span[ok]
+    if p.size < MIN_WINDOWS:
+        return None
+    along = (speed[q] - speed[p]) / span
+    if not np.std(along) > MIN_ALONG_TRACK:
+        return None
+    cum = np.concatenate(([0.0], np.cumsum(b.dv[:, 0])))
+    t_cum = np.concatenate(([b.time[0] - b.dt[0]], b.time))
+    f_x = (np.interp(t[q], t_cum, cum) - np.interp(t[p], t_cum, cum)) / span
+    slope, _ = np.polyfit(along, f_x, 1)
+    return float(slope)
+
+
+def _lateral_reversed(b: _Blocks) -> bool:
+    """Do the IMU's turns put the centripetal force on the wrong side? In a turn it points to
+    the side the vehicle turns to, so the lateral specific force (to the right of body x,
+    _vertical_rates) and the yaw rate (about down) share their sign in right-handed axes with x
+    forward; a mirrored frame (one axis negated) or x pointing backward gives opposite signs.
+    True when over MIN_TURNS turning blocks and at least 80 % of them say so."""
+    yaw_rate, lateral = _vertical_rates(b)
+    omega = yaw_rate / b.dt
+    turning = (np.abs(omega) > MIN_TURN_RATE) & (np.abs(lateral) > MIN_LATERAL)
+    if turning.sum() < MIN_TURNS:
+        return False
+    return float(np.mean(lateral[turning] * omega[turning] < 0.0)) > 0.8
+
+
+def _angle(a, b) -> float:
+    """The angle (rad) between vectors a and b."""
+    return math.atan2(float(np.linalg.norm(np.cross(a, b))), float(np.dot(a, b)))
+
+
+def imu_axes(config, imu: ImuData, gnss: GnssData, blocks: _Blocks | None = None,
+             C_imu_b=None) -> Finding | None:
+    """The IMU's axes against the [initial] attitude roll/pitch (module docstring): a hint
+    naming the axes and the [imu] mounting that undoes them (composed with the configured
+    one, C_imu_b) when the mean specific force of the first VERTICAL_WINDOW s lies more than
+    AXES_OFF from the configured gravity direction; None without an [initial] attitude."""
+    if config.attitude is None:
+        return None
+    b = blocks if blocks is not None else _blocks(imu, C_imu_b)
+    if len(b.time) < 10:
+        return None
+    n = min(len(b.f), int(round(VERTICAL_WINDOW / BLOCK)))
+    f = b.dv[:n].sum(axis=0) / b.dt[:n].sum()
+    roll, pitch = float(config.attitude[0]), float(config.attitude[1])
+    expected = np.array([math.sin(pitch), -math.sin(roll) * math.cos(pitch),
+                         -math.cos(roll) * math.cos(pitch)])         # f_b / g at rest
+    off = _angle(f, expected)
+    if off <= AXES_OFF:
+        return None
+    mounted = " after the configured [imu] mounting" if np.any(config.mounting) else ""
+    what = (f"the accelerometers put gravity {math.degrees(off):.0f} deg from where the "
+            "[initial] attitude roll/pitch put it (mean specific force of the first "
+            f"{VERTICAL_WINDOW:g} s: {f[0]:.2f}, {f[1]:.2f}, {f[2]:.2f} m/s^2 in body "
+            f"axes{mounted})")
+    slope = forward_slope(b, gnss) if gnss is not None else None
+    forward = None if slope is None else (1 if 0.5 < slope < 2.0 else
+                                          -1 if -2.0 < slope < -0.5 else 0)
+    C_old = np.eye(3) if C_imu_b is None else np.asarray(C_imu_b, float)
+
+    def mounting_for(flip):
+        angles = np.round(np.degrees(frames.dcm_to_euler(flip @ C_old)), 6)
+        return ", ".join(f"{0.0 if abs(a) < 5e-7 else a:.6g}" for a in angles)
+
+    z_up = _angle(FLU @ f, expected) < AXES_ON           # (BRU @ f is the same to first order)
+    if z_up and forward in (1, -1) and _lateral_reversed(b) != (forward == -1):
+        cols = "dtheta_z, dvel_z" if imu.form == "increments" else "gyro_z, accel_z"
+        return Finding(str(imu.path), what + "; in turns the centripetal force is on the side "
+                       "the gyros turn away from", "the IMU z axis alone looks negated (a "
+                       "left-handed frame, which no [imu] mounting undoes): negate " + cols,
+                       decisive=False)
+    if z_up and forward in (1, -1):
+        flip, name, negated = ((FLU, "forward-left-up", "y and z") if forward == 1
+                               else (BRU, "backward-right-up", "x and z"))
+        return Finding(str(imu.path), what, f"IMU axes look {name}: {negated} negated"
+                       f"{mounted}; set [imu] mounting = [{mounting_for(flip)}]",
+                       decisive=False, note=True)
+    if z_up:
+        return Finding(str(imu.path), what, f"the IMU z axis points up{mounted}: forward-left-up "
+                       f"axes (y and z negated; [imu] mounting = [{mounting_for(FLU)}]) are the "
+                       "usual reason, but the log's motion does not show which way its x axis "
+                       "points", decisive=False)
+    return Finding(str(imu.path), what, "IMU axes other than forward-right-down ([imu] "
+                   "mounting) or a wrong [initial] attitude roll/pitch", decisive=False)
 
 
 # ----------------------------------------------------------------------------- layer 1
@@ -578,6 +707,7 @@ def check_inputs(config, imu: ImuData, gnss: GnssData, C_imu_b=None) -> list[Fin
                   lambda: positions_vs_velocity(gnss),
                   lambda: turns(imu, gnss, blocks),
                   lambda: gyro_vs_accelerometers(imu, gnss, blocks),
+                  lambda: imu_axes(config, imu, gnss, blocks, C_imu_b),
                   lambda: start_heading(config, imu, gnss, blocks),
                   lambda: radian_box(gnss)):
         found = check()
@@ -585,6 +715,15 @@ def check_inputs(config, imu: ImuData, gnss: GnssData, C_imu_b=None) -> list[Fin
             findings.append(found)
     findings.sort(key=lambda f: not f.decisive)
     return findings
+
+
+def notes(findings, warnings=()) -> list[str]:
+    """The findings worth a note line after a run that passed (Finding.note: the filter turned
+    the mistake around, but the solution before that is off), those already in `warnings`
+    (the run's --force warnings) left out."""
+    said = {w.cause for w in warnings}
+    return [f"{f.message()} (the run passed: the filter corrected it, the solution before "
+            "that is off)" for f in findings if f.note and f.cause not in said]
 
 
 # ----------------------------------------------------------------------------- layer 2

@@ -127,17 +127,19 @@ def test_force_keeps_the_solution_and_still_warns(capsys, tmp_path):
     assert (folder / "solution.csv").exists() and (folder / "solution.gnss.csv").exists()
 
 
-def test_disagreement_found_only_by_the_innovations(capsys, tmp_path):
-    """IMU x/y exchanged (z negated, still right-handed): no layer-1 test names it, the
-    innovations do (measured: 36 % rejected, median NIS/dof 9.4e3); the message says what
-    they show and names both files."""
+def test_disagreement_with_the_z_axis_up_but_x_unknown(capsys, tmp_path):
+    """IMU x/y exchanged (z negated, still right-handed): the innovations fail the run
+    (measured: 79 % rejected, median NIS/dof 1.4e2) and layer 1 sees gravity on +z against the
+    [initial] roll/pitch; the steady 14 m/s drive without turns cannot show where x points, so
+    the cause is hedged (forward-left-up is the usual reason), not a firm mounting. (Before
+    plausibility.imu_axes: 'not identified'; that fallback: tests/test_diagnosis.py.)"""
     def imu_axes_exchanged(imu, gnss):
         out = dict(imu, dtheta_x=imu["dtheta_y"], dtheta_y=imu["dtheta_x"],
                    dvel_x=imu["dvel_y"], dvel_y=imu["dvel_x"])
         return dict(out, dtheta_z=-imu["dtheta_z"], dvel_z=-imu["dvel_z"]), gnss
     folder = write_case(DATA / "psins_fog_mems", tmp_path / "xy", imu_axes_exchanged)
-    err = assert_refused(capsys, folder, "gnss.csv", "fixes and IMU disagree")
-    assert str(folder / "imu.csv") in err and "not identified" in err
+    err = assert_refused(capsys, folder, "imu.csv", "fixes and IMU disagree")
+    assert "the IMU z axis points up" in err and "does not show which way its x axis" in err
 
 
 def test_accelerometers_in_feet(capsys, tmp_path):
