@@ -198,6 +198,9 @@ class Navigator:
             aux={a.name: np.zeros(a.size) for a in self.layout.augmented})
         P0 = self._initial_covariance(initial, C_n_t)
         self._prior_variance = np.diag(P0).copy()   # what a re-anchor widens back to
+        # the robust update's weights go with the gate: gate_probability = 1 uses every fix
+        # with its R as given
+        self._robust = config.gate_probability < 1.0
         self.filter = ClosedLoopFilter(P0, self.layout.consider)
         self._t0 = t0
         self._t_cov = t0                      # the time P is committed at
@@ -1058,7 +1061,7 @@ class Navigator:
             P = self._reanchor(P, outcomes, position, extra)
         for o in outcomes:
             m, dz, H, R, S, nis, decision, scale, _ = o
-            if decision == ACCEPT and nis > huber_limit(dz.size):
+            if decision == ACCEPT and self._robust and nis > huber_limit(dz.size):
                 o[8] = math.sqrt(huber_limit(dz.size) / nis)     # Huber: R / weight
             self.updates.append(t, getattr(m, "index", -1), nis, dz.size, dz,
                                 decision != REJECT, decision == RECOVER, scale, m.kind,

@@ -139,17 +139,20 @@ class FixTrack:
     run: list = field(default_factory=list)
     broken: bool = False
     last_velocity: TrackFix | None = None   # the latest velocity part, for its fix's position
+    before_accepted: TrackFix | None = None  # the accepted fix before last_accepted
 
     def copy(self) -> "FixTrack":
-        return FixTrack(self.last_accepted, list(self.run), self.broken, self.last_velocity)
+        return FixTrack(self.last_accepted, list(self.run), self.broken, self.last_velocity,
+                        self.before_accepted)
 
     def restart(self):
         """Forget the track (after an IMU gap the INS is not to be compared with it)."""
-        self.last_accepted = None
+        self.last_accepted = self.before_accepted = None
         self.run = []
         self.broken = False
 
     def accepted(self, fix: TrackFix):
+        self.before_accepted = self.last_accepted
         self.last_accepted = fix
         self.run = []
         self.broken = False
@@ -175,7 +178,10 @@ class FixTrack:
             del run[0]
         if len(run) == 1 and self.last_accepted is not None and fix.p is not None:
             gap = fix.time - self.last_accepted.time
-            if gap <= CONNECT_TIME and not self._continues(self.last_accepted, fix, None):
+            # (a test that cannot tell, position-only fixes without an accepted one before,
+            # proves nothing against the INS: the run is coasted through as a fault would be)
+            if gap <= CONNECT_TIME and not self._continues(self.last_accepted, fix,
+                                                           self.before_accepted, strict=True):
                 self.broken = True
         if self.broken:
             return BREAK
@@ -184,12 +190,17 @@ class FixTrack:
         return WAIT
 
     @staticmethod
-    def _continues(a: TrackFix, b: TrackFix, before: TrackFix | None) -> bool:
+    def _continues(a: TrackFix, b: TrackFix, before: TrackFix | None, strict=False) -> bool:
+        """Does b continue a (before: the fix before a, for a velocity from positions)?
+        Untestable pairs agree, or with `strict` do not."""
         v_between = None
         if (a.v is None or b.v is None) and before is not None and before.p is not None \
                 and a.p is not None and a.time > before.time:
             v_between = (a.p - before.p) / (a.time - before.time)
-        return agree(a, b, v_between)
+        stat = pair_statistic(a, b, v_between)
+        if stat != stat:
+            return not strict
+        return stat <= _PAIR_LIMIT
 
 
 def reanchor_covariance(P, prior_variance, fix: TrackFix, run, velocity=None):

@@ -17,6 +17,8 @@ the spoiled run's RMS to the right run's (target <= 1.5).
 
     python scripts/robustness.py                      # every case
     python scripts/robustness.py --case car --spoil gap_10
+    python scripts/robustness.py --rtklib             # the rtklib drive with the source's own
+                                                      # figures (config_datasheet.toml)
 """
 from __future__ import annotations
 
@@ -99,12 +101,48 @@ def line(case, spoiled, right, bad):
             f"  ratio {ratio:6.2f}  {flag}")
 
 
+def rtklib():
+    """The rtklib drive with config_datasheet.toml: horizontal RMS against the RTK reference
+    with every fix, and inside the source's 15 s outages (gnss_outages.csv)."""
+    folder = REPO / "data" / "real" / "rtklibexplorer_drive"
+    reference = io.read_table(folder / "reference.csv")
+    for name in ("gnss.csv", "gnss_outages.csv"):
+        with tempfile.TemporaryDirectory() as tmp:
+            solution = Path(tmp) / "solution.csv"
+            try:
+                summary = pipeline.run_files(folder / "imu.csv", folder / name,
+                                             folder / "config_datasheet.toml", solution,
+                                             log=None, warn=_io.StringIO())
+            except InputError as error:
+                print(f"rtklib {name}: exit 2: {error}")
+                continue
+            sol = io.read_table(solution)
+            al = evaluate.align(sol, reference)
+            h = al.mag["horizontal"]
+            if name == "gnss.csv":
+                print(f"rtklib datasheet, every fix: horizontal RMS {np.sqrt(np.mean(h ** 2)):.3f} m,"
+                      f" {summary.fixes_rejected} of {summary.fixes_used + summary.fixes_rejected}"
+                      f" fixes rejected")
+            else:
+                g = io.read_gnss(folder / name).time
+                gaps = np.flatnonzero(np.diff(g) > 5.0)
+                inside = np.any([(al.time > g[k]) & (al.time < g[k + 1]) for k in gaps], axis=0)
+                print(f"rtklib datasheet, the source's {gaps.size} outages: horizontal RMS "
+                      f"inside them {np.sqrt(np.mean(h[inside] ** 2)):.2f} m, worst "
+                      f"{h[inside].max():.1f} m")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--case", action="append", choices=list(CASES))
     p.add_argument("--spoil", action="append", choices=list(SPOILS))
     p.add_argument("-v", "--verbose", action="store_true", help="print each run's summary")
+    p.add_argument("--rtklib", action="store_true",
+                   help="only the rtklib drive with the source's datasheet figures")
     args = p.parse_args(argv)
+    if args.rtklib:
+        rtklib()
+        return 0
     for case in args.case or CASES:
         for spoiled in args.spoil or SPOILS:
             if spoiled.startswith("gap") and case != "car" and not args.spoil:

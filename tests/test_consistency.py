@@ -216,7 +216,11 @@ def test_monte_carlo_nees_with_scale_factor_states(scenarios, scale_factor_scena
 
 @pytest.mark.parametrize("q_scale, r_scale", [(4.0, 1.0), (1.0, 4.0), (0.25, 1.0), (1.0, 0.25)])
 def test_monte_carlo_nees_catches_mis_scaled_noise(scenarios, q_scale, r_scale):
-    inside, average, bounds = fraction_inside_bounds(scenarios, q_scale, r_scale)
+    """The NEES test's power: a filter given mis-scaled figures, and told to keep them
+    ([gnss] adaptive_noise = false: the default learns the scales, which the fixes' sigma x4
+    it does well enough to pass), fails it."""
+    inside, average, bounds = fraction_inside_bounds(
+        scenarios, q_scale, r_scale, configure=lambda c: replace(c, adaptive_noise=False))
     assert inside < 0.90, (inside, bounds, average.mean())
 
 

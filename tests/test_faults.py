@@ -89,13 +89,16 @@ def test_without_gating_the_spikes_do_harm(scenario):
 def test_persistent_step_is_followed_when_it_fits_the_grown_covariance(scenario):
     """Position-only fixes with a 20 m step that persists from t0 + 200 s: the stepped fixes are
     rejected while P grows by the model (free-inertial, as in an outage), readmitted once they fit
-    it (no hand-widening needed), and followed: within 3 m of them from 60 s after the step."""
+    it (no hand-widening needed), and followed: within 3 m of them from 60 s after the step.
+    (3 are rejected: since the robust update the next ones, past the chi-square 0.99 quantile
+    but inside the gate, are applied with a weight below 1 instead; 5 were rejected before.)"""
     folder, result = scenario
     truth = io.read_table(folder / "truth.csv")
     table = io.read_table(folder / "gnss.csv")
     t_step = result.t0 + 200.0
     sol, summary = run(folder, gnss_table=shifted_north(table, table["time"] >= t_step, 20.0))
-    assert summary.fixes_rejected >= 5 and summary.navigator.recoveries == 0
+    assert summary.fixes_rejected >= 3 and summary.navigator.recoveries == 0
+    assert summary.navigator.gate.reanchors == 0        # a step in the fixes is no INS drift
     err = solution_errors(sol, truth)
     north = err["pos_ned"][err["time"] >= t_step + 60.0, 0]
     assert np.all(np.abs(north - 20.0) < 3.0), (north.min(), north.max())

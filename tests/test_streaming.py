@@ -496,6 +496,8 @@ def test_velocity_latency_applies_the_velocity_where_it_was_measured():
         return (np.median(log.nis_per_dof("gnss_velocity")), times,
                 update_records(summary.navigator))
 
+    # the figures kept as given: the learnt noise scales would absorb part of the unmodelled lag
+    config = replace(config, adaptive_noise=False)
     timely, _, _ = velocity_nis(gnss, config)
     modelled, times, records = velocity_nis(lagged, replace(config, gnss_velocity_latency=latency))
     ignored, _, _ = velocity_nis(lagged, config)
