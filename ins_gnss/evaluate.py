@@ -35,9 +35,14 @@ error *state* is truth minus estimate, MATH.md).
   covariance (no cross-covariances), so this NEES ignores correlations between the components;
   its expected value for a consistent filter is the group's dimension (`nees_*_expected`).
   Epochs with a sigma <= 0 are left out of that state's consistency figures.
+* Sanity of the pair (evaluate_files, unless `force`): a truth whose track lies a median
+  horizontal distance over MAX_TRUTH_DISTANCE from the solution (another trajectory's), and a
+  SOLUTION without sigma columns against a TRUTH with them (the arguments swapped), are
+  InputErrors naming the files (and the median distance).
 * GNSS outages: from `--outages START:END,...` (absolute times) or from the gaps of a GNSS file
   longer than `gap_factor` x its median fix interval (the outage is the gap between the two
-  fixes). Epochs strictly inside an outage are scored again (`outage_*` figures) and per outage:
+  fixes), and its unaided tail: the fixes ending that long before the solution does (from the
+  last fix to the solution's last epoch; outages.py). Epochs strictly inside an outage are scored again (`outage_*` figures) and per outage:
   duration, max horizontal error, horizontal error at the last epoch before GNSS returns.
   Growth of the max horizontal error m with outage length T: least-squares fits through the
   origin, m = k1 T (`outage_growth_linear`, m/s) and m = k2 T^2 (`outage_growth_quadratic`,
@@ -84,11 +89,14 @@ import pymap3d
 from . import frames, io
 from .errors import InputError
 from .frames import DEG
+from .outages import GAP_FACTOR, outages_from_gnss, parse_outages  # noqa: F401 (API)
 
 DEG_PER_HOUR = DEG / 3600.0              # rad/s per deg/h
 MILLI_G = 9.80665e-3                     # m/s^2 per mg
 
 REQUIRED = ("time", "lat", "lon", "height")
+SIGMA_COLUMNS = ("pos_std_n", "pos_std_e", "pos_std_d")   # a solution's; a truth seldom has them
+MAX_TRUTH_DISTANCE = 1000.0              # m: median horizontal distance of a truth of this run
 SIGMA_LEVELS = (1, 2, 3)
 GAUSSIAN_WITHIN = {1: 0.6827, 2: 0.9545, 3: 0.9973}   # P(|x| <= k sigma), x ~ N(0, sigma^2)
 
@@ -319,37 +327,6 @@ def _consistency(figures, al: AlignedErrors, mask=None, prefix=""):
 
 # ----------------------------------------------------------------------------- outages
 
-def parse_outages(text, option: str = "--outages") -> list[tuple[float, float]]:
-    """'START:END,START:END' or [(start, end), ...] (absolute times, s) -> sorted
-    [(start, end)]; InputError naming option."""
-    items = [p.strip() for p in text.split(",")] if isinstance(text, str) else list(text)
-    spans = []
-    for item in items:
-        if isinstance(item, str) and not item:
-            continue
-        try:
-            a, b = item.split(":") if isinstance(item, str) else item
-            start, end = float(a), float(b)
-        except (TypeError, ValueError):
-            raise InputError(f"{option} {item!r}: expected START:END in seconds") from None
-        if not (math.isfinite(start) and math.isfinite(end)) or end <= start:
-            raise InputError(f"{option} {item!r}: END must be a number after START")
-        spans.append((start, end))
-    if not spans:
-        raise InputError(f"{option} {text!r}: no START:END pair")
-    return sorted(spans)
-
-
-def outages_from_gnss(time, gap_factor: float = 3.0) -> list[tuple[float, float]]:
-    """Gaps between GNSS fix times longer than gap_factor x the median fix interval (s)."""
-    t = np.asarray(time, dtype=float)
-    if t.size < 2:
-        return []
-    dt = np.diff(t)
-    threshold = gap_factor * float(np.median(dt))
-    return [(float(t[k]), float(t[k + 1])) for k in np.flatnonzero(dt > threshold)]
-
-
 def _outage_figures(figures, al: AlignedErrors, outages):
     rows = []
     union = np.zeros(al.time.size, dtype=bool)
@@ -415,16 +392,25 @@ def select_epochs(solution: dict, skip: float = 0.0, window=None) -> tuple[dict,
 
 
 def evaluate(solution: dict, truth: dict, outages=None, max_truth_gap: float | None = None,
-             skip: float = 0.0, window=None) -> dict:
+             skip: float = 0.0, window=None, max_distance: float | None = None) -> dict:
     """Figures of the solution against the truth (keys and units: module docstring).
 
     solution, truth: {CSV column: array} in file units. outages: [(start, end)] absolute times
     (s) or None. skip (s), window (start, end) absolute s or None: the epochs scored
-    (select_epochs). Pure: reads nothing, writes nothing.
+    (select_epochs). max_distance (m) or None: InputError when the median horizontal distance
+    between the two tracks exceeds it (a truth of another trajectory). Pure: reads nothing,
+    writes nothing.
     """
     epochs = int(np.asarray(solution["time"]).size)
     solution, left_out = select_epochs(solution, skip, window)
     al = align(solution, truth, max_truth_gap)
+    if max_distance is not None:
+        median = float(np.median(al.mag["horizontal"]))
+        if median > max_distance:
+            raise InputError(f"the truth's track lies a median {median / 1000.0:.3g} km from "
+                             f"the solution's (over {al.time.size} epochs; more than "
+                             f"{max_distance / 1000.0:g} km): the truth of another trajectory? "
+                             "(--force evaluates anyway)")
     figures: dict = {
         "epochs_solution": epochs,
         "epochs_scored": int(al.time.size),
@@ -464,30 +450,47 @@ def read_truth(path):
     return table
 
 
-def read_gnss_outages(path, gap_factor: float = 3.0):
+def read_gnss_outages(path, gap_factor: float = GAP_FACTOR, end_time: float | None = None):
+    """The outages of a GNSS file (outages.outages_from_gnss): its gaps, and with `end_time`
+    (s, the solution's last epoch) its unaided tail."""
     table = io.read_table(path, ("time",), what="GNSS")
     io.check_time(path, table["time"])
-    return outages_from_gnss(table["time"], gap_factor)
+    return outages_from_gnss(table["time"], gap_factor, end_time)
 
 
-def evaluate_files(solution_csv, truth_csv, outages=None, gnss_csv=None, gap_factor: float = 3.0,
-                   max_truth_gap: float | None = None, forward_csv=None, skip: float = 0.0,
-                   window=None) -> dict:
+def check_order(solution: dict, solution_csv, truth: dict, truth_csv) -> None:
+    """InputError when SOLUTION_CSV has none of the SIGMA_COLUMNS and TRUTH_CSV has them all:
+    the arguments swapped (a truth file seldom carries a filter's sigmas)."""
+    if not any(c in solution for c in SIGMA_COLUMNS) and all(c in truth for c in SIGMA_COLUMNS):
+        raise InputError(f"{solution_csv}: no {','.join(SIGMA_COLUMNS)} columns, while the truth "
+                         f"{truth_csv} has them: SOLUTION_CSV and TRUTH_CSV swapped? (ins-gnss "
+                         "evaluate SOLUTION_CSV TRUTH_CSV; --force evaluates anyway)")
+
+
+def evaluate_files(solution_csv, truth_csv, outages=None, gnss_csv=None,
+                   gap_factor: float = GAP_FACTOR, max_truth_gap: float | None = None,
+                   forward_csv=None, skip: float = 0.0, window=None, force=False) -> dict:
     """evaluate() on CSV files; outages: [(start, end)] or a 'START:END,...' string; gnss_csv:
-    outages from the gaps of that GNSS file (gap_factor x median interval). forward_csv: the
-    forward filter's solution of a smoothed run (`run --smooth --forward-output`), evaluated the
-    same way into figures["forward"] (see compare_forward). skip (s), window ((start, end) or
-    'START:END'): the epochs scored, in both. InputError on bad files, naming the file."""
+    outages from the gaps of that GNSS file (gap_factor x median interval) and its unaided tail
+    before the solution's end. forward_csv: the forward filter's solution of a smoothed run
+    (`run --smooth --forward-output`), evaluated the same way into figures["forward"] (see
+    compare_forward). skip (s), window ((start, end) or 'START:END'): the epochs scored, in
+    both. InputError on bad files, naming the file; without `force` also for swapped arguments
+    (check_order) and a truth a median of over MAX_TRUTH_DISTANCE m from the solution."""
     if isinstance(window, str):
         window = parse_window(window)
     solution = read_solution(solution_csv)
     truth = read_truth(truth_csv)
+    if not force:
+        check_order(solution, solution_csv, truth, truth_csv)
     forward = read_solution(forward_csv) if forward_csv is not None else None
     if outages is not None:
         outages = parse_outages(outages)
     if gnss_csv is not None:
-        outages = sorted((outages or []) + read_gnss_outages(gnss_csv, gap_factor))
-    selection = dict(max_truth_gap=max_truth_gap, skip=skip, window=window)
+        outages = sorted((outages or []) + read_gnss_outages(gnss_csv, gap_factor,
+                                                             float(solution["time"][-1])))
+    selection = dict(max_truth_gap=max_truth_gap, skip=skip, window=window,
+                     max_distance=None if force else MAX_TRUTH_DISTANCE)
     figures = _evaluated(solution, solution_csv, truth, truth_csv, outages, selection)
     figures["info"].update(solution=str(solution_csv), truth=str(truth_csv))
     if gnss_csv is not None:
@@ -720,6 +723,10 @@ def add_subcommand(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--min", action="append", default=[], metavar="NAME=VALUE",
                    help="fail (exit 1) if figure NAME is below VALUE, e.g. "
                         "within_3sigma_pos_n=0.9; repeatable")
+    p.add_argument("--force", action="store_true",
+                   help="evaluate even when the truth's track lies a median of over 1 km from "
+                        "the solution's, or SOLUTION_CSV has no sigma columns while TRUTH_CSV "
+                        "has them (swapped arguments); otherwise exit 2")
     p.set_defaults(func=run_evaluate_command)
     return p
 
@@ -738,7 +745,7 @@ def run_evaluate_command(args) -> int:
     figures = evaluate_files(args.solution, args.truth, outages=args.outages,
                              gnss_csv=args.gnss, gap_factor=args.gap_factor,
                              max_truth_gap=args.max_truth_gap, forward_csv=args.forward,
-                             skip=args.skip, window=window)
+                             skip=args.skip, window=window, force=args.force)
     violations = check_thresholds(figures, maxima, minima)
     if args.output:
         with io.atomic_output(Path(args.output)) as fh:

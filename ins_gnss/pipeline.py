@@ -28,6 +28,7 @@ from .errors import InputError
 from .initialization import NeedMoreImu, describe, find_start, fix_sigmas
 from .measurements.vehicle import vehicle_states
 from .navigator import GnssObservation, Navigator
+from .outages import UnaidedTail
 from .smoother import EpochStore, smooth
 
 BLOCK_SAMPLES = 20000          # IMU samples fed (and solution rows written) per block
@@ -516,11 +517,12 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
             written.file(solution_csv, binary=True, last=True) as fh, \
             SolutionWriter(fh, parquet=tables.is_parquet(solution_csv)) as sink, \
             _forward_writer(written, forward_output) as forward_sink:
+        tail = UnaidedTail(sink, gnss.time)          # watches the rows after the last fix
         if smooth:
-            summary = smooth_navigate(config, imu, gnss, sink, forward_sink, interval,
+            summary = smooth_navigate(config, imu, gnss, tail, forward_sink, interval,
                                       progress=progress, odometer=odometer)
         else:
-            summary = navigate(config, imu, gnss, sink, output_interval=interval,
+            summary = navigate(config, imu, gnss, tail, output_interval=interval,
                                progress=progress, odometer=odometer)
         if progress is not None:
             progress.close()                 # before any warning or summary line
@@ -554,8 +556,9 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
                     f"{m['store_mb']:.0f} MB on disk)" + done
                     + (f", forward solution -> {forward_output}" if forward_output else ""))
         print(f"ins-gnss: {summary.describe()}{done}", file=log)
-        for note in plausibility.notes(findings, warnings):
-            print(f"ins-gnss: note: {note}", file=log)
+        for note in plausibility.notes(findings, warnings) + [tail.describe(gnss_csv)]:
+            if note is not None:
+                print(f"ins-gnss: note: {note}", file=log)
     return summary
 
 
