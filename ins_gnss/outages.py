@@ -5,8 +5,9 @@
   interval (outages_from_gnss; the outage is the gap between the two fixes).
 * The unaided tail: the fixes end before the solution (or the IMU log) does, longer than the same
   gap_factor x median interval (unaided_tail): from the last fix to the solution's end, the
-  navigation runs on the IMU alone. `evaluate --gnss` counts it as an outage; `run` names it,
-  with what the horizontal sigma grows to (UnaidedTail, a solution sink that watches the rows).
+  navigation runs on the IMU alone. `evaluate --gnss` counts it as an outage; `run` names it
+  when it lasts NOTE_TAIL_S or more, with what the horizontal sigma grows to (UnaidedTail, a
+  solution sink that watches the rows).
 
 Numpy only (`run` imports this module; evaluate is not imported for it).
 """
@@ -19,6 +20,7 @@ import numpy as np
 from .errors import InputError
 
 GAP_FACTOR = 3.0                 # default: an outage is longer than 3 median fix intervals
+NOTE_TAIL_S = 10.0               # s: `run` names an unaided tail at least this long
 
 
 def parse_outages(text, option: str = "--outages") -> list[tuple[float, float]]:
@@ -80,12 +82,15 @@ def horizontal_sigma(block: dict) -> np.ndarray:
 class UnaidedTail:
     """A solution sink for `run` that hands every block on to `sink` and watches for the
     unaided tail: the horizontal sigma (horizontal_sigma, m) of the first row at or after the
-    last fix of `fix_times` (s) and of the last row. describe() names the tail, or None."""
+    last fix of `fix_times` (s) and of the last row. describe() names a tail of at least
+    `min_seconds` (s; a few seconds at the end of a log are common and harmless), or None."""
 
-    def __init__(self, sink, fix_times, gap_factor: float = GAP_FACTOR):
+    def __init__(self, sink, fix_times, gap_factor: float = GAP_FACTOR,
+                 min_seconds: float = NOTE_TAIL_S):
         self.sink = sink
         self.fix_times = np.asarray(fix_times, dtype=float)
         self.gap_factor = gap_factor
+        self.min_seconds = min_seconds
         self.last_fix = float(self.fix_times[-1]) if self.fix_times.size else math.inf
         self.at_last_fix = None          # (time s, horizontal sigma m) after the last fix
         self.end = None                  # (time s, horizontal sigma m) of the last row
@@ -108,7 +113,7 @@ class UnaidedTail:
         if self.end is None or self.at_last_fix is None:
             return None
         tail = unaided_tail(self.fix_times, self.end[0], self.gap_factor)
-        if tail is None:
+        if tail is None or tail[1] - tail[0] < self.min_seconds:
             return None
         length = tail[1] - tail[0]
         return (f"{gnss_path}: the fixes end {length:.1f} s before the IMU log (last fix at "

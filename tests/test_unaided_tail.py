@@ -79,3 +79,18 @@ def test_tail_rule():
     assert outages_from_gnss(gapped, end_time=170.0) == [(109.0, 120.0),
                                                          (149.0, np.nextafter(170.0, 171.0))]
     assert outages_from_gnss(gapped) == ev.outages_from_gnss(gapped) == [(109.0, 120.0)]
+
+
+def test_a_few_seconds_at_the_end_are_no_note(short_gnss):
+    """rtklibexplorer_drive's fixes end 2.9 s before its IMU (4 Hz): an outage for evaluate,
+    too short for a note from run."""
+    from ins_gnss.outages import UnaidedTail
+    fixes = 100.0 + 0.25 * np.arange(400)                  # to 199.75 s
+    watch = UnaidedTail(lambda block: None, fixes)
+    for lo, hi in ((15000, 19000), (19000, 20265)):      # rows every 10 ms to 202.65 s
+        t = 0.01 * np.arange(lo + 1, hi + 1)
+        watch({"time": t, "pos_std_n": np.ones(t.size), "pos_std_e": np.ones(t.size)})
+    assert unaided_tail(fixes, watch.end[0]) is not None and watch.describe("g.csv") is None
+    watch({"time": np.array([215.0]), "pos_std_n": [3.0], "pos_std_e": [4.0]})
+    assert "the last 15.2 s are unaided" in watch.describe("g.csv")
+    assert "grows from 1.41 m to 5 m" in watch.describe("g.csv")
