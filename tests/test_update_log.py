@@ -83,7 +83,9 @@ def test_adaptive_noise_is_summarized_from_the_columns():
     table = update_records(summary.navigator)
     assert len(table) == len(list(table)) > 100
     assert table.noise_scale.max() > 4.0 and table.noise_scale.min() == 1.0
-    assert "fix sigmas scaled by the adaptive noise estimate" in summary.describe()
+    # the summary names the learnt scales: the position R's near the truth's 16
+    assert "noise scales learnt at the end: R position x" in summary.describe()
+    assert 4.0 < summary.navigator.gate.scales.beta("gnss_position") < 40.0
     quality = gnss_quality(summary.navigator)
     np.testing.assert_array_equal(quality["noise_scale"], table.noise_scale)
     assert [r.noise_scale for r in table] == table.noise_scale.tolist()
