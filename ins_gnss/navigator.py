@@ -228,6 +228,7 @@ class Navigator:
         self.updates = UpdateLog()            # per measurement (update_log.UpdateRecord)
         self.recoveries = 0
         self.duplicates = 0
+        self.numerical_refusals: list[tuple[float, str, str]] = []   # _update_safely
         self._pending: list[tuple[float, int, object]] = []     # (time, seq, measurement), sorted
         self._history: list[tuple[float, int, object]] = []     # applied, for re-runs
         self._fingerprints: dict = {}
@@ -514,6 +515,7 @@ class Navigator:
         self.gate.restore(c.gate)
         self.recoveries = c.recoveries
         del self.updates[c.n_updates:]
+        self.numerical_refusals = [r for r in self.numerical_refusals if r[0] <= c.time]
         del self.gaps[c.n_gaps:]
         self._pending_gaps = list(c.pending_gaps)
         self._aux_time, self._rates = c.aux_time, c.rates
@@ -976,10 +978,38 @@ class Navigator:
         while self._pending and self._pending[0][0] <= t_state + _TIME_EPS:
             batch.append(self._pending.pop(0))
         self._close_open()
-        self._update([e[2] for e in batch])
+        self._update_safely([e[2] for e in batch])
         self._history.extend(batch)
         if self.recorder is not None:
             self.recorder.replace_last(self._state, self.filter.P.ravel()[self._compact_index])
+
+    def _update_safely(self, measurements):
+        """_update, or where it fails numerically (a singular innovation covariance, a
+        non-finite state or P after it) the state, P, the gate's memory and the logs as they
+        were before it, each measurement recorded as refused (nis nan) and the reason kept in
+        `numerical_refusals` (time, kind, reason): the run goes on without them."""
+        saved = (self._state, self.filter.P.copy(), self.gate.snapshot(), len(self.updates),
+                 len(self._log), self.recoveries, self._aux_time)
+        try:
+            self._update(measurements)
+            s = self._state
+            if not (np.isfinite(self.filter.P).all() and np.isfinite(s.C_b_t).all()
+                    and np.isfinite(s.v_tb_t).all() and np.isfinite(s.r_tb_t).all()):
+                raise np.linalg.LinAlgError("the update gave a non-finite state or covariance")
+        except np.linalg.LinAlgError as error:
+            (self._state, P, gate, n_updates, n_log, self.recoveries,
+             self._aux_time) = saved
+            self.filter.P = P
+            self.gate.restore(gate)
+            del self.updates[n_updates:]
+            del self._log[n_log:]
+            t = self._state.time
+            for m in measurements:
+                size = getattr(m, "size", 3)
+                self.updates.append(t, getattr(m, "index", -1), math.nan, size,
+                                    np.full(size, math.nan), False, False, 1.0,
+                                    getattr(m, "kind", ""), self.gate.scales.alpha, 1.0)
+                self.numerical_refusals.append((t, getattr(m, "kind", ""), str(error)))
 
     def _aux_now(self, t):
         """The augmented states' nominal values at t (Gauss-Markov means decay as exp(-dt/tau))."""

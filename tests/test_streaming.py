@@ -600,3 +600,52 @@ def test_imu_time_offset_shifts_the_imu_clock(case, tmp_path):
     assert position_difference(from_file, from_shifted_file) == 0.0
     k = np.searchsorted(imu.time, from_file["time"] - 0.05 - 1e-6)
     np.testing.assert_allclose(from_file["time"], imu.time[k] + 0.05, rtol=0, atol=1e-6)
+
+
+class _Singular:
+    """A user's measurement whose innovation covariance is singular: H observes nothing and R
+    is zero (S = 0), which filterpy's inverse cannot take."""
+    kind = "singular"
+
+    def __init__(self, time):
+        self.time = time
+
+    def innovation(self, state, imu):
+        return np.zeros(1), np.zeros((1, imu.layout.n)), np.zeros((1, 1))
+
+    def fingerprint(self):
+        return (self.kind, self.time)
+
+
+def test_a_numerical_failure_in_an_update_is_refused_and_the_run_goes_on(case):
+    """A measurement whose S is singular, pushed into a streamed run: the update that holds it
+    fails inside, the state and P are those of the run without it, it is recorded as refused
+    (nis nan) with the reason, and every later fix is applied as in the run without it. Before,
+    the LinAlgError escaped push_measurement with the state half-updated."""
+    imu, gnss, config, batch, _ = case
+    nav_clean, clean, _ = stream(imu, gnss, config, late=0.0)
+    start = find_start(config, imu, gnss)
+    nav = Navigator(config, start.initial, frame=start.frame,
+                    previous_imu_time=start.previous_imu_time, record=True)
+    fixes = list(observations(config, gnss, range(start.next_fix, len(gnss))))
+    t_bad = fixes[20].time + 0.5
+    k, blocks, pushed = 0, [], False
+    for i in range(start.first_imu, len(imu)):
+        t = imu.time[i]
+        while k < len(fixes) and fixes[k].time <= t + 1e-12:
+            nav.push_gnss(fixes[k])
+            k += 1
+        if not pushed and t >= t_bad:
+            nav.push_measurement(_Singular(t_bad))
+            pushed = True
+        nav.push_imu(t, imu.dtheta_b[i], imu.dv_b[i])
+    nav.finish()
+    solution = nav.take_solution()
+    assert [r[1] for r in nav.numerical_refusals] == ["singular"]
+    refused = nav.updates.kind_mask("singular")
+    assert refused.sum() == 1 and not nav.updates.column("accepted")[refused][0]
+    assert math.isnan(nav.updates.column("nis")[refused][0])
+    assert position_difference(solution, clean) < 1e-6
+    # P: the refused measurement's epoch still ended a covariance interval there (a finer
+    # discretization by 1e-6 relative); a half-applied update would move it by orders more
+    np.testing.assert_allclose(nav.covariance, nav_clean.covariance, rtol=1e-4, atol=1e-15)
