@@ -78,6 +78,10 @@ Extensions (ours):
     covariance_interval = 0.1      s    covariance propagation interval (IMU samples accumulated)
     position_std = 0 (unset)       m    initial position 1-sigma; unset -> the first fix's sigma
     max_latency = 0.5              s    how late (behind the IMU data) a measurement may be pushed
+    quality_position_std = 50      m    a solution epoch whose horizontal 1-sigma exceeds this is
+                                        flagged in the solution's `quality` column (bit 1; bit 2:
+                                        mechanized from an IMU gap past [imu] max_gap before the
+                                        fixes re-anchored the run)
     [vehicle]                           vehicle aiding (measurements/vehicle.py); all off by default
     non_holonomic = false          zero lateral and vertical velocity at nhc_lever_arm (cars, robots;
                                    never an aircraft or a pedestrian)
@@ -128,7 +132,8 @@ _SCHEMA = {
              "velocity_latency": 0.0},
     "initial": {"attitude": None, "attitude_std": [1.0, 1.0, 5.0], "velocity": None,
                 "velocity_std": [0.1, 0.1, 0.1], "origin": None},
-    "filter": {"covariance_interval": 0.1, "position_std": 0.0, "max_latency": 0.5},
+    "filter": {"covariance_interval": 0.1, "position_std": 0.0, "max_latency": 0.5,
+               "quality_position_std": 50.0},
     "vehicle": {"non_holonomic": False, "nhc_std": 0.1, "nhc_lever_arm": [0.0, 0.0, 0.0],
                 "nhc_mounting_std": 1.0, "zero_velocity": False, "odometer_std": 0.1,
                 "odometer_lever_arm": [0.0, 0.0, 0.0], "odometer_scale_std": 10000.0},
@@ -155,7 +160,7 @@ _PLAUSIBLE_MAX = {
     "sigma_horizontal": (1.0e5, "m"), "sigma_vertical": (1.0e5, "m"),
     "sigma_velocity": (1000.0, "m/s"),
 }
-_POSITIVE = {"max_gap", "gate_probability", "bias_corr_time", "sigma_horizontal", "sigma_vertical", "sigma_velocity",
+_POSITIVE = {"quality_position_std", "max_gap", "gate_probability", "bias_corr_time", "sigma_horizontal", "sigma_vertical", "sigma_velocity",
              "covariance_interval", "nhc_std", "odometer_std"}
 
 
@@ -236,6 +241,7 @@ class Config:
     gnss_velocity_latency: float = 0.0     # s; a fix's velocity is that of time - latency
     imu_time_offset: float = 0.0           # s added to the IMU file's time stamps
     max_imu_gap: float = 2.0               # s: a longer IMU gap holds the fixes until a re-anchor
+    quality_position_std: float = 50.0     # m: horizontal 1-sigma past which `quality` flags
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)     # [vehicle] aiding
 
     def __hash__(self):
@@ -343,6 +349,7 @@ def parse_config(document: dict, source: str = "config") -> Config:
         gnss_velocity_latency=gnss["velocity_latency"],
         imu_time_offset=imu["time_offset"],
         max_imu_gap=imu["max_gap"],
+        quality_position_std=filt["quality_position_std"],
         vehicle=VehicleConfig(
             non_holonomic=car["non_holonomic"], nhc_std=car["nhc_std"],
             nhc_lever_arm_b=np.asarray(car["nhc_lever_arm"], float),

@@ -731,7 +731,7 @@ class Navigator:
         if self.recorder is not None and kept:
             self.recorder.add(time[keep], chunk.C_b_t[keep], chunk.v_tb_t[keep],
                               chunk.r_tb_t[keep], state.b_a, state.b_g, state.s_a, state.s_g,
-                              state.m_a, state.m_g)
+                              state.m_a, state.m_g, self.gate.hold_for_reanchor)
         if self._epoch_log is not None and kept:
             self._log_rows(time[keep], chunk.C_b_t[keep], chunk.v_tb_t[keep],
                            chunk.r_tb_t[keep], state)
@@ -981,7 +981,8 @@ class Navigator:
         self._update_safely([e[2] for e in batch])
         self._history.extend(batch)
         if self.recorder is not None:
-            self.recorder.replace_last(self._state, self.filter.P.ravel()[self._compact_index])
+            self.recorder.replace_last(self._state, self.filter.P.ravel()[self._compact_index],
+                                       self.gate.hold_for_reanchor)
 
     def _update_safely(self, measurements):
         """_update, or where it fails numerically (a singular innovation covariance, a
@@ -1356,4 +1357,5 @@ class Navigator:
         # is known once it closes), and no further: a fix pushed late then needs no re-run
         self._process(max(self._due_stop(), self._stop_after(horizon + self._interval)))
         data = self.recorder.take(horizon)
-        return None if data is None else to_user_frames(self.frame, data)
+        return None if data is None else to_user_frames(self.frame, data,
+                                                        self.config.quality_position_std)

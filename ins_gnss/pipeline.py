@@ -35,7 +35,7 @@ BLOCK_SAMPLES = 20000          # IMU samples fed (and solution rows written) per
 PLAUSIBILITY_SAMPLES = 1 << 18  # IMU samples the pre-run plausibility checks read (22 min at 200 Hz)
 START_SAMPLES = 1 << 17        # IMU samples first read for the start (alignment); grown x4 as
                                # long as the start needs more of the log
-SOLUTION_FORMATS = {"time": "%.6f", "lat": "%.10f", "lon": "%.10f", "height": "%.4f",
+SOLUTION_FORMATS = {"quality": "%d", "time": "%.6f", "lat": "%.10f", "lon": "%.10f", "height": "%.4f",
                     "vel_n": "%.5f", "vel_e": "%.5f", "vel_d": "%.5f",
                     "roll": "%.6f", "pitch": "%.6f", "yaw": "%.6f"}
 OTHER_FORMAT = "%.8e"          # sigmas and biases: 9 significant digits, as '%.9g' gave
@@ -434,7 +434,8 @@ def smooth_navigate(config: Config, imu, gnss: io.GnssData, sink, forward_sink=N
         forward_s = time.perf_counter() - started
         nav = summary.navigator
         summary.epochs = 0
-        for block in smooth(store, nav.layout, nav.frame):
+        for block in smooth(store, nav.layout, nav.frame,
+                            position_std_bound=config.quality_position_std):
             sink(block)
             summary.epochs += len(block["time"])
         summary.smoothing = {"forward_s": forward_s, "backward_s": store.backward_seconds,

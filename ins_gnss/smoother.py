@@ -607,11 +607,13 @@ class EpochStore:
         return {"time": np.frombuffer(self._epoch_time, dtype=np.float64).copy(),
                 "dx_prior": sm[:, :n], "dx_post": sm[:, n:2 * n], "P_compact": sm[:, 2 * n:]}
 
-    def smoothed_rows(self, layout: em.StateLayout, frame=None, block_rows=BLOCK_ROWS):
+    def smoothed_rows(self, layout: em.StateLayout, frame=None, block_rows=BLOCK_ROWS,
+                      position_std_bound=None):
         """The smoothed solution, in blocks of up to block_rows rows, oldest first: the forward
         rows' nominal corrected by the interpolated smoothed error (module docstring). Blocks are
         dicts of t-frame arrays (solution.Recorder.KEYS), or with `frame` the solution columns
-        (solution.to_user_frames, as Navigator.take_solution gives)."""
+        (solution.to_user_frames, as Navigator.take_solution gives; with position_std_bound
+        the `quality` column from the smoothed sigma)."""
         self.backward()
         if layout.n != self.n:
             raise ValueError(f"smoothed_rows: layout has {layout.n} states, the log {self.n}")
@@ -634,7 +636,7 @@ class EpochStore:
             P_compact = (1.0 - w) * a[:, 2 * n:] + w * b[:, 2 * n:]
             data = self._corrected(rec, dx, layout)
             data["P_compact"] = P_compact
-            yield data if frame is None else to_user_frames(frame, data)
+            yield data if frame is None else to_user_frames(frame, data, position_std_bound)
 
     def _corrected(self, rec, dx, layout):
         """Row nominals (records) corrected by their error estimates dx (NavState.corrected,
@@ -659,18 +661,19 @@ class EpochStore:
         return data
 
 
-def smooth(log, layout: em.StateLayout, frame=None, block_rows=BLOCK_ROWS):
+def smooth(log, layout: em.StateLayout, frame=None, block_rows=BLOCK_ROWS,
+           position_std_bound=None):
     """The smoothed solution of a Navigator's epoch log, in blocks (EpochStore.smoothed_rows):
     `log` is an EpochStore the navigator logged to (finish() called on the navigator), or the
     events themselves (e.g. a list filled by epoch_log=events.append), stored to a temporary
-    EpochStore first."""
+    EpochStore first. position_std_bound (m): the `quality` column's bound."""
     if isinstance(log, EpochStore):
-        yield from log.smoothed_rows(layout, frame, block_rows)
+        yield from log.smoothed_rows(layout, frame, block_rows, position_std_bound)
         return
     with EpochStore() as store:
         for event in log:
             store(event)
-        yield from store.smoothed_rows(layout, frame, block_rows)
+        yield from store.smoothed_rows(layout, frame, block_rows, position_std_bound)
 
 
 def smooth_log(log, layout: em.StateLayout, frame=None) -> dict | None:

@@ -38,7 +38,7 @@ class Recorder:
     the covariance of the rows later than t (both for a re-run from a checkpoint)."""
 
     KEYS = ("time", "C_b_t", "v_tb_t", "r_tb_t", "b_a", "b_g", "P_compact", "s_a", "s_g",
-            "m_a", "m_g")
+            "m_a", "m_g", "held")
     ROW_FIELDS = (0, 1, 2, 3, 6)       # one entry per row; the others are (3,) or (6,) per chunk
 
     @classmethod
@@ -52,7 +52,7 @@ class Recorder:
         self.misalignment = tuple(misalignment)  # the layout's misalignment blocks: "m_a", "m_g"
         self.keys = [i for i, key in enumerate(self.KEYS)
                      if i < 7 or (scale_factors and key in ("s_a", "s_g"))
-                     or key in self.misalignment]
+                     or key in self.misalignment or key == "held"]
         self.chunks = []                        # [time, C, v, r, b_a, b_g, P_compact, s_a, s_g,
                                                 #  m_a, m_g]
         self.filled = 0                         # rows (from the first held) whose P is known
@@ -60,10 +60,11 @@ class Recorder:
         self.taken_until = -np.inf
 
     def add(self, time, C_b_t, v_tb_t, r_tb_t, b_a, b_g, s_a=None, s_g=None, m_a=None,
-            m_g=None):
+            m_g=None, held=False):
         """Rows of mechanized samples, their P to follow (fill); b_a, b_g (and s_a, s_g) (3,)
         and m_a, m_g (6,) are the estimates they were mechanized with (kept once per call,
-        expanded by take)."""
+        expanded by take); `held`: mechanized from a bridged IMU gap past [imu] max_gap whose
+        re-anchor is still to come (the solution's `quality` column)."""
         if len(time) and time[0] <= self.taken_until:
             new = time > self.taken_until
             time, C_b_t, v_tb_t, r_tb_t = time[new], C_b_t[new], v_tb_t[new], r_tb_t[new]
@@ -71,7 +72,7 @@ class Recorder:
         if n == 0:
             return
         self.chunks.append([time, C_b_t, v_tb_t, r_tb_t, b_a, b_g, np.empty((n, self.width)),
-                            s_a, s_g, m_a, m_g])
+                            s_a, s_g, m_a, m_g, np.array([float(held)])])
         self._rows_total += n
 
     def _rows(self):
@@ -118,7 +119,7 @@ class Recorder:
             if todo.stop < len(time):
                 break
 
-    def replace_last(self, state: NavState, P_compact):
+    def replace_last(self, state: NavState, P_compact, held=False):
         """Overwrite the last recorded epoch if it is state.time (a fix applied exactly at an
         IMU epoch: the solution there includes the fix)."""
         if not self.chunks or abs(self.chunks[-1][0][-1] - state.time) > _TIME_EPS:
@@ -131,6 +132,7 @@ class Recorder:
         c[1][-1], c[2][-1], c[3][-1], c[6][-1] = state.C_b_t, state.v_tb_t, state.r_tb_t, P_compact
         c[4], c[5], c[7], c[8], c[9], c[10] = (state.b_a, state.b_g, state.s_a, state.s_g,
                                                state.m_a, state.m_g)
+        c[11] = np.array([float(held)])
 
     def truncate_after(self, t):
         """Forget the rows later than t (s)."""
@@ -181,7 +183,24 @@ class Recorder:
                 for i in self.keys}
 
 
-def to_user_frames(frame: frames.TangentialFrame, data):
+QUALITY_POSITION_STD = 1       # solution `quality` bit: horizontal 1-sigma above the bound
+QUALITY_HELD = 2               # bit: mechanized after an IMU gap past [imu] max_gap, before
+                               # the fixes re-anchored the run (the bridge's state)
+
+
+def quality_flags(pos_std_n, pos_std_e, position_std_bound, held=None):
+    """The solution's `quality` column: 0 for an epoch within the configured limits, else the
+    sum of QUALITY_POSITION_STD (horizontal 1-sigma sqrt(sn^2 + se^2) above
+    position_std_bound, m; [filter] quality_position_std) and QUALITY_HELD (held: (n,) or
+    (n, 1) flags, None for none)."""
+    flags = np.where(np.hypot(pos_std_n, pos_std_e) > position_std_bound,
+                     QUALITY_POSITION_STD, 0)
+    if held is not None:
+        flags = flags + QUALITY_HELD * (np.ravel(held) > 0)
+    return flags.astype(float)
+
+
+def to_user_frames(frame: frames.TangentialFrame, data, position_std_bound=None):
     """Convert recorded t-frame arrays into the solution columns of INTERFACE.md.
 
     Position -> geodetic (deg, m); v_tb_t -> local NED (m/s); C_b_t -> roll/pitch/yaw of C_b^n
@@ -192,7 +211,8 @@ def to_user_frames(frame: frames.TangentialFrame, data):
     error_model.OFF_DIAGONAL order): accel_misalignment_xy, _xz, _yx, _yz, _zx, _zy (M_ij: what
     axis i reads of the rate or force along axis j, ppm = urad) and their _std_ columns, for
     each sensor whose block the layout has; their compact-P entries follow the scale factors'
-    (the layout's order). The rotations run in kernels.user_frames (row by row).
+    (the layout's order). The rotations run in kernels.user_frames (row by row). With
+    position_std_bound (m), the `quality` column last (quality_flags; data's "held" if any).
     """
     lat, lon, h = frame.to_geodetic(data["r_tb_t"])
     Pc = np.ascontiguousarray(data["P_compact"], dtype=float)
@@ -236,4 +256,7 @@ def to_user_frames(frame: frames.TangentialFrame, data):
             out[f"{name}_{pair}"] = data[key][:, k] * 1e6
         for pair, k in zip(pairs, range(6)):
             out[f"{name}_std_{pair}"] = np.sqrt(np.maximum(var[:, k], 0.0)) * 1e6
+    if position_std_bound is not None:
+        out["quality"] = quality_flags(out["pos_std_n"], out["pos_std_e"], position_std_bound,
+                                       data.get("held"))
     return out

@@ -16,6 +16,7 @@ import pytest
 from ins_gnss import evaluate, io, pipeline, simulate
 from ins_gnss.adaptive import CLIP, NoiseScales, expected_log_chi2
 from ins_gnss.mistune import spoil
+from ins_gnss.solution import QUALITY_HELD, QUALITY_POSITION_STD, quality_flags
 from ins_gnss.reanchor import (BREAK, REANCHOR, WAIT, FixTrack, TrackFix,
                                yaw_from_velocity_changes)
 
@@ -91,6 +92,11 @@ def test_ten_second_imu_gap_while_turning_re_anchors(tmp_path):
     after = (t > gap[1] + 10.0) & (t < gap[1] + 70.0)
     assert np.median(nis[after]) < 1.5                # chi-square(3)/3 median: 0.79
     assert np.mean(log.column("accepted")[mask][after]) > 0.95
+    # the solution flags the epochs mechanized from the bridge before the re-anchor
+    sol = io.read_table(tmp_path / "solution.csv")
+    held = (sol["quality"].astype(int) & QUALITY_HELD) > 0
+    assert held.any() and not held[sol["time"] < gap[0]].any()
+    assert not held[sol["time"] > gap[1] + 60.0].any()
 
 
 def test_a_correctly_tuned_run_keeps_its_scales_near_one(tmp_path):
@@ -165,3 +171,29 @@ def test_yaw_from_velocity_changes_recovers_a_heading_error():
     assert estimate is not None
     assert math.degrees(estimate[0]) == pytest.approx(30.0, abs=0.5)
     assert math.degrees(estimate[1]) < 5.0
+
+
+def test_quality_flags_name_the_epochs_past_the_limits():
+    """Bit 1: horizontal sigma above the bound; bit 2: held after a long IMU gap."""
+    flags = quality_flags(np.array([1.0, 40.0, 1.0]), np.array([1.0, 40.0, 1.0]), 50.0,
+                          np.array([0.0, 0.0, 1.0]))
+    assert flags.tolist() == [0, QUALITY_POSITION_STD, QUALITY_HELD]
+
+
+def test_an_unaided_tail_is_flagged_once_its_sigma_passes_the_bound(tmp_path):
+    """Fixes ending 100 s before the IMU, [filter] quality_position_std = 5 m: the solution is
+    flagged from where its horizontal sigma passes 5 m on, never before the fixes end."""
+    paths, truth = _scenario(tmp_path, profile="car", gnss_rate=1.0, imu="mems", seed=31)
+    gnss = io.read_table(paths["gnss"])
+    end = gnss["time"][-1] - 100.0
+    io.write_table(paths["gnss"], {k: v[gnss["time"] <= end] for k, v in gnss.items()},
+                   {n: "%.10f" if n in ("lat", "lon") else "%.9g" for n in gnss})
+    with open(paths["config"], "a") as fh:
+        fh.write("\n[filter]\nquality_position_std = 5.0\n")
+    pipeline.run_files(paths["imu"], paths["gnss"], paths["config"], tmp_path / "s.csv",
+                       log=None)
+    sol = io.read_table(tmp_path / "s.csv")
+    flagged = (sol["quality"].astype(int) & QUALITY_POSITION_STD) > 0
+    sigma_h = np.hypot(sol["pos_std_n"], sol["pos_std_e"])
+    assert flagged.any() and not flagged[sol["time"] <= end].any()
+    np.testing.assert_array_equal(flagged, sigma_h > 5.0)
