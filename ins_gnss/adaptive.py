@@ -156,3 +156,30 @@ class NoiseScales:
 
 def _bounded(x):
     return min(SCALE_MAX, max(SCALE_MIN, x))
+
+
+NOTE_FACTOR = 4.0          # a learnt scale beyond this (or below its inverse) is worth a note
+
+
+def tuning_note(scales: NoiseScales) -> str | None:
+    """The diagnosis of a run whose figures the innovations showed wrong by a scale: which
+    figures, by what factor of sigma (the root of the learnt variance scale), or None when
+    every scale stayed within NOTE_FACTOR of 1. A mistake no scale explains (units, axes)
+    still ends the run (plausibility.py); this is the tuning the run could learn."""
+    if not scales.enabled:
+        return None
+    parts = []
+    for kind, s in sorted(scales.kinds.items()):
+        if s.beta > NOTE_FACTOR or s.beta < 1.0 / NOTE_FACTOR:
+            name = kind.replace("gnss_", "the fixes' ").replace("_", " ")
+            parts.append(f"{name} sigma look {math.sqrt(max(s.beta, 1 / s.beta)):.1f}x "
+                         f"{'optimistic' if s.beta > 1 else 'pessimistic'} (R learnt "
+                         f"x{s.beta:.3g})")
+    if scales.alpha > NOTE_FACTOR ** 2 or scales.alpha < 1.0 / NOTE_FACTOR ** 2:
+        parts.append(f"the [imu] noise figures look {math.sqrt(max(scales.alpha, 1 / scales.alpha)):.1f}x "
+                     f"{'optimistic' if scales.alpha > 1 else 'pessimistic'} (Q learnt "
+                     f"x{scales.alpha:.3g})")
+    if not parts:
+        return None
+    return ("; ".join(parts) + ": the run learnt the scales and kept the track; the config's "
+            "figures are worth correcting")

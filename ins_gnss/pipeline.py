@@ -22,6 +22,7 @@ import numpy as np
 
 from . import frames, io, plausibility, tables
 from . import outputs as out_files
+from .adaptive import tuning_note
 from .aiding import VehicleAiding, check_odometer, no_overlap, stop_periods
 from .config import Config, load_config
 from .errors import InputError
@@ -557,7 +558,8 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
                     f"{m['store_mb']:.0f} MB on disk)" + done
                     + (f", forward solution -> {forward_output}" if forward_output else ""))
         print(f"ins-gnss: {summary.describe()}{done}", file=log)
-        for note in plausibility.notes(findings, warnings) + [tail.describe(gnss_csv)]:
+        for note in plausibility.notes(findings, warnings) + [
+                tail.describe(gnss_csv), tuning_note(summary.navigator.gate.scales)]:
             if note is not None:
                 print(f"ins-gnss: note: {note}", file=log)
     return summary

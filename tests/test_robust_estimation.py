@@ -8,6 +8,7 @@ robust estimation: exit 2 ("fixes and IMU disagree") or a track lost by hundreds
 """
 from __future__ import annotations
 
+import io as io_text
 import math
 
 import numpy as np
@@ -31,10 +32,10 @@ def _scenario(tmp_path, **kwargs):
     return paths, io.read_table(paths["truth"])
 
 
-def _run(paths, truth, tmp_path, gap=None):
+def _run(paths, truth, tmp_path, gap=None, log=None):
     solution = tmp_path / "solution.csv"
     summary = pipeline.run_files(paths["imu"], paths["gnss"], paths["config"], solution,
-                                 log=None)
+                                 log=log)
     sol, _ = evaluate.select_epochs(io.read_table(solution), SKIP)
     al = evaluate.align(sol, truth)
     h = al.mag["horizontal"]
@@ -51,8 +52,13 @@ def test_optimistic_receiver_sigma_keeps_the_track_and_learns_the_scale(tmp_path
     paths, truth = _scenario(tmp_path, profile="aircraft", gnss_rate=5.0, imu="tactical",
                              seed=32)
     spoil(paths, "sigma_x0.2", truth)
-    summary, worst, _ = _run(paths, truth, tmp_path)
+    log = io_text.StringIO()
+    summary, worst, _ = _run(paths, truth, tmp_path, log=log)
     assert worst < LOST
+    # the diagnosis: a tuning the run could learn, named with its factor (the truth's 5)
+    note = next(line for line in log.getvalue().splitlines() if "sigma look" in line)
+    factor = float(note.split("position sigma look ")[1].split("x")[0])
+    assert 3.0 < factor < 9.0 and "optimistic" in note
     beta = summary.navigator.gate.scales.beta("gnss_position")
     assert 8.0 < beta < 80.0
     quality = io.read_table(pipeline.quality_path(tmp_path / "solution.csv"))
