@@ -50,6 +50,10 @@ Extensions (ours):
     sigma_horizontal = 2.0         m    1-sigma of a fix without sigma columns (north, east)
     sigma_vertical = 4.0           m    1-sigma of a fix without sigma columns (down)
     sigma_velocity = 0.2           m/s  1-sigma of a GNSS velocity without sigma columns
+    sigma_scale = 1                factor on every fix's sigmas, the file's columns or the
+                                   sigma_* above (position and velocity): R = (k sigma)^2 where
+                                   a run reads the fixes (initialization.fix_sigmas); `ins-gnss
+                                   tune` fits it (tune.py); 0 < k <= 1000
     use_velocity = true            use the velocity columns when the file has them
     gate_probability = 0.9999      chi-square gate on each fix's NIS (1 = accept every fix)
     gate_max_rejections = 5        rejections in a row, at least, before P is widened by hand
@@ -126,7 +130,8 @@ _SCHEMA = {
             "estimate_misalignment": True, "gyro_arw_per_vibration": 0.0, "time_offset": 0.0,
             "max_gap": 2.0},
     "gnss": {"lever_arm": [0.0, 0.0, 0.0], "sigma_horizontal": 2.0, "sigma_vertical": 4.0,
-             "sigma_velocity": 0.2, "use_velocity": True, "gate_probability": 0.9999,
+             "sigma_velocity": 0.2, "sigma_scale": 1.0, "use_velocity": True,
+             "gate_probability": 0.9999,
              "gate_max_rejections": 5, "gate_recovery_time": 90.0, "adaptive_noise": True,
              "correlation_time": 10.0, "correlated_fraction": 0.8,
              "velocity_latency": 0.0},
@@ -160,8 +165,9 @@ _PLAUSIBLE_MAX = {
     "sigma_horizontal": (1.0e5, "m"), "sigma_vertical": (1.0e5, "m"),
     "sigma_velocity": (1000.0, "m/s"),
 }
+MAX_SIGMA_SCALE = 1000.0         # [gnss] sigma_scale: beyond this a unit slip, not a receiver
 _POSITIVE = {"quality_position_std", "max_gap", "gate_probability", "bias_corr_time", "sigma_horizontal", "sigma_vertical", "sigma_velocity",
-             "covariance_interval", "nhc_std", "odometer_std"}
+             "sigma_scale", "covariance_interval", "nhc_std", "odometer_std"}
 
 
 @dataclass(frozen=True)
@@ -240,6 +246,7 @@ class Config:
                                            # Gauss-Markov with gnss_correlation_time
     gnss_velocity_latency: float = 0.0     # s; a fix's velocity is that of time - latency
     imu_time_offset: float = 0.0           # s added to the IMU file's time stamps
+    gnss_sigma_scale: float = 1.0          # factor on every fix's sigmas ([gnss] sigma_scale)
     max_imu_gap: float = 2.0               # s: a longer IMU gap holds the fixes until a re-anchor
     quality_position_std: float = 50.0     # m: horizontal 1-sigma past which `quality` flags
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)     # [vehicle] aiding
@@ -276,6 +283,9 @@ def _validate(section: str, key: str, value, where: str):
         raise InputError(f"{where}: an IMU clock offset in s within [-10, 10], got {value!r}")
     if key == "velocity_latency" and abs(number) > 1.0:
         raise InputError(f"{where}: a latency in s within [-1, 1], got {value!r}")
+    if key == "sigma_scale" and number > MAX_SIGMA_SCALE:
+        raise InputError(f"{where}: a factor on the fixes' sigmas in (0, {MAX_SIGMA_SCALE:g}], "
+                         f"got {value!r}")
     if key == "gate_probability" and number > 1.0:
         raise InputError(f"{where}: a probability in (0, 1], got {value!r}")
     if key == "gate_max_rejections":
@@ -348,6 +358,7 @@ def parse_config(document: dict, source: str = "config") -> Config:
         gnss_correlated_fraction=gnss["correlated_fraction"],
         gnss_velocity_latency=gnss["velocity_latency"],
         imu_time_offset=imu["time_offset"],
+        gnss_sigma_scale=gnss["sigma_scale"],
         max_imu_gap=imu["max_gap"],
         quality_position_std=filt["quality_position_std"],
         vehicle=VehicleConfig(

@@ -54,14 +54,20 @@ class Start:
 
 def fix_sigmas(config: Config, gnss: GnssData, k):
     """(sigma_ned, velocity or None, sigma_vel or None) of fix k, with the config's defaults
-    where the file has no sigma columns: (3,) arrays for an index k, (m, 3) for a slice."""
+    where the file has no sigma columns: (3,) arrays for an index k, (m, 3) for a slice. Both
+    sigmas are times [gnss] sigma_scale k (m, m/s): the fix's R is (k sigma)^2."""
     shape = np.shape(gnss.time[k]) + (3,)
+    scale = config.gnss_sigma_scale
     sigma = (gnss.sigma_ned[k] if gnss.sigma_ned is not None else np.broadcast_to(
         [config.sigma_horizontal, config.sigma_horizontal, config.sigma_vertical], shape))
+    if scale != 1.0:
+        sigma = sigma * scale
     if gnss.vel_ned is None or not config.use_gnss_velocity:
         return sigma, None, None
     sigma_v = (gnss.sigma_vel[k] if gnss.sigma_vel is not None
                else np.full(shape, config.sigma_velocity))
+    if scale != 1.0:
+        sigma_v = sigma_v * scale
     return sigma, gnss.vel_ned[k], sigma_v
 
 
