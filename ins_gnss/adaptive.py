@@ -48,7 +48,7 @@ RATE = 0.1                 # weight of one measurement in m (a memory of ~10)
 RHO_RATE = 0.02            # weight of one pair in rho (a memory of ~50: its noise is 0.06 for
                            # 3 dof, against RHO)
 MIN_PAIRS = 20             # accepted pairs before rho is trusted (until then: R's scale moves)
-SHIFT_GAIN = 0.1           # log-scale shift of alpha against beta per unit of rho beyond RHO
+SHIFT_GAIN = 0.3           # log-scale shift of alpha against beta per unit of rho beyond RHO
 DEADBAND = 0.5             # |m| below this: the scales stay (NIS within a factor 1.65)
 GAIN = 0.05                # log-scale step per unit of l
 RHO = 0.15                 # |rho| beyond which the innovations are not white
