@@ -149,6 +149,9 @@ class Navigator:
     `check_imu_units`: False when the samples come from io.read_imu / io.open_imu, whose unit
     checks they passed (push_imu's rate bound and specific-force median are then skipped; a
     mounting rotation or a different first span could otherwise refuse what the reader took).
+    `apply_imu_config`: True to push the IMU's own samples (its clock and axes, as in its
+    file) and have [imu] time_offset and mounting applied here, as `ins-gnss run` applies them;
+    `previous_imu_time` is then on the IMU's clock too.
     `epoch_log(event)`: called with every final event, in the order the engine made them,
     for a smoother (ins_gnss.smoother.EpochStore is one):
       {"type": "propagate", "start", "times", "Phi", "Q", "P_start"}: P propagated from
@@ -168,8 +171,17 @@ class Navigator:
 
     def __init__(self, config: Config, initial: InitialState, frame=None,
                  previous_imu_time=None, record=False, output_interval=None, states=(),
-                 epoch_log=None, check_imu_units=True):
+                 epoch_log=None, check_imu_units=True, apply_imu_config=False):
         self.config = config
+        # apply_imu_config: [imu] time_offset and mounting applied to every pushed sample (the
+        # samples of the IMU's own clock and axes, as in its file), so that the API and
+        # `ins-gnss run` give the same solution from the same config. False (the contract's
+        # default, docs/formats.md): the samples are taken as given, already shifted and in
+        # body axes (pipeline.navigate shifts and rotates them itself, to align on them first).
+        apply = bool(apply_imu_config)
+        self._time_offset = float(config.imu_time_offset) if apply else 0.0
+        self._C_imu_b = (frames.euler_to_dcm(*config.mounting)
+                         if apply and np.any(config.mounting) else None)
         if frame is None:
             origin = config.origin or (initial.lat_deg, initial.lon_deg, initial.height)
             frame = frames.TangentialFrame(*origin)
@@ -214,7 +226,8 @@ class Navigator:
 
         self._raw = imu_stream.RawImu()
         self._next_raw = 0
-        self._raw_prev_time = float(t0 if previous_imu_time is None else previous_imu_time)
+        self._raw_prev_time = float(t0 if previous_imu_time is None
+                                    else previous_imu_time + self._time_offset)
         self._latest_imu_time = self._raw_prev_time
         self._check_imu_units = bool(check_imu_units)
         self._first_f = [] if check_imu_units else None   # |f_ib_b| (m/s^2) of the first
@@ -274,10 +287,15 @@ class Navigator:
         (the first one over (previous_imu_time, time]). ValueError for a value that is not
         finite, a time that does not increase, an angular rate beyond the file reader's bound
         (limits.MAX_PLAUSIBLE_RATE per axis), or a median specific force of the first
-        UNIT_CHECK_SAMPLES far from 1 g (_check_units)."""
+        UNIT_CHECK_SAMPLES far from 1 g (_check_units). Time and axes are the IMU's own:
+        [imu] time_offset and mounting are applied here (apply_imu_config)."""
+        if self._C_imu_b is not None:
+            dtheta_b = self._C_imu_b @ np.asarray(dtheta_b, float)
+            dv_b = self._C_imu_b @ np.asarray(dv_b, float)
         a0, a1, a2 = dtheta_b
         b0, b1, b2 = dv_b
-        row = (float(time), float(a0), float(a1), float(a2), float(b0), float(b1), float(b2))
+        row = (float(time) + self._time_offset, float(a0), float(a1), float(a2), float(b0),
+               float(b1), float(b2))
         if not math.isfinite(row[0] + a0 + a1 + a2 + b0 + b1 + b2):      # NaN and inf propagate
             self._refuse_imu(np.array([row[0]]), np.array([row[1:4]]), np.array([row[4:7]]))
         dt = row[0] - self._latest_imu_time
@@ -297,7 +315,7 @@ class Navigator:
 
     def push_imu_rates(self, time, omega_ib_b, f_ib_b):
         """One IMU sample as mean rates (rad/s, m/s^2) over (previous time, time]."""
-        dt = float(time) - self._latest_imu_time
+        dt = float(time) + self._time_offset - self._latest_imu_time
         self.push_imu(time, np.asarray(omega_ib_b, float) * dt, np.asarray(f_ib_b, float) * dt)
 
     def push_imu_array(self, time, dtheta_b, dv_b):
@@ -307,6 +325,10 @@ class Navigator:
             return
         dtheta_b = np.asarray(dtheta_b, float).reshape(time.size, 3)
         dv_b = np.asarray(dv_b, float).reshape(time.size, 3)
+        if self._time_offset:
+            time = time + self._time_offset
+        if self._C_imu_b is not None:
+            dtheta_b, dv_b = dtheta_b @ self._C_imu_b.T, dv_b @ self._C_imu_b.T
         if not (np.isfinite(time).all() and np.isfinite(dtheta_b).all() and np.isfinite(dv_b).all()):
             self._refuse_imu(time, dtheta_b, dv_b)
         if not time[0] > self._latest_imu_time or np.any(np.diff(time) <= 0):

@@ -277,3 +277,51 @@ def test_ten_hour_log_keeps_the_covariance_positive_definite_and_honest():
     assert fixes > 7000 and nav.state.time == pytest.approx(imu.time[-1])
     assert np.all(np.mean(inside, axis=0) >= 0.99), np.mean(inside, axis=0)
     assert sum(not u.accepted for u in nav.updates) <= 0.01 * fixes
+
+
+def test_the_push_api_with_apply_imu_config_gives_the_run_solution(tmp_path):
+    """The same files and config (an IMU mounted roll 180 / yaw 90 whose clock runs 0.05 s
+    ahead: [imu] mounting and time_offset = -0.05): `ins-gnss run`, and the IMU file's own rows
+    pushed into Navigator(apply_imu_config=True) started where the run starts, give the same
+    solution. Before, the Navigator took the rows as body-frame GNSS-time samples and only
+    pipeline.navigate applied the two keys."""
+    from ins_gnss.navigator import Navigator
+    from ins_gnss.config import load_config
+    from ins_gnss.pipeline import observations, start_from, with_time_offset
+    result = simulate.simulate(**dict(SCENARIO, duration=90.0))
+    simulate.write_scenario(result, tmp_path)
+    mounting_deg = np.array([180.0, 0.0, 90.0])
+    C_imu_b = frames.euler_to_dcm(*np.radians(mounting_deg))
+    imu = io.read_table(tmp_path / "imu.csv")
+    sensor = dict(imu, time=imu["time"] + 0.05)            # the IMU's clock: 0.05 s ahead
+    for kind in ("dtheta", "dvel"):
+        v = np.column_stack([imu[f"{kind}_{a}"] for a in "xyz"]) @ C_imu_b
+        for k, a in enumerate("xyz"):
+            sensor[f"{kind}_{a}"] = v[:, k]
+    io.write_table(tmp_path / "imu_sensor.csv", sensor,
+                   {"time": "%.9f"} | {k: "%.15e" for k in imu if k != "time"})
+    cfg = tmp_path / "config_sensor.toml"
+    cfg.write_text((tmp_path / "config.toml").read_text().replace(
+        "[imu]", "[imu]\nmounting = [180.0, 0.0, 90.0]\ntime_offset = -0.05", 1))
+    run_files(tmp_path / "imu_sensor.csv", tmp_path / "gnss.csv", cfg, tmp_path / "run.csv",
+              log=None)
+    config = load_config(cfg)
+    raw = io.read_imu(tmp_path / "imu_sensor.csv")
+    gnss = io.read_gnss(tmp_path / "gnss.csv")
+    start = start_from(config, with_time_offset(raw, config.imu_time_offset), gnss)
+    nav = Navigator(config, start.initial, frame=start.frame, record=True,
+                    previous_imu_time=start.previous_imu_time - config.imu_time_offset,
+                    apply_imu_config=True)
+    for fix in observations(config, gnss, range(start.next_fix, len(gnss))):
+        nav.push_gnss(fix)
+    k = start.first_imu
+    nav.push_imu_array(raw.time[k:], raw.dtheta_b[k:], raw.dv_b[k:])
+    nav.finish()
+    pushed = nav.take_solution()
+    ran = io.read_table(tmp_path / "run.csv")
+    assert len(pushed["time"]) == len(ran["time"])
+    np.testing.assert_allclose(pushed["time"], ran["time"], atol=1e-6)
+    for key in ("lat", "lon"):
+        np.testing.assert_allclose(pushed[key], ran[key], atol=1e-9)
+    for key in ("height", "roll", "pitch", "yaw", "vel_n"):
+        np.testing.assert_allclose(pushed[key], ran[key], atol=1e-4)
