@@ -109,6 +109,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError
+from .limits import DEFAULT_QUALITY_POSITION_STD
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -138,7 +139,7 @@ _SCHEMA = {
     "initial": {"attitude": None, "attitude_std": [1.0, 1.0, 5.0], "velocity": None,
                 "velocity_std": [0.1, 0.1, 0.1], "origin": None},
     "filter": {"covariance_interval": 0.1, "position_std": 0.0, "max_latency": 0.5,
-               "quality_position_std": 50.0},
+               "quality_position_std": DEFAULT_QUALITY_POSITION_STD},
     "vehicle": {"non_holonomic": False, "nhc_std": 0.1, "nhc_lever_arm": [0.0, 0.0, 0.0],
                 "nhc_mounting_std": 1.0, "zero_velocity": False, "odometer_std": 0.1,
                 "odometer_lever_arm": [0.0, 0.0, 0.0], "odometer_scale_std": 10000.0},
@@ -248,7 +249,7 @@ class Config:
     imu_time_offset: float = 0.0           # s added to the IMU file's time stamps
     gnss_sigma_scale: float = 1.0          # factor on every fix's sigmas ([gnss] sigma_scale)
     max_imu_gap: float = 2.0               # s: a longer IMU gap holds the fixes until a re-anchor
-    quality_position_std: float = 50.0     # m: horizontal 1-sigma past which `quality` flags
+    quality_position_std: float = DEFAULT_QUALITY_POSITION_STD   # m: `quality` flags past it
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)     # [vehicle] aiding
 
     def __hash__(self):

@@ -22,3 +22,6 @@ def specific_force_verdict(f_median):
     if f_median > high:
         return "far above gravity", ""
     return None
+
+DEFAULT_QUALITY_POSITION_STD = 50.0   # m: horizontal 1-sigma past which a solution epoch is
+                                      # flagged ([filter] quality_position_std's default)

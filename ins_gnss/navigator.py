@@ -43,8 +43,8 @@ from . import imu_stream, kernels
 from .config import Config
 from .filter import ClosedLoopFilter, solve
 from .gating import ACCEPT, RECOVER, REJECT, Gate, huber_limit
-from .reanchor import (HOLD_SETTLE, HOLD_YAW_STD, REANCHOR, TrackFix, reanchor_covariance,
-                       yaw_from_velocity_changes)
+from .reanchor import (HOLD_SETTLE, HOLD_YAW_STD, REANCHOR, TrackFix,
+                       attitude_from_velocity_changes, reanchor_covariance, tilt_part)
 from .limits import MAX_PLAUSIBLE_RATE, specific_force_verdict
 from .measurements.base import ImuContext, fingerprint, padded
 from .measurements.gnss import (GnssObservation, check_fixes, correlated_error_states,
@@ -1131,7 +1131,7 @@ class Navigator:
             return
         if P is not self.filter.P:
             self.filter.P = P
-        if len(used) == len(parts):
+        if len(used) == len(parts) and all(o[2] is p[2] for o, p in zip(outcomes, parts)):
             H = H_all
             dz = used[0][0] if len(used) == 1 else np.concatenate([u[0] for u in used])
         else:
@@ -1196,17 +1196,48 @@ class Navigator:
         velocity = next(((o[1], o[3]) for o in outcomes if o[0].kind == "gnss_velocity"), None)
         run = gate.track.run
         P = reanchor_covariance(P, self._prior_variance, fix, run, velocity)
-        yaw = yaw_from_velocity_changes(run)
-        holding = gate.hold_for_reanchor and (yaw is None or yaw[1] > HOLD_YAW_STD) \
+        attitude = attitude_from_velocity_changes(run)
+        shown = attitude is not None and attitude[2][2] and attitude[1][2] <= HOLD_YAW_STD
+        holding = gate.hold_for_reanchor and not shown \
             and run[-1].time - run[0].time < HOLD_SETTLE
         if holding:
-            yaw = None                   # (not yet: the hold goes on until it is clear)
-        if yaw is not None:
-            psi, sigma = yaw
-            H = np.zeros((1, self.layout.n))
-            H[0, em.PSI.start + 2] = 1.0
-            P[em.PSI.start + 2, em.PSI.start + 2] += psi ** 2
-            extra.append((np.array([psi]), H, np.array([[sigma ** 2]])))
+            # the attitude stays as it is while held: the fixes do not move it through the
+            # lever arm's attitude terms, so the run's velocity changes see one attitude
+            ps = em.PSI
+            for o in outcomes:
+                if o[0].kind in _GNSS_KINDS:
+                    o[2] = o[2].copy()
+                    o[2][:, ps] = 0.0
+            if attitude is not None and attitude[2][2] and abs(attitude[0][2]) > 3.0 * \
+                    attitude[1][2]:
+                # the yaw shows, not yet to HOLD_YAW_STD: take it as far as it shows, and start
+                # the run again from the attitude corrected
+                psi, sigma, _ = attitude
+                H = np.zeros((3, self.layout.n))
+                H[np.arange(3), ps.start + np.arange(3)] = 1.0
+                P[ps, ps] += np.diag(psi ** 2)
+                extra.append((psi, H, np.diag(sigma ** 2)))
+                gate.track.run = [fix]
+            elif attitude is not None:
+                # gravity shows the tilt long before the turns show the yaw: level the INS now
+                # (the tilt part of the attitude error), and start the run again from here
+                psi_t = tilt_part(attitude[0])
+                sigma_t = attitude[1][:2]
+                if np.any(np.abs(psi_t[:2]) > 3.0 * sigma_t):
+                    H = np.zeros((2, self.layout.n))
+                    H[[0, 1], [ps.start, ps.start + 1]] = 1.0
+                    P[ps.start, ps.start] += psi_t[0] ** 2
+                    P[ps.start + 1, ps.start + 1] += psi_t[1] ** 2
+                    extra.append((psi_t[:2], H, np.diag(sigma_t ** 2)))
+                    gate.track.run = [fix]
+        elif attitude is not None:
+            psi, sigma, observed = attitude
+            rows = np.flatnonzero(observed)
+            H = np.zeros((rows.size, self.layout.n))
+            H[np.arange(rows.size), em.PSI.start + rows] = 1.0
+            for r in rows:
+                P[em.PSI.start + r, em.PSI.start + r] += psi[r] ** 2
+            extra.append((psi[rows], H, np.diag(sigma[rows] ** 2)))
         for o in outcomes:
             if o[0].kind in _GNSS_KINDS:
                 o[6] = RECOVER

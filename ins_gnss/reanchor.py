@@ -130,6 +130,72 @@ def yaw_from_velocity_changes(run) -> tuple[float, float] | None:
     return math.atan2(cross, dot), max(sigma, MIN_YAW_STD)
 
 
+G_FOR_ATTITUDE = np.array([0.0, 0.0, 9.80])    # m/s^2 in t (NED axes): what the specific
+                                               # force integral leaves of a velocity change
+
+
+def attitude_from_velocity_changes(run):
+    """(psi (3,) rad, sigma (3,) rad, observed (3,) bool): the INS's attitude error shown by
+    the run's velocity changes, or None with fewer than three velocity pairs.
+
+    Over a pair of fixes the specific force integral in t is u = dv - g dt (Coriolis aside).
+    The fixes give the truth's, the INS's nominal velocities its own; a constant attitude error
+    rotates the one into the other, u_fix = exp([psi x]) u_ins, found as Wahba's problem (the
+    SVD of sum dt u_ins u_fix^T). Gravity fixes the tilt (sigma_tilt = sigma_u / (g sqrt(sum
+    dt^2))), the horizontal velocity changes the yaw (sigma_yaw as in
+    yaw_from_velocity_changes); `observed[2]` is False where they do not show it within
+    MAX_YAW_STD, and psi's yaw is then 0 (the tilt alone, from the rotation of the mean u)."""
+    u_fix, u_ins, noise, dt = [], [], [], []
+    with_velocity = [f for f in run if f.v is not None and f.v_ins is not None]
+    for a, b in zip(with_velocity, with_velocity[1:]):
+        step = b.time - a.time
+        if step <= 0.0:
+            continue
+        gravity = G_FOR_ATTITUDE * step
+        u_fix.append(b.v - a.v - gravity)
+        u_ins.append(b.v_ins - (a.v_ins if a.v_ins_post is None else a.v_ins_post) - gravity)
+        noise.append(0.5 * (np.trace(a.Rv) + np.trace(b.Rv)) / 3.0 * 2.0)
+        dt.append(step)
+    if len(u_fix) < 3:
+        return None
+    u_fix, u_ins, w = np.array(u_fix), np.array(u_ins), np.array(dt)
+    sigma_u = math.sqrt(float(np.mean(noise)) + 1e-4)
+    sigma_tilt = sigma_u / (float(np.linalg.norm(G_FOR_ATTITUDE)) * math.sqrt(float(w @ w)))
+    excitation = float(np.sum(u_fix[:, :2] ** 2))
+    sigma_yaw = sigma_u / math.sqrt(excitation) if excitation > 0.0 else math.inf
+    if sigma_yaw <= MAX_YAW_STD:
+        B = (u_ins * w[:, None]).T @ u_fix
+        U, _, Vt = np.linalg.svd(B)
+        d = np.sign(np.linalg.det(Vt.T @ U.T))
+        R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
+        from .frames import rotation_vector
+        psi = rotation_vector(R)
+        observed = np.array([True, True, True])
+    else:
+        a, b = u_ins.sum(axis=0), u_fix.sum(axis=0)
+        a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+        axis = np.cross(a, b)
+        angle = math.atan2(float(np.linalg.norm(axis)), float(a @ b))
+        psi = axis / max(float(np.linalg.norm(axis)), 1e-300) * angle
+        psi[2] = 0.0
+        observed = np.array([True, True, False])
+    sigma = np.array([sigma_tilt, sigma_tilt, max(sigma_yaw, MIN_YAW_STD)])
+    return psi, np.maximum(sigma, math.radians(0.05)), observed
+
+
+def tilt_part(psi):
+    """The rotation vector (x, y, 0) of the tilt part of the attitude error exp([psi x]): the
+    least rotation R_t about a horizontal axis with R_t^T z = R^T z (z the t frame's down), so
+    that R = R_yaw R_t with R_yaw about z."""
+    from .frames import rotation_matrix
+    R = rotation_matrix(np.asarray(psi, float))
+    v = R.T @ np.array([0.0, 0.0, 1.0])             # where the INS's down truly points
+    axis = np.cross(v, [0.0, 0.0, 1.0])
+    angle = math.atan2(float(np.linalg.norm(axis)), float(v[2]))
+    norm = float(np.linalg.norm(axis))
+    return np.zeros(3) if norm < 1e-12 else axis / norm * angle
+
+
 @dataclass
 class FixTrack:
     """The GNSS fixes since the last accepted one, and the last accepted one (module

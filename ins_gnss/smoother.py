@@ -128,7 +128,7 @@ import numpy as np
 
 from . import error_model as em
 from . import frames
-from .solution import compact_index, to_user_frames
+from .solution import DEFAULT_QUALITY_POSITION_STD, compact_index, to_user_frames
 
 __all__ = ["EpochStore", "smooth", "smooth_log"]
 
@@ -608,7 +608,7 @@ class EpochStore:
                 "dx_prior": sm[:, :n], "dx_post": sm[:, n:2 * n], "P_compact": sm[:, 2 * n:]}
 
     def smoothed_rows(self, layout: em.StateLayout, frame=None, block_rows=BLOCK_ROWS,
-                      position_std_bound=None):
+                      position_std_bound=DEFAULT_QUALITY_POSITION_STD):
         """The smoothed solution, in blocks of up to block_rows rows, oldest first: the forward
         rows' nominal corrected by the interpolated smoothed error (module docstring). Blocks are
         dicts of t-frame arrays (solution.Recorder.KEYS), or with `frame` the solution columns
@@ -662,7 +662,7 @@ class EpochStore:
 
 
 def smooth(log, layout: em.StateLayout, frame=None, block_rows=BLOCK_ROWS,
-           position_std_bound=None):
+           position_std_bound=DEFAULT_QUALITY_POSITION_STD):
     """The smoothed solution of a Navigator's epoch log, in blocks (EpochStore.smoothed_rows):
     `log` is an EpochStore the navigator logged to (finish() called on the navigator), or the
     events themselves (e.g. a list filled by epoch_log=events.append), stored to a temporary

@@ -8,6 +8,7 @@ import numpy as np
 
 from . import error_model as em
 from . import frames, kernels
+from .limits import DEFAULT_QUALITY_POSITION_STD  # noqa: F401 (the smoother's default)
 from .strapdown import NavState
 
 _TIME_EPS = 1e-9               # s: times closer than this are the same epoch
