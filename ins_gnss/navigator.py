@@ -1127,10 +1127,10 @@ class Navigator:
                                         "kind": m.kind, "P": np.array(P, float)})
         used = [(o[1], o[2], o[3] if o[8] == 1.0 else o[3] / o[8]) for o in outcomes
                 if o[6] != REJECT] + extra
+        if P is not self.filter.P:       # widened (Q's scale, a recovery, a re-anchor)
+            self.filter.P = P
         if not used:
             return
-        if P is not self.filter.P:
-            self.filter.P = P
         if len(used) == len(parts) and all(o[2] is p[2] for o, p in zip(outcomes, parts)):
             H = H_all
             dz = used[0][0] if len(used) == 1 else np.concatenate([u[0] for u in used])
