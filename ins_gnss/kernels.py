@@ -192,7 +192,7 @@ def _discretize_python(m, n, p, F, G, q_diag, T, Phi_0, Q_0):
 def _interval_python(n, F0, dv_t, C_dt, T, q_diag, Phi, Q):
     """Phi, Q_d of one covariance interval of length T (s): F = F0 with F[v, psi] = -[f x],
     F[psi, b_g] = F[v, b_a] = -C for the mean specific force f = dv_t / T and the mean
-    attitude C = orthonormalize(C_dt / T) (error_model.system_matrices, Navigator._OpenInterval),
+    attitude C = orthonormalize(C_dt / T) (error_model.system_matrices, propagation.OpenInterval),
     G Q G^T = diag(q_diag); written into Phi, Q (n, n)."""
     inv_T = 1.0 / T
     F = np.array(F0, dtype=float).reshape(n, n)

@@ -1,0 +1,322 @@
+"""The Navigator's propagation room: the IMU samples mechanized (strapdown.Strapdown), summed
+into the open covariance interval, and P propagated over each interval that closes (F from
+the interval's mean specific force and attitude, discretized in the compiled kernel or
+error_model.discretize_composed), Q scaled by the learnt process-noise scale, P widened over a
+bridged IMU gap. A mixin of navigator.Navigator, with the open interval's sums (OpenInterval).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import error_model as em
+from . import imu_stream, kernels
+from .strapdown import end_state
+
+
+_HALF_THREE_I = 1.5 * np.eye(3)
+
+
+def _steps(first, x):
+    """x - (first, x[0], x[1], ...): np.diff with a prepended value, without its overhead."""
+    out = np.empty_like(x)
+    out[0] = x[0] - first
+    np.subtract(x[1:], x[:-1], out=out[1:])
+    return out
+
+
+class OpenInterval:
+    """Sums over the mechanized samples since the last covariance epoch t_start: the duration
+    T (s), the specific-force velocity increment in t (m/s), the attitude integral C_b_t dt (s)
+    and, with scale factors, the body-frame f_ib_b dt (m/s) and omega_ib_b dt (rad). What F of
+    the interval is built from: the means f_ib_t = dv_t / T and C = orthonormal(C dt / T).
+    With [imu] gyro_arw_per_vibration also vib_dt = sum of |omega_k - omega_(k-1)|^2 / 2 dt_k
+    ((rad/s)^2 s), whose mean over T is the interval's squared vibration (Navigator._vibration)."""
+    __slots__ = ("t_start", "T", "dv_t", "C_dt", "f_dt", "w_dt", "vib_dt")
+
+    def __init__(self, t_start, T=0.0, dv_t=None, C_dt=None, f_dt=None, w_dt=None, vib_dt=0.0):
+        self.t_start, self.T = t_start, T
+        self.dv_t = np.zeros(3) if dv_t is None else dv_t
+        self.C_dt = np.zeros((3, 3)) if C_dt is None else C_dt
+        self.f_dt = np.zeros(3) if f_dt is None else f_dt
+        self.w_dt = np.zeros(3) if w_dt is None else w_dt
+        self.vib_dt = vib_dt
+
+    def copy(self):
+        return OpenInterval(self.t_start, self.T, self.dv_t, self.C_dt, self.f_dt, self.w_dt,
+                             self.vib_dt)
+
+
+class Propagation:
+    """Mechanization and covariance propagation (module docstring)."""
+
+    def _interval_ends(self, time):
+        """Indices of the samples that end a covariance interval: the first sample at or past
+        covariance_interval after the previous interval's end (the open interval's start)."""
+        ends, t_ref, lo = [], self._open.t_start, 0
+        step = self._interval * (1.0 - 1e-9)
+        if not time[-1] >= t_ref + step:          # no interval ends here (most fixes' chunks)
+            return ends
+        while True:
+            k = lo + int(np.searchsorted(time[lo:], t_ref + step))
+            if k >= len(time):
+                return ends
+            ends.append(k)
+            t_ref, lo = time[k], k + 1
+
+    def _relinearized(self):
+        """Keep the constant parts of F and G for the current gravity linearization; without
+        scale factors G Q G^T does not depend on the attitude (C q I C^T = q I, each sensor's
+        white noise being the same on its three axes), so it is kept whole (_G_iso, _q_iso:
+        G Q G^T = _G_iso diag(_q_iso) _G_iso^T)."""
+        self._F0 = em.constant_part(self.layout, self.strapdown.omega_ie_t, self.strapdown._gravity[2])
+        self._G0 = em.noise_constant_part(self.layout)
+        if not self.layout.motion_coupled:
+            G = em.noise_matrices(self.layout, np.eye(3)[None], constant=self._G0)[0]
+            GQG = (G * self._q_diag) @ G.T
+            assert np.count_nonzero(GQG - np.diag(np.diag(GQG))) == 0
+            self._G_iso, self._q_iso = np.eye(self.layout.n), np.diag(GQG).copy()
+            self._G_iso_kept = None
+
+    def _mechanize(self, time, dtheta_b, dv_b, keep, close_at_end=False, previous_rate=None):
+        """Mechanize consecutive samples from the state, record their rows, add them to the open
+        covariance interval and propagate P over every interval that ends among them (with
+        close_at_end, the last sample ends one too), in one composed step. Returns the rate of
+        the sample before the last one (for a sample split at a measurement, whose second part
+        takes it as `previous_rate`: its rate change is the whole sample's, _vibration)."""
+        state = self._state
+        chunk = self.strapdown.mechanize(state, time, dtheta_b, dv_b, self.strapdown._gravity)
+        self._state = end_state(state, chunk)
+        if previous_rate is None:
+            previous_rate = self._rates[0]
+        rate_before_last = chunk.omega_ib_b[-2] if len(time) > 1 else previous_rate
+        self._rates = (chunk.omega_ib_b[-1], chunk.f_ib_b[-1])
+        kept = np.count_nonzero(keep)      # (ndarray.any costs 3x as much: every fix passes here)
+        if self.recorder is not None and kept:
+            self.recorder.add(time[keep], chunk.C_b_t[keep], chunk.v_tb_t[keep],
+                              chunk.r_tb_t[keep], state.b_a, state.b_g, state.s_a, state.s_g,
+                              state.m_a, state.m_g, self.gate.hold_for_reanchor)
+        if self._epoch_log is not None and kept:
+            self._log_rows(time[keep], chunk.C_b_t[keep], chunk.v_tb_t[keep],
+                           chunk.r_tb_t[keep], state)
+        dt = _steps(state.time, time)
+        vib = None
+        if self._vibration_gain2:
+            # the navigation's first sample has no sample before it: no rate change
+            first = state.time == self._t0
+            vib = self._vibration(chunk.omega_ib_b[0] if first else previous_rate,
+                                  chunk.omega_ib_b, dt)
+        ends = self._interval_ends(time)
+        if close_at_end and (not ends or ends[-1] != len(time) - 1):
+            ends.append(len(time) - 1)
+        ends = np.array(ends, dtype=np.intp)
+        op = self._open
+        scale_factors = self.layout.motion_coupled          # F needs the body-frame f, omega
+        if ends.size == 0 or (ends.size == 1 and ends[0] == len(time) - 1):
+            # every sample joins the open interval; the last one may close it (a measurement
+            # epoch), its length then taken from its ends like the intervals below
+            op.T += float(time[-1] - state.time)
+            op.dv_t = op.dv_t + chunk.dv_t.sum(axis=0)
+            op.C_dt = op.C_dt + dt.dot(chunk.C_b_t.reshape(-1, 9)).reshape(3, 3)
+            if scale_factors:
+                op.f_dt, op.w_dt = op.f_dt + dt @ chunk.f_ib_b, op.w_dt + dt @ chunk.omega_ib_b
+            if vib is not None:
+                op.vib_dt += float(vib.sum())
+            if ends.size:
+                op.T = float(time[-1] - op.t_start)
+                self._close_open()
+            return rate_before_last
+        C_dt = chunk.C_b_t * dt[:, None, None]
+        f_dt = chunk.f_ib_b * dt[:, None] if scale_factors else None
+        w_dt = chunk.omega_ib_b * dt[:, None] if scale_factors else None
+        starts = np.concatenate(([0], ends[:-1] + 1))
+        upto = int(ends[-1]) + 1
+        dv_k = np.add.reduceat(chunk.dv_t[:upto], starts, axis=0)
+        C_k = np.add.reduceat(C_dt[:upto], starts, axis=0)
+        t_end = time[ends]
+        T = _steps(op.t_start, t_end)
+        dv_k[0] += op.dv_t
+        C_k[0] += op.C_dt
+        if scale_factors:
+            f_k = np.add.reduceat(f_dt[:upto], starts, axis=0)
+            w_k = np.add.reduceat(w_dt[:upto], starts, axis=0)
+            f_k[0] += op.f_dt
+            w_k[0] += op.w_dt
+        else:
+            f_k = w_k = None
+        vib_k = None
+        if vib is not None:
+            vib_k = np.add.reduceat(vib[:upto], starts)
+            vib_k[0] += op.vib_dt
+        self._propagate(t_end, T, dv_k, C_k, f_k, w_k, state, vib_k)
+        rest = slice(upto, None)
+        self._open = OpenInterval(
+            float(t_end[-1]), float(time[-1] - t_end[-1]), chunk.dv_t[rest].sum(axis=0),
+            C_dt[rest].sum(axis=0), None if f_dt is None else f_dt[rest].sum(axis=0),
+            None if w_dt is None else w_dt[rest].sum(axis=0),
+            0.0 if vib is None else float(vib[rest].sum()))
+        return rate_before_last
+
+    @staticmethod
+    def _vibration(previous_rate, omega_ib_b, dt):
+        """Each sample's |omega_k - omega_(k-1)|^2 / 2 dt_k ((rad/s)^2 s): omega_ib_b (n, 3) the
+        corrected rates of the samples, previous_rate (3,) the one before them, dt (n,) s. Summed
+        over an interval and divided by its length, the squared vibration v^2 (for white rate
+        noise of 1-sigma sigma per axis, 3 sigma^2)."""
+        step = np.diff(omega_ib_b, axis=0, prepend=np.asarray(previous_rate, float)[None])
+        return 0.5 * np.einsum("ij,ij->i", step, step) * dt
+
+    def _log_rows(self, time, C_b_t, v_tb_t, r_tb_t, state):
+        """The solution epochs just mechanized, for the epoch log: their time and nominal
+        C_b_t, v_tb_t, r_tb_t (before any update at their time) and the biases (and scale
+        factors) they were mechanized with. Keyed by the last row's time, so that every event
+        the log has handed out is at or before the latest key handed out (_emit_log)."""
+        event = {"type": "rows", "time": time, "C_b_t": C_b_t, "v_tb_t": v_tb_t,
+                 "r_tb_t": r_tb_t, "b_a": state.b_a.copy(), "b_g": state.b_g.copy()}
+        if self.layout.scale_factors:
+            event["s_a"], event["s_g"] = state.s_a.copy(), state.s_g.copy()
+        for block in self.layout.misalignment_blocks:
+            event[block] = getattr(state, block).copy()
+        self._log_event(float(time[-1]), event)
+
+    def _close_open(self):
+        """End the open covariance interval at the state's time (a measurement epoch, a gap's
+        end, the end of the input)."""
+        op = self._open
+        if op.T <= 0.0:
+            return
+        one = lambda v: v[None]
+        self._propagate(np.array([self._state.time]), np.array([op.T]), one(op.dv_t),
+                        one(op.C_dt), one(op.f_dt), one(op.w_dt), self._state,
+                        self._open_vibration(op))
+        self._open = OpenInterval(self._state.time)
+
+    def _open_vibration(self, op):
+        """The open interval's vib_dt as the one-interval array _interval_matrices takes, or
+        None without [imu] gyro_arw_per_vibration."""
+        return np.array([op.vib_dt]) if self._vibration_gain2 else None
+
+    def _interval_matrices(self, T, dv_t, C_dt, f_dt, w_dt, state, vib_dt=None):
+        """(Phi_0k, Q_0k) composed over consecutive intervals of lengths T (m,) from the sums
+        of OpenInterval: F from the mean specific force and the mean attitude. With vib_dt (m,)
+        ([imu] gyro_arw_per_vibration) the gyro white-noise PSD of each interval is
+        q_g + gain^2 vib_dt / T: without scale factors or misalignment G Q G^T stays diagonal
+        (_G_iso), the attitude rows' PSD that figure for one interval, or 1 with G's attitude
+        diagonal its square root for several; otherwise the general G's gyro white-noise
+        columns are scaled by that square root (their PSD 1)."""
+        layout = self.layout
+        q_gyro = (None if vib_dt is None
+                  else self._q_diag[em.W_G][0] + self._vibration_gain2 * vib_dt * (1.0 / T))
+        if not layout.motion_coupled:
+            q_iso = self._q_iso
+            if q_gyro is not None:
+                q_iso = q_iso.copy()
+                q_iso[em.PSI] = q_gyro[0] if len(T) == 1 else 1.0
+        if len(T) == 1 and not layout.motion_coupled:
+            # one interval (every measurement epoch): F from its constant part and the sums
+            # (system_matrices' equations) and G Q G^T = diag(q_iso), in one kernel call
+            n = layout.n
+            Phi_0, Q_0 = np.empty((1, n, n)), np.empty((1, n, n))
+            kernels.interval(n, self._F0, dv_t[0], C_dt[0], float(T[0]), q_iso, Phi_0[0],
+                             Q_0[0])
+            return Phi_0, Q_0
+        inv_T = 1.0 / T
+        f_ib_t = dv_t * inv_T[:, None]
+        C = C_dt * inv_T[:, None, None]
+        C = C @ (_HALF_THREE_I - 0.5 * np.swapaxes(C, 1, 2) @ C)     # orthonormalized mean
+        if layout.motion_coupled:
+            F = em.system_matrices(layout, C, f_ib_t, None, None, f_dt * inv_T[:, None],
+                                   w_dt * inv_T[:, None], state.s_a, state.s_g, constant=self._F0,
+                                   m_a=state.m_a, m_g=state.m_g)
+            G = em.noise_matrices(layout, C, state.s_a, state.s_g, constant=self._G0,
+                                  m_a=state.m_a, m_g=state.m_g)
+            q = self._q_diag
+            if q_gyro is not None:
+                q = q.copy()
+                q[em.W_G] = 1.0
+                G[:, :, em.W_G] *= np.sqrt(q_gyro)[:, None, None]
+            return em.discretize_composed(F, G, q, T)
+        F = em.system_matrices(layout, C, f_ib_t, None, None, constant=self._F0)
+        G = self._G_iso_stack(len(T))
+        if q_gyro is not None:
+            G = G.copy()
+            root = np.sqrt(q_gyro)
+            for i in range(3):
+                G[:, i, i] = root
+        return em.discretize_composed(F, G, q_iso, T)
+
+    def _G_iso_stack(self, m):
+        """_G_iso repeated m times (m, n, n), contiguous: a prefix of a kept stack, grown by
+        doubling (discretize_composed would otherwise copy a broadcast G at every call)."""
+        stack = self._G_iso_kept
+        if stack is None or len(stack) < m:
+            grown = max(m, 16 if stack is None else 2 * len(stack))
+            stack = self._G_iso_kept = np.repeat(self._G_iso[None], grown, axis=0)
+        return stack[:m]
+
+    def _propagate(self, t_end, T, dv_t, C_dt, f_dt, w_dt, state, vib_dt=None):
+        """P over consecutive complete intervals ending at t_end (m,): one composed predict, the
+        covariance of the rows inside them, the log event."""
+        Phi_0, Q_0 = self._interval_matrices(T, dv_t, C_dt, f_dt, w_dt, state, vib_dt)
+        Q_0 = self._scaled_Q(Q_0)
+        P0 = self.filter.P
+        if self._epoch_log is not None:
+            self._log_event(float(t_end[-1]), {
+                "type": "propagate", "start": self._t_cov, "times": t_end.copy(), "Phi": Phi_0,
+                "Q": Q_0, "P_start": P0.copy()})
+        self.filter.predict(Phi_0[-1], Q_0[-1])
+        if self.recorder is not None:
+            index = self._compact_index
+            ends = self.filter.P.ravel()[index][None]      # P at the last end: the filter's
+            if len(T) > 1:                                 # at the others: Phi_0k P0 Phi_0k^T + Q_0k
+                P_k = Phi_0[:-1] @ P0 @ np.swapaxes(Phi_0[:-1], 1, 2) + Q_0[:-1]
+                P_k = 0.5 * (P_k + np.swapaxes(P_k, 1, 2))
+                ends = np.vstack((P_k.reshape(len(T) - 1, -1)[:, index], ends))
+            self.recorder.fill(self._t_cov, P0.ravel()[index], t_end, ends)
+        self._t_cov = float(t_end[-1])
+
+    def _covariance_now(self):
+        """P at the state's time: the committed P propagated over the open interval (a copy)."""
+        op = self._open
+        if op.T <= 0.0:
+            return self.filter.P.copy()
+        one = lambda v: v[None]
+        Phi_0, Q_0 = self._interval_matrices(np.array([op.T]), one(op.dv_t), one(op.C_dt),
+                                             one(op.f_dt), one(op.w_dt), self._state,
+                                             self._open_vibration(op))
+        P = Phi_0[0] @ self.filter.P @ Phi_0[0].T + self._scaled_Q(Q_0)[0]
+        return 0.5 * (P + P.T)
+
+    def _scaled_Q(self, Q):
+        """Q (m, n, n) with the IMU's states' block times the learnt process-noise scale
+        (adaptive.py; the augmented states, e.g. the fixes' correlated error, keep theirs)."""
+        alpha = self.gate.scales.alpha
+        if alpha == 1.0:
+            return Q
+        Q = Q.copy()
+        ns = self.layout.n_sensor
+        Q[:, :ns, :ns] *= alpha
+        return Q
+
+    def _inflate_for_gap(self, gap: imu_stream.Gap):
+        """Add a bridged gap's constant-rate uncertainty to P at its end: psi by sigma_omega T,
+        v by sigma_f T, r by sigma_f T^2 / 2 (body axes, rotated to t)."""
+        T = gap.length
+        # the rate scatter before the gap, or at least the change the vehicle's dynamics allow
+        # over it (the bridge holds one rate: its angle error grows as accel T^2 / 2)
+        omega_T = np.maximum(gap.omega_std, imu_stream.ANGULAR_ACCEL_ALLOWANCE * T / 2.0) * T
+        f_T = np.maximum(gap.f_std, imu_stream.JERK_ALLOWANCE * T / 2.0) * T
+        C = self._state.C_b_t
+        P = self.filter.P.copy()
+        P[em.PSI, em.PSI] += (C * omega_T ** 2) @ C.T
+        P[em.VEL, em.VEL] += (C * f_T ** 2) @ C.T
+        P[em.POS, em.POS] += (C * (f_T * T / 2.0) ** 2) @ C.T
+        self.filter.P = P
+        if T > self.config.max_imu_gap:
+            # past [imu] max_gap the bridge is not trusted: the fixes from here on are held
+            # until they show where the INS is (a re-anchor, reanchor.py), the yaw with them;
+            # those held inside the gap judged the bridge, not the INS, and are forgotten
+            self.gate.hold_for_reanchor = True
+            self.gate.track.restart()
+        if self._epoch_log is not None:
+            self._log_event(self._t_cov, {"type": "widen", "time": self._t_cov,
+                                          "reason": "imu_gap", "P": P.copy()})

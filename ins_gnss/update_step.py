@@ -1,0 +1,288 @@
+"""The Navigator's update room: the measurements of one epoch gated, learnt from (the noise
+scales), down-weighted (the robust update), re-anchored on when the fixes agree with each other
+but not with the INS, applied together in one filterpy update and fed back (closed loop), and
+a numerical failure kept from escaping. A mixin of navigator.Navigator: the methods work on
+the Navigator's own state (its docstring: "How a run is processed").
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import error_model as em
+from .filter import solve
+from .gating import ACCEPT, RECOVER, REJECT, huber_limit
+from .measurements.base import ImuContext, padded
+from .reanchor import (HOLD_SETTLE, HOLD_YAW_STD, REANCHOR, TrackFix,
+                       attitude_from_velocity_changes, reanchor_covariance, tilt_part)
+
+
+_TIME_EPS = 1e-9               # s: times closer than this are the same epoch
+_GNSS_KINDS = ("gnss_position", "gnss_velocity")
+
+
+class UpdateStep:
+    """The epoch's measurement update (module docstring)."""
+
+    def _apply_due(self):
+        """Apply the pending measurements at the state's time (one epoch, one filter update)."""
+        t_state = self._state.time
+        if not self._pending or self._pending[0][0] > t_state + _TIME_EPS:
+            return
+        batch = []
+        while self._pending and self._pending[0][0] <= t_state + _TIME_EPS:
+            batch.append(self._pending.pop(0))
+        self._close_open()
+        self._update_safely([e[2] for e in batch])
+        self._history.extend(batch)
+        if self.recorder is not None:
+            self.recorder.replace_last(self._state, self.filter.P.ravel()[self._compact_index],
+                                       self.gate.hold_for_reanchor)
+
+    def _update_safely(self, measurements):
+        """_update, or where it fails numerically (a singular innovation covariance, a
+        non-finite state or P after it) the state, P, the gate's memory and the logs as they
+        were before it, each measurement recorded as refused (nis nan) and the reason kept in
+        `numerical_refusals` (time, kind, reason): the run goes on without them."""
+        saved = (self._state, self.filter.P.copy(), self.gate.snapshot(), len(self.updates),
+                 len(self._log), self.recoveries, self._aux_time)
+        try:
+            self._update(measurements)
+            s = self._state
+            if not (np.isfinite(self.filter.P).all() and np.isfinite(s.C_b_t).all()
+                    and np.isfinite(s.v_tb_t).all() and np.isfinite(s.r_tb_t).all()):
+                raise np.linalg.LinAlgError("the update gave a non-finite state or covariance")
+        except np.linalg.LinAlgError as error:
+            (self._state, P, gate, n_updates, n_log, self.recoveries,
+             self._aux_time) = saved
+            self.filter.P = P
+            self.gate.restore(gate)
+            del self.updates[n_updates:]
+            del self._log[n_log:]
+            t = self._state.time
+            for m in measurements:
+                size = getattr(m, "size", 3)
+                self.updates.append(t, getattr(m, "index", -1), math.nan, size,
+                                    np.full(size, math.nan), False, False, 1.0,
+                                    getattr(m, "kind", ""), self.gate.scales.alpha, 1.0)
+                self.numerical_refusals.append((t, getattr(m, "kind", ""), str(error)))
+
+    def _aux_now(self, t):
+        """The augmented states' nominal values at t (Gauss-Markov means decay as exp(-dt/tau))."""
+        aux = self._state.aux
+        if not aux or t == self._aux_time:
+            return aux
+        dt = t - self._aux_time
+        return {a.name: aux[a.name] * math.exp(-dt * a.decay_rate) for a in self.layout.augmented}
+
+    def _update(self, measurements):
+        """Gate each measurement of one epoch on its own NIS (all on the prior P, R scaled by
+        the learnt noise scale), learn the scales from every innovation, accepted or not,
+        down-weight the large accepted ones (robust update), re-anchor on the fixes when they
+        agree with each other but not with the INS (reanchor.py), apply the accepted ones
+        together in one filterpy update and feed the estimate back."""
+        t = self._state.time
+        state = self._state if not self._state.aux else self._state.with_aux(self._aux_now(t))
+        layout = self.layout
+        ctx = ImuContext(t, state.C_b_t, self._rates[0], self._rates[1], self.strapdown.omega_ie_t,
+                         self.frame, layout)
+        parts = []
+        for m in measurements:
+            dz, H, R = m.innovation(state, ctx)
+            parts.append((m, np.asarray(dz, float).ravel(), padded(H, layout.n),
+                          np.asarray(R, float)))
+        H_all = parts[0][2] if len(parts) == 1 else np.concatenate([p[2] for p in parts])
+        P = self.filter.P
+        HPHt = H_all.dot(P).dot(H_all.T)
+        gate = self.gate
+        scales = gate.scales
+        # inside a bridged IMU gap (its end not reached yet) the INS is the bridge: a fix there
+        # teaches the noise scales nothing, and past [imu] max_gap it is held for the re-anchor
+        in_gap = any(g.start < t <= g.end + _TIME_EPS for g in self._pending_gaps)
+        if in_gap and any(g.length > self.config.max_imu_gap and g.start < t
+                          for g in self._pending_gaps) and not gate.hold_for_reanchor:
+            gate.hold_for_reanchor = True
+            gate.track.restart()
+        outcomes, row = [], 0
+        for m, dz, H, R in parts:
+            kind, dof = m.kind, dz.size
+            S = HPHt[row:row + dof, row:row + dof] + R
+            row += dof
+            ratio = gate.ratio(kind)
+            scale = gate.noise_scale(kind)
+            if all(map(math.isfinite, dz.tolist())):       # (np.isfinite().all(): 4x)
+                nis_file = float(dz.dot(solve(S, dz)))
+                if scale != 1.0:
+                    S = S + (scale - 1.0) * R
+                nis = nis_file if scale == 1.0 else float(dz.dot(solve(S, dz)))
+                if gate.hold_for_reanchor and kind in _GNSS_KINDS:
+                    decision = REJECT                       # held until the re-anchor
+                else:
+                    decision = gate.decide(kind, t, nis, dof, nis_file, ratio,
+                                           getattr(m, "gated", True), hasattr(m, "widen"))
+            else:
+                nis_file = nis = math.nan
+                decision = REJECT
+            outcomes.append([m, dz, H, R if scale == 1.0 else R * scale, S, nis, decision,
+                             scale, 1.0])
+        alpha_before = scales.alpha
+        verdict, position = self._follow_track(outcomes, state)
+        if verdict == REANCHOR and in_gap:
+            verdict = None                  # the INS is still the bridge: no anchor yet
+        for m, dz, H, R, S, nis, decision, scale, _ in outcomes:
+            learnable = not in_gap and not (gate.hold_for_reanchor and m.kind in _GNSS_KINDS) \
+                and not (m.kind == "gnss_position" and gate.track.broken)
+            scales.learn(m.kind, t, dz, S, nis, decision != REJECT, learnable)
+        if scales.alpha > alpha_before:
+            # Q's scale grew: so does the IMU states' P at once, by the root of the factor (the
+            # steady state's order), so that S answers now and the scale does not overshoot
+            P = P.copy()
+            ns = layout.n_sensor
+            P[:ns, :ns] *= math.sqrt(scales.alpha / alpha_before)
+            if self._epoch_log is not None:
+                self._log_event(t, {"type": "widen", "time": t, "reason": "process_noise",
+                                    "P": P.copy()})
+        extra = []
+        if verdict == REANCHOR:
+            P = self._reanchor(P, outcomes, position, extra)
+        for o in outcomes:
+            m, dz, H, R, S, nis, decision, scale, _ = o
+            if decision == ACCEPT and self._robust and nis > huber_limit(dz.size):
+                o[8] = math.sqrt(huber_limit(dz.size) / nis)     # Huber: R / weight
+            self.updates.append(t, getattr(m, "index", -1), nis, dz.size, dz,
+                                decision != REJECT, decision == RECOVER, scale, m.kind,
+                                scales.alpha, o[8])
+            if decision == RECOVER and verdict != REANCHOR:
+                P = m.widen(P, dz, layout)
+                self.recoveries += 1
+                if self._epoch_log is not None:
+                    self._log_event(t, {"type": "widen", "time": t, "reason": "gate_recovery",
+                                        "kind": m.kind, "P": np.array(P, float)})
+        used = [(o[1], o[2], o[3] if o[8] == 1.0 else o[3] / o[8]) for o in outcomes
+                if o[6] != REJECT] + extra
+        if P is not self.filter.P:       # widened (Q's scale, a recovery, a re-anchor)
+            self.filter.P = P
+        if not used:
+            return
+        if len(used) == len(parts) and all(o[2] is p[2] for o, p in zip(outcomes, parts)):
+            H = H_all
+            dz = used[0][0] if len(used) == 1 else np.concatenate([u[0] for u in used])
+        else:
+            dz = np.concatenate([u[0] for u in used])
+            H = np.concatenate([u[1] for u in used])
+        if len(used) == 1:
+            R = used[0][2]
+        else:
+            R = np.zeros((dz.size, dz.size))
+            k = 0
+            for u in used:
+                size = u[0].size
+                R[k:k + size, k:k + size] = u[2]
+                k += size
+        P_prior = self.filter.P.copy() if self._epoch_log is not None else None
+        dx = self.filter.update(dz, H, R)
+        self._state = state.corrected(dx, layout)
+        self._aux_time = t
+        if position is not None and position.v_ins is not None:
+            position.v_ins_post = self._state.v_tb_t
+        velocity = gate.track.last_velocity
+        if velocity is not None and velocity.time == t:     # made by this epoch
+            velocity.v_ins_post = self._state.v_tb_t
+        if self._epoch_log is not None:
+            self._log_event(t, {"type": "update", "time": t, "P_prior": P_prior,
+                                "P_post": self.filter.P.copy(), "dx": dx, "dz": dz, "H": H,
+                                "R": R})
+
+    def _follow_track(self, outcomes, state):
+        """Add this epoch's GNSS fix to the fixes' own track (reanchor.FixTrack): the position
+        part with the velocity part of the same fix (kept from its own, earlier epoch when
+        [gnss] velocity_latency applies it there). Returns (the track's verdict or None, the
+        position part's TrackFix or None)."""
+        track = self.gate.track
+        position = None
+        for m, dz, H, R, S, nis, decision, scale, _ in outcomes:
+            if m.kind == "gnss_velocity":
+                track.last_velocity = TrackFix(m.time, v=m.v_ta_t, Rv=R, v_ins=state.v_tb_t,
+                                               index=m.index)
+            elif m.kind == "gnss_position":
+                position = (m, dz, R, decision)
+        if position is None:
+            return None, None
+        m, dz, R, decision = position
+        fix = TrackFix(m.time, p=m.r_ta_t, Rp=R if m.L_correlated is None
+                       else R + m.L_correlated @ m.L_correlated.T, dz_p=dz, index=m.index)
+        v = track.last_velocity
+        if v is not None and (v.index == m.index if m.index >= 0
+                              else abs(v.time + self.config.gnss_velocity_latency - m.time)
+                              < 1e-6):
+            fix.v, fix.Rv, fix.v_ins, fix.v_ins_post = v.v, v.Rv, v.v_ins, v.v_ins_post
+        if decision != REJECT:
+            track.accepted(fix)
+            return None, fix
+        return track.rejected(fix, self.gate.hold_for_reanchor), fix
+
+    def _reanchor(self, P, outcomes, fix, extra):
+        """The re-anchor (reanchor.py): P widened, the epoch's GNSS parts accepted (as
+        recoveries), a yaw pseudo-measurement appended to `extra` where the run shows the yaw;
+        the gate's memory of the run forgotten. Returns the widened P."""
+        gate = self.gate
+        velocity = next(((o[1], o[3]) for o in outcomes if o[0].kind == "gnss_velocity"), None)
+        run = gate.track.run
+        P = reanchor_covariance(P, self._prior_variance, fix, run, velocity)
+        attitude = attitude_from_velocity_changes(run)
+        shown = attitude is not None and attitude[2][2] and attitude[1][2] <= HOLD_YAW_STD
+        holding = gate.hold_for_reanchor and not shown \
+            and run[-1].time - run[0].time < HOLD_SETTLE
+        if holding:
+            # the attitude stays as it is while held: the fixes do not move it through the
+            # lever arm's attitude terms, so the run's velocity changes see one attitude
+            ps = em.PSI
+            for o in outcomes:
+                if o[0].kind in _GNSS_KINDS:
+                    o[2] = o[2].copy()
+                    o[2][:, ps] = 0.0
+            if attitude is not None and attitude[2][2] and abs(attitude[0][2]) > 3.0 * \
+                    attitude[1][2]:
+                # the yaw shows, not yet to HOLD_YAW_STD: take it as far as it shows, and start
+                # the run again from the attitude corrected
+                psi, sigma, _ = attitude
+                H = np.zeros((3, self.layout.n))
+                H[np.arange(3), ps.start + np.arange(3)] = 1.0
+                P[ps, ps] += np.diag(psi ** 2)
+                extra.append((psi, H, np.diag(sigma ** 2)))
+                gate.track.run = [fix]
+            elif attitude is not None:
+                # gravity shows the tilt long before the turns show the yaw: level the INS now
+                # (the tilt part of the attitude error), and start the run again from here
+                psi_t = tilt_part(attitude[0])
+                sigma_t = attitude[1][:2]
+                if np.any(np.abs(psi_t[:2]) > 3.0 * sigma_t):
+                    H = np.zeros((2, self.layout.n))
+                    H[[0, 1], [ps.start, ps.start + 1]] = 1.0
+                    P[ps.start, ps.start] += psi_t[0] ** 2
+                    P[ps.start + 1, ps.start + 1] += psi_t[1] ** 2
+                    extra.append((psi_t[:2], H, np.diag(sigma_t ** 2)))
+                    gate.track.run = [fix]
+        elif attitude is not None:
+            psi, sigma, observed = attitude
+            rows = np.flatnonzero(observed)
+            H = np.zeros((rows.size, self.layout.n))
+            H[np.arange(rows.size), em.PSI.start + rows] = 1.0
+            for r in rows:
+                P[em.PSI.start + r, em.PSI.start + r] += psi[r] ** 2
+            extra.append((psi[rows], H, np.diag(sigma[rows] ** 2)))
+        for o in outcomes:
+            if o[0].kind in _GNSS_KINDS:
+                o[6] = RECOVER
+        gate.scales.forget_pairs()
+        gate.reset_kinds()
+        if not holding:                  # (holding: the run goes on, to show the yaw)
+            gate.track.forget()
+            gate.hold_for_reanchor = False
+        gate.reanchors += 1
+        if self._epoch_log is not None:
+            t = self._state.time
+            self._log_event(t, {"type": "widen", "time": t, "reason": "reanchor",
+                                "P": np.array(P, float)})
+        return P
