@@ -51,6 +51,11 @@ ACCEL_ALLOWANCE = 2.0          # m/s^2, what the trapezoid rule misses over a fi
 MAX_RUN = 64                   # fixes kept per run
 MAX_YAW_STD = math.radians(15.0)   # rad: beyond this the fixes do not show the yaw
 MIN_YAW_STD = math.radians(0.5)    # rad: floor of the yaw pseudo-measurement's sigma
+MIN_WAHBA_PAIRS = 5            # velocity pairs before the attitude is solved from them
+INS_CHANGE_STD = 0.1           # m/s: what the INS's own velocity change over a pair misses
+                               # (residual tilt times g, accelerometer bias, latency)
+COURSE_SPEED = 3.0             # m/s: above this a held fix's course gives the yaw a start
+COURSE_YAW_STD = math.radians(10.0)    # rad: sideslip, crab, lever arm of that start
 HOLD_SETTLE = 120.0            # s: a hold that has not shown the yaw by then ends without it
 HOLD_YAW_STD = math.radians(5.0)   # rad: a hold ends once the fixes show the yaw this well
 MAX_ATTITUDE_STD = math.radians(45.0)   # rad: a re-anchor's attitude sigma at most (beyond,
@@ -156,10 +161,10 @@ def attitude_from_velocity_changes(run):
         u_ins.append(b.v_ins - (a.v_ins if a.v_ins_post is None else a.v_ins_post) - gravity)
         noise.append(0.5 * (np.trace(a.Rv) + np.trace(b.Rv)) / 3.0 * 2.0)
         dt.append(step)
-    if len(u_fix) < 3:
+    if len(u_fix) < MIN_WAHBA_PAIRS:
         return None
     u_fix, u_ins, w = np.array(u_fix), np.array(u_ins), np.array(dt)
-    sigma_u = math.sqrt(float(np.mean(noise)) + 1e-4)
+    sigma_u = math.sqrt(float(np.mean(noise)) + INS_CHANGE_STD ** 2)
     sigma_tilt = sigma_u / (float(np.linalg.norm(G_FOR_ATTITUDE)) * math.sqrt(float(w @ w)))
     excitation = float(np.sum(u_fix[:, :2] ** 2))
     sigma_yaw = sigma_u / math.sqrt(excitation) if excitation > 0.0 else math.inf
@@ -206,16 +211,18 @@ class FixTrack:
     broken: bool = False
     last_velocity: TrackFix | None = None   # the latest velocity part, for its fix's position
     before_accepted: TrackFix | None = None  # the accepted fix before last_accepted
+    course_applied: bool = False            # a hold has taken the course as its first yaw
 
     def copy(self) -> "FixTrack":
         return FixTrack(self.last_accepted, list(self.run), self.broken, self.last_velocity,
-                        self.before_accepted)
+                        self.before_accepted, self.course_applied)
 
     def restart(self):
         """Forget the track (after an IMU gap the INS is not to be compared with it)."""
         self.last_accepted = self.before_accepted = None
         self.run = []
         self.broken = False
+        self.course_applied = False
 
     def accepted(self, fix: TrackFix):
         self.before_accepted = self.last_accepted

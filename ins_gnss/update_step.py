@@ -14,7 +14,8 @@ from . import error_model as em
 from .filter import solve
 from .gating import ACCEPT, RECOVER, REJECT, huber_limit
 from .measurements.base import ImuContext, padded
-from .reanchor import (HOLD_SETTLE, HOLD_YAW_STD, REANCHOR, TrackFix,
+from .reanchor import (COURSE_SPEED, COURSE_YAW_STD, HOLD_SETTLE, HOLD_YAW_STD, REANCHOR,
+                       TrackFix,
                        attitude_from_velocity_changes, reanchor_covariance, tilt_part)
 
 
@@ -242,7 +243,22 @@ class UpdateStep:
                 if o[0].kind in _GNSS_KINDS:
                     o[2] = o[2].copy()
                     o[2][:, ps] = 0.0
-            if attitude is not None and attitude[2][2] and abs(attitude[0][2]) > 3.0 * \
+            track = gate.track
+            speed = 0.0 if fix.v is None else math.hypot(fix.v[0], fix.v[1])
+            if not track.course_applied and speed > COURSE_SPEED:
+                # the first held fix that moves: the course over ground as the yaw, within
+                # COURSE_YAW_STD (a vehicle goes where its x axis points, as the alignment takes
+                # it: alignment.yaw_from_gnss); the velocity changes confirm or correct it
+                C = self._state.C_b_t
+                psi_z = math.remainder(math.atan2(fix.v[1], fix.v[0])
+                                       - math.atan2(C[1, 0], C[0, 0]), 2.0 * math.pi)
+                H = np.zeros((1, self.layout.n))
+                H[0, ps.start + 2] = 1.0
+                P[ps.start + 2, ps.start + 2] += psi_z ** 2
+                extra.append((np.array([psi_z]), H, np.array([[COURSE_YAW_STD ** 2]])))
+                track.course_applied = True
+                track.run = [fix]
+            elif attitude is not None and attitude[2][2] and abs(attitude[0][2]) > 3.0 * \
                     attitude[1][2]:
                 # the yaw shows, not yet to HOLD_YAW_STD: take it as far as it shows, and start
                 # the run again from the attitude corrected
