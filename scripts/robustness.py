@@ -106,13 +106,19 @@ def rtklib():
     with every fix, and inside the source's 15 s outages (gnss_outages.csv)."""
     folder = REPO / "data" / "real" / "rtklibexplorer_drive"
     reference = io.read_table(folder / "reference.csv")
-    for name in ("gnss.csv", "gnss_outages.csv"):
+    runs = (("gnss.csv", "", False), ("gnss_outages.csv", "", False),
+            ("gnss_outages.csv", "\n[vehicle]\nnon_holonomic = true\n", False),
+            ("gnss_outages.csv", "", True))
+    for name, extra, smooth in runs:
         with tempfile.TemporaryDirectory() as tmp:
             solution = Path(tmp) / "solution.csv"
+            config = Path(tmp) / "config.toml"
+            config.write_text((folder / "config_datasheet.toml").read_text() + extra)
+            label = ("" if not extra else ", non_holonomic") + (", smoothed" if smooth else "")
             try:
-                summary = pipeline.run_files(folder / "imu.csv", folder / name,
-                                             folder / "config_datasheet.toml", solution,
-                                             log=None, warn=_io.StringIO())
+                summary = pipeline.run_files(folder / "imu.csv", folder / name, config,
+                                             solution, log=None, warn=_io.StringIO(),
+                                             smooth=smooth)
             except InputError as error:
                 print(f"rtklib {name}: exit 2: {error}")
                 continue
@@ -127,7 +133,7 @@ def rtklib():
                 g = io.read_gnss(folder / name).time
                 gaps = np.flatnonzero(np.diff(g) > 5.0)
                 inside = np.any([(al.time > g[k]) & (al.time < g[k + 1]) for k in gaps], axis=0)
-                print(f"rtklib datasheet, the source's {gaps.size} outages: horizontal RMS "
+                print(f"rtklib datasheet{label}, the source's {gaps.size} outages: horizontal RMS "
                       f"inside them {np.sqrt(np.mean(h[inside] ** 2)):.2f} m, worst "
                       f"{h[inside].max():.1f} m")
 
