@@ -2,7 +2,7 @@
 states, optional scale-factor states and measurement-only augmented states), Phi and Q_d.
 
 State x = [delta_psi_tb_t, delta_v_tb_t, delta_r_tb_t, delta_b_a, delta_b_g], truth minus
-estimate (MATH.md), optionally followed by [delta_s_a, delta_s_g] (scale factors) and by the
+estimate (docs/math.md, Eq. 1-2), optionally followed by [delta_s_a, delta_s_g] (scale factors) and by the
 augmented blocks of measurements (StateLayout). Continuous-time dynamics, x_dot = F x + G w,
 w = [w_a, w_g, w_ba, w_bg(, w_sa, w_sg)(, w_aug...)]:
 
@@ -27,7 +27,7 @@ keeps the turn-on part (its variance never decreases without measurements) and i
 have variance 2 sigma_gm^2 dt / tau, exactly the Gauss-Markov part's for dt << tau and an upper
 bound of the true 2 sigma_gm^2 (1 - exp(-dt / tau)) beyond: conservative, never optimistic.
 
-Scale factors (optional, diagonal, dimensionless; MATH.md's "further states"). Sensor model
+Scale factors (optional, diagonal, dimensionless; docs/math.md, Eq. 7-10). Sensor model
 f~ = (I + diag(s_a)) f + b_a + w_a, omega~ = (I + diag(s_g)) omega + b_g + w_g; the strapdown
 corrects f^ = (f~ - b^_a) / (1 + s^_a) elementwise (same for the gyro). With delta s = s - s^,
 to first order f - f^ = -D_a (delta_b_a + w_a) - D_a diag(f^) delta_s_a, D_a = diag(1 / (1 + s^_a)),

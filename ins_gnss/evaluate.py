@@ -3,7 +3,7 @@
 What is computed
 ----------------
 Errors are **solution minus truth** (the estimate's error as a user sees it; note the filter's
-error *state* is truth minus estimate, MATH.md).
+error *state* is truth minus estimate, docs/math.md, Eq. 1).
 
 * Selection: `skip` s after the solution's first epoch (the filter's convergence) and the epochs
   outside `window` (START, END absolute times) are left out of every figure.

@@ -274,7 +274,7 @@ def latency_note(config, gnss: GnssData) -> str | None:
     return (f"{gnss.path}: the velocity columns lag the positions by {found.latency:.3f} +- "
             f"{found.standard_error:.3f} s over {found.pairs} consecutive fixes (configured "
             f"[gnss] velocity_latency = {configured:g} s); set velocity_latency = "
-            f"{found.latency:.3f} (README, \"GNSS velocity latency\")")
+            f"{found.latency:.3f} (docs/validation.md, \"GNSS velocity latency\")")
 
 
 def radian_box(gnss: GnssData) -> Finding | None:

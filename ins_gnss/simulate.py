@@ -591,7 +591,7 @@ class TruthData:
 @dataclass
 class SimulationResult:
     """A whole scenario: IMU, GNSS and truth arrays, the frame, the error model and its draw,
-    and the config document (datasheet units, INTERFACE.md keys only)."""
+    and the config document (datasheet units, docs/formats.md keys only)."""
     profile: Profile
     frame: frames.TangentialFrame
     t0: float
@@ -876,7 +876,7 @@ def _gnss_fixes(path, tau_gnss, t0, lever, sigmas, windows, streams, with_veloci
 
 
 def _config_document(model, lever, truth, attitude_std, velocity_std, perturb, rng, origin):
-    """The INTERFACE.md config (datasheet units) for the filter; initial values at the first row."""
+    """The docs/formats.md config (datasheet units) for the filter; initial values at the first row."""
     attitude = truth.euler_deg[0].copy()
     velocity = truth.states.v_eb_n[0].copy()
     z_att, z_vel = rng.standard_normal(3), rng.standard_normal(3)
@@ -916,7 +916,7 @@ def _toml_value(value):
 
 def config_toml(result: SimulationResult, include_origin=True) -> str:
     """The config document as TOML text, with a comment naming the simulated error terms the
-    INTERFACE.md keys cannot express."""
+    docs/formats.md keys cannot express."""
     unmodelled = result.imu_errors.unmodelled_terms()
     lines = [f"# ins-gnss simulate: profile {result.profile.name}, seed {result.seed}, "
              f"t0 {result.t0!r} s",

@@ -2,7 +2,7 @@
 pass over the Navigator's epoch log, stored on disk.
 
 Why a derivation. The forward filter feeds every estimate back into the nominal state and resets
-the error state to zero (MATH.md, closed loop), so the stored covariances refer to errors about a
+the error state to zero (docs/math.md, Eq. 36), so the stored covariances refer to errors about a
 nominal that jumps at every update. A textbook RTS pass over (x = 0, P-, P+, Phi) then smooths
 nothing, and one that treats the fed-back estimates as open-loop states mixes errors about
 different nominals. pyins' smoother (before its 1.0) re-referenced the recorded error states to

@@ -202,7 +202,7 @@ def quality_flags(pos_std_n, pos_std_e, position_std_bound, held=None):
 
 
 def to_user_frames(frame: frames.TangentialFrame, data, position_std_bound=None):
-    """Convert recorded t-frame arrays into the solution columns of INTERFACE.md.
+    """Convert recorded t-frame arrays into the solution columns of docs/formats.md (docs/math.md, Eq. 58).
 
     Position -> geodetic (deg, m); v_tb_t -> local NED (m/s); C_b_t -> roll/pitch/yaw of C_b^n
     (deg, yaw in [0, 360)); sigmas: C_t^n P C_n^t for position/velocity, E^-1 C_t^n P_psi C_n^t

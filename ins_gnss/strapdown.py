@@ -1,6 +1,6 @@
 """Strapdown mechanization in the tangential frame t (seed Eq. 1, 4, 8), discretized for increments.
 
-Truth equations (MATH.md):
+Truth equations (docs/math.md, Eq. 11-13; the lecture's numbers beside them):
     Cdot_b_t = C_b_t [omega_ib_b x] - [omega_ie_t x] C_b_t                      (Eq. 1)
     vdot_tb_t = C_b_t f_ib_b + g_b_t(r) - 2 omega_ie_t x v_tb_t                 (Eq. 4)
     rdot_tb_t = v_tb_t                                                          (Eq. 8)

@@ -62,7 +62,7 @@ def _polars():
     polars formats the same shortest round-trip text about 3x faster than pyarrow (120,000 rows x
     31 columns: 0.47 s against 1.33 s of CPU) but its library adds about 60 MB of resident
     memory, which a 10-hour run cannot spare under 300 MB; so it is an extra, not the default
-    (README, Performance). INS_GNSS_CSV_WRITER=pyarrow keeps pyarrow's where both are."""
+    (docs/performance.md). INS_GNSS_CSV_WRITER=pyarrow keeps pyarrow's where both are."""
     if os.environ.get("INS_GNSS_CSV_WRITER", "") == "pyarrow":
         return None
     try:

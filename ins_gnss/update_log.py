@@ -102,7 +102,7 @@ class UpdateLog:
 
     def nis_per_dof(self, kind: str) -> np.ndarray:
         """NIS / dof of the entries of `kind` (what the consistency figures of the scripts
-        and README quote: the chi-square median per dof is ~0.79 for 3 dof)."""
+        and docs/validation.md quote: the chi-square median per dof is ~0.79 for 3 dof)."""
         mask = self.kind_mask(kind)
         return self.column("nis")[mask] / self.column("dof")[mask]
 

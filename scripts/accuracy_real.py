@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The README's real-log accuracy figures ("Accuracy", real logs), printed from the shipped
+"""The real-log accuracy figures of docs/validation.md ("Accuracy", real logs), printed from the shipped
 data and configs in data/real: the same runs tests/test_real_data.py bounds.
 
     python scripts/accuracy_real.py

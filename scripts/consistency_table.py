@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The README's consistency table: accuracy, NEES and the share of epochs inside 3 sigma.
+"""The consistency table of docs/validation.md: accuracy, NEES and the share of epochs inside 3 sigma.
 
 For every case (simulated scenarios, among them our versions of issue 10's acceptance cases, and
 the real logs of data/real), run the filter with the case's config and score it against the

@@ -1,4 +1,4 @@
-"""Round-trip figures of `ins-gnss convert` (README "Bring your own data").
+"""Round-trip figures of `ins-gnss convert` (docs/sources.md).
 
 Simulates a car scenario, writes it as each source format (tests/source_writers.py: the
 rosbags writers, pyubx2 and pynmeagps generation, RTKLIB and i2Nav text), converts each with

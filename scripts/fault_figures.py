@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The README's fault figures (Accuracy, simulated): tests/test_faults.py's MEMS car with GNSS
+"""The fault figures of docs/validation.md (Accuracy, simulated): tests/test_faults.py's MEMS car with GNSS
 velocity (480 s, seed 12), a 20 m north offset on the positions for 60 s from t0 + 150 s, with
 the gate on and off, and a permanent 20 m step from t0 + 150 s.
 

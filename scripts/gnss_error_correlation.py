@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""How time-correlated are the real logs' GNSS position errors? (README, "GNSS error model")
+"""How time-correlated are the real logs' GNSS position errors? (docs/validation.md, "GNSS error model")
 
 For a log with an independent reference (comma2k19_example1: comma's fused pose; the lever arm
 is zero) the fix's error is fix minus reference, interpolated to the fix time. For

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Does a receiver's velocity lag its position? (README, "GNSS velocity latency")
+"""Does a receiver's velocity lag its position? (docs/validation.md, "GNSS velocity latency")
 
 Between consecutive fixes k, k+1 (dt = t_k+1 - t_k) the mean of the two reported velocities
 should equal the position difference over dt, (r_k+1 - r_k) / dt, up to the position noise

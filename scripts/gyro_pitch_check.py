@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Does the gyro's pitch follow the road? A check of a car log's gyro noise figure against its
-own GNSS velocities (README, rtklibexplorer_drive's known limit).
+own GNSS velocities (docs/validation.md, rtklibexplorer_drive's known limit).
 
 On a car driving straight at a steady speed the body's pitch is the road's grade, which the
 GNSS velocity gives as the path angle gamma = atan2(-v_d, |v_ne|). The gyro's pitch is the

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Is the IMU's clock off against the fixes'? (README, rtklibexplorer_drive's known limit)
+"""Is the IMU's clock off against the fixes'? (docs/validation.md, rtklibexplorer_drive's known limit)
 
 Runs a log with its config.toml and `[imu] time_offset` set to each of the offsets given (s,
 added to the IMU time stamps: IMU time + offset = GNSS time), and prints the mean and median

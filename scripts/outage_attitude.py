@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """How fast does the attitude of a free-running INS leave the aided one on a real log?
-(README, rtklibexplorer_drive's known limit)
+(docs/validation.md, rtklibexplorer_drive's known limit)
 
 Runs the log once with every fix (the aided solution) and twice with fixes withheld for
 `--length` s every 2 x `--spacing` s (the two runs interleave, so windows start every

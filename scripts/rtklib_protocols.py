@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Every withheld-fix protocol the README quotes for rtklibexplorer_drive, for the shipped
+"""Every withheld-fix protocol docs/validation.md quotes for rtklibexplorer_drive, for the shipped
 config or one changed by --set: the horizontal and down RMS with every fix, then for each
 protocol the largest horizontal error in each window (median, mean, RMS and worst, m) and the share
 of the withheld epochs whose north and east errors are inside 3 sigma.

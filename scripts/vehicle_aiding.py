@@ -1,4 +1,4 @@
-"""Outage drift with and without each vehicle aid (README "Vehicle aiding"), as markdown tables.
+"""Outage drift with and without each vehicle aid (docs/validation.md, "Vehicle aiding"), as markdown tables.
 
 Simulated MEMS car (`--sim`): `--seeds` seeded 300 s drives (the car profile, MEMS IMU at
 100 Hz, 1 Hz fixes with 1.5 m / 0.1 m/s noise), GNSS withheld 60 s from `--outage` s after the
@@ -121,7 +121,7 @@ def rtk_case(vehicle, windows, settings=()):
     """(largest horizontal error per window (m), share of the withheld epochs inside 3 sigma)
     of rtklibexplorer_drive with its config, the [vehicle] keys `vehicle` and `settings`
     ("SECTION.KEY=VALUE", the value in TOML) and its fixes withheld in `windows` (rtk_windows):
-    the tests' withheld_drift, so every protocol the README quotes withholds and scores the
+    the tests' withheld_drift, so every protocol docs/validation.md quotes withholds and scores the
     same epochs."""
     document = apply_settings(tomllib.loads((RTKLIB / "config.toml").read_text()), settings)
     document["vehicle"] = vehicle

@@ -1,4 +1,4 @@
-"""Bad input (INTERFACE.md): exit status 2, one line naming the file/row/key, no traceback, and
+"""Bad input (docs/formats.md, "Command line"): exit status 2, one line naming the file/row/key, no traceback, and
 no output file. One test per kind of bad input."""
 import subprocess
 import sys

@@ -385,7 +385,7 @@ def test_monte_carlo_attitude_nees_of_the_consumer_robot(robot_scenarios):
     NEES of the attitude (3 states), of the yaw alone and of the 15 states is inside its 99 %
     interval on >= 90 % of the fixes (measured 100 %, 100 %, 97 %); with the scale factors and
     misalignment left out of the model the attitude's is on 13 % (NEES 50 against 3), while the
-    yaw's stays inside: they are not what limits the robot's yaw (README, "Honest sigma")."""
+    yaw's stays inside: they are not what limits the robot's yaw (docs/validation.md, "Honest σ")."""
     honest = [run_errors(r, scale_factor_std=None)[1:3] for r in robot_scenarios]
     for states in (slice(0, 3), slice(2, 3), slice(0, 15)):
         inside, average, bounds = nees_inside_bounds(honest, states)

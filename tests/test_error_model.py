@@ -1,4 +1,4 @@
-"""F and G against central finite differences of the nonlinear model (MATH.md, seed Eq. 1-10)."""
+"""F and G against central finite differences of the nonlinear model (docs/math.md, Eq. 16-23; the lecture's Eq. 1-10)."""
 import numpy as np
 import pytest
 

@@ -1,6 +1,6 @@
 """The real logs in data/real (issue 4, part 5): accuracy against their references.
 
-Figures measured with the shipped configs (see README, "Accuracy on real logs"); the bounds
+Figures measured with the shipped configs (see docs/validation.md, "Accuracy", real logs); the bounds
 leave room for numerical noise across machines, not for a worse filter.
 """
 from pathlib import Path

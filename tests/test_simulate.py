@@ -5,7 +5,7 @@
 - the exact IMU: an independent RK4 of the t-frame truth equations (seed Eq. 1, 4, 8) driven by
   the analytic omega_ib_b, f_ib_b reproduces the truth; the increments match a finer quadrature;
 - seeded statistics of every Eq. 15-16 term; GNSS lever-arm geometry, noise, outages, timing;
-- the files follow INTERFACE.md (read back with io), the config parses, the CLI hook.
+- the files follow docs/formats.md (read back with io), the config parses, the CLI hook.
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The measurement seam (STYLE.md §6): what every aiding measurement gives the engine.
+"""The measurement seam (docs/architecture.md, "Where a new sensor goes"): what every aiding measurement gives the engine.
 
 A measurement is any object with
 
@@ -6,7 +6,7 @@ A measurement is any object with
     kind: str                                     names its gate, records and duplicates
     innovation(state, imu) -> (dz, H, R)          dz (m,), H (m, k), R (m, m)
 
-where dz = z~ - h(x^) is truth-minus-estimate (MATH.md), H its Jacobian with respect to the
+where dz = z~ - h(x^) is truth-minus-estimate (docs/math.md, Eq. 3), H its Jacobian with respect to the
 error state (columns in the order of imu.layout; k <= n: a measurement of the core states only
 may return the first 15 columns and the engine pads the rest with zeros) and R the noise
 covariance. `state` is the nominal strapdown.NavState at `time` (with NavState.aux holding
@@ -56,7 +56,7 @@ class Measurement(Protocol):
     kind: str
 
     def innovation(self, state, imu: ImuContext) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """dz (m,), H (m, k <= n_states), R (m, m): truth minus estimate, MATH.md conventions."""
+        """dz (m,), H (m, k <= n_states), R (m, m): truth minus estimate (docs/math.md, Eq. 1-3)."""
 
 
 def finite_vector(owner: str, name: str, value, size: int) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Loosely coupled GNSS measurements with the antenna lever arm (MATH.md): GnssPosition and
+"""Loosely coupled GNSS measurements with the antenna lever arm (docs/math.md, Eq. 38-42): GnssPosition and
 GnssVelocity, each a Measurement (measurements/base.py), usable alone or together.
 
 Position, with l_b the lever arm (IMU to antenna, body FRD, m):
@@ -23,7 +23,7 @@ fix (the state is unit-variance; the fix's own sigma scales it in H):
     z = r~_ta_t - (r^_tb_t + C^ l_b + sqrt(c) L u^),   H_u = sqrt(c) L,   R = (1 - c) L L^T
 
 (u^ the state's nominal value, fed back like any other). Velocity stays white: Doppler
-velocity errors are close to white (README, "GNSS error model").
+velocity errors are close to white (docs/validation.md, "GNSS error model").
 """
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Vehicle aiding (issue 11): the non-holonomic constraint, zero velocity, zero angular rate and
+"""Vehicle aiding: the non-holonomic constraint, zero velocity, zero angular rate and
 the odometer, each a Measurement (measurements/base.py) that Navigator.push_measurement takes.
 
 Velocity of a vehicle point P (lever arm l_b from the IMU, m, body FRD) in body axes:
@@ -12,7 +12,7 @@ nominal values in NavState.aux; absent: zero):
     u_v = C_v_b^T u_b,        C_v_b = Rz(psi_m) Ry(theta_m)   (frames.euler_to_dcm(0, theta, psi))
 
 (roll about the vehicle axis does not matter: it mixes two components that are both zero).
-Linearized, truth minus estimate (MATH.md), with C = C^_b_t, v = v^_tb_t, omega^ the corrected
+Linearized, truth minus estimate (docs/math.md, Eq. 1-2, 43-44), with C = C^_b_t, v = v^_tb_t, omega^ the corrected
 angular rate and D_g = diag(1 / (1 + s^_g)) (I without scale-factor states; with misalignment
 states (I + diag(s^_g) + M^_g)^-1, and + [l x] D_g J(omega^) delta_m_g below):
 

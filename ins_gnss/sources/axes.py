@@ -3,7 +3,7 @@
 ROS (REP 103 "Standard Units of Measure and Coordinate Conventions"; REP 145 for IMU drivers):
 a body frame is x forward, y left, z up (FLU), and a geographic frame is east-north-up (ENU; the
 NavSatFix covariance is "East, North, and Up (ENU), in row-major order" per its message
-definition). Ours (INTERFACE.md): body forward-right-down (FRD), local north-east-down (NED).
+definition). Ours (docs/formats.md): body forward-right-down (FRD), local north-east-down (NED).
 
     FLU -> FRD:  x_frd = C_flu_frd x_flu,   C_flu_frd = diag(1, -1, -1)
                  (a rotation of 180 deg about x: det = +1, so a right-handed rotation rate

@@ -19,7 +19,7 @@ NMEA gives no vertical velocity. By default the fixes are written with vel_d = 0
 sigma_vd = NMEA_SIGMA_VD (a sigma far larger than any vertical speed of a land vehicle, so the
 filter learns next to nothing vertical from it), and sigma_vn = sigma_ve = NMEA_SIGMA_VH, an
 assumed figure (NMEA states no speed accuracy; `sigma_velocity` / --nmea-velocity-sigma sets
-it). Measured on simulated car runs (README "Bring your own data"): the horizontal RMS with these
+it). Measured on simulated car runs (docs/sources.md): the horizontal RMS with these
 velocities is within 1 % of the run on the full CSV when the assumed sigma matches the
 receiver's (0.1 m/s there), 12-20 % worse at twice it, and position only is 75-120 % worse,
 so velocity is written by default. `velocity=False` writes position only.
