@@ -9,6 +9,7 @@ Which blocks run, and how:
 - ```bash and ```sh blocks: a block runs when each of its commands (blank and comment lines
   aside) is an `ins-gnss` command; each runs as `python -m ins_gnss ...` (the same entry point,
   the checkout's code) in that temporary folder and must exit 0, within COMMAND_TIMEOUT s each.
+  A long one (minutes) is marked by a first line `# slow: ...` and skipped; none is today.
   Blocks with any other command are not run: the installs and the test suite are what the CI
   does (.ci/run runs the README's test command verbatim, and a test below checks they are the
   same), and the `python scripts/...` lines reproduce figures in minutes; of those, the test
@@ -56,6 +57,10 @@ def commands(code):
 
 def is_sketch(code):
     return code.lstrip().startswith("# sketch")
+
+
+def is_slow(code):
+    return code.lstrip().startswith("# slow")
 
 
 def runs(code):
@@ -150,6 +155,8 @@ def test_the_python_quick_start_navigates_the_whole_log(workdir):
 def test_every_ins_gnss_block_of_the_readme_runs(index, language, code, workdir):
     if not runs(code):
         pytest.skip("not an ins-gnss block (installs, the test suite or a figure script)")
+    if is_slow(code):
+        pytest.skip("marked '# slow' in the README")
     for words in commands(code):
         run_ins_gnss(words, workdir)
 
