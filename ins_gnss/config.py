@@ -1,6 +1,6 @@
 """The TOML configuration: defaults, validation and the one place datasheet units become SI.
 
-Keys of INTERFACE.md, and their defaults (datasheet units, as in the file):
+Keys of docs/formats.md, and their defaults (datasheet units, as in the file):
 
     [imu]
     mounting = [0, 0, 0]           deg roll, pitch, yaw of the IMU axes in the body frame (ours)
@@ -72,12 +72,13 @@ Extensions (ours):
                                    file or sigma_*) that is first-order Gauss-Markov with
                                    correlation_time; the rest is white. Both > 0 add 3 states
                                    (measurements.gnss.correlated_error_states). The defaults
-                                   are what the shipped real receivers' errors show (README,
-                                   "GNSS error model"); 0 gives white fixes
+                                   are what the shipped real receivers' errors show
+                                   (docs/validation.md, "GNSS error model"); 0 gives white fixes
     velocity_latency = 0           s    the file's velocity is the antenna's velocity this long
                                         before the fix's time stamp (a receiver whose velocity
-                                        lags its position, README "GNSS velocity latency"): the
-                                        velocity part is applied at time - velocity_latency
+                                        lags its position, docs/validation.md "GNSS velocity
+                                        latency"): the velocity part is applied at time -
+                                        velocity_latency
     [filter]
     covariance_interval = 0.1      s    covariance propagation interval (IMU samples accumulated)
     position_std = 0 (unset)       m    initial position 1-sigma; unset -> the first fix's sigma
@@ -202,7 +203,7 @@ class ImuNoise:
 
 def markov_driving_psd(sigma, tau):
     """2 sigma^2 / tau: the white-noise PSD driving a first-order Gauss-Markov process of
-    steady-state 1-sigma `sigma` and correlation time tau (s) (MATH.md)."""
+    steady-state 1-sigma `sigma` and correlation time tau (s) (docs/math.md, Eq. 20 and 22)."""
     return 2.0 * sigma ** 2 / tau
 
 
