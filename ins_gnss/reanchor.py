@@ -52,7 +52,7 @@ MAX_RUN = 64                   # fixes kept per run
 MAX_YAW_STD = math.radians(15.0)   # rad: beyond this the fixes do not show the yaw
 MIN_YAW_STD = math.radians(0.5)    # rad: floor of the yaw pseudo-measurement's sigma
 MIN_WAHBA_PAIRS = 5            # velocity pairs before the attitude is solved from them
-INS_CHANGE_STD = 0.1           # m/s: what the INS's own velocity change over a pair misses
+INS_CHANGE_STD = 0.3           # m/s: what the INS's own velocity change over a pair misses
                                # (residual tilt times g, accelerometer bias, latency)
 COURSE_SPEED = 3.0             # m/s: above this a held fix's course gives the yaw a start
 COURSE_YAW_STD = math.radians(10.0)    # rad: sideslip, crab, lever arm of that start
