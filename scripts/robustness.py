@@ -95,7 +95,7 @@ def line(case, spoiled, right, bad):
     if bad["exit"] != 0:
         return f"{case:<9}{spoiled:<11} exit 2: {bad['message']}"
     ratio = bad["rms"] / right["rms"] if right.get("exit") == 0 else math.nan
-    flag = "LOST" if bad["worst"] > DIVERGED else "ok"
+    flag = "over 3 m" if bad["worst"] > DIVERGED else "ok"
     return (f"{case:<9}{spoiled:<11} exit 0  rms {bad['rms']:8.3f} m  worst {bad['worst']:9.2f} m"
             f"  rejected {100 * bad['rejected']:5.1f} %  right {right.get('rms', math.nan):6.3f} m"
             f"  ratio {ratio:6.2f}  {flag}")
