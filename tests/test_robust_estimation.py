@@ -203,3 +203,25 @@ def test_an_unaided_tail_is_flagged_once_its_sigma_passes_the_bound(tmp_path):
     sigma_h = np.hypot(sol["pos_std_n"], sol["pos_std_e"])
     assert flagged.any() and not flagged[sol["time"] <= end].any()
     np.testing.assert_array_equal(flagged, sigma_h > 5.0)
+
+
+def test_a_long_imu_gap_with_the_fixes_ending_inside_it_is_flagged(tmp_path):
+    """IMU rows missing for 150 s and the fixes ending inside that gap: the run exits 0 and
+    every epoch after the gap is flagged in `quality` (held: no fix re-anchored the bridge;
+    and past the sigma bound), none before it. Before, the epochs after such a gap were
+    written as if sound (a height of 6.2e7 m on a 2 h gap)."""
+    from ins_gnss.mistune import cut_imu
+    paths, truth = _scenario(tmp_path, profile="car", gnss_rate=1.0, imu="mems", seed=31)
+    t0 = truth["time"][0]
+    cut_imu(paths["imu"], t0 + 100.0, 150.0)
+    gnss = io.read_table(paths["gnss"])
+    keep = gnss["time"] <= t0 + 150.0
+    io.write_table(paths["gnss"], {k: v[keep] for k, v in gnss.items()},
+                   {n: "%.10f" if n in ("lat", "lon") else "%.9g" for n in gnss})
+    pipeline.run_files(paths["imu"], paths["gnss"], paths["config"], tmp_path / "s.csv",
+                       log=None)
+    sol = io.read_table(tmp_path / "s.csv")
+    quality = sol["quality"].astype(int)
+    after = sol["time"] > t0 + 250.0 + 1e-3
+    assert after.any() and np.all(quality[after] & QUALITY_HELD)
+    assert np.all(quality[sol["time"] < t0 + 100.0] == 0)
