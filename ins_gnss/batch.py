@@ -224,21 +224,26 @@ def _check_simulate_keys(sim, where):
 # ----------------------------------------------------------------------------- one case
 
 def _run_navigation(imu, gnss, config, solution_csv) -> None:
-    """`ins-gnss run IMU GNSS [-c CONFIG] -o SOLUTION` in this process (cli imported lazily).
+    """`ins-gnss run IMU GNSS [-c CONFIG] -o SOLUTION -q`, in this process: pipeline.run_files
+    (imported lazily) with no log, its warnings discarded, SIGTERM raising
+    interrupts.Terminated so that a timed-out case's temporary outputs are removed.
 
-    Raises InputError with the CLI's one-line message when the run exits non-zero."""
-    from . import cli
+    Raises InputError "navigation failed: ins-gnss: error: ..." (the CLI's one line) when the
+    files are bad or contradict each other (InputError, plausibility.PlausibilityError among
+    them); an unexpected exception propagates (run_case records it with its traceback)."""
+    from .interrupts import Terminated, sigterm_raises
+    from .pipeline import run_files
 
-    argv = ["run", str(imu), str(gnss), "-o", str(solution_csv), "-q"]
-    if config is not None:
-        argv[3:3] = ["-c", str(config)]
-    captured = _stdio.StringIO()
-    with contextlib.redirect_stderr(captured):
-        status = cli.main(argv)
-    if status != 0:
-        lines = [ln for ln in captured.getvalue().splitlines() if ln.strip()]
-        message = lines[-1] if lines else f"exit status {status}"
-        raise InputError(f"navigation failed: {message}")
+    try:
+        with sigterm_raises():
+            run_files(imu, gnss, config, solution_csv, log=None, warn=_stdio.StringIO())
+    except InputError as exc:            # PlausibilityError is one
+        raise InputError(f"navigation failed: ins-gnss: error: {exc}".replace("\n", " ")) \
+            from None
+    except KeyboardInterrupt:
+        raise InputError("navigation failed: ins-gnss: interrupted") from None
+    except Terminated:
+        raise InputError("navigation failed: ins-gnss: terminated") from None
 
 
 def _simulate_case(spec: dict, workdir: Path) -> dict:
