@@ -400,6 +400,31 @@ def evaluate(solution: dict, truth: dict, outages=None, max_truth_gap: float | N
     (select_epochs). max_distance (m) or None: InputError when the median horizontal distance
     between the two tracks exceeds it (a truth of another trajectory). Pure: reads nothing,
     writes nothing.
+
+    Parameters
+    ----------
+    solution : dict
+        {column: array} of a solution file (read_solution): time, lat, lon, height, vel_*,
+        roll/pitch/yaw and, when present, the sigma and bias columns.
+    truth : dict
+        {column: array} of a reference trajectory (read_truth), the same units.
+    outages : sequence of (float, float) or None, optional
+        GNSS outages (start, end), absolute times (s): the drift figures inside each.
+    max_truth_gap : float or None, optional
+        Solution epochs inside truth gaps longer than this (s) are dropped; None: 3x the
+        truth's median interval.
+    skip : float, optional
+        Seconds after the solution's first epoch left out of every figure.
+    window : (float, float) or None, optional
+        Only the epochs from start to end (absolute s) are scored.
+    max_distance : float or None, optional
+        InputError when the tracks lie a median of more than this (m) apart.
+
+    Returns
+    -------
+    dict
+        The figures: error statistics (m, m/s, deg, deg/h, mg), consistency (within_*sigma_*,
+        nees_*), outage drift, epoch counts and an "info" entry (module docstring).
     """
     epochs = int(np.asarray(solution["time"]).size)
     solution, left_out = select_epochs(solution, skip, window)
@@ -754,3 +779,9 @@ def run_evaluate_command(args) -> int:
     for v in violations:
         print(f"ins-gnss evaluate: threshold violated: {v}", file=sys.stderr)
     return 1 if violations else 0
+
+
+# ins_gnss.evaluate(...) is evaluate(...) (callable_module.py)
+from .callable_module import make_callable  # noqa: E402
+
+make_callable(__name__)

@@ -288,7 +288,26 @@ def open_imu(path, time_offset=0.0) -> ImuStream:
 def read_imu(path, time_offset=0.0) -> ImuData:
     """Read a whole IMU file (CSV or Parquet, either form of docs/formats.md) and validate it
     (ImuStream): strictly increasing time, finite numbers, units plausible; `time_offset` (s)
-    added to its time stamps."""
+    added to its time stamps.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The IMU file: CSV, or Parquet for a ``.parquet`` name (increments or rates form).
+    time_offset : float, optional
+        Seconds added to every time stamp (``[imu] time_offset``; default 0).
+
+    Returns
+    -------
+    ImuData
+        time (n,) s, dtheta_b (n, 3) rad and dv_b (n, 3) m/s, increments over (t_{k-1}, t_k]
+        in the file's axes, whichever form the file has.
+
+    Raises
+    ------
+    InputError
+        The file is missing, malformed or implausible; the message names the file and row.
+    """
     stream = ImuStream(path, time_offset)
     return stream.head(np.inf)[0]
 
@@ -396,7 +415,26 @@ def _optional_block(path, table, names, columns, what):
 def read_gnss(path) -> GnssData:
     """Read and validate a GNSS table (docs/formats.md): lat/lon in degrees, sigmas > 0 and
     within any receiver's (MAX_PLAUSIBLE_GNSS_SIGMA m, MAX_PLAUSIBLE_GNSS_VELOCITY_SIGMA m/s).
-    Columns other than the schema's are ignored."""
+    Columns other than the schema's are ignored.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The GNSS file: CSV, or Parquet for a ``.parquet`` name, with time,lat,lon,height and
+        optionally the sigma_*, vel_* and sigma_v* columns.
+
+    Returns
+    -------
+    GnssData
+        time (n,) s, lat/lon (deg), height (m), sigma_ned (n, 3) m, vel_ned (n, 3) m/s and
+        sigma_vel (n, 3) m/s (each None when the file has no such columns), and the file's
+        row numbers.
+
+    Raises
+    ------
+    InputError
+        The file is missing, malformed or implausible; the message names the file and row.
+    """
     path = Path(path)
     table, line = tables.read_columns(path, GNSS_POSITION_COLUMNS, GNSS_COLUMNS, "GNSS")
     label = ((lambda i: f"data row {int(line[i])}") if tables.is_parquet(path)

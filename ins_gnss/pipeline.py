@@ -473,7 +473,46 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
     become warnings on `warn` (default: sys.stderr) and the solution is written.
     `progress`: a callable given the IMU rows done after each block, with `progress.total` set
     to the row count first and `progress.close()` called when the navigation ends
-    (progress.Bar)."""
+    (progress.Bar).
+
+    Parameters
+    ----------
+    imu_csv, gnss_csv : str or os.PathLike
+        The IMU and GNSS files (CSV, or Parquet for a ``.parquet`` name; docs/formats.md).
+    config_toml : str or os.PathLike or None
+        The TOML configuration; None: the documented defaults.
+    solution_csv : str or os.PathLike
+        The solution to write; SOLUTION.gnss.csv (and SOLUTION.events.csv) beside it.
+    log : file-like or None, optional
+        Where the summary line and the notes go (default sys.stderr; None: nowhere).
+    output_rate : float or None, optional
+        Solution rows per second (Hz); None: every IMU epoch.
+    force : bool, optional
+        Navigate and keep the solution even when the files contradict each other.
+    warn : file-like or None, optional
+        Where the plausibility warnings go (None: sys.stderr).
+    progress : progress.Bar or None, optional
+        Advanced with the IMU rows done.
+    smooth : bool, optional
+        Write the fixed-interval smoother's solution instead of the forward filter's.
+    forward_output : str or os.PathLike or None, optional
+        With `smooth`: also write the forward solution there.
+    odometer_csv : str or os.PathLike or None, optional
+        ``time,speed`` (s, m/s) fused as odometer measurements.
+
+    Returns
+    -------
+    RunSummary
+        Epochs written, fixes used, rejected and skipped, how the navigation started, the
+        Navigator itself, the plausibility warnings kept with `force`, and the smoother's
+        timings.
+
+    Raises
+    ------
+    InputError
+        Bad input, or plausibility.PlausibilityError (an InputError) when the files contradict
+        each other and `force` is not given; nothing is written then.
+    """
     warn = sys.stderr if warn is None else warn
     inputs = {"IMU": imu_csv, "GNSS": gnss_csv, "config": config_toml, "odometer": odometer_csv}
     out_files.check_output_file(solution_csv, "-o")       # before anything is read

@@ -656,6 +656,42 @@ def simulate(profile="car", duration=600.0, imu_rate=100.0, gnss_rate=1.0, imu_e
     and correlated_fraction.
     Random streams (numpy SeedSequence(seed).spawn) are separate per use: SEED_STREAMS.
     progress: a progress.Bar (or None), given SIMULATE_STAGES steps.
+
+    Parameters
+    ----------
+    profile : str or scenarios.Profile, optional
+        The trajectory: 'car', 'aircraft', 'robot', 'cart', 'stationary' or a Profile.
+    duration, imu_rate, gnss_rate, truth_rate : float, optional
+        Seconds; Hz (truth_rate must divide imu_rate; None: imu_rate).
+    imu_errors : str or ImuErrorModel, optional
+        An IMU_PRESETS name or an ImuErrorModel (datasheet units).
+    seed : int, optional
+        The seed of every random stream (>= 0).
+    origin, lever_arm_b : sequence of 3 float, optional
+        (lat deg, lon deg, h m) of the first IMU row; IMU to antenna (m, body FRD).
+    gnss_sigma_h, gnss_sigma_v, gnss_sigma_vel : float, optional
+        1-sigma of the fixes (m north-east, m down, m/s).
+    outages : sequence of (float, float), optional
+        (start s after t0, duration s) windows without fixes.
+    gnss_velocity, gnss_sigmas, align_gnss, perturb_initial : bool, optional
+        As above.
+    t0, gnss_time_offset : float, optional
+        Time of the first IMU row (s); GNSS epochs at t0 + offset + j / gnss_rate.
+    attitude_std, velocity_std : sequence of 3 float, optional
+        The initial 1-sigma written to the config (deg, m/s).
+    n_nodes : int, optional
+        Gauss-Legendre nodes per interval of the exact increments.
+    gnss_correlation_time, gnss_correlated_fraction : float, optional
+        The time-correlated part of the position noise (s; share 0..1).
+    progress : progress.Bar or None, optional
+        Given SIMULATE_STAGES steps.
+
+    Returns
+    -------
+    SimulationResult
+        The IMU, GNSS and truth data, the frame, the error model and its draw, and the
+        config document; write_scenario writes them as imu.csv, gnss.csv, truth.csv and
+        config.toml.
     """
     step = _stepper(progress)
     if isinstance(profile, str):
@@ -1170,3 +1206,9 @@ def _simulate_and_write(args, profile, number, model, seed, outages, truth_rate,
     write_scenario(result, args.out, form, progress=bar)
     if args.odometer:
         write_odometer(odometer, output_folder(args.out) / "odometer.csv")
+
+
+# ins_gnss.simulate(...) is simulate(...) (callable_module.py)
+from .callable_module import make_callable  # noqa: E402
+
+make_callable(__name__)

@@ -131,7 +131,28 @@ class GnssObservation:
     """A GNSS fix of the antenna as a user gives it: geodetic position (deg, deg, m) with its
     1-sigma north/east/down (m), and/or local-NED velocity (m/s) with its 1-sigma (m/s).
     Either part may be absent (None): a velocity-only or position-only fix. `index` is the row
-    of the source file (for the per-fix records)."""
+    of the source file (for the per-fix records).
+
+    Parameters
+    ----------
+    time : float
+        Time of the fix (s, the IMU's time base).
+    lat_deg, lon_deg, height : float or None, optional
+        Antenna position: latitude and longitude (deg, WGS-84), height above the ellipsoid (m).
+    sigma_ned : array_like (3,) or None, optional
+        1-sigma of the position, north/east/down (m).
+    velocity_n : array_like (3,) or None, optional
+        Antenna velocity, local NED (m/s).
+    sigma_velocity_ned : array_like (3,) or None, optional
+        1-sigma of the velocity (m/s).
+    index : int, optional
+        Row of the source file (-1: none).
+
+    Returns
+    -------
+    GnssObservation
+        A frozen value, for Navigator.push_gnss.
+    """
     time: float
     lat_deg: float | None = None
     lon_deg: float | None = None
