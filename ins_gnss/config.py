@@ -373,7 +373,24 @@ def parse_config(document: dict, source: str = "config") -> Config:
 
 
 def load_config(path=None) -> Config:
-    """Read and validate a TOML file; None gives the documented defaults."""
+    """Read and validate a TOML file; None gives the documented defaults.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path, optional
+        The TOML file (datasheet units, docs/configuration.md); None for the defaults.
+
+    Returns
+    -------
+    Config
+        The validated configuration, SI inside.
+
+    Raises
+    ------
+    InputError
+        The file is missing or unreadable, not TOML, or has an unknown section or key or a
+        value out of its bounds (the message names the file and the key).
+    """
     if path is None:
         return parse_config({}, "defaults")
     path = Path(path)

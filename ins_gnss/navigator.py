@@ -65,7 +65,30 @@ _TIME_EPS = 1e-9               # s: times closer than this are the same epoch
 @dataclass(frozen=True)
 class InitialState:
     """Where the navigation starts: time (s), body position (deg, deg, m), local-NED velocity
-    (m/s), roll/pitch/yaw (rad) and 1-sigma values (m north/east/down, m/s, rad)."""
+    (m/s), roll/pitch/yaw (rad) and 1-sigma values (m north/east/down, m/s, rad).
+
+    Parameters
+    ----------
+    time : float
+        s, on the GNSS clock: the state holds here (the first pushed IMU sample ends after it).
+    lat_deg, lon_deg, height : float
+        The IMU's geodetic position: deg, deg, m above the WGS-84 ellipsoid.
+    velocity_n : ndarray (3,)
+        Local north-east-down velocity, m/s.
+    attitude : ndarray (3,)
+        Roll, pitch, yaw of the body (x forward, y right, z down) in local NED, rad.
+    position_std, velocity_std, attitude_std : ndarray (3,)
+        1-sigma: m north/east/down, m/s, rad roll/pitch/yaw.
+    gyro_bias, accel_bias : ndarray (3,), optional
+        Initial estimates, rad/s and m/s^2 (default 0).
+    gyro_bias_std, accel_bias_std : ndarray (3,) or None, optional
+        Their 1-sigma; None takes the [imu] turn-on and instability figures.
+
+    Returns
+    -------
+    InitialState
+        A frozen record for Navigator(config, initial).
+    """
     time: float
     lat_deg: float
     lon_deg: float
@@ -83,6 +106,37 @@ class InitialState:
 
 class Navigator(Replay, Propagation, UpdateStep):
     """Closed-loop loosely coupled INS/GNSS navigation in the tangential frame.
+
+    Parameters
+    ----------
+    config : Config
+        The validated configuration (config.load_config), SI inside.
+    initial : InitialState
+        Where and when the navigation starts, with its 1-sigma values.
+    frame : frames.TangentialFrame, optional
+        The t frame; default: at [initial] origin, else at the initial position.
+    previous_imu_time : float, optional
+        End time (s) of the IMU sample before the first one pushed (below).
+    record : bool, optional
+        Keep the solution rows for take_solution().
+    output_interval : float, optional
+        s between recorded rows (default: every IMU epoch).
+    states : tuple of error_model.AugmentedState, optional
+        Extra error states for your own measurements.
+    epoch_log : callable, optional
+        Called with every final event (below), e.g. a smoother.EpochStore.
+    check_imu_units : bool, optional
+        False for samples the IMU file reader has checked.
+    apply_imu_config : bool, optional
+        True to push the IMU's own samples and have [imu] time_offset and mounting applied.
+
+    Returns
+    -------
+    Navigator
+        The engine: push samples and measurements (push_imu, push_imu_rates,
+        push_imu_array, push_gnss, push_gnss_array, push_measurement), read the state
+        (position, velocity_ned, attitude, covariance, std, gyro_bias, accel_bias, time, state)
+        and the final rows (take_solution), end with finish().
 
     `frame` defaults to a TangentialFrame at config.origin, else at the initial position.
     `previous_imu_time` is the end time of the IMU sample before the first one you will push,

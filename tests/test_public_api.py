@@ -12,8 +12,6 @@ import ins_gnss
 
 PUBLIC = ("Navigator", "InitialState", "GnssObservation", "load_config", "read_imu",
           "read_gnss", "run_files", "evaluate", "simulate")
-# defined in modules whose owners add the sections (navigator.py, config.py)
-PENDING_DOCS = {"Navigator", "InitialState", "load_config"}
 
 
 def documented(name):
@@ -31,10 +29,7 @@ def test_the_name_is_exposed_and_callable(name):
     exec(f"from ins_gnss import {name}", {})
 
 
-@pytest.mark.parametrize("name", [
-    pytest.param(n, marks=pytest.mark.xfail(n in PENDING_DOCS, strict=True,
-                                            reason="its module's owner adds the sections"))
-    for n in PUBLIC])
+@pytest.mark.parametrize("name", PUBLIC)
 def test_the_docstring_has_parameters_and_returns(name):
     doc = inspect.getdoc(documented(name)) or ""
     for section in ("Parameters", "Returns"):
