@@ -47,18 +47,17 @@ from .limits import MAX_PLAUSIBLE_RATE, specific_force_verdict
 from .measurements.base import fingerprint
 from .measurements.gnss import (GnssObservation, check_fixes, correlated_error_states,
                                 measurements_from, measurements_from_arrays)
-from .solution import Recorder, compact_covariance, compact_index, to_user_frames
-from .strapdown import NavState, Strapdown, end_state
+from .solution import Recorder, compact_index
+from .strapdown import NavState, Strapdown
 from .update_log import UpdateLog, UpdateRecord
-from .propagation import OpenInterval, Propagation, _steps
+from .propagation import MAX_CHUNK_SAMPLES, OpenInterval, Propagation
+from .state_reads import StateReads
 from .replay import Checkpoint, Replay
 from .update_step import UpdateStep
 
 __all__ = ["Navigator", "InitialState", "GnssObservation", "UpdateRecord"]
 
-MAX_CHUNK_SAMPLES = 4096       # samples mechanized per kernel call at most (bounds memory)
 UNIT_CHECK_SAMPLES = 200       # pushed samples whose median |f| the units check reads (1-2 s)
-GRAVITY_RELINEARIZE_TIME = 5.0     # s: gravity linearized afresh this often (a covariance epoch)
 _TIME_EPS = 1e-9               # s: times closer than this are the same epoch
 
 
@@ -104,7 +103,7 @@ class InitialState:
     accel_bias_std: np.ndarray | None = None    # m/s^2; None -> [imu] turn-on + instability
 
 
-class Navigator(Replay, Propagation, UpdateStep):
+class Navigator(Replay, Propagation, UpdateStep, StateReads):
     """Closed-loop loosely coupled INS/GNSS navigation in the tangential frame.
 
     Parameters
@@ -519,115 +518,6 @@ class Navigator(Replay, Propagation, UpdateStep):
         self._finished = True
         self._emit_log()
 
-    def _process(self, stop=None):
-        """Mechanize the pushed samples up to global index `stop` (all of them by default) and
-        apply the measurements they reach; a checkpoint first, if the last is spacing old."""
-        stop = self._raw.end if stop is None else stop
-        if self._next_raw == stop:
-            self._apply_due()
-            return
-        if self._state.time - self._checkpoints[-1].time >= self._checkpoint_spacing:
-            self._prune()
-            self._checkpoints.append(self._snapshot())
-        rows = self._raw.rows(self._next_raw, stop)
-        first_index = self._next_raw
-        self._next_raw = stop
-        time, dtheta, dv = rows[:, 0], rows[:, 1:4], rows[:, 4:7]
-        dt_raw = _steps(self._raw_prev_time, time)
-        self._raw_prev_time = float(time[-1])
-        nominal = self._intervals.nominal(dt_raw, first_index)
-        state_time = self._state.time
-        if time[0] - dt_raw[0] < state_time - _TIME_EPS:
-            # samples before the start are skipped; one straddling it is cut to its part after
-            after = time > state_time + _TIME_EPS
-            if not after.any():
-                return
-            k = int(np.argmax(after))
-            fraction = (time[k] - state_time) / dt_raw[k]
-            time, dtheta, dv = time[k:], dtheta[k:].copy(), dv[k:].copy()
-            dtheta[0] *= fraction
-            dv[0] *= fraction
-            dt_raw, nominal = dt_raw[k:].copy(), nominal[k:].copy()
-            nominal[0] = math.nan          # a cut interval is no gap
-        def history():          # the samples before these, for a gap's rate scatter
-            h = self._raw.rows(max(self._raw.first, first_index - imu_stream.RATE_MEMORY - 1),
-                               first_index)
-            return h[1:, 1:4], h[1:, 4:7], np.diff(h[:, 0])
-
-        time, dtheta, dv, keep, gaps, gap_ends = imu_stream.bridge_gaps(
-            time, dtheta, dv, dt_raw, nominal, history)
-        for gap in gaps:
-            self.gaps.append((gap.start, gap.end))
-        self._pending_gaps.extend(gaps)
-        keep &= self._output_mask(time)
-        self._run(time, dtheta, dv, keep, gap_ends)
-        self._emit_log()
-
-    def _run(self, time, dtheta, dv, keep, gap_ends):
-        """Mechanize samples (time (n,), increments (n, 3)) through every event among them, in
-        time order: a measurement (at a sample, or inside one, which is split there), a bridged
-        gap's end (P widened), a gravity relinearization, the chunk size limit. Every event but
-        the chunk limit ends a covariance interval."""
-        self._apply_due()
-        relin = np.floor((time - self._t0) / GRAVITY_RELINEARIZE_TIME + 1e-9)
-        relin_at = np.flatnonzero(_steps(self._relin_block, relin) > 0)    # first sample of each
-        i, n, g, r = 0, len(time), 0, 0
-        split_rate = None          # the rate before a sample split at a measurement (_vibration)
-        while i < n:
-            while g < len(gap_ends) and gap_ends[g] < i:
-                g += 1
-            while r < len(relin_at) and relin_at[r] < i:
-                r += 1
-            end = min(n, i + MAX_CHUNK_SAMPLES)
-            if g < len(gap_ends):
-                end = min(end, gap_ends[g] + 1)
-            if r < len(relin_at):
-                end = min(end, relin_at[r] + 1)
-            event = ((g < len(gap_ends) and gap_ends[g] == end - 1)
-                     or (r < len(relin_at) and relin_at[r] == end - 1))
-            t_meas = self._pending[0][0] if self._pending else math.inf
-            j = int(np.searchsorted(time, t_meas - _TIME_EPS, side="left"))
-            if j < end:
-                if abs(time[j] - t_meas) <= _TIME_EPS:
-                    end, event = j + 1, True    # the measurement is at a sample: run through it
-                else:                           # inside sample j: split it at the measurement
-                    prior = time[j - 1] if j > i else self._state.time
-                    fraction = (t_meas - prior) / (time[j] - prior)
-                    rate_before = self._mechanize(
-                        np.concatenate((time[i:j], [t_meas])),
-                        np.concatenate((dtheta[i:j], dtheta[j:j + 1] * fraction)),
-                        np.concatenate((dv[i:j], dv[j:j + 1] * fraction)),
-                        np.concatenate((keep[i:j], [False])), close_at_end=True,
-                        previous_rate=split_rate)
-                    split_rate = rate_before
-                    dtheta[j] *= 1.0 - fraction
-                    dv[j] *= 1.0 - fraction
-                    i = j
-                    self._apply_due()
-                    continue
-            self._mechanize(time[i:end], dtheta[i:end], dv[i:end], keep[i:end],
-                            close_at_end=event, previous_rate=split_rate)
-            split_rate = None
-            i = end
-            if g < len(gap_ends) and gap_ends[g] == end - 1:
-                self._inflate_for_gap(self._pending_gaps.pop(0))
-            if relin[end - 1] > self._relin_block:
-                self._relin_block = int(relin[end - 1])
-                self.strapdown._gravity = self.strapdown.gravity_linearization(self._state.r_tb_t)
-                self._relinearized()
-            self._apply_due()
-
-    def _output_mask(self, time):
-        """Which epochs to record: all, or with output_interval the first epoch at or after
-        each multiple of the interval (counted from the navigation's start)."""
-        if self.output_interval is None:
-            return np.ones(len(time), bool)
-        slot = np.floor((time - self._t0) / self.output_interval + 1e-9)
-        keep = _steps(self._output_slot, slot) > 0
-        self._output_slot = max(self._output_slot, float(slot[-1]))
-        return keep
-
-    # ---------------------------------------------------------------- measurement updates
     def _log_event(self, t, event):
         """Queue an epoch-log event until it is final (a re-run reproduces the ones handed out
         already, which are not queued again)."""
@@ -653,137 +543,3 @@ class Navigator(Replay, Propagation, UpdateStep):
         return math.inf if self._finished else self._latest_imu_time - self.max_latency
 
     # ---------------------------------------------------------------- output (reads)
-    def _read_state(self) -> NavState:
-        """The nominal state at the latest pushed IMU time, for a read of the state (not of P).
-
-        The samples not yet processed are mechanized from the committed state on the side (a
-        preview: nothing of the engine changes, the next read continues from it) when they
-        reach no measurement, hold no gap (no interval over twice the nominal one) and start
-        after the state's time; the engine processes them when a measurement, a read of P or
-        MAX_CHUNK_SAMPLES come. Otherwise, or once the preview is stale (the committed state
-        moved), they are processed. The preview uses the committed gravity linearization (a
-        relinearization in between moves it by far less than a millimetre)."""
-        end = self._raw.end
-        if self._next_raw == end:
-            self._process()
-            return self._state
-        preview = self._preview
-        if preview is not None and preview[0] is self._state and preview[1] == end:
-            return preview[2]
-        nominal = self._intervals.previous_block
-        if (nominal is None or self._raw_prev_time < self._state.time - _TIME_EPS
-                or (self._pending and self._pending[0][0] <= self._latest_imu_time + _TIME_EPS)):
-            self._process()
-            return self._state
-        sd = self.strapdown
-        if preview is not None and preview[0] is self._state and preview[1] < end:
-            _, start, state, prev_time, history = preview
-        else:
-            start, state, prev_time = self._next_raw, self._state, self._raw_prev_time
-            history = (sd.prev_dtheta_b, sd.prev_dv_b)
-        rows = self._raw.rows(start, end)
-        time = rows[:, 0]
-        if np.any(_steps(prev_time, time) > 2.0 * nominal):
-            self._process()
-            return self._state
-        kept = sd.prev_dtheta_b, sd.prev_dv_b
-        sd.prev_dtheta_b, sd.prev_dv_b = history
-        try:
-            chunk = sd.mechanize(state, time, rows[:, 1:4], rows[:, 4:7], sd._gravity)
-            history = (sd.prev_dtheta_b, sd.prev_dv_b)
-        finally:
-            sd.prev_dtheta_b, sd.prev_dv_b = kept
-        state = end_state(state, chunk)
-        self._preview = (self._state, end, state, float(time[-1]), history)
-        return state
-
-    @property
-    def state(self) -> NavState:
-        """The nominal state at the latest pushed IMU time (a copy)."""
-        state = self._read_state()
-        return state.with_aux(self._aux_now(state.time)).copy()
-
-    @property
-    def time(self):
-        return self._read_state().time
-
-    @property
-    def covariance(self):
-        """P (n x n) of the error state in self.layout's order, in t (SI), at self.time."""
-        self._process()
-        return self._covariance_now()
-
-    @property
-    def position(self):
-        """(lat deg, lon deg, height m) of the IMU."""
-        state = self._read_state()
-        if self._geodetic[0] is not state:
-            self._geodetic = (state, self.frame.point_to_geodetic(state.r_tb_t))
-        return self._geodetic[1]
-
-    @property
-    def velocity_ned(self):
-        """Velocity in local NED at the current position (m/s)."""
-        lat, lon, _ = self.position
-        return self.frame.C_t_n(lat, lon) @ self._geodetic[0].v_tb_t
-
-    @property
-    def attitude(self):
-        """(roll, pitch, yaw) in degrees of the body relative to local NED, yaw in [0, 360)."""
-        lat, lon, _ = self.position
-        roll, pitch, yaw = frames.dcm_to_euler(self.frame.C_t_n(lat, lon) @ self._geodetic[0].C_b_t)
-        return (math.degrees(roll), math.degrees(pitch), math.degrees(yaw) % 360.0)
-
-    @property
-    def gyro_bias(self):
-        """Current gyro bias estimate (rad/s), body axes."""
-        self._process()
-        return self._state.b_g.copy()
-
-    @property
-    def accel_bias(self):
-        """Current accelerometer bias estimate (m/s^2), body axes."""
-        self._process()
-        return self._state.b_a.copy()
-
-    @property
-    def scale_factors(self):
-        """Current (accelerometer, gyro) scale-factor estimates (dimensionless), body axes."""
-        self._process()
-        return self._state.s_a.copy(), self._state.s_g.copy()
-
-    @property
-    def misalignment(self):
-        """Current (accelerometer, gyro) misalignment estimates M^_a, M^_g (3, 3, dimensionless
-        ~ rad, zero diagonal): zero unless misalignment states are estimated."""
-        self._process()
-        return (em.misalignment_matrix(self._state.m_a), em.misalignment_matrix(self._state.m_g))
-
-    @property
-    def std(self):
-        """1-sigma values in user frames: dict of arrays (m NED, m/s NED, deg roll/pitch/yaw,
-        rad/s and m/s^2 for the biases)."""
-        self._process()
-        s = self._state
-        data = {"time": np.array([s.time]), "C_b_t": s.C_b_t[None], "v_tb_t": s.v_tb_t[None],
-                "r_tb_t": s.r_tb_t[None], "b_a": s.b_a[None], "b_g": s.b_g[None],
-                "P_compact": compact_covariance(self._covariance_now())[None]}
-        if self.layout.scale_factors:
-            data["s_a"], data["s_g"] = s.s_a[None], s.s_g[None]
-        for block in self.layout.misalignment_blocks:
-            data[block] = getattr(s, block)[None]
-        sol = to_user_frames(self.frame, data)
-        return {k: sol[k][0] for k in sol if "std" in k}
-
-    def take_solution(self):
-        """The recorded epochs that are final (older than the latest IMU sample by more than
-        max_latency, or all after finish()), in user frames (see solution.to_user_frames)."""
-        if self.recorder is None:
-            raise RuntimeError("Navigator(record=True) is needed to record a solution")
-        horizon = self._final_horizon()
-        # the samples up to the covariance interval that holds the horizon (its rows' sigma
-        # is known once it closes), and no further: a fix pushed late then needs no re-run
-        self._process(max(self._due_stop(), self._stop_after(horizon + self._interval)))
-        data = self.recorder.take(horizon)
-        return None if data is None else to_user_frames(self.frame, data,
-                                                        self.config.quality_position_std)

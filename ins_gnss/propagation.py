@@ -6,6 +6,8 @@ bridged IMU gap. A mixin of navigator.Navigator, with the open interval's sums (
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import error_model as em
@@ -13,6 +15,9 @@ from . import imu_stream, kernels
 from .strapdown import end_state
 
 
+MAX_CHUNK_SAMPLES = 4096       # samples mechanized per kernel call at most (bounds memory)
+GRAVITY_RELINEARIZE_TIME = 5.0     # s: gravity linearized afresh this often (a covariance epoch)
+_TIME_EPS = 1e-9               # s: times closer than this are the same epoch
 _HALF_THREE_I = 1.5 * np.eye(3)
 
 
@@ -48,6 +53,116 @@ class OpenInterval:
 
 class Propagation:
     """Mechanization and covariance propagation (module docstring)."""
+
+    def _process(self, stop=None):
+        """Mechanize the pushed samples up to global index `stop` (all of them by default) and
+        apply the measurements they reach; a checkpoint first, if the last is spacing old."""
+        stop = self._raw.end if stop is None else stop
+        if self._next_raw == stop:
+            self._apply_due()
+            return
+        if self._state.time - self._checkpoints[-1].time >= self._checkpoint_spacing:
+            self._prune()
+            self._checkpoints.append(self._snapshot())
+        rows = self._raw.rows(self._next_raw, stop)
+        first_index = self._next_raw
+        self._next_raw = stop
+        time, dtheta, dv = rows[:, 0], rows[:, 1:4], rows[:, 4:7]
+        dt_raw = _steps(self._raw_prev_time, time)
+        self._raw_prev_time = float(time[-1])
+        nominal = self._intervals.nominal(dt_raw, first_index)
+        state_time = self._state.time
+        if time[0] - dt_raw[0] < state_time - _TIME_EPS:
+            # samples before the start are skipped; one straddling it is cut to its part after
+            after = time > state_time + _TIME_EPS
+            if not after.any():
+                return
+            k = int(np.argmax(after))
+            fraction = (time[k] - state_time) / dt_raw[k]
+            time, dtheta, dv = time[k:], dtheta[k:].copy(), dv[k:].copy()
+            dtheta[0] *= fraction
+            dv[0] *= fraction
+            dt_raw, nominal = dt_raw[k:].copy(), nominal[k:].copy()
+            nominal[0] = math.nan          # a cut interval is no gap
+        def history():          # the samples before these, for a gap's rate scatter
+            h = self._raw.rows(max(self._raw.first, first_index - imu_stream.RATE_MEMORY - 1),
+                               first_index)
+            return h[1:, 1:4], h[1:, 4:7], np.diff(h[:, 0])
+
+        time, dtheta, dv, keep, gaps, gap_ends = imu_stream.bridge_gaps(
+            time, dtheta, dv, dt_raw, nominal, history)
+        for gap in gaps:
+            self.gaps.append((gap.start, gap.end))
+        self._pending_gaps.extend(gaps)
+        keep &= self._output_mask(time)
+        self._run(time, dtheta, dv, keep, gap_ends)
+        self._emit_log()
+
+    def _run(self, time, dtheta, dv, keep, gap_ends):
+        """Mechanize samples (time (n,), increments (n, 3)) through every event among them, in
+        time order: a measurement (at a sample, or inside one, which is split there), a bridged
+        gap's end (P widened), a gravity relinearization, the chunk size limit. Every event but
+        the chunk limit ends a covariance interval."""
+        self._apply_due()
+        relin = np.floor((time - self._t0) / GRAVITY_RELINEARIZE_TIME + 1e-9)
+        relin_at = np.flatnonzero(_steps(self._relin_block, relin) > 0)    # first sample of each
+        i, n, g, r = 0, len(time), 0, 0
+        split_rate = None          # the rate before a sample split at a measurement (_vibration)
+        while i < n:
+            while g < len(gap_ends) and gap_ends[g] < i:
+                g += 1
+            while r < len(relin_at) and relin_at[r] < i:
+                r += 1
+            end = min(n, i + MAX_CHUNK_SAMPLES)
+            if g < len(gap_ends):
+                end = min(end, gap_ends[g] + 1)
+            if r < len(relin_at):
+                end = min(end, relin_at[r] + 1)
+            event = ((g < len(gap_ends) and gap_ends[g] == end - 1)
+                     or (r < len(relin_at) and relin_at[r] == end - 1))
+            t_meas = self._pending[0][0] if self._pending else math.inf
+            j = int(np.searchsorted(time, t_meas - _TIME_EPS, side="left"))
+            if j < end:
+                if abs(time[j] - t_meas) <= _TIME_EPS:
+                    end, event = j + 1, True    # the measurement is at a sample: run through it
+                else:                           # inside sample j: split it at the measurement
+                    prior = time[j - 1] if j > i else self._state.time
+                    fraction = (t_meas - prior) / (time[j] - prior)
+                    rate_before = self._mechanize(
+                        np.concatenate((time[i:j], [t_meas])),
+                        np.concatenate((dtheta[i:j], dtheta[j:j + 1] * fraction)),
+                        np.concatenate((dv[i:j], dv[j:j + 1] * fraction)),
+                        np.concatenate((keep[i:j], [False])), close_at_end=True,
+                        previous_rate=split_rate)
+                    split_rate = rate_before
+                    dtheta[j] *= 1.0 - fraction
+                    dv[j] *= 1.0 - fraction
+                    i = j
+                    self._apply_due()
+                    continue
+            self._mechanize(time[i:end], dtheta[i:end], dv[i:end], keep[i:end],
+                            close_at_end=event, previous_rate=split_rate)
+            split_rate = None
+            i = end
+            if g < len(gap_ends) and gap_ends[g] == end - 1:
+                self._inflate_for_gap(self._pending_gaps.pop(0))
+            if relin[end - 1] > self._relin_block:
+                self._relin_block = int(relin[end - 1])
+                self.strapdown._gravity = self.strapdown.gravity_linearization(self._state.r_tb_t)
+                self._relinearized()
+            self._apply_due()
+
+    def _output_mask(self, time):
+        """Which epochs to record: all, or with output_interval the first epoch at or after
+        each multiple of the interval (counted from the navigation's start)."""
+        if self.output_interval is None:
+            return np.ones(len(time), bool)
+        slot = np.floor((time - self._t0) / self.output_interval + 1e-9)
+        keep = _steps(self._output_slot, slot) > 0
+        self._output_slot = max(self._output_slot, float(slot[-1]))
+        return keep
+
+    # ---------------------------------------------------------------- measurement updates
 
     def _interval_ends(self, time):
         """Indices of the samples that end a covariance interval: the first sample at or past
