@@ -8,7 +8,7 @@ ellipsoidal coordinates (Heiskanen & Moritz 1967, Physical Geodesy, sect. 2-7 to
 TR8350.2, 3rd ed., ch. 3 and 4). On the ellipsoid it is Somigliana's formula exactly; above (and
 a little below) it, it is exact, its north (meridional) component included. Its component normal
 to the confocal ellipsoid agrees with an independent implementation (boule) to 1e-13 m/s^2, the
-whole vector with differences of U to 1e-10 m/s^2 (tests/test_earth.py).
+whole vector with differences of U to 1e-10 m/s^2 (tests/unit/test_earth.py).
 
 Only the four WGS-84 defining constants (a, 1/f, GM, omega) are given; the others are derived
 (H&M sect. 2-7; TR8350.2 ch. 3 and 4):
@@ -25,7 +25,7 @@ q and q' being evaluated by their power series in E/u (_q_functions), which do n
 
 The gravity this module used before, J2-truncated gravitation (Groves Eq. 2.142, J2 = 1.082627e-3)
 plus centrifugal, differs from normal gravity by (old minus new, local NED, m/s^2, at h = 0; within
-1 % of these up to 10 km; tests/test_earth.py::test_old_j2_model_differences checks them):
+1 % of these up to 10 km; tests/unit/test_earth.py::test_old_j2_model_differences checks them):
 
     latitude     0 deg     15 deg    30 deg    45 deg    60 deg    75 deg    89 deg
     north        0         +3.7e-5   +3.2e-5   -1.4e-5   -5.7e-5   -5.2e-5   -0.4e-5
@@ -174,7 +174,7 @@ def gravity_ecef(r_eb_e):
         gamma_u = (1/w) dU/du,   gamma_beta = 1 / (w sqrt(u^2 + E^2)) dU/dbeta
 
     (gamma_beta here is the component towards increasing beta, i.e. north; sources differ in the
-    sign they print it with; tests/test_earth.py checks it against differences of U). Resolved
+    sign they print it with; tests/unit/test_earth.py checks it against differences of U). Resolved
     in ECEF by grad U = sum_i h_i^-2 (dU/dq_i) dr/dq_i, with the metric h_u^2 = w^2,
     h_beta^2 = w^2 (u^2 + E^2), and D = u^2 + E^2 sin^2 beta = w^2 (u^2 + E^2):
 

@@ -31,7 +31,7 @@ Scale factors (optional, diagonal, dimensionless; docs/math.md, Eq. 7-10). Senso
 f~ = (I + diag(s_a)) f + b_a + w_a, omega~ = (I + diag(s_g)) omega + b_g + w_g; the strapdown
 corrects f^ = (f~ - b^_a) / (1 + s^_a) elementwise (same for the gyro). With delta s = s - s^,
 to first order f - f^ = -D_a (delta_b_a + w_a) - D_a diag(f^) delta_s_a, D_a = diag(1 / (1 + s^_a)),
-so the scale-factor layout's F gets, exactly for the estimate's s^ (tests/test_error_model.py):
+so the scale-factor layout's F gets, exactly for the estimate's s^ (tests/unit/test_error_model.py):
 
     delta_psi_dot += -C D_g diag(omega^) delta_s_g      (and -C D_g delta_b_g, -C D_g w_g)
     delta_v_dot   += -C D_a diag(f^) delta_s_a          (and -C D_a delta_b_a, -C D_a w_a)
@@ -440,7 +440,7 @@ def discretize(F, G, q_diag, T):
     (before 2026-12-16) missed the h^5..h^7 terms: 1e-4 of a variance at 5 g, 2e-6 at 1 g.
     Longer intervals double the step: Phi(2h) = Phi(h)^2, Q_d(2h) = Phi(h) Q_d(h) Phi(h)^T +
     Q_d(h). Agrees with the exact Van Loan result to 1e-10 of each variance, for specific
-    forces up to 5 g, scale-factor states and steps of 5 ms to 2 s (tests/test_error_model.py).
+    forces up to 5 g, scale-factor states and steps of 5 ms to 2 s (tests/unit/test_error_model.py).
     One epoch of discretize_composed.
     """
     Phi, Q_d = discretize_composed(np.asarray(F, float)[None], np.asarray(G, float)[None],

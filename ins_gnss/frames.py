@@ -227,7 +227,7 @@ class TangentialFrame:
     def point_from_geodetic(self, lat_deg, lon_deg, h):
         """r_tb^t (m, shape (3,)) of one geodetic point (floats: deg, deg, m): from_geodetic for
         a single point (a fix pushed alone), C_e^t (r_eb^e - r_et^e) with r_eb^e from
-        ecef_from_geodetic; agrees with pymap3d to < 1e-8 m (tests/test_frames.py)."""
+        ecef_from_geodetic; agrees with pymap3d to < 1e-8 m (tests/unit/test_frames.py)."""
         return self.C_e_t @ (np.array(ecef_from_geodetic(lat_deg, lon_deg, h)) - self.r_et_e)
 
     def to_geodetic(self, r_tb_t):
@@ -242,7 +242,7 @@ class TangentialFrame:
         point, ~30x faster (the engine's position reads). ECEF to geodetic by Heikkinen's exact
         closed form (Heikkinen 1982, as given by Zhu 1994, IEEE Trans. AES 30(3) 957-961),
         which agrees with pymap3d to < 10 nm in height and 1e-13 deg for points
-        between 100 km below and 1000 km above the ellipsoid (tests/test_frames.py)."""
+        between 100 km below and 1000 km above the ellipsoid (tests/unit/test_frames.py)."""
         x, y, z = (self.r_et_e + np.asarray(r_tb_t, float) @ self.C_e_t).tolist()
         return geodetic_from_ecef(x, y, z)
 

@@ -1,6 +1,6 @@
 """The hot loops of the engine, one algorithm each: the compiled extension `_navkernels` where it
 is built (setup.py), else the Python code below, which is the same algorithm statement for
-statement (the test oracle of the extension: tests/test_navkernels.py compares the two).
+statement (the test oracle of the extension: tests/unit/test_navkernels.py compares the two).
 
     mechanize(time, dtheta_b, dv_b, state, history, gravity, C_b_t, v_tb_t, r_tb_t, dv_t,
               omega_ib_b, f_ib_b)         one chunk of the strapdown, sample by sample

@@ -657,7 +657,7 @@ def check_innovations(records, findings, gnss_path, imu_path,
     the cause from `findings` (layer 1's, decisive or not) or saying only what they show.
 
     Thresholds: > MAX_REJECTED of the fixes rejected, or median NIS/dof > MAX_MEDIAN_NIS_PER_DOF.
-    The shipped logs give (see tests/test_plausibility.py): psins_fog_mems 0 % / 0.84,
+    The shipped logs give (see tests/integration/test_plausibility.py): psins_fog_mems 0 % / 0.84,
     comma2k19 0 % / 0.005, rtklibexplorer_drive (known optimistic filter) 4.8 % / 10 -- a
     margin of 10x on both against the worst of them. Mistakes measured: 1.9e2 to 7e4.
     """

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """The real-log accuracy figures of docs/validation.md ("Accuracy", real logs), printed from the shipped
-data and configs in data/real: the same runs tests/test_real_data.py bounds.
+data and configs in data/real: the same runs tests/real_data/test_real_data.py bounds.
 
     python scripts/accuracy_real.py
 
@@ -13,16 +13,19 @@ window: median and worst, m; share of withheld epochs inside 3 sigma).
 """
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+from ins_gnss import evaluate, io, protocols
 
-from ins_gnss import evaluate, io                     # noqa: E402
-from test_real_data import (DATA, DEG_PER_HOUR, MILLI_G, solve,  # noqa: E402 (the tests'
-                            withheld_drift)                       # runs)
+DATA = Path(__file__).resolve().parent.parent / "data" / "real"
+DEG_PER_HOUR = np.pi / 180 / 3600
+MILLI_G = 9.80665e-3
+
+
+def solve(name):
+    return protocols.solve(DATA / name)
 
 
 def attitude_line(name, truth):
@@ -34,7 +37,7 @@ def attitude_line(name, truth):
 
 
 def withheld(length):
-    drift, covered = withheld_drift(length)
+    drift, covered = protocols.withheld_drift(DATA / "rtklibexplorer_drive", length)
     print(f"rtklibexplorer_drive, fixes withheld {length:.0f} s every 60 s ({len(drift)} "
           f"windows): drift median {np.median(drift):.1f} m, worst {max(drift):.1f} m, "
           f"{100 * covered:.0f} % of withheld epochs inside 3 sigma")

@@ -1,6 +1,6 @@
 """Round-trip figures of `ins-gnss convert` (docs/sources.md).
 
-Simulates a car scenario, writes it as each source format (tests/source_writers.py: the
+Simulates a car scenario, writes it as each source format (ins_gnss/source_writers.py: the
 rosbags writers, pyubx2 and pynmeagps generation, RTKLIB and i2Nav text), converts each with
 `ins-gnss convert --time-base gps-tow`, runs `ins-gnss run` on the result with the scenario's
 config, and prints per format the largest horizontal difference from the run on the scenario's
@@ -9,21 +9,17 @@ own CSVs and the horizontal RMS against truth. Usage: python scripts/convert_rou
 """
 import argparse
 import shutil
-import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
 import pymap3d
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-
-from ins_gnss import io, simulate  # noqa: E402
-from ins_gnss.cli import main  # noqa: E402
-from ins_gnss.pipeline import run_files  # noqa: E402
-
-import source_writers as W  # noqa: E402
-from helpers import solution_errors  # noqa: E402
+from ins_gnss import io, simulate
+from ins_gnss import source_writers as W
+from ins_gnss.cli import main
+from ins_gnss.pipeline import run_files
+from ins_gnss.protocols import solution_errors
 
 
 def horizontal_rms(solution, truth):

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""The fault figures of docs/validation.md (Accuracy, simulated): tests/test_faults.py's MEMS car with GNSS
+"""The fault figures of docs/validation.md (Accuracy, simulated): tests/integration/test_faults.py's MEMS car with GNSS
 velocity (480 s, seed 12), a 20 m north offset on the positions for 60 s from t0 + 150 s, with
 the gate on and off, and a permanent 20 m step from t0 + 150 s.
 
@@ -11,25 +11,21 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
-import test_faults as tf                      # noqa: E402  (the test's scenario and helpers)
-from helpers import solution_errors          # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from figures_common import FAULT_SCENARIO, horizontal, run_folder, shifted_north  # noqa: E402
 from ins_gnss import io, simulate            # noqa: E402
-
-
-def horizontal(err):
-    return np.hypot(err["pos_ned"][:, 0], err["pos_ned"][:, 1])
+from ins_gnss.protocols import solution_errors  # noqa: E402
 
 
 def main():
     folder = Path(tempfile.mkdtemp())
-    result = simulate.simulate(**dict(tf.SCENARIO, gnss_velocity=True, duration=480.0, seed=12))
+    result = simulate.simulate(**dict(FAULT_SCENARIO, gnss_velocity=True, duration=480.0, seed=12))
     simulate.write_scenario(result, folder)
     truth, table = io.read_table(folder / "truth.csv"), io.read_table(folder / "gnss.csv")
     t0, t1 = result.t0 + 150.0, result.t0 + 210.0
-    faulty = tf.shifted_north(table, (table["time"] >= t0) & (table["time"] < t1), 20.0)
+    faulty = shifted_north(table, (table["time"] >= t0) & (table["time"] < t1), 20.0)
     for name, extra in (("gated", ""), ("ungated", "gate_probability = 1.0")):
-        sol, summary = tf.run(folder, gnss_table=faulty, config_extra=extra)
+        sol, summary = run_folder(folder, gnss_table=faulty, config_extra=extra)
         err = solution_errors(sol, truth)
         hz = horizontal(err)
         during = (err["time"] >= t0) & (err["time"] < t1)
@@ -37,9 +33,9 @@ def main():
         print(f"60 s fault, {name}: max horizontal error during it {hz[during].max():.2f} m, "
               f"RMS from 40 s after it {np.sqrt(np.mean(hz[after] ** 2)):.2f} m, "
               f"{summary.fixes_rejected} fixes rejected")
-    clean, _ = tf.run(folder)
+    clean, _ = run_folder(folder)
     print(f"clean run: horizontal RMS {np.sqrt(np.mean(horizontal(solution_errors(clean, truth)) ** 2)):.2f} m")
-    sol, summary = tf.run(folder, gnss_table=tf.shifted_north(table, table["time"] >= t0, 20.0))
+    sol, summary = run_folder(folder, gnss_table=shifted_north(table, table["time"] >= t0, 20.0))
     err = solution_errors(sol, truth)
     end = err["time"] >= err["time"][-1] - 30.0
     print(f"permanent step: {summary.navigator.recoveries} gate recovery, north error over the "

@@ -29,7 +29,7 @@ for folder in (REPO, REPO / "scripts"):
     if str(folder) not in sys.path:
         sys.path.insert(0, str(folder))
 
-from outage_attitude import load, run  # noqa: E402  (same folder)
+from figures_common import load, run  # noqa: E402  (same folder)
 
 SPANS = (1.0, 2.0, 5.0, 10.0, 15.0, 20.0)       # s
 VIBRATION_BINS = (0.0, 4.0, 6.0, 8.0, 10.0, 20.0)   # deg/s RMS of the pitch-axis gyro over 2 s

@@ -4,8 +4,8 @@
     python scripts/make_config_docs.py            # rewrite docs/configuration.md
     python scripts/make_config_docs.py --check    # exit 1 when the committed page differs
 
-The work is ins_gnss.config_docs (also `python -m ins_gnss.config_docs`); tests/test_config_docs.py
-regenerates the page and fails when the committed file differs, so the page cannot drift from
+The work is ins_gnss.config_docs (also `python -m ins_gnss.config_docs`);
+tests/integration/test_config_docs.py regenerates the page and fails when the committed file differs, so the page cannot drift from
 the code: change config.py, then run this script and commit both.
 """
 from __future__ import annotations

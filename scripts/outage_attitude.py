@@ -18,43 +18,21 @@ from __future__ import annotations
 
 import argparse
 import sys
-import tomllib
 from pathlib import Path
 
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+for folder in (REPO, REPO / "scripts"):
+    if str(folder) not in sys.path:
+        sys.path.insert(0, str(folder))
 
-from ins_gnss import io, pipeline  # noqa: E402
-from ins_gnss.config import parse_config  # noqa: E402
+from figures_common import load, run  # noqa: E402  (same folder)
+from ins_gnss import protocols  # noqa: E402
+
+withheld = protocols.withhold          # (gnss, starts, length): the fixes outside the windows
 
 ANGLES = ("roll", "pitch", "yaw")
-
-
-def load(case, settings):
-    folder = REPO / "data" / "real" / case
-    doc = tomllib.loads((folder / "config.toml").read_text())
-    for item in settings:
-        key, value = item.split("=", 1)
-        section, name = key.split(".")
-        doc.setdefault(section, {})[name] = tomllib.loads(f"x = {value}")["x"]
-    return (parse_config(doc, str(folder / "config.toml")), io.read_imu(folder / "imu.csv"),
-            io.read_gnss(folder / "gnss.csv"))
-
-
-def run(config, imu, gnss):
-    blocks = []
-    pipeline.navigate(config, imu, gnss, sink=blocks.append)
-    return {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
-
-
-def withheld(gnss, starts, length):
-    keep = np.ones(len(gnss), bool)
-    for a in starts:
-        keep &= ~((gnss.time > a) & (gnss.time < a + length))
-    return gnss.subset(keep)
 
 
 def wrapped(deg):

@@ -19,20 +19,21 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-for folder in (REPO, REPO / "scripts", REPO / "tests"):
+for folder in (REPO, REPO / "scripts"):
     if str(folder) not in sys.path:
         sys.path.insert(0, str(folder))
 
-from ins_gnss import evaluate, io  # noqa: E402
+from ins_gnss import evaluate, io, protocols  # noqa: E402
 from ins_gnss.errors import InputError  # noqa: E402
 from consistency_table import with_settings  # noqa: E402  (same folder)
-from test_real_data import DATA, SOURCE_OUTAGES, solve, withheld_drift  # noqa: E402  (the tests' runs)
 
+DATA = REPO / "data" / "real"
+RTKLIB = DATA / "rtklibexplorer_drive"
 
 
 def protocols():
     """(label, withheld_drift arguments) of each protocol."""
-    return (("the source's 11 outages of 15 s", dict(length=15.0, starts=SOURCE_OUTAGES)),
+    return (("the source's 11 outages of 15 s", dict(length=15.0, starts=protocols.RTKLIB_SOURCE_OUTAGES)),
             ("15 s every 45 s from 60 s", dict(length=15.0, period=45.0)),
             ("10 s every 60 s", dict(length=10.0)),
             ("30 s every 60 s", dict(length=30.0)))
@@ -46,14 +47,14 @@ def main(argv=None):
         config = with_settings(DATA / "rtklibexplorer_drive" / "config.toml", args.set)
     except InputError as exc:                  # a bad --set key or value
         ap.error(str(exc))
-    sol, _ = solve("rtklibexplorer_drive", config=config)
+    sol, _ = protocols.solve(RTKLIB, config=config)
     fig = evaluate.evaluate(sol, io.read_table(DATA / "rtklibexplorer_drive" / "reference.csv"))
     print(f"rtklibexplorer_drive{' with ' + ', '.join(args.set) if args.set else ''}: every fix: "
           f"horizontal RMS {fig['horizontal_rms']:.3f} m, down {fig['pos_d_rms']:.3f} m")
     print(f"  {'fixes withheld':34s} {'median':>7s} {'mean':>7s} {'RMS':>7s} {'worst':>7s}   "
           "inside 3 sigma")
     for label, kwargs in protocols():
-        drift, covered = withheld_drift(config=config, **kwargs)
+        drift, covered = protocols.withheld_drift(RTKLIB, config=config, **kwargs)
         drift = np.array(drift)
         print(f"  {label:34s} {np.median(drift):7.2f} {drift.mean():7.2f} "
               f"{np.sqrt(np.mean(drift ** 2)):7.2f} "

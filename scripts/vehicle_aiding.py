@@ -28,16 +28,14 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "tests"))
 sys.path.insert(0, str(REPO / "scripts"))
 
-from ins_gnss import frames, io, pipeline, simulate  # noqa: E402
+from ins_gnss import frames, io, pipeline, protocols, simulate  # noqa: E402
 from ins_gnss.config import load_config, parse_config  # noqa: E402
 from ins_gnss.errors import InputError  # noqa: E402
 from consistency_table import apply_settings, with_settings  # noqa: E402  (same folder)
-
-from helpers import solution_errors  # noqa: E402
-from test_real_data import SOURCE_OUTAGES, withheld_drift  # noqa: E402  (the tests' runs)
+from ins_gnss.protocols import RTKLIB_SOURCE_OUTAGES as SOURCE_OUTAGES  # noqa: E402
+from ins_gnss.protocols import solution_errors  # noqa: E402
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -121,13 +119,13 @@ def rtk_case(vehicle, windows, settings=()):
     """(largest horizontal error per window (m), share of the withheld epochs inside 3 sigma)
     of rtklibexplorer_drive with its config, the [vehicle] keys `vehicle` and `settings`
     ("SECTION.KEY=VALUE", the value in TOML) and its fixes withheld in `windows` (rtk_windows):
-    the tests' withheld_drift, so every protocol docs/validation.md quotes withholds and scores the
+    ins_gnss.protocols.withheld_drift (what tests/real_data bounds), so every protocol docs/validation.md quotes withholds and scores the
     same epochs."""
     document = apply_settings(tomllib.loads((RTKLIB / "config.toml").read_text()), settings)
     document["vehicle"] = vehicle
     starts, length = windows
-    drift, covered = withheld_drift(length, starts=starts,
-                                    config=parse_config(document, "rtklib"))
+    drift, covered = protocols.withheld_drift(RTKLIB, length, starts=starts,
+                                              config=parse_config(document, "rtklib"))
     return np.array(drift), covered
 
 

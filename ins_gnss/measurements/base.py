@@ -22,7 +22,7 @@ the nominal values of augmented states), `imu` the ImuContext below. Optional me
 Navigator.push_measurement does the rest for every kind: the IMU interval is split at `time`,
 the innovation gated on S = H P H^T + R, the update applied with filterpy, the error fed back
 (closed loop) and the outcome recorded. A user adds a kind in their own module without
-editing the package (tests/test_measurements.py fuses a barometer that way).
+editing the package (tests/integration/test_measurements.py fuses a barometer that way).
 """
 from __future__ import annotations
 
