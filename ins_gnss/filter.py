@@ -15,7 +15,7 @@ update is filterpy's.
 
 Small solves go straight to LAPACK's dgesv (`solve`, `inverse`): the routine np.linalg.solve and
 np.linalg.inv call, without their ~15 us of Python wrapping per call (the 3 x 3 and 6 x 6 systems
-of every fix; scripts/benchmark_fixes.py). filterpy takes the inverse through its documented
+of every fix; scripts/benchmarks/fixes.py). filterpy takes the inverse through its documented
 `KalmanFilter.inv` hook.
 """
 from __future__ import annotations

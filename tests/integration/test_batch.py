@@ -307,11 +307,8 @@ def test_progress_bar_only_on_a_terminal():
 # ----------------------------------------------------------------------------- regression gate
 
 def load_gate():
-    spec = importlib.util.spec_from_file_location("regression_gate",
-                                                  REPO / "scripts" / "regression_gate.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    from ins_gnss import regression_gate
+    return regression_gate
 
 
 def test_shipped_regression_manifest_is_valid():

@@ -237,7 +237,7 @@ def test_imu_mounting_rotation(tmp_path):
 @pytest.mark.slow
 def test_ten_hour_log_keeps_the_covariance_positive_definite_and_honest():
     """10 hours (here at 10 Hz with P propagated every 1 s to keep the suite short;
-    scripts/benchmark.py runs 200 Hz): at
+    scripts/benchmarks/speed.py runs 200 Hz): at
     every one of the 7200 fixes the prior and posterior P are positive definite (a Cholesky
     factorization succeeds), and the position, velocity and attitude errors at the fixes are
     inside 3 sigma on >= 99 % of them, per component (99.73 % for a Gaussian)."""

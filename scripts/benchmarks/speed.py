@@ -34,14 +34,14 @@ are measured under the same load. Rates are IMU epochs (rows of the IMU file) pe
 wall time. No assertions: this prints a table (or --json) for a human or a CI log to read. The
 measurements are the CASES below (add one there: a name, a child mode, the keys it reports).
 
-    python scripts/benchmark.py              # 1 h and 10 h logs
-    python scripts/benchmark.py --quick      # 10 min log only
-    python scripts/benchmark.py --hours 1 --repeat 5 --json
-    python scripts/benchmark.py --hours 1 --baseline /tmp/previous-version
-    python scripts/benchmark.py --fixes      # what a fix costs at 1-20 Hz, aircraft, streaming
-                                             # (scripts/benchmark_fixes.py)
-    python scripts/benchmark.py --smooth     # run --smooth against the forward run, 1 h and
-                                             # 10 h (scripts/benchmark_smoother.py)
+    python scripts/benchmarks/speed.py              # 1 h and 10 h logs
+    python scripts/benchmarks/speed.py --quick      # 10 min log only
+    python scripts/benchmarks/speed.py --hours 1 --repeat 5 --json
+    python scripts/benchmarks/speed.py --hours 1 --baseline /tmp/previous-version
+    python scripts/benchmarks/speed.py --fixes      # what a fix costs at 1-20 Hz, aircraft, streaming
+                                             # (scripts/benchmarks/fixes.py)
+    python scripts/benchmarks/speed.py --smooth     # run --smooth against the forward run, 1 h and
+                                             # 10 h (scripts/benchmarks/smoother.py)
 """
 from __future__ import annotations
 
@@ -57,7 +57,7 @@ import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 if str(REPO) not in sys.path:                     # run from a checkout without installing
     sys.path.insert(0, str(REPO))
 
@@ -427,19 +427,19 @@ def main(argv=None) -> int:
                              "version), interleaved with this one, and print the ratios")
     parser.add_argument("--fixes", action="store_true",
                         help="the per-fix cases instead: 1, 5, 10, 20 Hz fixes on one 200 Hz log, "
-                             "the 5 Hz aircraft, the streaming API (scripts/benchmark_fixes.py)")
+                             "the 5 Hz aircraft, the streaming API (scripts/benchmarks/fixes.py)")
     parser.add_argument("--smooth", action="store_true",
                         help="the smoother instead: run --smooth against the forward run, time, "
-                             "peak RSS, forward/backward split (scripts/benchmark_smoother.py)")
+                             "peak RSS, forward/backward split (scripts/benchmarks/smoother.py)")
     args = parser.parse_args(argv)
     if args.fixes:
-        import benchmark_fixes
+        import fixes as benchmark_fixes
         forwarded = ["--repeat", str(args.repeat), "--package-root", args.package_root]
         forwarded += (["--cache-dir", args.cache_dir] if args.cache_dir else [])
         forwarded += (["--baseline", args.baseline] if args.baseline else [])
         return benchmark_fixes.main(forwarded + (["--json"] if args.json else []))
     if args.smooth:
-        import benchmark_smoother
+        import smoother as benchmark_smoother
         forwarded = ["--repeat", str(args.repeat), "--package-root", args.package_root]
         forwarded += (["--cache-dir", args.cache_dir] if args.cache_dir else [])
         forwarded += [a for h in (args.hours or []) for a in ("--hours", str(h))]

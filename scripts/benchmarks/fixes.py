@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """What a GNSS fix costs, and the streaming API's throughput (issue 13 item 1, issue 9 item 2).
 
-Seeded simulated logs, cached beside benchmark.py's (--cache-dir):
+Seeded simulated logs, cached beside speed.py's (--cache-dir):
 
 * rates: one 10 min car log, 200 Hz IMU (120,001 rows), fixes at 20 Hz with velocity; the
          1, 5 and 10 Hz GNSS files are the 20 Hz file decimated, so the four runs share the IMU
@@ -27,8 +27,8 @@ Seeded simulated logs, cached beside benchmark.py's (--cache-dir):
 
 Each case runs in a fresh subprocess; best of --repeat. No assertions: it prints the figures.
 
-    python scripts/benchmark_fixes.py [--repeat 3] [--json] [--baseline ROOT]
-    python scripts/benchmark_fixes.py --pieces [--json] [--package-root ROOT]
+    python scripts/benchmarks/fixes.py [--repeat 3] [--json] [--baseline ROOT]
+    python scripts/benchmarks/fixes.py --pieces [--json] [--package-root ROOT]
 """
 from __future__ import annotations
 
@@ -39,11 +39,11 @@ import sys
 import tempfile
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "scripts"))
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(REPO))
 
-from benchmark import cache_dir, machine, _env_for            # noqa: E402  (same folder)
+from speed import cache_dir, machine, _env_for            # noqa: E402  (same folder)
 
 RATES = (1, 5, 10, 20)
 VIBRATION_K = 0.42             # deg/sqrt(h) per deg/s, the vibration case's gyro_arw_per_vibration

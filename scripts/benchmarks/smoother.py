@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Time and memory of the smoother (issue 12): `ins-gnss run --smooth` against the forward-only
-`ins-gnss run` on benchmark.py's cached 200 Hz car logs (1 h and 10 h by default).
+`ins-gnss run` on speed.py's cached 200 Hz car logs (1 h and 10 h by default).
 
 Each run is a fresh subprocess (best of --repeat; logs >= 5 h once): wall time and peak resident
 memory (wait4's ru_maxrss) of both, and the smoothed run's own split from its summary line:
@@ -9,8 +9,8 @@ corrected, converted and written: what the forward-only run spends on its own ro
 interpolation and correction), and the epoch log's size on disk. The epoch log goes to a
 temporary folder beside the output. No assertions: it prints the figures.
 
-    python scripts/benchmark_smoother.py [--hours 1 --hours 10] [--repeat 2] [--json]
-    python scripts/benchmark.py --smooth ...          # the same
+    python scripts/benchmarks/smoother.py [--hours 1 --hours 10] [--repeat 2] [--json]
+    python scripts/benchmarks/speed.py --smooth ...          # the same
 """
 from __future__ import annotations
 
@@ -25,11 +25,11 @@ import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO / "scripts"))
+REPO = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(REPO))
 
-from benchmark import cache_dir, generate, machine, _env_for      # noqa: E402  (same folder)
+from speed import cache_dir, generate, machine, _env_for      # noqa: E402  (same folder)
 
 SUMMARY = re.compile(r"smoothed \(forward pass ([0-9.]+) s, backward ([0-9.]+) s, "
                      r"output ([0-9.]+) s, epoch log ([0-9.]+) MB on disk\)")
@@ -103,7 +103,7 @@ def main(argv=None) -> int:
     parser.add_argument("--hours", type=float, action="append",
                         help="log length(s) in hours (repeatable; default 1 and 10)")
     parser.add_argument("--repeat", type=int, default=2, help="passes per log, best taken")
-    parser.add_argument("--cache-dir", help="where benchmark.py's generated logs live")
+    parser.add_argument("--cache-dir", help="where speed.py's generated logs live")
     parser.add_argument("--package-root", default=str(REPO))
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
     args = parser.parse_args(argv)
