@@ -23,9 +23,36 @@ class Tty(stdio.StringIO):
         return True
 
 
-def test_version_is_pyproject_version():
+def test_version_is_pyproject_version(tmp_path):
+    """ins_gnss.__version__ is pyproject.toml's [project] version (parsed here with tomllib), so
+    is the installed metadata's, and CHANGELOG.md's newest heading names it. The lookup itself,
+    on a copy of ins_gnss/__init__.py: a pyproject.toml of ins_gnss beside the package wins over
+    the metadata; one of another project, or none, falls back to the metadata."""
+    import importlib.metadata
+    import importlib.util
+    import re
     version = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["version"]
     assert ins_gnss.__version__ == version
+    assert importlib.metadata.version("ins_gnss") == version, "reinstall: pip install -e ."
+    heading = re.search(r"^## (\S+)", (REPO / "CHANGELOG.md").read_text(), re.M)
+    assert heading and heading.group(1) == version, heading
+
+    def version_of_a_copy(pyproject):
+        (tmp_path / "ins_gnss").mkdir(exist_ok=True)
+        (tmp_path / "ins_gnss" / "__init__.py").write_text(
+            (REPO / "ins_gnss" / "__init__.py").read_text())
+        (tmp_path / "pyproject.toml").unlink(missing_ok=True)
+        if pyproject is not None:
+            (tmp_path / "pyproject.toml").write_text(pyproject)
+        spec = importlib.util.spec_from_file_location("ins_gnss_copy",
+                                                      tmp_path / "ins_gnss" / "__init__.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module.__version__
+
+    assert version_of_a_copy('[project]\nname = "ins_gnss"\nversion = "9.8.7"\n') == "9.8.7"
+    assert version_of_a_copy('[project]\nname = "other"\nversion = "9.8.7"\n') == version
+    assert version_of_a_copy(None) == version
 
 
 def test_version_option_shows_the_kernels(capsys):

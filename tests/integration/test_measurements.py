@@ -43,8 +43,36 @@ class Barometer:
         return dz, H, np.array([[self.sigma ** 2]])
 
 
-def test_the_toy_barometer_is_a_measurement():
-    assert isinstance(Barometer(0.0, 0.0, 1.0), Measurement)
+def test_the_toy_barometer_is_a_measurement(frame):
+    """Its innovation is the measured height minus the estimate's height plus bias: zero for a
+    reading of exactly that, -1 m for the estimate 1 m higher (1 m up in the tangential frame),
+    -0.5 m for the bias 0.5 m larger; R is sigma^2. It satisfies the Measurement protocol that
+    push_measurement takes, and a class without innovation() does not."""
+    from ins_gnss.error_model import StateLayout
+    from ins_gnss.strapdown import NavState
+    layout = StateLayout(augmented=(AugmentedState("baro_bias", 1, sigma=5.0),))
+    r = np.array([300.0, -200.0, -50.0])
+    est = NavState(0.0, np.eye(3), np.zeros(3), r, aux={"baro_bias": np.array([1.2])})
+    imu = ImuContext(0.0, est.C_b_t, np.zeros(3), np.zeros(3), frame.omega_ie_t, frame, layout)
+    height = float(frame.to_geodetic(r)[2])
+    assert height == pytest.approx(40.0 + 50.0, abs=0.05)      # 50 m above the frame's origin
+    reading = Barometer(0.0, height + 1.2, 0.4)
+    dz, H, R = reading.innovation(est, imu)
+    assert dz.shape == (1,) and H.shape == (1, layout.n) and R.shape == (1, 1)
+    assert dz[0] == pytest.approx(0.0, abs=1e-9) and R[0, 0] == pytest.approx(0.16)
+    up = NavState(0.0, np.eye(3), np.zeros(3), r - np.array([0.0, 0.0, 1.0]),
+                  aux={"baro_bias": np.array([1.2])})
+    assert reading.innovation(up, imu)[0][0] == pytest.approx(-1.0, abs=1e-4)
+    biased = NavState(0.0, np.eye(3), np.zeros(3), r, aux={"baro_bias": np.array([1.7])})
+    assert reading.innovation(biased, imu)[0][0] == pytest.approx(-0.5, abs=1e-9)
+    assert isinstance(reading, Measurement)
+
+    @dataclass(frozen=True)
+    class NoModel:
+        time: float
+        kind = "no_model"
+
+    assert not isinstance(NoModel(0.0), Measurement)
 
 
 def test_height_jacobian_against_finite_differences(frame):

@@ -1,5 +1,8 @@
-"""The closed-loop filter's Schmidt-consider update against a Monte-Carlo of the same estimator."""
+"""The closed-loop filter's update against filterpy's, and its Schmidt-consider update against a
+Monte-Carlo of the same estimator."""
 import numpy as np
+import pytest
+from filterpy.kalman import KalmanFilter
 
 from ins_gnss.filter import ClosedLoopFilter
 
@@ -28,10 +31,34 @@ def test_consider_update_gives_the_true_error_covariance(rng):
     assert np.abs(optimal - sample).max() > 0.1 * np.abs(sample).max()
 
 
-def test_without_consider_states_the_update_is_filterpys(rng):
-    A = rng.normal(size=(4, 4))
-    P = A @ A.T + np.eye(4)
-    H, R, dz = rng.normal(size=(2, 4)), np.eye(2), np.array([0.3, 0.1])
-    a, b = ClosedLoopFilter(P), ClosedLoopFilter(P, consider=[])
-    np.testing.assert_allclose(a.update(dz, H, R), b.update(dz, H, R))
-    np.testing.assert_allclose(a.P, b.P)
+def _filterpy_update(P, dz, H, R):
+    """The textbook update done by filterpy itself (its own inverse, Joseph form), from x = 0."""
+    kf = KalmanFilter(dim_x=P.shape[0], dim_z=dz.size)
+    kf.x, kf.P = np.zeros((P.shape[0], 1)), P.copy()
+    kf.update(dz.reshape(-1, 1), R=R, H=H)
+    return kf.x.ravel(), kf.P
+
+
+@pytest.mark.parametrize("n, m", [(15, 1), (15, 3), (15, 6), (21, 3), (21, 7)])
+def test_without_consider_states_the_update_is_filterpys(rng, n, m):
+    """Random P, H, R and dz: the engine's update (its dgesv inverse, x reset to zero) gives
+    filterpy's K dz and Joseph-form P+, and so does its Schmidt update with nothing considered;
+    a second update starts again from x = 0 (closed loop) with the first one's P+."""
+    A = rng.normal(size=(n, n))
+    P = A @ A.T / n + 1e-3 * np.eye(n)
+    kf = ClosedLoopFilter(P)
+    for _ in range(2):
+        H = rng.normal(size=(m, n))
+        B = rng.normal(size=(m, m))
+        R = B @ B.T + 0.1 * np.eye(m)
+        dz = rng.normal(size=m)
+        x_ref, P_ref = _filterpy_update(kf.P, dz, H, R)
+        schmidt = ClosedLoopFilter(kf.P)
+        dx = kf.update(dz, H, R)
+        np.testing.assert_allclose(dx, x_ref, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(kf.P, P_ref, rtol=1e-9, atol=1e-12 * np.abs(P_ref).max())
+        np.testing.assert_array_equal(kf.P, kf.P.T)
+        assert not np.any(kf.kf.x)
+        np.testing.assert_allclose(schmidt._consider_update(dz, H, R), x_ref, rtol=1e-9,
+                                   atol=1e-12)
+        np.testing.assert_allclose(schmidt.P, P_ref, rtol=1e-9, atol=1e-12 * np.abs(P_ref).max())
