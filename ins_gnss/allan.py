@@ -33,7 +33,6 @@ averaging time), the bias figures are upper bounds and the output says so.
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -55,7 +54,7 @@ def _allantools():
         import allantools
     except ImportError:           # pragma: no cover - depends on the environment
         raise InputError("ins-gnss allan needs allantools (an optional extra): "
-                         "pip install \".[allan]\"") from None
+                         'pip install "ins_gnss[allan]"') from None
     return allantools
 
 
@@ -273,38 +272,3 @@ def parse_segments(items):
             raise InputError(f"--segment: expected START < END, got {text!r}")
         out.append((start, end))
     return out
-
-
-def add_subcommand(subparsers):
-    p = subparsers.add_parser(
-        "allan", help="Allan deviation of a stationary IMU log -> an [imu] config table",
-        description="Allan deviation per axis of a stationary IMU log and a fit of the filter's "
-                    "noise model (white + first-order Gauss-Markov bias); prints a TOML [imu] "
-                    "table on stdout. Needs allantools (pip install \".[allan]\").")
-    p.add_argument("imu_csv")
-    p.add_argument("-o", "--out", default=None, metavar="DIR",
-                   help="also draw DIR/allan.png (needs matplotlib, \".[plot]\")")
-    p.add_argument("--segment", action="append", default=[], metavar="START:END",
-                   help="stationary span of the log (s, its time base; repeatable; default: "
-                        "the whole log)")
-    p.set_defaults(func=run_allan_command)
-    return p
-
-
-def run_allan_command(args) -> int:
-    segments = parse_segments(args.segment)
-    if args.out is not None:
-        from .outputs import check_output_folder
-        check_output_folder(args.out, "-o", ("allan.png",))      # before the log is read
-    imu = io.read_imu(args.imu_csv)
-    if segments:
-        for s, e in segments:
-            if e <= imu.time[0] or s >= imu.time[-1]:
-                raise InputError(f"--segment {s!r}:{e!r}: outside the log "
-                                 f"[{imu.time[0]!r}, {imu.time[-1]!r}]")
-    result = analyse(imu, segments)
-    if args.out is not None:
-        from .simulate import output_folder
-        plot_allan(result, output_folder(args.out, "--out"))
-    sys.stdout.write(format_toml(result, Path(args.imu_csv).name))
-    return 0

@@ -63,7 +63,6 @@ Exit status of the command: 0 when every case passed, 1 otherwise, 2 for a bad m
 """
 from __future__ import annotations
 
-import argparse
 import contextlib
 import csv
 import io as _stdio
@@ -420,8 +419,8 @@ def _run_dask(cases, workdirs, address, navigate, progress, connect_timeout=30.0
     try:
         from distributed import Client, as_completed
     except ImportError:
-        raise InputError("--scheduler needs the optional extra dask[distributed]: "
-                         "pip install 'dask[distributed]'") from None
+        raise InputError("--scheduler needs distributed (an optional extra): "
+                         'pip install "ins_gnss[dask]"') from None
     results = [None] * len(cases)
     try:
         client = Client(address, timeout=connect_timeout)
@@ -544,40 +543,10 @@ def run_batch(manifest, outdir, jobs=None, scheduler=None, quiet=False, navigate
     return summary
 
 
-# ----------------------------------------------------------------------------- command line
+# ----------------------------------------------------------------------------- help (cli/batch.py)
 
-def _manifest_help() -> str:
+def manifest_help() -> str:
     """The manifest and output sections of this module's docstring (one source for both)."""
     doc = __doc__ or ""
     start = doc.find("Manifest (TOML")
     return doc[start:].replace("::\n", "\n").strip() + "\n" if start >= 0 else ""
-
-
-def add_subcommand(subparsers) -> argparse.ArgumentParser:
-    """Register `batch` on an argparse subparsers object; func=run_batch_command."""
-    p = subparsers.add_parser(
-        "batch", help="run and evaluate the cases of a TOML manifest in parallel",
-        description="Navigate and evaluate every case of MANIFEST (real logs or seeded "
-                    "simulations), each in its own process; write summary.csv, summary.json "
-                    "and junit.xml into OUTDIR. Exit status 1 if any case failed.",
-        epilog=_manifest_help(), formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("manifest", metavar="MANIFEST")
-    p.add_argument("-o", "--output", default="batch_out", metavar="OUTDIR",
-                   help="output folder (default: batch_out)")
-    p.add_argument("-j", "--jobs", type=int, default=None, metavar="N",
-                   help="parallel processes (default: the number of CPUs)")
-    p.add_argument("--scheduler", metavar="ADDRESS",
-                   help="run on a Dask cluster, e.g. tcp://10.0.0.5:8786 (needs distributed)")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=run_batch_command)
-    return p
-
-
-def run_batch_command(args) -> int:
-    summary = run_batch(args.manifest, args.output, jobs=args.jobs, scheduler=args.scheduler,
-                        quiet=args.quiet)
-    sys.stdout.write(format_results(summary["cases"]))
-    out = Path(args.output)
-    print(f"wrote {out / 'summary.csv'}, {out / 'summary.json'}, {out / 'junit.xml'}")
-    c = summary["counts"]
-    return 0 if c["failed"] == 0 and c["error"] == 0 else 1

@@ -33,7 +33,6 @@ is written through a temporary file and renamed, so no half-written image is eve
 """
 from __future__ import annotations
 
-import argparse
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -60,7 +59,7 @@ def _figure(nrows, ncols=1, size=(10.0, 8.0), sharex=True, margins=None):
         from matplotlib.figure import Figure
     except ImportError:                  # pragma: no cover - depends on the environment
         raise InputError("ins-gnss plot needs matplotlib (an optional extra): "
-                         "pip install matplotlib") from None
+                         'pip install "ins_gnss[plot]"') from None
     fig = Figure(figsize=size, dpi=DPI)
     # fixed margins (figures have fixed sizes): constrained layout would double the render time
     fig.subplots_adjust(**(margins or dict(left=0.09, right=0.98, bottom=0.07, top=0.92,
@@ -487,51 +486,3 @@ def _aligned(solution, truth, solution_csv, truth_csv) -> _Errors:
         return _align_in_chunks(solution, truth)
     except InputError as exc:
         raise InputError(f"{solution_csv} against {truth_csv}: {exc}") from None
-
-
-def add_subcommand(subparsers) -> argparse.ArgumentParser:
-    """Register `plot` on an argparse subparsers object; func=run_plot_command."""
-    p = subparsers.add_parser(
-        "plot", help="PNG figures of a solution (needs matplotlib)",
-        description="Write track.png, position/velocity/attitude_error.png, biases.png and "
-                    "innovations.png (those the inputs allow) into OUTDIR.")
-    p.add_argument("solution", metavar="SOLUTION_CSV")
-    p.add_argument("--truth", metavar="TRUTH_CSV", help="reference trajectory for the errors")
-    p.add_argument("--gnss", metavar="GNSS_CSV", help="GNSS fixes to draw; outages from its gaps")
-    p.add_argument("--quality", metavar="QUALITY_CSV",
-                   help="per-fix GNSS quality file: the SOLUTION.gnss.csv that `ins-gnss run` "
-                        "writes beside the solution (time,accepted,nis,dof,innov_n,innov_e,"
-                        "innov_d, ...); draws innovations.png")
-    p.add_argument("-c", "--config", metavar="CONFIG",
-                   help="the run's TOML config, for the gate drawn in innovations.png "
-                        "([gnss] gate_probability; default 0.9999)")
-    p.add_argument("--outages", metavar="START:END,...",
-                   help="GNSS outages, absolute times in s (default: gaps of --gnss)")
-    p.add_argument("--gap-factor", type=float, default=3.0, metavar="X",
-                   help="an outage is a GNSS gap longer than X times the median interval")
-    p.add_argument("--forward", metavar="FORWARD_CSV",
-                   help="the forward solution of a smoothed run (run --smooth --forward-output): "
-                        "drawn against SOLUTION_CSV, errors and +-3 sigma of both")
-    p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="folder for the PNGs")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=run_plot_command)
-    return p
-
-
-def run_plot_command(args) -> int:
-    from .outputs import check_output_folder
-    from .progress import Bar
-
-    check_output_folder(args.output, "-o")           # before the solution is read
-    gate = DEFAULT_GATE_PROBABILITY
-    if args.config is not None:
-        from .config import load_config
-        gate = load_config(args.config).gate_probability
-    with Bar("plotting", unit=" steps", quiet=args.quiet) as bar:
-        written = plot_files(args.solution, args.output, truth_csv=args.truth,
-                             gnss_csv=args.gnss, quality_csv=args.quality,
-                             outages=args.outages, gap_factor=args.gap_factor,
-                             gate_probability=gate, progress=bar, forward_csv=args.forward)
-    for path in written:
-        print(path)
-    return 0
