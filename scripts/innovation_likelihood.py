@@ -20,6 +20,7 @@ marginal at that epoch (a composite likelihood: the two sums are then not to be 
     python scripts/innovation_likelihood.py rtklibexplorer_drive \
         --sweep imu.gyro_arw_per_vibration=0,0.42,0.85,1.5 [--set SECTION.KEY=VALUE ...]
 
+`ins-gnss tune` fits the figures on the same terms (ins_gnss/tune.py, README "Tuning a config").
 Only the accepted measurements enter (a gated-out fix has no update event); the logs shipped
 with gate_probability = 1 use every fix. The case is a folder of data/real/ or any folder that
 holds a config.toml, imu.csv and gnss.csv (e.g. what `ins-gnss simulate -o DIR` writes).
@@ -38,38 +39,19 @@ for folder in (REPO, REPO / "scripts"):
     if str(folder) not in sys.path:
         sys.path.insert(0, str(folder))
 
-from ins_gnss import error_model as em, io, pipeline  # noqa: E402
+from ins_gnss import io, pipeline  # noqa: E402
 from ins_gnss.errors import InputError  # noqa: E402
+from ins_gnss.tune import KINDS, InnovationTerms  # noqa: E402
 from consistency_table import with_settings  # noqa: E402  (same folder)
 
 DATA = REPO / "data" / "real"
-KINDS = (("position", em.POS), ("velocity", em.VEL))
 
 
-class UpdateTerms:
-    """Epoch-log hook: for each update event, the NIS, log det S and size of each kind's block
-    of the stacked innovation, the rows told apart by H: a GNSS position row is a unit row in
-    the position columns, a velocity row in the velocity columns (rows of other aids, none in
-    the shipped logs' configs, are left out)."""
-
-    def __init__(self):
-        self.terms = {kind: [] for kind, _ in KINDS}
-
-    def __call__(self, event):
-        if event["type"] != "update":
-            return
-        H, dz = event["H"], np.asarray(event["dz"], float)
-        S = H @ event["P_prior"] @ H.T + event["R"]
-        for kind, columns in KINDS:
-            block = H[:, columns]
-            rows = np.flatnonzero((np.count_nonzero(block, axis=1) == 1)
-                                  & (block.sum(axis=1) == 1.0))
-            if rows.size == 0:
-                continue
-            S_k, dz_k = S[np.ix_(rows, rows)], dz[rows]
-            logdet = np.linalg.slogdet(S_k)[1]
-            self.terms[kind].append((float(dz_k @ np.linalg.solve(S_k, dz_k)), logdet,
-                                     rows.size))
+# The epoch-log hook: each update event's NIS, log det S and size per kind, from its own block of
+# S = H P^- H^T + R, the rows told apart by H (a GNSS position row is a unit row in the position
+# columns, a velocity row in the velocity columns; rows of other aids are left out). It lives in
+# the package, where `ins-gnss tune` sums the same terms to fit the figures (ins_gnss/tune.py).
+UpdateTerms = InnovationTerms
 
 
 def likelihood(folder: Path, settings: list[str]) -> dict:

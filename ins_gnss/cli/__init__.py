@@ -22,8 +22,8 @@ from ..interrupts import Terminated, sigterm_raises  # noqa: F401 (Terminated: A
 
 EXIT_BAD_INPUT = 2
 
-SUBCOMMAND_MODULES = ("run", "evaluate", "simulate", "plot", "batch", "convert", "allan")
-#                                                                                = commands
+SUBCOMMAND_MODULES = ("run", "evaluate", "simulate", "plot", "batch", "convert", "allan",
+                      "tune")                                                  # = commands
 
 
 def version_text() -> str:
