@@ -410,7 +410,8 @@ def tune(document, imu, gnss, keys=DEFAULT_KEYS, passes=PASSES, source="config",
         progress.total = fit.planned_runs(passes)
     old = {k: figure_value(document, FIGURES[k]) for k in FIGURES}
     start, end = fit.run(passes, None if progress is None else progress.stage)
-    if progress is not None:
+    if progress is not None:                 # the search's runs are done: what is left
+        progress.total = fit.runs + 3 * len(keys) + 1
         progress.stage("gains and profiles")
     fit.revert_losses(old)
     end = fit.log_likelihood(fit.values)
