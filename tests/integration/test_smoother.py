@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from ins_gnss import error_model as em
-from ins_gnss import simulate, smoother
+from ins_gnss import simulate, smoother, smoother_backward
 from ins_gnss.pipeline import navigate
 from ins_gnss.solution import compact_index
 
@@ -154,8 +154,8 @@ def test_closed_loop_smoother_equals_batch_least_squares(seed, consider, monkeyp
     events, epochs, problem, _ = toy_run(rng, consider=consider)
     mean, cov = batch_smoother(*problem)
     # small blocks, so that the backward pass crosses block boundaries
-    monkeypatch.setattr(smoother, "MAX_BLOCK_COMMITS", 3)
-    monkeypatch.setattr(smoother, "MAX_BLOCK_EPOCHS", 4)
+    monkeypatch.setattr(smoother_backward, "MAX_BLOCK_COMMITS", 3)
+    monkeypatch.setattr(smoother_backward, "MAX_BLOCK_EPOCHS", 4)
     with smoother.EpochStore(attitude=None) as store:
         for event in events:
             store(event)
