@@ -51,6 +51,7 @@ def shifted_north(table, rows, metres):
     return out
 
 
+@pytest.mark.slow
 def test_spikes_on_five_percent_of_fixes_are_rejected(scenario):
     """30 m spikes on 5 % of the fixes: rejected and counted, and the error statistics stay
     within 10 % of the clean run (measured: within 3 %)."""
@@ -162,6 +163,7 @@ def test_a_permanent_step_is_followed_after_the_recovery_time(velocity_scenario)
     assert np.all(np.abs(north - 20.0) < 2.0), (north.min(), north.max())
 
 
+@pytest.mark.slow
 def test_a_slow_outlier_is_gated(tmp_path):
     """Fixes at 0.2 Hz (one every 5 s) with one 200 m outlier: it is rejected (the gate applies
     at every rate; nothing is let in ungated because of the interval between fixes)."""
@@ -175,6 +177,7 @@ def test_a_slow_outlier_is_gated(tmp_path):
     assert quality["accepted"][quality["row"] == row + 2][0] == 0
 
 
+@pytest.mark.slow
 def test_imu_gap_is_bridged_and_reported(scenario):
     """A 2 s hole in the IMU rows: reported with its length, split into nominal steps (no
     output rows inside it), and the navigation carries on consistently."""

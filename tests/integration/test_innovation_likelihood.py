@@ -37,6 +37,7 @@ def log_folder(tmp_path_factory):
     return folder
 
 
+@pytest.mark.slow
 def test_the_likelihood_peaks_at_the_true_imu_clock_offset(log_folder):
     """Both kinds of innovation are most likely at the offset the IMU file was written with
     (-0.04 s), against 0 and -0.08 s on either side. Measured log L (nats), 0 / -0.04 / -0.08 s:

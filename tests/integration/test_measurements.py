@@ -125,6 +125,7 @@ def run(result, with_barometer):
     return nav, height_error
 
 
+@pytest.mark.slow
 def test_a_barometer_from_outside_the_package_is_fused(scenario):
     """Fixes with 8 m vertical noise, plus a 5 Hz barometer (0.3 m noise, 3 m unknown bias): the
     barometer readings are applied and gated like fixes, its bias state converges to the truth

@@ -25,6 +25,7 @@ def run_scenario(tmp_path, imu_form="increments", config_extra="", **kwargs):
     return io.read_table(out), io.read_table(tmp_path / "truth.csv"), result
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("imu_form", ["increments", "rates"])
 def test_perfect_imu_ten_minutes_free_inertial(tmp_path, imu_form):
     """10 min car drive with turns and hills, fixes only for the first 10 s: the mechanization
@@ -38,6 +39,7 @@ def test_perfect_imu_ten_minutes_free_inertial(tmp_path, imu_form):
     assert np.abs(err["att"]).max() < 0.01
 
 
+@pytest.mark.slow
 def test_perfect_imu_test_catches_a_missing_earth_rate(tmp_path, monkeypatch):
     """The same run with the Earth rate left out of the mechanization is off by > 100 m."""
     original = strapdown.Strapdown.__init__

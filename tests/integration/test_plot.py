@@ -70,6 +70,7 @@ def test_all_figures_with_truth_gnss_and_quality(files):
     assert sorted(p.name for p in out.iterdir()) == names       # no temporary files left
 
 
+@pytest.mark.slow
 def test_plot_command_without_truth_plots_sigma_only(files, capsys):
     parser = argparse.ArgumentParser(prog="ins-gnss")
     from ins_gnss.cli import plot as command
@@ -106,6 +107,7 @@ def test_decimate_keeps_every_extreme(rng=np.random.default_rng(3)):
     assert np.nanmax(with_nan[plot.decimate(with_nan, points=100)]) == np.nanmax(with_nan)
 
 
+@pytest.mark.slow
 def test_long_logs_are_drawn_decimated(files, monkeypatch):
     """No curve handed to matplotlib is longer than MAX_POINTS (+ the ends): a 200,000-epoch
     solution draws at most a few thousand points per curve."""

@@ -184,6 +184,7 @@ def _quick_start_line(verb):
     raise AssertionError(f"no ins-gnss {verb} on psins_fog_mems in README.md")
 
 
+@pytest.mark.slow
 def test_the_quick_start_figures_are_what_its_commands_give(workdir):
     """The horizontal RMS and roll/pitch/yaw RMS the README quotes for the sample log are what
     its run and evaluate commands give (to the last digit quoted)."""
@@ -202,6 +203,7 @@ def test_the_quick_start_figures_are_what_its_commands_give(workdir):
         assert close_to_quoted(figures[name], value), (name, figures[name], value)
 
 
+@pytest.mark.slow
 def test_the_smoothed_outage_figures_are_what_their_commands_give(workdir):
     """The headline table's smoothed row: the RMS and worst of the largest horizontal error
     inside the source's 11 outages, from the README's own [2] commands."""

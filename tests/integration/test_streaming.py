@@ -471,6 +471,7 @@ def join(blocks):
     return {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
 
 
+@pytest.mark.slow
 def test_velocity_latency_applies_the_velocity_where_it_was_measured():
     """[gnss] velocity_latency: fixes whose velocity is that of 0.2 s before their time stamp
     (a receiver whose velocity lags its position) are fused as well as timely ones when the key
