@@ -12,6 +12,7 @@ import numpy as np
 
 from . import error_model as em
 from . import imu_stream, kernels
+from .events import PropagateEvent, RowsEvent, WidenEvent
 from .strapdown import end_state
 
 
@@ -285,13 +286,13 @@ class Propagation:
         C_b_t, v_tb_t, r_tb_t (before any update at their time) and the biases (and scale
         factors) they were mechanized with. Keyed by the last row's time, so that every event
         the log has handed out is at or before the latest key handed out (_emit_log)."""
-        event = {"type": "rows", "time": time, "C_b_t": C_b_t, "v_tb_t": v_tb_t,
-                 "r_tb_t": r_tb_t, "b_a": state.b_a.copy(), "b_g": state.b_g.copy()}
+        extra = {}
         if self.layout.scale_factors:
-            event["s_a"], event["s_g"] = state.s_a.copy(), state.s_g.copy()
+            extra["s_a"], extra["s_g"] = state.s_a.copy(), state.s_g.copy()
         for block in self.layout.misalignment_blocks:
-            event[block] = getattr(state, block).copy()
-        self._log_event(float(time[-1]), event)
+            extra[block] = getattr(state, block).copy()
+        self._log_event(float(time[-1]), RowsEvent(time, C_b_t, v_tb_t, r_tb_t, state.b_a.copy(),
+                                                   state.b_g.copy(), **extra))
 
     def _close_open(self):
         """End the open covariance interval at the state's time (a measurement epoch, a gap's
@@ -375,9 +376,8 @@ class Propagation:
         Q_0 = self._scaled_Q(Q_0)
         P0 = self.filter.P
         if self._epoch_log is not None:
-            self._log_event(float(t_end[-1]), {
-                "type": "propagate", "start": self._t_cov, "times": t_end.copy(), "Phi": Phi_0,
-                "Q": Q_0, "P_start": P0.copy()})
+            self._log_event(float(t_end[-1]), PropagateEvent(self._t_cov, t_end.copy(), Phi_0,
+                                                             Q_0, P0.copy()))
         self.filter.predict(Phi_0[-1], Q_0[-1])
         if self.recorder is not None:
             index = self._compact_index
@@ -433,5 +433,4 @@ class Propagation:
             self.gate.hold_for_reanchor = True
             self.gate.track.restart()
         if self._epoch_log is not None:
-            self._log_event(self._t_cov, {"type": "widen", "time": self._t_cov,
-                                          "reason": "imu_gap", "P": P.copy()})
+            self._log_event(self._t_cov, WidenEvent(self._t_cov, "imu_gap", P.copy()))

@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from . import error_model as em
+from .events import UpdateEvent, WidenEvent
 from .filter import solve
 from .gating import ACCEPT, RECOVER, REJECT, huber_limit
 from .measurements.base import ImuContext, padded
@@ -142,8 +143,7 @@ class UpdateStep:
             ns = layout.n_sensor
             P[:ns, :ns] *= math.sqrt(scales.alpha / alpha_before)
             if self._epoch_log is not None:
-                self._log_event(t, {"type": "widen", "time": t, "reason": "process_noise",
-                                    "P": P.copy()})
+                self._log_event(t, WidenEvent(t, "process_noise", P.copy()))
         extra = []
         if verdict == REANCHOR:
             P = self._reanchor(P, outcomes, position, extra)
@@ -158,8 +158,8 @@ class UpdateStep:
                 P = m.widen(P, dz, layout)
                 self.recoveries += 1
                 if self._epoch_log is not None:
-                    self._log_event(t, {"type": "widen", "time": t, "reason": "gate_recovery",
-                                        "kind": m.kind, "P": np.array(P, float)})
+                    self._log_event(t, WidenEvent(t, "gate_recovery", np.array(P, float),
+                                                  m.kind))
         used = [(o[1], o[2], o[3] if o[8] == 1.0 else o[3] / o[8]) for o in outcomes
                 if o[6] != REJECT] + extra
         if P is not self.filter.P:       # widened (Q's scale, a recovery, a re-anchor)
@@ -191,9 +191,7 @@ class UpdateStep:
         if velocity is not None and velocity.time == t:     # made by this epoch
             velocity.v_ins_post = self._state.v_tb_t
         if self._epoch_log is not None:
-            self._log_event(t, {"type": "update", "time": t, "P_prior": P_prior,
-                                "P_post": self.filter.P.copy(), "dx": dx, "dz": dz, "H": H,
-                                "R": R})
+            self._log_event(t, UpdateEvent(t, P_prior, self.filter.P.copy(), dx, dz, H, R))
 
     def _follow_track(self, outcomes, state):
         """Add this epoch's GNSS fix to the fixes' own track (reanchor.FixTrack): the position
@@ -299,6 +297,5 @@ class UpdateStep:
         gate.reanchors += 1
         if self._epoch_log is not None:
             t = self._state.time
-            self._log_event(t, {"type": "widen", "time": t, "reason": "reanchor",
-                                "P": np.array(P, float)})
+            self._log_event(t, WidenEvent(t, "reanchor", np.array(P, float)))
         return P

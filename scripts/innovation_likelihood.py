@@ -28,6 +28,7 @@ holds a config.toml, imu.csv and gnss.csv (e.g. what `ins-gnss simulate -o DIR` 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 from pathlib import Path
@@ -56,9 +57,14 @@ UpdateTerms = InnovationTerms
 
 def likelihood(folder: Path, settings: list[str]) -> dict:
     """{kind: (fixes, log L (nats), median NIS/dof)} of the run of a log folder (its
-    config.toml, imu.csv and gnss.csv) with `settings` ("SECTION.KEY=VALUE")."""
+    config.toml, imu.csv and gnss.csv) with `settings` ("SECTION.KEY=VALUE"), the figures
+    held as given ([gnss] adaptive_noise = false unless a setting says otherwise)."""
     folder = Path(folder)
     config = with_settings(folder / "config.toml", settings)
+    if not any(item.startswith("gnss.adaptive_noise") for item in settings):
+        # the likelihood of the figures as given: learnt noise scales would absorb the very
+        # mis-tuning the sweep is to show (as ins-gnss tune fits them)
+        config = dataclasses.replace(config, adaptive_noise=False)
     hook = UpdateTerms()
     pipeline.navigate(config, io.read_imu(folder / "imu.csv"), io.read_gnss(folder / "gnss.csv"),
                       epoch_log=hook)
