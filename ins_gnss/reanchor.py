@@ -212,10 +212,11 @@ class FixTrack:
     last_velocity: TrackFix | None = None   # the latest velocity part, for its fix's position
     before_accepted: TrackFix | None = None  # the accepted fix before last_accepted
     course_applied: bool = False            # a hold has taken the course as its first yaw
+    scales_before: object = None            # the noise scales when the run began (a copy)
 
     def copy(self) -> "FixTrack":
         return FixTrack(self.last_accepted, list(self.run), self.broken, self.last_velocity,
-                        self.before_accepted, self.course_applied)
+                        self.before_accepted, self.course_applied, self.scales_before)
 
     def restart(self):
         """Forget the track (after an IMU gap the INS is not to be compared with it)."""
@@ -235,11 +236,13 @@ class FixTrack:
         self.run = []
         self.broken = False
 
-    def rejected(self, fix: TrackFix, holding=False) -> str:
+    def rejected(self, fix: TrackFix, holding=False, scales=None) -> str:
         """Add a rejected fix; REANCHOR, BREAK or WAIT (module docstring). `holding`: the
         fixes are held after a long IMU gap, whose end the INS left in the bridge's state:
         every fix re-anchors the position and velocity, and the run goes on until it shows the
-        yaw (Navigator._reanchor)."""
+        yaw (Navigator._reanchor). `scales`: the noise scales now (adaptive.NoiseScales), kept
+        when this fix begins a run: a run that ends in a re-anchor was the INS's error, and
+        what the scales learnt from it is undone there."""
         run = self.run
         if run and not self._continues(run[-1], fix, run[-2] if len(run) > 1 else None):
             # the run itself broke: start a new one from this fix (the previous ones were the
@@ -247,6 +250,8 @@ class FixTrack:
             run.clear()
             self.broken = False
         run.append(fix)
+        if len(run) == 1 and scales is not None:
+            self.scales_before = scales.copy()
         if len(run) > MAX_RUN:
             del run[0]
         if len(run) == 1 and self.last_accepted is not None and fix.p is not None:

@@ -219,7 +219,7 @@ class UpdateStep:
         if decision != REJECT:
             track.accepted(fix)
             return None, fix
-        return track.rejected(fix, self.gate.hold_for_reanchor), fix
+        return track.rejected(fix, self.gate.hold_for_reanchor, self.gate.scales), fix
 
     def _reanchor(self, P, outcomes, fix, extra):
         """The re-anchor (reanchor.py): P widened, the epoch's GNSS parts accepted (as
@@ -289,6 +289,10 @@ class UpdateStep:
         for o in outcomes:
             if o[0].kind in _GNSS_KINDS:
                 o[6] = RECOVER
+        if gate.track.scales_before is not None and not gate.hold_for_reanchor:
+            # the run's innovations were the INS's error, which this removes: what the scales
+            # learnt from them is undone (a wrong initial yaw must not read as 100x figures)
+            gate.scales = gate.track.scales_before.copy()
         gate.scales.forget_pairs()
         gate.reset_kinds()
         if not holding:                  # (holding: the run goes on, to show the yaw)

@@ -227,3 +227,17 @@ def test_a_long_imu_gap_with_the_fixes_ending_inside_it_is_flagged(tmp_path):
     after = sol["time"] > t0 + 250.0 + 1e-3
     assert after.any() and np.all(quality[after] & QUALITY_HELD)
     assert np.all(quality[sol["time"] < t0 + 100.0] == 0)
+
+
+def test_a_run_keeps_the_scales_it_began_with_for_its_re_anchor():
+    """The noise scales as the first rejected fix of a run found them are kept (a copy that
+    later learning does not touch), for the re-anchor to restore: the run's innovations were
+    the INS's error."""
+    track = FixTrack()
+    track.accepted(_fix(0.0, [0, 0, 0], [10, 0, 0]))
+    scales = NoiseScales()
+    track.rejected(_fix(1.0, [10, 0, 0], [10, 0, 0]), scales=scales)
+    scales.alpha = 50.0
+    track.rejected(_fix(2.0, [20, 0, 0], [10, 0, 0]), scales=scales)
+    assert track.scales_before.alpha == 1.0
+    assert track.copy().scales_before is track.scales_before
