@@ -7,8 +7,10 @@ import io as stdio
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 import time
 import tomllib
 import xml.etree.ElementTree as ET
@@ -364,8 +366,9 @@ def test_gate_end_to_end_with_fake_engines(tmp_path, capsys):
 def test_the_command_leaves_nothing_in_the_temporary_folder(tmp_path):
     """`ins-gnss batch` left a pymp-* folder (the fork server's socket) in the temporary folder
     on every run: the command ends with os._exit, which skipped multiprocessing's clean-up."""
-    temp = tmp_path / "tmp"
-    temp.mkdir()
+    # a short folder of its own: the fork server's socket path must fit AF_UNIX's 108 bytes,
+    # which pytest's own tmp_path under xdist workers does not leave room for
+    temp = Path(tempfile.mkdtemp(prefix="b", dir="/tmp" if os.path.isdir("/tmp") else None))
     (tmp_path / "m.toml").write_text('[[case]]\nname = "missing"\nimu = "imu.csv"\n'
                                      'gnss = "gnss.csv"\ntruth = "truth.csv"\n')
     env = dict(os.environ, TMPDIR=str(temp))
@@ -375,7 +378,10 @@ def test_the_command_leaves_nothing_in_the_temporary_folder(tmp_path):
     assert p.returncode == 1, p.stderr                     # the case's files are missing
     assert "1 cases: 0 passed, 0 failed, 1 errors" in p.stdout
     assert (tmp_path / "out" / "summary.json").exists()
-    assert os.listdir(temp) == []
+    try:
+        assert os.listdir(temp) == []
+    finally:
+        shutil.rmtree(temp, ignore_errors=True)
 
 
 def _have_navigator():
