@@ -105,7 +105,7 @@ def write_bag(path, result, storage="sqlite3", ros1=False, extra_imu_topic=False
         if twist:
             c = writer.add_connection("/fix_velocity", "geometry_msgs/msg/TwistWithCovarianceStamped",
                                       typestore=store)
-            v_enu = ned_to_enu(g.vel_n)
+            v_enu = ned_to_enu(g.vel_ned)
             for k, ns in enumerate(unix_ns(g.time)):
                 s = g.sigma_vel[k]
                 cov = np.zeros((6, 6))
@@ -164,9 +164,9 @@ def write_ubx(path, result, week=WEEK):
             lon=round(float(g.lon[k]), 7), lat=round(float(g.lat[k]), 7), height=int(round(g.height[k] * 1000)),
             hMSL=int(round((g.height[k] - 36.7) * 1000)),
             hAcc=int(round(g.sigma_ned[k, 0] * 1000)), vAcc=int(round(g.sigma_ned[k, 2] * 1000)),
-            velN=int(round(g.vel_n[k, 0] * 1000)), velE=int(round(g.vel_n[k, 1] * 1000)),
-            velD=int(round(g.vel_n[k, 2] * 1000)),
-            gSpeed=int(round(math.hypot(g.vel_n[k, 0], g.vel_n[k, 1]) * 1000)),
+            velN=int(round(g.vel_ned[k, 0] * 1000)), velE=int(round(g.vel_ned[k, 1] * 1000)),
+            velD=int(round(g.vel_ned[k, 2] * 1000)),
+            gSpeed=int(round(math.hypot(g.vel_ned[k, 0], g.vel_ned[k, 1]) * 1000)),
             sAcc=int(round(g.sigma_vel[k, 0] * 1000)), pDOP=1.2)
         out += msg.serialize()
     path.write_bytes(bytes(out))
@@ -198,7 +198,7 @@ def write_nmea(path, result, week=WEEK, gst=True, rmc=True, hdop=0.9):
                 stdMinor=float(g.sigma_ned[k, 1]), orient=0.0, stdLat=float(g.sigma_ned[k, 0]),
                 stdLong=float(g.sigma_ned[k, 1]), stdAlt=float(g.sigma_ned[k, 2])).serialize())
         if rmc:
-            vn, ve = g.vel_n[k, 0], g.vel_n[k, 1]
+            vn, ve = g.vel_ned[k, 0], g.vel_ned[k, 1]
             knots = math.hypot(vn, ve) / (1852.0 / 3600.0)
             course = math.degrees(math.atan2(ve, vn)) % 360.0
             lines.append(NMEAMessage(
@@ -229,7 +229,7 @@ def write_pos(path, result, week=WEEK, form="date", velocity=True):
         row = (f"{stamp} {g.lat[k]:14.9f} {g.lon[k]:14.9f} {g.height[k]:10.4f} {1:3d} {12:3d} "
                f"{s[0]:8.4f} {s[1]:8.4f} {s[2]:8.4f} {0.0:8.4f} {0.0:8.4f} {0.0:8.4f} {0.0:6.2f} {0.0:6.1f}")
         if velocity:
-            v, sv = g.vel_n[k], g.sigma_vel[k]
+            v, sv = g.vel_ned[k], g.sigma_vel[k]
             row += (f" {v[0]:10.5f} {v[1]:10.5f} {-v[2]:10.5f} {sv[0]:8.4f} {sv[1]:8.4f} {sv[2]:8.4f}"
                     f" {0.0:8.4f} {0.0:8.4f} {0.0:8.4f}")
         rows.append(row)

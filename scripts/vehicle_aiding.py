@@ -62,9 +62,7 @@ def _solution(blocks):
 
 def sim_case(result, vehicle, odometer, mounting_deg, outage_start):
     """(max horizontal error in the outage, |along| share at it, RMS outside) of one drive."""
-    g = result.gnss
-    imu = io.ImuData("sim", result.imu.time, result.imu.dtheta_b, result.imu.dv_b, "increments")
-    gnss = io.GnssData("sim", g.time, g.lat, g.lon, g.height, g.sigma_ned, g.vel_n, g.sigma_vel)
+    imu, gnss = result.imu, result.gnss
     document = deepcopy(result.config)
     if mounting_deg is not None:
         C = frames.euler_to_dcm(0.0, *np.radians(mounting_deg))     # x_imu = C^T x_vehicle
@@ -74,8 +72,7 @@ def sim_case(result, vehicle, odometer, mounting_deg, outage_start):
     document["vehicle"] = dict(vehicle, **({"odometer_std": 0.05} if odometer else {}))
     odo = None
     if odometer:
-        sim = simulate.simulate_odometer(result, scale_error=5000.0, sigma=0.05)
-        odo = io.OdometerData("sim", sim.time, sim.speed)
+        odo = simulate.simulate_odometer(result, scale_error=5000.0, sigma=0.05)
     blocks = []
     pipeline.navigate(parse_config(document, "sim"), imu, gnss, sink=blocks.append, odometer=odo)
     t = result.truth

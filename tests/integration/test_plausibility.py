@@ -196,10 +196,7 @@ def test_aircraft_coordinated_turns_are_not_mistaken_for_degrees():
     """In a coordinated turn the gravity tilt and the centripetal force cancel in f: the
     windows where the GNSS shows acceleration are left out of the rotation test."""
     r = sim.simulate("aircraft", duration=300.0, imu_rate=100.0, seed=5)
-    imu = io.ImuData("imu.csv", r.imu.time, r.imu.dtheta_b, r.imu.dv_b, "increments")
-    g = r.gnss
-    gnss = io.GnssData("gnss.csv", g.time, g.lat, g.lon, g.height, g.sigma_ned, g.vel_n,
-                       g.sigma_vel)
+    imu, gnss = r.imu, r.gnss
     config = SimpleNamespace(attitude=None)
     assert not [f for f in pl.check_inputs(config, imu, gnss) if f.decisive]
     assert pl.gyro_vs_accelerometers(imu, gnss) is None

@@ -291,8 +291,7 @@ def test_nhc_and_zupt_bound_the_outage_drift(car):
 def test_the_odometer_scale_is_estimated(car):
     """An odometer 0.5 % fast (5000 ppm) with 0.05 m/s noise at 10 Hz: its scale-factor state
     converges to it, and the drift stays at the aided level or below."""
-    sim = simulate.simulate_odometer(car, scale_error=5000.0, sigma=0.05)
-    odometer = io.OdometerData("sim", sim.time, sim.speed)
+    odometer = simulate.simulate_odometer(car, scale_error=5000.0, sigma=0.05)
     aided = drive_once("aided", car, AIDS)
     with_odometer = drive(car, AIDS, odometer=odometer)
     assert with_odometer["max"] <= aided["max"]

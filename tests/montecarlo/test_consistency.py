@@ -367,7 +367,7 @@ def lagged_velocities(result, latency):
     lat, lon, _ = result.frame.to_geodetic(g.r_ta_t)
     C_t_n = result.frame.C_t_n_many(lat, lon)
     shift_n = np.einsum("kij,kj->ki", C_t_n, then - now)
-    return replace(result, gnss=replace(g, vel_n=g.vel_n + shift_n))
+    return replace(result, gnss=replace(g, vel_ned=g.vel_ned + shift_n))
 
 
 @pytest.fixture(scope="module")

@@ -1,20 +1,16 @@
 """Simulated inputs shared by the tests: a simulator result as the (ImuData, GnssData, Config)
-that `pipeline.navigate` and the Navigator take, and hand-made truth tracks with known answers
-for evaluate and plot."""
+that `pipeline.navigate` and the Navigator take (the simulator's data are io's classes: only
+the config is parsed), and hand-made truth tracks with known answers for evaluate and plot."""
 import math
 
 import numpy as np
 import pymap3d
 
-from ins_gnss import io
 from ins_gnss.config import parse_config
 
 
 def as_inputs(result):
-    imu = io.ImuData("sim", result.imu.time, result.imu.dtheta_b, result.imu.dv_b, "increments")
-    g = result.gnss
-    gnss = io.GnssData("sim", g.time, g.lat, g.lon, g.height, g.sigma_ned, g.vel_n, g.sigma_vel)
-    return imu, gnss, parse_config(result.config, "sim")
+    return result.imu, result.gnss, parse_config(result.config, "sim")
 
 
 def straight_track(duration=60.0, rate=10.0, t0=400000.0, speed=10.0, course_deg=45.0,

@@ -60,12 +60,6 @@ def yaw_error(a, b):
     return (a - b + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def as_io_gnss(g, velocity=True):
-    """The simulator's GNSS arrays as io.GnssData (with or without the velocity columns)."""
-    return io.GnssData("sim-gnss", g.time, g.lat, g.lon, g.height, g.sigma_ned,
-                       g.vel_n if velocity else None, g.sigma_vel if velocity else None)
-
-
 # ------------------------------------------------------------------------------------- levelling
 @pytest.mark.parametrize("roll,pitch", [(0.0, 0.0), (10.0, -20.0), (-30.0, 45.0), (120.0, 5.0),
                                         (-2.0, -80.0)])
@@ -206,7 +200,7 @@ def test_align_gyrocompasses_a_simulated_navigation_grade_imu():
     model = sim.ImuErrorModel(gyro_arw=0.005, accel_vrw=0.01, gyro_bias_std=0.01,
                               accel_bias_std=0.05)
     r = sim.simulate("stationary", duration=120.0, imu_rate=50.0, imu_errors=model, seed=3)
-    res = al.align(r.imu, as_io_gnss(r.gnss), noise_of_model(model))
+    res = al.align(r.imu, r.gnss, noise_of_model(model))
     assert "gyrocompassing" in res.method
     assert res.roll_pitch_time == res.yaw_time == r.imu.time[0]
     truth = np.array([r.truth.states.roll[0], r.truth.states.pitch[0], r.truth.states.yaw[0]])
@@ -305,7 +299,7 @@ def test_yaw_from_gnss_positions(rng, heading):
 
 def test_yaw_from_simulated_car_course():
     r = sim.simulate("car", duration=40.0, imu_errors="mems", seed=2)
-    t, yaw, std = al.yaw_from_gnss(as_io_gnss(r.gnss))
+    t, yaw, std = al.yaw_from_gnss(r.gnss)
     k = int(np.argmin(np.abs(r.truth.time - t)))
     assert abs(yaw_error(yaw, r.truth.states.yaw[k])) < 3 * std
     assert 22.0 < t - r.t0 < 25.0                 # speed 12 S((tau - 20)/8) passes 3 m/s at ~23.3 s
@@ -348,7 +342,7 @@ def test_align_uses_gnss_speed_against_constant_velocity():
     r = sim.simulate(prof, duration=20.0, imu_errors="mems", seed=7)
     noise = noise_of_model(r.imu_errors)
     assert al.detect_stationary(r.imu.time, r.imu.dtheta_b, r.imu.dv_b, noise) is not None
-    res = al.align(r.imu, as_io_gnss(r.gnss), noise)
+    res = al.align(r.imu, r.gnss, noise)
     assert res.stationary is None and res.method.startswith("in motion")
     k = int(np.searchsorted(r.truth.time, res.roll_pitch_time))
     truth = r.truth.states
@@ -362,7 +356,7 @@ def test_align_uses_gnss_speed_against_constant_velocity():
 def test_align_simulated_mems_car_levels_and_takes_the_course():
     r = sim.simulate("car", duration=40.0, imu_errors="mems", seed=8)
     noise = noise_of_model(r.imu_errors)
-    res = al.align(r.imu, as_io_gnss(r.gnss), noise)
+    res = al.align(r.imu, r.gnss, noise)
     assert res.method.startswith("levelling") and "GNSS course" in res.method
     assert res.stationary.duration == pytest.approx(20.0, abs=1.0)
     assert res.roll_pitch_time == r.imu.time[0] and res.yaw_time > res.stationary.end_time
@@ -382,7 +376,7 @@ def test_align_simulated_mems_car_levels_and_takes_the_course():
 def test_align_fails_cleanly_without_any_heading_source():
     r = sim.simulate("stationary", duration=20.0, imu_errors="mems", seed=9)
     with pytest.raises(InputError, match="attitude"):
-        al.align(r.imu, as_io_gnss(r.gnss), noise_of_model(r.imu_errors))
+        al.align(r.imu, r.gnss, noise_of_model(r.imu_errors))
 
 
 # ------------------------------------------------------------------------------------ real logs
