@@ -38,10 +38,8 @@ from .stationary import (ACCEL_SHIFT_FLOOR, ACCEL_VARIATION_FLOOR, GNSS_REST_SPE
                          GYRO_SHIFT_FLOOR, GYRO_VARIATION_FLOOR, K_SIGMA, MIN_STATIONARY, SMOOTHING,
                          StationaryPeriod, detect_stationary, stationary_thresholds)
 from .stationary import intervals as _intervals, period as _period
-
-DEG = frames.DEG                          # rad per degree
-DEG_PER_S = DEG                           # rad/s per deg/s
-G_NOMINAL = 9.80665                       # m/s^2, only to turn accelerometer errors into angles
+from .units import DEG, DEG_PER_S  # noqa: F401 (alignment.DEG_PER_S)
+from .units import STANDARD_GRAVITY as G_NOMINAL   # m/s^2: accelerometer errors -> angles
 
 # GNSS course defaults
 SPEED_THRESHOLD = 3.0                     # m/s

@@ -39,9 +39,9 @@ from pathlib import Path
 import numpy as np
 
 from . import io
-from .config import (DEG_PER_HOUR, DEG_PER_ROOT_HOUR, M_PER_S_PER_ROOT_HOUR, MILLI_G,
-                     parse_config, tomllib)
+from .config import parse_config, tomllib
 from .errors import InputError
+from .units import DEG_PER_HOUR, DEG_PER_ROOT_HOUR, M_PER_S_PER_ROOT_HOUR, MILLI_G
 
 MIN_CLUSTERS = 9              # independent averages an averaging time needs to be fitted
 TAUS_PER_DECADE = 10

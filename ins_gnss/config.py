@@ -111,18 +111,14 @@ import numpy as np
 
 from .errors import InputError
 from .limits import DEFAULT_QUALITY_POSITION_STD
+from .units import (DEG, DEG_PER_HOUR, DEG_PER_ROOT_HOUR,
+                    M_PER_S_PER_ROOT_HOUR, MILLI_G, PPM)
 
 if sys.version_info >= (3, 11):
     import tomllib
 else:                                            # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-DEG = math.pi / 180.0                            # rad per deg
-DEG_PER_HOUR = math.pi / 180.0 / 3600.0          # rad/s per deg/h
-DEG_PER_ROOT_HOUR = math.pi / 180.0 / 60.0       # rad/sqrt(s) per deg/sqrt(h)
-M_PER_S_PER_ROOT_HOUR = 1.0 / 60.0               # m/s/sqrt(s) per m/s/sqrt(h)
-MILLI_G = 9.80665e-3                             # m/s^2 per mg
-PPM = 1e-6                                       # dimensionless per ppm
 
 _SCHEMA = {
     "imu": {"mounting": [0.0, 0.0, 0.0], "gyro_arw": 0.3, "accel_vrw": 0.1, "gyro_bias_std": 10.0, "accel_bias_std": 3.0,

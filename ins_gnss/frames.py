@@ -12,8 +12,7 @@ import numpy as np
 import pymap3d
 
 from . import earth
-
-DEG = math.pi / 180.0                    # rad per degree
+from .units import DEG  # noqa: F401 (frames.DEG: rad per degree)
 _HALF_THREE_I = 1.5 * np.eye(3)
 
 

@@ -23,6 +23,7 @@ import math
 import numpy as np
 
 from . import compiled, frames
+from .units import RAD_TO_DEG as _DEG
 
 EXTENSION = compiled.load("_navkernels")     # None: the Python implementation below
 
@@ -31,7 +32,6 @@ FIXED_POINT_PASSES = 3
 TAYLOR_STEP = 0.125            # s: longest step of the Taylor series (then doubled up to T)
 TAYLOR_ORDER = 7               # terms of the series (error_model.discretize: why 7)
 DECAY_STEP = 0.1               # the step is also kept below this over the fastest decay |F_ii|
-_DEG = 180.0 / math.pi
 
 
 # ---------------------------------------------------------------------------- 3-vectors, 3x3

@@ -29,9 +29,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-G_REF = 9.80665                      # m/s^2, the g of the coordinated-turn roll (a profile constant)
+from .units import DEG  # noqa: F401 (scenarios.DEG: rad per degree)
+from .units import STANDARD_GRAVITY as G_REF   # m/s^2: the g of the coordinated-turn roll
+
 QUANTITIES = ("speed", "heading", "gamma", "alpha")
-DEG = math.pi / 180.0                # rad per degree
 
 
 def smoothstep(s):

@@ -39,8 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import ImuNoise
-
-DEG_PER_S = math.pi / 180.0                   # rad/s per deg/s
+from .units import DEG_PER_S                  # rad/s per deg/s
 
 SMOOTHING = 0.1                           # s, block length of the low-pass (block means)
 ACCEL_VARIATION_FLOOR = 0.25              # m/s^2, std of |f| block means within a window

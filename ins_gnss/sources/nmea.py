@@ -48,11 +48,11 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..units import KNOT                        # m/s per knot
 from .optional import require
 from .streams import NO_VELOCITY_SIGMA, GnssStream, Source, file_head
 from .timebase import GpsTime, beyond_table, leap_note, leap_seconds, utc_to_gps
 
-KNOT = 1852.0 / 3600.0            # m/s per knot
 # nmea_navsat_driver's estimated position error per GGA quality (m)
 EPE_BY_QUALITY = {1: 4.0, 2: 0.1, 4: 0.02, 5: 4.0, 9: 3.0}
 EPE_DEFAULT = 4.0                 # m, other qualities

@@ -34,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..units import RAD_TO_DEG_PER_ROOT_HOUR    # deg/sqrt(h) per rad/sqrt(s)
 from . import axes
 from .optional import require
 from .streams import (NO_VELOCITY_SIGMA, GnssStream, ImuStream, OdometerStream, Source,
@@ -49,7 +50,6 @@ ODOMETER_TYPES = ("nav_msgs/msg/Odometry",) + TWIST_TYPES
 STATUS_NO_FIX = -1
 COVARIANCE_TYPE_UNKNOWN = 0
 VELOCITY_MATCH = 0.005          # s: largest stamp difference between a fix and its twist
-RAD_TO_DEG_PER_ROOT_HOUR = 180.0 / np.pi * 60.0    # deg/sqrt(h) per rad/sqrt(s)
 M_S_TO_M_S_PER_ROOT_HOUR = 60.0                    # m/s/sqrt(h) per m/s/sqrt(s)
 
 
