@@ -22,9 +22,10 @@ import numpy as np
 
 from . import alignment, frames
 from .io import GnssData, ImuData
-from .plausibility import (BLOCK, DEG, MIN_LATERAL, MIN_SPEED, MIN_TURN_RATE, MIN_TURNS,
-                           MIN_WINDOWS, TURN_SPAN, VERTICAL_WINDOW, Finding, _Blocks, _blocks,
-                           _vertical_rates)
+from .errors import Finding
+from .imu_blocks import (BLOCK, MIN_LATERAL, MIN_SPEED, MIN_TURN_RATE, MIN_TURNS, MIN_WINDOWS,
+                         TURN_SPAN, VERTICAL_WINDOW, _Blocks, _blocks, _vertical_rates)
+from .units import DEG
 
 # imu_axes
 AXES_OFF = 60.0 * DEG      # measured gravity this far from the configured attitude's: wrong

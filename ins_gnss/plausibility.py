@@ -52,18 +52,19 @@ from .plausibility_gnss import (  # noqa: F401 (API: plausibility.velocity_laten
     AGREE, DISAGREE, LATENCY_MARGIN, LATENCY_MIN_PAIRS, LATENCY_RESOLVED, MIN_DISPLACEMENT,
     MIN_SPANS, SPAN, LatencyEstimate, _displacement, _hypotheses, _spans, _wrap, latency_note,
     positions_vs_velocity, radian_box, velocity_latency, velocity_misfits)
+from .imu_blocks import (  # noqa: F401 (API: plausibility.BLOCK, ...)
+    BLOCK, MIN_LATERAL, MIN_SPEED, MIN_TURN_RATE, MIN_TURNS, MIN_WINDOWS, TURN_SPAN,
+    VERTICAL_WINDOW, _Blocks, _blocks, _vertical_rates)
 from .units import DEG          # rad per degree (the factor every unit mistake here is)
 from .units import RAD_TO_DEG   # 57.2958: the ratio the tests look for
 from .units import STANDARD_GRAVITY as G_NOMINAL   # m/s^2
 
 # gyro_vs_accelerometers
-BLOCK = 0.1                # s, block means of the IMU (all IMU tests work on these)
 GRAVITY_WINDOW = 1.0       # s
 MIN_TILT = 0.5             # m/s^2: a window counts when the gyros (as given) turn f this much
 QUIET = 1.0                # m/s^2: and |f| stays within this of its median at both ends
 QUIET_ACCEL = 0.5          # m/s^2: and the GNSS velocity changes less than this over
 QUIET_SPAN = 2.0           # s either side (turns, coordinated ones above all, are left out)
-MIN_WINDOWS = 10
 ROTATION_MISFIT = 4.0      # as-given misfit over the degrees-hypothesis misfit (real logs: < 1)
 
 # specific_force_level
@@ -71,14 +72,8 @@ GRAVITY_RANGE = (0.7, 1.5) # g: the median |f| of any log (real logs: 0.99-1.01)
 FEET_PER_METRE = 1.0 / 0.3048
 
 # turns
-VERTICAL_WINDOW = 30.0     # s, the mean specific force taken as "up" (turns average out)
-TURN_SPAN = 2.0            # s between course epochs
-MIN_SPEED = 3.0            # m/s
 MAX_COURSE_STD = 5.0 * DEG
 MIN_COURSE_CHANGE = 10.0 * DEG
-MIN_TURN_RATE = 5.0 * DEG  # rad/s, and lateral specific force, for the speed test
-MIN_LATERAL = 1.0          # m/s^2
-MIN_TURNS = 5
 
 # start_heading
 HEADING_SPAN = 120.0       # s after the first IMU row
@@ -93,37 +88,6 @@ MIN_FIXES = 10
 
 
 # ----------------------------------------------------------------------------- IMU blocks
-
-@dataclass(frozen=True)
-class _Blocks:
-    """IMU sums over consecutive blocks of about BLOCK s, in body axes: end time (s), duration
-    (s), angle increment (rad as given), velocity increment (m/s)."""
-    time: np.ndarray
-    dt: np.ndarray
-    dtheta: np.ndarray
-    dv: np.ndarray
-
-    @property
-    def f(self):                        # mean specific force, m/s^2
-        return self.dv / self.dt[:, None]
-
-
-def _blocks(imu: ImuData, C_imu_b=None) -> _Blocks:
-    """Block sums (np.add.reduceat: no temporary the size of the log), rotated into the body
-    frame with C_imu_b (sums rotate exactly)."""
-    dt = np.diff(imu.time)
-    step = max(1, int(round(BLOCK / float(np.median(dt))))) if dt.size else 1
-    starts = np.arange(1, len(imu), step)       # row 0's interval start is unknown
-    if starts.size < 2:
-        return _Blocks(np.zeros(0), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
-    ends = np.append(starts[1:], len(imu)) - 1
-    duration = imu.time[ends] - imu.time[starts - 1]
-    dtheta = np.add.reduceat(imu.dtheta_b, starts, axis=0)
-    dv = np.add.reduceat(imu.dv_b, starts, axis=0)
-    if C_imu_b is not None:
-        dtheta, dv = dtheta @ C_imu_b.T, dv @ C_imu_b.T
-    return _Blocks(imu.time[ends], duration, dtheta, dv)
-
 
 def _rotate(v, phi):
     """exp([phi x]) v for rows of v and phi (Rodrigues)."""
@@ -226,21 +190,6 @@ def specific_force_level(imu: ImuData, b: _Blocks) -> Finding | None:
 
 
 # ----------------------------------------------------------------------------- IMU and GNSS
-
-def _vertical_rates(b: _Blocks):
-    """(yaw increment about the vertical per block (rad, as given), lateral specific force
-    (m/s^2, positive to the right)): the vertical is the mean specific force over
-    VERTICAL_WINDOW s (centripetal accelerations average out), down = -f_mean/|f_mean|,
-    right = down x forward (body x)."""
-    n = max(1, min(len(b.f), int(round(VERTICAL_WINDOW / BLOCK))))
-    cum = np.concatenate((np.zeros((1, 3)), np.cumsum(b.dv, axis=0)))
-    lo = np.clip(np.arange(len(b.f)) - n // 2, 0, len(b.f) - n)
-    down = -(cum[lo + n] - cum[lo])
-    down /= np.linalg.norm(down, axis=1, keepdims=True)
-    right = np.cross(down, np.array([1.0, 0.0, 0.0]))
-    right /= np.maximum(np.linalg.norm(right, axis=1, keepdims=True), 1e-9)
-    return np.sum(b.dtheta * down, axis=1), np.sum(b.f * right, axis=1)
-
 
 def _course(gnss: GnssData, lat, lon, use_velocity=True):
     """alignment.course_over_ground of the file with lat/lon replaced."""
