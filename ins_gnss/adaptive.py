@@ -145,6 +145,13 @@ class NoiseScales:
             self.alpha = _bounded(self.alpha * shift)
             s.beta = _bounded(s.beta / shift)
 
+    def bounded_by(self, before: "NoiseScales", factor: float) -> None:
+        """Keep every scale within `factor` (either way) of its value in `before`."""
+        self.alpha = min(before.alpha * factor, max(before.alpha / factor, self.alpha))
+        for kind, s in self.kinds.items():
+            b = before.beta(kind)
+            s.beta = min(b * factor, max(b / factor, s.beta))
+
     def forget_pairs(self):
         """After a re-anchor: no innovation pairs across it."""
         for s in self.kinds.values():

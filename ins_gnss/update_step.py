@@ -21,6 +21,7 @@ from .reanchor import (COURSE_SPEED, COURSE_YAW_STD, HOLD_SETTLE, HOLD_YAW_STD, 
 
 
 _TIME_EPS = 1e-9               # s: times closer than this are the same epoch
+RUN_LESSON = 4.0               # the most one re-anchored run may move a noise scale by
 _GNSS_KINDS = ("gnss_position", "gnss_velocity")
 
 
@@ -290,9 +291,10 @@ class UpdateStep:
             if o[0].kind in _GNSS_KINDS:
                 o[6] = RECOVER
         if gate.track.scales_before is not None and not gate.hold_for_reanchor:
-            # the run's innovations were the INS's error, which this removes: what the scales
-            # learnt from them is undone (a wrong initial yaw must not read as 100x figures)
-            gate.scales = gate.track.scales_before.copy()
+            # the run's innovations were the INS's error, which this removes: an INS that drifts
+            # faster than Q says (a lesson for the scales), or a mistake such as a wrong initial
+            # yaw (none): what one run taught is kept within RUN_LESSON either way
+            gate.scales.bounded_by(gate.track.scales_before, RUN_LESSON)
         gate.scales.forget_pairs()
         gate.reset_kinds()
         if not holding:                  # (holding: the run goes on, to show the yaw)

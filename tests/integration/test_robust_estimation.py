@@ -241,3 +241,15 @@ def test_a_run_keeps_the_scales_it_began_with_for_its_re_anchor():
     track.rejected(_fix(2.0, [20, 0, 0], [10, 0, 0]), scales=scales)
     assert track.scales_before.alpha == 1.0
     assert track.copy().scales_before is track.scales_before
+
+
+def test_one_re_anchored_run_moves_a_scale_by_at_most_its_lesson():
+    """What one run taught (Q x1e4, R x18 after an [initial] yaw 180 deg off) is kept within
+    RUN_LESSON of the scales the run began with, either way."""
+    from ins_gnss.update_step import RUN_LESSON
+    before = NoiseScales()
+    before.learn("gnss_velocity", 0.0, np.zeros(3), np.eye(3), 3.0, True)
+    after = before.copy()
+    after.alpha, after.kinds["gnss_velocity"].beta = 1e4, 1e-3
+    after.bounded_by(before, RUN_LESSON)
+    assert after.alpha == RUN_LESSON and after.beta("gnss_velocity") == 1.0 / RUN_LESSON
