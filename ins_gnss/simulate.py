@@ -29,11 +29,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import frames
-from .config import DEG_PER_HOUR, DEG_PER_ROOT_HOUR, M_PER_S_PER_ROOT_HOUR, MILLI_G  # noqa: F401
-from .simulation.data import SIMULATED_PATH, SimulatedGnss, SimulatedImu, SimulatedOdometer
 from .errors import InputError
 from .scenarios import PROFILES, Profile, make_profile
 from .simulation.common import SEED_STREAMS, _finite, _stepper, _vector3  # noqa: F401
+from .simulation.data import SIMULATED_PATH, SimulatedGnss, SimulatedImu, SimulatedOdometer
 from .simulation.gnss_fixes import (GNSS_SIGMA_FLOOR, _gnss_fixes,  # noqa: F401
                                     gnss_error_model, gnss_position_noise)
 from .simulation.imu_errors import (G_UNIT, IMU_PRESETS, MICRO_G, MILLIRAD, PPM,  # noqa: F401
@@ -43,11 +42,13 @@ from .simulation.odometer import ODOMETER_STREAM, simulate_odometer  # noqa: F40
 from .simulation.scenario_files import (ANGLE_FORMAT, DATA_FORMAT, SCENARIO_FILES,  # noqa: F401
                                         TIME_FORMAT, WRITE_STAGES, _toml_value, config_toml,
                                         output_folder, write_odometer, write_scenario)
-from .simulation.truth import (CHUNK, DEG, MAX_STEP, Kinematics, TruthData,  # noqa: F401
+from .simulation.truth import (CHUNK, MAX_STEP, Kinematics, TruthData,  # noqa: F401
                                TruthPath, _fill_gaps, _gauss_legendre, _gravity_t_many,
                                _interval_sums, _merge_knots, _mtv, _mv, _velocity_n,
                                antenna_states, kinematics, solve_path, true_increments,
                                truth_states)
+from .units import (DEG, DEG_PER_HOUR, DEG_PER_ROOT_HOUR, M_PER_S_PER_ROOT_HOUR,  # noqa: F401
+                    MILLI_G)
 
 # the simulator's data classes under their names before they joined io's (deprecated aliases)
 ImuData = SimulatedImu

@@ -20,12 +20,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import DEG_PER_HOUR, DEG_PER_ROOT_HOUR, M_PER_S_PER_ROOT_HOUR, MILLI_G
 from ..errors import InputError
+from ..units import (DEG_PER_HOUR, DEG_PER_ROOT_HOUR, M_PER_S_PER_ROOT_HOUR, MICRO_G, MILLI_G,
+                     PPM, STANDARD_GRAVITY)
 
-G_UNIT = 9.80665                         # m/s^2 per g
-MICRO_G = 9.80665e-6                     # m/s^2 per ug
-PPM = 1.0e-6                             # per ppm
+G_UNIT = STANDARD_GRAVITY                # m/s^2 per g (the simulator's name for it)
 MILLIRAD = 1.0e-3                        # rad per mrad
 
 

@@ -37,8 +37,8 @@ import numpy as np
 
 from .. import earth, frames
 from ..scenarios import Profile
+from ..units import DEG
 
-DEG = frames.DEG                         # rad per degree
 MAX_STEP = 0.02                          # s, longest collocation sub-interval of the truth path
 CHUNK = 50000                            # sub-intervals per vectorized kinematics evaluation
 
