@@ -76,6 +76,9 @@ def update_records(nav: Navigator, parts=None) -> FixTable:
                     weight=column("weight", np.inf).min(axis=1))
 
 
+GAPS_NAMED = 10                # IMU gaps the summary names one by one
+
+
 @dataclass
 class RunSummary:
     """What a run did: epochs written, fixes used and rejected, IMU gaps bridged, the start."""
@@ -100,6 +103,15 @@ class RunSummary:
             longest = max(gaps, key=lambda g: g[1] - g[0])
             text += (f"; {len(gaps)} IMU gaps bridged, {sum(b - a for a, b in gaps):.3f} s in "
                      f"all, longest {longest[1] - longest[0]:.3f} s at t={longest[0]:.3f}")
+            if len(gaps) > 1:                 # each gap by name, the first GAPS_NAMED of them
+                named = ", ".join(f"{b - a:.3f} s at t={a:.3f}" for a, b in gaps[:GAPS_NAMED])
+                more = len(gaps) - GAPS_NAMED
+                text += f" (each: {named}" + (f", and {more} more)" if more > 0 else ")")
+            long_gaps = [g for g in gaps if g[1] - g[0] > nav.config.max_imu_gap]
+            if long_gaps:
+                text += (f"; {len(long_gaps)} past [imu] max_gap "
+                         f"({nav.config.max_imu_gap:g} s): the fixes after them re-anchored the "
+                         "run (the solution's quality column flags the epochs before)")
         if self.aiding is not None:
             text += self.aiding.describe(nav.updates)
         return text
