@@ -24,7 +24,6 @@ IMU sample times. tau = t - t0 is the time since the start.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -39,6 +38,7 @@ from .simulation.imu_errors import (G_UNIT, IMU_PRESETS, MICRO_G, MILLIRAD, PPM,
                                     ImuErrorModel, ImuErrorRealization, apply_imu_errors,
                                     gauss_markov)
 from .simulation.odometer import ODOMETER_STREAM, simulate_odometer  # noqa: F401
+from .simulation.result import SimulationResult
 from .simulation.scenario_files import (ANGLE_FORMAT, DATA_FORMAT, SCENARIO_FILES,  # noqa: F401
                                         TIME_FORMAT, WRITE_STAGES, _toml_value, config_toml,
                                         output_folder, write_odometer, write_scenario)
@@ -60,25 +60,6 @@ DEFAULT_ORIGIN = (35.0, 139.0, 40.0)     # deg, deg, m
 DEFAULT_LEVER_ARM = (0.5, 0.2, -1.0)     # m, body FRD
 DEFAULT_GNSS_TIME_OFFSET = 0.0037        # s, GNSS epochs between IMU samples
 SIMULATE_STAGES = 5            # progress steps of simulate(); write_scenario adds WRITE_STAGES
-
-
-@dataclass
-class SimulationResult:
-    """A whole scenario: IMU, GNSS and truth arrays, the frame, the error model and its draw,
-    and the config document (datasheet units, docs/formats.md keys only). imu and gnss are
-    io's data classes (SimulatedImu, SimulatedGnss: simulation/data.py), which
-    pipeline.navigate and the Navigator take as they are."""
-    profile: Profile
-    frame: frames.TangentialFrame
-    t0: float
-    imu: SimulatedImu
-    gnss: SimulatedGnss
-    truth: TruthData
-    imu_errors: ImuErrorModel
-    imu_realization: ImuErrorRealization
-    lever_arm_b: np.ndarray
-    config: dict
-    seed: int
 
 
 def simulate(profile="car", duration=600.0, imu_rate=100.0, gnss_rate=1.0, imu_errors="mems",

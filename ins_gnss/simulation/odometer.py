@@ -12,7 +12,7 @@ from .imu_errors import PPM
 from .truth import _mtv
 
 if TYPE_CHECKING:                                   # pragma: no cover
-    from ..simulate import SimulationResult
+    from .result import SimulationResult
 
 ODOMETER_STREAM = len(SEED_STREAMS)     # the odometer's own child of SeedSequence(seed)
 

@@ -12,7 +12,7 @@ from ..errors import InputError
 from .common import _stepper
 
 if TYPE_CHECKING:                                   # pragma: no cover
-    from ..simulate import SimulationResult
+    from .result import SimulationResult
 
 TIME_FORMAT = "%.9f"                    # s; 1 ns at ~6e5 s (15 significant digits)
 DATA_FORMAT = "%.15e"                   # 16 significant digits: increments round-trip to ~1e-16
