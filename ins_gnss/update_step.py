@@ -167,7 +167,8 @@ class UpdateStep:
             self.filter.P = P
         if not used:
             return
-        if len(used) == len(parts) and all(o[2] is p[2] for o, p in zip(outcomes, parts)):
+        if not extra and len(used) == len(parts) \
+                and all(o[2] is p[2] for o, p in zip(outcomes, parts)):   # H as stacked
             H = H_all
             dz = used[0][0] if len(used) == 1 else np.concatenate([u[0] for u in used])
         else:
