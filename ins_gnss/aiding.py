@@ -1,4 +1,4 @@
-"""Vehicle aiding over a whole run (issue 11): which non-holonomic, zero-velocity / zero-angular-
+"""Vehicle aiding over a whole run: which non-holonomic, zero-velocity / zero-angular-
 rate and odometer measurements (measurements/vehicle.py) `ins-gnss run` pushes, and when.
 
 Rates. The errors of these pseudo-measurements are not white: tyre slip, suspension travel and

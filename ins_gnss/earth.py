@@ -32,7 +32,7 @@ plus centrifugal, differs from normal gravity by (old minus new, local NED, m/s^
     down        -4.4e-5    -1.7e-5   +3.3e-5   +4.8e-5   -0.2e-5   -8.0e-5   -11.8e-5
 
 i.e. up to 5 ug of error in level and in tilt at mid-latitudes, which over 599 s free-inertial is
-~9 m of height (issue 9).
+~9 m of height.
 """
 from __future__ import annotations
 

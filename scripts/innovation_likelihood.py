@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """The log-likelihood of a shipped log's GNSS innovations, for its config or for a sweep of one
-config key: a noise figure chosen from the fixes alone (issue 10).
+config key: a noise figure chosen from the fixes alone.
 
 For a Gaussian filter the innovations dz_k of the fixes, with their predicted covariances
 S_k = H_k P_k^- H_k^T + R_k, are independent, and the log-likelihood of the data given the

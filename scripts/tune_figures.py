@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """The figures of README "Tuning a config": `ins-gnss tune` started from [imu] figures 10x
-optimistic, against the simulator's true figures, on simulated MEMS logs (issue 27 item 6).
+optimistic, against the simulator's true figures, on simulated MEMS logs.
 
 For each profile: simulate (100 Hz IMU, 1 Hz fixes with sigma columns, the "mems" grade),
 spoil the config (mistune.spoil "imu_x0.1": every [imu] figure x0.1), then `ins-gnss run` with

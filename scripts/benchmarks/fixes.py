@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""What a GNSS fix costs, and the streaming API's throughput (issue 13 item 1, issue 9 item 2).
+"""What a GNSS fix costs, and the streaming API's throughput.
 
 Seeded simulated logs, cached beside speed.py's (--cache-dir):
 

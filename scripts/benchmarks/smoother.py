@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Time and memory of the smoother (issue 12): `ins-gnss run --smooth` against the forward-only
+"""Time and memory of the smoother: `ins-gnss run --smooth` against the forward-only
 `ins-gnss run` on speed.py's cached 200 Hz car logs (1 h and 10 h by default).
 
 Each run is a fresh subprocess (best of --repeat; logs >= 5 h once): wall time and peak resident

@@ -1,4 +1,4 @@
-"""--version, python -m ins_gnss, ins_gnss.__version__ and the progress bars (issue 15)."""
+"""--version, python -m ins_gnss, ins_gnss.__version__ and the progress bars."""
 import io as stdio
 import subprocess
 import sys

@@ -1,4 +1,4 @@
-"""`ins-gnss convert` (issue 14): round trips through files written by each format's own library
+"""`ins-gnss convert`: round trips through files written by each format's own library
 (rosbags, pyubx2, pynmeagps) or after its published layout (RTKLIB .pos, i2Nav text), frames,
 time systems, and bad input."""
 import datetime as dt
@@ -531,7 +531,7 @@ def test_convert_log_is_written_when_nothing_is_skipped(scenario, tmp_path, caps
     assert f"{tmp_path / 'out' / 'convert.log'}: nothing skipped" in out
 
 
-# ------------------------------------------------------------------ outputs (issue 32)
+# ------------------------------------------------------------------ outputs
 
 def _cli(capsys, *argv):
     code = main([str(a) for a in argv])

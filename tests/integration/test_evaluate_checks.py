@@ -1,4 +1,4 @@
-"""`evaluate` refuses a pair of files that cannot belong together (issue 32): a truth whose
+"""`evaluate` refuses a pair of files that cannot belong together: a truth whose
 track lies far (median over 1 km) from the solution's, and SOLUTION and TRUTH given the wrong
 way round. Exit 2, one line naming the files (and the median distance), nothing written;
 --force evaluates anyway. Through the API: InputError with the same line."""

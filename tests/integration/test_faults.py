@@ -1,4 +1,4 @@
-"""Real-log faults (issue 4): outlier gating with recovery, IMU gaps, GNSS outside the IMU span,
+"""Real-log faults: outlier gating with recovery, IMU gaps, GNSS outside the IMU span,
 IMU mounting, and a long log's covariance."""
 import dataclasses
 

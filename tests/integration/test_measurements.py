@@ -1,4 +1,4 @@
-"""The measurement seam (issue 6/9): a kind of measurement defined outside the package, with an
+"""The measurement seam: a kind of measurement defined outside the package, with an
 augmented state of its own, fused through Navigator.push_measurement without editing the engine.
 
 The toy barometer measures the IMU's ellipsoidal height plus a constant bias b (a random

@@ -1,4 +1,4 @@
-"""Outputs (issue 32): every output path is checked before any work (a folder, a special file, a
+"""Outputs: every output path is checked before any work (a folder, a special file, a
 link to anything but a regular file, a folder that cannot be written, an empty name: exit 2,
 one line naming it, nothing left behind), whatever the command, and a run's outputs appear
 together or not at all (convert's own checks: tests/integration/test_convert.py)."""

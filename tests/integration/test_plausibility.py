@@ -1,4 +1,4 @@
-"""Plausible mistakes (issue 15): files that stay in range but contradict each other end with
+"""Plausible mistakes: files that stay in range but contradict each other end with
 exit 2, one stderr line naming the wrong file and the likely cause, no output and untouched
 inputs; --force keeps the solution. The shipped real logs and clean simulations must pass,
 with the margins stated here; `-o` naming an input is refused."""

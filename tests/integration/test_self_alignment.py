@@ -1,4 +1,4 @@
-"""A log without [initial] attitude aligns itself (issue 4, part 1)."""
+"""A log without [initial] attitude aligns itself."""
 import re
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""The fixed-interval smoother (ins_gnss.smoother, issue 12).
+"""The fixed-interval smoother (ins_gnss.smoother).
 
 1. A linear-Gaussian system run through a closed-loop (reset) filter that writes the Navigator's
    epoch-log events: the smoothed states and covariances equal the batch least-squares solution

@@ -1,4 +1,4 @@
-"""The Navigator as a fusion pipeline drives it (issue 6/9): one IMU sample at a time, reads in
+"""The Navigator as a fusion pipeline drives it: one IMU sample at a time, reads in
 between, fixes handed over late, bad and duplicated fixes. The batch run (pipeline.navigate,
 what `ins-gnss run` does) is the reference."""
 import math

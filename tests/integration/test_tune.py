@@ -1,4 +1,4 @@
-"""`ins-gnss tune` (issue 27 item 6): on a simulated MEMS car whose [imu] figures are all 10x
+"""`ins-gnss tune`: on a simulated MEMS car whose [imu] figures are all 10x
 optimistic (mistune.spoil "imu_x0.1"), the fit of the fixes' own innovations moves the figures
 the log shows back toward the simulator's, and a run of the tuned config is as accurate as one
 with the true figures and consistent (>= 90 % of position and velocity epochs inside 3 sigma).

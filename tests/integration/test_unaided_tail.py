@@ -1,4 +1,4 @@
-"""GNSS that ends before the IMU (issue 32): `run` names the unaided tail (its length and what
+"""GNSS that ends before the IMU: `run` names the unaided tail (its length and what
 the horizontal sigma grows to) in a note line, and `evaluate --gnss` counts it as an outage."""
 import json
 

@@ -1,4 +1,4 @@
-"""Vehicle aiding (issue 11): the measurement models against finite differences, the
+"""Vehicle aiding: the measurement models against finite differences, the
 [vehicle] config, the odometer file, and what the aids do on simulated drives.
 
 Jacobians: for truth x = x^ + dx (NavState.corrected, every block of the layout, augmented states

@@ -1,4 +1,4 @@
-"""Monte-Carlo consistency: the covariance tells the truth (issue 3, part 3).
+"""Monte-Carlo consistency: the covariance tells the truth.
 
 20 seeded independent runs of a simulated MEMS car drive. At every fix epoch the 15-state error
 (truth minus estimate) and the filter's P give a NEES; its average over the runs must lie inside
@@ -147,7 +147,7 @@ def test_monte_carlo_nees_inside_chi_square_bounds(smoothed_runs):
 @pytest.mark.parametrize("states", [slice(0, 15), slice(0, 3), slice(3, 6), slice(6, 9),
                                     slice(9, 15)], ids=["all", "psi", "v", "r", "biases"])
 def test_monte_carlo_nees_of_the_smoothed_solution(smoothed_runs, states):
-    """The smoother's covariance is honest too (issue 12): the run-average NEES of the smoothed
+    """The smoother's covariance is honest too: the run-average NEES of the smoothed
     error state with the smoothed P lies inside the 99 % chi-square interval on >= 90 % of the
     fix epochs, for all 15 states and for each block; and the smoothed position is more accurate
     than the forward one (measured: 0.23 against 0.39 m RMS per horizontal axis)."""

@@ -1,4 +1,4 @@
-"""The real logs in data/real (issue 4, part 5): accuracy against their references.
+"""The real logs in data/real: accuracy against their references.
 
 Figures measured with the shipped configs (see docs/validation.md, "Accuracy", real logs); the bounds
 leave room for numerical noise across machines, not for a worse filter.

@@ -224,7 +224,7 @@ def test_noise_psd_from_datasheet_units():
     assert q[em.W_BA][0] == pytest.approx(2 * (0.2 * 9.80665e-3) ** 2 / 1000.0)
 
 
-# ------------------------------------------------------------------ misalignment (issue 10)
+# ------------------------------------------------------------------ misalignment
 def misaligned_derivative(est: NavState, dx, layout, frame, f_meas_b, omega_meas_b):
     """d/dt of the error for truth = est.corrected(dx) (its M = M^ + dm, the estimate's own
     M^ = est.m_a, est.m_g): seed Eq. 15-16, each state's rates from its own correction

@@ -1,4 +1,4 @@
-"""The per-fix shortcuts (issue 13) compute what the general code computes: the direct path of
+"""The per-fix shortcuts compute what the general code computes: the direct path of
 one covariance interval (kernels.interval) against system_matrices + discretize_composed, LAPACK's dgesv against
 np.linalg, and the float-arithmetic GNSS innovations against the same equations in numpy."""
 import numpy as np

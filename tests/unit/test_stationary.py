@@ -1,4 +1,4 @@
-"""Stationary periods anywhere in a log (stationary.detect_stationary_periods, issue 11): the
+"""Stationary periods anywhere in a log (stationary.detect_stationary_periods): the
 stops of a simulated car and robot are found, and a robot moving slowly and smoothly gives no
 false stop where GNSS velocity is present; without GNSS, a straight stretch at constant speed is
 rest to the IMU (a limit of any IMU detector), and the filter refuses the updates."""
