@@ -431,6 +431,6 @@ class Propagation:
             # until they show where the INS is (a re-anchor, reanchor.py), the yaw with them;
             # those held inside the gap judged the bridge, not the INS, and are forgotten
             self.gate.hold_for_reanchor = True
-            self.gate.track.restart()
+            self.gate.track.restart(self._state.time)
         if self._epoch_log is not None:
             self._log_event(self._t_cov, WidenEvent(self._t_cov, "imu_gap", P.copy()))

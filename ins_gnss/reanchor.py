@@ -56,7 +56,8 @@ INS_CHANGE_STD = 0.3           # m/s: what the INS's own velocity change over a 
                                # (residual tilt times g, accelerometer bias, latency)
 COURSE_SPEED = 3.0             # m/s: above this a held fix's course gives the yaw a start
 COURSE_YAW_STD = math.radians(10.0)    # rad: sideslip, crab, lever arm of that start
-HOLD_SETTLE = 120.0            # s: a hold that has not shown the yaw by then ends without it
+HOLD_SETTLE = 30.0             # s: a hold that has not shown the yaw by then ends without it
+COURSE_SETTLE = 5.0            # s of held fixes after the course gave the yaw: the hold ends
 HOLD_YAW_STD = math.radians(5.0)   # rad: a hold ends once the fixes show the yaw this well
 MAX_ATTITUDE_STD = math.radians(45.0)   # rad: a re-anchor's attitude sigma at most (beyond,
                                         # the linear error model means nothing)
@@ -213,17 +214,33 @@ class FixTrack:
     before_accepted: TrackFix | None = None  # the accepted fix before last_accepted
     course_applied: bool = False            # a hold has taken the course as its first yaw
     scales_before: object = None            # the noise scales when the run began (a copy)
+    hold_since: float = math.nan            # s: when the fixes began to be held (restart)
+    course_since: float = math.nan          # s: when a hold took the course as its yaw
 
     def copy(self) -> "FixTrack":
         return FixTrack(self.last_accepted, list(self.run), self.broken, self.last_velocity,
-                        self.before_accepted, self.course_applied, self.scales_before)
+                        self.before_accepted, self.course_applied, self.scales_before,
+                        self.hold_since, self.course_since)
 
-    def restart(self):
-        """Forget the track (after an IMU gap the INS is not to be compared with it)."""
+    def restart(self, time=math.nan):
+        """Forget the track (after an IMU gap the INS is not to be compared with it); `time`
+        (s): when the hold that follows began."""
         self.last_accepted = self.before_accepted = None
         self.run = []
         self.broken = False
         self.course_applied = False
+        self.hold_since = time
+        self.course_since = math.nan
+
+    def hold_over(self, time) -> bool:
+        """Has a hold lasted HOLD_SETTLE s?"""
+        return time - self.hold_since >= HOLD_SETTLE
+
+    def course_settled(self, time) -> bool:
+        """Has the course given the yaw its start COURSE_SETTLE s ago? (A straight drive shows
+        no better yaw; once the tilt is confirmed too, the linear filter takes it from a yaw
+        within COURSE_YAW_STD.)"""
+        return time - self.course_since >= COURSE_SETTLE
 
     def accepted(self, fix: TrackFix):
         self.before_accepted = self.last_accepted

@@ -15,7 +15,7 @@ from .events import UpdateEvent, WidenEvent
 from .filter import solve
 from .gating import ACCEPT, RECOVER, REJECT, huber_limit
 from .measurements.base import ImuContext, padded
-from .reanchor import (COURSE_SPEED, COURSE_YAW_STD, HOLD_SETTLE, HOLD_YAW_STD, REANCHOR,
+from .reanchor import (COURSE_SPEED, COURSE_YAW_STD, HOLD_YAW_STD, REANCHOR,
                        TrackFix,
                        attitude_from_velocity_changes, reanchor_covariance, tilt_part)
 
@@ -106,7 +106,7 @@ class UpdateStep:
         if in_gap and any(g.length > self.config.max_imu_gap and g.start < t
                           for g in self._pending_gaps) and not gate.hold_for_reanchor:
             gate.hold_for_reanchor = True
-            gate.track.restart()
+            gate.track.restart(t)
         outcomes, row = [], 0
         for m, dz, H, R in parts:
             kind, dof = m.kind, dz.size
@@ -209,6 +209,10 @@ class UpdateStep:
             elif m.kind == "gnss_position":
                 position = (m, dz, R, decision)
         if position is None:
+            if self.gate.hold_for_reanchor and track.hold_over(self._state.time):
+                # velocity-only fixes cannot re-anchor a position: past the hold's time they
+                # go to the gate again, the attitude's widened P taking them
+                self.gate.hold_for_reanchor = False
             return None, None
         m, dz, R, decision = position
         fix = TrackFix(m.time, p=m.r_ta_t, Rp=R if m.L_correlated is None
@@ -233,8 +237,10 @@ class UpdateStep:
         P = reanchor_covariance(P, self._prior_variance, fix, run, velocity)
         attitude = attitude_from_velocity_changes(run)
         shown = attitude is not None and attitude[2][2] and attitude[1][2] <= HOLD_YAW_STD
-        holding = gate.hold_for_reanchor and not shown \
-            and run[-1].time - run[0].time < HOLD_SETTLE
+        level = attitude is not None and bool(np.all(
+            np.abs(tilt_part(attitude[0])[:2]) <= 3.0 * attitude[1][:2]))
+        holding = gate.hold_for_reanchor and not shown and not gate.track.hold_over(fix.time) \
+            and not (level and gate.track.course_settled(fix.time))
         if holding:
             # the attitude stays as it is while held: the fixes do not move it through the
             # lever arm's attitude terms, so the run's velocity changes see one attitude
@@ -257,6 +263,7 @@ class UpdateStep:
                 P[ps.start + 2, ps.start + 2] += psi_z ** 2
                 extra.append((np.array([psi_z]), H, np.array([[COURSE_YAW_STD ** 2]])))
                 track.course_applied = True
+                track.course_since = fix.time
                 track.run = [fix]
             elif attitude is not None and attitude[2][2] and abs(attitude[0][2]) > 3.0 * \
                     attitude[1][2]:

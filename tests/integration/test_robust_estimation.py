@@ -253,3 +253,29 @@ def test_one_re_anchored_run_moves_a_scale_by_at_most_its_lesson():
     after.alpha, after.kinds["gnss_velocity"].beta = 1e4, 1e-3
     after.bounded_by(before, RUN_LESSON)
     assert after.alpha == RUN_LESSON and after.beta("gnss_velocity") == 1.0 / RUN_LESSON
+
+
+def test_a_hold_after_a_gap_ends_on_a_straight_drive(tmp_path):
+    """A 5 s IMU gap on a straight drive at 15 m/s: no turn ever shows the yaw, so the hold
+    ends on the course (5 s after it) once gravity shows the INS level, and the run goes back
+    to its accuracy; before, the hold lasted to the end of the run (244 re-anchors, one per
+    fix, horizontal RMS 2 m)."""
+    from ins_gnss import scenarios
+    from ins_gnss.mistune import cut_imu
+    profile = scenarios.Profile("straight", {"speed": 15.0, "heading": 0.6, "gamma": 0.0,
+                                             "alpha": 0.0}, ())
+    errors = simulate.ImuErrorModel.preset("mems")
+    result = simulate.simulate(profile=profile, duration=300.0, imu_rate=100.0, gnss_rate=1.0,
+                               imu_errors=errors, seed=31)
+    paths = simulate.write_scenario(result, tmp_path)
+    truth = io.read_table(paths["truth"])
+    t0 = truth["time"][0]
+    cut_imu(paths["imu"], t0 + 150.0, 5.0)
+    summary, _, _ = _run(paths, truth, tmp_path)
+    sol = io.read_table(tmp_path / "solution.csv")
+    held = (sol["quality"].astype(int) & QUALITY_HELD) > 0
+    assert held.any() and not held[sol["time"] > t0 + 180.0].any()
+    assert summary.navigator.gate.reanchors < 20
+    al = evaluate.align(sol, truth)
+    late = al.time > t0 + 200.0
+    assert np.sqrt(np.mean(al.mag["horizontal"][late] ** 2)) < 1.0
