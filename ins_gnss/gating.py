@@ -167,6 +167,7 @@ class Gate:
         state.accepted_in_a_row += 1
         if state.accepted_in_a_row >= REACCEPT_RUN:
             state.rejected = 0
-        if nis_file == nis_file:       # not NaN (an ungated measurement may still be NaN-free)
+        # the window feeds ratio(), which adaptive_noise replaces by its learnt scales
+        if not self.adaptive_noise and nis_file == nis_file:     # (not NaN)
             state.add(nis_file / (dof * chi2_median_per_dof(dof)))
         return ACCEPT

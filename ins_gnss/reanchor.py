@@ -24,7 +24,7 @@ The decision (FixTrack.verdict), after each rejected fix:
 Re-anchoring is a Kalman update, so the smoother and every log see it as one: P is widened
 (position and velocity by the squared innovation and the fix's own covariance, attitude and
 biases to the prior figures of the configuration, at least), then the fix is applied, together
-with a yaw pseudo-measurement where the fixes show the yaw (`yaw_from_velocity_changes`).
+with an attitude pseudo-measurement where the fixes show it (`attitude_from_velocity_changes`).
 
 The yaw. Over a run in which the INS ran free with a constant heading error psi about the
 vertical, its velocity changes between fixes are those of the truth rotated by -psi (gravity,
@@ -32,7 +32,8 @@ Coriolis and the biases aside, which are the same or small): with u = (delta v) 
 
     psi = atan2(sum u_ins x u_fix, sum u_ins . u_fix),   sigma_psi = sigma_u / sqrt(sum |u|^2)
 
-(the two-dimensional orthogonal Procrustes solution), sigma_u the velocity changes' noise.
+(the two-dimensional orthogonal Procrustes solution), sigma_u the velocity changes' noise;
+attitude_from_velocity_changes solves the three-dimensional case, the tilt with it.
 """
 from __future__ import annotations
 
@@ -110,32 +111,6 @@ def agree(a: TrackFix, b: TrackFix, v_between=None) -> bool:
     return not stat > _PAIR_LIMIT
 
 
-def yaw_from_velocity_changes(run) -> tuple[float, float] | None:
-    """(psi, sigma_psi) rad, the INS's heading error about the vertical shown by the run's
-    velocity changes (module docstring), or None when the run has fewer than two velocity
-    pairs or its horizontal velocity changes do not show the yaw within MAX_YAW_STD. The INS's
-    change over a pair is from the nominal velocity after the first fix's update (if any) to
-    the one before the second's."""
-    u_fix, u_ins, noise = [], [], []
-    with_velocity = [f for f in run if f.v is not None and f.v_ins is not None]
-    for a, b in zip(with_velocity, with_velocity[1:]):
-        u_fix.append((b.v - a.v)[:2])
-        u_ins.append((b.v_ins - (a.v_ins if a.v_ins_post is None else a.v_ins_post))[:2])
-        noise.append(0.5 * (np.trace(a.Rv[:2, :2]) + np.trace(b.Rv[:2, :2])))
-    if len(u_fix) < 2:
-        return None
-    u_fix, u_ins = np.array(u_fix), np.array(u_ins)
-    cross = float(np.sum(u_ins[:, 0] * u_fix[:, 1] - u_ins[:, 1] * u_fix[:, 0]))
-    dot = float(np.sum(u_ins * u_fix))
-    excitation = float(np.sum(u_fix ** 2))
-    if excitation <= 0.0:
-        return None
-    sigma = math.sqrt(float(np.mean(noise)) + 1e-4) / math.sqrt(excitation)
-    if sigma > MAX_YAW_STD:
-        return None
-    return math.atan2(cross, dot), max(sigma, MIN_YAW_STD)
-
-
 G_FOR_ATTITUDE = np.array([0.0, 0.0, 9.80])    # m/s^2 in t (NED axes): what the specific
                                                # force integral leaves of a velocity change
 
@@ -148,8 +123,8 @@ def attitude_from_velocity_changes(run):
     The fixes give the truth's, the INS's nominal velocities its own; a constant attitude error
     rotates the one into the other, u_fix = exp([psi x]) u_ins, found as Wahba's problem (the
     SVD of sum dt u_ins u_fix^T). Gravity fixes the tilt (sigma_tilt = sigma_u / (g sqrt(sum
-    dt^2))), the horizontal velocity changes the yaw (sigma_yaw as in
-    yaw_from_velocity_changes); `observed[2]` is False where they do not show it within
+    dt^2))), the horizontal velocity changes the yaw (sigma_yaw = sigma_u / sqrt(sum |u_h|^2));
+    `observed[2]` is False where they do not show it within
     MAX_YAW_STD, and psi's yaw is then 0 (the tilt alone, from the rotation of the mean u)."""
     u_fix, u_ins, noise, dt = [], [], [], []
     with_velocity = [f for f in run if f.v is not None and f.v_ins is not None]

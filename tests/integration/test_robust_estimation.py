@@ -19,7 +19,7 @@ from ins_gnss.adaptive import CLIP, NoiseScales, expected_log_chi2
 from ins_gnss.mistune import spoil
 from ins_gnss.solution import QUALITY_HELD, QUALITY_POSITION_STD, quality_flags
 from ins_gnss.reanchor import (BREAK, REANCHOR, WAIT, FixTrack, TrackFix,
-                               yaw_from_velocity_changes)
+                               attitude_from_velocity_changes)
 
 LOST = 3.0          # m
 SKIP = 60.0         # s
@@ -164,7 +164,7 @@ def test_a_track_that_continues_re_anchors_and_a_jump_is_a_break():
     assert verdicts == [BREAK] * 4
 
 
-def test_yaw_from_velocity_changes_recovers_a_heading_error():
+def test_attitude_from_velocity_changes_recovers_a_heading_error():
     """The INS's velocity changes are the truth's rotated by -30 deg: the estimate is 30 deg."""
     psi = math.radians(30.0)
     R = np.array([[math.cos(-psi), -math.sin(-psi), 0], [math.sin(-psi), math.cos(-psi), 0],
@@ -175,10 +175,10 @@ def test_yaw_from_velocity_changes_recovers_a_heading_error():
         fix = _fix(float(k), [0, 0, 0], v, sigma_v=0.05)
         fix.v_ins = R @ v
         run.append(fix)
-    estimate = yaw_from_velocity_changes(run)
-    assert estimate is not None
-    assert math.degrees(estimate[0]) == pytest.approx(30.0, abs=0.5)
-    assert math.degrees(estimate[1]) < 5.0
+    estimate = attitude_from_velocity_changes(run)
+    assert estimate is not None and estimate[2][2]
+    assert math.degrees(estimate[0][2]) == pytest.approx(30.0, abs=0.5)
+    assert math.degrees(estimate[1][2]) < 5.0
 
 
 def test_quality_flags_name_the_epochs_past_the_limits():
