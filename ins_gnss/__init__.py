@@ -19,8 +19,8 @@ from pathlib import Path
 
 # public name -> the module that defines it (evaluate, simulate: the callable modules themselves)
 _PUBLIC = {"Navigator": "navigator", "InitialState": "navigator",
-           "GnssObservation": "measurements.gnss", "load_config": "config", "read_imu": "io",
-           "read_gnss": "io", "run_files": "pipeline", "evaluate": "evaluate",
+           "GnssObservation": "measurements.gnss", "load_config": "config", "read_imu": "datafiles",
+           "read_gnss": "datafiles", "run_files": "pipeline", "evaluate": "evaluate",
            "simulate": "simulate"}
 __all__ = list(_PUBLIC)
 

@@ -82,8 +82,8 @@ class Event:
 
 def stop_periods(config: Config, imu_blocks, gnss, odometer) -> list:
     """The stationary periods of a whole log (stationary.detect_stationary_periods' rule) from
-    its IMU blocks (io.ImuData in body axes, mounting applied, from the log's first row on), GNSS
-    (io.GnssData or None) and odometer (io.OdometerData or None). The blocks are reduced to their
+    its IMU blocks (datafiles.ImuData in body axes, mounting applied, from the log's first row on), GNSS
+    (datafiles.GnssData or None) and odometer (datafiles.OdometerData or None). The blocks are reduced to their
     0.1-s sums as they come (stationary.BlockSums), so a streamed log is never held in memory;
     but the detector needs the whole log before the navigation starts (a period's end, and so
     whether it lasts MIN_STATIONARY s, is known only from the samples after it), so a file is
@@ -106,7 +106,7 @@ class VehicleAiding:
     of the rates before an epoch).
 
     config: the run's Config; periods: the stationary periods (stop_periods; [] without
-    zero_velocity); odometer: io.OdometerData or None; t_start: the navigation's start (s):
+    zero_velocity); odometer: datafiles.OdometerData or None; t_start: the navigation's start (s):
     nothing is pushed at or before it. `events` are the periods and the skipped NHC runs.
     """
     config: Config
@@ -131,7 +131,7 @@ class VehicleAiding:
 
     def block(self, block) -> list:
         """The measurements with time in (the previous block's end, this block's end], in time
-        order, for the IMU block (io.ImuData, body axes) about to be pushed. NHC and ZUPT epochs
+        order, for the IMU block (datafiles.ImuData, body axes) about to be pushed. NHC and ZUPT epochs
         sit on IMU samples: each grid time moves to the first sample at or after it."""
         self._keep(block)
         time = self._time
@@ -238,7 +238,7 @@ class VehicleAiding:
             prev = time[lo - 1]
         elif self._prev is not None:
             prev = self._prev
-        else:                                                   # io's interval convention
+        else:                                                   # datafiles' interval convention
             prev = 2.0 * time[0] - time[1] if len(time) > 1 else time[0] - 1.0
         dt = np.diff(np.concatenate(([prev], time[lo:hi])))
         c_dt = np.concatenate(([0.0], np.cumsum(dt)))

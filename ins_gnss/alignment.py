@@ -157,7 +157,7 @@ def _perpendicular_sigma(sigma_n, sigma_e, course):
 
 def course_over_ground(gnss, baseline=COURSE_BASELINE, sigma_velocity=0.2, sigma_position=2.0):
     """Course over ground chi = atan2(v_E, v_N) (rad) at every usable epoch of `gnss`
-    (io.GnssData: time s, lat/lon deg, height m, sigma_ned m, vel_ned m/s, sigma_vel m/s).
+    (datafiles.GnssData: time s, lat/lon deg, height m, sigma_ned m, vel_ned m/s, sigma_vel m/s).
 
     * With velocity columns: v from the columns; sigma_chi = sigma_perp(v) / |v_h|, sigma_perp
       the velocity 1-sigma across the track (sigma_vel, or sigma_velocity m/s when absent).
@@ -403,7 +403,7 @@ def align(imu, gnss, noise: ImuNoise, lat_rad=None, height=None, *, window=1.0,
           min_course_yaw_std=MIN_COURSE_YAW_STD, max_gyrocompass_std_deg=MAX_GYROCOMPASS_STD,
           motion_span=MOTION_SPAN, motion_allowance=MOTION_ALLOWANCE, sigma_velocity=0.2,
           sigma_position=2.0, detector_options=None) -> AlignmentResult:
-    """Align from an IMU log (io.ImuData) and GNSS fixes (io.GnssData); see the module docstring.
+    """Align from an IMU log (datafiles.ImuData) and GNSS fixes (datafiles.GnssData); see the module docstring.
 
     lat_rad (rad) and height (m) default to the first GNSS fix. Stationary path: the period of
     `detect_stationary` (window s, detector_options passed on), ended earlier by any GNSS velocity

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import io
+from . import datafiles
 from .config import parse_config, tomllib
 from .errors import InputError
 from .units import DEG_PER_HOUR, DEG_PER_ROOT_HOUR, M_PER_S_PER_ROOT_HOUR, MILLI_G
@@ -182,7 +182,7 @@ def _pooled(values):
     return float(np.sqrt(np.mean(np.square(values))))
 
 
-def analyse(imu: io.ImuData, segments=None) -> AllanResult:
+def analyse(imu: datafiles.ImuData, segments=None) -> AllanResult:
     """Allan deviation and model fit of every axis of a stationary log (module docstring)."""
     curves = {name: allan_curves(imu.time, getattr(imu, attr), segments)
               for name, attr, *_ in SENSORS}

@@ -79,7 +79,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from . import evaluate as ev
-from . import io
+from . import datafiles
 from .errors import InputError
 from .outputs import check_output_folder
 
@@ -293,7 +293,7 @@ def run_case(case: dict, workdir, navigate=None) -> dict:
                                     else None, gap_factor=case.get("gap_factor") or 3.0,
                                     skip=case.get("skip", 0.0), window=case.get("window"))
         violations = ev.check_thresholds(figures, case.get("max"), case.get("min"))
-        with io.atomic_output(workdir / "evaluation.json") as fh:
+        with datafiles.atomic_output(workdir / "evaluation.json") as fh:
             fh.write(ev.to_json(figures))
     except InputError as exc:
         return _result(case, "error", str(exc).replace("\n", " "), started=started,
@@ -452,7 +452,7 @@ def _cell(value):
 
 def write_summary_csv(path, results):
     header = ["name", "status", "duration_s", *SUMMARY_FIGURES, "message"]
-    with io.atomic_output(path) as fh:
+    with datafiles.atomic_output(path) as fh:
         writer = csv.writer(fh, lineterminator="\n")
         writer.writerow(header)
         for r in results:
@@ -536,9 +536,9 @@ def run_batch(manifest, outdir, jobs=None, scheduler=None, quiet=False, navigate
     summary = {"manifest": str(Path(manifest).resolve()), "scheduler": scheduler or "local",
                "counts": counts, "cases": results}
     write_summary_csv(outdir / "summary.csv", results)
-    with io.atomic_output(outdir / "summary.json") as fh:
+    with datafiles.atomic_output(outdir / "summary.json") as fh:
         fh.write(json.dumps(summary, indent=2, allow_nan=False) + "\n")
-    with io.atomic_output(outdir / "junit.xml") as fh:
+    with datafiles.atomic_output(outdir / "junit.xml") as fh:
         fh.write(junit_xml(results, Path(manifest).stem))
     return summary
 

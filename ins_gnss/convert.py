@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import io
+from . import datafiles
 from .config import parse_config
 from .errors import InputError
 from .outputs import OutputSet, check_output_folder, same_file
@@ -67,22 +67,22 @@ def write(data, out) -> dict:
     with OutputSet() as files:
         if data.imu is not None:
             written["imu"] = out / "imu.csv"
-            io.write_table(written["imu"], data.imu_columns,
+            datafiles.write_table(written["imu"], data.imu_columns,
                            {n: TIME_FORMAT if n == "time" else DATA_FORMAT
                             for n in data.imu_columns}, output=files)
         if data.gnss is not None:
             written["gnss"] = out / "gnss.csv"
-            io.write_table(written["gnss"], *gnss_columns(data), output=files)
+            datafiles.write_table(written["gnss"], *gnss_columns(data), output=files)
         if data.odometer is not None:
             written["odometer"] = out / "odometer.csv"
-            io.write_table(written["odometer"], data.odometer,
+            datafiles.write_table(written["odometer"], data.odometer,
                            {"time": TIME_FORMAT, "speed": DATA_FORMAT}, output=files)
         if data.truth is not None:
             written["truth"] = out / "truth.csv"
             fmt = {n: ANGLE_FORMAT for n in ("lat", "lon", "roll", "pitch", "yaw")}
             fmt.update({"time": TIME_FORMAT, "height": HEIGHT_FORMAT})
-            fmt.update({n: VELOCITY_FORMAT for n in io.GNSS_VELOCITY_COLUMNS})
-            io.write_table(written["truth"], data.truth, fmt, output=files)
+            fmt.update({n: VELOCITY_FORMAT for n in datafiles.GNSS_VELOCITY_COLUMNS})
+            datafiles.write_table(written["truth"], data.truth, fmt, output=files)
         written["config"] = out / "config.toml"
         text = config_skeleton(data)
         parse_config(tomllib.loads(text), "config skeleton")       # valid by construction
@@ -115,13 +115,13 @@ def gnss_columns(data):
     columns = {"time": g.time, "lat": g.lat, "lon": g.lon, "height": g.height}
     fmt = {"time": TIME_FORMAT, "lat": ANGLE_FORMAT, "lon": ANGLE_FORMAT, "height": HEIGHT_FORMAT}
     if g.sigma_ned is not None:
-        columns.update({n: g.sigma_ned[:, i] for i, n in enumerate(io.GNSS_SIGMA_COLUMNS)})
+        columns.update({n: g.sigma_ned[:, i] for i, n in enumerate(datafiles.GNSS_SIGMA_COLUMNS)})
     if g.vel_ned is not None:
-        columns.update({n: g.vel_ned[:, i] for i, n in enumerate(io.GNSS_VELOCITY_COLUMNS)})
-        fmt.update({n: VELOCITY_FORMAT for n in io.GNSS_VELOCITY_COLUMNS})
+        columns.update({n: g.vel_ned[:, i] for i, n in enumerate(datafiles.GNSS_VELOCITY_COLUMNS)})
+        fmt.update({n: VELOCITY_FORMAT for n in datafiles.GNSS_VELOCITY_COLUMNS})
         if g.sigma_vel is not None:
             columns.update({n: g.sigma_vel[:, i]
-                            for i, n in enumerate(io.GNSS_VELOCITY_SIGMA_COLUMNS)})
+                            for i, n in enumerate(datafiles.GNSS_VELOCITY_SIGMA_COLUMNS)})
     for name, values in data.gnss_extra.items():
         columns[name] = values
         fmt[name] = "%.9g"

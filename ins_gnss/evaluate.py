@@ -81,7 +81,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pymap3d
 
-from . import frames, io
+from . import frames, datafiles
 from .errors import InputError
 from .evaluate_figures import (  # noqa: F401 (API: evaluate.format_table, evaluate.COMPONENTS, ...)
     _ANGLES, _GROUPS, _MAGNITUDES, _OUTAGE_QUANTITIES, COMPARED, COMPONENTS, GAUSSIAN_WITHIN,
@@ -382,14 +382,14 @@ def evaluate(solution: dict, truth: dict, outages=None, max_truth_gap: float | N
 
 
 def read_solution(path):
-    table = io.read_table(path, REQUIRED, what="solution")
-    io.check_time(path, table["time"])
+    table = datafiles.read_table(path, REQUIRED, what="solution")
+    datafiles.check_time(path, table["time"])
     return table
 
 
 def read_truth(path):
-    table = io.read_table(path, REQUIRED, what="truth")
-    io.check_time(path, table["time"])
+    table = datafiles.read_table(path, REQUIRED, what="truth")
+    datafiles.check_time(path, table["time"])
     if table["time"].size < 2:
         raise InputError(f"{path}: at least two rows are needed to interpolate the truth")
     return table
@@ -398,8 +398,8 @@ def read_truth(path):
 def read_gnss_outages(path, gap_factor: float = GAP_FACTOR, end_time: float | None = None):
     """The outages of a GNSS file (outages.outages_from_gnss): its gaps, and with `end_time`
     (s, the solution's last epoch) its unaided tail."""
-    table = io.read_table(path, ("time",), what="GNSS")
-    io.check_time(path, table["time"])
+    table = datafiles.read_table(path, ("time",), what="GNSS")
+    datafiles.check_time(path, table["time"])
     return outages_from_gnss(table["time"], gap_factor, end_time)
 
 

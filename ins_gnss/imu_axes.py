@@ -21,7 +21,7 @@ import math
 import numpy as np
 
 from . import alignment, frames
-from .io import GnssData, ImuData
+from .datafiles import GnssData, ImuData
 from .errors import Finding
 from .imu_blocks import (BLOCK, MIN_LATERAL, MIN_SPEED, MIN_TURN_RATE, MIN_TURNS, MIN_WINDOWS,
                          TURN_SPAN, VERTICAL_WINDOW, _Blocks, _blocks, _vertical_rates)

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .io import ImuData
+from .datafiles import ImuData
 from .units import DEG
 
 BLOCK = 0.1                # s, block means of the IMU (all IMU tests work on these)

@@ -23,7 +23,7 @@ import numpy as np
 from . import alignment, frames
 from .config import Config
 from .errors import InputError
-from .io import GnssData, ImuData
+from .datafiles import GnssData, ImuData
 from .navigator import InitialState
 from .strapdown import NavState, Strapdown, end_state
 

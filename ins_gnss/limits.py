@@ -1,4 +1,4 @@
-"""What no navigation input can be: the bounds the file readers (io) and the push_* API
+"""What no navigation input can be: the bounds the file readers (datafiles) and the push_* API
 (Navigator, measurements.gnss) share, so that a value refused in a file is refused when a
 pipeline pushes it, and the reverse."""
 

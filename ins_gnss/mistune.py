@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import io
+from . import datafiles
 
 IMU_FIGURES = ("gyro_arw", "accel_vrw", "gyro_bias_std", "accel_bias_std",
                "gyro_bias_instability", "accel_bias_instability", "accel_scale_factor_std",
@@ -40,11 +40,11 @@ def scale_config(path, factor):
 
 def scale_sigmas(path, factor):
     """Multiply the sigma columns of the GNSS file at path by factor."""
-    table = io.read_table(path)
+    table = datafiles.read_table(path)
     for name in SIGMA_COLUMNS:
         if name in table:
             table[name] = table[name] * factor
-    io.write_table(path, table, {n: "%.10f" if n in ("lat", "lon") else "%.9g" for n in table})
+    datafiles.write_table(path, table, {n: "%.10f" if n in ("lat", "lon") else "%.9g" for n in table})
 
 
 def turning_time(truth, after):
@@ -58,9 +58,9 @@ def turning_time(truth, after):
 
 def cut_imu(path, start, length):
     """Remove the IMU file's rows in (start, start + length] s."""
-    table = io.read_table(path)
+    table = datafiles.read_table(path)
     keep = ~((table["time"] > start) & (table["time"] <= start + length))
-    io.write_table(path, {k: v[keep] for k, v in table.items()},
+    datafiles.write_table(path, {k: v[keep] for k, v in table.items()},
                    {n: "%.6f" if n == "time" else "%.12e" for n in table})
 
 

@@ -142,7 +142,7 @@ class Navigator(Replay, Propagation, UpdateStep, StateReads):
     when that sample straddles the initial time (its increments are then cut to the part after
     the initial time); by default the first pushed sample's interval starts at initial.time.
     `states`: extra error_model.AugmentedState blocks for your own measurements.
-    `check_imu_units`: False when the samples come from io.read_imu / io.open_imu, whose unit
+    `check_imu_units`: False when the samples come from datafiles.read_imu / datafiles.open_imu, whose unit
     checks they passed (push_imu's rate bound and specific-force median are then skipped; a
     mounting rotation or a different first span could otherwise refuse what the reader took).
     `apply_imu_config`: True to push the IMU's own samples (its clock and axes, as in its

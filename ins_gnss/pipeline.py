@@ -1,6 +1,6 @@
 """A whole run on logged files: read, start, feed the Navigator in blocks, write the solution.
 
-Memory stays bounded: the IMU file is read in blocks (io.ImuStream: the start of the log that
+Memory stays bounded: the IMU file is read in blocks (datafiles.ImuStream: the start of the log that
 the alignment needs, then one block at a time), each block is fed to the Navigator, and its
 solution rows are converted and written before the next is read (the rows go to a temporary
 file that is renamed only when the run succeeds, so an input error found late leaves no output).
@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from . import frames, io, plausibility, tables
+from . import frames, datafiles, plausibility, tables
 from . import outputs as out_files
 from .adaptive import tuning_note
 from .aiding import VehicleAiding, check_odometer, no_overlap, stop_periods
@@ -69,23 +69,23 @@ class SolutionWriter:
         return self
 
     def __exit__(self, kind, value, traceback):
-        """On an error: stop the writer (the file is discarded by io.atomic_output)."""
+        """On an error: stop the writer (the file is discarded by datafiles.atomic_output)."""
         if kind is not None and self.writer is not None:
             self.writer.abort()
 
 
-def mounted(imu: io.ImuData, mounting) -> io.ImuData:
+def mounted(imu: datafiles.ImuData, mounting) -> datafiles.ImuData:
     """IMU samples rotated from the IMU axes into the body frame: x_b = C_imu_b x_imu with
     C_imu_b = Rz(yaw) Ry(pitch) Rx(roll) of `mounting` (rad). Exact for increments (coning and
     sculling cross products rotate with them)."""
     if not np.any(mounting):
         return imu
     C_imu_b = frames.euler_to_dcm(*mounting)
-    return io.ImuData(imu.path, imu.time, imu.dtheta_b @ C_imu_b.T, imu.dv_b @ C_imu_b.T, imu.form)
+    return datafiles.ImuData(imu.path, imu.time, imu.dtheta_b @ C_imu_b.T, imu.dv_b @ C_imu_b.T, imu.form)
 
 
-def start_from(config: Config, imu, gnss: io.GnssData):
-    """find_start on the beginning of `imu` (io.ImuData or io.ImuStream): START_SAMPLES rows,
+def start_from(config: Config, imu, gnss: datafiles.GnssData):
+    """find_start on the beginning of `imu` (datafiles.ImuData or datafiles.ImuStream): START_SAMPLES rows,
     four times more each time the start needs more of the log, the whole file at most."""
     rows = START_SAMPLES
     while True:
@@ -97,7 +97,7 @@ def start_from(config: Config, imu, gnss: io.GnssData):
             rows = 4 * len(head)
 
 
-def observations(config: Config, gnss: io.GnssData, indices):
+def observations(config: Config, gnss: datafiles.GnssData, indices):
     """GnssObservation objects for the given fix indices (sigmas from the file or defaults)."""
     for k in indices:
         sigma, vel, sigma_vel = fix_sigmas(config, gnss, k)
@@ -105,7 +105,7 @@ def observations(config: Config, gnss: io.GnssData, indices):
                               float(gnss.height[k]), sigma, vel, sigma_vel, int(gnss.rows[k]))
 
 
-def push_fixes(nav: Navigator, config: Config, gnss: io.GnssData, rows: slice):
+def push_fixes(nav: Navigator, config: Config, gnss: datafiles.GnssData, rows: slice):
     """Push the fixes gnss[rows] to the navigator in one call (Navigator.push_gnss_array), with
     the file's sigmas or the config's defaults, and velocity when the file has it and
     [gnss] use_velocity is on (initialization.fix_sigmas)."""
@@ -115,24 +115,24 @@ def push_fixes(nav: Navigator, config: Config, gnss: io.GnssData, rows: slice):
 
 
 def with_time_offset(imu, time_offset):
-    """`imu` (io.ImuData, or an io.ImuStream of the file as read) with `time_offset` (s) added
+    """`imu` (datafiles.ImuData, or an datafiles.ImuStream of the file as read) with `time_offset` (s) added
     to its time stamps: an ImuData is copied with shifted times, a stream is opened again with
     the offset (its rows are read once, by the navigation). Unchanged for an offset of 0."""
     if time_offset == 0.0:
         return imu
-    if isinstance(imu, io.ImuData):
-        return io.ImuData(imu.path, imu.time + time_offset, imu.dtheta_b, imu.dv_b, imu.form)
-    if not isinstance(imu, io.ImuStream) or imu.time_offset != 0.0:
-        raise ValueError(f"{imu.path}: [imu] time_offset needs an io.ImuData or an io.ImuStream "
+    if isinstance(imu, datafiles.ImuData):
+        return datafiles.ImuData(imu.path, imu.time + time_offset, imu.dtheta_b, imu.dv_b, imu.form)
+    if not isinstance(imu, datafiles.ImuStream) or imu.time_offset != 0.0:
+        raise ValueError(f"{imu.path}: [imu] time_offset needs an datafiles.ImuData or an datafiles.ImuStream "
                          "of the file as read (opened without an offset)")
-    return io.open_imu(imu.path, time_offset)
+    return datafiles.open_imu(imu.path, time_offset)
 
 
-def navigate(config: Config, imu, gnss: io.GnssData, sink=None,
+def navigate(config: Config, imu, gnss: datafiles.GnssData, sink=None,
              output_interval=None, progress=None, epoch_log=None,
-             odometer: io.OdometerData | None = None) -> RunSummary:
-    """Run the filter over a whole log: `imu` an io.ImuData (arrays in memory) or an
-    io.ImuStream (a file read block by block); `sink(columns)` receives each block's solution
+             odometer: datafiles.OdometerData | None = None) -> RunSummary:
+    """Run the filter over a whole log: `imu` an datafiles.ImuData (arrays in memory) or an
+    datafiles.ImuStream (a file read block by block); `sink(columns)` receives each block's solution
     rows: every IMU epoch, or with `output_interval` (s) the first IMU epoch at or after each
     multiple of it from the start (Navigator's output_interval). `progress(n)` is called with
     the number of IMU rows processed after each block. `epoch_log`: the Navigator's hook (a
@@ -140,7 +140,7 @@ def navigate(config: Config, imu, gnss: io.GnssData, sink=None,
 
     The [vehicle] aids and the odometer's speeds are made from each IMU block and pushed with
     the block's fixes (aiding.VehicleAiding). With zero_velocity the stops are found first, over
-    the whole log (aiding.stop_periods): an io.ImuStream's file is then opened and read a second
+    the whole log (aiding.stop_periods): an datafiles.ImuStream's file is then opened and read a second
     time (reduced to 0.1-s sums as it is read, never held in memory).
 
     [imu] time_offset is added to the IMU's time stamps here (with_time_offset), so every run
@@ -151,14 +151,14 @@ def navigate(config: Config, imu, gnss: io.GnssData, sink=None,
     imu_first_time = float(head.time[0])
     if odometer is not None:
         check_odometer(odometer, imu_first_time,
-                       imu.last_time() if isinstance(imu, io.ImuData) else None, gnss)
+                       imu.last_time() if isinstance(imu, datafiles.ImuData) else None, gnss)
     vehicle = config.vehicle
     aiding = None
     if vehicle.non_holonomic or vehicle.zero_velocity or odometer is not None:
         periods = []
         if vehicle.zero_velocity:
-            source = (imu if isinstance(imu, io.ImuData)
-                      else io.open_imu(imu.path, imu.time_offset))
+            source = (imu if isinstance(imu, datafiles.ImuData)
+                      else datafiles.open_imu(imu.path, imu.time_offset))
             periods = stop_periods(config, (mounted(b, config.mounting)
                                             for b in source.blocks(0, BLOCK_SAMPLES)),
                                    gnss, odometer)
@@ -210,9 +210,9 @@ def _drain(nav: Navigator, sink) -> int:
     return len(block["time"])
 
 
-def smooth_navigate(config: Config, imu, gnss: io.GnssData, sink, forward_sink=None,
+def smooth_navigate(config: Config, imu, gnss: datafiles.GnssData, sink, forward_sink=None,
                     output_interval=None, store_dir=None, progress=None,
-                    odometer: io.OdometerData | None = None) -> RunSummary:
+                    odometer: datafiles.OdometerData | None = None) -> RunSummary:
     """navigate(), then the fixed-interval smoother over its epoch log (smoother.py): `sink`
     receives the smoothed solution's blocks, `forward_sink` (optional) the forward filter's.
     The epoch log lives in a temporary directory (under store_dir, default the system's
@@ -325,9 +325,9 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
         refuse_overwriting_inputs(
             f"--forward-output {forward_output}", {"forward solution": forward_output}, inputs)
     config = load_config(config_toml)
-    imu = io.open_imu(imu_csv)
-    gnss = io.read_gnss(gnss_csv)
-    odometer = None if odometer_csv is None else io.read_odometer(odometer_csv)
+    imu = datafiles.open_imu(imu_csv)
+    gnss = datafiles.read_gnss(gnss_csv)
+    odometer = None if odometer_csv is None else datafiles.read_odometer(odometer_csv)
     C_imu_b = frames.euler_to_dcm(*config.mounting) if np.any(config.mounting) else None
     head, _ = imu.head(PLAUSIBILITY_SAMPLES)         # the checks look at the log's beginning
     findings = plausibility.check_inputs(config, head, gnss, C_imu_b)
@@ -343,7 +343,7 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
         warnings.append(decisive[0])
     interval = None if output_rate is None else 1.0 / float(output_rate)
     if progress is not None:
-        progress.total = len(imu) if isinstance(imu, io.ImuData) else None
+        progress.total = len(imu) if isinstance(imu, datafiles.ImuData) else None
     with out_files.OutputSet() as written, \
             written.file(solution_csv, binary=True, last=True) as fh, \
             SolutionWriter(fh, parquet=tables.is_parquet(solution_csv)) as sink, \
@@ -358,7 +358,7 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
         if progress is not None:
             progress.close()                 # before any warning or summary line
         if sink.writer is None:
-            raise io.InputError(f"{imu_csv}: no IMU epoch after the first GNSS fix: nothing to write")
+            raise datafiles.InputError(f"{imu_csv}: no IMU epoch after the first GNSS fix: nothing to write")
         sink.close()
         if forward_sink is not None:
             forward_sink.close()
@@ -371,7 +371,7 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
             _warn(warn, disagreement, "solution kept")
             warnings.append(disagreement)
         quality = gnss_quality(summary.navigator)
-        io.write_table(quality_path(solution_csv), quality,
+        datafiles.write_table(quality_path(solution_csv), quality,
                        {"time": "%.6f", "row": "%d", "accepted": "%d", "recovery": "%d", "dof": "%d",
                         "accepted_pos": "%.0f", "accepted_vel": "%.0f"}, output=written)
         if summary.aiding is not None:

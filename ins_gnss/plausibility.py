@@ -47,7 +47,7 @@ import numpy as np
 
 from . import alignment
 from .errors import Finding, PlausibilityError  # noqa: F401 (API: plausibility.Finding, ...)
-from .io import GnssData, ImuData
+from .datafiles import GnssData, ImuData
 from .plausibility_gnss import (  # noqa: F401 (API: plausibility.velocity_latency, ...)
     AGREE, DISAGREE, LATENCY_MARGIN, LATENCY_MIN_PAIRS, LATENCY_RESOLVED, MIN_DISPLACEMENT,
     MIN_SPANS, SPAN, LatencyEstimate, _displacement, _hypotheses, _spans, _wrap, latency_note,

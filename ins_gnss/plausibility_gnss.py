@@ -12,7 +12,7 @@ import numpy as np
 
 from . import earth
 from .errors import Finding
-from .io import GnssData
+from .datafiles import GnssData
 from .units import DEG, RAD_TO_DEG
 
 # positions_vs_velocity

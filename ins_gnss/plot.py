@@ -41,7 +41,7 @@ import numpy as np
 import pymap3d
 
 from . import evaluate as ev
-from . import io
+from . import datafiles
 from .consistency import chi_square_quantile
 from .errors import InputError
 
@@ -69,11 +69,11 @@ def _figure(nrows, ncols=1, size=(10.0, 8.0), sharex=True, margins=None):
 
 
 def _save(fig, path: Path) -> Path:
-    """Render to PNG atomically (io.atomic_output: a temporary file renamed over `path`)."""
+    """Render to PNG atomically (datafiles.atomic_output: a temporary file renamed over `path`)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     FigureCanvasAgg(fig)
-    with io.atomic_output(path, binary=True) as fh:
+    with datafiles.atomic_output(path, binary=True) as fh:
         fig.savefig(fh, format="png", dpi=DPI)
     return path
 
@@ -444,11 +444,11 @@ def plot_files(solution_csv, outdir, truth_csv=None, gnss_csv=None, quality_csv=
     truth = ev.read_truth(truth_csv) if truth_csv is not None else None
     gnss = None
     if gnss_csv is not None:
-        gnss = io.read_table(gnss_csv, ev.REQUIRED, what="GNSS")
-        io.check_time(gnss_csv, gnss["time"])
+        gnss = datafiles.read_table(gnss_csv, ev.REQUIRED, what="GNSS")
+        datafiles.check_time(gnss_csv, gnss["time"])
     quality = None
     if quality_csv is not None:
-        quality = io.read_table(quality_csv, ("time", "innov_n", "innov_e", "innov_d"),
+        quality = datafiles.read_table(quality_csv, ("time", "innov_n", "innov_e", "innov_d"),
                                 what="GNSS quality")
     if outages is not None:
         outages = ev.parse_outages(outages)

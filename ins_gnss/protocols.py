@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import io, pipeline
+from . import datafiles, pipeline
 from .config import load_config
 
 # rtklibexplorer_drive: the source's 11 outages of 15 s (drive_config.py's pattern, the gaps
@@ -33,8 +33,8 @@ def solve(folder, gnss_file="gnss.csv", gnss=None, config=None):
     with its config (or `config`) and its fixes (or `gnss`, a GnssData)."""
     folder = Path(folder)
     config = load_config(folder / "config.toml") if config is None else config
-    imu = io.read_imu(folder / "imu.csv")
-    gnss = gnss if gnss is not None else io.read_gnss(folder / gnss_file)
+    imu = datafiles.read_imu(folder / "imu.csv")
+    gnss = gnss if gnss is not None else datafiles.read_gnss(folder / gnss_file)
     return solution_columns(config, imu, gnss)
 
 
@@ -92,11 +92,11 @@ def withheld_drift(folder, length, period=60.0, first=60.0, starts=None, config=
     window (m), the share of the withheld epochs whose north and east errors are inside
     3 sigma)."""
     folder = Path(folder)
-    g = io.read_gnss(folder / "gnss.csv")
+    g = datafiles.read_gnss(folder / "gnss.csv")
     if starts is None:
         starts = np.arange(g.time[0] + first, g.time[-1] - length - 20.0, period)
     sol, _ = solve(folder, gnss=withhold(g, starts, length), config=config)
-    err = solution_errors(sol, io.read_table(folder / "reference.csv"))
+    err = solution_errors(sol, datafiles.read_table(folder / "reference.csv"))
     drift, covered = [], []
     for s0 in starts:
         inside = (err["time"] > s0) & (err["time"] < s0 + length)

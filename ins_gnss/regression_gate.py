@@ -36,7 +36,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from . import batch, io
+from . import batch, datafiles
 from .errors import InputError
 
 REPO = Path(__file__).resolve().parents[1]        # the checkout: data/regression is not installed
@@ -114,7 +114,7 @@ def _write_baseline(path: Path, results: dict) -> None:
                          "python": sys.version.split()[0], "numpy": numpy.__version__},
            "cases": {name: {k: r["figures"][k] for k in MARGINS if k in r["figures"]}
                      for name, r in results.items()}}
-    with io.atomic_output(path) as fh:
+    with datafiles.atomic_output(path) as fh:
         fh.write(json.dumps(doc, indent=2) + "\n")
 
 
@@ -173,9 +173,9 @@ def main(argv=None, navigate=None) -> int:
     verdicts = compare(baseline, results)
     for name in sorted(set(baseline) - set(results)):
         print(f"regression_gate: note: baseline case {name!r} is not in the manifest")
-    with io.atomic_output(outdir / "gate.json") as fh:
+    with datafiles.atomic_output(outdir / "gate.json") as fh:
         fh.write(json.dumps({"rule": RULE, "verdicts": verdicts}, indent=2) + "\n")
-    with io.atomic_output(outdir / "gate_junit.xml") as fh:
+    with datafiles.atomic_output(outdir / "gate_junit.xml") as fh:
         fh.write(_gate_junit(verdicts, results))
     sys.stdout.write(_table(verdicts))
     failed = [v for v in verdicts if not v["ok"]]

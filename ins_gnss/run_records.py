@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import io, tables
+from . import datafiles, tables
 from . import outputs as out_files
 from .aiding import VehicleAiding
 from .navigator import Navigator
@@ -220,7 +220,7 @@ def write_events(path, events, output: out_files.OutputSet | None = None) -> Non
     path = Path(path)
 
     def opened(binary):
-        return (io.atomic_output(path, binary=binary) if output is None
+        return (datafiles.atomic_output(path, binary=binary) if output is None
                 else output.file(path, binary=binary))
 
     if tables.is_parquet(path):

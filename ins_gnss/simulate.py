@@ -12,8 +12,8 @@ ins_gnss/simulation/ and every name of the simulator is importable from here
 - simulation/scenario_files.py: write_scenario, write_odometer, config_toml and the formats
 - simulation/common.py: the argument checks, SEED_STREAMS, the progress stepper
 
-The IMU, GNSS and odometer data are io's classes: SimulatedImu, SimulatedGnss and
-SimulatedOdometer (simulation/data.py) are io.ImuData, io.GnssData and io.OdometerData with the
+The IMU, GNSS and odometer data are datafiles' classes: SimulatedImu, SimulatedGnss and
+SimulatedOdometer (simulation/data.py) are datafiles.ImuData, datafiles.GnssData and datafiles.OdometerData with the
 error-free values added, so a result goes to pipeline.navigate or the Navigator as it is. The
 names ImuData, GnssData and OdometerData here are kept as deprecated aliases of them.
 
@@ -50,7 +50,7 @@ from .simulation.truth import (CHUNK, MAX_STEP, Kinematics, TruthData,  # noqa: 
 from .units import (DEG, DEG_PER_HOUR, DEG_PER_ROOT_HOUR, M_PER_S_PER_ROOT_HOUR,  # noqa: F401
                     MILLI_G)
 
-# the simulator's data classes under their names before they joined io's (deprecated aliases)
+# the simulator's data classes under their names before they joined datafiles' (deprecated aliases)
 ImuData = SimulatedImu
 GnssData = SimulatedGnss
 OdometerData = SimulatedOdometer

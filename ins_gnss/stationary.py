@@ -74,7 +74,7 @@ class StationaryPeriod:
 
 
 def intervals(time):
-    """dt_k = t_k - t_{k-1} (s); the first row's interval is taken as the second's (io convention)."""
+    """dt_k = t_k - t_{k-1} (s); the first row's interval is taken as the second's (datafiles convention)."""
     time = np.asarray(time, dtype=float)
     return np.diff(time, prepend=2.0 * time[0] - time[1])
 
@@ -351,7 +351,7 @@ def detect_stationary_periods(time, dtheta_b, dv_b, noise: ImuNoise, gnss=None,
     """Every stationary period of an IMU log (the module's rule), in time order.
 
     time (n,) s; dtheta_b, dv_b (n, 3) rad, m/s increments (body axes, raw: not bias-corrected).
-    gnss: io.GnssData (or any object with time, vel_ned (m, 3) m/s local NED or None, sigma_vel
+    gnss: datafiles.GnssData (or any object with time, vel_ned (m, 3) m/s local NED or None, sigma_vel
     (m, 3) or None) whose horizontal speeds above gnss_rest_speed veto rest (sigma_velocity m/s
     when the file has no velocity sigmas). odometer: (time (k,) s, speed (k,) m/s) whose |speed|
     above odometer_rest_speed (m/s) vetoes rest. gyro_level: apply the gyro level test

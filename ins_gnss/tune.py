@@ -50,7 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from . import error_model as em
-from . import io, pipeline, plausibility, toml_edit
+from . import datafiles, pipeline, plausibility, toml_edit
 from . import outputs as out_files
 from .config import _SCHEMA, load_config, parse_config
 from .errors import InputError
@@ -223,7 +223,7 @@ def parse_keys(items) -> list:
 
 
 class Fit:
-    """The coordinate ascent of the module docstring on one log (io.ImuData, io.GnssData) from a
+    """The coordinate ascent of the module docstring on one log (datafiles.ImuData, datafiles.GnssData) from a
     config document; `progress` a progress.Bar (or None)."""
 
     def __init__(self, document, imu, gnss, keys, source="config", progress=None):
@@ -394,7 +394,7 @@ class Fit:
         return start, best
 
 
-def sigma_from_file(config, gnss: io.GnssData) -> bool:
+def sigma_from_file(config, gnss: datafiles.GnssData) -> bool:
     """Whether any sigma the run uses comes from the GNSS file (else all are [gnss] sigma_*)."""
     velocity = gnss.vel_ned is not None and config.use_gnss_velocity
     return gnss.sigma_ned is not None or (velocity and gnss.sigma_vel is not None)
@@ -519,8 +519,8 @@ def tune_files(imu_csv, gnss_csv, config_toml, output_toml, keys=None, passes=PA
     config = load_config(config_toml)                  # bad file or key: InputError, by name
     text = "" if config_toml is None else Path(config_toml).read_bytes().decode("utf-8")
     document = tomllib.loads(text)
-    imu = io.read_imu(imu_csv)
-    gnss = io.read_gnss(gnss_csv)
+    imu = datafiles.read_imu(imu_csv)
+    gnss = datafiles.read_gnss(gnss_csv)
     C_imu_b = None
     if np.any(config.mounting):
         from .frames import euler_to_dcm
@@ -540,7 +540,7 @@ def tune_files(imu_csv, gnss_csv, config_toml, output_toml, keys=None, passes=PA
               f"every other key as in {config_toml or 'the defaults'}")
     new_text, _ = toml_edit.written(text, changes(result, document), header)
     parse_config(tomllib.loads(new_text), str(output_toml))      # what is written reads back
-    with io.atomic_output(output_toml) as fh:
+    with datafiles.atomic_output(output_toml) as fh:
         fh.write(new_text)
     if out is not False:
         (sys.stdout if out is None else out).write(format_table(result, output_toml))

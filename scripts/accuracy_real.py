@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ins_gnss import evaluate, io, protocols
+from ins_gnss import evaluate, datafiles, protocols
 
 DATA = Path(__file__).resolve().parent.parent / "data" / "real"
 DEG_PER_HOUR = np.pi / 180 / 3600
@@ -30,7 +30,7 @@ def solve(name):
 
 def attitude_line(name, truth):
     sol, _ = solve(name)
-    fig = evaluate.evaluate(sol, io.read_table(DATA / name / truth))
+    fig = evaluate.evaluate(sol, datafiles.read_table(DATA / name / truth))
     print(f"{name}: roll/pitch/yaw RMS {fig['roll_rms']:.2f}/{fig['pitch_rms']:.2f}/"
           f"{fig['yaw_rms']:.2f} deg, horizontal RMS {fig['horizontal_rms']:.2f} m")
     return sol
@@ -52,7 +52,7 @@ def main():
           + "] mg (db0 [-7.2, 2.9, 4.7])")
     attitude_line("comma2k19_example1", "truth.csv")
     sol, summary = solve("rtklibexplorer_drive")
-    fig = evaluate.evaluate(sol, io.read_table(DATA / "rtklibexplorer_drive" / "reference.csv"))
+    fig = evaluate.evaluate(sol, datafiles.read_table(DATA / "rtklibexplorer_drive" / "reference.csv"))
     print(f"rtklibexplorer_drive, every fix: horizontal RMS {fig['horizontal_rms']:.3f} m, "
           f"down RMS {fig['pos_d_rms']:.3f} m, {summary.fixes_rejected} of "
           f"{summary.fixes_used + summary.fixes_rejected} fixes rejected by the gate")

@@ -47,7 +47,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from ins_gnss import evaluate, io, pipeline, simulate  # noqa: E402
+from ins_gnss import evaluate, datafiles, pipeline, simulate  # noqa: E402
 from ins_gnss.config import load_config, parse_config  # noqa: E402
 from ins_gnss.errors import InputError  # noqa: E402
 
@@ -181,8 +181,8 @@ def simulated_inputs(name, workdir=None, seed=None, settings=(), simulation=None
     result = simulate.simulate(imu_errors=errors, **kwargs)
     with tempfile.TemporaryDirectory(dir=workdir) as tmp:
         paths = simulate.write_scenario(result, tmp)
-        return (with_settings(paths["config"], settings), io.read_imu(paths["imu"]),
-                io.read_gnss(paths["gnss"]), io.read_table(paths["truth"]))
+        return (with_settings(paths["config"], settings), datafiles.read_imu(paths["imu"]),
+                datafiles.read_gnss(paths["gnss"]), datafiles.read_table(paths["truth"]))
 
 
 def simulated_case(name, model="shipped", workdir=None, seed=None, settings=(), simulation=None,
@@ -220,10 +220,10 @@ def real_case(name, model="shipped", length=15.0, period=45.0, settings=(), smoo
     config = with_settings(folder / "config.toml", settings)
     if model == "white":
         config = white_model(config)
-    imu = io.read_imu(folder / "imu.csv")
-    gnss = io.read_gnss(folder / "gnss.csv")
+    imu = datafiles.read_imu(folder / "imu.csv")
+    gnss = datafiles.read_gnss(folder / "gnss.csv")
     if name != "rtklibexplorer_drive":
-        return score(run(config, imu, gnss, smooth), io.read_table(folder / "truth.csv"),
+        return score(run(config, imu, gnss, smooth), datafiles.read_table(folder / "truth.csv"),
                      start=start)
     starts = withheld_windows(gnss.time, length, period)
     keep = np.ones(len(gnss), bool)
@@ -232,8 +232,8 @@ def real_case(name, model="shipped", length=15.0, period=45.0, settings=(), smoo
     withheld = gnss.subset(keep)
     solution = run(config, imu, withheld, smooth)
     inside = lambda t: np.any([(t > s0) & (t < s0 + length) for s0 in starts], axis=0)  # noqa
-    out = score(solution, io.read_table(folder / "reference.csv"), inside, start)
-    al = evaluate.align(solution, io.read_table(folder / "reference.csv"))
+    out = score(solution, datafiles.read_table(folder / "reference.csv"), inside, start)
+    al = evaluate.align(solution, datafiles.read_table(folder / "reference.csv"))
     drift = [al.mag["horizontal"][(al.time > s0) & (al.time < s0 + length)].max()
              for s0 in starts]
     out.update(drift_median=float(np.median(drift)), drift_worst=float(np.max(drift)),

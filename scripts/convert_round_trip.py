@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pymap3d
 
-from ins_gnss import io, simulate
+from ins_gnss import datafiles, simulate
 from ins_gnss import source_writers as W
 from ins_gnss.cli import main
 from ins_gnss.pipeline import run_files
@@ -37,9 +37,9 @@ def main_(argv=None):
         r = simulate.simulate(profile="car", duration=args.duration, imu_rate=100.0,
                               gnss_rate=1.0, seed=args.seed, gnss_time_offset=0.01)
         simulate.write_scenario(r, root / "csv")
-        truth = io.read_table(root / "csv" / "truth.csv")
-        table = io.read_table(root / "csv" / "gnss.csv")
-        io.write_table(root / "csv" / "gnss_position.csv",
+        truth = datafiles.read_table(root / "csv" / "truth.csv")
+        table = datafiles.read_table(root / "csv" / "gnss.csv")
+        datafiles.write_table(root / "csv" / "gnss_position.csv",
                        {k: table[k] for k in ("time", "lat", "lon", "height", "sigma_n",
                                               "sigma_e", "sigma_d")},
                        {"lat": "%.12f", "lon": "%.12f"})
@@ -47,7 +47,7 @@ def main_(argv=None):
         for name, gnss in (("velocity", "gnss.csv"), ("position", "gnss_position.csv")):
             run_files(root / "csv" / "imu.csv", root / "csv" / gnss, root / "csv" / "config.toml",
                       root / f"ref_{name}.csv", log=None)
-            refs[name] = io.read_table(root / f"ref_{name}.csv")
+            refs[name] = datafiles.read_table(root / f"ref_{name}.csv")
         (root / "i2nav").mkdir()
         cases = [
             ("ROS 2 bag, sqlite3", [W.write_bag(root / "b2", r)], "velocity", []),
@@ -72,7 +72,7 @@ def main_(argv=None):
             assert code == 0, name
             imu = out / "imu.csv" if (out / "imu.csv").exists() else root / "csv" / "imu.csv"
             run_files(imu, out / "gnss.csv", root / "csv" / "config.toml", out / "sol.csv", log=None)
-            sol = io.read_table(out / "sol.csv")
+            sol = datafiles.read_table(out / "sol.csv")
             n, e, _ = pymap3d.geodetic2ned(sol["lat"], sol["lon"], sol["height"],
                                            refs[ref]["lat"], refs[ref]["lon"], refs[ref]["height"])
             rms = horizontal_rms(sol, truth)

@@ -13,7 +13,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from figures_common import FAULT_SCENARIO, horizontal, run_folder, shifted_north  # noqa: E402
-from ins_gnss import io, simulate            # noqa: E402
+from ins_gnss import datafiles, simulate            # noqa: E402
 from ins_gnss.protocols import solution_errors  # noqa: E402
 
 
@@ -21,7 +21,7 @@ def main():
     folder = Path(tempfile.mkdtemp())
     result = simulate.simulate(**dict(FAULT_SCENARIO, gnss_velocity=True, duration=480.0, seed=12))
     simulate.write_scenario(result, folder)
-    truth, table = io.read_table(folder / "truth.csv"), io.read_table(folder / "gnss.csv")
+    truth, table = datafiles.read_table(folder / "truth.csv"), datafiles.read_table(folder / "gnss.csv")
     t0, t1 = result.t0 + 150.0, result.t0 + 210.0
     faulty = shifted_north(table, (table["time"] >= t0) & (table["time"] < t1), 20.0)
     for name, extra in (("gated", ""), ("ungated", "gate_probability = 1.0")):

@@ -14,7 +14,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:                    # run from a checkout without installing
     sys.path.insert(0, str(REPO))
 
-from ins_gnss import io, protocols  # noqa: E402
+from ins_gnss import datafiles, protocols  # noqa: E402
 from ins_gnss.config import parse_config  # noqa: E402
 from ins_gnss.pipeline import run_files  # noqa: E402
 
@@ -33,8 +33,8 @@ def load(case, settings):
         key, value = item.split("=", 1)
         section, name = key.split(".")
         doc.setdefault(section, {})[name] = tomllib.loads(f"x = {value}")["x"]
-    return (parse_config(doc, str(folder / "config.toml")), io.read_imu(folder / "imu.csv"),
-            io.read_gnss(folder / "gnss.csv"))
+    return (parse_config(doc, str(folder / "config.toml")), datafiles.read_imu(folder / "imu.csv"),
+            datafiles.read_gnss(folder / "gnss.csv"))
 
 
 def run(config, imu, gnss):
@@ -48,14 +48,14 @@ def run_folder(folder, gnss_table=None, config_extra=""):
     gnss_path = folder / "gnss.csv"
     if gnss_table is not None:
         gnss_path = folder / "gnss_edit.csv"
-        io.write_table(gnss_path, gnss_table, {"lat": "%.12f", "lon": "%.12f"})
+        datafiles.write_table(gnss_path, gnss_table, {"lat": "%.12f", "lon": "%.12f"})
     config = folder / "config.toml"
     if config_extra:
         config = folder / "config_edit.toml"
         config.write_text((folder / "config.toml").read_text().replace("[gnss]", "[gnss]\n" + config_extra, 1))
     out = folder / "solution.csv"
     summary = run_files(folder / "imu.csv", gnss_path, config, out, log=None)
-    return io.read_table(out), summary
+    return datafiles.read_table(out), summary
 
 
 def shifted_north(table, rows, metres):

@@ -25,7 +25,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from ins_gnss import io, pipeline  # noqa: E402
+from ins_gnss import datafiles, pipeline  # noqa: E402
 from ins_gnss.config import load_config  # noqa: E402
 
 sys.path.insert(0, str(REPO / "scripts"))
@@ -60,8 +60,8 @@ def describe(name, series, dt):
 
 def comma():
     folder = DATA / "comma2k19_example1"
-    g = io.read_gnss(folder / "gnss.csv")
-    t = io.read_table(folder / "truth.csv")
+    g = datafiles.read_gnss(folder / "gnss.csv")
+    t = datafiles.read_table(folder / "truth.csv")
     ok = (g.time >= t["time"][0]) & (g.time <= t["time"][-1])
     ref = [np.interp(g.time[ok], t["time"], t[k]) for k in ("lat", "lon", "height")]
     n, e, d = pymap3d.geodetic2ned(g.lat[ok], g.lon[ok], g.height[ok], *ref)
@@ -73,7 +73,7 @@ def rtklib():
     folder = DATA / "rtklibexplorer_drive"
     config = dataclasses.replace(white_model(load_config(folder / "config.toml")),
                                  gate_probability=1.0)
-    imu, gnss = io.read_imu(folder / "imu.csv"), io.read_gnss(folder / "gnss.csv")
+    imu, gnss = datafiles.read_imu(folder / "imu.csv"), datafiles.read_gnss(folder / "gnss.csv")
     summary = pipeline.navigate(config, imu, gnss)
     q = pipeline.gnss_quality(summary.navigator)
     innov = np.column_stack([q["innov_n"], q["innov_e"], q["innov_d"]])

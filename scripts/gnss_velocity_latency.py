@@ -33,7 +33,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from ins_gnss import io, pipeline, plausibility  # noqa: E402
+from ins_gnss import datafiles, pipeline, plausibility  # noqa: E402
 from ins_gnss.config import load_config  # noqa: E402
 
 DEFAULT = REPO / "data" / "real" / "rtklibexplorer_drive" / "gnss.csv"
@@ -47,7 +47,7 @@ def innovation_figures(folder):
     """Run the log with its config and with velocity_latency = 0; print the innovations'
     median NIS/dof and lag-1 / lag-4 autocorrelation (horizontal, mean of north and east)."""
     config = load_config(folder / "config.toml")
-    imu, gnss = io.read_imu(folder / "imu.csv"), io.read_gnss(folder / "gnss.csv")
+    imu, gnss = datafiles.read_imu(folder / "imu.csv"), datafiles.read_gnss(folder / "gnss.csv")
     for label, cfg in ((f"velocity_latency = {config.gnss_velocity_latency:g} s", config),
                        ("velocity_latency = 0", replace(config, gnss_velocity_latency=0.0))):
         log = pipeline.navigate(cfg, imu, gnss, sink=lambda block: None).navigator.updates
@@ -68,7 +68,7 @@ def main(argv):
         innovation_figures(Path(argv[1]) if len(argv) > 1 else DEFAULT.parent)
         return
     path = Path(argv[0]) if argv else DEFAULT
-    g = io.read_gnss(path)
+    g = datafiles.read_gnss(path)
     found = plausibility.velocity_latency(g)
     if found is None:
         sys.exit(f"{path}: no velocity columns, or fewer than "

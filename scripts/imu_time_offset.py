@@ -21,7 +21,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from ins_gnss import io, pipeline  # noqa: E402
+from ins_gnss import datafiles, pipeline  # noqa: E402
 from ins_gnss.config import load_config  # noqa: E402
 
 DEFAULT = REPO / "data" / "real" / "rtklibexplorer_drive"
@@ -33,7 +33,7 @@ def main(argv=None):
     parser.add_argument("--offsets", default="-0.12,-0.09,-0.064,-0.04,0,0.03")
     args = parser.parse_args(argv)
     config = load_config(args.log / "config.toml")
-    imu, gnss = io.read_imu(args.log / "imu.csv"), io.read_gnss(args.log / "gnss.csv")
+    imu, gnss = datafiles.read_imu(args.log / "imu.csv"), datafiles.read_gnss(args.log / "gnss.csv")
     print(f"{args.log.name}: NIS/dof of every fix's innovations, mean / median, for each "
           f"[imu] time_offset")
     for offset in (float(v) for v in args.offsets.split(",")):

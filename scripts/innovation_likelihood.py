@@ -40,7 +40,7 @@ for folder in (REPO, REPO / "scripts"):
     if str(folder) not in sys.path:
         sys.path.insert(0, str(folder))
 
-from ins_gnss import io, pipeline  # noqa: E402
+from ins_gnss import datafiles, pipeline  # noqa: E402
 from ins_gnss.errors import InputError  # noqa: E402
 from ins_gnss.tune import KINDS, InnovationTerms  # noqa: E402
 from consistency_table import with_settings  # noqa: E402  (same folder)
@@ -66,7 +66,7 @@ def likelihood(folder: Path, settings: list[str]) -> dict:
         # mis-tuning the sweep is to show (as ins-gnss tune fits them)
         config = dataclasses.replace(config, adaptive_noise=False)
     hook = UpdateTerms()
-    pipeline.navigate(config, io.read_imu(folder / "imu.csv"), io.read_gnss(folder / "gnss.csv"),
+    pipeline.navigate(config, datafiles.read_imu(folder / "imu.csv"), datafiles.read_gnss(folder / "gnss.csv"),
                       epoch_log=hook)
     out = {}
     for kind, terms in hook.terms.items():

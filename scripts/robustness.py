@@ -36,7 +36,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from ins_gnss import evaluate, io, pipeline, simulate  # noqa: E402
+from ins_gnss import evaluate, datafiles, pipeline, simulate  # noqa: E402
 from ins_gnss.mistune import spoil  # noqa: E402
 from ins_gnss.errors import InputError  # noqa: E402
 
@@ -54,7 +54,7 @@ DIVERGED = 3.0               # m: horizontal error that counts as a lost track
 
 
 def score(solution_csv, truth, gap=None):
-    sol = io.read_table(solution_csv)
+    sol = datafiles.read_table(solution_csv)
     sol, _ = evaluate.select_epochs(sol, SKIP)
     al = evaluate.align(sol, truth)
     h = al.mag["horizontal"]
@@ -72,7 +72,7 @@ def run_case(case, spoiled, workdir):
     for name in (None, spoiled):
         with tempfile.TemporaryDirectory(dir=workdir) as tmp:
             paths = simulate.write_scenario(result, tmp)
-            truth = io.read_table(paths["truth"])
+            truth = datafiles.read_table(paths["truth"])
             gap = spoil(paths, name, truth) if name else None
             solution = Path(tmp) / "solution.csv"
             log = _io.StringIO()
@@ -105,7 +105,7 @@ def rtklib():
     """The rtklib drive with config_datasheet.toml: horizontal RMS against the RTK reference
     with every fix, and inside the source's 15 s outages (gnss_outages.csv)."""
     folder = REPO / "data" / "real" / "rtklibexplorer_drive"
-    reference = io.read_table(folder / "reference.csv")
+    reference = datafiles.read_table(folder / "reference.csv")
     runs = (("gnss.csv", "", False), ("gnss_outages.csv", "", False),
             ("gnss_outages.csv", "\n[vehicle]\nnon_holonomic = true\n", False),
             ("gnss_outages.csv", "", True))
@@ -122,7 +122,7 @@ def rtklib():
             except InputError as error:
                 print(f"rtklib {name}: exit 2: {error}")
                 continue
-            sol = io.read_table(solution)
+            sol = datafiles.read_table(solution)
             al = evaluate.align(sol, reference)
             h = al.mag["horizontal"]
             if name == "gnss.csv":
@@ -130,7 +130,7 @@ def rtklib():
                       f" {summary.fixes_rejected} of {summary.fixes_used + summary.fixes_rejected}"
                       f" fixes rejected")
             else:
-                g = io.read_gnss(folder / name).time
+                g = datafiles.read_gnss(folder / name).time
                 gaps = np.flatnonzero(np.diff(g) > 5.0)
                 inside = np.any([(al.time > g[k]) & (al.time < g[k + 1]) for k in gaps], axis=0)
                 print(f"rtklib datasheet{label}, the source's {gaps.size} outages: horizontal RMS "

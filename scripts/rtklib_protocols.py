@@ -23,7 +23,7 @@ for folder in (REPO, REPO / "scripts"):
     if str(folder) not in sys.path:
         sys.path.insert(0, str(folder))
 
-from ins_gnss import evaluate, io, protocols  # noqa: E402
+from ins_gnss import evaluate, datafiles, protocols  # noqa: E402
 from ins_gnss.errors import InputError  # noqa: E402
 from consistency_table import with_settings  # noqa: E402  (same folder)
 
@@ -48,7 +48,7 @@ def main(argv=None):
     except InputError as exc:                  # a bad --set key or value
         ap.error(str(exc))
     sol, _ = protocols.solve(RTKLIB, config=config)
-    fig = evaluate.evaluate(sol, io.read_table(DATA / "rtklibexplorer_drive" / "reference.csv"))
+    fig = evaluate.evaluate(sol, datafiles.read_table(DATA / "rtklibexplorer_drive" / "reference.csv"))
     print(f"rtklibexplorer_drive{' with ' + ', '.join(args.set) if args.set else ''}: every fix: "
           f"horizontal RMS {fig['horizontal_rms']:.3f} m, down {fig['pos_d_rms']:.3f} m")
     print(f"  {'fixes withheld':34s} {'median':>7s} {'mean':>7s} {'RMS':>7s} {'worst':>7s}   "

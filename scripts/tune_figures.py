@@ -25,7 +25,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from ins_gnss import cli, evaluate, io, mistune, simulate  # noqa: E402
+from ins_gnss import cli, evaluate, datafiles, mistune, simulate  # noqa: E402
 
 STATES = ("pos_n", "pos_e", "pos_d", "vel_n", "vel_e", "vel_d")
 
@@ -54,7 +54,7 @@ def case(profile, duration, seed, folder):
     paths = simulate.write_scenario(result, folder)
     true_config = folder / "config_true.toml"
     true_config.write_text(paths["config"].read_text())
-    mistune.spoil(paths, "imu_x0.1", io.read_table(paths["truth"]))
+    mistune.spoil(paths, "imu_x0.1", datafiles.read_table(paths["truth"]))
     tuned = folder / "tuned.toml"
     started, cpu = time.perf_counter(), time.process_time()
     table = _cli(["tune", paths["imu"], paths["gnss"], "-c", paths["config"], "-o", tuned, "-q"])

@@ -30,7 +30,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "scripts"))
 
-from ins_gnss import frames, io, pipeline, protocols, simulate  # noqa: E402
+from ins_gnss import frames, datafiles, pipeline, protocols, simulate  # noqa: E402
 from ins_gnss.config import load_config, parse_config  # noqa: E402
 from ins_gnss.errors import InputError  # noqa: E402
 from consistency_table import apply_settings, with_settings  # noqa: E402  (same folder)
@@ -66,7 +66,7 @@ def sim_case(result, vehicle, odometer, mounting_deg, outage_start):
     document = deepcopy(result.config)
     if mounting_deg is not None:
         C = frames.euler_to_dcm(0.0, *np.radians(mounting_deg))     # x_imu = C^T x_vehicle
-        imu = io.ImuData("sim", imu.time, imu.dtheta_b @ C, imu.dv_b @ C, "increments")
+        imu = datafiles.ImuData("sim", imu.time, imu.dtheta_b @ C, imu.dv_b @ C, "increments")
         C_b_n = frames.euler_to_dcm(*np.radians(document["initial"]["attitude"])) @ C
         document["initial"]["attitude"] = list(np.degrees(frames.dcm_to_euler(C_b_n)) % 360.0)
     document["vehicle"] = dict(vehicle, **({"odometer_std": 0.05} if odometer else {}))

@@ -28,7 +28,7 @@ def add_subcommand(subparsers):
 def run(args) -> int:
     """Run `ins-gnss allan`; a missing allantools (or matplotlib with -o) is InputError naming
     the extra, before the log is read."""
-    from .. import allan, io
+    from .. import allan, datafiles
     from .extras import require
 
     require("allantools", "ins-gnss allan")
@@ -38,7 +38,7 @@ def run(args) -> int:
     if args.out is not None:
         from ..outputs import check_output_folder
         check_output_folder(args.out, "-o", ("allan.png",))      # before the log is read
-    imu = io.read_imu(args.imu_csv)
+    imu = datafiles.read_imu(args.imu_csv)
     if segments:
         for s, e in segments:
             if e <= imu.time[0] or s >= imu.time[-1]:

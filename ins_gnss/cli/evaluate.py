@@ -58,7 +58,7 @@ def run(args) -> int:
     """Run `ins-gnss evaluate`; 0 when every threshold holds, 1 otherwise; InputError on bad
     input (the CLI turns it into exit status 2)."""
     from .. import evaluate as ev
-    from .. import io
+    from .. import datafiles
 
     maxima = ev.parse_thresholds(args.max, "--max")
     minima = ev.parse_thresholds(args.min, "--min")
@@ -74,7 +74,7 @@ def run(args) -> int:
                                 skip=args.skip, window=window, force=args.force)
     violations = ev.check_thresholds(figures, maxima, minima)
     if args.output:
-        with io.atomic_output(Path(args.output)) as fh:
+        with datafiles.atomic_output(Path(args.output)) as fh:
             fh.write(ev.to_json(figures))
     sys.stdout.write(ev.to_json(figures) if args.json else ev.format_table(figures))
     for v in violations:

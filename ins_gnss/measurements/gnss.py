@@ -201,7 +201,7 @@ def _refusal(time, name, got) -> ValueError:
 def check_fixes(time, fields):
     """ValueError naming the field and the first fix (by its time) with a value that is not
     finite, beyond its FIX_LIMITS bound, or, for a sigma (a name that starts so), not > 0:
-    what io.read_gnss refuses in a file. time (m,) s; fields: (name, values (m,) or (m, k))."""
+    what datafiles.read_gnss refuses in a file. time (m,) s; fields: (name, values (m,) or (m, k))."""
     m = len(time)
     for name, values in fields:
         values = np.asarray(values, float).reshape(m, -1)

@@ -1,7 +1,7 @@
 """The simulator's rooms; `ins_gnss.simulate` is their facade (simulate(), write_scenario and
 every name the simulator had), and the place to import them from.
 
-- data.py: SimulatedImu, SimulatedGnss, SimulatedOdometer: io's data classes with the
+- data.py: SimulatedImu, SimulatedGnss, SimulatedOdometer: datafiles' data classes with the
   simulator's error-free values
 - common.py: argument checks, the seed's random streams, the progress stepper
 - truth.py: the truth path (Gauss-Legendre collocation), its kinematics, the exact increments,

@@ -1,11 +1,11 @@
-"""The simulator's data: io's classes (io.ImuData, io.GnssData, io.OdometerData, what the file
+"""The simulator's data: datafiles' classes (datafiles.ImuData, datafiles.GnssData, datafiles.OdometerData, what the file
 readers return) with the simulator's error-free values added.
 
-A simulated result goes to pipeline.navigate, the Navigator or any reader of io's classes as it
+A simulated result goes to pipeline.navigate, the Navigator or any reader of datafiles' classes as it
 is (isinstance holds), and holds what reading back the files write_scenario writes would give:
 the same columns (vel_ned None without GNSS velocity, sigma_ned and sigma_vel None without
 sigmas), `path` SIMULATED_PATH. They are dataclasses (dataclasses.replace makes a changed copy)
-compared by identity; part() and subset() give io's plain classes.
+compared by identity; part() and subset() give datafiles' plain classes.
 """
 from __future__ import annotations
 
@@ -13,14 +13,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import io
+from .. import datafiles
 
 SIMULATED_PATH = "sim"          # the `path` of simulated data (there is no file)
 
 
 @dataclass(eq=False, repr=False)
-class SimulatedImu(io.ImuData):
-    """io.ImuData of the simulator (form 'increments', rows at a constant interval dt s), with
+class SimulatedImu(datafiles.ImuData):
+    """datafiles.ImuData of the simulator (form 'increments', rows at a constant interval dt s), with
     the error-free increments dtheta_true_b (N, 3) rad and dv_true_b (N, 3) m/s."""
     path: object
     time: np.ndarray
@@ -43,8 +43,8 @@ class SimulatedImu(io.ImuData):
 
 
 @dataclass(eq=False, repr=False)
-class SimulatedGnss(io.GnssData):
-    """io.GnssData of the simulator: the fixes at the antenna after the outages, as reported,
+class SimulatedGnss(datafiles.GnssData):
+    """datafiles.GnssData of the simulator: the fixes at the antenna after the outages, as reported,
     with the true antenna position r_ta_t (M, 3) m and velocity v_ta_t (M, 3) m/s in t."""
     path: object
     time: np.ndarray
@@ -59,7 +59,7 @@ class SimulatedGnss(io.GnssData):
     v_ta_t: np.ndarray | None = None
 
     def __post_init__(self):
-        if self.rows is None:                  # io.GnssData's default: CSV lines from 2
+        if self.rows is None:                  # datafiles.GnssData's default: CSV lines from 2
             self.rows = np.arange(2, len(self.time) + 2)
 
     @property
@@ -74,13 +74,13 @@ class SimulatedGnss(io.GnssData):
 
     @property
     def vel_n(self):
-        """Deprecated alias of vel_ned (the simulator's name for it before it used io's class)."""
+        """Deprecated alias of vel_ned (the simulator's name for it before it used datafiles' class)."""
         return self.vel_ned
 
 
 @dataclass(eq=False, repr=False)
-class SimulatedOdometer(io.OdometerData):
-    """io.OdometerData of the simulator, with the true forward speed of the wheel point
+class SimulatedOdometer(datafiles.OdometerData):
+    """datafiles.OdometerData of the simulator, with the true forward speed of the wheel point
     true_speed (k,) m/s and the scale error k (dimensionless: speed = (1 + k) true_speed +
     noise)."""
     path: object
@@ -91,5 +91,5 @@ class SimulatedOdometer(io.OdometerData):
     scale_error: float = 0.0
 
     def __post_init__(self):
-        if self.rows is None:                  # io.OdometerData's default
+        if self.rows is None:                  # datafiles.OdometerData's default
             self.rows = np.arange(2, len(self.time) + 2)

@@ -18,7 +18,7 @@ from .truth import TruthData
 class SimulationResult:
     """A whole scenario: IMU, GNSS and truth arrays, the frame, the error model and its draw,
     and the config document (datasheet units, docs/formats.md keys only). imu and gnss are
-    io's data classes (SimulatedImu, SimulatedGnss: simulation/data.py), which
+    datafiles' data classes (SimulatedImu, SimulatedGnss: simulation/data.py), which
     pipeline.navigate and the Navigator take as they are."""
     profile: Profile
     frame: frames.TangentialFrame

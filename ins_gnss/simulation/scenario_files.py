@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import io
+from .. import datafiles
 from ..errors import InputError
 from .common import _stepper
 
@@ -74,27 +74,27 @@ def write_scenario(result: "SimulationResult", out_dir, imu_form="increments",
 
     step("writing imu.csv")
     imu = result.imu
-    names = io.IMU_INCREMENT_COLUMNS if imu_form == "increments" else io.IMU_RATE_COLUMNS
+    names = datafiles.IMU_INCREMENT_COLUMNS if imu_form == "increments" else datafiles.IMU_RATE_COLUMNS
     a, b = (imu.dtheta_b, imu.dv_b) if imu_form == "increments" else (imu.gyro, imu.accel)
     columns = {names[0]: imu.time}
     columns.update({n: a[:, i] for i, n in enumerate(names[1:4])})
     columns.update({n: b[:, i] for i, n in enumerate(names[4:7])})
-    io.write_table(paths["imu"], columns, {n: TIME_FORMAT if n == "time" else DATA_FORMAT
+    datafiles.write_table(paths["imu"], columns, {n: TIME_FORMAT if n == "time" else DATA_FORMAT
                                            for n in names})
 
     step("writing gnss.csv")
     g = result.gnss
     columns = {"time": g.time, "lat": g.lat, "lon": g.lon, "height": g.height}
     if g.has_sigmas:
-        columns.update({n: g.sigma_ned[:, i] for i, n in enumerate(io.GNSS_SIGMA_COLUMNS)})
+        columns.update({n: g.sigma_ned[:, i] for i, n in enumerate(datafiles.GNSS_SIGMA_COLUMNS)})
     if g.has_velocity:
-        columns.update({n: g.vel_ned[:, i] for i, n in enumerate(io.GNSS_VELOCITY_COLUMNS)})
+        columns.update({n: g.vel_ned[:, i] for i, n in enumerate(datafiles.GNSS_VELOCITY_COLUMNS)})
         if g.has_sigmas:
             columns.update({n: g.sigma_vel[:, i]
-                            for i, n in enumerate(io.GNSS_VELOCITY_SIGMA_COLUMNS)})
+                            for i, n in enumerate(datafiles.GNSS_VELOCITY_SIGMA_COLUMNS)})
     fmt = {"time": TIME_FORMAT, "lat": ANGLE_FORMAT, "lon": ANGLE_FORMAT, "height": "%.6f"}
-    fmt.update({n: "%.9f" for n in io.GNSS_VELOCITY_COLUMNS})
-    io.write_table(paths["gnss"], columns, fmt)
+    fmt.update({n: "%.9f" for n in datafiles.GNSS_VELOCITY_COLUMNS})
+    datafiles.write_table(paths["gnss"], columns, fmt)
 
     step("writing truth.csv")
     t = result.truth
@@ -110,16 +110,16 @@ def write_scenario(result: "SimulationResult", out_dir, imu_form="increments",
     fmt = {n: DATA_FORMAT for n in columns}
     fmt.update({"time": TIME_FORMAT, "lat": ANGLE_FORMAT, "lon": ANGLE_FORMAT, "height": "%.9f",
                 "roll": ANGLE_FORMAT, "pitch": ANGLE_FORMAT, "yaw": ANGLE_FORMAT})
-    io.write_table(paths["truth"], columns, fmt)
+    datafiles.write_table(paths["truth"], columns, fmt)
 
-    with io.atomic_output(paths["config"]) as fh:
+    with datafiles.atomic_output(paths["config"]) as fh:
         fh.write(config_toml(result, include_origin))
     step(None)
     return paths
 
 
-def write_odometer(odometer: io.OdometerData, path) -> Path:
+def write_odometer(odometer: datafiles.OdometerData, path) -> Path:
     """odometer.csv (`time,speed`, s and m/s: the schema of `ins-gnss run --odometer`)."""
-    io.write_table(path, {"time": odometer.time, "speed": odometer.speed},
+    datafiles.write_table(path, {"time": odometer.time, "speed": odometer.speed},
                    {"time": TIME_FORMAT, "speed": "%.6f"})
     return Path(path)

@@ -1,5 +1,5 @@
 """Bring your own data: read ROS bags, u-blox UBX, NMEA, RTKLIB .pos and i2Nav text logs into
-the package's arrays (io.ImuData, io.GnssData), on one time base.
+the package's arrays (datafiles.ImuData, datafiles.GnssData), on one time base.
 
     from ins_gnss import sources
     data = sources.load(["drive.bag"], time_base="gps-tow")
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import io
+from .. import datafiles
 from ..config import parse_config
 from ..errors import InputError
 from . import i2nav, nmea, rosbag, rtklib, ublox
@@ -80,15 +80,15 @@ def read_source(spec, kind=None, imu_topic=None, gnss_topic=None, velocity_topic
 
 @dataclass
 class Loaded:
-    """Everything the sources gave, on one time base (s): imu (io.ImuData) with `imu_form` and
+    """Everything the sources gave, on one time base (s): imu (datafiles.ImuData) with `imu_form` and
     its file columns `imu_columns` (rates or increments as the source gave them), gnss
-    (io.GnssData) with `gnss_extra` columns, odometer / truth ({column: array}) or None."""
+    (datafiles.GnssData) with `gnss_extra` columns, odometer / truth ({column: array}) or None."""
     time_base: str
     sources: list
-    imu: io.ImuData | None = None
+    imu: datafiles.ImuData | None = None
     imu_form: str | None = None
     imu_columns: dict | None = None
-    gnss: io.GnssData | None = None
+    gnss: datafiles.GnssData | None = None
     gnss_extra: dict = field(default_factory=dict)
     odometer: dict | None = None
     truth: dict | None = None
@@ -133,7 +133,7 @@ def load(specs, time_base=None, gps_week=None, leap=None, **options) -> Loaded:
         _set_gnss(out, gnss_src, gnss_s, gnss_s.times.seconds(base, week0))
     if odo_s is not None:
         t = odo_s.times.seconds(base, week0)
-        io.check_time(odo_src.path, t, "odometer time")
+        datafiles.check_time(odo_src.path, t, "odometer time")
         out.odometer = {"time": t, "speed": odo_s.speed}
     if truth_s is not None:
         t = truth_s.times.seconds(base, week0)
@@ -144,18 +144,18 @@ def load(specs, time_base=None, gps_week=None, leap=None, **options) -> Loaded:
 
 
 def _set_imu(out: Loaded, src: Source, stream, time):
-    """io.ImuData from a stream (rates -> increments over (t_{k-1}, t_k], as io.read_imu)."""
+    """datafiles.ImuData from a stream (rates -> increments over (t_{k-1}, t_k], as datafiles.read_imu)."""
     if len(time) < 2:
         raise InputError(f"{src.path}: needs at least 2 IMU samples, found {len(time)}")
-    io.check_time(src.path, time, "IMU time")
+    datafiles.check_time(src.path, time, "IMU time")
     dt = np.diff(time, prepend=2 * time[0] - time[1])
-    names = io.IMU_RATE_COLUMNS if stream.form == "rates" else io.IMU_INCREMENT_COLUMNS
-    io.check_imu_units(src.path, stream.form, names, stream.a, stream.b, dt)
+    names = datafiles.IMU_RATE_COLUMNS if stream.form == "rates" else datafiles.IMU_INCREMENT_COLUMNS
+    datafiles.check_imu_units(src.path, stream.form, names, stream.a, stream.b, dt)
     if stream.form == "rates":
         dtheta, dv = stream.a * dt[:, None], stream.b * dt[:, None]
     else:
         dtheta, dv = stream.a, stream.b
-    out.imu = io.ImuData(src.path, time, dtheta, dv, stream.form)
+    out.imu = datafiles.ImuData(src.path, time, dtheta, dv, stream.form)
     out.imu_form = stream.form
     out.imu_columns = {names[0]: time, **{n: stream.a[:, i] for i, n in enumerate(names[1:4])},
                        **{n: stream.b[:, i] for i, n in enumerate(names[4:7])}}
@@ -163,8 +163,8 @@ def _set_imu(out: Loaded, src: Source, stream, time):
 
 
 def _set_gnss(out: Loaded, src: Source, stream, time):
-    """io.GnssData; sigmas the source leaves unknown (NaN) take the config defaults."""
-    io.check_time(src.path, time, "GNSS time")
+    """datafiles.GnssData; sigmas the source leaves unknown (NaN) take the config defaults."""
+    datafiles.check_time(src.path, time, "GNSS time")
     defaults = parse_config({}, "defaults")
     sigma, sigma_vel = stream.sigma_ned, stream.sigma_vel
     if sigma is not None and np.isnan(sigma).any():
@@ -178,7 +178,7 @@ def _set_gnss(out: Loaded, src: Source, stream, time):
         if block is not None and np.any(block <= 0):
             k = int(np.argwhere(block <= 0)[0][0])
             raise InputError(f"{src.path}: fix {k + 1}: {what} {block[k].tolist()} must be > 0")
-    out.gnss = io.GnssData(src.path, time, stream.lat, stream.lon, stream.height, sigma,
+    out.gnss = datafiles.GnssData(src.path, time, stream.lat, stream.lon, stream.height, sigma,
                            stream.vel_ned, sigma_vel)
     out.gnss_extra = dict(stream.extra)
 

@@ -1,7 +1,7 @@
 """What a source reader returns before the time base is chosen: streams tagged with GpsTime.
 
 Every reader (rosbag, ublox, nmea, rtklib, i2nav) returns one `Source`; `ins_gnss.sources.load`
-puts the streams of all the sources given on one time base and builds io.ImuData / io.GnssData.
+puts the streams of all the sources given on one time base and builds datafiles.ImuData / datafiles.GnssData.
 """
 from __future__ import annotations
 

@@ -52,7 +52,7 @@ CACHE_VERSION = 1
 
 def generate(root: Path) -> dict:
     """{name: folder} of the cached logs (made once)."""
-    from ins_gnss import io, simulate
+    from ins_gnss import datafiles, simulate
     folders = {}
     for name, kwargs in (("rates", dict(profile="car", duration=600.0, gnss_rate=20.0, seed=21)),
                          ("aircraft", dict(profile="aircraft", duration=900.0, gnss_rate=5.0,
@@ -67,10 +67,10 @@ def generate(root: Path) -> dict:
                                    **kwargs)
         simulate.write_scenario(result, folder)
         if name == "rates":
-            table = io.read_table(folder / "gnss.csv")
+            table = datafiles.read_table(folder / "gnss.csv")
             for rate in RATES:
                 step = int(round(20 / rate))
-                io.write_table(folder / f"gnss_{rate}hz.csv", {k: v[::step] for k, v in table.items()},
+                datafiles.write_table(folder / f"gnss_{rate}hz.csv", {k: v[::step] for k, v in table.items()},
                                {"time": "%.9f", "lat": "%.12f", "lon": "%.12f", "height": "%.6f"})
         (folder / "done").write_text("ok\n")
     return folders
@@ -99,14 +99,14 @@ def run_e2e(imu, gnss, config, env, repeat) -> tuple[float, float]:
 STREAM = r"""
 import sys, time, numpy as np
 from pathlib import Path
-from ins_gnss import io
+from ins_gnss import datafiles
 from ins_gnss.config import load_config
 from ins_gnss.initialization import find_start
 from ins_gnss.navigator import Navigator
 from ins_gnss.pipeline import observations
 folder = Path(sys.argv[1])
 config = load_config(folder / "config.toml")
-imu, gnss = io.read_imu(folder / "imu.csv"), io.read_gnss(folder / sys.argv[2])
+imu, gnss = datafiles.read_imu(folder / "imu.csv"), datafiles.read_gnss(folder / sys.argv[2])
 limit = int(sys.argv[3])
 start = find_start(config, imu, gnss)
 nav = Navigator(config, start.initial, frame=start.frame, previous_imu_time=start.previous_imu_time)

@@ -21,7 +21,7 @@ log nor this script (a fork's ru_maxrss would include the parent's peak).
 * end to end, CSV     : `ins-gnss run IMU.csv GNSS.csv -c CONFIG -o OUT.csv -q` (ins_gnss.cli.main
                         in the child);
 * end to end, Parquet : the same log as Parquet (converted once, cached): `.parquet` in and out;
-* split               : read (io.read_imu + io.read_gnss), navigate + convert (the solution
+* split               : read (datafiles.read_imu + datafiles.read_gnss), navigate + convert (the solution
                         arrays made and handed to a sink), write (the time inside the writer);
 * engine              : pipeline.navigate(config, imu, gnss, sink=None) on arrays in memory (no
                         solution recorded), and with a sink that discards the solution blocks;
@@ -165,12 +165,12 @@ if mode == "e2e":                                 # the command line, in this pr
         sys.exit(code)
     res["vm_hwm_mb"] = hwm()
     print(json.dumps(res)); sys.exit(0)
-from ins_gnss import io, pipeline
+from ins_gnss import datafiles, pipeline
 from ins_gnss.config import load_config
 t = clock()
 config = load_config(folder / "config.toml")
-imu = io.read_imu(folder / "imu.csv")
-gnss = io.read_gnss(folder / "gnss.csv")
+imu = datafiles.read_imu(folder / "imu.csv")
+gnss = datafiles.read_gnss(folder / "gnss.csv")
 res["read"] = clock() - t
 if mode == "engine":
     t = clock(); pipeline.navigate(config, imu, gnss, sink=None); res["engine"] = clock() - t
@@ -181,7 +181,7 @@ elif mode == "split":
     spent = [0.0]
     import inspect
     binary = "close" in dict(inspect.getmembers(pipeline.SolutionWriter))   # the pyarrow writer
-    with io.atomic_output(out, binary=binary) as fh:
+    with datafiles.atomic_output(out, binary=binary) as fh:
         writer = pipeline.SolutionWriter(fh)
         def sink(block):
             t0 = clock(); writer(block); spent[0] += clock() - t0
@@ -213,7 +213,7 @@ CASES = [
 def parquet_copy(folder: Path, env) -> bool:
     """imu.parquet and gnss.parquet beside the CSV files (made once with the measured package);
     False when that package cannot write Parquet."""
-    probe = "import ins_gnss.io as m, sys; sys.exit(0 if hasattr(m, 'open_imu') else 1)"
+    probe = "import ins_gnss.datafiles as m, sys; sys.exit(0 if hasattr(m, 'open_imu') else 1)"
     supported = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True,
                                cwd=tempfile.gettempdir()).returncode == 0
     if not supported:
@@ -221,8 +221,8 @@ def parquet_copy(folder: Path, env) -> bool:
     if (folder / "imu.parquet").exists() and (folder / "gnss.parquet").exists():
         return True
     code = ("import sys\nfrom pathlib import Path\nfrom ins_gnss import io\nf = Path(sys.argv[1])\n"
-            "for k in ('gnss', 'imu'):\n    t = io.read_table(f / f'{k}.csv')\n"
-            "    io.write_table(f / f'{k}.parquet', t, {n: '%.17g' for n in t})\n")
+            "for k in ('gnss', 'imu'):\n    t = datafiles.read_table(f / f'{k}.csv')\n"
+            "    datafiles.write_table(f / f'{k}.parquet', t, {n: '%.17g' for n in t})\n")
     p = subprocess.run([sys.executable, "-c", code, str(folder)], env=env, capture_output=True,
                        text=True, cwd=tempfile.gettempdir())
     return p.returncode == 0

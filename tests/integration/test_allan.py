@@ -5,7 +5,7 @@ import sys
 import numpy as np
 import pytest
 
-from ins_gnss import allan, io, simulate
+from ins_gnss import allan, datafiles, simulate
 from ins_gnss.config import parse_config, tomllib
 
 pytest.importorskip("allantools")
@@ -31,14 +31,14 @@ def stationary_log(tmp_path_factory):
                                                  np.tile(f_b * dt, (n, 1)), dt,
                                                  errors.realize(rngs["imu_constants"]), rngs)
     path = tmp_path_factory.mktemp("still") / "imu.csv"
-    cols = dict(zip(io.IMU_INCREMENT_COLUMNS, [dt * np.arange(1, n + 1)]
+    cols = dict(zip(datafiles.IMU_INCREMENT_COLUMNS, [dt * np.arange(1, n + 1)]
                     + [dtheta[:, k] for k in range(3)] + [dv[:, k] for k in range(3)]))
-    io.write_table(path, cols, {c: "%.15e" for c in cols})
+    datafiles.write_table(path, cols, {c: "%.15e" for c in cols})
     return path
 
 
 def test_figures_of_a_simulated_stationary_log(stationary_log):
-    result = allan.analyse(io.read_imu(stationary_log))
+    result = allan.analyse(datafiles.read_imu(stationary_log))
     for key, value in TRUE.items():
         assert result.table[key] == pytest.approx(value, rel=0.10), (key, result.table)
     assert result.bias_seen

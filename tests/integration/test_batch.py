@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from ins_gnss import batch
-from ins_gnss import io
+from ins_gnss import datafiles
 from ins_gnss.errors import InputError
 from support.scenarios import offset, straight_track, with_sigma
 
@@ -49,8 +49,8 @@ def fake_engine(imu, gnss, config, solution_csv, extra_north=0.0):
         time.sleep(fake["sleep"])
     Path(imu).stat()                                     # a missing IMU file must fail the case
     source = folder / "source.csv"                      # the trajectory to replay
-    truth = io.read_table(source if source.exists() else folder / "truth.csv")
-    io.write_table(solution_csv, with_sigma(offset(truth, dn=fake.get("north", 0.0)
+    truth = datafiles.read_table(source if source.exists() else folder / "truth.csv")
+    datafiles.write_table(solution_csv, with_sigma(offset(truth, dn=fake.get("north", 0.0)
                                                    + extra_north)),
                    fmt={"lat": "%.11f", "lon": "%.11f"})
 
@@ -66,17 +66,17 @@ def north_offset(k):
 def write_case(folder, north=None, config_extra="", drop_height=False):
     folder.mkdir(parents=True)
     truth = straight_track(duration=30.0, rate=10.0)
-    io.write_table(folder / "source.csv", truth, fmt={"lat": "%.11f", "lon": "%.11f"})
+    datafiles.write_table(folder / "source.csv", truth, fmt={"lat": "%.11f", "lon": "%.11f"})
     if drop_height:                                     # the evaluation's truth is broken
         truth = {k: v for k, v in truth.items() if k != "height"}
-    io.write_table(folder / "truth.csv", truth, fmt={"lat": "%.11f", "lon": "%.11f"})
+    datafiles.write_table(folder / "truth.csv", truth, fmt={"lat": "%.11f", "lon": "%.11f"})
     fixes = truth["time"][::10]
     keep = (fixes - fixes[0] <= 10.0) | (fixes - fixes[0] >= 20.0)   # a 10 s outage
-    io.write_table(folder / "gnss.csv", {"time": fixes[keep], "lat": truth["lat"][::10][keep],
+    datafiles.write_table(folder / "gnss.csv", {"time": fixes[keep], "lat": truth["lat"][::10][keep],
                                          "lon": truth["lon"][::10][keep],
                                          "height": np.full(keep.sum(), 50.0)},
                    fmt={"lat": "%.11f", "lon": "%.11f"})
-    io.write_table(folder / "imu.csv", {"time": fixes[:2], "gyro_x": np.zeros(2)})
+    datafiles.write_table(folder / "imu.csv", {"time": fixes[:2], "gyro_x": np.zeros(2)})
     text = "[fake]\n" + (f"north = {north}\n" if north is not None else "") + config_extra
     (folder / "config.toml").write_text(text)
 

@@ -9,7 +9,7 @@ import numpy as np
 import pymap3d
 import pytest
 
-from ins_gnss import io, simulate
+from ins_gnss import datafiles, simulate
 from ins_gnss.cli import main
 from ins_gnss.config import load_config
 from ins_gnss.errors import InputError
@@ -36,8 +36,8 @@ def scenario(tmp_path_factory):
     root = tmp_path_factory.mktemp("convert")
     result = simulate.simulate(**SCENARIO)
     simulate.write_scenario(result, root / "csv")
-    table = io.read_table(root / "csv" / "gnss.csv")
-    io.write_table(root / "csv" / "gnss_position.csv",
+    table = datafiles.read_table(root / "csv" / "gnss.csv")
+    datafiles.write_table(root / "csv" / "gnss_position.csv",
                    {k: table[k] for k in ("time", "lat", "lon", "height", "sigma_n", "sigma_e",
                                           "sigma_d")}, {"lat": "%.12f", "lon": "%.12f"})
     refs = {}
@@ -45,8 +45,8 @@ def scenario(tmp_path_factory):
         out = root / "csv" / f"solution_{name}.csv"
         run_files(root / "csv" / "imu.csv", root / "csv" / gnss, root / "csv" / "config.toml",
                   out, log=None)
-        refs[name] = io.read_table(out)
-    return root, result, refs, io.read_table(root / "csv" / "truth.csv")
+        refs[name] = datafiles.read_table(out)
+    return root, result, refs, datafiles.read_table(root / "csv" / "truth.csv")
 
 
 def convert(capsys, *args):
@@ -60,7 +60,7 @@ def run_converted(root, out):
     with the scenario's config (the skeleton knows no initial state)."""
     imu = out / "imu.csv" if (out / "imu.csv").exists() else root / "csv" / "imu.csv"
     run_files(imu, out / "gnss.csv", root / "csv" / "config.toml", out / "solution.csv", log=None)
-    return io.read_table(out / "solution.csv")
+    return datafiles.read_table(out / "solution.csv")
 
 
 def max_horizontal_difference(a, b):
@@ -132,7 +132,7 @@ def test_nmea_round_trip_within_ten_percent(scenario, capsys):
     code, out, err = convert(capsys, log, "-o", root / "nmea")
     assert code == 0, err
     assert f"GGA x{FIXES}, GST x{FIXES}, RMC x{FIXES}" in out
-    gnss = io.read_gnss(root / "nmea" / "gnss.csv")
+    gnss = datafiles.read_gnss(root / "nmea" / "gnss.csv")
     np.testing.assert_allclose(gnss.time, result.gnss.time, atol=1e-9)
     np.testing.assert_allclose(gnss.height, result.gnss.height, atol=1e-3)   # alt + sep
     np.testing.assert_allclose(gnss.vel_ned[:, 2], 0.0)
@@ -141,7 +141,7 @@ def test_nmea_round_trip_within_ten_percent(scenario, capsys):
     assert rms == pytest.approx(rms_ref, rel=0.10)
     code, _, err = convert(capsys, log, "-o", root / "nmea_position", "--no-nmea-velocity")
     assert code == 0, err
-    assert "vel_n" not in io.read_table(root / "nmea_position" / "gnss.csv")
+    assert "vel_n" not in datafiles.read_table(root / "nmea_position" / "gnss.csv")
     assert horizontal_rms(run_converted(root, root / "nmea_position"), truth) > 1.3 * rms
 
 
@@ -151,7 +151,7 @@ def test_nmea_without_gst_uses_hdop(tmp_path, scenario, capsys):
     log = W.write_nmea(tmp_path / "hdop.nmea", result, gst=False, hdop=1.5)
     code, out, err = convert(capsys, log, "-o", tmp_path / "out")
     assert code == 0, err
-    gnss = io.read_gnss(tmp_path / "out" / "gnss.csv")
+    gnss = datafiles.read_gnss(tmp_path / "out" / "gnss.csv")
     np.testing.assert_allclose(gnss.sigma_ned, np.tile([6.0, 6.0, 12.0], (len(gnss), 1)))
     assert f"from HDOP x epe on {FIXES}" in out
 
@@ -182,9 +182,9 @@ def test_bag_unix_time_base_and_odometer(scenario, tmp_path, capsys):
     code, out, err = convert(capsys, bag, "-o", tmp_path / "out", "--odometer-topic", "/wheel")
     assert code == 0, err
     assert "time base: unix" in out
-    imu = io.read_imu(tmp_path / "out" / "imu.csv")
+    imu = datafiles.read_imu(tmp_path / "out" / "imu.csv")
     np.testing.assert_allclose(imu.time, W.unix_ns(result.imu.time) * 1e-9, rtol=0, atol=1e-6)
-    odo = io.read_table(tmp_path / "out" / "odometer.csv")
+    odo = datafiles.read_table(tmp_path / "out" / "odometer.csv")
     assert list(odo) == ["time", "speed"]
     speed = np.linalg.norm(result.truth.states.v_eb_n, axis=1)[::10]
     np.testing.assert_allclose(odo["speed"], speed, rtol=1e-9)
@@ -232,11 +232,11 @@ def test_flu_rotation_arrives_as_frd_rates(tmp_path, capsys):
             w.write(cv, k * 1_000_000_000, store.serialize_cdr(vel, "geometry_msgs/msg/TwistStamped"))
     code, out, err = convert(capsys, tmp_path / "bag", "-o", tmp_path / "out")
     assert code == 0, err
-    imu = io.read_table(tmp_path / "out" / "imu.csv")
+    imu = datafiles.read_table(tmp_path / "out" / "imu.csv")
     for name, value in (("gyro_x", 0.1), ("gyro_y", -0.2), ("gyro_z", -0.5),
                         ("accel_x", 0.0), ("accel_y", -1.0), ("accel_z", -9.81)):
         np.testing.assert_allclose(imu[name], value, atol=1e-12, err_msg=name)
-    gnss = io.read_gnss(tmp_path / "out" / "gnss.csv")
+    gnss = datafiles.read_gnss(tmp_path / "out" / "gnss.csv")
     np.testing.assert_allclose(gnss.sigma_ned, [[3.0, 2.0, 4.0]] * 2)
     np.testing.assert_allclose(gnss.vel_ned, [[2.0, 1.0, -3.0]] * 2)
     np.testing.assert_allclose(gnss.sigma_vel, 0.2)           # no covariance: the default
@@ -265,8 +265,8 @@ def test_i2nav_truth_becomes_truth_csv(scenario, tmp_path, capsys):
     _, _, nav = W.write_i2nav(tmp_path, result)
     code, _, err = convert(capsys, f"truth:{nav}", "-o", tmp_path / "out")
     assert code == 0, err
-    converted = io.read_table(tmp_path / "out" / "truth.csv")
-    for key in io.TRUTH_COLUMNS:
+    converted = datafiles.read_table(tmp_path / "out" / "truth.csv")
+    for key in datafiles.TRUTH_COLUMNS:
         np.testing.assert_allclose(converted[key], truth[key], atol=1e-6, err_msg=key)
 
 
@@ -335,7 +335,7 @@ def test_nmea_date_advances_at_midnight(tmp_path, capsys):
     (tmp_path / "midnight.nmea").write_bytes(b"".join(lines))
     code, _, err = convert(capsys, tmp_path / "midnight.nmea", "-o", tmp_path / "out")
     assert code == 0, err
-    gnss = io.read_gnss(tmp_path / "out" / "gnss.csv")
+    gnss = datafiles.read_gnss(tmp_path / "out" / "gnss.csv")
     start = 86400.0 + 23 * 3600 + 59 * 60 + 58 + 18                  # Monday 23:59:58 UTC
     np.testing.assert_allclose(gnss.time, start + np.arange(3))
     np.testing.assert_allclose(gnss.height, 40.0)
@@ -349,7 +349,7 @@ def test_rtklib_utc_time_gets_the_leap_seconds(tmp_path, capsys):
         "2017/01/01 00:00:01.000   35.000000000  139.000000000    40.0000   5   8   0.0000   1.0000   2.0000\n")
     code, out, err = convert(capsys, tmp_path / "utc.pos", "-o", tmp_path / "out")
     assert code == 0, err
-    gnss = io.read_gnss(tmp_path / "out" / "gnss.csv")
+    gnss = datafiles.read_gnss(tmp_path / "out" / "gnss.csv")
     np.testing.assert_allclose(gnss.time, [18.0, 19.0])
     assert gnss.sigma_ned[1, 0] == pytest.approx(1e-4)               # 0.0000 -> print resolution
     assert "Q=5 (single) x2" in out
@@ -439,7 +439,7 @@ def test_gps_week_for_seconds_of_week_sources(scenario, tmp_path, capsys):
     code, _, err = convert(capsys, imu, gnss, "-o", tmp_path / "out", "--time-base", "unix",
                            "--gps-week", str(W.WEEK))
     assert code == 0, err
-    fixes = io.read_gnss(tmp_path / "out" / "gnss.csv")
+    fixes = datafiles.read_gnss(tmp_path / "out" / "gnss.csv")
     np.testing.assert_allclose(fixes.time, 315964800 + 604800 * W.WEEK + result.gnss.time - 18,
                                rtol=0, atol=1e-6)
 
@@ -474,7 +474,7 @@ def test_corrupt_ubx_messages_are_skipped_and_counted(scenario, tmp_path, capsys
     assert [r.split(": ")[1:3] for r in records] == [
         [f"byte {10 * size}", "bytes outside any UBX message"],
         [f"byte {30 * size}", "bad checksum"], [f"byte {79 * size}", "truncated final message"]]
-    fixes = io.read_gnss(tmp_path / "out" / "gnss.csv")
+    fixes = datafiles.read_gnss(tmp_path / "out" / "gnss.csv")
     missing = sorted(set(np.round(result.gnss.time, 3)) - set(np.round(fixes.time, 3)))
     np.testing.assert_allclose(missing, result.gnss.time[[10, 30, 79]], atol=1e-6)
 
@@ -507,7 +507,7 @@ def test_truncated_final_nmea_sentence_is_dropped_and_counted(scenario, tmp_path
     code, out, err = convert(capsys, tmp_path / "cut.nmea", "-o", tmp_path / "cut")
     assert code == 0, err
     assert "2 skipped: truncated final sentence x1, incomplete final epoch x1" in out
-    fixes = io.read_gnss(tmp_path / "cut" / "gnss.csv")
+    fixes = datafiles.read_gnss(tmp_path / "cut" / "gnss.csv")
     assert len(fixes.time) == FIXES - 1
     assert np.all(fixes.sigma_vel[:, 0] < 1.0)                   # no row without its velocity
     _, records = _log(tmp_path / "cut")
@@ -518,7 +518,7 @@ def test_truncated_final_nmea_sentence_is_dropped_and_counted(scenario, tmp_path
     code, out, err = convert(capsys, tmp_path / "new.nmea", "-o", tmp_path / "new")
     assert code == 0, err
     assert "1 skipped: truncated final sentence x1" in out
-    assert len(io.read_gnss(tmp_path / "new" / "gnss.csv").time) == FIXES
+    assert len(datafiles.read_gnss(tmp_path / "new" / "gnss.csv").time) == FIXES
 
 
 def test_convert_log_is_written_when_nothing_is_skipped(scenario, tmp_path, capsys):

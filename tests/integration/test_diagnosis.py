@@ -8,7 +8,7 @@ import shutil
 import numpy as np
 import pytest
 
-from ins_gnss import cli, io, pipeline, simulate
+from ins_gnss import cli, datafiles, pipeline, simulate
 from ins_gnss import plausibility as pl
 from ins_gnss.config import load_config
 
@@ -39,10 +39,10 @@ def with_yaw_turned(folder, degrees):
 
 def in_flu_axes(folder):
     """The IMU file rewritten in forward-left-up axes: y and z negated."""
-    imu = io.read_table(folder / "imu.csv")
+    imu = datafiles.read_table(folder / "imu.csv")
     for name in ("dtheta_y", "dtheta_z", "dvel_y", "dvel_z"):
         imu[name] = -imu[name]
-    io.write_table(folder / "imu.csv", imu,
+    datafiles.write_table(folder / "imu.csv", imu,
                    {"time": "%.6f"} | {k: "%.12e" for k in imu if k != "time"})
 
 
@@ -71,14 +71,14 @@ def test_imu_axes_with_a_mounting_already_set_are_named_in_its_terms(drive):
     """Forward-left-up data behind a configured mounting yaw of 90 deg (the IMU turned as
     well): the advice is the one mounting that undoes both."""
     from ins_gnss import frames
-    true = io.read_imu(drive / "imu.csv")
+    true = datafiles.read_imu(drive / "imu.csv")
     C = np.diag([1.0, -1.0, -1.0])                                   # FRD -> FLU
     R = frames.euler_to_dcm(0.0, 0.0, np.pi / 2)                    # the configured mounting
     to_imu = (R.T @ C).T                   # x_imu = R^T C x_b: R x_imu is FLU, not FRD
-    imu = io.ImuData(true.path, true.time, true.dtheta_b @ to_imu, true.dv_b @ to_imu, true.form)
+    imu = datafiles.ImuData(true.path, true.time, true.dtheta_b @ to_imu, true.dv_b @ to_imu, true.form)
     config = load_config(drive / "config.toml")
     config.mounting[:] = (0.0, 0.0, np.pi / 2)
-    findings = pl.check_inputs(config, imu, io.read_gnss(drive / "gnss.csv"), R)
+    findings = pl.check_inputs(config, imu, datafiles.read_gnss(drive / "gnss.csv"), R)
     roll, pitch, yaw = np.round(np.degrees(frames.dcm_to_euler(C @ R))).astype(int)
     assert (roll, pitch, yaw) == (180, 0, -90)
     assert any(f"set [imu] mounting = [{roll}, {pitch}, {yaw}]" in f.cause for f in findings), \
@@ -104,7 +104,7 @@ def test_yaw_180_degrees_off_names_the_cause_of_a_failed_run(drive, tmp_path):
     folder = copy(drive, tmp_path / "yaw_failed")
     with_yaw_turned(folder, 180.0)
     config = load_config(folder / "config.toml")
-    imu, gnss = io.read_imu(folder / "imu.csv"), io.read_gnss(folder / "gnss.csv")
+    imu, gnss = datafiles.read_imu(folder / "imu.csv"), datafiles.read_gnss(folder / "gnss.csv")
     findings = pl.check_inputs(config, imu, gnss)
     assert not any(f.decisive for f in findings)           # a reversing start stays possible
     failed = [type("R", (), {"time": float(t), "nis": 500.0, "dof": 6, "accepted": False})()
@@ -118,7 +118,7 @@ def test_right_axes_and_yaw_give_no_axes_or_reversal_finding(drive, tmp_path, tu
     folder = copy(drive, tmp_path / f"clean{turn:g}")
     with_yaw_turned(folder, turn)
     config = load_config(folder / "config.toml")
-    imu, gnss = io.read_imu(folder / "imu.csv"), io.read_gnss(folder / "gnss.csv")
+    imu, gnss = datafiles.read_imu(folder / "imu.csv"), datafiles.read_gnss(folder / "gnss.csv")
     for f in pl.check_inputs(config, imu, gnss):
         assert "180 deg off" not in f.cause and "mounting" not in f.cause, f.message()
 
@@ -127,8 +127,8 @@ def test_right_axes_and_yaw_give_no_axes_or_reversal_finding(drive, tmp_path, tu
 def test_real_logs_give_no_axes_or_reversal_finding(name):
     folder = pl.__file__.rsplit("/ins_gnss/", 1)[0] + f"/data/real/{name}"
     config = load_config(f"{folder}/config.toml")
-    imu, gnss = io.read_imu(f"{folder}/imu.csv"), io.read_gnss(f"{folder}/gnss.csv")
-    head, _ = io.open_imu(f"{folder}/imu.csv").head(pipeline.PLAUSIBILITY_SAMPLES)
+    imu, gnss = datafiles.read_imu(f"{folder}/imu.csv"), datafiles.read_gnss(f"{folder}/gnss.csv")
+    head, _ = datafiles.open_imu(f"{folder}/imu.csv").head(pipeline.PLAUSIBILITY_SAMPLES)
     for f in pl.check_inputs(config, head, gnss):
         assert "180 deg off" not in f.cause and "mounting" not in f.cause, f.message()
     assert len(imu)
@@ -152,8 +152,8 @@ def test_other_axes_with_z_up_are_told_apart(drive, axes, cause):
     """z up with x backward (a proper rotation: mounting pitch 180 = roll 180 and yaw 180),
     z alone negated (left-handed: no mounting undoes it), x and y exchanged (the motion cannot
     tell x): the drive's along-track accelerations and turns tell them apart."""
-    true = io.read_imu(drive / "imu.csv")
-    imu = io.ImuData(true.path, true.time, true.dtheta_b @ axes.T, true.dv_b @ axes.T, true.form)
+    true = datafiles.read_imu(drive / "imu.csv")
+    imu = datafiles.ImuData(true.path, true.time, true.dtheta_b @ axes.T, true.dv_b @ axes.T, true.form)
     config = load_config(drive / "config.toml")
-    findings = pl.check_inputs(config, imu, io.read_gnss(drive / "gnss.csv"))
+    findings = pl.check_inputs(config, imu, datafiles.read_gnss(drive / "gnss.csv"))
     assert any(cause in f.cause for f in findings), findings

@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from ins_gnss import frames, io, simulate
+from ins_gnss import frames, datafiles, simulate
 from ins_gnss.pipeline import quality_path, run_files
 
 from support.helpers import solution_errors
@@ -27,17 +27,17 @@ def run(folder, gnss_table=None, imu_table=None, config_extra=""):
     gnss_path, imu_path = folder / "gnss.csv", folder / "imu.csv"
     if gnss_table is not None:
         gnss_path = folder / "gnss_edit.csv"
-        io.write_table(gnss_path, gnss_table, {"lat": "%.12f", "lon": "%.12f"})
+        datafiles.write_table(gnss_path, gnss_table, {"lat": "%.12f", "lon": "%.12f"})
     if imu_table is not None:
         imu_path = folder / "imu_edit.csv"
-        io.write_table(imu_path, imu_table, {"time": "%.9f"} | {k: "%.15e" for k in imu_table if k != "time"})
+        datafiles.write_table(imu_path, imu_table, {"time": "%.9f"} | {k: "%.15e" for k in imu_table if k != "time"})
     config = folder / "config.toml"
     if config_extra:
         config = folder / "config_edit.toml"
         config.write_text((folder / "config.toml").read_text().replace("[gnss]", "[gnss]\n" + config_extra, 1))
     out = folder / "solution.csv"
     summary = run_files(imu_path, gnss_path, config, out, log=None)
-    return io.read_table(out), summary
+    return datafiles.read_table(out), summary
 
 
 def horizontal_rms(err):
@@ -56,9 +56,9 @@ def test_spikes_on_five_percent_of_fixes_are_rejected(scenario):
     """30 m spikes on 5 % of the fixes: rejected and counted, and the error statistics stay
     within 10 % of the clean run (measured: within 3 %)."""
     folder, _ = scenario
-    truth = io.read_table(folder / "truth.csv")
+    truth = datafiles.read_table(folder / "truth.csv")
     clean, _ = run(folder)
-    table = io.read_table(folder / "gnss.csv")
+    table = datafiles.read_table(folder / "gnss.csv")
     rng = np.random.default_rng(5)
     rows = rng.choice(np.arange(5, len(table["time"])), size=len(table["time"]) // 20, replace=False)
     spiked = {k: v.copy() for k, v in table.items()}
@@ -70,7 +70,7 @@ def test_spikes_on_five_percent_of_fixes_are_rejected(scenario):
     rms_clean = horizontal_rms(solution_errors(clean, truth))
     rms_spiked = horizontal_rms(solution_errors(sol, truth))
     assert rms_spiked <= 1.10 * rms_clean, (rms_spiked, rms_clean)
-    quality = io.read_table(quality_path(folder / "solution.csv"))
+    quality = datafiles.read_table(quality_path(folder / "solution.csv"))
     rejected_rows = set(quality["row"][quality["accepted"] == 0].astype(int))
     assert len(rejected_rows & set(rows + 2)) >= 0.9 * rows.size      # file lines = index + 2
 
@@ -80,9 +80,9 @@ def test_without_gating_the_spikes_do_harm(scenario):
     """The same spikes with the gate off: the error grows by far more than 10 % (the gate test
     above can fail)."""
     folder, _ = scenario
-    truth = io.read_table(folder / "truth.csv")
+    truth = datafiles.read_table(folder / "truth.csv")
     clean, _ = run(folder)
-    table = io.read_table(folder / "gnss.csv")
+    table = datafiles.read_table(folder / "gnss.csv")
     rows = np.arange(10, len(table["time"]), 20)
     sol, _ = run(folder, gnss_table=shifted_north(table, rows, 30.0), config_extra="gate_probability = 1.0")
     assert horizontal_rms(solution_errors(sol, truth)) > 1.5 * horizontal_rms(solution_errors(clean, truth))
@@ -95,8 +95,8 @@ def test_persistent_step_is_followed_when_it_fits_the_grown_covariance(scenario)
     (3 are rejected: since the robust update the next ones, past the chi-square 0.99 quantile
     but inside the gate, are applied with a weight below 1 instead; 5 were rejected before.)"""
     folder, result = scenario
-    truth = io.read_table(folder / "truth.csv")
-    table = io.read_table(folder / "gnss.csv")
+    truth = datafiles.read_table(folder / "truth.csv")
+    table = datafiles.read_table(folder / "gnss.csv")
     t_step = result.t0 + 200.0
     sol, summary = run(folder, gnss_table=shifted_north(table, table["time"] >= t_step, 20.0))
     assert summary.fixes_rejected >= 3 and summary.navigator.recoveries == 0
@@ -123,8 +123,8 @@ def test_a_sixty_second_fault_is_coasted_through(velocity_scenario):
     RMS from 40 s after it is <= 0.8 m (0.60 m). Ungated, the same fault drags the solution
     > 10 m (19.5 m)."""
     folder, result = velocity_scenario
-    truth = io.read_table(folder / "truth.csv")
-    table = io.read_table(folder / "gnss.csv")
+    truth = datafiles.read_table(folder / "truth.csv")
+    table = datafiles.read_table(folder / "gnss.csv")
     t0, t1 = result.t0 + 150.0, result.t0 + 210.0
     faulty = shifted_north(table, (table["time"] >= t0) & (table["time"] < t1), 20.0)
     sol, summary = run(folder, gnss_table=faulty)
@@ -135,7 +135,7 @@ def test_a_sixty_second_fault_is_coasted_through(velocity_scenario):
     assert horizontal[during].max() < 10.0, horizontal[during].max()
     assert np.sqrt(np.mean(horizontal[after] ** 2)) <= 0.8
     assert summary.navigator.recoveries == 0
-    quality = io.read_table(quality_path(folder / "solution.csv"))
+    quality = datafiles.read_table(quality_path(folder / "solution.csv"))
     in_fault = (quality["time"] >= t0) & (quality["time"] < t1)
     assert np.all(quality["accepted_pos"][in_fault] == 0)
     assert np.mean(quality["accepted_vel"][in_fault]) > 0.95
@@ -150,8 +150,8 @@ def test_a_permanent_step_is_followed_after_the_recovery_time(velocity_scenario)
     (velocity-aided P grows too slowly to readmit them) until gate_recovery_time (90 s), then P
     is widened and the step is followed: the run ends within 2 m of the stepped fixes."""
     folder, result = velocity_scenario
-    truth = io.read_table(folder / "truth.csv")
-    table = io.read_table(folder / "gnss.csv")
+    truth = datafiles.read_table(folder / "truth.csv")
+    table = datafiles.read_table(folder / "gnss.csv")
     t_step = result.t0 + 150.0
     sol, summary = run(folder, gnss_table=shifted_north(table, table["time"] >= t_step, 20.0))
     assert summary.navigator.recoveries >= 1
@@ -169,11 +169,11 @@ def test_a_slow_outlier_is_gated(tmp_path):
     at every rate; nothing is let in ungated because of the interval between fixes)."""
     result = simulate.simulate(**dict(SCENARIO, duration=200.0, gnss_rate=0.2, seed=13))
     simulate.write_scenario(result, tmp_path)
-    table = io.read_table(tmp_path / "gnss.csv")
+    table = datafiles.read_table(tmp_path / "gnss.csv")
     row = 20
     sol, summary = run(tmp_path, gnss_table=shifted_north(table, [row], 200.0))
     assert summary.fixes_rejected == 1
-    quality = io.read_table(quality_path(tmp_path / "solution.csv"))
+    quality = datafiles.read_table(quality_path(tmp_path / "solution.csv"))
     assert quality["accepted"][quality["row"] == row + 2][0] == 0
 
 
@@ -182,8 +182,8 @@ def test_imu_gap_is_bridged_and_reported(scenario):
     """A 2 s hole in the IMU rows: reported with its length, split into nominal steps (no
     output rows inside it), and the navigation carries on consistently."""
     folder, result = scenario
-    truth = io.read_table(folder / "truth.csv")
-    table = io.read_table(folder / "imu.csv")
+    truth = datafiles.read_table(folder / "truth.csv")
+    table = datafiles.read_table(folder / "imu.csv")
     t = table["time"]
     hole = (t > result.t0 + 150.0) & (t <= result.t0 + 152.0)
     # increments over the hole are lost by the logger; the next row's covers only its own 10 ms
@@ -204,7 +204,7 @@ def test_gnss_outside_the_imu_span_is_skipped(scenario):
     """A GNSS file that starts before and ends after the IMU: those fixes are skipped and
     counted, the run uses the rest."""
     folder, _ = scenario
-    imu = io.read_table(folder / "imu.csv")
+    imu = datafiles.read_table(folder / "imu.csv")
     inner = (imu["time"] > imu["time"][0] + 20.0) & (imu["time"] < imu["time"][-1] - 20.0)
     sol, summary = run(folder, imu_table={k: v[inner] for k, v in imu.items()})
     assert summary.fixes_skipped >= 39
@@ -220,19 +220,19 @@ def test_imu_mounting_rotation(tmp_path):
     simulate.write_scenario(result, tmp_path)
     mounting_deg = np.array([180.0, 0.0, 90.0])
     C_imu_b = frames.euler_to_dcm(*np.radians(mounting_deg))
-    imu = io.read_table(tmp_path / "imu.csv")
+    imu = datafiles.read_table(tmp_path / "imu.csv")
     rotated = dict(imu)
     for kind in ("dtheta", "dvel"):
         v = np.column_stack([imu[f"{kind}_{a}"] for a in "xyz"]) @ C_imu_b    # x_imu = C_b_imu x_b
         for k, a in enumerate("xyz"):
             rotated[f"{kind}_{a}"] = v[:, k]
-    io.write_table(tmp_path / "imu_rot.csv", rotated, {"time": "%.9f"} | {k: "%.15e" for k in imu if k != "time"})
+    datafiles.write_table(tmp_path / "imu_rot.csv", rotated, {"time": "%.9f"} | {k: "%.15e" for k in imu if k != "time"})
     cfg = tmp_path / "config_rot.toml"
     cfg.write_text((tmp_path / "config.toml").read_text().replace(
         "[imu]", f"[imu]\nmounting = [{mounting_deg[0]}, {mounting_deg[1]}, {mounting_deg[2]}]", 1))
     run_files(tmp_path / "imu.csv", tmp_path / "gnss.csv", tmp_path / "config.toml", tmp_path / "a.csv", log=None)
     run_files(tmp_path / "imu_rot.csv", tmp_path / "gnss.csv", cfg, tmp_path / "b.csv", log=None)
-    a, b = io.read_table(tmp_path / "a.csv"), io.read_table(tmp_path / "b.csv")
+    a, b = datafiles.read_table(tmp_path / "a.csv"), datafiles.read_table(tmp_path / "b.csv")
     for key in ("lat", "lon", "height", "roll", "pitch", "yaw"):
         np.testing.assert_allclose(a[key], b[key], atol=1e-7)
 
@@ -301,13 +301,13 @@ def test_the_push_api_with_apply_imu_config_gives_the_run_solution(tmp_path):
     simulate.write_scenario(result, tmp_path)
     mounting_deg = np.array([180.0, 0.0, 90.0])
     C_imu_b = frames.euler_to_dcm(*np.radians(mounting_deg))
-    imu = io.read_table(tmp_path / "imu.csv")
+    imu = datafiles.read_table(tmp_path / "imu.csv")
     sensor = dict(imu, time=imu["time"] + 0.05)            # the IMU's clock: 0.05 s ahead
     for kind in ("dtheta", "dvel"):
         v = np.column_stack([imu[f"{kind}_{a}"] for a in "xyz"]) @ C_imu_b
         for k, a in enumerate("xyz"):
             sensor[f"{kind}_{a}"] = v[:, k]
-    io.write_table(tmp_path / "imu_sensor.csv", sensor,
+    datafiles.write_table(tmp_path / "imu_sensor.csv", sensor,
                    {"time": "%.9f"} | {k: "%.15e" for k in imu if k != "time"})
     cfg = tmp_path / "config_sensor.toml"
     cfg.write_text((tmp_path / "config.toml").read_text().replace(
@@ -315,8 +315,8 @@ def test_the_push_api_with_apply_imu_config_gives_the_run_solution(tmp_path):
     run_files(tmp_path / "imu_sensor.csv", tmp_path / "gnss.csv", cfg, tmp_path / "run.csv",
               log=None)
     config = load_config(cfg)
-    raw = io.read_imu(tmp_path / "imu_sensor.csv")
-    gnss = io.read_gnss(tmp_path / "gnss.csv")
+    raw = datafiles.read_imu(tmp_path / "imu_sensor.csv")
+    gnss = datafiles.read_gnss(tmp_path / "gnss.csv")
     start = start_from(config, with_time_offset(raw, config.imu_time_offset), gnss)
     nav = Navigator(config, start.initial, frame=start.frame, record=True,
                     previous_imu_time=start.previous_imu_time - config.imu_time_offset,
@@ -327,7 +327,7 @@ def test_the_push_api_with_apply_imu_config_gives_the_run_solution(tmp_path):
     nav.push_imu_array(raw.time[k:], raw.dtheta_b[k:], raw.dv_b[k:])
     nav.finish()
     pushed = nav.take_solution()
-    ran = io.read_table(tmp_path / "run.csv")
+    ran = datafiles.read_table(tmp_path / "run.csv")
     assert len(pushed["time"]) == len(ran["time"])
     np.testing.assert_allclose(pushed["time"], ran["time"], atol=1e-6)
     for key in ("lat", "lon"):

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from ins_gnss import io, simulate
+from ins_gnss import datafiles, simulate
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -28,7 +28,7 @@ def log_folder(tmp_path_factory):
                                imu_errors="mems", seed=31, gnss_sigma_h=0.3, gnss_sigma_v=0.6,
                                gnss_sigma_vel=0.03)
     simulate.write_scenario(result, folder)
-    table = io.read_table(folder / "imu.csv")
+    table = datafiles.read_table(folder / "imu.csv")
     lines = (folder / "imu.csv").read_text().splitlines()
     header, rows = lines[0], lines[1:]
     assert header.split(",")[0] == "time" and len(rows) == len(table["time"])

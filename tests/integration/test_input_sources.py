@@ -1,4 +1,4 @@
-"""Input files read or refused by name (tables.py, io.py): gzip, bz2 and zstd CSV read as the
+"""Input files read or refused by name (tables.py, datafiles.py): gzip, bz2 and zstd CSV read as the
 plain file, a pipe or stdin read once in a stream (or refused with one line when a run would
 need it twice), CR-only line ends, and GNSS sigmas beyond any receiver refused by the reader
 and by the push API."""
@@ -13,7 +13,7 @@ import numpy as np
 import pyarrow as pa
 import pytest
 
-from ins_gnss import cli, io, simulate, tables
+from ins_gnss import cli, datafiles, simulate, tables
 
 
 @pytest.fixture(scope="module")
@@ -49,18 +49,18 @@ def same_table(a, b):
 # ------------------------------------------------------------------------ compressed CSV
 @pytest.mark.parametrize("kind, suffix", [("gzip", ".gz"), ("bz2", ".bz2"), ("zstd", ".zst")])
 def test_compressed_csv_reads_as_the_plain_file(scenario, tmp_path, kind, suffix, monkeypatch):
-    plain = io.read_table(scenario / "imu.csv")
+    plain = datafiles.read_table(scenario / "imu.csv")
     packed = compressed(scenario / "imu.csv", kind, tmp_path / f"imu.csv{suffix}")
-    assert same_table(io.read_table(packed), plain)
+    assert same_table(datafiles.read_table(packed), plain)
     monkeypatch.setattr(tables, "BLOCK_BYTES", 5000)           # many blocks
-    assert same_table(io.read_table(packed), plain)
+    assert same_table(datafiles.read_table(packed), plain)
     gnss = compressed(scenario / "gnss.csv", kind, tmp_path / f"gnss.csv{suffix}")
-    assert np.array_equal(io.read_gnss(gnss).sigma_ned, io.read_gnss(scenario / "gnss.csv").sigma_ned)
+    assert np.array_equal(datafiles.read_gnss(gnss).sigma_ned, datafiles.read_gnss(scenario / "gnss.csv").sigma_ned)
 
 
 def test_compression_is_known_by_content_whatever_the_name(scenario, tmp_path):
     packed = compressed(scenario / "gnss.csv", "gzip", tmp_path / "gnss_packed.csv")
-    assert same_table(io.read_table(packed), io.read_table(scenario / "gnss.csv"))
+    assert same_table(datafiles.read_table(packed), datafiles.read_table(scenario / "gnss.csv"))
 
 
 def test_compressed_inputs_give_the_plain_run(scenario, tmp_path, capsys):
@@ -91,8 +91,8 @@ def test_truncated_compressed_file_is_named(scenario, tmp_path, capsys, kind, su
 def test_archives_not_read_are_named(tmp_path, magic, name):
     path = tmp_path / "imu.csv"
     path.write_bytes(magic + bytes(range(256)) * 4)
-    with pytest.raises(io.InputError, match=name) as info:
-        io.read_table(path)
+    with pytest.raises(datafiles.InputError, match=name) as info:
+        datafiles.read_table(path)
     assert str(path) in str(info.value) and "\n" not in str(info.value)
 
 
@@ -116,12 +116,12 @@ def test_a_pipe_is_read_in_one_pass(scenario, monkeypatch):
     monkeypatch.setattr(tables, "BLOCK_BYTES", 5000)
     path, fd = pipe_of((scenario / "imu.csv").read_bytes())
     try:
-        assert same_table(io.read_table(path), io.read_table(scenario / "imu.csv"))
+        assert same_table(datafiles.read_table(path), datafiles.read_table(scenario / "imu.csv"))
     finally:
         os.close(fd)
     path, fd = pipe_of(gzip.compress((scenario / "gnss.csv").read_bytes()))
     try:
-        assert np.array_equal(io.read_gnss(path).time, io.read_gnss(scenario / "gnss.csv").time)
+        assert np.array_equal(datafiles.read_gnss(path).time, datafiles.read_gnss(scenario / "gnss.csv").time)
     finally:
         os.close(fd)
 
@@ -177,11 +177,11 @@ def test_stdin_for_two_inputs_is_refused(scenario, tmp_path):
 
 def test_parquet_through_a_pipe_is_refused_by_name(scenario, tmp_path):
     parquet = tmp_path / "imu.parquet"
-    io.write_table(parquet, io.read_table(scenario / "imu.csv"))
+    datafiles.write_table(parquet, datafiles.read_table(scenario / "imu.csv"))
     path, fd = pipe_of(parquet.read_bytes())
     try:
-        with pytest.raises(io.InputError, match="Parquet") as info:
-            io.read_table(path)
+        with pytest.raises(datafiles.InputError, match="Parquet") as info:
+            datafiles.read_table(path)
     finally:
         os.close(fd)
     assert path in str(info.value)
@@ -192,10 +192,10 @@ def test_cr_only_line_ends_read_as_the_file(scenario, tmp_path, monkeypatch):
     text = (scenario / "gnss.csv").read_bytes()
     mac = tmp_path / "gnss_mac.csv"
     mac.write_bytes(text.replace(b"\n", b"\r"))
-    reference = io.read_gnss(scenario / "gnss.csv")
+    reference = datafiles.read_gnss(scenario / "gnss.csv")
     for block in (1 << 22, 300):
         monkeypatch.setattr(tables, "BLOCK_BYTES", block)
-        got = io.read_gnss(mac)
+        got = datafiles.read_gnss(mac)
         assert np.array_equal(got.time, reference.time) and np.array_equal(got.rows, reference.rows)
         assert np.array_equal(got.vel_ned, reference.vel_ned)
 
@@ -203,8 +203,8 @@ def test_cr_only_line_ends_read_as_the_file(scenario, tmp_path, monkeypatch):
 def test_cr_only_file_names_the_line_of_a_bad_value(tmp_path):
     path = tmp_path / "mac.csv"
     path.write_bytes(b"a,b\r1,2\r3,x\r5,6\r")
-    with pytest.raises(io.InputError, match=r"row 3: column 'b': 'x' is not a number"):
-        io.read_table(path, ["a", "b"])
+    with pytest.raises(datafiles.InputError, match=r"row 3: column 'b': 'x' is not a number"):
+        datafiles.read_table(path, ["a", "b"])
 
 
 # ------------------------------------------------------------------------ sigma beyond any receiver
@@ -236,7 +236,7 @@ def test_sigmas_of_real_receivers_pass_the_reader(scenario, tmp_path):
     """A fix with a 50 km and a 500 m/s sigma (a receiver's way of saying 'no fix') reads."""
     path = gnss_with(scenario / "gnss.csv", tmp_path, 6, "sigma_n", "5e4")
     path = gnss_with(path, tmp_path, 7, "sigma_vn", "500")
-    gnss = io.read_gnss(path)
+    gnss = datafiles.read_gnss(path)
     assert gnss.sigma_ned[4, 0] == 5e4 and gnss.sigma_vel[5, 0] == 500.0
 
 
@@ -249,7 +249,7 @@ def pushed_run(scenario, bad):
     from ins_gnss.pipeline import observations
 
     config = load_config(scenario / "config.toml")
-    imu, gnss = io.read_imu(scenario / "imu.csv"), io.read_gnss(scenario / "gnss.csv")
+    imu, gnss = datafiles.read_imu(scenario / "imu.csv"), datafiles.read_gnss(scenario / "gnss.csv")
     start = find_start(config, imu, gnss)
     nav = Navigator(config, start.initial, frame=start.frame,
                     previous_imu_time=start.previous_imu_time, record=True)

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from ins_gnss import io, simulate, strapdown
+from ins_gnss import datafiles, simulate, strapdown
 from ins_gnss.pipeline import run_files
 
 from support.helpers import solution_errors
@@ -22,7 +22,7 @@ def run_scenario(tmp_path, imu_form="increments", config_extra="", **kwargs):
         config.write_text(config.read_text() + "\n" + config_extra + "\n")
     out = tmp_path / "solution.csv"
     run_files(tmp_path / "imu.csv", tmp_path / "gnss.csv", config, out, log=None)
-    return io.read_table(out), io.read_table(tmp_path / "truth.csv"), result
+    return datafiles.read_table(out), datafiles.read_table(tmp_path / "truth.csv"), result
 
 
 @pytest.mark.slow

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from ins_gnss import cli, io, outputs, pipeline
+from ins_gnss import cli, datafiles, outputs, pipeline
 from ins_gnss.errors import InputError
 
 from test_cli_bad_input import good  # noqa: F401  (the fixture: a 20 s stationary log)
@@ -47,7 +47,7 @@ def no_work(monkeypatch):
     def forbidden(*args, **kwargs):
         raise AssertionError("the inputs were read before the output was checked")
     monkeypatch.setattr(pipeline, "load_config", forbidden)
-    monkeypatch.setattr(pipeline.io, "open_imu", forbidden)
+    monkeypatch.setattr(pipeline.datafiles, "open_imu", forbidden)
     return forbidden
 
 
@@ -229,7 +229,7 @@ def _forbid(monkeypatch, module, name):
 def test_simulate_allan_batch_check_their_output_first(capsys, tmp_path, monkeypatch):
     from ins_gnss import allan, batch, simulate
     _forbid(monkeypatch, simulate, "simulate")
-    _forbid(monkeypatch, allan.io, "read_imu")
+    _forbid(monkeypatch, allan.datafiles, "read_imu")
     _forbid(monkeypatch, batch, "load_manifest")
     a_file = tmp_path / "file.txt"
     a_file.write_text("x")
@@ -266,9 +266,9 @@ def test_the_console_refuses_a_folder_in_a_subprocess(good):
 
 
 def test_atomic_output_refuses_a_folder_at_write_time(tmp_path):
-    """Every writer (evaluate -o, plot, the scripts) goes through io.atomic_output."""
+    """Every writer (evaluate -o, plot, the scripts) goes through datafiles.atomic_output."""
     (tmp_path / "d").mkdir()
     with pytest.raises(InputError, match="is a folder"):
-        with io.atomic_output(tmp_path / "d") as fh:
+        with datafiles.atomic_output(tmp_path / "d") as fh:
             fh.write("x")
     assert os.listdir(tmp_path) == ["d"]

@@ -10,7 +10,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from ins_gnss import cli, io, pipeline
+from ins_gnss import cli, datafiles, pipeline
 from ins_gnss import plausibility as pl
 from ins_gnss import simulate as sim
 from ins_gnss.config import load_config
@@ -47,12 +47,12 @@ MISTAKES = {"gyro_deg": (gyro_in_degrees, "imu.csv", "degrees"),
 def write_case(source: Path, folder: Path, mistake=None) -> Path:
     """Copy a log (imu.csv, gnss.csv, config.toml) into folder with `mistake` applied."""
     folder.mkdir(parents=True, exist_ok=True)
-    imu, gnss = io.read_table(source / "imu.csv"), io.read_table(source / "gnss.csv")
+    imu, gnss = datafiles.read_table(source / "imu.csv"), datafiles.read_table(source / "gnss.csv")
     if mistake is not None:
         imu, gnss = mistake(imu, gnss)
-    io.write_table(folder / "imu.csv", imu, {"time": "%.6f"} | {k: "%.12e" for k in imu
+    datafiles.write_table(folder / "imu.csv", imu, {"time": "%.6f"} | {k: "%.12e" for k in imu
                                                                  if k != "time"})
-    io.write_table(folder / "gnss.csv", gnss, {"time": "%.6f", "lat": "%.12f", "lon": "%.12f"})
+    datafiles.write_table(folder / "gnss.csv", gnss, {"time": "%.6f", "lat": "%.12f", "lon": "%.12f"})
     shutil.copy(source / "config.toml", folder / "config.toml")
     return folder
 
@@ -160,7 +160,7 @@ def test_real_logs_pass_with_margin(log):
     MAX_MEDIAN_NIS_PER_DOF (100) (rtklib 10x)."""
     folder = DATA / log
     config = load_config(folder / "config.toml")
-    imu, gnss = io.read_imu(folder / "imu.csv"), io.read_gnss(folder / "gnss.csv")
+    imu, gnss = datafiles.read_imu(folder / "imu.csv"), datafiles.read_gnss(folder / "gnss.csv")
     findings = pl.check_inputs(config, imu, gnss)
     assert not [f for f in findings if f.decisive], findings
     b = pl._blocks(imu)
@@ -316,7 +316,7 @@ def test_run_notes_a_velocity_latency_the_config_misses(tmp_path):
     assert "velocity_latency = 0.126" in text
     zero = tmp_path / "config.toml"
     zero.write_text(text.replace("velocity_latency = 0.126", "velocity_latency = 0.0"))
-    gnss = io.read_gnss(real / "gnss.csv")
+    gnss = datafiles.read_gnss(real / "gnss.csv")
     assert pl.latency_note(load_config(real / "config.toml"), gnss) is None
     assert pl.latency_note(load_config(zero), gnss) is not None
     log = text_io.StringIO()

@@ -6,7 +6,7 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
-from ins_gnss import io  # noqa: E402
+from ins_gnss import datafiles  # noqa: E402
 from ins_gnss import plot  # noqa: E402
 from ins_gnss.errors import InputError  # noqa: E402
 from support.scenarios import offset, straight_track, with_sigma  # noqa: E402
@@ -32,19 +32,19 @@ def files(tmp_path):
         sol[f"gyro_bias_std_{a}"] = np.full(n, 2.0 * dph)
         sol[f"accel_bias_{a}"] = truth[f"accel_bias_{a}"] * 0.9
     fmt = {"lat": "%.11f", "lon": "%.11f"}
-    io.write_table(tmp_path / "truth.csv", truth, fmt)
-    io.write_table(tmp_path / "solution.csv", sol, fmt)
+    datafiles.write_table(tmp_path / "truth.csv", truth, fmt)
+    datafiles.write_table(tmp_path / "solution.csv", sol, fmt)
     fixes = truth["time"][::10]
     fixes = fixes[(fixes - fixes[0] <= 20.0) | (fixes - fixes[0] >= 35.0)]
     keep = np.isin(truth["time"], fixes)
-    io.write_table(tmp_path / "gnss.csv", {k: truth[k][keep] for k in ("time", "lat", "lon",
+    datafiles.write_table(tmp_path / "gnss.csv", {k: truth[k][keep] for k in ("time", "lat", "lon",
                                                                         "height")}, fmt)
     rng = np.random.default_rng(0)
     quality = {"time": fixes, "accepted": (rng.random(fixes.size) > 0.1).astype(float),
                "nis": rng.chisquare(3, fixes.size)}
     for a in "ned":
         quality[f"innov_{a}"] = rng.normal(0.0, 0.5, fixes.size)
-    io.write_table(tmp_path / "quality.csv", quality)
+    datafiles.write_table(tmp_path / "quality.csv", quality)
     return tmp_path
 
 
@@ -122,11 +122,11 @@ def test_long_logs_are_drawn_decimated(files, monkeypatch):
             return _original(self, *args, **kwargs)
         monkeypatch.setattr(Axes, name, spy)
     monkeypatch.setattr(plot, "MAX_POINTS", 1000)
-    sol = io.read_table(files / "solution.csv")
+    sol = datafiles.read_table(files / "solution.csv")
     n = 200_000
     t = np.linspace(sol["time"][0], sol["time"][-1], n)
     long = {k: np.interp(t, sol["time"], v) for k, v in sol.items()}
-    io.write_table(files / "long.csv", long, {"time": "%.6f", "lat": "%.11f", "lon": "%.11f"})
+    datafiles.write_table(files / "long.csv", long, {"time": "%.6f", "lat": "%.11f", "lon": "%.11f"})
     plot.plot_files(files / "long.csv", files / "long", truth_csv=files / "truth.csv")
     assert max(longest) <= 2 * 1000 + 2
 
@@ -141,6 +141,6 @@ def test_innovations_gate_follows_each_fix_dof(files):
     assert gate.tolist() == [chi_square_quantile(0.9999, d) for d in (3, 6, 3)]
     assert gate == pytest.approx([21.108, 27.856, 21.108], rel=0.04)
     assert plot.nis_gate([6], 0.95) == pytest.approx([12.592], rel=0.01)
-    quality = io.read_table(files / "quality.csv")
+    quality = datafiles.read_table(files / "quality.csv")
     quality["dof"] = np.where(np.arange(quality["time"].size) % 2, 6.0, 3.0)
     assert_png(plot.plot_innovations(quality, files / "mixed.png", gate_probability=0.999))

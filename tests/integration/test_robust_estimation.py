@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pytest
 
-from ins_gnss import evaluate, io, pipeline, simulate
+from ins_gnss import evaluate, datafiles, pipeline, simulate
 from ins_gnss.adaptive import CLIP, NoiseScales, expected_log_chi2
 from ins_gnss.mistune import spoil
 from ins_gnss.solution import QUALITY_HELD, QUALITY_POSITION_STD, quality_flags
@@ -29,14 +29,14 @@ def _scenario(tmp_path, **kwargs):
     errors = simulate.ImuErrorModel.preset(kwargs.pop("imu"))
     result = simulate.simulate(imu_errors=errors, duration=300.0, imu_rate=100.0, **kwargs)
     paths = simulate.write_scenario(result, tmp_path)
-    return paths, io.read_table(paths["truth"])
+    return paths, datafiles.read_table(paths["truth"])
 
 
 def _run(paths, truth, tmp_path, gap=None, log=None):
     solution = tmp_path / "solution.csv"
     summary = pipeline.run_files(paths["imu"], paths["gnss"], paths["config"], solution,
                                  log=log)
-    sol, _ = evaluate.select_epochs(io.read_table(solution), SKIP)
+    sol, _ = evaluate.select_epochs(datafiles.read_table(solution), SKIP)
     al = evaluate.align(sol, truth)
     h = al.mag["horizontal"]
     keep = np.ones(h.size, bool) if gap is None else ~(
@@ -62,7 +62,7 @@ def test_optimistic_receiver_sigma_keeps_the_track_and_learns_the_scale(tmp_path
     assert 3.0 < factor < 9.0 and "optimistic" in note
     beta = summary.navigator.gate.scales.beta("gnss_position")
     assert 8.0 < beta < 80.0
-    quality = io.read_table(pipeline.quality_path(tmp_path / "solution.csv"))
+    quality = datafiles.read_table(pipeline.quality_path(tmp_path / "solution.csv"))
     assert quality["noise_scale"][-1] > 8.0           # written per fix
     assert "process_noise_scale" in quality and "weight" in quality
 
@@ -100,7 +100,7 @@ def test_ten_second_imu_gap_while_turning_re_anchors(tmp_path):
     assert np.median(nis[after]) < 1.5                # chi-square(3)/3 median: 0.79
     assert np.mean(log.column("accepted")[mask][after]) > 0.95
     # the solution flags the epochs mechanized from the bridge before the re-anchor
-    sol = io.read_table(tmp_path / "solution.csv")
+    sol = datafiles.read_table(tmp_path / "solution.csv")
     held = (sol["quality"].astype(int) & QUALITY_HELD) > 0
     assert held.any() and not held[sol["time"] < gap[0]].any()
     assert not held[sol["time"] > gap[1] + 60.0].any()
@@ -192,15 +192,15 @@ def test_an_unaided_tail_is_flagged_once_its_sigma_passes_the_bound(tmp_path):
     """Fixes ending 100 s before the IMU, [filter] quality_position_std = 5 m: the solution is
     flagged from where its horizontal sigma passes 5 m on, never before the fixes end."""
     paths, truth = _scenario(tmp_path, profile="car", gnss_rate=1.0, imu="mems", seed=31)
-    gnss = io.read_table(paths["gnss"])
+    gnss = datafiles.read_table(paths["gnss"])
     end = gnss["time"][-1] - 100.0
-    io.write_table(paths["gnss"], {k: v[gnss["time"] <= end] for k, v in gnss.items()},
+    datafiles.write_table(paths["gnss"], {k: v[gnss["time"] <= end] for k, v in gnss.items()},
                    {n: "%.10f" if n in ("lat", "lon") else "%.9g" for n in gnss})
     with open(paths["config"], "a") as fh:
         fh.write("\n[filter]\nquality_position_std = 5.0\n")
     pipeline.run_files(paths["imu"], paths["gnss"], paths["config"], tmp_path / "s.csv",
                        log=None)
-    sol = io.read_table(tmp_path / "s.csv")
+    sol = datafiles.read_table(tmp_path / "s.csv")
     flagged = (sol["quality"].astype(int) & QUALITY_POSITION_STD) > 0
     sigma_h = np.hypot(sol["pos_std_n"], sol["pos_std_e"])
     assert flagged.any() and not flagged[sol["time"] <= end].any()
@@ -216,13 +216,13 @@ def test_a_long_imu_gap_with_the_fixes_ending_inside_it_is_flagged(tmp_path):
     paths, truth = _scenario(tmp_path, profile="car", gnss_rate=1.0, imu="mems", seed=31)
     t0 = truth["time"][0]
     cut_imu(paths["imu"], t0 + 100.0, 150.0)
-    gnss = io.read_table(paths["gnss"])
+    gnss = datafiles.read_table(paths["gnss"])
     keep = gnss["time"] <= t0 + 150.0
-    io.write_table(paths["gnss"], {k: v[keep] for k, v in gnss.items()},
+    datafiles.write_table(paths["gnss"], {k: v[keep] for k, v in gnss.items()},
                    {n: "%.10f" if n in ("lat", "lon") else "%.9g" for n in gnss})
     pipeline.run_files(paths["imu"], paths["gnss"], paths["config"], tmp_path / "s.csv",
                        log=None)
-    sol = io.read_table(tmp_path / "s.csv")
+    sol = datafiles.read_table(tmp_path / "s.csv")
     quality = sol["quality"].astype(int)
     after = sol["time"] > t0 + 250.0 + 1e-3
     assert after.any() and np.all(quality[after] & QUALITY_HELD)
@@ -268,11 +268,11 @@ def test_a_hold_after_a_gap_ends_on_a_straight_drive(tmp_path):
     result = simulate.simulate(profile=profile, duration=300.0, imu_rate=100.0, gnss_rate=1.0,
                                imu_errors=errors, seed=31)
     paths = simulate.write_scenario(result, tmp_path)
-    truth = io.read_table(paths["truth"])
+    truth = datafiles.read_table(paths["truth"])
     t0 = truth["time"][0]
     cut_imu(paths["imu"], t0 + 150.0, 5.0)
     summary, _, _ = _run(paths, truth, tmp_path)
-    sol = io.read_table(tmp_path / "solution.csv")
+    sol = datafiles.read_table(tmp_path / "solution.csv")
     held = (sol["quality"].astype(int) & QUALITY_HELD) > 0
     assert held.any() and not held[sol["time"] > t0 + 180.0].any()
     assert summary.navigator.gate.reanchors < 20

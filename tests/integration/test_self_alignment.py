@@ -4,7 +4,7 @@ import re
 import numpy as np
 import pytest
 
-from ins_gnss import io, simulate
+from ins_gnss import datafiles, simulate
 from ins_gnss.pipeline import run_files
 
 from support.helpers import solution_errors
@@ -31,7 +31,7 @@ def test_car_log_aligns_itself(tmp_path, seed):
     summary = run_files(tmp_path / "imu.csv", tmp_path / "gnss.csv", config, tmp_path / "s.csv", log=None)
     text = summary.describe()
     assert "levelling" in text and "GNSS course" in text
-    sol, truth = io.read_table(tmp_path / "s.csv"), io.read_table(tmp_path / "truth.csv")
+    sol, truth = datafiles.read_table(tmp_path / "s.csv"), datafiles.read_table(tmp_path / "truth.csv")
     speed = np.hypot(truth["vel_n"], truth["vel_e"])
     t_move = truth["time"][np.argmax(speed > 0.5)]
     err = solution_errors(sol, truth)
@@ -56,7 +56,7 @@ def test_real_parked_car_aligns_itself(tmp_path):
     summary = run_files(data / "imu.csv", data / "gnss.csv", config, tmp_path / "self.csv", log=None)
     assert "levelling 33" in summary.describe()
     run_files(data / "imu.csv", data / "gnss.csv", data / "config.toml", tmp_path / "given.csv", log=None)
-    a, b = io.read_table(tmp_path / "self.csv"), io.read_table(tmp_path / "given.csv")
+    a, b = datafiles.read_table(tmp_path / "self.csv"), datafiles.read_table(tmp_path / "given.csv")
     n = min(len(a["time"]), len(b["time"]))
     dyaw = (a["yaw"][-n:] - b["yaw"][-n:] + 180) % 360 - 180
     assert abs(dyaw[-1]) < 1.0 and abs(a["roll"][-1] - b["roll"][-1]) < 0.2

@@ -474,7 +474,7 @@ def test_run_smooth_writes_the_smoothed_and_the_forward_solution(written, capsys
     """`run --smooth --forward-output F`: -o has the forward solution's columns and rows with
     the smoothed values, F is byte for byte the solution of a run without --smooth, the per-fix
     quality file is written beside -o, the summary line says what was done."""
-    from ins_gnss import io
+    from ins_gnss import datafiles
     from ins_gnss.cli import main
     folder, p = written
     args = ["run", str(p["imu"]), str(p["gnss"]), "-c", str(p["config"])]
@@ -484,7 +484,7 @@ def test_run_smooth_writes_the_smoothed_and_the_forward_solution(written, capsys
     line = capsys.readouterr().err
     assert "smoothed (forward pass" in line and "forward solution ->" in line
     assert (folder / "forward.csv").read_bytes() == (folder / "plain.csv").read_bytes()
-    plain, smooth = io.read_table(folder / "plain.csv"), io.read_table(folder / "smooth.csv")
+    plain, smooth = datafiles.read_table(folder / "plain.csv"), datafiles.read_table(folder / "smooth.csv")
     assert list(smooth) == list(plain)
     np.testing.assert_array_equal(smooth["time"], plain["time"])
     assert not np.array_equal(smooth["lat"], plain["lat"])
@@ -583,7 +583,7 @@ def test_vehicle_aids_and_the_odometer_are_smoothed(tmp_path):
     smoothed run: the smoother takes every measurement kind from the epoch log, so the smoothed
     solution is better than the forward one in horizontal position and yaw, and honest (>= 90 %
     of the epochs inside 3 sigma per position axis)."""
-    from ins_gnss import evaluate, io
+    from ins_gnss import evaluate, datafiles
     from ins_gnss.cli import main
     folder = tmp_path / "car"
     assert main(["simulate", "-o", str(folder), "--profile", "car", "--imu", "mems",
@@ -596,8 +596,8 @@ def test_vehicle_aids_and_the_odometer_are_smoothed(tmp_path):
                  str(folder / "config.toml"), "--odometer", str(folder / "odometer.csv"),
                  "-o", str(folder / "smooth.csv"), "--smooth", "--forward-output",
                  str(folder / "forward.csv"), "-q"]) == 0
-    truth = io.read_table(folder / "truth.csv")
-    fig = {name: evaluate.evaluate(io.read_table(folder / f"{name}.csv"), truth)
+    truth = datafiles.read_table(folder / "truth.csv")
+    fig = {name: evaluate.evaluate(datafiles.read_table(folder / f"{name}.csv"), truth)
            for name in ("forward", "smooth")}
     assert fig["smooth"]["horizontal_rms"] < 0.9 * fig["forward"]["horizontal_rms"], fig
     assert fig["smooth"]["yaw_rms"] < 0.7 * fig["forward"]["yaw_rms"], fig

@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from ins_gnss import io, simulate
+from ins_gnss import datafiles, simulate
 from ins_gnss.errors import InputError
 from ins_gnss.initialization import find_start
 from ins_gnss.limits import MAX_PLAUSIBLE_RATE
@@ -292,7 +292,7 @@ def test_bad_values_are_refused_with_the_field_named(case, field, value):
                                                         ("height", 2.0e6, "height"),
                                                         ("vel_e", 1500.0, "vel_e")])
 def test_the_api_refuses_what_the_file_reader_refuses(case, tmp_path, field, value, reader_bound):
-    """One value beyond the limits: io.read_gnss refuses it in a file (InputError naming the
+    """One value beyond the limits: datafiles.read_gnss refuses it in a file (InputError naming the
     column), push_gnss_array refuses the same value (ValueError naming the field)."""
     imu, gnss, config, _, _ = case
     table = {"time": gnss.time[:3], "lat": gnss.lat[:3], "lon": gnss.lon[:3],
@@ -304,7 +304,7 @@ def test_the_api_refuses_what_the_file_reader_refuses(case, tmp_path, field, val
     rows = [",".join(repr(float(table[k][i])) for k in table) for i in range(3)]
     path.write_text(",".join(table) + "\n" + "\n".join(rows) + "\n")
     with pytest.raises(InputError, match=reader_bound):
-        io.read_gnss(path)
+        datafiles.read_gnss(path)
     start = find_start(config, imu, gnss)
     nav = Navigator(config, start.initial, frame=start.frame)
     api_name = {"lat": "lat_deg", "lon": "lon_deg", "height": "height", "vel_e": "velocity_n"}
@@ -369,7 +369,7 @@ def test_the_api_refuses_specific_force_in_other_units(case, scale, where):
                     previous_imu_time=start.previous_imu_time)
     for i in range(j, j + n + 10):
         nav.push_imu(imu.time[i], imu.dtheta_b[i], imu.dv_b[i])
-    unchecked = Navigator(config, start.initial, frame=start.frame,      # samples io.read_imu
+    unchecked = Navigator(config, start.initial, frame=start.frame,      # samples datafiles.read_imu
                           previous_imu_time=start.previous_imu_time,    # checked: no check here
                           check_imu_units=False)
     unchecked.push_imu_array(imu.time[j:j + n], imu.dtheta_b[j:j + n] * 1e4,
@@ -580,7 +580,7 @@ def test_imu_time_offset_shifts_the_imu_clock(case, tmp_path):
     """[imu] time_offset = 0.05 s: the run equals one on IMU time stamps 0.05 s later, from
     arrays (ImuData) and from a file read block by block (ImuStream); the solution's epochs
     are the shifted IMU epochs."""
-    from ins_gnss import io
+    from ins_gnss import datafiles
     imu, gnss, config, _, _ = case
     shifted = replace(config, imu_time_offset=0.05)
 
@@ -589,16 +589,16 @@ def test_imu_time_offset_shifts_the_imu_clock(case, tmp_path):
         navigate(cfg, source, gnss, sink=blocks.append)
         return join(blocks)
 
-    expected = run(config, io.ImuData(imu.path, imu.time + 0.05, imu.dtheta_b, imu.dv_b,
+    expected = run(config, datafiles.ImuData(imu.path, imu.time + 0.05, imu.dtheta_b, imu.dv_b,
                                       imu.form))
     by_key = run(shifted, imu)
     np.testing.assert_array_equal(by_key["time"], expected["time"])
     assert position_difference(by_key, expected) == 0.0
     path = tmp_path / "imu.parquet"                # every double as it is
     values = np.column_stack((imu.time, imu.dtheta_b, imu.dv_b))
-    io.write_table(path, {c: values[:, k] for k, c in enumerate(io.IMU_INCREMENT_COLUMNS)})
-    from_file = run(shifted, io.open_imu(path))
-    from_shifted_file = run(config, io.open_imu(path, 0.05))
+    datafiles.write_table(path, {c: values[:, k] for k, c in enumerate(datafiles.IMU_INCREMENT_COLUMNS)})
+    from_file = run(shifted, datafiles.open_imu(path))
+    from_shifted_file = run(config, datafiles.open_imu(path, 0.05))
     np.testing.assert_array_equal(from_file["time"], from_shifted_file["time"])
     assert position_difference(from_file, from_shifted_file) == 0.0
     k = np.searchsorted(imu.time, from_file["time"] - 0.05 - 1e-6)

@@ -14,7 +14,7 @@ import sys
 import numpy as np
 import pytest
 
-from ins_gnss import cli, evaluate, io, mistune, pipeline, simulate, toml_edit, tune
+from ins_gnss import cli, evaluate, datafiles, mistune, pipeline, simulate, toml_edit, tune
 from ins_gnss.config import load_config, parse_config
 
 if sys.version_info >= (3, 11):
@@ -44,7 +44,7 @@ def spoiled(tmp_path_factory):
     paths = simulate.write_scenario(result, folder)
     paths["config_true"] = folder / "config_true.toml"
     paths["config_true"].write_text(paths["config"].read_text())
-    mistune.spoil(paths, "imu_x0.1", io.read_table(paths["truth"]))
+    mistune.spoil(paths, "imu_x0.1", datafiles.read_table(paths["truth"]))
     return paths
 
 
@@ -125,9 +125,9 @@ def test_sigma_scale_multiplies_every_fix_sigma(tmp_path):
     result = simulate.simulate(profile="car", duration=60.0, imu_rate=100.0, gnss_rate=1.0,
                                imu_errors="mems", seed=3)
     paths = simulate.write_scenario(result, tmp_path)
-    imu, gnss = io.read_imu(paths["imu"]), io.read_gnss(paths["gnss"])
+    imu, gnss = datafiles.read_imu(paths["imu"]), datafiles.read_gnss(paths["gnss"])
     document = tomllib.loads(paths["config"].read_text())
-    scaled = io.GnssData(gnss.path, gnss.time, gnss.lat, gnss.lon, gnss.height,
+    scaled = datafiles.GnssData(gnss.path, gnss.time, gnss.lat, gnss.lon, gnss.height,
                          gnss.sigma_ned * 2.5, gnss.vel_ned, gnss.sigma_vel * 2.5, gnss.rows)
 
     def latitudes(config, fixes):

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from ins_gnss import cli, io, simulate
+from ins_gnss import cli, datafiles, simulate
 from ins_gnss import evaluate as ev
 from ins_gnss.outages import outages_from_gnss, unaided_tail
 
@@ -17,11 +17,11 @@ def short_gnss(tmp_path_factory):
     """A 300 s car drive whose gnss.csv ends TAIL s before the IMU (gnss_full.csv: all of it)."""
     folder = tmp_path_factory.mktemp("tail")
     simulate.write_scenario(simulate.simulate("car", duration=300.0, seed=6), folder)
-    gnss = io.read_table(folder / "gnss.csv")
-    end = io.read_table(folder / "imu.csv", ("time",))["time"][-1]
+    gnss = datafiles.read_table(folder / "gnss.csv")
+    end = datafiles.read_table(folder / "imu.csv", ("time",))["time"][-1]
     keep = gnss["time"] <= end - TAIL
     (folder / "gnss.csv").rename(folder / "gnss_full.csv")
-    io.write_table(folder / "gnss.csv", {k: v[keep] for k, v in gnss.items()},
+    datafiles.write_table(folder / "gnss.csv", {k: v[keep] for k, v in gnss.items()},
                    {"time": "%.6f", "lat": "%.12f", "lon": "%.12f"})
     return folder
 
@@ -39,8 +39,8 @@ def test_run_names_the_unaided_tail_and_the_sigma_it_reaches(short_gnss, capsys)
     assert len(notes) == 1 and notes[0].startswith("ins-gnss: note: "), err
     note = notes[0]
     assert str(short_gnss / "gnss.csv") in note and "before the IMU log" in note, note
-    solution = io.read_table(short_gnss / "solution.csv")
-    last_fix = io.read_table(short_gnss / "gnss.csv", ("time",))["time"][-1]
+    solution = datafiles.read_table(short_gnss / "solution.csv")
+    last_fix = datafiles.read_table(short_gnss / "gnss.csv", ("time",))["time"][-1]
     length = solution["time"][-1] - last_fix
     assert abs(length - TAIL) < 1.5 and f"the last {length:.1f} s are unaided" in note, note
     sigma = np.hypot(solution["pos_std_n"], solution["pos_std_e"])
@@ -65,7 +65,7 @@ def test_evaluate_counts_the_unaided_tail_as_an_outage(short_gnss, capsys):
     assert cli.main(args + ["--json"]) == 0
     figures = json.loads(capsys.readouterr().out)
     (row,) = figures["outages"]
-    solution_end = io.read_table(short_gnss / "for_evaluate.csv", ("time",))["time"][-1]
+    solution_end = datafiles.read_table(short_gnss / "for_evaluate.csv", ("time",))["time"][-1]
     assert row["end"] == pytest.approx(solution_end) and abs(row["duration"] - TAIL) < 1.5
     assert figures["outage_horizontal_max"] == figures["horizontal_max"]   # the tail's drift
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from ins_gnss import error_model as em
-from ins_gnss import io, pipeline, simulate
+from ins_gnss import datafiles, pipeline, simulate
 from ins_gnss.config import load_config, parse_config
 from ins_gnss.errors import InputError
 from ins_gnss.measurements import ImuContext, Measurement
@@ -203,13 +203,13 @@ def test_bad_odometer_files(tmp_path, text, match):
     path = tmp_path / "odo.csv"
     path.write_text(text)
     with pytest.raises(InputError, match=match):
-        io.read_odometer(path)
+        datafiles.read_odometer(path)
 
 
 def test_odometer_file_round_trip(tmp_path):
     path = tmp_path / "odo.csv"
     path.write_text("time,speed,extra\n10.0,1.5,7\n10.1,-0.25,7\n")
-    odo = io.read_odometer(path)
+    odo = datafiles.read_odometer(path)
     np.testing.assert_array_equal(odo.time, [10.0, 10.1])
     np.testing.assert_array_equal(odo.speed, [1.5, -0.25])
 
@@ -248,7 +248,7 @@ def drive(result, vehicle=None, odometer=None, mounting_deg=None):
     document = deepcopy(result.config)
     if mounting_deg is not None:
         C = frames.euler_to_dcm(0.0, *np.radians(mounting_deg))
-        imu = io.ImuData("sim", imu.time, imu.dtheta_b @ C, imu.dv_b @ C, "increments")
+        imu = datafiles.ImuData("sim", imu.time, imu.dtheta_b @ C, imu.dv_b @ C, "increments")
         C_b_n = frames.euler_to_dcm(*np.radians(document["initial"]["attitude"])) @ C
         document["initial"]["attitude"] = list(np.degrees(frames.dcm_to_euler(C_b_n)) % 360.0)
     if vehicle:
@@ -369,10 +369,10 @@ def test_run_with_odometer_writes_the_events(capsys, files, tmp_path):
     (lambda t, v: (t, -v), "positive must be forward"),
     (lambda t, v: (t + 1000.0, v), "do not overlap")])
 def test_bad_odometer_ends_with_exit_2(capsys, files, tmp_path, change, must):
-    odo = io.read_odometer(files / "odometer.csv")
+    odo = datafiles.read_odometer(files / "odometer.csv")
     t, v = change(odo.time, odo.speed)
     bad = tmp_path / "odo.csv"
-    io.write_table(bad, {"time": t, "speed": v}, {"time": "%.6f", "speed": "%.6f"})
+    datafiles.write_table(bad, {"time": t, "speed": v}, {"time": "%.6f", "speed": "%.6f"})
     out = tmp_path / "sol.csv"
     code, err = cli_run(capsys, files, out, "--odometer", str(bad))
     assert code == 2 and len(err.strip().splitlines()) == 1, err
@@ -413,13 +413,13 @@ def test_malformed_vehicle_input_at_the_cli_ends_with_exit_2(capsys, files, tmp_
 def test_a_streamed_log_gives_the_same_aided_run(files, monkeypatch):
     """The aids are made from the blocks the navigation is fed (with HISTORY s of rows kept
     before each), and the stops from a first pass over the file's 0.1-s sums: an IMU file read
-    block by block (io.open_imu, as `ins-gnss run` does) gives the run that the same file read
-    into memory gives (io.read_imu), and the vehicle updates do not depend on the block size."""
+    block by block (datafiles.open_imu, as `ins-gnss run` does) gives the run that the same file read
+    into memory gives (datafiles.read_imu), and the vehicle updates do not depend on the block size."""
     config = load_config(files / "config.toml")
-    gnss = io.read_gnss(files / "gnss.csv")
-    odometer = io.read_odometer(files / "odometer.csv")
+    gnss = datafiles.read_gnss(files / "gnss.csv")
+    odometer = datafiles.read_odometer(files / "odometer.csv")
     runs = []
-    for block_rows, read in ((20000, io.read_imu), (700, io.read_imu), (700, io.open_imu)):
+    for block_rows, read in ((20000, datafiles.read_imu), (700, datafiles.read_imu), (700, datafiles.open_imu)):
         monkeypatch.setattr(pipeline, "BLOCK_SAMPLES", block_rows)
         blocks = []
         summary = pipeline.navigate(config, read(files / "imu.csv"), gnss, sink=blocks.append,

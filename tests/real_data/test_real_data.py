@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ins_gnss import evaluate, io, protocols
+from ins_gnss import evaluate, datafiles, protocols
 
 DATA = Path(__file__).resolve().parents[2] / "data" / "real"
 DEG_PER_HOUR = np.pi / 180 / 3600
@@ -32,7 +32,7 @@ def test_psins_attitude_and_biases_against_the_fog_reference():
     gyro biases within 3 deg/h (x, y) and 20 deg/h (z) of the source's reference eb0, accel
     biases within 0.3 mg (y, z) of db0."""
     sol, _ = solve("psins_fog_mems")
-    fig = evaluate.evaluate(sol, io.read_table(DATA / "psins_fog_mems" / "truth.csv"))
+    fig = evaluate.evaluate(sol, datafiles.read_table(DATA / "psins_fog_mems" / "truth.csv"))
     assert fig["roll_rms"] < 0.12 and fig["pitch_rms"] < 0.15 and fig["yaw_rms"] < 1.2
     assert fig["horizontal_rms"] < 0.5
     eb0 = np.array([158.9, -213.6, -84.5])          # deg/h, the source's reference (FRD)
@@ -48,7 +48,7 @@ def test_comma2k19_attitude_against_the_fused_pose():
     horizontal 0.57 m (scripts/accuracy_real.py; the u-blox fixes are ~0.5 m off the pose per
     the dataset's README)."""
     sol, _ = solve("comma2k19_example1")
-    fig = evaluate.evaluate(sol, io.read_table(DATA / "comma2k19_example1" / "truth.csv"))
+    fig = evaluate.evaluate(sol, datafiles.read_table(DATA / "comma2k19_example1" / "truth.csv"))
     assert fig["roll_rms"] < 0.3 and fig["pitch_rms"] < 0.3 and fig["yaw_rms"] < 1.6
     assert fig["horizontal_rms"] < 0.8
 
@@ -88,6 +88,6 @@ def test_rtklib_source_outages_meet_the_honest_sigma_criterion():
 def test_rtklib_follows_the_rtk_fixes():
     """With every fix: horizontal RMS against the RTK reference 0.052 m, vertical 0.011 m."""
     sol, summary = solve("rtklibexplorer_drive")
-    fig = evaluate.evaluate(sol, io.read_table(DATA / "rtklibexplorer_drive" / "reference.csv"))
+    fig = evaluate.evaluate(sol, datafiles.read_table(DATA / "rtklibexplorer_drive" / "reference.csv"))
     assert fig["horizontal_rms"] < 0.2 and fig["pos_d_rms"] < 0.05
     assert summary.fixes_rejected < 0.05 * (summary.fixes_used + summary.fixes_rejected)

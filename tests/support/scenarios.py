@@ -1,5 +1,5 @@
 """Simulated inputs shared by the tests: a simulator result as the (ImuData, GnssData, Config)
-that `pipeline.navigate` and the Navigator take (the simulator's data are io's classes: only
+that `pipeline.navigate` and the Navigator take (the simulator's data are datafiles' classes: only
 the config is parsed), and hand-made truth tracks with known answers for evaluate and plot."""
 import math
 

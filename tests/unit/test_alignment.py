@@ -12,7 +12,7 @@ import pymap3d
 import pytest
 
 from ins_gnss import alignment as al
-from ins_gnss import config, earth, frames, io
+from ins_gnss import config, earth, frames, datafiles
 from ins_gnss import simulate as sim
 from ins_gnss.errors import InputError
 from ins_gnss.scenarios import Event, Profile
@@ -263,7 +263,7 @@ def synthetic_gnss(rng, heading_deg, rate=4.0, duration=10.0, v_max=10.0, veloci
     vel = np.column_stack([speed * math.cos(h), speed * math.sin(h), 0 * t])
     vel = vel + sigma_v * rng.standard_normal(vel.shape)
     n = t.size
-    return io.GnssData("synthetic", 5000.0 + t, np.asarray(lat), np.asarray(lon),
+    return datafiles.GnssData("synthetic", 5000.0 + t, np.asarray(lat), np.asarray(lon),
                        np.asarray(hgt), np.full((n, 3), sigma_p),
                        vel if velocity else None, np.full((n, 3), sigma_v) if velocity else None)
 
@@ -384,7 +384,7 @@ def load(name):
     base = REAL / name
     if not (base / "imu.csv").exists():
         pytest.skip(f"{base} not available")
-    return (io.read_imu(base / "imu.csv"), io.read_gnss(base / "gnss.csv"),
+    return (datafiles.read_imu(base / "imu.csv"), datafiles.read_gnss(base / "gnss.csv"),
             config.load_config(base / "config.toml"))
 
 
@@ -437,7 +437,7 @@ def test_real_logs_starting_in_motion(name):
     assert al.detect_stationary(imu.time, imu.dtheta_b, imu.dv_b, cfg.imu) is None
     res = al.align(imu, gnss, cfg.imu)
     assert res.stationary is None and res.method.startswith("in motion")
-    truth = io.read_table(REAL / name / "truth.csv")
+    truth = datafiles.read_table(REAL / name / "truth.csv")
     rp = np.array([np.interp(res.roll_pitch_time, truth["time"], truth[c]) for c in ("roll", "pitch")])
     err = np.abs(np.degrees(res.attitude[:2]) - rp)
     assert np.all(err < 1.0) and np.all(err < 3 * np.degrees(res.attitude_std[:2]))   # measured <= 0.33

@@ -8,7 +8,7 @@ import pymap3d
 import pytest
 
 from ins_gnss import evaluate as ev
-from ins_gnss import io
+from ins_gnss import datafiles
 from ins_gnss.errors import InputError
 
 from support.scenarios import offset, straight_track, with_sigma
@@ -257,11 +257,11 @@ def test_reference_without_attitude_scores_what_it_has():
 
 
 def test_real_rtk_reference_without_attitude(tmp_path):
-    ref = io.read_table(RTK_REFERENCE)
+    ref = datafiles.read_table(RTK_REFERENCE)
     sol = with_sigma(offset(ref, de=0.5))
     del sol["vel_n"]
     path = tmp_path / "solution.csv"
-    io.write_table(path, sol, fmt={"lat": "%.10f", "lon": "%.10f"})
+    datafiles.write_table(path, sol, fmt={"lat": "%.10f", "lon": "%.10f"})
     f = ev.evaluate_files(path, RTK_REFERENCE)
     assert f["epochs_scored"] == ref["time"].size          # epochs on truth samples all count
     assert f["pos_e_mean"] == pytest.approx(0.5, abs=2e-3)  # file rounding 1e-10 deg ~ 1 cm
@@ -311,10 +311,10 @@ def test_outage_drift_per_outage_and_growth():
 def test_outages_option_and_gnss_file(tmp_path):
     truth, sol, fixes, spans = outage_case()
     for name, table in (("truth.csv", truth), ("solution.csv", sol)):
-        io.write_table(tmp_path / name, table, fmt={"lat": "%.11f", "lon": "%.11f"})
+        datafiles.write_table(tmp_path / name, table, fmt={"lat": "%.11f", "lon": "%.11f"})
     gnss = {"time": fixes, "lat": np.full(fixes.size, 35.0), "lon": np.full(fixes.size, 139.0),
             "height": np.zeros(fixes.size)}
-    io.write_table(tmp_path / "gnss.csv", gnss)
+    datafiles.write_table(tmp_path / "gnss.csv", gnss)
     text = ",".join(f"{s}:{e}" for s, e in spans)
     by_text = ev.evaluate_files(tmp_path / "solution.csv", tmp_path / "truth.csv", outages=text)
     by_gnss = ev.evaluate_files(tmp_path / "solution.csv", tmp_path / "truth.csv",
@@ -350,7 +350,7 @@ def test_skip_and_window_leave_epochs_out_of_every_figure(tmp_path, capsys):
     with pytest.raises(InputError, match="--skip"):
         ev.evaluate(sol, truth, skip=-1.0)
     for name, table in (("truth.csv", truth), ("solution.csv", sol)):
-        io.write_table(tmp_path / name, table, fmt={"lat": "%.11f", "lon": "%.11f"})
+        datafiles.write_table(tmp_path / name, table, fmt={"lat": "%.11f", "lon": "%.11f"})
     by_files = ev.evaluate_files(tmp_path / "solution.csv", tmp_path / "truth.csv",
                                  window=f"{t0 + 2.0}:{t0 + 4.0}")
     assert by_files["epochs_scored"] == 21
@@ -423,8 +423,8 @@ def parse(argv):
 
 def test_command_exit_codes_json_and_output(tmp_path, capsys):
     truth = straight_track()
-    io.write_table(tmp_path / "truth.csv", truth, fmt={"lat": "%.11f", "lon": "%.11f"})
-    io.write_table(tmp_path / "sol.csv", with_sigma(offset(truth, dn=1.0)),
+    datafiles.write_table(tmp_path / "truth.csv", truth, fmt={"lat": "%.11f", "lon": "%.11f"})
+    datafiles.write_table(tmp_path / "sol.csv", with_sigma(offset(truth, dn=1.0)),
                    fmt={"lat": "%.11f", "lon": "%.11f"})
     sol, tru, out = str(tmp_path / "sol.csv"), str(tmp_path / "truth.csv"), tmp_path / "f.json"
     args = parse(["evaluate", sol, tru, "--json", "-o", str(out), "--max", "horizontal_rms=1.5"])
@@ -444,8 +444,8 @@ def test_command_exit_codes_json_and_output(tmp_path, capsys):
 
 def test_command_bad_input_names_the_file(tmp_path):
     truth = straight_track()
-    io.write_table(tmp_path / "truth.csv", {k: truth[k] for k in ("time", "lat", "lon")})
-    io.write_table(tmp_path / "sol.csv", truth)
+    datafiles.write_table(tmp_path / "truth.csv", {k: truth[k] for k in ("time", "lat", "lon")})
+    datafiles.write_table(tmp_path / "sol.csv", truth)
     args = parse(["evaluate", str(tmp_path / "sol.csv"), str(tmp_path / "truth.csv")])
     with pytest.raises(InputError, match=r"truth.csv: missing column 'height'"):
         args.func(args)
@@ -453,8 +453,8 @@ def test_command_bad_input_names_the_file(tmp_path):
     with pytest.raises(InputError, match="nope.csv: file not found"):
         args.func(args)
     late = dict(truth, time=truth["time"] + 1000.0)
-    io.write_table(tmp_path / "late.csv", late)
-    io.write_table(tmp_path / "truth.csv", truth)
+    datafiles.write_table(tmp_path / "late.csv", late)
+    datafiles.write_table(tmp_path / "truth.csv", truth)
     args = parse(["evaluate", str(tmp_path / "late.csv"), str(tmp_path / "truth.csv"),
                   "-o", str(tmp_path / "f.json")])
     with pytest.raises(InputError, match="no solution epoch inside the truth time span"):

@@ -360,7 +360,7 @@ def test_disabled_means_python(monkeypatch):
 def test_whole_run_is_the_same_with_and_without_the_extension(tmp_path, monkeypatch):
     """`ins-gnss run` on a 40 s simulated MEMS drive, with the compiled kernels and with the
     Python ones: the same solution, value by value, to 1e-9 of each column's range."""
-    from ins_gnss import io, simulate
+    from ins_gnss import datafiles, simulate
     from ins_gnss.pipeline import run_files
     result = simulate.simulate(profile="car", duration=40.0, imu_rate=100.0, gnss_rate=1.0,
                                imu_errors="mems", gnss_sigma_h=1.5, gnss_sigma_v=1.5,
@@ -372,8 +372,8 @@ def test_whole_run_is_the_same_with_and_without_the_extension(tmp_path, monkeypa
         for name, implementation in kernels.PYTHON.items():
             m.setattr(kernels, name, implementation)
         run_files(*args, tmp_path / "python.parquet", log=None)
-    a = io.read_table(tmp_path / "python.parquet")
-    b = io.read_table(tmp_path / "default.parquet")
+    a = datafiles.read_table(tmp_path / "python.parquet")
+    b = datafiles.read_table(tmp_path / "default.parquet")
     assert list(a) == list(b) and len(a["time"]) == len(b["time"]) > 3000
     for key in a:
         span = np.ptp(a[key]) or 1.0

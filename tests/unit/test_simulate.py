@@ -5,7 +5,7 @@
 - the exact IMU: an independent RK4 of the t-frame truth equations (seed Eq. 1, 4, 8) driven by
   the analytic omega_ib_b, f_ib_b reproduces the truth; the increments match a finer quadrature;
 - seeded statistics of every Eq. 15-16 term; GNSS lever-arm geometry, noise, outages, timing;
-- the files follow docs/formats.md (read back with io), the config parses, the CLI hook.
+- the files follow docs/formats.md (read back with datafiles), the config parses, the CLI hook.
 """
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ import numpy as np
 import pymap3d
 import pytest
 
-from ins_gnss import frames, io, scenarios
+from ins_gnss import frames, datafiles, scenarios
 from ins_gnss import simulate as sim
 from ins_gnss.errors import InputError
 from ins_gnss.frames import skew
@@ -432,8 +432,8 @@ def test_files_follow_the_interface(car_mems, tmp_path, form):
     paths = sim.write_scenario(car_mems, tmp_path / "out", imu_form=form)
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == \
         ["config.toml", "gnss.csv", "imu.csv", "truth.csv"]
-    cols = io.IMU_INCREMENT_COLUMNS if form == "increments" else io.IMU_RATE_COLUMNS
-    imu = io.read_table(paths["imu"], cols)
+    cols = datafiles.IMU_INCREMENT_COLUMNS if form == "increments" else datafiles.IMU_RATE_COLUMNS
+    imu = datafiles.read_table(paths["imu"], cols)
     assert tuple(imu) == cols
     assert imu["time"][0] == 345600.0 and np.all(np.diff(imu["time"]) > 0)
     np.testing.assert_allclose(imu["time"], car_mems.imu.time, rtol=0, atol=1e-9)
@@ -441,22 +441,22 @@ def test_files_follow_the_interface(car_mems, tmp_path, form):
     expect = np.column_stack([car_mems.imu.dtheta_b, car_mems.imu.dv_b] if form == "increments"
                              else [car_mems.imu.gyro, car_mems.imu.accel])
     np.testing.assert_allclose(stored, expect, rtol=1e-15, atol=0)
-    read = io.read_imu(paths["imu"])                              # the package's own reader
+    read = datafiles.read_imu(paths["imu"])                              # the package's own reader
     # rates x diff(time): the time column's float64 resolution at 3.5e5 s (6e-11 s) limits
     # the recovered increments to ~1e-8 relative in the rates form
     np.testing.assert_allclose(read.dv_b[1:], car_mems.imu.dv_b[1:],
                                rtol=1e-14 if form == "increments" else 3e-8)
 
-    gnss = io.read_table(paths["gnss"], io.GNSS_POSITION_COLUMNS)
-    assert tuple(gnss) == (io.GNSS_POSITION_COLUMNS + io.GNSS_SIGMA_COLUMNS +
-                           io.GNSS_VELOCITY_COLUMNS + io.GNSS_VELOCITY_SIGMA_COLUMNS)
+    gnss = datafiles.read_table(paths["gnss"], datafiles.GNSS_POSITION_COLUMNS)
+    assert tuple(gnss) == (datafiles.GNSS_POSITION_COLUMNS + datafiles.GNSS_SIGMA_COLUMNS +
+                           datafiles.GNSS_VELOCITY_COLUMNS + datafiles.GNSS_VELOCITY_SIGMA_COLUMNS)
     r_file = FRAME.from_geodetic(gnss["lat"], gnss["lon"], gnss["height"])
     r_mem = FRAME.from_geodetic(car_mems.gnss.lat, car_mems.gnss.lon, car_mems.gnss.height)
     assert np.abs(r_file - r_mem).max() < 1e-5                   # m: %.12f deg, %.6f m
-    io.read_gnss(paths["gnss"])
+    datafiles.read_gnss(paths["gnss"])
 
-    truth = io.read_table(paths["truth"], io.TRUTH_COLUMNS)
-    assert tuple(truth)[:10] == io.TRUTH_COLUMNS
+    truth = datafiles.read_table(paths["truth"], datafiles.TRUTH_COLUMNS)
+    assert tuple(truth)[:10] == datafiles.TRUTH_COLUMNS
     assert tuple(truth)[10:] == ("gyro_bias_x", "gyro_bias_y", "gyro_bias_z",
                                  "accel_bias_x", "accel_bias_y", "accel_bias_z")
     assert np.array_equal(truth["time"], imu["time"]) if form == "increments" else True
@@ -482,8 +482,8 @@ def test_optional_gnss_columns_and_truth_rate(tmp_path):
     result = sim.simulate("car", duration=20.0, imu_errors="perfect", gnss_velocity=False,
                           gnss_sigmas=False, truth_rate=10.0, gnss_sigma_h=0.0)
     paths = sim.write_scenario(result, tmp_path, include_origin=False)
-    assert tuple(io.read_table(paths["gnss"])) == io.GNSS_POSITION_COLUMNS
-    truth = io.read_table(paths["truth"])
+    assert tuple(datafiles.read_table(paths["gnss"])) == datafiles.GNSS_POSITION_COLUMNS
+    truth = datafiles.read_table(paths["truth"])
     np.testing.assert_allclose(np.diff(truth["time"]), 0.1, atol=1e-9)
     assert truth["time"][0] == result.imu.time[0] and truth["time"].size == 201
     assert "origin" not in tomllib.loads(paths["config"].read_text())["initial"]
@@ -510,9 +510,9 @@ def test_cli_writes_a_scenario(tmp_path):
                                 "--gnss-correlation-time", "60",
                                 "--gnss-correlated-fraction", "0.7"])
     assert args.func(args) == 0
-    imu = io.read_table(tmp_path / "s" / "imu.csv", io.IMU_RATE_COLUMNS)
+    imu = datafiles.read_table(tmp_path / "s" / "imu.csv", datafiles.IMU_RATE_COLUMNS)
     assert imu["time"][0] == 500000.0 and imu["time"].size == 601
-    gnss = io.read_table(tmp_path / "s" / "gnss.csv")
+    gnss = datafiles.read_table(tmp_path / "s" / "gnss.csv")
     assert "vel_n" not in gnss and abs(gnss["lat"][0] - 45.5) < 1e-3
     tau = gnss["time"] - 500000.0
     assert not np.any((tau >= 3) & (tau <= 5)) and not np.any((tau >= 8) & (tau <= 9.5))

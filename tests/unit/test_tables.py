@@ -1,4 +1,4 @@
-"""Tables (tables.py, io.py) in CSV and Parquet: values exactly those of float(), odd files read as
+"""Tables (tables.py, datafiles.py) in CSV and Parquet: values exactly those of float(), odd files read as
 np.loadtxt reads them (or refused with the row and column named), the quirks of spreadsheets and
 receivers (a byte-order mark, extra text columns), the written precision of each column, and
 --output-rate. No timing assertions."""
@@ -8,7 +8,7 @@ import warnings
 import numpy as np
 import pytest
 
-from ins_gnss import cli, evaluate, io, pipeline, simulate, tables
+from ins_gnss import cli, evaluate, datafiles, pipeline, simulate, tables
 
 
 def reference(path, ncols):
@@ -22,7 +22,7 @@ def write(tmp_path, text, name="t.csv", newline="\n"):
 
 
 def as_array(path, names):
-    table = io.read_table(path, names)
+    table = datafiles.read_table(path, names)
     return np.column_stack([table[n] for n in names])
 
 
@@ -91,8 +91,8 @@ def test_rows_are_named_by_file_line_across_blocks_and_odd_lines(tmp_path, monke
     path = write(tmp_path, "a,b\n" + "\n".join(rows) + "\n")
     for block in (64, 1 << 22):
         monkeypatch.setattr(tables, "BLOCK_BYTES", block)
-        with pytest.raises(io.InputError, match=r"row 252: column 'b': 'abc' is not a number"):
-            io.read_table(path, ["a", "b"])
+        with pytest.raises(datafiles.InputError, match=r"row 252: column 'b': 'abc' is not a number"):
+            datafiles.read_table(path, ["a", "b"])
 
 
 @pytest.mark.parametrize("text", [
@@ -123,8 +123,8 @@ def test_odd_files_read_as_loadtxt_reads_them_or_are_refused(tmp_path, text):
     except ValueError:
         ref = None
     try:
-        table = io.read_table(path, ["a", "b"])
-    except io.InputError as exc:
+        table = datafiles.read_table(path, ["a", "b"])
+    except datafiles.InputError as exc:
         assert str(path) in str(exc) and "row " in str(exc)
         if ref is not None and ref.size and np.isfinite(ref).all() and ref.shape[1] == 2:
             raise
@@ -136,8 +136,8 @@ def test_odd_files_read_as_loadtxt_reads_them_or_are_refused(tmp_path, text):
 @pytest.mark.parametrize("text", ["a,b\n", "a,b", "a,b\n\n\n", "a,b\r\n\r\n"])
 def test_header_only(tmp_path, text):
     path = write(tmp_path, text)
-    with pytest.raises(io.InputError, match="no data rows after the header"):
-        io.read_table(path)
+    with pytest.raises(datafiles.InputError, match="no data rows after the header"):
+        datafiles.read_table(path)
 
 
 def test_read_table_error_messages_name_the_row_and_column(tmp_path):
@@ -153,36 +153,36 @@ def test_read_table_error_messages_name_the_row_and_column(tmp_path):
         rows = list(lines)
         rows[k] = bad
         path = write(tmp_path, "a,b,c\n" + "\n".join(rows) + "\n", name)
-        with pytest.raises(io.InputError, match=message):
-            io.read_table(path, ["a", "b", "c"])
+        with pytest.raises(datafiles.InputError, match=message):
+            datafiles.read_table(path, ["a", "b", "c"])
 
 
 def test_byte_order_mark_and_quoted_names(tmp_path):
     """Excel's UTF-8 export: a BOM before the header, names in quotes."""
     text = "\ufeff" + '"time","lat",lon,height\n1.0,35.0,139.0,40.0\n2.0,35.0,139.0,40.5\n'
     path = write(tmp_path, text)
-    gnss = io.read_gnss(path)
+    gnss = datafiles.read_gnss(path)
     assert np.array_equal(gnss.height, [40.0, 40.5])
 
 
 def test_unknown_columns_are_ignored_known_ones_named(tmp_path, monkeypatch):
     rows = [f"{k}.0,35.0,139.0,40.0,{'FIX' if k % 3 else 'FLOAT'},,{k}" for k in range(1, 200)]
     path = write(tmp_path, "time,lat,lon,height,RTK,empty,sats\n" + "\n".join(rows) + "\n")
-    gnss = io.read_gnss(path)
+    gnss = datafiles.read_gnss(path)
     assert len(gnss) == 199
-    table = io.read_table(path, ["time"])
+    table = datafiles.read_table(path, ["time"])
     assert "sats" in table and "RTK" not in table and "empty" not in table
     # an unknown column that turns to text later is dropped, wherever the blocks are cut
     rows[150] = rows[150].rsplit(",", 1)[0] + ",n/a"
     path = write(tmp_path, "time,lat,lon,height,RTK,empty,sats\n" + "\n".join(rows) + "\n")
     for block in (200, 1 << 22):
         monkeypatch.setattr(tables, "BLOCK_BYTES", block)
-        assert "sats" not in io.read_table(path, ["time"])
-        assert len(io.read_gnss(path)) == 199
+        assert "sats" not in datafiles.read_table(path, ["time"])
+        assert len(datafiles.read_gnss(path)) == 199
     rows[20] = "21.0,35.0,FIX,40.0,FIX,,3"
     path = write(tmp_path, "time,lat,lon,height,RTK,empty,sats\n" + "\n".join(rows) + "\n")
-    with pytest.raises(io.InputError, match=r"row 22: column 'lon': 'FIX' is not a number"):
-        io.read_gnss(path)
+    with pytest.raises(datafiles.InputError, match=r"row 22: column 'lon': 'FIX' is not a number"):
+        datafiles.read_gnss(path)
 
 
 def test_read_imu_arrays_identical_to_a_loadtxt_rebuild(tmp_path, monkeypatch):
@@ -191,14 +191,14 @@ def test_read_imu_arrays_identical_to_a_loadtxt_rebuild(tmp_path, monkeypatch):
     monkeypatch.setattr(tables, "BLOCK_BYTES", 20000)       # many blocks
     for form in ("increments", "rates"):
         paths = simulate.write_scenario(result, tmp_path / form, imu_form=form)
-        imu = io.read_imu(paths["imu"])
+        imu = datafiles.read_imu(paths["imu"])
         ref = np.loadtxt(paths["imu"], delimiter=",", skiprows=1)
         dt = np.diff(ref[:, 0], prepend=2 * ref[0, 0] - ref[1, 0])
         scale = dt[:, None] if form == "rates" else 1.0
         assert np.array_equal(imu.time, ref[:, 0])
         assert np.array_equal(imu.dtheta_b, ref[:, 1:4] * scale)
         assert np.array_equal(imu.dv_b, ref[:, 4:7] * scale)
-        stream = io.open_imu(paths["imu"])
+        stream = datafiles.open_imu(paths["imu"])
         parts = list(stream.blocks(5, rows=777))
         assert [len(p) for p in parts[:-1]] == [777] * (len(parts) - 1)
         assert np.array_equal(np.concatenate([p.time for p in parts]), ref[5:, 0])
@@ -216,15 +216,15 @@ def test_streamed_run_is_the_run_on_arrays_in_memory(tmp_path, monkeypatch):
     paths["config"].write_text("\n".join(l for l in text.splitlines()
                                          if not l.startswith("attitude")))
     config = load_config(paths["config"])
-    gnss = io.read_gnss(paths["gnss"])
+    gnss = datafiles.read_gnss(paths["gnss"])
     memory, streamed, heads = [], [], []
-    pipeline.navigate(config, io.read_imu(paths["imu"]), gnss, sink=memory.append)
+    pipeline.navigate(config, datafiles.read_imu(paths["imu"]), gnss, sink=memory.append)
     monkeypatch.setattr(tables, "BLOCK_BYTES", 30000)
     monkeypatch.setattr(pipeline, "START_SAMPLES", 500)      # the start needs more: grown
     find_start = pipeline.find_start
     monkeypatch.setattr(pipeline, "find_start",
                         lambda c, imu, *a: heads.append(len(imu)) or find_start(c, imu, *a))
-    pipeline.navigate(config, io.open_imu(paths["imu"]), gnss, sink=streamed.append)
+    pipeline.navigate(config, datafiles.open_imu(paths["imu"]), gnss, sink=streamed.append)
     assert len(heads) >= 2 and heads == sorted(heads)          # the head was grown
     assert len(memory) == len(streamed)
     for a, b in zip(memory, streamed):
@@ -245,8 +245,8 @@ def test_imu_errors_late_in_a_file_name_the_row(tmp_path, monkeypatch):
         bad[k] = ",".join(edit(bad[k].split(",")))
         path = tmp_path / "bad.csv"
         path.write_text("\n".join(bad) + "\n")
-        with pytest.raises(io.InputError, match=message):
-            io.read_imu(path)
+        with pytest.raises(datafiles.InputError, match=message):
+            datafiles.read_imu(path)
 
 
 def test_check_imu_units_on_arrays_names_the_row():
@@ -254,34 +254,34 @@ def test_check_imu_units_on_arrays_names_the_row():
     n = 400
     dt = np.full(n, 0.01)
     a, b = np.zeros((n, 3)), np.tile([0.0, 0.0, -9.8], (n, 1))
-    io.check_imu_units("x.csv", "rates", io.IMU_RATE_COLUMNS, a, b, dt)
+    datafiles.check_imu_units("x.csv", "rates", datafiles.IMU_RATE_COLUMNS, a, b, dt)
     a[123, 1] = 50.0
-    with pytest.raises(io.InputError, match=r"x.csv: row 125: column 'gyro_y'"):
-        io.check_imu_units("x.csv", "rates", io.IMU_RATE_COLUMNS, a, b, dt)
-    with pytest.raises(io.InputError, match="in g instead of m/s"):
-        io.check_imu_units("x.csv", "rates", io.IMU_RATE_COLUMNS, a * 0, b / 9.8, dt)
+    with pytest.raises(datafiles.InputError, match=r"x.csv: row 125: column 'gyro_y'"):
+        datafiles.check_imu_units("x.csv", "rates", datafiles.IMU_RATE_COLUMNS, a, b, dt)
+    with pytest.raises(datafiles.InputError, match="in g instead of m/s"):
+        datafiles.check_imu_units("x.csv", "rates", datafiles.IMU_RATE_COLUMNS, a * 0, b / 9.8, dt)
 
 
 def test_imu_time_in_milliseconds_is_named(tmp_path):
     result = simulate.simulate(profile="car", duration=20.0, imu_rate=100.0, seed=3)
     paths = simulate.write_scenario(result, tmp_path)
-    table = io.read_table(paths["imu"])
+    table = datafiles.read_table(paths["imu"])
     table["time"] = table["time"] * 1000.0
-    io.write_table(tmp_path / "ms.csv", table, {"time": "%.3f"})
-    with pytest.raises(io.InputError, match=r"'time'.*milliseconds instead of seconds"):
-        io.read_imu(tmp_path / "ms.csv")
+    datafiles.write_table(tmp_path / "ms.csv", table, {"time": "%.3f"})
+    with pytest.raises(datafiles.InputError, match=r"'time'.*milliseconds instead of seconds"):
+        datafiles.read_imu(tmp_path / "ms.csv")
 
 
 def test_imu_missing_column_shows_the_header_found(tmp_path):
     path = write(tmp_path, "t,gx,gy,gz,ax,ay,az\n1,0,0,0,0,0,-9.8\n2,0,0,0,0,0,-9.8\n")
-    with pytest.raises(io.InputError, match=r"missing IMU column 'time'.*found: t,gx,gy,gz"):
-        io.read_imu(path)
+    with pytest.raises(datafiles.InputError, match=r"missing IMU column 'time'.*found: t,gx,gy,gz"):
+        datafiles.read_imu(path)
 
 
 def test_messages_never_show_numpy_scalar_reprs(tmp_path):
     path = write(tmp_path, "time,lat,lon,height\n1.5,35,139,40\n1.5,35,139,40\n")
-    with pytest.raises(io.InputError) as info:
-        io.read_gnss(path)
+    with pytest.raises(datafiles.InputError) as info:
+        datafiles.read_gnss(path)
     assert "np.float64" not in str(info.value) and "1.5 after 1.5" in str(info.value)
 
 
@@ -302,7 +302,7 @@ def test_rounded_to_each_format_and_shortest_text(rng, tmp_path, csv_writer):
                         [0.0, -0.0, 0.5, 2.5, -2.5, 1e-300, 123456.789]])
     for fmt in ("%.0f", "%.4f", "%.6f", "%.10f", "%.8e", "%.3e", "%.9g", "%d"):
         path = tmp_path / "r.csv"
-        io.write_table(path, {"x": x}, {"x": fmt})
+        datafiles.write_table(path, {"x": x}, {"x": fmt})
         text = path.read_text().split("\n")[1:-1]
         back = np.array([float(v) for v in text])
         assert np.array_equal(back, tables.rounded(x, fmt)), fmt
@@ -321,8 +321,8 @@ def test_table_round_trip_csv_and_parquet(tmp_path, rng, csv_writer):
     columns = {"time": 1e5 + np.arange(70000) * 0.01, "x": rng.standard_normal(70000),
                "n": rng.integers(0, 9, 70000).astype(float)}
     for name in ("t.csv", "t.parquet"):
-        io.write_table(tmp_path / name, columns, {"time": "%.9f", "n": "%d", "x": "%.17g"})
-        back = io.read_table(tmp_path / name, ["time", "x", "n"])
+        datafiles.write_table(tmp_path / name, columns, {"time": "%.9f", "n": "%d", "x": "%.17g"})
+        back = datafiles.read_table(tmp_path / name, ["time", "x", "n"])
         assert list(back) == list(columns)
         for k in columns:
             assert np.array_equal(back[k], columns[k]), (name, k)
@@ -333,8 +333,8 @@ def test_parquet_inputs_and_output_give_the_csv_run(tmp_path):
     result = simulate.simulate(profile="car", duration=40.0, imu_rate=100.0, seed=5)
     paths = simulate.write_scenario(result, tmp_path)
     for kind in ("imu", "gnss"):
-        io.write_table(tmp_path / f"{kind}.parquet", io.read_table(paths[kind]),
-                       {n: "%.17g" for n in io.read_table(paths[kind])})
+        datafiles.write_table(tmp_path / f"{kind}.parquet", datafiles.read_table(paths[kind]),
+                       {n: "%.17g" for n in datafiles.read_table(paths[kind])})
     code = cli.main(["run", str(paths["imu"]), str(paths["gnss"]), "-c", str(paths["config"]),
                      "-o", str(tmp_path / "csv.csv"), "-q"])
     assert code == 0
@@ -342,8 +342,8 @@ def test_parquet_inputs_and_output_give_the_csv_run(tmp_path):
                      str(paths["config"]), "-o", str(tmp_path / "pq.parquet"), "-q"])
     assert code == 0
     assert (tmp_path / "pq.gnss.parquet").exists()
-    csv_sol = io.read_table(tmp_path / "csv.csv")
-    pq_sol = io.read_table(tmp_path / "pq.parquet")
+    csv_sol = datafiles.read_table(tmp_path / "csv.csv")
+    pq_sol = datafiles.read_table(tmp_path / "pq.parquet")
     assert list(pq_sol) == list(csv_sol)
     for name, fmt in ((n, pipeline.SOLUTION_FORMATS.get(n, pipeline.OTHER_FORMAT)) for n in csv_sol):
         assert np.array_equal(tables.rounded(pq_sol[name], fmt), csv_sol[name]), name
@@ -358,11 +358,11 @@ def test_evaluate_reads_the_printf_form_of_earlier_versions(tmp_path):
     paths = simulate.write_scenario(result, tmp_path)
     cli.main(["run", str(paths["imu"]), str(paths["gnss"]), "-c", str(paths["config"]),
               "-o", str(tmp_path / "new.csv"), "-q"])
-    sol = io.read_table(tmp_path / "new.csv")
+    sol = datafiles.read_table(tmp_path / "new.csv")
     fmts = [pipeline.SOLUTION_FORMATS.get(n, pipeline.OTHER_FORMAT) for n in sol]
     np.savetxt(tmp_path / "old.csv", np.column_stack(list(sol.values())), fmt=fmts, delimiter=",",
                header=",".join(sol), comments="")
-    old = io.read_table(tmp_path / "old.csv")
+    old = datafiles.read_table(tmp_path / "old.csv")
     for n in sol:
         assert np.allclose(old[n], sol[n], rtol=1e-8, atol=1e-10), n
     a = evaluate.evaluate_files(tmp_path / "new.csv", paths["truth"])
@@ -388,7 +388,7 @@ def test_solution_csv_parses_with_float_csv_loadtxt_and_pandas(short_run):
     path = short_run["full"]
     text = path.read_text()
     header = text.split("\n", 1)[0].split(",")
-    assert header[:25] == list(io.SOLUTION_COLUMNS)
+    assert header[:25] == list(datafiles.SOLUTION_COLUMNS)
     data = np.loadtxt(path, delimiter=",", skiprows=1)
     with open(path, newline="") as fh:
         rows = list(csv.reader(fh))
@@ -396,7 +396,7 @@ def test_solution_csv_parses_with_float_csv_loadtxt_and_pandas(short_run):
     assert all(len(r) == len(header) for r in rows)
     via_float = np.array([[float(v) for v in r] for r in rows[1:]])
     assert np.array_equal(via_float, data)
-    assert np.array_equal(io.read_table(path)["lat"], data[:, 1])
+    assert np.array_equal(datafiles.read_table(path)["lat"], data[:, 1])
     pandas = pytest.importorskip("pandas")
     frame = pandas.read_csv(path)
     assert list(frame.columns) == header
@@ -410,10 +410,10 @@ def test_solution_precision_of_each_column(short_run, monkeypatch):
     paths = short_run["paths"]
     from ins_gnss.config import load_config
     config = load_config(paths["config"])
-    pipeline.navigate(config, io.read_imu(paths["imu"]), io.read_gnss(paths["gnss"]),
+    pipeline.navigate(config, datafiles.read_imu(paths["imu"]), datafiles.read_gnss(paths["gnss"]),
                       sink=blocks.append)
     exact = {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
-    written = io.read_table(short_run["full"])
+    written = datafiles.read_table(short_run["full"])
     for name, value in exact.items():
         fmt = pipeline.SOLUTION_FORMATS.get(name, pipeline.OTHER_FORMAT)
         if fmt.endswith("f"):
@@ -424,8 +424,8 @@ def test_solution_precision_of_each_column(short_run, monkeypatch):
 
 
 def test_output_rate_keeps_the_first_epoch_at_or_after_each_interval(short_run):
-    full = io.read_table(short_run["full"])
-    dec = io.read_table(short_run["decimated"])
+    full = datafiles.read_table(short_run["full"])
+    dec = datafiles.read_table(short_run["decimated"])
     t = full["time"]
     slot = np.floor((t - t[0]) * 10.0 + 1e-9)
     keep = np.concatenate(([True], np.diff(slot) > 0))

@@ -69,7 +69,7 @@ def test_adaptive_noise_is_summarized_from_the_columns():
     run's summary line reports it."""
     from dataclasses import replace
 
-    from ins_gnss import io, simulate
+    from ins_gnss import datafiles, simulate
     from ins_gnss.pipeline import gnss_quality, navigate, update_records
 
     from support.scenarios import as_inputs
@@ -77,7 +77,7 @@ def test_adaptive_noise_is_summarized_from_the_columns():
     result = simulate.simulate(profile="car", duration=120.0, imu_rate=100.0, gnss_rate=1.0,
                                imu_errors="mems", gnss_sigma_h=2.0, gnss_sigma_v=2.0, seed=8)
     imu, gnss, config = as_inputs(result)
-    gnss = io.GnssData(gnss.path, gnss.time, gnss.lat, gnss.lon, gnss.height,
+    gnss = datafiles.GnssData(gnss.path, gnss.time, gnss.lat, gnss.lon, gnss.height,
                        gnss.sigma_ned / 4.0, gnss.vel_ned, gnss.sigma_vel)
     summary = navigate(replace(config, adaptive_noise=True), imu, gnss)
     table = update_records(summary.navigator)

@@ -25,7 +25,7 @@ from .limits import (MAX_ABS_LAT_DEG, MAX_ABS_LON_DEG, MAX_PLAUSIBLE_GNSS_SIGMA,
                      specific_force_verdict)
 from .errors import InputError
 from .outputs import OutputSet
-from .units import STANDARD_GRAVITY  # noqa: F401 (io.STANDARD_GRAVITY: m/s^2 per g)
+from .units import STANDARD_GRAVITY  # noqa: F401 (datafiles.STANDARD_GRAVITY: m/s^2 per g)
 
 IMU_INCREMENT_COLUMNS = ("time", "dtheta_x", "dtheta_y", "dtheta_z", "dvel_x", "dvel_y", "dvel_z")
 IMU_RATE_COLUMNS = ("time", "gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z")
