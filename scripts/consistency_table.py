@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """The consistency table of docs/validation.md: accuracy, NEES and the share of epochs inside 3 sigma.
 
-For every case (simulated scenarios, among them our versions of issue 10's acceptance cases, and
+For every case (simulated scenarios, among them our versions of the honest-sigma acceptance cases, and
 the real logs of data/real), run the filter with the case's config and score it against the
 truth with ins_gnss.evaluate: horizontal RMS (m), yaw RMS (deg), and per group (position,
 velocity, attitude) the share of epochs whose every component is inside 3 sigma (`in3s`) and the
@@ -10,8 +10,8 @@ mean NEES of the group's diagonal (`nees`, expected 3).
     python scripts/consistency_table.py                   # every case, the shipped model
     python scripts/consistency_table.py --model white     # the same, the filter told nothing of
                                                           # correlated GNSS error, scale factor,
-                                                          # misalignment or vibration (the engine
-                                                          # before issue 10)
+                                                          # misalignment or vibration (the 15-state
+                                                          # engine)
     python scripts/consistency_table.py --case robot_consumer --json out.json
     python scripts/consistency_table.py --case robot_consumer --seed 21 --set vehicle.non_holonomic=true
     python scripts/consistency_table.py --case car_mems_1h_outage --sim gnss_correlated_fraction=0
@@ -60,7 +60,7 @@ DATA = REPO / "data" / "real"
 
 # name: (simulate() keyword arguments, ImuErrorModel overrides of the preset in 'imu')
 CASES = {
-    # issue 10's acceptance cases, our versions
+    # the honest-sigma acceptance cases, our versions
     "aircraft_tactical_5hz_gm60": (dict(profile="aircraft", duration=900.0, imu_rate=100.0,
                                         gnss_rate=5.0, imu="tactical", seed=11,
                                         gnss_correlation_time=60.0,
@@ -102,8 +102,8 @@ GROUPS = {"pos": ("pos_n", "pos_e", "pos_d"), "vel": ("vel_n", "vel_e", "vel_d")
 
 def white_model(config):
     """The config with the filter told nothing of correlated GNSS error, scale factors,
-    misalignment or vibration ([imu] gyro_arw_per_vibration): the 15-state engine of before
-    issue 10."""
+    misalignment or vibration ([imu] gyro_arw_per_vibration): the 15-state engine before those
+    models were added."""
     imu = dataclasses.replace(config.imu, accel_scale_factor_std=0.0, gyro_scale_factor_std=0.0,
                               accel_misalignment_std=0.0, gyro_misalignment_std=0.0,
                               gyro_vibration_gain=0.0)

@@ -16,7 +16,7 @@ Seeded simulated logs, cached beside speed.py's (--cache-dir):
 * aircraft: a 15 min aircraft log, 200 Hz IMU (180,001 rows), 5 Hz fixes: end to end, epochs/s.
 * streaming: the 10 min log pushed through the Python API one sample at a time
          (Navigator.push_imu), the 1 Hz fixes handed over 0.1 s late, the position read at
-         10 Hz (every 20th sample; issue 9's case): IMU samples per second of CPU time of the loop (time.process_time).
+         10 Hz (every 20th sample; the 10 Hz benchmark case): IMU samples per second of CPU time of the loop (time.process_time).
          streaming 20 Hz: the same with the 20 Hz fixes, over the log's first STREAM_20HZ_SAMPLES
          samples (15 s: a version that re-runs from old checkpoints takes minutes over them).
 * pieces (--pieces, instead of the cases above): where an extra fix's time goes. The 1 Hz and

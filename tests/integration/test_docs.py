@@ -1,7 +1,7 @@
 """The documentation stands on its own: every relative link of README.md, CHANGELOG.md and
 docs/*.md reaches a file of the repository (and a heading of it, for a link with #anchor), no
 file of the repository cites the team's notes that live outside it, and the pages carry no
-tracker tags ("issue 12")."""
+tracker tags (the word issue followed by a number)."""
 import re
 import subprocess
 from pathlib import Path
@@ -78,3 +78,16 @@ def test_the_pages_carry_no_tracker_tags(page):
     text = page.read_text(encoding="utf-8")
     tags = re.findall(r"\bissues? \d+", text, re.I)
     assert not tags, f"{page.name}: {tags}"
+
+
+def test_the_code_carries_no_tracker_tags():
+    """No "issue N" tag in the package, the tests or the scripts either: what a tag named
+    belongs in the text beside it."""
+    tracked = subprocess.run(["git", "ls-files", "*.py", "*.toml", "*.c"], cwd=ROOT,
+                             capture_output=True, text=True, check=True).stdout.split()
+    found = []
+    for name in tracked:
+        for lineno, line in enumerate((ROOT / name).read_text(encoding="utf-8").splitlines(), 1):
+            if re.search(r"\bissues? #?\d+", line, re.I) and "re.search" not in line:
+                found.append(f"{name}:{lineno}")
+    assert not found, "tracker tags: " + ", ".join(found)

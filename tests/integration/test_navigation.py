@@ -1,4 +1,4 @@
-"""End-to-end acceptance of the engine on simulated truth (issue 2's 'what must be shown')."""
+"""End-to-end acceptance of the engine on simulated truth (what the engine must show: accuracy, consistency, outages)."""
 import numpy as np
 import pytest
 

@@ -7,14 +7,14 @@ bias states alone. The same test fails when Q or R is mis-scaled by 4x. With the
 scale-factor states switched on (a 3000 ppm prior; the truth's scale factors are zero, which the
 prior covers) the 21-state NEES must pass the same test.
 
-Issue 10: 12 drives whose fixes have a time-correlated error (60 % of the variance, 30 s) and
+Correlated errors: 12 drives whose fixes have a time-correlated error (60 % of the variance, 30 s) and
 whose IMU has 1000 ppm scale factors and 3 mrad misalignment, with the true figures in the
 config (as `ins-gnss simulate` writes them): the navigation and bias states' NEES passes the
 same test (misalignment estimated, or as consider states), and fails when the filter ignores
 the correlation or the misalignment; the 12 estimated misalignment states' own NEES at the end
 of the runs is inside its chi-square interval, and outside it with a 3x too small prior.
 
-Issue 10's consumer robot: 12 runs with turns in place, 5000 ppm gyro scale factors and 3 mrad
+The consumer robot: 12 runs with turns in place, 5000 ppm gyro scale factors and 3 mrad
 misalignment: the attitude, yaw and 15-state NEES pass, and the attitude's fails when the
 model leaves the scale factors and misalignment out.
 
@@ -321,7 +321,7 @@ ROBOT = dict(profile="robot", duration=260.0, imu_rate=50.0, gnss_rate=1.0, gnss
 
 @pytest.fixture(scope="module")
 def robot_scenarios():
-    """Issue 10's consumer robot (scripts/consistency_table.py robot_consumer, shorter): turns
+    """The consumer robot (scripts/consistency_table.py robot_consumer, shorter): turns
     in place at 55 deg/s, 5000 / 3000 ppm scale factors, 3 mrad misalignment, correlated GNSS."""
     return seeded_runs(ROBOT, RUNS_ROBOT, 400, "consumer", gyro_scale_factor=5000.0,
                        accel_scale_factor=3000.0, gyro_misalignment=3.0, accel_misalignment=3.0)

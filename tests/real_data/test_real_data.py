@@ -72,9 +72,9 @@ def test_rtklib_drift_in_withheld_windows(length, median_max, worst_max, covered
 
 @pytest.mark.slow
 def test_rtklib_source_outages_meet_the_honest_sigma_criterion():
-    """Issue 10's criterion on the source's own 11 outages of 15 s (gnss_outages.csv's
+    """The honest-sigma criterion on the source's own 11 outages of 15 s (gnss_outages.csv's
     pattern): >= 80 % of the withheld epochs inside 3 sigma and the drift (largest horizontal
-    error per window) no worse than at the start of issue 10: RMS 5.87 m, worst 12.8 m (74 %
+    error per window) no worse than before the correlated-error model: RMS 5.87 m, worst 12.8 m (74 %
     covered then). Measured: 91 %, RMS 5.86 m, worst 10.7 m (mean 4.97 m against 4.95 m then);
     with the config before the likelihood fit (time_offset 0, gyro_arw_per_vibration 0,
     accel_vrw 1.6) 90 % and worst 13.4 m, which fails here."""

@@ -199,7 +199,7 @@ def j2_gravity_ecef(r):
                                               (89.0, -0.4e-5, -11.8e-5)])
 def test_old_j2_model_differences(lat, north, down):
     """The old model minus normal gravity, in local NED: the table of earth's module docstring
-    (issue 9: ~45 um/s^2 vertically and 20-57 um/s^2 north at mid-latitudes), at 0 and 10 km."""
+    (~45 um/s^2 vertically and 20-57 um/s^2 north at mid-latitudes), at 0 and 10 km."""
     for h in [0.0, 10000.0]:
         C_e_n = frames.C_n_e(math.radians(lat), math.radians(LON)).T
         difference = C_e_n @ (j2_gravity_ecef(r_e(lat, h)) - earth.gravity_ecef(r_e(lat, h)))

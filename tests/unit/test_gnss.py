@@ -65,7 +65,7 @@ def test_nis_is_chi_square_for_consistent_noise(rng):
     assert np.mean(nis) == pytest.approx(3.0, rel=0.05)
 
 
-# ------------------------------------------------------------------ issue 10
+# ------------------------------------------------------------------ correlated GNSS error states
 def _context(layout, frame, omega_ib_b=np.zeros(3)):
     from ins_gnss.measurements.base import ImuContext
     return ImuContext(0.0, None, omega_ib_b, np.zeros(3), frame.omega_ie_t, frame, layout)
