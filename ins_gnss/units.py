@@ -29,3 +29,7 @@ KNOT = 1852.0 / 3600.0                           # m/s per knot (international n
 
 # ratios
 PPM = 1e-6                                       # dimensionless per ppm
+
+# magnetic flux density
+MICRO_TESLA = 1e-6                               # T per uT (magnetometer files)
+NANO_TESLA = 1e-9                                # T per nT (the World Magnetic Model's unit)
