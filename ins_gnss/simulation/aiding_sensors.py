@@ -80,10 +80,13 @@ def isa_pressure(height_m):
                                      / ISA_SEA_LEVEL_TEMPERATURE) ** (1.0 / ISA_EXPONENT)
 
 
-def simulate_barometer(result: SimulationResult, rate=10.0, sigma=0.3, bias_std=2.0,
-                       bias_corr_time=600.0, form="height") -> tuple[BarometerData, np.ndarray]:
+def simulate_barometer(result: SimulationResult, rate=10.0, sigma=0.3, bias_std=1.0,
+                       bias_corr_time=3600.0, form="height", datum=0.0
+                       ) -> tuple[BarometerData, np.ndarray]:
     """Barometer readings (height m, or form 'pressure' in Pa through the ISA) with white noise
-    sigma (m) and a Gauss-Markov bias; returns the data and the true bias (m) at each reading."""
+    sigma (m), a Gauss-Markov bias (bias_std m, bias_corr_time s: 1 m over an hour is a slow
+    weather change) and a constant datum offset (m); returns the data and the true bias (m)
+    at each reading (the datum not included)."""
     rows = _rows(result, rate, "--barometer-rate")
     sigma = _finite("barometer sigma", sigma, "--barometer-sigma", 0.0, 100.0)
     bias_std = _finite("barometer bias", bias_std, "--barometer-bias-std", 0.0, 1000.0)
@@ -99,7 +102,8 @@ def simulate_barometer(result: SimulationResult, rate=10.0, sigma=0.3, bias_std=
     drive = bias_std * np.sqrt(1.0 - phi ** 2) * rng.standard_normal(rows.size - 1)
     for k in range(1, rows.size):
         bias[k] = phi[k - 1] * bias[k - 1] + drive[k - 1]
-    height = result.truth.states.height[rows] + bias + sigma * rng.standard_normal(rows.size)
+    height = (result.truth.states.height[rows] + float(datum) + bias
+              + sigma * rng.standard_normal(rows.size))
     if form == "pressure":
         return BarometerData(SIMULATED_PATH, time, height, "pressure"), bias
     return BarometerData(SIMULATED_PATH, time, height, "height"), bias

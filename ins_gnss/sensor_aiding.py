@@ -1,0 +1,168 @@
+"""The aiding sensors of a run: which dual-antenna heading, barometer and magnetometer
+measurements (measurements/heading.py, barometer.py, magnetometer.py) `ins-gnss run` pushes,
+and when, with the extra states they need.
+
+Rates. A barometer's error is not white over tenths of a second (wind gusts, turbulence at the
+port, the sensor's own filter), and a magnetometer's disturbances last as long as the vehicle
+stays near their source, so neither is applied at its raw rate:
+
+    BAROMETER_INTERVAL = 0.5 s      the readings of each interval on an absolute grid from the
+                                    start are averaged (the mean height at their mean time; the
+                                    noise of the mean is sigma / sqrt(n), R takes it so)
+    MAGNETOMETER_INTERVAL = 0.5 s   the last reading of each interval is used (a body turning at
+                                    55 deg/s turns 27 deg in one: no mean of body-axis vectors)
+    heading                         every reading (a dual-antenna receiver's heading is solved
+                                    per epoch from carrier phase: white at its 1-20 Hz rate)
+
+Datum. A barometer's height (its pressure's ISA altitude, or a height file's) is on a datum of
+its own, tens of metres from the ellipsoid. The offset between the two at the start (the first
+barometer mean minus the initial height) is removed from every reading, so that the bias state
+(a Gauss-Markov process of 1-sigma [barometer] bias_std) starts near zero and carries only what
+is left of it (the initial height's error) and its drift with the weather (1 hPa, 8 m, in hours).
+
+All the files are on the GNSS time base, as the fixes are (IMU time + [imu] time_offset = GNSS
+time); a reading before the run's start or after its last IMU sample is not used.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError
+from .measurements.barometer import BarometerHeight, barometer_state
+from .measurements.heading import DualAntennaHeading
+from .measurements.magnetometer import MagneticHeading
+from .units import MICRO_TESLA
+
+BAROMETER_INTERVAL = 0.5           # s
+MAGNETOMETER_INTERVAL = 0.5        # s
+FIELD_MODEL_SPACING = 10.0         # s between evaluations of the field model along the track
+SENSOR_KINDS = ("heading", "barometer", "magnetometer")
+_TIME_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class SensorSettings:
+    """The sensors' figures in SI: heading baseline_b (m, body FRD, primary to secondary
+    antenna); barometer sigma (m), bias_std (m), bias_corr_time (s); magnetometer sigma (T per
+    component), hard_iron_b (T), soft_iron (3x3 calibration matrix: m_b = A (raw - h_b)), date
+    (YYYY-MM-DD for the field model)."""
+    heading_baseline_b: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0]))
+    barometer_sigma: float = 0.5
+    barometer_bias_std: float = 2.0
+    barometer_bias_corr_time: float = 3600.0
+    magnetometer_sigma: float = 0.5 * MICRO_TESLA
+    magnetometer_hard_iron_b: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    magnetometer_soft_iron: np.ndarray = field(default_factory=lambda: np.eye(3))
+    magnetometer_date: str | None = None
+
+
+class SensorAiding:
+    """The measurements of the heading, barometer and magnetometer data given (each may be
+    None) for each IMU block, in time order; `states` are the extra error states they need."""
+
+    def __init__(self, settings: SensorSettings, t_start, heading=None, barometer=None,
+                 magnetometer=None, gnss=None, start_geodetic=None):
+        self.settings = settings
+        self.t_start = float(t_start)
+        self._cursor = self.t_start - _TIME_EPS
+        self.heading, self.barometer, self.magnetometer = heading, barometer, magnetometer
+        self.epochs = {kind: 0 for kind in SENSOR_KINDS}
+        self.states = ()
+        self.barometer_datum = 0.0          # m: barometer height minus ellipsoidal, at the start
+        if barometer is not None:
+            self.states = (barometer_state(settings.barometer_bias_std,
+                                           settings.barometer_bias_corr_time),)
+            self._baro = self._barometer_means(barometer)
+            if start_geodetic is not None and self._baro[0].size:
+                self.barometer_datum = float(self._baro[1][0] - start_geodetic[2])
+                self._baro = (self._baro[0], self._baro[1] - self.barometer_datum, self._baro[2])
+        if magnetometer is not None:
+            if settings.magnetometer_date is None:
+                raise InputError("--magnetometer needs [magnetometer] date (YYYY-MM-DD) for the "
+                                 "World Magnetic Model's field")
+            self._mag = self._magnetometer_samples(magnetometer)
+            self._field = _FieldAlongTrack(settings.magnetometer_date, gnss, start_geodetic)
+
+    def _barometer_means(self, data):
+        """(time, height, sigma) of each BAROMETER_INTERVAL's mean reading."""
+        slot = np.floor((data.time - self.t_start) / BAROMETER_INTERVAL + 1e-9)
+        keep = data.time >= self.t_start - _TIME_EPS
+        slot, time, height = slot[keep], data.time[keep], data.height[keep]
+        if not slot.size:
+            return np.empty(0), np.empty(0), np.empty(0)
+        _, first, count = np.unique(slot, return_index=True, return_counts=True)
+        sums_t = np.add.reduceat(time, first)
+        sums_h = np.add.reduceat(height, first)
+        return (sums_t / count, sums_h / count,
+                self.settings.barometer_sigma / np.sqrt(count))
+
+    def _magnetometer_samples(self, data):
+        """(time, calibrated m_b (T)) of the last reading of each MAGNETOMETER_INTERVAL."""
+        keep = data.time >= self.t_start - _TIME_EPS
+        time, raw = data.time[keep], data.mag_b[keep]
+        slot = np.floor((time - self.t_start) / MAGNETOMETER_INTERVAL + 1e-9)
+        last = np.flatnonzero(np.append(np.diff(slot) != 0, True)) if slot.size else slot
+        last = last.astype(int)
+        s = self.settings
+        calibrated = (raw[last] - s.magnetometer_hard_iron_b) @ np.asarray(
+            s.magnetometer_soft_iron, float).T
+        return time[last], calibrated
+
+    def block(self, block) -> list:
+        """The measurements with time in (the previous block's end, this block's end]."""
+        lo, hi = self._cursor, float(block.time[-1])
+        self._cursor = max(lo, hi)
+        out = []
+        s = self.settings
+        if self.heading is not None:
+            h = self.heading
+            for i in _between(h.time, lo, hi):
+                out.append(DualAntennaHeading(
+                    float(h.time[i]), float(h.heading[i]), float(h.sigma_heading[i]),
+                    s.heading_baseline_b,
+                    None if h.pitch is None else float(h.pitch[i]),
+                    None if h.sigma_pitch is None else float(h.sigma_pitch[i]),
+                    index=int(h.rows[i]) if h.rows is not None else -1))
+        if self.barometer is not None:
+            time, height, sigma = self._baro
+            out += [BarometerHeight(float(time[i]), float(height[i]), float(sigma[i]))
+                    for i in _between(time, lo, hi)]
+        if self.magnetometer is not None:
+            time, m_b = self._mag
+            out += [MagneticHeading(float(time[i]), m_b[i], s.magnetometer_sigma,
+                                    self._field.at(float(time[i])))
+                    for i in _between(time, lo, hi)]
+        for m in out:
+            self.epochs[m.kind] += 1
+        out.sort(key=lambda m: m.time)
+        return out
+
+
+class _FieldAlongTrack:
+    """The field model's B_n (T, local NED) along the GNSS track (or at the start), evaluated
+    every FIELD_MODEL_SPACING s and interpolated: it changes by ~0.01 deg per km."""
+
+    def __init__(self, date, gnss, start_geodetic):
+        from .magnetic_field import FieldModel
+        model = FieldModel(date)
+        if gnss is not None and len(gnss.time):
+            knots = np.unique(np.concatenate((np.arange(gnss.time[0], gnss.time[-1],
+                                                        FIELD_MODEL_SPACING), [gnss.time[-1]])))
+            k = np.searchsorted(gnss.time, knots).clip(0, len(gnss.time) - 1)
+            self._time = gnss.time[k]
+            self._field = np.array([model.field_ned(gnss.lat[i], gnss.lon[i], gnss.height[i])
+                                    for i in k])
+        else:
+            lat, lon, h = start_geodetic
+            self._time = np.array([0.0])
+            self._field = model.field_ned(lat, lon, h)[None]
+
+    def at(self, t) -> np.ndarray:
+        return np.array([np.interp(t, self._time, self._field[:, i]) for i in range(3)])
+
+
+def _between(time, lo, hi):
+    return np.flatnonzero((time > lo + _TIME_EPS) & (time <= hi + _TIME_EPS))
+
