@@ -164,6 +164,20 @@ class InnovationTerms:
                            + rows.size * math.log(2.0 * math.pi))
         self.joint.append((float(event.get("time", math.nan)), term, rows.size))
 
+    def kind_figures(self) -> dict:
+        """{kind: (fixes, log L (nats), median NIS/dof, mean NIS/dof)} of each kind's own terms
+        (by_kind): log L = -1/2 sum (NIS + log det S + m log 2 pi) over that kind's blocks;
+        kinds without a term are left out."""
+        out = {}
+        for kind, terms in self.terms.items():
+            if not terms:
+                continue
+            nis, logdet, dof = (np.array(c, float) for c in zip(*terms))
+            log_l = -0.5 * float(np.sum(nis + logdet + dof * math.log(2.0 * math.pi)))
+            out[kind] = (len(terms), log_l, float(np.median(nis / dof)),
+                         float(np.mean(nis / dof)))
+        return out
+
 
 @dataclass
 class Line:
@@ -224,10 +238,14 @@ def parse_keys(items) -> list:
 
 class Fit:
     """The coordinate ascent of the module docstring on one log (datafiles.ImuData, datafiles.GnssData) from a
-    config document; `progress` a progress.Bar (or None)."""
+    config document; `progress` a progress.Bar (or None). With by_kind, each run's per-kind
+    figures (InnovationTerms.kind_figures) are kept in kind_figures, by the run's cache key."""
 
-    def __init__(self, document, imu, gnss, keys, source="config", progress=None):
+    def __init__(self, document, imu, gnss, keys, source="config", progress=None,
+                 by_kind=False):
         self.document, self.imu, self.gnss, self.source = document, imu, gnss, source
+        self.by_kind = by_kind
+        self.kind_figures = {}
         self.keys = list(keys)
         self.values = {k: figure_value(document, FIGURES[k]) for k in FIGURES}
         self.cache = {}
@@ -251,7 +269,7 @@ class Fit:
         key = tuple(sorted(values.items()))
         if key in self.cache:
             return self.cache[key]
-        hook = InnovationTerms(by_kind=False)
+        hook = InnovationTerms(by_kind=self.by_kind)
         try:
             config = parse_config(self.config_document(values), self.source)
             pipeline.navigate(config, self.imu, self.gnss, epoch_log=hook)
@@ -259,7 +277,10 @@ class Fit:
             if strict:
                 raise
             hook.joint = []
+            hook.terms = {kind: [] for kind, _ in KINDS}
         self.runs += 1
+        if self.by_kind:
+            self.kind_figures[key] = hook.kind_figures()
         if self.progress is not None:
             self.progress(1)
         times = np.array([round(t * 1e6) for t, _, _ in hook.joint], np.int64)
@@ -277,6 +298,12 @@ class Fit:
                           + (self.reference.size - np.count_nonzero(mine)) * terms[mine].mean())
         self.cache[key] = log_l
         return log_l
+
+    def kinds(self, values) -> dict:
+        """The per-kind figures (InnovationTerms.kind_figures) of the run with `values`, run
+        first if it was not (by_kind only)."""
+        self.log_likelihood(values)
+        return self.kind_figures.get(tuple(sorted(values.items())), {})
 
     def _candidate(self, key, value):
         values = dict(self.values, **{key: value})
