@@ -63,8 +63,8 @@ def _args(folder, *extra):
 
 
 def test_a_clean_log_has_no_finding(clean):
-    """Measured: peak +0.0013 +- 0.0027 s, 0.8 nats above the config's 0; median NIS/dof 0.82
-    and 0.75 (chi-square 0.79)."""
+    """Measured: peak +0.0017 +- 0.0039 s, 0.7 nats above the config's 0; median NIS/dof 0.87
+    and 0.80 (chi-square 0.79)."""
     code, out, err = _main(_args(clean))
     assert code == 0, err
     assert "no finding: the log agrees with the config" in out
@@ -76,8 +76,9 @@ def test_a_clean_log_has_no_finding(clean):
 
 def test_an_imu_clock_written_early_is_found_with_its_config_line(clean, tmp_path):
     """IMU time written 0.05 s early (IMU time + 0.05 = GNSS time): the peak is found within
-    10 ms and the config line says time_offset = 0.05 (measured +0.0513 +- 0.0027 s, 516 nats
-    above the config's 0). The JSON file holds the same figures."""
+    10 ms and the config line says time_offset = 0.05 within that (measured +0.0517 +- 0.0039
+    s, 270 nats above the config's 0: `time_offset = 0.052`). The JSON file holds the same
+    figures."""
     folder = _variant(clean, "early", lambda v: dict(v, time=v["time"] - CLOCK_OFFSET))
     out_json = tmp_path / "diagnosis.json"
     code, out, err = _main(_args(folder, "--json", out_json))
@@ -151,8 +152,8 @@ def test_bad_input_exits_2_with_one_line(clean, tmp_path, case):
 @pytest.mark.slow        # ~11 filter runs on the 549 s drive: ~25 s of CPU
 def test_rtklib_drive_time_offset_is_found_from_zero(tmp_path):
     """The shipped config with [imu] time_offset = 0: diagnose finds the shipped -0.08 s
-    within 10 ms (measured -0.0797 +- 0.0019 s with the shipped config itself) and prints its
-    config line."""
+    within 10 ms and prints its config line (measured -0.0796 +- 0.0020 s: `time_offset =
+    -0.08`; the same with the shipped config itself, default sweep)."""
     text = (RTKLIB / "config.toml").read_text()
     config = tmp_path / "config.toml"
     config.write_text(re.sub(r"(?m)^time_offset = -0\.08", "time_offset = 0.0", text))
