@@ -19,13 +19,15 @@ figure, its uncertainty where it has one, and the config line to write when the 
    the spacing where the parabola drops TARGET_DROP nats. The peak is the parabola's vertex t*,
    its interval t* +- sqrt(1.92 / c) with log L = L* - c (t - t*)^2 (the likelihood-ratio
    test's 95 % interval of one figure, 1.92 nats down). A finding when the config's value is
-   more than 1.92 nats below the peak and OFFSET_RESOLUTION away.
+   more than 1.92 nats below the peak and OFFSET_RESOLUTION away; a finding without a config
+   line when the sweep's best run is one of its ends (the peak may lie beyond).
 4. Noise figures: the median NIS/dof of the position and velocity innovations of the run with
    the config's figures (the same run), against chi-square's median/dof (0.79 for 3 dof);
    beyond a factor NIS_FAR either way, a hint to run `ins-gnss tune`.
 
-Checks 3 and 4 run the filter; they are left out when check 1 or 2 found a decisive mistake or
-the IMU's axes are wrong (the runs would only measure that). Sign convention throughout: IMU
+Checks 3 and 4 run the filter; they are left out when check 1 or 2 found a decisive mistake,
+the IMU's axes are wrong or the [initial] attitude yaw is 180 deg off (the runs, with the
+figures as given and a 5-deg yaw sigma, would only measure that). Sign convention throughout: IMU
 time + time_offset = GNSS time. The report is formatted by diagnose_report.py.
 """
 from __future__ import annotations
@@ -340,10 +342,10 @@ def time_offset_check(sweep: OffsetSweep, fixes: int) -> Check:
                 f"{sweep.peak:+.4f} +- {sweep.half_width:.4f} s off, not {sweep.configured:g} "
                 f"s ({drop:.1f} nats)", line))
     elif sweep.edge:
-        text = (f"log L is highest at the sweep's end, {sweep.best:g} s: widen it (--offsets)")
+        text = (f"log L is highest at the sweep's end, {sweep.best:g} s, and may rise beyond "
+                "it: widen the sweep (--offsets)")
         check.lines.append(text)
-        if best_log_l - sweep.configured_log_l >= LIKELIHOOD_INTERVAL:
-            check.findings.append(Finding("time_offset", text))
+        check.findings.append(Finding("time_offset", text))
     else:
         check.lines.append("no peak: the likelihood is flat around the sweep's best, the log "
                            "cannot tell the offset")

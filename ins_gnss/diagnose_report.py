@@ -83,6 +83,9 @@ def diagnose_log(document, imu, gnss, offsets=None, source="config", config_path
         report.skipped = "a decisive mistake above (the runs would only measure it)"
     elif any(f.check == "imu" for f in report.checks[0].findings):
         report.skipped = "the IMU axes above (the runs would only measure them)"
+    elif any(f.check == "heading" for f in report.checks[0].findings):
+        report.skipped = ("the [initial] attitude yaw above (the runs, with the figures as "
+                          "given, would only measure it)")
     if report.skipped is None:
         fit = tune.Fit(document, imu, gnss, ["time_offset"], source, progress, by_kind=True)
         if progress is not None:

@@ -112,6 +112,40 @@ def test_forward_left_up_axes_are_named(clean):
     assert "not run: the IMU axes above" in out
 
 
+def test_a_yaw_180_deg_off_and_a_gnss_outage(clean, tmp_path):
+    """The config's [initial] attitude yaw turned by 180 deg and 10 s of fixes deleted: the yaw
+    finding with the attitude line to write (the GNSS course's), the outage counted, and the
+    filter checks left out (with the figures as given the runs only measure the yaw)."""
+    folder = tmp_path / "yaw"
+    shutil.copytree(clean, folder)
+    text = (folder / "config.toml").read_text()
+    found = re.search(r"(?m)^attitude = \[([^\]]*)\]", text)
+    roll, pitch, yaw = (float(v) for v in found.group(1).split(","))
+    (folder / "config.toml").write_text(text.replace(
+        found.group(0), f"attitude = [{roll}, {pitch}, {(yaw + 180.0) % 360.0}]"))
+    lines = (folder / "gnss.csv").read_text().splitlines()
+    (folder / "gnss.csv").write_text("\n".join(lines[:100] + lines[120:]) + "\n")
+    code, out, err = _main(_args(folder, "--json", tmp_path / "d.json"))
+    assert code == 0, err
+    assert f"config: [initial] attitude = [{roll:g}, {pitch:g}, {yaw:g}]" in out
+    figures = json.loads((tmp_path / "d.json").read_text())
+    assert [f["check"] for f in figures["findings"]] == ["heading"]
+    assert figures["gnss"]["gaps"]["count"] == 1
+    assert 10.0 < figures["gnss"]["gaps"]["longest_s"] < 11.0
+    assert figures["time_offset"] is None and figures["runs"] == 0
+    assert "not run: the [initial] attitude yaw above" in out
+
+
+def test_a_sweep_that_ends_before_the_peak_says_so(clean):
+    """--offsets all below the true +0.05 s: log L is highest at the sweep's end (the config's
+    own 0 s, always run); a finding without a config line, never "no finding"."""
+    folder = _variant(clean, "early", lambda v: dict(v, time=v["time"] - CLOCK_OFFSET))
+    code, out, err = _main(_args(folder, "--offsets=-0.3,-0.2,-0.1"))
+    assert code == 0, err
+    assert "finding: log L is highest at the sweep's end, 0 s" in out
+    assert "config: [imu] time_offset" not in out and "no finding" not in out
+
+
 def test_the_offset_sweep_parses_and_refuses(tmp_path, clean):
     assert diagnose.parse_offsets("-0.1, 0,0.1") == [-0.1, 0.0, 0.1]
     for bad in ("0,0.1", "a,b,c", "0,1,20", "0,nan,1"):
