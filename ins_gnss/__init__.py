@@ -18,7 +18,7 @@ import importlib
 from pathlib import Path
 
 # public name -> the module that defines it (evaluate, simulate: the callable modules themselves)
-_PUBLIC = {"Navigator": "navigator", "InitialState": "navigator",
+_PUBLIC = {"Navigator": "navigator", "InitialState": "initial_state",
            "GnssObservation": "measurements.gnss", "load_config": "config", "read_imu": "datafiles",
            "read_gnss": "datafiles", "run_files": "pipeline", "evaluate": "evaluate",
            "simulate": "simulate"}

@@ -58,6 +58,16 @@ class ClosedLoopFilter:
         self.kf.x = self._x_zero
         self.kf.P = np.array(P0, dtype=float)
 
+    def copy(self) -> "ClosedLoopFilter":
+        """The same filter with a copy of P (filterpy's KalmanFilter copied shallowly: it
+        replaces its arrays, never writes into them; x stays the zero vector)."""
+        new = object.__new__(ClosedLoopFilter)         # copy.copy's result at a fifth of its cost
+        new.__dict__.update(self.__dict__)
+        kf = new.kf = object.__new__(type(self.kf))
+        kf.__dict__.update(self.kf.__dict__)
+        kf.P = self.kf.P.copy()
+        return new
+
     @property
     def P(self):
         return self.kf.P

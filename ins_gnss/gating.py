@@ -25,6 +25,7 @@ gate_recovery_time is coasted through.
 from __future__ import annotations
 
 import bisect
+import copy
 import collections
 from dataclasses import dataclass, field
 
@@ -111,14 +112,12 @@ class Gate:
         self.reanchors = 0
         self.hold_for_reanchor = False
 
-    def snapshot(self):
-        return ({k: s.copy() for k, s in self.kinds.items()}, self.scales.copy(),
-                self.track.copy(), self.reanchors, self.hold_for_reanchor)
-
-    def restore(self, snapshot):
-        kinds, scales, track, self.reanchors, self.hold_for_reanchor = snapshot
-        self.kinds = {k: s.copy() for k, s in kinds.items()}
-        self.scales, self.track = scales.copy(), track.copy()
+    def copy(self) -> "Gate":
+        """The same settings with a copy of the memory (what the engine's checkpoints keep)."""
+        new = copy.copy(self)
+        new.kinds = {k: s.copy() for k, s in self.kinds.items()}
+        new.scales, new.track = self.scales.copy(), self.track.copy()
+        return new
 
     def reset_kinds(self):
         """Forget every kind's run of rejections (after a re-anchor)."""

@@ -31,9 +31,7 @@ latest IMU sample by more than max_latency, or after finish().
 """
 from __future__ import annotations
 
-import bisect
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -41,66 +39,26 @@ from . import frames
 from . import error_model as em
 from . import imu_stream
 from .config import Config
+from .engine_state import Checkpoint, EngineState
 from .filter import ClosedLoopFilter
 from .gating import Gate
-from .limits import MAX_PLAUSIBLE_RATE, specific_force_verdict
-from .measurements.base import fingerprint
+from .initial_state import InitialState, initial_covariance, initial_nominal_state
+from .limits import MAX_PLAUSIBLE_RATE
 from .measurements.gnss import (GnssObservation, check_fixes, correlated_error_states,
                                 measurements_from, measurements_from_arrays)
+from .push_checks import (UNIT_CHECK_SAMPLES, UnitCheck, check_measurement,  # noqa: F401
+                          refuse_imu, refuse_rate)
 from .solution import Recorder, compact_index
-from .strapdown import NavState, Strapdown
-from .update_log import UpdateLog, UpdateRecord
-from .propagation import MAX_CHUNK_SAMPLES, OpenInterval, Propagation
+from .strapdown import Strapdown
+from .update_log import UpdateRecord
+from .propagation import MAX_CHUNK_SAMPLES, Propagation
 from .state_reads import StateReads
-from .replay import Checkpoint, Replay
+from .replay import Replay
 from .update_step import UpdateStep
 
 __all__ = ["Navigator", "InitialState", "GnssObservation", "UpdateRecord"]
 
-UNIT_CHECK_SAMPLES = 200       # pushed samples whose median |f| the units check reads (1-2 s)
 _TIME_EPS = 1e-9               # s: times closer than this are the same epoch
-
-
-@dataclass(frozen=True)
-class InitialState:
-    """Where the navigation starts: time (s), body position (deg, deg, m), local-NED velocity
-    (m/s), roll/pitch/yaw (rad) and 1-sigma values (m north/east/down, m/s, rad).
-
-    Parameters
-    ----------
-    time : float
-        s, on the GNSS clock: the state holds here (the first pushed IMU sample ends after it).
-    lat_deg, lon_deg, height : float
-        The IMU's geodetic position: deg, deg, m above the WGS-84 ellipsoid.
-    velocity_n : ndarray (3,)
-        Local north-east-down velocity, m/s.
-    attitude : ndarray (3,)
-        Roll, pitch, yaw of the body (x forward, y right, z down) in local NED, rad.
-    position_std, velocity_std, attitude_std : ndarray (3,)
-        1-sigma: m north/east/down, m/s, rad roll/pitch/yaw.
-    gyro_bias, accel_bias : ndarray (3,), optional
-        Initial estimates, rad/s and m/s^2 (default 0).
-    gyro_bias_std, accel_bias_std : ndarray (3,) or None, optional
-        Their 1-sigma; None takes the [imu] turn-on and instability figures.
-
-    Returns
-    -------
-    InitialState
-        A frozen record for Navigator(config, initial).
-    """
-    time: float
-    lat_deg: float
-    lon_deg: float
-    height: float
-    velocity_n: np.ndarray
-    attitude: np.ndarray
-    position_std: np.ndarray
-    velocity_std: np.ndarray
-    attitude_std: np.ndarray
-    gyro_bias: np.ndarray = field(default_factory=lambda: np.zeros(3))     # rad/s
-    accel_bias: np.ndarray = field(default_factory=lambda: np.zeros(3))    # m/s^2
-    gyro_bias_std: np.ndarray | None = None     # rad/s; None -> [imu] turn-on + instability
-    accel_bias_std: np.ndarray | None = None    # m/s^2; None -> [imu] turn-on + instability
 
 
 class Navigator(Replay, Propagation, UpdateStep, StateReads):
@@ -148,21 +106,11 @@ class Navigator(Replay, Propagation, UpdateStep, StateReads):
     `apply_imu_config`: True to push the IMU's own samples (its clock and axes, as in its
     file) and have [imu] time_offset and mounting applied here, as `ins-gnss run` applies them;
     `previous_imu_time` is then on the IMU's clock too.
-    `epoch_log(event)`: called with every final event, in the order the engine made them,
-    for a smoother (ins_gnss.smoother.EpochStore is one):
-      {"type": "propagate", "start", "times", "Phi", "Q", "P_start"}: P propagated from
-        `start` (the previous commit point, where P was P_start) over intervals ending at
-        times (m,); Phi, Q (m, n, n) composed from start (after a re-run for a late
-        measurement, one may start before the last one handed out, never after it);
-      {"type": "rows", "time", "C_b_t", "v_tb_t", "r_tb_t", "b_a", "b_g" (, "s_a", "s_g")}:
-        solution epochs (k,) and their nominal state before any update at their time, the
-        bias (and scale-factor) estimates (3,) they were mechanized with (after a re-run, rows
-        handed out already may come again, identical);
-      {"type": "widen", "time", "reason", "P"}: P set by hand to P (no dynamics), at an IMU
-        gap's end ("imu_gap") or before a gate recovery's update ("gate_recovery", "kind");
-      {"type": "update", "time", "P_prior", "P_post", "dx", "dz", "H", "R"}: the update
-        applied at time (the accepted measurements stacked, R as used), dx fed back into the
-        nominal state.
+    `epoch_log(event)`: called with every final event, in the order the engine made them, for
+    a smoother (smoother.EpochStore is one): the typed events of events.py (PropagateEvent,
+    RowsEvent, WidenEvent, UpdateEvent; each also reads as the mapping event["type"], ...).
+    After a re-run for a late measurement a "propagate" event may start before the last one
+    handed out (never after it), and "rows" handed out already may come again, identical.
     """
 
     def __init__(self, config: Config, initial: InitialState, frame=None,
@@ -195,87 +143,65 @@ class Navigator(Replay, Propagation, UpdateStep, StateReads):
         # the last one before it): cheap streaming, short re-runs
         self._checkpoint_spacing = 0.25 * self.max_latency
 
-        t0 = float(initial.time)
-        C_b_n = frames.euler_to_dcm(*initial.attitude)
-        C_n_t = frame.C_t_n(initial.lat_deg, initial.lon_deg).T
-        self._state = NavState(
-            time=t0, C_b_t=C_n_t @ C_b_n,
-            v_tb_t=C_n_t @ np.asarray(initial.velocity_n, float),
-            r_tb_t=frame.from_geodetic(initial.lat_deg, initial.lon_deg, initial.height),
-            b_a=np.array(initial.accel_bias, float), b_g=np.array(initial.gyro_bias, float),
-            aux={a.name: np.zeros(a.size) for a in self.layout.augmented})
-        P0 = self._initial_covariance(initial, C_n_t)
+        state, C_n_t = initial_nominal_state(initial, frame, self.layout)
+        P0 = initial_covariance(initial, self.layout, config.imu, C_n_t)
         self._prior_variance = np.diag(P0).copy()   # what a re-anchor widens back to
         # the robust update's weights go with the gate: gate_probability = 1 uses every fix
         # with its R as given
         self._robust = config.gate_probability < 1.0
-        self.filter = ClosedLoopFilter(P0, self.layout.consider)
-        self._t0 = t0
-        self._t_cov = t0                      # the time P is committed at
-        self._aux_time = t0                   # the time state.aux values hold at
-        self._open = OpenInterval(t0)
-        self._rates = (np.zeros(3), np.zeros(3))      # corrected omega_ib_b, f_ib_b of the last sample
-        self.strapdown._gravity = self.strapdown.gravity_linearization(self._state.r_tb_t)
-        self._relin_block = 0
+        t0 = self._t0 = state.time
+        raw_prev_time = float(t0 if previous_imu_time is None
+                              else previous_imu_time + self._time_offset)
+        # everything a re-run changes (engine_state.py): a checkpoint is its copy
+        self._engine = EngineState.at_start(
+            state, ClosedLoopFilter(P0, self.layout.consider),
+            self.strapdown.gravity_linearization(state.r_tb_t),
+            Gate(config.gate_probability, config.gate_recovery_time,
+                 config.gate_max_rejections, config.adaptive_noise), raw_prev_time)
         self.output_interval = output_interval
-        self._output_slot = -1.0
 
+        # the input side (INPUT_SIDE): what was pushed, what a re-run applies again
         self._raw = imu_stream.RawImu()
-        self._next_raw = 0
-        self._raw_prev_time = float(t0 if previous_imu_time is None
-                                    else previous_imu_time + self._time_offset)
-        self._latest_imu_time = self._raw_prev_time
+        self._latest_imu_time = raw_prev_time
         self._check_imu_units = bool(check_imu_units)
-        self._first_f = [] if check_imu_units else None   # |f_ib_b| (m/s^2) of the first
-                                                           # UNIT_CHECK_SAMPLES
-        self._intervals = imu_stream.NominalInterval()
-        self.gaps: list[tuple[float, float]] = []
-        self._pending_gaps: list[imu_stream.Gap] = []
-
-        self.gate = Gate(config.gate_probability, config.gate_recovery_time,
-                         config.gate_max_rejections, config.adaptive_noise)
-        self.updates = UpdateLog()            # per measurement (update_log.UpdateRecord)
-        self.recoveries = 0
+        self._units = UnitCheck() if check_imu_units else None
         self.duplicates = 0
-        self.numerical_refusals: list[tuple[float, str, str]] = []   # _update_safely
         self._pending: list[tuple[float, int, object]] = []     # (time, seq, measurement), sorted
         self._history: list[tuple[float, int, object]] = []     # applied, for re-runs
         self._fingerprints: dict = {}
         self._seq = 0
-        self._checkpoints: list[Checkpoint] = []
         self._finished = False
-
         self.recorder = (Recorder(len(compact_index(self.n_states)), self.layout.scale_factors,
                                   self.layout.misalignment_blocks)
                          if record else None)
         self._compact_index = compact_index(self.n_states)
         self._relinearized()
         self._epoch_log = epoch_log
-        self._log: list[tuple[float, dict]] = []
         self._log_done = -math.inf
         self._geodetic = (None, None)         # (the state, its lat, lon, h): the reads' cache
         self._preview = None                  # _read_state's side mechanization
-        self._checkpoints.append(self._snapshot(initial=True))
+        self._checkpoints = [Checkpoint.of(self._engine, initial=True)]
 
-    def _initial_covariance(self, initial: InitialState, C_n_t):
-        noise = self.config.imu
-        E = frames.euler_error_jacobian(*initial.attitude)
-        P0 = np.zeros((self.n_states, self.n_states))
-        P_psi_n = E @ np.diag(np.asarray(initial.attitude_std) ** 2) @ E.T
-        P0[em.PSI, em.PSI] = C_n_t @ P_psi_n @ C_n_t.T
-        P0[em.VEL, em.VEL] = C_n_t @ np.diag(np.asarray(initial.velocity_std) ** 2) @ C_n_t.T
-        P0[em.POS, em.POS] = C_n_t @ np.diag(np.asarray(initial.position_std) ** 2) @ C_n_t.T
-        # the bias sums turn-on + in-run (error_model: random walk from that variance)
-        ba_var = (np.full(3, noise.accel_bias_std ** 2 + noise.accel_bias_markov_std ** 2)
-                  if initial.accel_bias_std is None else np.asarray(initial.accel_bias_std) ** 2)
-        bg_var = (np.full(3, noise.gyro_bias_std ** 2 + noise.gyro_bias_markov_std ** 2)
-                  if initial.gyro_bias_std is None else np.asarray(initial.gyro_bias_std) ** 2)
-        P0[em.BA, em.BA] = np.diag(ba_var)
-        P0[em.BG, em.BG] = np.diag(bg_var)
-        if self.layout.scale_factors:
-            P0[em.SA, em.SA] = np.eye(3) * noise.accel_scale_factor_std ** 2
-            P0[em.SG, em.SG] = np.eye(3) * noise.gyro_scale_factor_std ** 2
-        return self.layout.initial_covariance_augmented(P0)
+    # what the run changes outside self._engine: the pushed input, the queue of measurements
+    # and what was applied (a re-run applies it again), the checkpoints, the handed-out log's
+    # horizon, the reads' caches and the constant parts of F and G (_relinearized, derived
+    # from the engine state's gravity); tests/unit/test_engine_state.py holds a run to it
+    INPUT_SIDE = frozenset({
+        "_engine", "_latest_imu_time", "_units", "duplicates", "_pending", "_history",
+        "_fingerprints", "_seq", "_checkpoints", "_finished", "_log_done", "_geodetic",
+        "_preview", "_F0", "_G0", "_G_iso", "_q_iso", "_G_iso_kept"})
+
+    updates = property(lambda self: self._engine.updates,
+                       doc="update_log.UpdateLog: one UpdateRecord per measurement.")
+    gaps = property(lambda self: self._engine.gaps,
+                    doc="(start, end) s of every bridged IMU gap.")
+    recoveries = property(lambda self: self._engine.recoveries, doc="Gate recoveries so far.")
+    numerical_refusals = property(lambda self: self._engine.numerical_refusals,
+                                  doc="(time, kind, reason) of the updates refused as they "
+                                      "failed numerically (_update_safely).")
+    gate = property(lambda self: self._engine.gate, doc="gating.Gate: the gate's memory.")
+    filter = property(lambda self: self._engine.filter,
+                      doc="filter.ClosedLoopFilter: filterpy's KalmanFilter, P.")
 
     # ---------------------------------------------------------------- input
     def push_imu(self, time, dtheta_b, dv_b):
@@ -283,7 +209,7 @@ class Navigator(Replay, Propagation, UpdateStep, StateReads):
         (the first one over (previous_imu_time, time]). ValueError for a value that is not
         finite, a time that does not increase, an angular rate beyond the file reader's bound
         (limits.MAX_PLAUSIBLE_RATE per axis), or a median specific force of the first
-        UNIT_CHECK_SAMPLES far from 1 g (_check_units). Time and axes are the IMU's own:
+        UNIT_CHECK_SAMPLES far from 1 g (push_checks). Time and axes are the IMU's own:
         [imu] time_offset and mounting are applied here (apply_imu_config)."""
         if self._C_imu_b is not None:
             dtheta_b = self._C_imu_b @ np.asarray(dtheta_b, float)
@@ -293,7 +219,7 @@ class Navigator(Replay, Propagation, UpdateStep, StateReads):
         row = (float(time) + self._time_offset, float(a0), float(a1), float(a2), float(b0),
                float(b1), float(b2))
         if not math.isfinite(row[0] + a0 + a1 + a2 + b0 + b1 + b2):      # NaN and inf propagate
-            self._refuse_imu(np.array([row[0]]), np.array([row[1:4]]), np.array([row[4:7]]))
+            refuse_imu(np.array([row[0]]), np.array([row[1:4]]), np.array([row[4:7]]))
         dt = row[0] - self._latest_imu_time
         if not dt > 0.0:
             raise ValueError(f"IMU time must increase strictly (got {row[0]!r} after "
@@ -302,9 +228,9 @@ class Navigator(Replay, Propagation, UpdateStep, StateReads):
             bound = MAX_PLAUSIBLE_RATE * dt
             if not (-bound <= row[1] <= bound and -bound <= row[2] <= bound
                     and -bound <= row[3] <= bound):
-                self._refuse_rate(np.array([row[0]]), np.array([row[1:4]]), np.array([dt]))
-            if self._first_f is not None:
-                self._check_units([math.sqrt(b0 * b0 + b1 * b1 + b2 * b2) / dt])
+                refuse_rate(np.array([row[0]]), np.array([row[1:4]]), np.array([dt]))
+            if self._units.pending:
+                self._units.add([math.sqrt(b0 * b0 + b1 * b1 + b2 * b2) / dt])
         self._raw.append(row)
         self._latest_imu_time = row[0]
         self._after_imu()
@@ -326,61 +252,25 @@ class Navigator(Replay, Propagation, UpdateStep, StateReads):
         if self._C_imu_b is not None:
             dtheta_b, dv_b = dtheta_b @ self._C_imu_b.T, dv_b @ self._C_imu_b.T
         if not (np.isfinite(time).all() and np.isfinite(dtheta_b).all() and np.isfinite(dv_b).all()):
-            self._refuse_imu(time, dtheta_b, dv_b)
+            refuse_imu(time, dtheta_b, dv_b)
         if not time[0] > self._latest_imu_time or np.any(np.diff(time) <= 0):
             raise ValueError(f"IMU time must increase strictly (got {float(time[0])!r} after "
                              f"{self._latest_imu_time!r})")
         if self._check_imu_units:
             dt = np.diff(time, prepend=self._latest_imu_time)
             if np.count_nonzero(np.abs(dtheta_b).max(axis=1) > MAX_PLAUSIBLE_RATE * dt):
-                self._refuse_rate(time, dtheta_b, dt)
-            if self._first_f is not None:
-                n = UNIT_CHECK_SAMPLES - len(self._first_f)
-                self._check_units(np.sqrt(np.einsum("ij,ij->i", dv_b[:n], dv_b[:n])) / dt[:n])
+                refuse_rate(time, dtheta_b, dt)
+            if self._units.pending:
+                n = self._units.wanted
+                self._units.add(np.sqrt(np.einsum("ij,ij->i", dv_b[:n], dv_b[:n])) / dt[:n])
         self._raw.extend(time, dtheta_b, dv_b)
         self._latest_imu_time = float(time[-1])
         self._after_imu()
 
-    @staticmethod
-    def _refuse_imu(time, dtheta_b, dv_b):
-        for name, values in (("time", time), ("dtheta_b", dtheta_b), ("dv_b", dv_b)):
-            bad = ~np.isfinite(values.reshape(len(time), -1)).all(axis=1)
-            if bad.any():
-                k = int(np.argmax(bad))
-                raise ValueError(f"IMU sample {k} (time {float(time[k])!r}): {name} is not "
-                                 f"finite ({np.asarray(values[k]).tolist()})")
-
-    def _check_units(self, f_norm):
-        """The IMU file reader's units check on the pushed samples: the median specific force of
-        the first UNIT_CHECK_SAMPLES lies within limits.PLAUSIBLE_SPECIFIC_FORCE (about 1 g for
-        any vehicle on Earth; limits.specific_force_verdict, as the reader's); ValueError (the
-        samples not taken) otherwise."""
-        first = self._first_f + [float(f) for f in f_norm]
-        if len(first) < UNIT_CHECK_SAMPLES:
-            self._first_f = first
-            return
-        median = float(np.median(first))
-        verdict = specific_force_verdict(median)
-        if verdict is not None:
-            raise ValueError(f"IMU samples 0-{UNIT_CHECK_SAMPLES - 1}: median specific force "
-                             f"{median:.4g} m/s^2 is {verdict[0]}, wrong dv_b (or f_ib_b) "
-                             f"units{verdict[1]}")
-        self._first_f = None
-
-    @staticmethod
-    def _refuse_rate(time, dtheta_b, dt):
-        rate = np.abs(dtheta_b) / dt[:, None]
-        k, axis = np.unravel_index(int(np.argmax(rate)), rate.shape)
-        raise ValueError(f"IMU sample {k} (time {float(time[k])!r}): dtheta_b[{axis}] is "
-                         f"{float(dtheta_b[k, axis]):.4g} rad over {float(dt[k]):.4g} s, an "
-                         f"angular rate of {float(rate[k, axis]):.4g} rad/s beyond "
-                         f"{MAX_PLAUSIBLE_RATE:g} rad/s (deg instead of rad, or rates given as "
-                         "increments?)")
-
     def _after_imu(self):
         if self._pending and self._pending[0][0] <= self._latest_imu_time + _TIME_EPS:
             self._process(self._due_stop())
-        elif self._raw.end - self._next_raw >= MAX_CHUNK_SAMPLES:
+        elif self._raw.end - self._engine.raw_index >= MAX_CHUNK_SAMPLES:
             self._process()
 
     def push_gnss(self, fix: GnssObservation):
@@ -446,64 +336,8 @@ class Navigator(Replay, Propagation, UpdateStep, StateReads):
 
     def _check(self, measurement):
         """ValueError for an invalid, too late or too early measurement (nothing is changed)."""
-        validate = getattr(measurement, "validate", None)
-        if validate is not None:
-            validate()
-        t = float(measurement.time)
-        if not math.isfinite(t):
-            raise ValueError(f"{measurement.kind} measurement: time must be finite, got {t!r}")
-        if t < self._t0 - _TIME_EPS:
-            raise ValueError(f"{measurement.kind} measurement at {t!r} is before the "
-                             f"navigation's start ({self._t0!r})")
-        late = self._latest_imu_time - t
-        if late > self.max_latency + _TIME_EPS and fingerprint(measurement) not in self._fingerprints:
-            raise ValueError(f"{measurement.kind} measurement at {t!r} is {late:.3f} s older than "
-                             f"the IMU data, more than [filter] max_latency = {self.max_latency} s")
-
-    def _push(self, measurements) -> bool:
-        """Queue checked measurements (one fix's parts together) and run once for them: a re-run
-        from before the earliest if the state has passed it, else the samples up to them if
-        the IMU data reach them. False if every one is an exact duplicate."""
-        entries = []
-        for measurement in measurements:
-            key = fingerprint(measurement)
-            if key in self._fingerprints:
-                continue
-            t = float(measurement.time)
-            self._fingerprints[key] = t
-            self._seq += 1
-            entries.append((t, self._seq, measurement))
-        if not entries:
-            return False
-        t = min(e[0] for e in entries)
-        if t < self._state.time - _TIME_EPS or (t <= self._state.time + _TIME_EPS
-                                                 and self._applied_at(self._state.time)):
-            self._rerun_from_before(t, entries)
-            return True
-        for entry in entries:
-            bisect.insort(self._pending, entry, key=lambda e: (e[0], e[1]))
-        if t <= self._latest_imu_time + _TIME_EPS:
-            self._process(self._due_stop())
-        return True
-
-    def _due_stop(self):
-        """The global index one past the sample that reaches the last pending measurement the
-        pushed samples reach (self._next_raw if none is due). Samples after it wait for what
-        needs them: a measurement pushed late for them then needs no re-run."""
-        k = bisect.bisect_right(self._pending, self._latest_imu_time + _TIME_EPS,
-                                key=lambda e: e[0])
-        return self._next_raw if k == 0 else self._stop_after(self._pending[k - 1][0])
-
-    def _stop_after(self, t):
-        """The global index one past the first pushed sample at or after time t (s), or one
-        past the last sample if none is."""
-        times = self._raw.times(self._next_raw, self._raw.end)
-        j = int(np.searchsorted(times, t - _TIME_EPS, side="left"))
-        return min(self._next_raw + j + 1, self._raw.end)
-
-    def _applied_at(self, t):
-        """Whether a measurement at time t has been applied already (a late one then joins it)."""
-        return bool(self._history) and abs(self._history[-1][0] - t) <= _TIME_EPS
+        check_measurement(measurement, self._t0, self._latest_imu_time, self.max_latency,
+                          self._fingerprints)
 
     # ---------------------------------------------------------------- checkpoints and re-runs
     def flush(self):
@@ -518,28 +352,3 @@ class Navigator(Replay, Propagation, UpdateStep, StateReads):
         self._finished = True
         self._emit_log()
 
-    def _log_event(self, t, event):
-        """Queue an epoch-log event until it is final (a re-run reproduces the ones handed out
-        already, which are not queued again)."""
-        if t > self._log_done:
-            self._log.append((t, event))
-
-    def _emit_log(self):
-        """Hand the final epoch-log events to epoch_log, oldest first."""
-        if self._epoch_log is None or not self._log:
-            return
-        horizon = self._final_horizon()
-        k = 0
-        while k < len(self._log) and self._log[k][0] < horizon:
-            self._epoch_log(self._log[k][1])
-            self._log_done = max(self._log_done, self._log[k][0])
-            k += 1
-        del self._log[:k]
-        for c in self._checkpoints:
-            c.n_log = max(0, c.n_log - k)
-
-    def _final_horizon(self):
-        """Rows and events earlier than this are final: no late measurement can change them."""
-        return math.inf if self._finished else self._latest_imu_time - self.max_latency
-
-    # ---------------------------------------------------------------- output (reads)

@@ -59,20 +59,20 @@ class Propagation:
         """Mechanize the pushed samples up to global index `stop` (all of them by default) and
         apply the measurements they reach; a checkpoint first, if the last is spacing old."""
         stop = self._raw.end if stop is None else stop
-        if self._next_raw == stop:
+        if self._engine.raw_index == stop:
             self._apply_due()
             return
-        if self._state.time - self._checkpoints[-1].time >= self._checkpoint_spacing:
+        if self._engine.nominal.time - self._checkpoints[-1].time >= self._checkpoint_spacing:
             self._prune()
-            self._checkpoints.append(self._snapshot())
-        rows = self._raw.rows(self._next_raw, stop)
-        first_index = self._next_raw
-        self._next_raw = stop
+            self._checkpoint()
+        rows = self._raw.rows(self._engine.raw_index, stop)
+        first_index = self._engine.raw_index
+        self._engine.raw_index = stop
         time, dtheta, dv = rows[:, 0], rows[:, 1:4], rows[:, 4:7]
-        dt_raw = _steps(self._raw_prev_time, time)
-        self._raw_prev_time = float(time[-1])
-        nominal = self._intervals.nominal(dt_raw, first_index)
-        state_time = self._state.time
+        dt_raw = _steps(self._engine.raw_prev_time, time)
+        self._engine.raw_prev_time = float(time[-1])
+        nominal = self._engine.intervals.nominal(dt_raw, first_index)
+        state_time = self._engine.nominal.time
         if time[0] - dt_raw[0] < state_time - _TIME_EPS:
             # samples before the start are skipped; one straddling it is cut to its part after
             after = time > state_time + _TIME_EPS
@@ -93,8 +93,8 @@ class Propagation:
         time, dtheta, dv, keep, gaps, gap_ends = imu_stream.bridge_gaps(
             time, dtheta, dv, dt_raw, nominal, history)
         for gap in gaps:
-            self.gaps.append((gap.start, gap.end))
-        self._pending_gaps.extend(gaps)
+            self._engine.gaps.append((gap.start, gap.end))
+        self._engine.pending_gaps.extend(gaps)
         keep &= self._output_mask(time)
         self._run(time, dtheta, dv, keep, gap_ends)
         self._emit_log()
@@ -106,7 +106,8 @@ class Propagation:
         the chunk limit ends a covariance interval."""
         self._apply_due()
         relin = np.floor((time - self._t0) / GRAVITY_RELINEARIZE_TIME + 1e-9)
-        relin_at = np.flatnonzero(_steps(self._relin_block, relin) > 0)    # first sample of each
+        # the first sample of each new relinearization block
+        relin_at = np.flatnonzero(_steps(self._engine.relin_block, relin) > 0)
         i, n, g, r = 0, len(time), 0, 0
         split_rate = None          # the rate before a sample split at a measurement (_vibration)
         while i < n:
@@ -127,7 +128,7 @@ class Propagation:
                 if abs(time[j] - t_meas) <= _TIME_EPS:
                     end, event = j + 1, True    # the measurement is at a sample: run through it
                 else:                           # inside sample j: split it at the measurement
-                    prior = time[j - 1] if j > i else self._state.time
+                    prior = time[j - 1] if j > i else self._engine.nominal.time
                     fraction = (t_meas - prior) / (time[j] - prior)
                     rate_before = self._mechanize(
                         np.concatenate((time[i:j], [t_meas])),
@@ -146,10 +147,11 @@ class Propagation:
             split_rate = None
             i = end
             if g < len(gap_ends) and gap_ends[g] == end - 1:
-                self._inflate_for_gap(self._pending_gaps.pop(0))
-            if relin[end - 1] > self._relin_block:
-                self._relin_block = int(relin[end - 1])
-                self.strapdown._gravity = self.strapdown.gravity_linearization(self._state.r_tb_t)
+                self._inflate_for_gap(self._engine.pending_gaps.pop(0))
+            if relin[end - 1] > self._engine.relin_block:
+                self._engine.relin_block = int(relin[end - 1])
+                self._engine.gravity = self.strapdown.gravity_linearization(
+                    self._engine.nominal.r_tb_t)
                 self._relinearized()
             self._apply_due()
 
@@ -159,8 +161,8 @@ class Propagation:
         if self.output_interval is None:
             return np.ones(len(time), bool)
         slot = np.floor((time - self._t0) / self.output_interval + 1e-9)
-        keep = _steps(self._output_slot, slot) > 0
-        self._output_slot = max(self._output_slot, float(slot[-1]))
+        keep = _steps(self._engine.output_slot, slot) > 0
+        self._engine.output_slot = max(self._engine.output_slot, float(slot[-1]))
         return keep
 
     # ---------------------------------------------------------------- measurement updates
@@ -168,7 +170,7 @@ class Propagation:
     def _interval_ends(self, time):
         """Indices of the samples that end a covariance interval: the first sample at or past
         covariance_interval after the previous interval's end (the open interval's start)."""
-        ends, t_ref, lo = [], self._open.t_start, 0
+        ends, t_ref, lo = [], self._engine.open.t_start, 0
         step = self._interval * (1.0 - 1e-9)
         if not time[-1] >= t_ref + step:          # no interval ends here (most fixes' chunks)
             return ends
@@ -184,7 +186,8 @@ class Propagation:
         scale factors G Q G^T does not depend on the attitude (C q I C^T = q I, each sensor's
         white noise being the same on its three axes), so it is kept whole (_G_iso, _q_iso:
         G Q G^T = _G_iso diag(_q_iso) _G_iso^T)."""
-        self._F0 = em.constant_part(self.layout, self.strapdown.omega_ie_t, self.strapdown._gravity[2])
+        self._F0 = em.constant_part(self.layout, self.strapdown.omega_ie_t,
+                                    self._engine.gravity[2])
         self._G0 = em.noise_constant_part(self.layout)
         if not self.layout.motion_coupled:
             G = em.noise_matrices(self.layout, np.eye(3)[None], constant=self._G0)[0]
@@ -199,18 +202,21 @@ class Propagation:
         close_at_end, the last sample ends one too), in one composed step. Returns the rate of
         the sample before the last one (for a sample split at a measurement, whose second part
         takes it as `previous_rate`: its rate change is the whole sample's, _vibration)."""
-        state = self._state
-        chunk = self.strapdown.mechanize(state, time, dtheta_b, dv_b, self.strapdown._gravity)
-        self._state = end_state(state, chunk)
+        state = self._engine.nominal
+        engine = self._engine
+        chunk = self.strapdown.mechanize(state, time, dtheta_b, dv_b, engine.gravity,
+                                         engine.previous_increments)
+        engine.previous_increments = chunk.previous
+        self._engine.nominal = end_state(state, chunk)
         if previous_rate is None:
-            previous_rate = self._rates[0]
+            previous_rate = self._engine.rates[0]
         rate_before_last = chunk.omega_ib_b[-2] if len(time) > 1 else previous_rate
-        self._rates = (chunk.omega_ib_b[-1], chunk.f_ib_b[-1])
+        self._engine.rates = (chunk.omega_ib_b[-1], chunk.f_ib_b[-1])
         kept = np.count_nonzero(keep)      # (ndarray.any costs 3x as much: every fix passes here)
         if self.recorder is not None and kept:
             self.recorder.add(time[keep], chunk.C_b_t[keep], chunk.v_tb_t[keep],
                               chunk.r_tb_t[keep], state.b_a, state.b_g, state.s_a, state.s_g,
-                              state.m_a, state.m_g, self.gate.hold_for_reanchor)
+                              state.m_a, state.m_g, self._engine.gate.hold_for_reanchor)
         if self._epoch_log is not None and kept:
             self._log_rows(time[keep], chunk.C_b_t[keep], chunk.v_tb_t[keep],
                            chunk.r_tb_t[keep], state)
@@ -225,7 +231,7 @@ class Propagation:
         if close_at_end and (not ends or ends[-1] != len(time) - 1):
             ends.append(len(time) - 1)
         ends = np.array(ends, dtype=np.intp)
-        op = self._open
+        op = self._engine.open
         scale_factors = self.layout.motion_coupled          # F needs the body-frame f, omega
         if ends.size == 0 or (ends.size == 1 and ends[0] == len(time) - 1):
             # every sample joins the open interval; the last one may close it (a measurement
@@ -265,7 +271,7 @@ class Propagation:
             vib_k[0] += op.vib_dt
         self._propagate(t_end, T, dv_k, C_k, f_k, w_k, state, vib_k)
         rest = slice(upto, None)
-        self._open = OpenInterval(
+        self._engine.open = OpenInterval(
             float(t_end[-1]), float(time[-1] - t_end[-1]), chunk.dv_t[rest].sum(axis=0),
             C_dt[rest].sum(axis=0), None if f_dt is None else f_dt[rest].sum(axis=0),
             None if w_dt is None else w_dt[rest].sum(axis=0),
@@ -297,14 +303,14 @@ class Propagation:
     def _close_open(self):
         """End the open covariance interval at the state's time (a measurement epoch, a gap's
         end, the end of the input)."""
-        op = self._open
+        op = self._engine.open
         if op.T <= 0.0:
             return
         one = lambda v: v[None]
-        self._propagate(np.array([self._state.time]), np.array([op.T]), one(op.dv_t),
-                        one(op.C_dt), one(op.f_dt), one(op.w_dt), self._state,
+        self._propagate(np.array([self._engine.nominal.time]), np.array([op.T]), one(op.dv_t),
+                        one(op.C_dt), one(op.f_dt), one(op.w_dt), self._engine.nominal,
                         self._open_vibration(op))
-        self._open = OpenInterval(self._state.time)
+        self._engine.open = OpenInterval(self._engine.nominal.time)
 
     def _open_vibration(self, op):
         """The open interval's vib_dt as the one-interval array _interval_matrices takes, or
@@ -374,37 +380,38 @@ class Propagation:
         covariance of the rows inside them, the log event."""
         Phi_0, Q_0 = self._interval_matrices(T, dv_t, C_dt, f_dt, w_dt, state, vib_dt)
         Q_0 = self._scaled_Q(Q_0)
-        P0 = self.filter.P
+        P0 = self._engine.filter.P
         if self._epoch_log is not None:
-            self._log_event(float(t_end[-1]), PropagateEvent(self._t_cov, t_end.copy(), Phi_0,
-                                                             Q_0, P0.copy()))
-        self.filter.predict(Phi_0[-1], Q_0[-1])
+            self._log_event(float(t_end[-1]), PropagateEvent(self._engine.t_cov, t_end.copy(),
+                                                             Phi_0, Q_0, P0.copy()))
+        self._engine.filter.predict(Phi_0[-1], Q_0[-1])
         if self.recorder is not None:
             index = self._compact_index
-            ends = self.filter.P.ravel()[index][None]      # P at the last end: the filter's
-            if len(T) > 1:                                 # at the others: Phi_0k P0 Phi_0k^T + Q_0k
+            # P at the last end: the filter's; at the others: Phi_0k P0 Phi_0k^T + Q_0k
+            ends = self._engine.filter.P.ravel()[index][None]
+            if len(T) > 1:
                 P_k = Phi_0[:-1] @ P0 @ np.swapaxes(Phi_0[:-1], 1, 2) + Q_0[:-1]
                 P_k = 0.5 * (P_k + np.swapaxes(P_k, 1, 2))
                 ends = np.vstack((P_k.reshape(len(T) - 1, -1)[:, index], ends))
-            self.recorder.fill(self._t_cov, P0.ravel()[index], t_end, ends)
-        self._t_cov = float(t_end[-1])
+            self.recorder.fill(self._engine.t_cov, P0.ravel()[index], t_end, ends)
+        self._engine.t_cov = float(t_end[-1])
 
     def _covariance_now(self):
         """P at the state's time: the committed P propagated over the open interval (a copy)."""
-        op = self._open
+        op = self._engine.open
         if op.T <= 0.0:
-            return self.filter.P.copy()
+            return self._engine.filter.P.copy()
         one = lambda v: v[None]
         Phi_0, Q_0 = self._interval_matrices(np.array([op.T]), one(op.dv_t), one(op.C_dt),
-                                             one(op.f_dt), one(op.w_dt), self._state,
+                                             one(op.f_dt), one(op.w_dt), self._engine.nominal,
                                              self._open_vibration(op))
-        P = Phi_0[0] @ self.filter.P @ Phi_0[0].T + self._scaled_Q(Q_0)[0]
+        P = Phi_0[0] @ self._engine.filter.P @ Phi_0[0].T + self._scaled_Q(Q_0)[0]
         return 0.5 * (P + P.T)
 
     def _scaled_Q(self, Q):
         """Q (m, n, n) with the IMU's states' block times the learnt process-noise scale
         (adaptive.py; the augmented states, e.g. the fixes' correlated error, keep theirs)."""
-        alpha = self.gate.scales.alpha
+        alpha = self._engine.gate.scales.alpha
         if alpha == 1.0:
             return Q
         Q = Q.copy()
@@ -420,17 +427,17 @@ class Propagation:
         # over it (the bridge holds one rate: its angle error grows as accel T^2 / 2)
         omega_T = np.maximum(gap.omega_std, imu_stream.ANGULAR_ACCEL_ALLOWANCE * T / 2.0) * T
         f_T = np.maximum(gap.f_std, imu_stream.JERK_ALLOWANCE * T / 2.0) * T
-        C = self._state.C_b_t
-        P = self.filter.P.copy()
+        C = self._engine.nominal.C_b_t
+        P = self._engine.filter.P.copy()
         P[em.PSI, em.PSI] += (C * omega_T ** 2) @ C.T
         P[em.VEL, em.VEL] += (C * f_T ** 2) @ C.T
         P[em.POS, em.POS] += (C * (f_T * T / 2.0) ** 2) @ C.T
-        self.filter.P = P
+        self._engine.filter.P = P
         if T > self.config.max_imu_gap:
             # past [imu] max_gap the bridge is not trusted: the fixes from here on are held
             # until they show where the INS is (a re-anchor, reanchor.py), the yaw with them;
             # those held inside the gap judged the bridge, not the INS, and are forgotten
-            self.gate.hold_for_reanchor = True
-            self.gate.track.restart(self._state.time)
+            self._engine.gate.hold_for_reanchor = True
+            self._engine.gate.track.restart(self._engine.nominal.time)
         if self._epoch_log is not None:
-            self._log_event(self._t_cov, WidenEvent(self._t_cov, "imu_gap", P.copy()))
+            self._log_event(self._engine.t_cov, WidenEvent(self._engine.t_cov, "imu_gap", P.copy()))

@@ -6,82 +6,32 @@ the solution of pushing in time order. A mixin of navigator.Navigator.
 from __future__ import annotations
 
 import bisect
-from dataclasses import dataclass
+import math
 
 import numpy as np
 
 from . import imu_stream
-from .propagation import OpenInterval
-from .strapdown import NavState
+from .engine_state import Checkpoint
+from .measurements.base import fingerprint
 
 
 _TIME_EPS = 1e-9               # s: times closer than this are the same epoch
 
 
-@dataclass
-class Checkpoint:
-    """Everything a re-run from this point needs (see Navigator._restore)."""
-    time: float
-    initial: bool
-    raw_index: int
-    raw_prev_time: float
-    state: NavState
-    P: np.ndarray
-    t_cov: float
-    open: OpenInterval
-    prev_increments: tuple
-    gravity: tuple
-    relin_block: int
-    output_slot: float
-    intervals: imu_stream.NominalInterval
-    gate: dict
-    recoveries: int
-    n_updates: int
-    n_gaps: int
-    pending_gaps: list
-    aux_time: float
-    rates: tuple
-    n_log: int
-
-
 class Replay:
     """Checkpoints and re-runs (module docstring)."""
 
-    def _snapshot(self, initial=False) -> Checkpoint:
-        sd = self.strapdown
-        prev = (None if sd.prev_dtheta_b is None else sd.prev_dtheta_b.copy(),
-                None if sd.prev_dv_b is None else sd.prev_dv_b.copy())
-        return Checkpoint(
-            time=self._state.time, initial=initial, raw_index=self._next_raw,
-            raw_prev_time=self._raw_prev_time, state=self._state.copy(), P=self.filter.P.copy(),
-            t_cov=self._t_cov, open=self._open.copy(), prev_increments=prev, gravity=sd._gravity,
-            relin_block=self._relin_block,
-            output_slot=self._output_slot, intervals=self._intervals.copy(),
-            gate=self.gate.snapshot(), recoveries=self.recoveries, n_updates=len(self.updates),
-            n_gaps=len(self.gaps), pending_gaps=list(self._pending_gaps),
-            aux_time=self._aux_time, rates=self._rates, n_log=len(self._log))
+    def _checkpoint(self):
+        """Keep a copy of the engine state (a checkpoint) at the state's time."""
+        self._checkpoints.append(Checkpoint.of(self._engine))
 
     def _restore(self, c: Checkpoint):
-        self._next_raw, self._raw_prev_time = c.raw_index, c.raw_prev_time
-        self._state = c.state.copy()
-        self.filter.P = c.P
-        self._t_cov, self._open = c.t_cov, c.open.copy()
-        sd = self.strapdown
-        sd.prev_dtheta_b, sd.prev_dv_b = (None if v is None else v.copy() for v in c.prev_increments)
-        sd._gravity = c.gravity
-        self._relin_block, self._output_slot = c.relin_block, c.output_slot
-        self._intervals = c.intervals.copy()
-        self.gate.restore(c.gate)
-        self.recoveries = c.recoveries
-        del self.updates[c.n_updates:]
-        self.numerical_refusals = [r for r in self.numerical_refusals if r[0] <= c.time]
-        del self.gaps[c.n_gaps:]
-        self._pending_gaps = list(c.pending_gaps)
-        self._aux_time, self._rates = c.aux_time, c.rates
-        del self._log[c.n_log:]
+        """Go back to checkpoint c: its engine state (a copy, the append-only logs cut back to
+        its marks), the recorder's rows after it forgotten."""
+        self._engine = c.restored()
         if self.recorder is not None:
             self.recorder.truncate_after(c.time)       # rows of samples mechanized after c
-            self.recorder.unfill_after(c.t_cov)        # rows whose interval had not closed at c
+            self.recorder.unfill_after(c.state.t_cov)  # rows whose interval had not closed at c
         self._relinearized()
 
     def _rerun_from_before(self, t, entries):
@@ -108,11 +58,11 @@ class Replay:
         so that a re-run leaves checkpoints behind it as the first run did. In one step every
         checkpoint after the restored one would be gone, and the next late measurement would
         re-run from that one again, over a span that grows with every measurement."""
-        while self._next_raw < stop:
-            step = int(np.searchsorted(self._raw.times(self._next_raw, stop),
-                                       self._state.time + self._checkpoint_spacing,
+        while self._engine.raw_index < stop:
+            step = int(np.searchsorted(self._raw.times(self._engine.raw_index, stop),
+                                       self._engine.nominal.time + self._checkpoint_spacing,
                                        side="right"))
-            self._process(self._next_raw + max(step, 1))
+            self._process(self._engine.raw_index + max(step, 1))
         self._process(stop)
 
     def _prune(self):
@@ -129,9 +79,76 @@ class Replay:
         if not oldest.initial:
             cut = bisect.bisect_right(self._history, oldest.time + _TIME_EPS, key=lambda e: e[0])
             del self._history[:cut]
-            self._raw.drop_before(oldest.raw_index - imu_stream.RATE_MEMORY - 1)
+            self._raw.drop_before(oldest.state.raw_index - imu_stream.RATE_MEMORY - 1)
         if len(self._fingerprints) > 64:
             self._fingerprints = {k: v for k, v in self._fingerprints.items()
                                   if v >= oldest.time - self.max_latency - 1.0}
 
-    # ---------------------------------------------------------------- processing
+    # ---------------------------------------------------------------- the queue
+    def _push(self, measurements) -> bool:
+        """Queue checked measurements (one fix's parts together) and run once for them: a re-run
+        from before the earliest if the state has passed it, else the samples up to them if
+        the IMU data reach them. False if every one is an exact duplicate."""
+        entries = []
+        for measurement in measurements:
+            key = fingerprint(measurement)
+            if key in self._fingerprints:
+                continue
+            t = float(measurement.time)
+            self._fingerprints[key] = t
+            self._seq += 1
+            entries.append((t, self._seq, measurement))
+        if not entries:
+            return False
+        t = min(e[0] for e in entries)
+        if t < self._engine.nominal.time - _TIME_EPS or (t <= self._engine.nominal.time + _TIME_EPS
+                                                 and self._applied_at(self._engine.nominal.time)):
+            self._rerun_from_before(t, entries)
+            return True
+        for entry in entries:
+            bisect.insort(self._pending, entry, key=lambda e: (e[0], e[1]))
+        if t <= self._latest_imu_time + _TIME_EPS:
+            self._process(self._due_stop())
+        return True
+
+    def _due_stop(self):
+        """The global index one past the sample that reaches the last pending measurement the
+        pushed samples reach (self._engine.raw_index if none is due). Samples after it wait for what
+        needs them: a measurement pushed late for them then needs no re-run."""
+        k = bisect.bisect_right(self._pending, self._latest_imu_time + _TIME_EPS,
+                                key=lambda e: e[0])
+        return self._engine.raw_index if k == 0 else self._stop_after(self._pending[k - 1][0])
+
+    def _stop_after(self, t):
+        """The global index one past the first pushed sample at or after time t (s), or one
+        past the last sample if none is."""
+        times = self._raw.times(self._engine.raw_index, self._raw.end)
+        j = int(np.searchsorted(times, t - _TIME_EPS, side="left"))
+        return min(self._engine.raw_index + j + 1, self._raw.end)
+
+    def _applied_at(self, t):
+        """Whether a measurement at time t has been applied already (a late one then joins it)."""
+        return bool(self._history) and abs(self._history[-1][0] - t) <= _TIME_EPS
+
+    # ---------------------------------------------------------------- the epoch log
+    def _log_event(self, t, event):
+        """Queue an epoch-log event until it is final (a re-run reproduces the ones handed out
+        already, which are not queued again)."""
+        if t > self._log_done:
+            self._engine.log.append((t, event))
+
+    def _emit_log(self):
+        """Hand the final epoch-log events to epoch_log, oldest first."""
+        if self._epoch_log is None or not self._engine.log:
+            return
+        horizon = self._final_horizon()
+        k = 0
+        while k < len(self._engine.log) and self._engine.log[k][0] < horizon:
+            self._epoch_log(self._engine.log[k][1])
+            self._log_done = max(self._log_done, self._engine.log[k][0])
+            k += 1
+        self._engine.log.drop_front(k)
+
+    def _final_horizon(self):
+        """Rows and events earlier than this are final: no late measurement can change them."""
+        return math.inf if self._finished else self._latest_imu_time - self.max_latency

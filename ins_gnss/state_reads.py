@@ -29,37 +29,32 @@ class StateReads:
         moved), they are processed. The preview uses the committed gravity linearization (a
         relinearization in between moves it by far less than a millimetre)."""
         end = self._raw.end
-        if self._next_raw == end:
+        if self._engine.raw_index == end:
             self._process()
-            return self._state
+            return self._engine.nominal
         preview = self._preview
-        if preview is not None and preview[0] is self._state and preview[1] == end:
+        if preview is not None and preview[0] is self._engine.nominal and preview[1] == end:
             return preview[2]
-        nominal = self._intervals.previous_block
-        if (nominal is None or self._raw_prev_time < self._state.time - _TIME_EPS
+        nominal = self._engine.intervals.previous_block
+        if (nominal is None or self._engine.raw_prev_time < self._engine.nominal.time - _TIME_EPS
                 or (self._pending and self._pending[0][0] <= self._latest_imu_time + _TIME_EPS)):
             self._process()
-            return self._state
-        sd = self.strapdown
-        if preview is not None and preview[0] is self._state and preview[1] < end:
-            _, start, state, prev_time, history = preview
+            return self._engine.nominal
+        engine = self._engine
+        if preview is not None and preview[0] is engine.nominal and preview[1] < end:
+            _, start, state, prev_time, previous = preview
         else:
-            start, state, prev_time = self._next_raw, self._state, self._raw_prev_time
-            history = (sd.prev_dtheta_b, sd.prev_dv_b)
+            start, state, prev_time = engine.raw_index, engine.nominal, engine.raw_prev_time
+            previous = engine.previous_increments
         rows = self._raw.rows(start, end)
         time = rows[:, 0]
         if np.any(_steps(prev_time, time) > 2.0 * nominal):
             self._process()
-            return self._state
-        kept = sd.prev_dtheta_b, sd.prev_dv_b
-        sd.prev_dtheta_b, sd.prev_dv_b = history
-        try:
-            chunk = sd.mechanize(state, time, rows[:, 1:4], rows[:, 4:7], sd._gravity)
-            history = (sd.prev_dtheta_b, sd.prev_dv_b)
-        finally:
-            sd.prev_dtheta_b, sd.prev_dv_b = kept
+            return self._engine.nominal
+        chunk = self.strapdown.mechanize(state, time, rows[:, 1:4], rows[:, 4:7], engine.gravity,
+                                         previous)
         state = end_state(state, chunk)
-        self._preview = (self._state, end, state, float(time[-1]), history)
+        self._preview = (engine.nominal, end, state, float(time[-1]), chunk.previous)
         return state
 
     @property
@@ -103,33 +98,34 @@ class StateReads:
     def gyro_bias(self):
         """Current gyro bias estimate (rad/s), body axes."""
         self._process()
-        return self._state.b_g.copy()
+        return self._engine.nominal.b_g.copy()
 
     @property
     def accel_bias(self):
         """Current accelerometer bias estimate (m/s^2), body axes."""
         self._process()
-        return self._state.b_a.copy()
+        return self._engine.nominal.b_a.copy()
 
     @property
     def scale_factors(self):
         """Current (accelerometer, gyro) scale-factor estimates (dimensionless), body axes."""
         self._process()
-        return self._state.s_a.copy(), self._state.s_g.copy()
+        return self._engine.nominal.s_a.copy(), self._engine.nominal.s_g.copy()
 
     @property
     def misalignment(self):
         """Current (accelerometer, gyro) misalignment estimates M^_a, M^_g (3, 3, dimensionless
         ~ rad, zero diagonal): zero unless misalignment states are estimated."""
         self._process()
-        return (em.misalignment_matrix(self._state.m_a), em.misalignment_matrix(self._state.m_g))
+        s = self._engine.nominal
+        return em.misalignment_matrix(s.m_a), em.misalignment_matrix(s.m_g)
 
     @property
     def std(self):
         """1-sigma values in user frames: dict of arrays (m NED, m/s NED, deg roll/pitch/yaw,
         rad/s and m/s^2 for the biases)."""
         self._process()
-        s = self._state
+        s = self._engine.nominal
         data = {"time": np.array([s.time]), "C_b_t": s.C_b_t[None], "v_tb_t": s.v_tb_t[None],
                 "r_tb_t": s.r_tb_t[None], "b_a": s.b_a[None], "b_g": s.b_g[None],
                 "P_compact": compact_covariance(self._covariance_now())[None]}

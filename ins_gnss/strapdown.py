@@ -35,9 +35,6 @@ import numpy as np
 
 from . import error_model, frames, kernels
 
-GRAVITY_RELINEARIZE_DISTANCE = 100.0   # m: beyond this from r_ref the quadratic term of the
-                                       # gravity linearization would exceed ~1e-8 m/s^2
-
 
 @dataclass
 class NavState:
@@ -113,38 +110,36 @@ class ChunkResult:
     dv_t: np.ndarray          # (n, 3) specific-force velocity increment in t, C f dt (m/s)
     omega_ib_b: np.ndarray    # (n, 3) corrected mean angular rate per interval (rad/s)
     f_ib_b: np.ndarray | None = None   # (n, 3) corrected mean specific force per interval (m/s^2)
+    previous: tuple | None = None      # the last sample's corrected (dtheta_b (rad), dv_b (m/s)):
+                                       # the next chunk's coning and sculling memory
 
 
 class Strapdown:
     """Mechanizes chunks of IMU increments in the t frame of `frame` (a frames.TangentialFrame).
 
-    Keeps the previous bias-corrected increments for the coning and sculling terms across chunks.
+    Stateless but for the frame's constants: what carries from one chunk to the next (the
+    previous sample's increments for the coning and sculling terms, the gravity linearization)
+    goes in with each call and comes out in its ChunkResult; the Navigator keeps both in its
+    engine state (engine_state.EngineState), so that a checkpoint copies them with the rest.
     """
 
     def __init__(self, frame: frames.TangentialFrame):
         self.frame = frame
         self.omega_ie_t = frame.omega_ie_t
-        self._Omega_ie_t = frames.skew(self.omega_ie_t)
-        self.prev_dtheta_b = None
-        self.prev_dv_b = None
-        self._gravity = None
-        self._packed_gravity = (None, None)     # (the linearization, its kernel buffer)
 
-    def reset_history(self):
-        """Forget the previous increments (after a gap, coning/sculling must not span it)."""
-        self.prev_dtheta_b = None
-        self.prev_dv_b = None
-
-    def mechanize(self, state: NavState, time, dtheta_b, dv_b, gravity=None) -> ChunkResult:
+    def mechanize(self, state: NavState, time, dtheta_b, dv_b, gravity=None,
+                  previous=None) -> ChunkResult:
         """Propagate `state` through n IMU intervals ending at `time` (n,), increments (n, 3).
 
-        `gravity` = (r_ref, g_ref, Gamma) linearization; by default the cached one, renewed
-        when the state is more than GRAVITY_RELINEARIZE_DISTANCE from its r_ref.
-        Returns the per-sample states; `state` itself is not modified (kernels.mechanize:
-        the equations of the module docstring, sample by sample).
+        `gravity` = (r_ref, g_ref, Gamma) linearization (gravity_linearization); by default the
+        one at the state's position. `previous`: the corrected increments (dtheta_b, dv_b) of
+        the sample before the first (the last chunk's ChunkResult.previous), or None (the first
+        sample has no coning or sculling term). Returns the per-sample states and the memory
+        for the next chunk; `state` itself is not modified (kernels.mechanize: the equations of
+        the module docstring, sample by sample).
         """
         if gravity is None:
-            gravity = self.gravity_near(state.r_tb_t)
+            gravity = self.gravity_linearization(state.r_tb_t)
         time = np.ascontiguousarray(time, dtype=float)
         n = len(time)
         packed = np.concatenate(((state.time,), state.C_b_t.ravel(), state.v_tb_t,
@@ -156,28 +151,17 @@ class Strapdown:
             dtheta_b, dv_b = np.asarray(dtheta_b, float) @ D_g.T, np.asarray(dv_b, float) @ D_a.T
             packed[16:19], packed[19:22] = D_a @ state.b_a, D_g @ state.b_g
             packed[22:28] = 0.0
-        history = (np.zeros(kernels.HISTORY_LEN) if self.prev_dtheta_b is None else
-                   np.concatenate(((1.0,), self.prev_dtheta_b, self.prev_dv_b)))
-        if self._packed_gravity[0] is not gravity:          # packed once per linearization
-            r_ref, g_ref, Gamma = gravity
-            self._packed_gravity = (gravity, np.concatenate((self.omega_ie_t, r_ref, g_ref,
-                                                             np.ravel(Gamma))))
-        grav = self._packed_gravity[1]
+        history = (np.zeros(kernels.HISTORY_LEN) if previous is None else
+                   np.concatenate(((1.0,), previous[0], previous[1])))
+        r_ref, g_ref, Gamma = gravity
+        grav = np.concatenate((self.omega_ie_t, r_ref, g_ref, np.ravel(Gamma)))
         C_b_t = np.empty((n, 3, 3))
         v, r, dv_t, omega, f = (np.empty((n, 3)) for _ in range(5))
         kernels.mechanize(time, np.ascontiguousarray(dtheta_b, dtype=float),
                           np.ascontiguousarray(dv_b, dtype=float), packed, history, grav,
                           C_b_t, v, r, dv_t, omega, f)
-        self.prev_dtheta_b, self.prev_dv_b = history[1:4], history[4:7]
         return ChunkResult(time=time, C_b_t=C_b_t, v_tb_t=v, r_tb_t=r, dv_t=dv_t,
-                           omega_ib_b=omega, f_ib_b=f)
-
-    def gravity_near(self, r_tb_t):
-        """The cached gravity linearization, renewed if r_tb_t is far from its reference."""
-        cached = self._gravity
-        if cached is None or np.sum((r_tb_t - cached[0]) ** 2) > GRAVITY_RELINEARIZE_DISTANCE ** 2:
-            cached = self._gravity = self.gravity_linearization(r_tb_t)
-        return cached
+                           omega_ib_b=omega, f_ib_b=f, previous=(history[1:4], history[4:7]))
 
     def gravity_linearization(self, r_tb_t):
         """(r_ref, g_b_t(r_ref), Gamma(r_ref)) for the chunk's gravity model (m, m/s^2, 1/s^2)."""

@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from . import error_model as em
+from .engine_state import Checkpoint
 from .events import UpdateEvent, WidenEvent
 from .filter import solve
 from .gating import ACCEPT, RECOVER, REJECT, huber_limit
@@ -30,7 +31,7 @@ class UpdateStep:
 
     def _apply_due(self):
         """Apply the pending measurements at the state's time (one epoch, one filter update)."""
-        t_state = self._state.time
+        t_state = self._engine.nominal.time
         if not self._pending or self._pending[0][0] > t_state + _TIME_EPS:
             return
         batch = []
@@ -40,43 +41,40 @@ class UpdateStep:
         self._update_safely([e[2] for e in batch])
         self._history.extend(batch)
         if self.recorder is not None:
-            self.recorder.replace_last(self._state, self.filter.P.ravel()[self._compact_index],
-                                       self.gate.hold_for_reanchor)
+            self.recorder.replace_last(self._engine.nominal,
+                                       self._engine.filter.P.ravel()[self._compact_index],
+                                       self._engine.gate.hold_for_reanchor)
 
     def _update_safely(self, measurements):
         """_update, or where it fails numerically (a singular innovation covariance, a
         non-finite state or P after it) the state, P, the gate's memory and the logs as they
-        were before it, each measurement recorded as refused (nis nan) and the reason kept in
+        were before it (the engine state restored from a copy taken before it, as a
+        checkpoint is), each measurement recorded as refused (nis nan) and the reason kept in
         `numerical_refusals` (time, kind, reason): the run goes on without them."""
-        saved = (self._state, self.filter.P.copy(), self.gate.snapshot(), len(self.updates),
-                 len(self._log), self.recoveries, self._aux_time)
+        saved = Checkpoint.of(self._engine)
         try:
             self._update(measurements)
-            s = self._state
-            if not (np.isfinite(self.filter.P).all() and np.isfinite(s.C_b_t).all()
+            s = self._engine.nominal
+            if not (np.isfinite(self._engine.filter.P).all() and np.isfinite(s.C_b_t).all()
                     and np.isfinite(s.v_tb_t).all() and np.isfinite(s.r_tb_t).all()):
                 raise np.linalg.LinAlgError("the update gave a non-finite state or covariance")
         except np.linalg.LinAlgError as error:
-            (self._state, P, gate, n_updates, n_log, self.recoveries,
-             self._aux_time) = saved
-            self.filter.P = P
-            self.gate.restore(gate)
-            del self.updates[n_updates:]
-            del self._log[n_log:]
-            t = self._state.time
+            self._engine = saved.restored()
+            t = self._engine.nominal.time
             for m in measurements:
                 size = getattr(m, "size", 3)
-                self.updates.append(t, getattr(m, "index", -1), math.nan, size,
-                                    np.full(size, math.nan), False, False, 1.0,
-                                    getattr(m, "kind", ""), self.gate.scales.alpha, 1.0)
-                self.numerical_refusals.append((t, getattr(m, "kind", ""), str(error)))
+                self._engine.updates.append(t, getattr(m, "index", -1), math.nan, size,
+                                            np.full(size, math.nan), False, False, 1.0,
+                                            getattr(m, "kind", ""),
+                                            self._engine.gate.scales.alpha, 1.0)
+                self._engine.numerical_refusals.append((t, getattr(m, "kind", ""), str(error)))
 
     def _aux_now(self, t):
         """The augmented states' nominal values at t (Gauss-Markov means decay as exp(-dt/tau))."""
-        aux = self._state.aux
-        if not aux or t == self._aux_time:
+        aux = self._engine.nominal.aux
+        if not aux or t == self._engine.aux_time:
             return aux
-        dt = t - self._aux_time
+        dt = t - self._engine.aux_time
         return {a.name: aux[a.name] * math.exp(-dt * a.decay_rate) for a in self.layout.augmented}
 
     def _update(self, measurements):
@@ -85,26 +83,28 @@ class UpdateStep:
         down-weight the large accepted ones (robust update), re-anchor on the fixes when they
         agree with each other but not with the INS (reanchor.py), apply the accepted ones
         together in one filterpy update and feed the estimate back."""
-        t = self._state.time
-        state = self._state if not self._state.aux else self._state.with_aux(self._aux_now(t))
+        t = self._engine.nominal.time
+        state = self._engine.nominal
+        if state.aux:
+            state = state.with_aux(self._aux_now(t))
         layout = self.layout
-        ctx = ImuContext(t, state.C_b_t, self._rates[0], self._rates[1], self.strapdown.omega_ie_t,
-                         self.frame, layout)
+        ctx = ImuContext(t, state.C_b_t, self._engine.rates[0], self._engine.rates[1],
+                         self.strapdown.omega_ie_t, self.frame, layout)
         parts = []
         for m in measurements:
             dz, H, R = m.innovation(state, ctx)
             parts.append((m, np.asarray(dz, float).ravel(), padded(H, layout.n),
                           np.asarray(R, float)))
         H_all = parts[0][2] if len(parts) == 1 else np.concatenate([p[2] for p in parts])
-        P = self.filter.P
+        P = self._engine.filter.P
         HPHt = H_all.dot(P).dot(H_all.T)
-        gate = self.gate
+        gate = self._engine.gate
         scales = gate.scales
         # inside a bridged IMU gap (its end not reached yet) the INS is the bridge: a fix there
         # teaches the noise scales nothing, and past [imu] max_gap it is held for the re-anchor
-        in_gap = any(g.start < t <= g.end + _TIME_EPS for g in self._pending_gaps)
+        in_gap = any(g.start < t <= g.end + _TIME_EPS for g in self._engine.pending_gaps)
         if in_gap and any(g.length > self.config.max_imu_gap and g.start < t
-                          for g in self._pending_gaps) and not gate.hold_for_reanchor:
+                          for g in self._engine.pending_gaps) and not gate.hold_for_reanchor:
             gate.hold_for_reanchor = True
             gate.track.restart(t)
         outcomes, row = [], 0
@@ -152,19 +152,19 @@ class UpdateStep:
             m, dz, H, R, S, nis, decision, scale, _ = o
             if decision == ACCEPT and self._robust and nis > huber_limit(dz.size):
                 o[8] = math.sqrt(huber_limit(dz.size) / nis)     # Huber: R / weight
-            self.updates.append(t, getattr(m, "index", -1), nis, dz.size, dz,
+            self._engine.updates.append(t, getattr(m, "index", -1), nis, dz.size, dz,
                                 decision != REJECT, decision == RECOVER, scale, m.kind,
                                 scales.alpha, o[8])
             if decision == RECOVER and verdict != REANCHOR:
                 P = m.widen(P, dz, layout)
-                self.recoveries += 1
+                self._engine.recoveries += 1
                 if self._epoch_log is not None:
                     self._log_event(t, WidenEvent(t, "gate_recovery", np.array(P, float),
                                                   m.kind))
         used = [(o[1], o[2], o[3] if o[8] == 1.0 else o[3] / o[8]) for o in outcomes
                 if o[6] != REJECT] + extra
-        if P is not self.filter.P:       # widened (Q's scale, a recovery, a re-anchor)
-            self.filter.P = P
+        if P is not self._engine.filter.P:       # widened (Q's scale, a recovery, a re-anchor)
+            self._engine.filter.P = P
         if not used:
             return
         if not extra and len(used) == len(parts) \
@@ -183,24 +183,24 @@ class UpdateStep:
                 size = u[0].size
                 R[k:k + size, k:k + size] = u[2]
                 k += size
-        P_prior = self.filter.P.copy() if self._epoch_log is not None else None
-        dx = self.filter.update(dz, H, R)
-        self._state = state.corrected(dx, layout)
-        self._aux_time = t
+        P_prior = self._engine.filter.P.copy() if self._epoch_log is not None else None
+        dx = self._engine.filter.update(dz, H, R)
+        self._engine.nominal = state.corrected(dx, layout)
+        self._engine.aux_time = t
         if position is not None and position.v_ins is not None:
-            position.v_ins_post = self._state.v_tb_t
+            position.v_ins_post = self._engine.nominal.v_tb_t
         velocity = gate.track.last_velocity
         if velocity is not None and velocity.time == t:     # made by this epoch
-            velocity.v_ins_post = self._state.v_tb_t
+            velocity.v_ins_post = self._engine.nominal.v_tb_t
         if self._epoch_log is not None:
-            self._log_event(t, UpdateEvent(t, P_prior, self.filter.P.copy(), dx, dz, H, R))
+            self._log_event(t, UpdateEvent(t, P_prior, self._engine.filter.P.copy(), dx, dz, H, R))
 
     def _follow_track(self, outcomes, state):
         """Add this epoch's GNSS fix to the fixes' own track (reanchor.FixTrack): the position
         part with the velocity part of the same fix (kept from its own, earlier epoch when
         [gnss] velocity_latency applies it there). Returns (the track's verdict or None, the
         position part's TrackFix or None)."""
-        track = self.gate.track
+        track = self._engine.gate.track
         position = None
         for m, dz, H, R, S, nis, decision, scale, _ in outcomes:
             if m.kind == "gnss_velocity":
@@ -209,10 +209,10 @@ class UpdateStep:
             elif m.kind == "gnss_position":
                 position = (m, dz, R, decision)
         if position is None:
-            if self.gate.hold_for_reanchor and track.hold_over(self._state.time):
+            if self._engine.gate.hold_for_reanchor and track.hold_over(self._engine.nominal.time):
                 # velocity-only fixes cannot re-anchor a position: past the hold's time they
                 # go to the gate again, the attitude's widened P taking them
-                self.gate.hold_for_reanchor = False
+                self._engine.gate.hold_for_reanchor = False
             return None, None
         m, dz, R, decision = position
         fix = TrackFix(m.time, p=m.r_ta_t, Rp=R if m.L_correlated is None
@@ -225,13 +225,14 @@ class UpdateStep:
         if decision != REJECT:
             track.accepted(fix)
             return None, fix
-        return track.rejected(fix, self.gate.hold_for_reanchor, self.gate.scales), fix
+        gate = self._engine.gate
+        return track.rejected(fix, gate.hold_for_reanchor, gate.scales), fix
 
     def _reanchor(self, P, outcomes, fix, extra):
         """The re-anchor (reanchor.py): P widened, the epoch's GNSS parts accepted (as
         recoveries), a yaw pseudo-measurement appended to `extra` where the run shows the yaw;
         the gate's memory of the run forgotten. Returns the widened P."""
-        gate = self.gate
+        gate = self._engine.gate
         velocity = next(((o[1], o[3]) for o in outcomes if o[0].kind == "gnss_velocity"), None)
         run = gate.track.run
         P = reanchor_covariance(P, self._prior_variance, fix, run, velocity)
@@ -255,7 +256,7 @@ class UpdateStep:
                 # the first held fix that moves: the course over ground as the yaw, within
                 # COURSE_YAW_STD (a vehicle goes where its x axis points, as the alignment takes
                 # it: alignment.yaw_from_gnss); the velocity changes confirm or correct it
-                C = self._state.C_b_t
+                C = self._engine.nominal.C_b_t
                 psi_z = math.remainder(math.atan2(fix.v[1], fix.v[0])
                                        - math.atan2(C[1, 0], C[0, 0]), 2.0 * math.pi)
                 H = np.zeros((1, self.layout.n))
@@ -310,6 +311,6 @@ class UpdateStep:
             gate.hold_for_reanchor = False
         gate.reanchors += 1
         if self._epoch_log is not None:
-            t = self._state.time
+            t = self._engine.nominal.time
             self._log_event(t, WidenEvent(t, "reanchor", np.array(P, float)))
         return P

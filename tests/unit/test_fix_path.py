@@ -31,7 +31,7 @@ def test_one_interval_path_equals_the_composed_one(navigator, rng):
         C_dt = (C + 1e-4 * rng.normal(size=(3, 3))) * T      # a mean attitude, slightly off
         dv_t = np.array([1.2, -0.4, -9.8]) * T + 0.01 * rng.normal(size=3)
         Phi, Q = nav._interval_matrices(np.array([T]), dv_t[None], C_dt[None], None, None,
-                                        nav._state)
+                                        nav.state)
         C_mean = frames.orthonormalize(C_dt / T)
         F = em.system_matrices(nav.layout, C_mean[None], (dv_t / T)[None], None, None,
                                constant=nav._F0)

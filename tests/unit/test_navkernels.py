@@ -47,14 +47,15 @@ def _mechanize_with(monkeypatch, implementation, frame, state, chunks, history):
     with monkeypatch.context() as m:
         m.setattr(kernels, "mechanize", implementation)
         strap = sd.Strapdown(frame)
-        if history is not None:
-            strap.prev_dtheta_b, strap.prev_dv_b = history[0].copy(), history[1].copy()
+        previous = None if history is None else (history[0].copy(), history[1].copy())
+        gravity = strap.gravity_linearization(state.r_tb_t)
         s, outs = state, []
         for time, dtheta, dv in chunks:
-            out = strap.mechanize(s, time, dtheta, dv)
+            out = strap.mechanize(s, time, dtheta, dv, gravity, previous)
             s = sd.end_state(s, out)
+            previous = out.previous
             outs.append(out)
-        return outs, strap.prev_dtheta_b, strap.prev_dv_b
+        return outs, previous[0], previous[1]
 
 
 @needs_kernels
@@ -89,7 +90,7 @@ def test_mechanize_comparison_can_fail(rng, frame, monkeypatch):
     ref = sd.Strapdown(frame).mechanize(state, time, dtheta, dv)
     strap = sd.Strapdown(frame)
     strap.omega_ie_t = np.zeros(3)
-    wrong = strap.mechanize(state, time, dtheta, dv, sd.Strapdown(frame).gravity_near(state.r_tb_t))
+    wrong = strap.mechanize(state, time, dtheta, dv, sd.Strapdown(frame).gravity_linearization(state.r_tb_t))
     assert np.abs(wrong.C_b_t - ref.C_b_t).max() > 1e-7
 
 
@@ -104,7 +105,7 @@ def test_python_strapdown_against_an_independent_rotation(rng, frame):
     n, dt = 200, 0.01
     time = state.time + dt * np.arange(1, n + 1)
     out = strap.mechanize(state, time, np.tile(omega * dt, (n, 1)), np.zeros((n, 3)),
-                          sd.Strapdown(frame).gravity_near(state.r_tb_t))
+                          sd.Strapdown(frame).gravity_linearization(state.r_tb_t))
     expected = state.C_b_t @ frames.rotation_matrix(omega * n * dt)
     np.testing.assert_allclose(out.C_b_t[-1], expected, atol=1e-13)
 

@@ -28,9 +28,11 @@ def test_stationary_ten_minutes_stays_put(rng, frame, chunk):
     time = t0 + dt * np.arange(1, n + 1)
     sd = Strapdown(frame)
     state = NavState(t0, C0.copy(), np.zeros(3), r0.copy())
+    previous, gravity = None, sd.gravity_linearization(r0)
     for i in range(0, n, chunk):
-        res = sd.mechanize(state, time[i:i + chunk], dth[i:i + chunk], dv[i:i + chunk])
-        state = end_state(state, res)
+        res = sd.mechanize(state, time[i:i + chunk], dth[i:i + chunk], dv[i:i + chunk], gravity,
+                           previous)
+        state, previous = end_state(state, res), res.previous
     assert np.linalg.norm(state.r_tb_t - r0) < 1e-3
     assert np.linalg.norm(state.v_tb_t) < 1e-5
     assert np.linalg.norm(frames.rotation_vector(state.C_b_t @ C0.T)) < 1e-7
@@ -47,10 +49,11 @@ def test_chunk_size_does_not_change_the_result(rng, frame):
         sd = Strapdown(frame)
         state = NavState(1000.0, random_rotation(np.random.default_rng(1)), np.array([10.0, 0, 0]),
                          np.zeros(3), np.array([0.01, 0, 0]), np.array([0, 1e-4, 0]))
+        previous = None
         for i in range(0, n, chunk):
-            state = end_state(state, sd.mechanize(state, time[i:i + chunk], dth[i:i + chunk],
-                                                  dv[i:i + chunk],
-                                                  gravity=sd.gravity_linearization(np.zeros(3))))
+            res = sd.mechanize(state, time[i:i + chunk], dth[i:i + chunk], dv[i:i + chunk],
+                               gravity=sd.gravity_linearization(np.zeros(3)), previous=previous)
+            state, previous = end_state(state, res), res.previous
         results.append(state)
     for other in results[1:]:
         np.testing.assert_allclose(other.r_tb_t, results[0].r_tb_t, atol=1e-9)
@@ -95,10 +98,12 @@ def test_estimated_misalignment_is_corrected(frame):
                          s_a=np.diag(M_a).copy(), s_g=np.diag(M_g).copy(),
                          m_a=np.array(m_a), m_g=np.array(m_g))
         sd = Strapdown(result.frame)
+        previous = None
         for i in range(1, len(imu.time), 1000):
             sl = slice(i, min(i + 1000, len(imu.time)))
-            state = end_state(state, sd.mechanize(state, imu.time[sl], imu.dtheta_b[sl],
-                                                  imu.dv_b[sl]))
+            res = sd.mechanize(state, imu.time[sl], imu.dtheta_b[sl], imu.dv_b[sl],
+                               previous=previous)
+            state, previous = end_state(state, res), res.previous
         final.append(np.linalg.norm(state.r_tb_t - k.r_tb_t[-1]))
     assert final[0] < 0.01, final
     assert final[1] > 1.0, final
