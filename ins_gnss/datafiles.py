@@ -42,15 +42,17 @@ SOLUTION_COLUMNS = TRUTH_COLUMNS + (
     "gyro_bias_x", "gyro_bias_y", "gyro_bias_z", "accel_bias_x", "accel_bias_y", "accel_bias_z")
 
 
-def read_table(path, required=(), what="CSV", optional=()) -> dict[str, np.ndarray]:
+def read_table(path, required=(), what="CSV", optional=(),
+               unknown=True) -> dict[str, np.ndarray]:
     """Read a numeric CSV or Parquet table into {column: float array} (tables.py).
 
     Raises InputError for a missing file, a missing column from `required` (naming it, with the
     header found), a non-numeric, NaN or infinite value in a required or `optional` column
     (naming the row and the column), or no data rows. Other columns are kept while they hold
-    numbers and dropped otherwise.
+    numbers and dropped otherwise; with unknown=False they are not read (faster on wide files).
     """
-    columns, _ = tables.read_columns(path, required, optional, what, with_rows=False)
+    columns, _ = tables.read_columns(path, required, optional, what, with_rows=False,
+                                     unknown=unknown)
     return columns
 
 

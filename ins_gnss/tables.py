@@ -215,9 +215,10 @@ class Block:
 class TableReader:
     """A CSV or Parquet table opened for block reading. `names`: the columns in the file;
     `required`: columns that must be there (else InputError naming the first missing one, with
-    the header found); `known`: the columns the caller understands (required included)."""
+    the header found); `known`: the columns the caller understands (required included);
+    unknown=False: the other columns are not read at all (CSV: not converted)."""
 
-    def __init__(self, path, required=(), optional=(), what="CSV"):
+    def __init__(self, path, required=(), optional=(), what="CSV", unknown=True):
         self.path = Path(path)
         self.what = what
         self.parquet = is_parquet(self.path)
@@ -230,7 +231,7 @@ class TableReader:
             raise InputError(f"{self.path}: missing column {missing[0]!r} in the {what} header "
                              f"(found: {','.join(self.names)})")
         self.known = [n for n in self.names if n in set(required) | set(optional)]
-        self.unknown_numeric = None            # decided from the first block
+        self.unknown_numeric = None if unknown else set()  # decided from the first block
 
     # ------------------------------------------------------------------ header / schema
     def _csv_header(self) -> list[str]:
@@ -305,7 +306,8 @@ class TableReader:
         bad = [n for n in self.known if n not in self._pq_numeric]
         if bad:
             raise InputError(f"{self.path}: column {bad[0]!r} is not numeric in the Parquet schema")
-        columns = [n for n in self.names if n in self._pq_numeric]
+        columns = [n for n in self.names if n in self._pq_numeric
+                   and (self.unknown_numeric is None or n in self.known)]
         row = 1
         try:
             batches = self._pq_file.iter_batches(batch_size=PARQUET_BLOCK_ROWS, columns=columns)
@@ -443,11 +445,11 @@ def _line_blocks(source):
         yield (pending[0] if pending is not None else line), last + b"\n"
 
 
-def read_columns(path, required=(), optional=(), what="CSV", with_rows=True):
+def read_columns(path, required=(), optional=(), what="CSV", with_rows=True, unknown=True):
     """The whole table: ({name: float64 array}, the row number of every row (CSV line or
     Parquet data row, see Block; None without with_rows)). Columns dropped in any block are
-    dropped from the result."""
-    reader = TableReader(path, required, optional, what)
+    dropped from the result; unknown=False reads the required and optional columns only."""
+    reader = TableReader(path, required, optional, what, unknown)
     parts, rows = {}, []
     for block in reader.blocks():
         for name, values in block.columns.items():
