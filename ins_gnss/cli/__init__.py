@@ -23,7 +23,7 @@ from ..interrupts import Terminated, sigterm_raises  # noqa: F401 (Terminated: A
 EXIT_BAD_INPUT = 2
 
 SUBCOMMAND_MODULES = ("run", "evaluate", "simulate", "plot", "batch", "convert", "allan",
-                      "tune", "export", "diagnose")                            # = commands
+                      "tune", "report", "export", "diagnose")                  # = commands
 
 
 def version_text() -> str:

@@ -9,8 +9,9 @@ from ..errors import InputError
 
 # import name -> (the extra of pyproject.toml that installs it, its PyPI name)
 EXTRAS = {"matplotlib": ("plot", "matplotlib"), "allantools": ("allan", "allantools"),
-          "distributed": ("dask", "dask[distributed]"), "simplekml": ("export", "simplekml"),
-          "gpxpy": ("export", "gpxpy"), "geojson": ("export", "geojson")}
+          "distributed": ("dask", "dask[distributed]"), "plotly": ("report", "plotly"),
+          "simplekml": ("export", "simplekml"), "gpxpy": ("export", "gpxpy"),
+          "geojson": ("export", "geojson")}
 
 
 def install_hint(module: str) -> str:
