@@ -28,11 +28,8 @@ holds a config.toml, imu.csv and gnss.csv (e.g. what `ins-gnss simulate -o DIR` 
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
-
-import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 for folder in (REPO, REPO / "scripts"):
@@ -50,12 +47,13 @@ DATA = REPO / "data" / "real"
 # The epoch-log hook: each update event's NIS, log det S and size per kind, from its own block of
 # S = H P^- H^T + R, the rows told apart by H (a GNSS position row is a unit row in the position
 # columns, a velocity row in the velocity columns; rows of other aids are left out). It lives in
-# the package, where `ins-gnss tune` sums the same terms to fit the figures (ins_gnss/tune.py).
+# the package, where `ins-gnss tune` sums the same terms to fit the figures (ins_gnss/tune.py);
+# its kind_figures are the sums printed here (and by `ins-gnss diagnose`).
 UpdateTerms = InnovationTerms
 
 
 def likelihood(folder: Path, settings: list[str]) -> dict:
-    """{kind: (fixes, log L (nats), median NIS/dof)} of the run of a log folder (its
+    """{kind: (fixes, log L (nats), median and mean NIS/dof)} of the run of a log folder (its
     config.toml, imu.csv and gnss.csv) with `settings` ("SECTION.KEY=VALUE"), the figures
     held as given ([gnss] adaptive_noise = false unless a setting says otherwise)."""
     folder = Path(folder)
@@ -67,14 +65,7 @@ def likelihood(folder: Path, settings: list[str]) -> dict:
     hook = UpdateTerms()
     pipeline.navigate(config, datafiles.read_imu(folder / "imu.csv"), datafiles.read_gnss(folder / "gnss.csv"),
                       epoch_log=hook)
-    out = {}
-    for kind, terms in hook.terms.items():
-        if not terms:
-            continue
-        nis, logdet, dof = (np.array(c, float) for c in zip(*terms))
-        log_l = -0.5 * float(np.sum(nis + logdet + dof * math.log(2.0 * math.pi)))
-        out[kind] = (len(terms), log_l, float(np.median(nis / dof)))
-    return out
+    return hook.kind_figures()
 
 
 def main(argv=None):

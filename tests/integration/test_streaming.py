@@ -220,7 +220,7 @@ def test_state_reads_between_fixes_equal_the_processed_state(case):
         for nav in navs:
             nav.push_imu(short.time[i], short.dtheta_b[i], short.dv_b[i])
         if i % 7 == 0:
-            previewed += reader._next_raw < reader._raw.end
+            previewed += reader._engine.raw_index < reader._raw.end
             a = reader.state
             flushed.flush()
             b = flushed.state

@@ -286,7 +286,8 @@ def misalignment_nees(result, configure=None):
     nav = navigate(config, imu, gnss, sink=lambda block: None).navigator
     real = result.imu_realization
     truth = np.array([M[i, j] for M in (real.M_a, real.M_g) for i, j in em.OFF_DIAGONAL])
-    error = truth - np.concatenate([nav._state.m_a, nav._state.m_g])
+    state = nav.state
+    error = truth - np.concatenate([state.m_a, state.m_g])
     block = np.r_[nav.layout["m_a"], nav.layout["m_g"]]
     return float(error @ np.linalg.solve(nav.filter.P[np.ix_(block, block)], error))
 
