@@ -23,7 +23,11 @@ figure, its uncertainty where it has one, and the config line to write when the 
    line when the sweep's best run is one of its ends (the peak may lie beyond).
 4. Noise figures: the median NIS/dof of the position and velocity innovations of the run with
    the config's figures (the same run), against chi-square's median/dof (0.79 for 3 dof);
-   beyond a factor NIS_FAR either way, a hint to run `ins-gnss tune`.
+   beyond a factor NIS_FAR either way, a hint to run `ins-gnss tune`. Beside it, the
+   autocorrelation of each kind's horizontal innovations (mean of north and east, de-meaned) at
+   one update and at ACF_LAGS: near 0 (within 2/sqrt(N)) for a filter whose model holds, the
+   fixes' error correlation the model misses where it is not ([gnss] correlation_time,
+   correlated_fraction, velocity_latency).
 
 Checks 3 and 4 run the filter; they are left out when check 1 or 2 found a decisive mistake,
 the IMU's axes are wrong or the [initial] attitude yaw is 180 deg off (the runs, with the
@@ -56,6 +60,7 @@ MIN_STEP = 0.0005              # s: the second parabola's spacing at least
 MAX_MOVES = 4                  # times a parabola's centre may step to a better neighbour
 NIS_FAR = 2.0                  # median NIS/dof this factor off chi-square's median: tune it
 PARABOLA_RUNS = 7              # runs of the refinement at most without moves (the bar's total)
+ACF_LAGS = (1.0, 5.0, 10.0)    # s: the innovations' autocorrelation, beside one update's lag
 
 
 @dataclass(frozen=True)
@@ -360,6 +365,26 @@ def time_offset_check(sweep: OffsetSweep, fixes: int) -> Check:
     return check
 
 
+def autocorrelation(series, lags_s=ACF_LAGS):
+    """(spacing s, [(lag s, ACF)]) of a kind's innovations [(time s, dz)] (tune.InnovationTerms
+    .innovations): the lag-k autocorrelation sum(x_i x_i+k) / sum(x_i^2) of each de-meaned
+    horizontal component (north, east), averaged, at k = 1 and at each lag of lags_s in updates
+    of the median spacing; None with fewer than 20 updates."""
+    if len(series) < 20:
+        return None
+    t = np.array([x for x, _ in series])
+    dz = np.array([d[:2] for _, d in series])
+    dz = dz - dz.mean(axis=0)
+    spacing = float(np.median(np.diff(t)))
+    out = []
+    for k in sorted({1} | {max(1, int(round(lag / spacing))) for lag in lags_s}):
+        if k >= len(t) // 2:
+            continue
+        r = np.sum(dz[:-k] * dz[k:], axis=0) / np.sum(dz * dz, axis=0)
+        out.append((k * spacing, float(np.mean(r))))
+    return spacing, out
+
+
 def chi2_median_per_dof(dof: int) -> float:
     """The median of chi-square(dof) / dof (0.789 for 3)."""
     from scipy.stats import chi2
@@ -385,7 +410,14 @@ def noise_check(fit: tune.Fit, document, sweep: OffsetSweep | None, sigma_column
         check.lines.append(f"{kind}: median NIS/dof {median:.3f} over {fixes} fixes "
                            f"(chi-square: {expected:.3f}, ratio {ratio:.2f}); log L {log_l:.1f}")
         check.figures[kind] = {"fixes": fixes, "median_nis_per_dof": median, "log_l": log_l,
-                               "ratio": ratio}
+                               "ratio": ratio, "autocorrelation": None}
+        acf = autocorrelation(fit.hook(fit.values).innovations[kind])
+        if acf is not None:
+            check.lines.append(
+                f"  {kind} innovations' autocorrelation (north, east): " + ", ".join(
+                    f"{lag:.3g} s {r:.2f}" for lag, r in acf[1])
+                + f" (white: within +-{2.0 / math.sqrt(fixes):.2f})")
+            check.figures[kind]["autocorrelation"] = [[lag, r] for lag, r in acf[1]]
         if not 1.0 / NIS_FAR <= ratio <= NIS_FAR:
             far.append(f"{kind} {ratio:.2f} x")
     if sweep is not None and sweep.peak is not None:

@@ -74,6 +74,20 @@ def test_a_clean_log_has_no_finding(clean):
     assert abs(peak) < 0.005
 
 
+def test_a_clean_logs_innovations_are_white(clean, tmp_path):
+    """The simulator's fixes are white and the config its own: each kind's horizontal
+    innovations' autocorrelation at one fix and 1, 5, 10 s stays within 3/sqrt(N) (measured
+    |r| <= 0.08 over 179 fixes, where 3/sqrt(N) = 0.22)."""
+    code, _, err = _main(_args(clean, "--json", tmp_path / "d.json"))
+    assert code == 0, err
+    noise = json.loads((tmp_path / "d.json").read_text())["noise"]
+    for kind in ("position", "velocity"):
+        lags = noise[kind]["autocorrelation"]
+        assert [lag for lag, _ in lags] == [0.5, 1.0, 5.0, 10.0]
+        for lag, r in lags:
+            assert abs(r) < 3.0 / noise[kind]["fixes"] ** 0.5, (kind, lag, r)
+
+
 def test_an_imu_clock_written_early_is_found_with_its_config_line(clean, tmp_path):
     """IMU time written 0.05 s early (IMU time + 0.05 = GNSS time): the peak is found within
     10 ms and the config line says time_offset = 0.05 within that (measured +0.0517 +- 0.0039
