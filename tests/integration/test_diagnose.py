@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from ins_gnss import cli, diagnose, simulate
+from ins_gnss import cli, diagnose_offset, simulate
 
 REPO = Path(__file__).resolve().parents[2]
 RTKLIB = REPO / "data" / "real" / "rtklibexplorer_drive"
@@ -161,10 +161,10 @@ def test_a_sweep_that_ends_before_the_peak_says_so(clean):
 
 
 def test_the_offset_sweep_parses_and_refuses(tmp_path, clean):
-    assert diagnose.parse_offsets("-0.1, 0,0.1") == [-0.1, 0.0, 0.1]
+    assert diagnose_offset.parse_offsets("-0.1, 0,0.1") == [-0.1, 0.0, 0.1]
     for bad in ("0,0.1", "a,b,c", "0,1,20", "0,nan,1"):
         with pytest.raises(Exception) as info:
-            diagnose.parse_offsets(bad)
+            diagnose_offset.parse_offsets(bad)
         assert "--offsets" in str(info.value)
 
 
