@@ -87,7 +87,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernels
-from .config import ImuConfig
+from .config import ImuNoise
 from .frames import skew
 
 PSI, VEL, POS, BA, BG = (slice(3 * i, 3 * i + 3) for i in range(5))
@@ -209,7 +209,7 @@ class StateLayout:
         return P0
 
 
-def layout_for(noise: ImuConfig, augmented=()) -> StateLayout:
+def layout_for(noise: ImuNoise, augmented=()) -> StateLayout:
     """The layout a configuration asks for: scale-factor states when either prior is nonzero,
     a misalignment block per sensor whose prior is nonzero (estimated unless
     noise.estimate_misalignment is false)."""
@@ -218,7 +218,7 @@ def layout_for(noise: ImuConfig, augmented=()) -> StateLayout:
                        getattr(noise, "estimate_misalignment", True))
 
 
-def n_states_for(noise: ImuConfig):
+def n_states_for(noise: ImuNoise):
     """21 when either scale-factor prior is nonzero, else 15."""
     return N_STATES_SF if (noise.accel_scale_factor_std > 0 or noise.gyro_scale_factor_std > 0) \
         else N_STATES
@@ -228,26 +228,7 @@ def n_noises(n_states):
     return N_NOISES + (n_states - N_STATES)
 
 
-def system_matrix(C_b_t, f_ib_t, omega_ie_t, Gamma, n_states=N_STATES,
-                  f_ib_b=None, omega_ib_b=None, s_a=None, s_g=None):
-    """F (n x n, SI) of the bias (and scale-factor) model at the estimate: C_b_t, f_ib_t = C^ f^
-    (m/s^2), omega_ie_t (rad/s), Gamma (1/s^2). With n_states = N_STATES_SF: f_ib_b, omega_ib_b
-    the corrected body-frame specific force (m/s^2) and angular rate (rad/s), s_a, s_g the current
-    scale-factor estimates (default 0). One epoch of system_matrices."""
-    layout = StateLayout(n_states == N_STATES_SF)
-    one = lambda v: None if v is None else np.asarray(v, float)[None]
-    return system_matrices(layout, np.asarray(C_b_t)[None], np.asarray(f_ib_t)[None], omega_ie_t,
-                           Gamma, one(f_ib_b), one(omega_ib_b), s_a, s_g)[0]
-
-
-def noise_matrix(C_b_t, n_states=N_STATES, s_a=None, s_g=None):
-    """G (n x (n - 3)) for one epoch: maps w = [w_a, w_g, w_ba, w_bg(, w_sa, w_sg)] into the
-    error-state derivative (the white sensor noise is scaled by 1 / (1 + s^) as the bias is)."""
-    layout = StateLayout(n_states == N_STATES_SF)
-    return noise_matrices(layout, np.asarray(C_b_t)[None], s_a, s_g)[0]
-
-
-def noise_psd(noise: ImuConfig, n_states=N_STATES):
+def noise_psd(noise: ImuNoise, n_states=N_STATES):
     """Diagonal of Q (12,): [accel white, gyro white, accel-bias drive, gyro-bias drive] PSDs;
     (18,) with the scale factors' (zero: random constants) appended."""
     q = [noise.accel_psd, noise.gyro_psd, noise.accel_bias_psd, noise.gyro_bias_psd]
@@ -256,7 +237,7 @@ def noise_psd(noise: ImuConfig, n_states=N_STATES):
     return np.repeat(q, 3)
 
 
-def noise_psd_for(layout: StateLayout, noise: ImuConfig):
+def noise_psd_for(layout: StateLayout, noise: ImuNoise):
     """Diagonal of Q for a layout: noise_psd, then each augmented block's drives (the
     misalignment states, random constants, have no driving noise)."""
     parts = ([noise_psd(noise, N_STATES_SF if layout.scale_factors else N_STATES)]
@@ -391,61 +372,8 @@ def _scaled_rotations(C_b_t, s_a, s_g, m_a=None, m_g=None):
     return times_correction(C_b_t, s_a, m_a), times_correction(C_b_t, s_g, m_g)
 
 
-def expm(A):
-    """Matrix exponential by scaling and squaring with a 12-term Taylor series (|A| / 2^s < 0.5,
-    so the truncation error is below 1e-16 relative)."""
-    norm = np.abs(A).sum(axis=0).max()
-    squarings = max(0, int(np.ceil(np.log2(norm / 0.5)))) if norm > 0.5 else 0
-    A = A / 2.0 ** squarings
-    result = np.eye(A.shape[0]) + A
-    term = A
-    for k in range(2, 13):
-        term = term @ A / k
-        result = result + term
-    for _ in range(squarings):
-        result = result @ result
-    return result
-
-
-def discretize_van_loan(F, G, q_diag, T):
-    """(Phi, Q_d) over T seconds, exactly for constant F, G, Q (Van Loan, 1978):
-    exp([[-F, G Q G^T], [0, F^T]] T) = [[., Phi^-1 Q_d], [0, Phi^T]]. The reference for
-    `discretize`; ~10x slower."""
-    n = F.shape[0]
-    GQG = (G * q_diag) @ G.T
-    M = np.zeros((2 * n, 2 * n))
-    M[:n, :n] = -F * T
-    M[:n, n:] = GQG * T
-    M[n:, n:] = F.T * T
-    E = expm(M)
-    Phi = E[n:, n:].T
-    Q_d = Phi @ E[:n, n:]
-    return Phi, 0.5 * (Q_d + Q_d.T)
-
-
 TAYLOR_STEP = kernels.TAYLOR_STEP    # s: longest step of the series (then doubled up to T)
 TAYLOR_ORDER = kernels.TAYLOR_ORDER  # terms of both series
-
-
-def discretize(F, G, q_diag, T):
-    """(Phi, Q_d) over T seconds: Phi = exp(F T), Q_d = int_0^T Phi(s) G Q G^T Phi(s)^T ds.
-
-    For a step h <= TAYLOR_STEP (and h |F_ii| <= kernels.DECAY_STEP) both are Taylor series of
-    order TAYLOR_ORDER in h: Phi = sum_k (F h)^k / k!, Q_d = sum_k A_k h^k / k! with
-    A_1 = G Q G^T, A_(k+1) = F A_k + A_k F^T (the derivatives of Phi(s) GQG^T Phi(s)^T at 0).
-    Why order 7: without Earth rate, gravity gradient and decays, F is nilpotent of index 4
-    (the chain b_g -> psi -> v -> r, each block fed only by the one before), so Q_d's last
-    nonzero term is F^3 GQG^T F^T^3 h^7 (the bias drive seen in the position) and Phi's is
-    (F h)^3; the series are then exact but for those small terms. A 4th-order series at 0.025 s
-    (before 2026-12-16) missed the h^5..h^7 terms: 1e-4 of a variance at 5 g, 2e-6 at 1 g.
-    Longer intervals double the step: Phi(2h) = Phi(h)^2, Q_d(2h) = Phi(h) Q_d(h) Phi(h)^T +
-    Q_d(h). Agrees with the exact Van Loan result to 1e-10 of each variance, for specific
-    forces up to 5 g, scale-factor states and steps of 5 ms to 2 s (tests/unit/test_error_model.py).
-    One epoch of discretize_composed.
-    """
-    Phi, Q_d = discretize_composed(np.asarray(F, float)[None], np.asarray(G, float)[None],
-                                   q_diag, [T])
-    return Phi[0], Q_d[0]
 
 
 # ------------------------------------------------------------------ stacked versions (m epochs)
@@ -463,8 +391,23 @@ def _skew_many(v):
 
 def discretize_composed(F, G, q_diag, T):
     """(Phi_0k, Q_0k) for m consecutive epochs, composed from the first one:
-    Phi_0k = Phi_k ... Phi_1 Phi_0, Q_0k = Phi_k Q_0(k-1) Phi_k^T + Q_k, with (Phi_k, Q_k) =
-    discretize(F[k], G[k], q_diag, T[k]). Shapes (m, n, n), (m, n, p), (p,), (m,), any n and p.
+    Phi_0k = Phi_k ... Phi_1 Phi_0, Q_0k = Phi_k Q_0(k-1) Phi_k^T + Q_k. Shapes (m, n, n),
+    (m, n, p), (p,), (m,), any n and p.
+
+    (Phi_k, Q_k) over T[k] seconds: Phi = exp(F T), Q_d = int_0^T Phi(s) G Q G^T Phi(s)^T ds.
+
+    For a step h <= TAYLOR_STEP (and h |F_ii| <= kernels.DECAY_STEP) both are Taylor series of
+    order TAYLOR_ORDER in h: Phi = sum_k (F h)^k / k!, Q_d = sum_k A_k h^k / k! with
+    A_1 = G Q G^T, A_(k+1) = F A_k + A_k F^T (the derivatives of Phi(s) GQG^T Phi(s)^T at 0).
+    Why order 7: without Earth rate, gravity gradient and decays, F is nilpotent of index 4
+    (the chain b_g -> psi -> v -> r, each block fed only by the one before), so Q_d's last
+    nonzero term is F^3 GQG^T F^T^3 h^7 (the bias drive seen in the position) and Phi's is
+    (F h)^3; the series are then exact but for those small terms. A 4th-order series at 0.025 s
+    (before 2026-12-16) missed the h^5..h^7 terms: 1e-4 of a variance at 5 g, 2e-6 at 1 g.
+    Longer intervals double the step: Phi(2h) = Phi(h)^2, Q_d(2h) = Phi(h) Q_d(h) Phi(h)^T +
+    Q_d(h). Agrees with the exact Van Loan result to 1e-10 of each variance, for specific
+    forces up to 5 g, scale-factor states and steps of 5 ms to 2 s (tests/unit/test_error_model.py,
+    against tests/support/error_model_oracles.discretize_van_loan).
 
     kernels.discretize: the compiled extension (its matrix products skipping F's zeros) where
     it is built, else the same series and composition in Python.

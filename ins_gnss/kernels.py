@@ -22,7 +22,7 @@ import math
 
 import numpy as np
 
-from . import compiled, frames
+from . import compiled
 from .units import RAD_TO_DEG as _DEG
 
 EXTENSION = compiled.load("_navkernels")     # None: the Python implementation below
@@ -190,15 +190,17 @@ def _discretize_python(m, n, p, F, G, q_diag, T, Phi_0, Q_0):
 
 
 def _interval_python(n, F0, dv_t, C_dt, T, q_diag, Phi, Q):
-    """Phi, Q_d of one covariance interval of length T (s): F = F0 with F[v, psi] = -[f x],
-    F[psi, b_g] = F[v, b_a] = -C for the mean specific force f = dv_t / T and the mean
-    attitude C = orthonormalize(C_dt / T) (error_model.system_matrices, propagation.OpenInterval),
-    G Q G^T = diag(q_diag); written into Phi, Q (n, n)."""
-    inv_T = 1.0 / T
-    F = np.array(F0, dtype=float).reshape(n, n)
-    F[3:6, 0:3] = -frames.skew(np.asarray(dv_t, dtype=float).reshape(3) * inv_T)
-    F[0:3, 12:15] = F[3:6, 9:12] = -frames.orthonormalize(
-        np.asarray(C_dt, dtype=float).reshape(3, 3) * inv_T)
+    """Phi, Q_d of one covariance interval of length T (s): F = F0 with the motion blocks of the
+    mean specific force f = dv_t / T and the mean attitude C = orthonormal(C_dt / T), written by
+    interval_model.interval_system_matrices (error_model.system_matrices: the one Python
+    statement of F's time-varying blocks, which the C kernel writes again), G Q G^T =
+    diag(q_diag); written into Phi, Q (n, n)."""
+    from .error_model import StateLayout                       # (they import this module)
+    from .interval_model import interval_system_matrices
+    F, _ = interval_system_matrices(StateLayout(), np.array(F0, dtype=float).reshape(n, n),
+                                    np.array([float(T)]),
+                                    np.asarray(dv_t, dtype=float).reshape(1, 3),
+                                    np.asarray(C_dt, dtype=float).reshape(1, 3, 3))
     _discretize_python(1, n, n, F, np.eye(n), q_diag, np.array([T]), Phi, Q)
 
 

@@ -43,6 +43,7 @@ from .engine_state import Checkpoint, EngineState
 from .filter import ClosedLoopFilter
 from .gating import Gate
 from .initial_state import InitialState, initial_covariance, initial_nominal_state
+from .interval_model import IntervalModel
 from .limits import MAX_PLAUSIBLE_RATE
 from .measurements.gnss import (GnssObservation, check_fixes, correlated_error_states,
                                 measurements_from, measurements_from_arrays)
@@ -175,7 +176,10 @@ class Navigator(Replay, Propagation, UpdateStep, StateReads):
                                   self.layout.misalignment_blocks)
                          if record else None)
         self._compact_index = compact_index(self.n_states)
-        self._relinearized()
+        # Phi and Q_d of the covariance intervals (its constant part of F follows the engine
+        # state's gravity linearization)
+        self._interval_model = IntervalModel(self.layout, self._q_diag,
+                                             self.strapdown.omega_ie_t, self._vibration_gain2)
         self._epoch_log = epoch_log
         self._log_done = -math.inf
         self._geodetic = (None, None)         # (the state, its lat, lon, h): the reads' cache
@@ -184,12 +188,11 @@ class Navigator(Replay, Propagation, UpdateStep, StateReads):
 
     # what the run changes outside self._engine: the pushed input, the queue of measurements
     # and what was applied (a re-run applies it again), the checkpoints, the handed-out log's
-    # horizon, the reads' caches and the constant parts of F and G (_relinearized, derived
-    # from the engine state's gravity); tests/unit/test_engine_state.py holds a run to it
+    # horizon and the reads' caches; tests/unit/test_engine_state.py holds a run to it
     INPUT_SIDE = frozenset({
         "_engine", "_latest_imu_time", "_units", "duplicates", "_pending", "_history",
         "_fingerprints", "_seq", "_checkpoints", "_finished", "_log_done", "_geodetic",
-        "_preview", "_F0", "_G0", "_G_iso", "_q_iso", "_G_iso_kept"})
+        "_preview"})
 
     updates = property(lambda self: self._engine.updates,
                        doc="update_log.UpdateLog: one UpdateRecord per measurement.")

@@ -1,8 +1,7 @@
 """The Navigator's propagation room: the IMU samples mechanized (strapdown.Strapdown), summed
-into the open covariance interval, and P propagated over each interval that closes (F from
-the interval's mean specific force and attitude, discretized in the compiled kernel or
-error_model.discretize_composed), Q scaled by the learnt process-noise scale, P widened over a
-bridged IMU gap. A mixin of navigator.Navigator, with the open interval's sums (OpenInterval).
+into the open covariance interval, and P propagated over each interval that closes (Phi and
+Q_d from the interval's sums: interval_model.IntervalModel, the one entry point), Q scaled by
+the learnt process-noise scale, P widened over a bridged IMU gap. A mixin of navigator.Navigator, with the open interval's sums (OpenInterval).
 """
 from __future__ import annotations
 
@@ -11,7 +10,7 @@ import math
 import numpy as np
 
 from . import error_model as em
-from . import imu_stream, kernels
+from . import imu_stream
 from .events import PropagateEvent, RowsEvent, WidenEvent
 from .strapdown import end_state
 
@@ -19,7 +18,6 @@ from .strapdown import end_state
 MAX_CHUNK_SAMPLES = 4096       # samples mechanized per kernel call at most (bounds memory)
 GRAVITY_RELINEARIZE_TIME = 5.0     # s: gravity linearized afresh this often (a covariance epoch)
 _TIME_EPS = 1e-9               # s: times closer than this are the same epoch
-_HALF_THREE_I = 1.5 * np.eye(3)
 
 
 def _steps(first, x):
@@ -152,7 +150,6 @@ class Propagation:
                 self._engine.relin_block = int(relin[end - 1])
                 self._engine.gravity = self.strapdown.gravity_linearization(
                     self._engine.nominal.r_tb_t)
-                self._relinearized()
             self._apply_due()
 
     def _output_mask(self, time):
@@ -180,21 +177,6 @@ class Propagation:
                 return ends
             ends.append(k)
             t_ref, lo = time[k], k + 1
-
-    def _relinearized(self):
-        """Keep the constant parts of F and G for the current gravity linearization; without
-        scale factors G Q G^T does not depend on the attitude (C q I C^T = q I, each sensor's
-        white noise being the same on its three axes), so it is kept whole (_G_iso, _q_iso:
-        G Q G^T = _G_iso diag(_q_iso) _G_iso^T)."""
-        self._F0 = em.constant_part(self.layout, self.strapdown.omega_ie_t,
-                                    self._engine.gravity[2])
-        self._G0 = em.noise_constant_part(self.layout)
-        if not self.layout.motion_coupled:
-            G = em.noise_matrices(self.layout, np.eye(3)[None], constant=self._G0)[0]
-            GQG = (G * self._q_diag) @ G.T
-            assert np.count_nonzero(GQG - np.diag(np.diag(GQG))) == 0
-            self._G_iso, self._q_iso = np.eye(self.layout.n), np.diag(GQG).copy()
-            self._G_iso_kept = None
 
     def _mechanize(self, time, dtheta_b, dv_b, keep, close_at_end=False, previous_rate=None):
         """Mechanize consecutive samples from the state, record their rows, add them to the open
@@ -313,72 +295,15 @@ class Propagation:
         self._engine.open = OpenInterval(self._engine.nominal.time)
 
     def _open_vibration(self, op):
-        """The open interval's vib_dt as the one-interval array _interval_matrices takes, or
+        """The open interval's vib_dt as the one-interval array IntervalModel.matrices takes, or
         None without [imu] gyro_arw_per_vibration."""
         return np.array([op.vib_dt]) if self._vibration_gain2 else None
-
-    def _interval_matrices(self, T, dv_t, C_dt, f_dt, w_dt, state, vib_dt=None):
-        """(Phi_0k, Q_0k) composed over consecutive intervals of lengths T (m,) from the sums
-        of OpenInterval: F from the mean specific force and the mean attitude. With vib_dt (m,)
-        ([imu] gyro_arw_per_vibration) the gyro white-noise PSD of each interval is
-        q_g + gain^2 vib_dt / T: without scale factors or misalignment G Q G^T stays diagonal
-        (_G_iso), the attitude rows' PSD that figure for one interval, or 1 with G's attitude
-        diagonal its square root for several; otherwise the general G's gyro white-noise
-        columns are scaled by that square root (their PSD 1)."""
-        layout = self.layout
-        q_gyro = (None if vib_dt is None
-                  else self._q_diag[em.W_G][0] + self._vibration_gain2 * vib_dt * (1.0 / T))
-        if not layout.motion_coupled:
-            q_iso = self._q_iso
-            if q_gyro is not None:
-                q_iso = q_iso.copy()
-                q_iso[em.PSI] = q_gyro[0] if len(T) == 1 else 1.0
-        if len(T) == 1 and not layout.motion_coupled:
-            # one interval (every measurement epoch): F from its constant part and the sums
-            # (system_matrices' equations) and G Q G^T = diag(q_iso), in one kernel call
-            n = layout.n
-            Phi_0, Q_0 = np.empty((1, n, n)), np.empty((1, n, n))
-            kernels.interval(n, self._F0, dv_t[0], C_dt[0], float(T[0]), q_iso, Phi_0[0],
-                             Q_0[0])
-            return Phi_0, Q_0
-        inv_T = 1.0 / T
-        f_ib_t = dv_t * inv_T[:, None]
-        C = C_dt * inv_T[:, None, None]
-        C = C @ (_HALF_THREE_I - 0.5 * np.swapaxes(C, 1, 2) @ C)     # orthonormalized mean
-        if layout.motion_coupled:
-            F = em.system_matrices(layout, C, f_ib_t, None, None, f_dt * inv_T[:, None],
-                                   w_dt * inv_T[:, None], state.s_a, state.s_g, constant=self._F0,
-                                   m_a=state.m_a, m_g=state.m_g)
-            G = em.noise_matrices(layout, C, state.s_a, state.s_g, constant=self._G0,
-                                  m_a=state.m_a, m_g=state.m_g)
-            q = self._q_diag
-            if q_gyro is not None:
-                q = q.copy()
-                q[em.W_G] = 1.0
-                G[:, :, em.W_G] *= np.sqrt(q_gyro)[:, None, None]
-            return em.discretize_composed(F, G, q, T)
-        F = em.system_matrices(layout, C, f_ib_t, None, None, constant=self._F0)
-        G = self._G_iso_stack(len(T))
-        if q_gyro is not None:
-            G = G.copy()
-            root = np.sqrt(q_gyro)
-            for i in range(3):
-                G[:, i, i] = root
-        return em.discretize_composed(F, G, q_iso, T)
-
-    def _G_iso_stack(self, m):
-        """_G_iso repeated m times (m, n, n), contiguous: a prefix of a kept stack, grown by
-        doubling (discretize_composed would otherwise copy a broadcast G at every call)."""
-        stack = self._G_iso_kept
-        if stack is None or len(stack) < m:
-            grown = max(m, 16 if stack is None else 2 * len(stack))
-            stack = self._G_iso_kept = np.repeat(self._G_iso[None], grown, axis=0)
-        return stack[:m]
 
     def _propagate(self, t_end, T, dv_t, C_dt, f_dt, w_dt, state, vib_dt=None):
         """P over consecutive complete intervals ending at t_end (m,): one composed predict, the
         covariance of the rows inside them, the log event."""
-        Phi_0, Q_0 = self._interval_matrices(T, dv_t, C_dt, f_dt, w_dt, state, vib_dt)
+        Phi_0, Q_0 = self._interval_model.matrices(self._engine.gravity, T, dv_t, C_dt, f_dt, w_dt,
+                                              state, vib_dt)
         Q_0 = self._scaled_Q(Q_0)
         P0 = self._engine.filter.P
         if self._epoch_log is not None:
@@ -402,7 +327,8 @@ class Propagation:
         if op.T <= 0.0:
             return self._engine.filter.P.copy()
         one = lambda v: v[None]
-        Phi_0, Q_0 = self._interval_matrices(np.array([op.T]), one(op.dv_t), one(op.C_dt),
+        Phi_0, Q_0 = self._interval_model.matrices(self._engine.gravity, np.array([op.T]),
+                                              one(op.dv_t), one(op.C_dt),
                                              one(op.f_dt), one(op.w_dt), self._engine.nominal,
                                              self._open_vibration(op))
         P = Phi_0[0] @ self._engine.filter.P @ Phi_0[0].T + self._scaled_Q(Q_0)[0]

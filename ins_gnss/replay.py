@@ -32,7 +32,6 @@ class Replay:
         if self.recorder is not None:
             self.recorder.truncate_after(c.time)       # rows of samples mechanized after c
             self.recorder.unfill_after(c.state.t_cov)  # rows whose interval had not closed at c
-        self._relinearized()
 
     def _rerun_from_before(self, t, entries):
         """Restore the latest checkpoint before t, queue every measurement applied since it

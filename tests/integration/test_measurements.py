@@ -17,6 +17,7 @@ from ins_gnss.measurements import ImuContext, Measurement
 from ins_gnss.navigator import Navigator
 from ins_gnss.pipeline import observations
 
+from support.error_model_oracles import discretize_van_loan
 from support.scenarios import as_inputs
 
 BARO_BIAS = 3.0          # m, the barometer's true offset
@@ -153,7 +154,7 @@ def test_an_augmented_gauss_markov_state_decays_between_updates(frame):
                            np.zeros((3, 3)))[0]
     G = em.noise_matrices(layout, np.eye(3)[None])[0]
     q = np.concatenate([np.zeros(12), block.psd])
-    Phi, Q = em.discretize_van_loan(F, G, q, 300.0)
+    Phi, Q = discretize_van_loan(F, G, q, 300.0)
     sl = layout["drift"]
     np.testing.assert_allclose(np.diag(Phi[sl, sl]), np.exp(-10.0))
     np.testing.assert_allclose(np.diag(Q[sl, sl]), np.array([0.25, 4.0]) * (1 - np.exp(-20.0)),

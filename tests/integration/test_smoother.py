@@ -11,15 +11,16 @@
 """
 import os
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from ins_gnss import error_model as em
 from ins_gnss import simulate, smoother, smoother_backward
 from ins_gnss.pipeline import navigate
 from ins_gnss.solution import compact_index
 
+from support.error_model_oracles import expm
 from support.helpers import solution_errors
 from support.scenarios import as_inputs
 
@@ -88,7 +89,7 @@ def toy_run(rng, n_commits=14, consider=()):
         Phis, Qs, times, inter = [], [], [], []
         P_start, x_nom, t_prev = P.copy(), nominal.copy(), t
         for j in range(m):
-            F = em.expm((F_c + 0.1 * rng.normal(size=(n, n))) * DT)
+            F = expm((F_c + 0.1 * rng.normal(size=(n, n))) * DT)
             Q = _spd(rng, n, 0.02)
             x_true = F @ x_true + rng.multivariate_normal(np.zeros(n), Q)
             x_nom = F @ x_nom
@@ -306,8 +307,7 @@ def test_smoothed_solution_does_not_depend_on_the_covariance_grid(car):
     IMU sample (0.01 s) instead of every 0.1 s, the smoothed positions differ by < 2 cm (the
     difference of the two linearizations; the smoothed errors themselves are ~0.4 m)."""
     result, imu, gnss, config, _, coarse, _ = car
-    _, fine, _, _ = run_both(imu, gnss,
-                             config.with_values({"filter": {"covariance_interval": 0.01}}))
+    _, fine, _, _ = run_both(imu, gnss, replace(config, covariance_interval=0.01))
     np.testing.assert_array_equal(fine["time"], coarse["time"])
     from test_streaming import position_difference
     assert position_difference(fine, coarse) < 0.02, position_difference(fine, coarse)

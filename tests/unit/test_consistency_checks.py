@@ -6,6 +6,8 @@ import pytest
 
 from ins_gnss import consistency
 
+from support.error_model_oracles import discretize
+
 
 def test_chi_square_quantile_against_tables():
     # scipy.stats.chi2.ppf values
@@ -41,7 +43,7 @@ def test_bias_sigma_never_drops_below_its_turn_on_part():
     F = em.system_matrices(layout, np.eye(3)[None], np.array([[0.0, 0.0, -9.8]]),
                            np.zeros(3), np.zeros((3, 3)))[0]
     G = em.noise_matrices(layout, np.eye(3)[None])[0]
-    Phi, Q = em.discretize(F, G, em.noise_psd(noise), 10.0)
+    Phi, Q = discretize(F, G, em.noise_psd(noise), 10.0)
     P = np.zeros((15, 15))
     P[em.BA, em.BA] = np.eye(3) * (noise.accel_bias_std ** 2 + noise.accel_bias_markov_std ** 2)
     P[em.BG, em.BG] = np.eye(3) * (noise.gyro_bias_std ** 2 + noise.gyro_bias_markov_std ** 2)

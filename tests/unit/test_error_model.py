@@ -7,6 +7,8 @@ from ins_gnss import frames
 from ins_gnss.config import load_config
 from ins_gnss.strapdown import NavState
 
+from support.error_model_oracles import (discretize, discretize_van_loan, noise_matrix,
+                                        system_matrix)
 from support.helpers import random_rotation
 
 
@@ -63,9 +65,9 @@ def test_every_block_of_F_matches_finite_differences(rng, frame, trial, block, n
     f_ib_t = est.C_b_t @ f_b
     Gamma = frame.gravity_gradient_t(est.r_tb_t)
     if n_states == 15:
-        F = em.system_matrix(est.C_b_t, f_ib_t, frame.omega_ie_t, Gamma)
+        F = system_matrix(est.C_b_t, f_ib_t, frame.omega_ie_t, Gamma)
     else:
-        F = em.system_matrix(est.C_b_t, f_ib_t, frame.omega_ie_t, Gamma, n_states,
+        F = system_matrix(est.C_b_t, f_ib_t, frame.omega_ie_t, Gamma, n_states,
                              f_b, omega_b, est.s_a, est.s_g)
     assert F.shape == (n_states, n_states)
     columns = getattr(em, block)
@@ -112,9 +114,9 @@ def test_gravity_gradient_matches_finite_differences(frame):
 def test_noise_matrix_maps_white_noise_like_biases(rng, n_states):
     C = random_rotation(rng)
     s_a, s_g = rng.normal(0, 5e-3, 3), rng.normal(0, 5e-3, 3)
-    F = em.system_matrix(C, np.zeros(3), np.zeros(3), np.zeros((3, 3)), n_states,
+    F = system_matrix(C, np.zeros(3), np.zeros(3), np.zeros((3, 3)), n_states,
                          np.ones(3), np.ones(3), s_a, s_g)
-    G = em.noise_matrix(C, n_states, s_a, s_g)
+    G = noise_matrix(C, n_states, s_a, s_g)
     assert G.shape == (n_states, em.n_noises(n_states))
     # w_a enters delta_v exactly as delta_b_a does, w_g enters delta_psi as delta_b_g does
     np.testing.assert_array_equal(G[em.VEL, em.W_A], F[em.VEL, em.BA])
@@ -127,11 +129,11 @@ def test_noise_matrix_maps_white_noise_like_biases(rng, n_states):
 def test_discretization_against_fine_integration(rng, frame):
     """Phi and Q_d over 1 s equal the product/sum of 1000 small steps (to 1e-6 relative)."""
     C = random_rotation(rng)
-    F = em.system_matrix(C, C @ np.array([1.0, 0.5, -9.8]), frame.omega_ie_t,
+    F = system_matrix(C, C @ np.array([1.0, 0.5, -9.8]), frame.omega_ie_t,
                          frame.gravity_gradient_t(np.zeros(3)))
-    G = em.noise_matrix(C)
+    G = noise_matrix(C)
     q = em.noise_psd(load_config().imu)
-    Phi, Q_d = em.discretize_van_loan(F, G, q, 1.0)
+    Phi, Q_d = discretize_van_loan(F, G, q, 1.0)
     n = 1000
     dt = 1.0 / n
     Phi_fine = np.eye(15)
@@ -154,12 +156,12 @@ def test_fast_discretization_matches_van_loan(rng, frame, T, g_load):
     """To 1e-10 of each variance: the 4th-order series used before missed 2e-6 at 1 g and
     1e-4 at 5 g (the h^5..h^7 terms of the bias drive in the position, error_model.discretize)."""
     C = random_rotation(rng)
-    F = em.system_matrix(C, C @ np.array([3.0, 2.0, -9.8]) * g_load, frame.omega_ie_t,
+    F = system_matrix(C, C @ np.array([3.0, 2.0, -9.8]) * g_load, frame.omega_ie_t,
                          frame.gravity_gradient_t(np.zeros(3)))
-    G = em.noise_matrix(C)
+    G = noise_matrix(C)
     q = em.noise_psd(load_config().imu)
-    Phi, Q_d = em.discretize(F, G, q, T)
-    Phi_ref, Q_ref = em.discretize_van_loan(F, G, q, T)
+    Phi, Q_d = discretize(F, G, q, T)
+    Phi_ref, Q_ref = discretize_van_loan(F, G, q, T)
     np.testing.assert_allclose(Phi, Phi_ref, rtol=1e-9, atol=1e-12)
     d = np.sqrt(np.diag(Q_ref))
     np.testing.assert_allclose(Q_d / np.outer(d, d), Q_ref / np.outer(d, d), atol=1e-10)
@@ -176,8 +178,8 @@ def test_fast_discretization_with_a_fast_decaying_state(rng, frame, tau):
     G = em.noise_matrices(layout, C[None])[0]
     q = em.noise_psd_for(layout, load_config().imu)
     for T in (0.1, 1.0):
-        Phi, Q_d = em.discretize(F, G, q, T)
-        Phi_ref, Q_ref = em.discretize_van_loan(F, G, q, T)
+        Phi, Q_d = discretize(F, G, q, T)
+        Phi_ref, Q_ref = discretize_van_loan(F, G, q, T)
         np.testing.assert_allclose(Phi, Phi_ref, rtol=1e-9, atol=1e-12)
         d = np.sqrt(np.diag(Q_ref))
         np.testing.assert_allclose(Q_d / np.outer(d, d), Q_ref / np.outer(d, d), atol=1e-10)
@@ -201,13 +203,13 @@ def test_fast_discretization_matches_van_loan_with_scale_factors(rng, frame):
     from ins_gnss.config import parse_config
     noise = parse_config({"imu": {"gyro_scale_factor_std": 3000.0,
                                   "accel_scale_factor_std": 5000.0}}).imu
-    F = em.system_matrix(C, C @ np.array([3.0, 2.0, -9.8]), frame.omega_ie_t,
+    F = system_matrix(C, C @ np.array([3.0, 2.0, -9.8]), frame.omega_ie_t,
                          frame.gravity_gradient_t(np.zeros(3)), 21,
                          np.array([3.0, 2.0, -9.8]), np.array([0.1, -0.2, 0.5]))
-    G = em.noise_matrix(C, 21)
+    G = noise_matrix(C, 21)
     q = em.noise_psd(noise, 21)
-    Phi, Q_d = em.discretize(F, G, q, 0.37)
-    Phi_ref, Q_ref = em.discretize_van_loan(F, G, q, 0.37)
+    Phi, Q_d = discretize(F, G, q, 0.37)
+    Phi_ref, Q_ref = discretize_van_loan(F, G, q, 0.37)
     np.testing.assert_allclose(Phi, Phi_ref, rtol=1e-9, atol=1e-12)
     d = np.sqrt(np.diag(Q_ref))
     assert np.all(d[15:21] == 0.0) and np.all(Q_d[15:21] == 0.0)     # constants: no noise

@@ -1,5 +1,6 @@
 """The per-fix shortcuts compute what the general code computes: the direct path of
-one covariance interval (kernels.interval) against system_matrices + discretize_composed, LAPACK's dgesv against
+one covariance interval (kernels.interval) against interval_system_matrices +
+discretize_composed (interval_model.IntervalModel's two paths), LAPACK's dgesv against
 np.linalg, and the float-arithmetic GNSS innovations against the same equations in numpy."""
 import numpy as np
 import pytest
@@ -8,9 +9,10 @@ from ins_gnss import error_model as em
 from ins_gnss import frames, simulate
 from ins_gnss.filter import inverse, solve
 from ins_gnss.initialization import find_start
+from ins_gnss.interval_model import IntervalModel, interval_system_matrices
 from ins_gnss.measurements import gnss
 from ins_gnss.navigator import Navigator
-from ins_gnss.strapdown import NavState
+from ins_gnss.strapdown import NavState, Strapdown
 
 from support.scenarios import as_inputs
 
@@ -25,22 +27,33 @@ def navigator():
 
 
 def test_one_interval_path_equals_the_composed_one(navigator, rng):
+    """IntervalModel.matrices of one interval (the kernel `interval`, F built in C from the
+    sums) against the same interval's F built in Python (interval_system_matrices) and
+    discretized by discretize_composed, as several intervals are."""
     nav = navigator
+    model = IntervalModel(nav.layout, em.noise_psd_for(nav.layout, nav.config.imu),
+                          nav.frame.omega_ie_t)
+    gravity = Strapdown(nav.frame).gravity_linearization(nav.state.r_tb_t)
     for T in (0.004, 0.05, 0.1, 0.37):
         C = frames.rotation_matrix(rng.normal(size=3))
         C_dt = (C + 1e-4 * rng.normal(size=(3, 3))) * T      # a mean attitude, slightly off
         dv_t = np.array([1.2, -0.4, -9.8]) * T + 0.01 * rng.normal(size=3)
-        Phi, Q = nav._interval_matrices(np.array([T]), dv_t[None], C_dt[None], None, None,
-                                        nav.state)
-        C_mean = frames.orthonormalize(C_dt / T)
-        F = em.system_matrices(nav.layout, C_mean[None], (dv_t / T)[None], None, None,
-                               constant=nav._F0)
-        Phi_ref, Q_ref = em.discretize_composed(F, nav._G_iso[None], nav._q_iso, [T])
+        Phi, Q = model.matrices(gravity, np.array([T]), dv_t[None], C_dt[None], None, None,
+                                nav.state)
+        F, _ = interval_system_matrices(nav.layout, model.constant_part(gravity), np.array([T]),
+                                        dv_t[None], C_dt[None])
+        Phi_ref, Q_ref = em.discretize_composed(F, model.G_iso[None], model.q_iso, [T])
         np.testing.assert_allclose(Phi[0], Phi_ref[0], rtol=0, atol=1e-14)
         # Q to 1e-13 of sqrt(Q_ii Q_jj): the kernel (kernels.interval) sums in another order
         # than numpy, so the cross terms that cancel to ~1e-24 differ in their own digits
         scale = np.sqrt(np.outer(np.diag(Q_ref[0]), np.diag(Q_ref[0])))
         assert (np.abs(Q[0] - Q_ref[0]) / scale).max() < 1e-13
+        # two intervals composed (the Python path) end where the two one-interval steps do
+        Phi_2, Q_2 = model.matrices(gravity, np.array([T, T]), np.stack([dv_t, dv_t]),
+                                    np.stack([C_dt, C_dt]), None, None, nav.state)
+        np.testing.assert_allclose(Phi_2[1], Phi[0] @ Phi[0], rtol=0, atol=1e-13)
+        np.testing.assert_allclose(Q_2[1], Phi[0] @ Q[0] @ Phi[0].T + Q[0], rtol=0,
+                                   atol=1e-12 * np.abs(Q_2[1]).max())
 
 
 def test_lapack_solve_and_inverse_match_numpy(rng):

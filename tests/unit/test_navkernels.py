@@ -19,6 +19,7 @@ from ins_gnss import compiled, frames, kernels, solution
 from ins_gnss import error_model as em
 from ins_gnss import strapdown as sd
 
+from support.error_model_oracles import noise_matrix, system_matrix
 from support.helpers import random_rotation
 
 KERNELS = compiled.load("_navkernels")
@@ -156,9 +157,9 @@ def _random_epochs(rng, m, n_states):
         G = em.noise_matrices(em.StateLayout(), C)
     elif n_states == em.N_STATES_SF:
         s_a, s_g = rng.normal(0, 1e-3, 3), rng.normal(0, 1e-3, 3)
-        F = np.stack([em.system_matrix(C[k], C[k] @ f[k], omega_ie, Gamma, n_states,
+        F = np.stack([system_matrix(C[k], C[k] @ f[k], omega_ie, Gamma, n_states,
                                        f[k], rng.normal(0, 0.3, 3), s_a, s_g) for k in range(m)])
-        G = np.stack([em.noise_matrix(C[k], n_states, s_a, s_g) for k in range(m)])
+        G = np.stack([noise_matrix(C[k], n_states, s_a, s_g) for k in range(m)])
     else:                     # a larger model: the 15 states and extra Gauss-Markov states
         extra = n_states - em.N_STATES
         F = np.zeros((m, n_states, n_states))
