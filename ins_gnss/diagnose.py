@@ -11,24 +11,23 @@ figure, its uncertainty where it has one, and the config line to write when the 
 2. GNSS: rate, gaps (outages.outages_from_gnss: over 3 median intervals), the sigma columns and
    their medians, and the velocity's latency against the positions with its standard error
    (plausibility_gnss.velocity_latency; a finding where latency_note makes one for `run`).
-3. IMU-GNSS time offset: the log-likelihood of the fixes' innovations (tune.Fit, the terms of
-   `ins-gnss tune`: log L = -1/2 sum_k (dz_k^T S_k^-1 dz_k + log det S_k + m_k log 2 pi), the
-   figures as given, every fix used) over a sweep of `[imu] time_offset` (OFFSET_SWEEP or
-   --offsets, with the config's own value), then refined around the sweep's best by two
-   parabolas through three runs each: the first at a fifth of the sweep's spacing, the second at
-   the spacing where the parabola drops TARGET_DROP nats. The peak is the parabola's vertex t*,
-   its interval t* +- sqrt(1.92 / c) with log L = L* - c (t - t*)^2 (the likelihood-ratio
-   test's 95 % interval of one figure, 1.92 nats down). A finding when the config's value is
-   more than 1.92 nats below the peak and OFFSET_RESOLUTION away; a finding without a config
-   line when the sweep's best run is one of its ends (the peak may lie beyond).
+3. IMU-GNSS time offset (diagnose_offset.py): where the log-likelihood of the fixes'
+   innovations (the terms of `ins-gnss tune`) peaks over a sweep of `[imu] time_offset`,
+   refined by two parabolas, with its 1.92-nat interval; a finding when the config's value is
+   more than 1.92 nats below the peak and 1 ms away, or when the sweep's best run is one of its
+   ends (the peak may lie beyond).
 4. Noise figures: the median NIS/dof of the position and velocity innovations of the run with
    the config's figures (the same run), against chi-square's median/dof (0.79 for 3 dof);
-   beyond a factor NIS_FAR either way, a hint to run `ins-gnss tune`.
+   beyond a factor NIS_FAR either way, a hint to run `ins-gnss tune`. Beside it, the
+   autocorrelation of each kind's horizontal innovations (mean of north and east, de-meaned) at
+   one update and at ACF_LAGS: near 0 (within 2/sqrt(N)) for a filter whose model holds, the
+   fixes' error correlation the model misses where it is not ([gnss] correlation_time,
+   correlated_fraction, velocity_latency).
 
 Checks 3 and 4 run the filter; they are left out when check 1 or 2 found a decisive mistake,
 the IMU's axes are wrong or the [initial] attitude yaw is 180 deg off (the runs, with the
-figures as given and a 5-deg yaw sigma, would only measure that). Sign convention throughout: IMU
-time + time_offset = GNSS time. The report is formatted by diagnose_report.py.
+figures as given and a 5-deg yaw sigma, would only measure that). Sign convention throughout:
+IMU time + time_offset = GNSS time. The report is formatted by diagnose_report.py.
 """
 from __future__ import annotations
 
@@ -41,21 +40,12 @@ import numpy as np
 from . import imu_axes, imu_stream, outages, pipeline, plausibility, tune
 from .config import _SCHEMA, parse_config
 from .datafiles import GnssData, ImuData
-from .errors import InputError
 from .frames import euler_to_dcm
 from .imu_blocks import BLOCK, VERTICAL_WINDOW, _blocks
 from .units import STANDARD_GRAVITY
 
-OFFSET_SWEEP = tuple(round(-0.2 + 0.05 * k, 3) for k in range(9))   # s: -0.2 .. 0.2
-OFFSET_RESOLUTION = 0.001      # s: as `ins-gnss tune` writes the offset (its rounding)
-LIKELIHOOD_INTERVAL = tune.MIN_GAIN   # nats: 1.92, chi-square(1) 0.95 quantile / 2
-REFINE_DIVISOR = 5.0           # the first parabola's spacing: the sweep's spacing / this
-TARGET_DROP = 6.0              # nats the second parabola drops at its outer points (log L
-                               # wobbles by ~1 nat at sub-ms changes: rtklibexplorer_drive)
-MIN_STEP = 0.0005              # s: the second parabola's spacing at least
-MAX_MOVES = 4                  # times a parabola's centre may step to a better neighbour
 NIS_FAR = 2.0                  # median NIS/dof this factor off chi-square's median: tune it
-PARABOLA_RUNS = 7              # runs of the refinement at most without moves (the bar's total)
+ACF_LAGS = (1.0, 5.0, 10.0)    # s: the innovations' autocorrelation, beside one update's lag
 
 
 @dataclass(frozen=True)
@@ -234,130 +224,24 @@ def gnss_check(config, document, gnss: GnssData, findings) -> Check:
     return check
 
 
-def parse_offsets(text) -> list[float]:
-    """--offsets: comma- or space-separated seconds, at least 3 distinct, each within
-    [-10, 10] (the key's range); InputError naming the bad item."""
-    values = []
-    for item in str(text).replace(",", " ").split():
-        try:
-            value = float(item)
-        except ValueError:
-            raise InputError(f"--offsets: {item!r} is not a number of seconds") from None
-        if not math.isfinite(value) or abs(value) > 10.0:
-            raise InputError(f"--offsets: {item!r}: an offset in s within [-10, 10]")
-        values.append(value)
-    if len(set(values)) < 3:
-        raise InputError(f"--offsets {text!r}: at least 3 different offsets (s), e.g. "
-                         "-0.1,0,0.1")
-    return sorted(set(values))
-
-
-def _parabola(x, y):
-    """(vertex, curvature c, peak value) of the parabola through 3 points, log L = peak -
-    c (x - vertex)^2; c <= 0 (no peak): vertex the middle point, peak its value."""
-    a, b, c0 = np.polyfit(np.asarray(x) - x[1], y, 2)
-    if not a < 0.0:
-        return float(x[1]), 0.0, float(y[1])
-    vertex = -b / (2.0 * a)
-    return float(x[1] + vertex), float(-a), float(c0 - b * b / (4.0 * a))
-
-
-@dataclass
-class OffsetSweep:
-    """What the sweep of [imu] time_offset found (time_offset_check): every run (s, nats), the
-    best of the sweep, the refined peak and its 1.92-nat half-width (None where the likelihood
-    has no peak inside the sweep), log L at the peak and at the config's value."""
-    runs: list
-    configured: float
-    best: float
-    peak: float | None = None
-    half_width: float | None = None
-    peak_log_l: float | None = None
-    configured_log_l: float = math.nan
-    edge: bool = False
-
-
-def sweep_offsets(fit: tune.Fit, configured: float, offsets) -> OffsetSweep:
-    """Check 3's runs (module docstring) on a tune.Fit: the sweep, then the two parabolas."""
-    def score(x):
-        x = round(float(x), 6)
-        return x, fit.log_likelihood(dict(fit.values, time_offset=x))
-
-    first = score(configured)                        # the fixes every run is scored on
-    runs = {first[0]: first[1]}
-    for x in offsets:
-        runs.setdefault(*score(x))
-    grid = sorted(runs)
-    k = int(np.argmax([runs[x] for x in grid]))
-    out = OffsetSweep([], configured, grid[k], configured_log_l=first[1])
-    if k in (0, len(grid) - 1) or not np.isfinite(runs[grid[k]]):
-        out.edge = True
-    else:
-        lo, mid, hi = grid[k - 1], grid[k], grid[k + 1]
-        centre = _parabola((lo, mid, hi), [runs[lo], runs[mid], runs[hi]])[0]
-        step = max(round(min(mid - lo, hi - mid) / REFINE_DIVISOR, 4), MIN_STEP)
-        for final in (False, True):
-            for _ in range(MAX_MOVES + 1):
-                centre = round(min(max(centre, lo), hi), 4)
-                xs = (centre - step, centre, centre + step)
-                ys = [runs.setdefault(*score(x)) for x in xs]
-                if ys[1] >= max(ys[0], ys[2]):
-                    break
-                centre = xs[0] if ys[0] > ys[2] else xs[2]
-            vertex, curvature, peak = _parabola(xs, ys)
-            if curvature <= 0.0:
-                break
-            centre = min(max(vertex, xs[0]), xs[2])
-            if not final:
-                step = min(max(round(math.sqrt(TARGET_DROP / curvature), 4), MIN_STEP), step)
-        if curvature > 0.0:
-            out.peak, out.peak_log_l = centre, peak
-            out.half_width = math.sqrt(LIKELIHOOD_INTERVAL / curvature)
-    out.runs = sorted(runs.items())
-    return out
-
-
-def time_offset_check(sweep: OffsetSweep, fixes: int) -> Check:
-    """Check 3's report from its sweep."""
-    check = Check("IMU-GNSS time offset")
-    best_log_l = max(v for _, v in sweep.runs)
-    check.lines.append(
-        f"log-likelihood of {fixes} GNSS updates' innovations over {len(sweep.runs)} runs of [imu] "
-        f"time_offset from {sweep.runs[0][0]:g} to {sweep.runs[-1][0]:g} s (IMU time + "
-        "time_offset = GNSS time; the config's figures as given, every fix used)")
-    shown = ", ".join(f"{x:+.4g}: {v - best_log_l:.1f}" for x, v in sweep.runs)
-    check.lines.append(f"log L below the best run (nats): {shown}")
-    line = None
-    if sweep.peak is not None:
-        best = round(sweep.peak / OFFSET_RESOLUTION) * OFFSET_RESOLUTION
-        drop = max(sweep.peak_log_l, best_log_l) - sweep.configured_log_l
-        check.lines.append(
-            f"peak {sweep.peak:+.4f} s +- {sweep.half_width:.4f} s (1.92 nats down: "
-            f"{sweep.peak - sweep.half_width:+.4f} .. {sweep.peak + sweep.half_width:+.4f} s); "
-            f"the config's {sweep.configured:g} s is {drop:.1f} nats below it")
-        if drop >= LIKELIHOOD_INTERVAL and abs(best - sweep.configured) >= OFFSET_RESOLUTION:
-            line = f"[imu] time_offset = {best:.6g}"
-            check.findings.append(Finding(
-                "time_offset", f"the fixes' innovations are most likely with the IMU clock "
-                f"{sweep.peak:+.4f} +- {sweep.half_width:.4f} s off, not {sweep.configured:g} "
-                f"s ({drop:.1f} nats)", line))
-    elif sweep.edge:
-        text = (f"log L is highest at the sweep's end, {sweep.best:g} s, and may rise beyond "
-                "it: widen the sweep (--offsets)")
-        check.lines.append(text)
-        check.findings.append(Finding("time_offset", text))
-    else:
-        check.lines.append("no peak: the likelihood is flat around the sweep's best, the log "
-                           "cannot tell the offset")
-    check.figures = {
-        "configured_s": sweep.configured, "best_run_s": sweep.best, "peak_s": sweep.peak,
-        "half_width_s": sweep.half_width,
-        "interval_s": None if sweep.peak is None else [sweep.peak - sweep.half_width,
-                                                       sweep.peak + sweep.half_width],
-        "peak_log_l": sweep.peak_log_l, "configured_log_l": sweep.configured_log_l,
-        "at_sweep_edge": sweep.edge, "fixes": fixes,
-        "sweep": [[x, v] for x, v in sweep.runs], "config_line": line}
-    return check
+def autocorrelation(series, lags_s=ACF_LAGS):
+    """(spacing s, [(lag s, ACF)]) of a kind's innovations [(time s, dz)] (tune.InnovationTerms
+    .innovations): the lag-k autocorrelation sum(x_i x_i+k) / sum(x_i^2) of each de-meaned
+    horizontal component (north, east), averaged, at k = 1 and at each lag of lags_s in updates
+    of the median spacing; None with fewer than 20 updates."""
+    if len(series) < 20:
+        return None
+    t = np.array([x for x, _ in series])
+    dz = np.array([d[:2] for _, d in series])
+    dz = dz - dz.mean(axis=0)
+    spacing = float(np.median(np.diff(t)))
+    out = []
+    for k in sorted({1} | {max(1, int(round(lag / spacing))) for lag in lags_s}):
+        if k >= len(t) // 2:
+            continue
+        r = np.sum(dz[:-k] * dz[k:], axis=0) / np.sum(dz * dz, axis=0)
+        out.append((k * spacing, float(np.mean(r))))
+    return spacing, out
 
 
 def chi2_median_per_dof(dof: int) -> float:
@@ -366,10 +250,11 @@ def chi2_median_per_dof(dof: int) -> float:
     return float(chi2.median(dof) / dof)
 
 
-def noise_check(fit: tune.Fit, document, sweep: OffsetSweep | None, sigma_columns,
+def noise_check(fit: tune.Fit, document, sweep, sigma_columns,
                 offset_findings=()) -> Check:
     """Check 4 (module docstring): the run with the config's figures, and with a time-offset
-    finding (offset_findings: check 3's) the run at the found offset too."""
+    finding (offset_findings: check 3's; sweep its diagnose_offset.OffsetSweep, or None) the
+    run at the found offset too."""
     check = Check("noise figures")
     expected = chi2_median_per_dof(3)
     names = ["gyro_arw", "accel_vrw", "gyro_bias_std", "accel_bias_std", "sigma_scale"]
@@ -385,11 +270,18 @@ def noise_check(fit: tune.Fit, document, sweep: OffsetSweep | None, sigma_column
         check.lines.append(f"{kind}: median NIS/dof {median:.3f} over {fixes} fixes "
                            f"(chi-square: {expected:.3f}, ratio {ratio:.2f}); log L {log_l:.1f}")
         check.figures[kind] = {"fixes": fixes, "median_nis_per_dof": median, "log_l": log_l,
-                               "ratio": ratio}
+                               "ratio": ratio, "autocorrelation": None}
+        acf = autocorrelation(fit.hook(fit.values).innovations[kind])
+        if acf is not None:
+            check.lines.append(
+                f"  {kind} innovations' autocorrelation (north, east): " + ", ".join(
+                    f"{lag:.3g} s {r:.2f}" for lag, r in acf[1])
+                + f" (white: within +-{2.0 / math.sqrt(fixes):.2f})")
+            check.figures[kind]["autocorrelation"] = [[lag, r] for lag, r in acf[1]]
         if not 1.0 / NIS_FAR <= ratio <= NIS_FAR:
             far.append(f"{kind} {ratio:.2f} x")
     if sweep is not None and sweep.peak is not None:
-        best = round(sweep.peak / OFFSET_RESOLUTION) * OFFSET_RESOLUTION
+        best = sweep.rounded_peak
         if any(f.check == "time_offset" for f in offset_findings):
             at = fit.kinds(dict(fit.values, time_offset=round(best, 6)))
             check.lines.append(f"with time_offset = {best:.6g}: " + ", ".join(

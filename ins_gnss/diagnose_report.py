@@ -1,6 +1,6 @@
-"""`ins-gnss diagnose` on files: read and check the inputs, run the checks of diagnose.py, print
-the report (one block per check: its figures, then `finding:` lines each with the config line
-to write) and write the JSON file (report_json) atomically.
+"""`ins-gnss diagnose` on files: read and check the inputs, run the checks of diagnose.py and
+diagnose_offset.py, print the report (one block per check: its figures, then `finding:` lines
+each with the config line to write) and write the JSON file (report_json) atomically.
 
 Bad input (a file, a config key, --offsets, a refused --json path) is an InputError before any
 check runs; a decisive plausibility finding is a finding of the report, not an error.
@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import datafiles, diagnose, plausibility, tune
+from . import datafiles, diagnose, diagnose_offset, plausibility, tune
 from . import outputs as out_files
 from .config import load_config, parse_config
 
@@ -56,7 +56,7 @@ def diagnose_log(document, imu, gnss, offsets=None, source="config", config_path
     imu, gnss : datafiles.ImuData, datafiles.GnssData
         The log, the IMU in its own axes and time stamps.
     offsets : sequence of float or None, optional
-        The [imu] time_offset sweep (s); None: diagnose.OFFSET_SWEEP.
+        The [imu] time_offset sweep (s); None: diagnose_offset.OFFSET_SWEEP.
     source : str, optional
         The config's name in error messages.
     config_path : str or None, optional
@@ -70,7 +70,7 @@ def diagnose_log(document, imu, gnss, offsets=None, source="config", config_path
     """
     started = time.perf_counter()
     config = parse_config(document, source)
-    offsets = list(diagnose.OFFSET_SWEEP if offsets is None else offsets)
+    offsets = list(diagnose_offset.OFFSET_SWEEP if offsets is None else offsets)
     C_imu_b = diagnose.mounting_dcm(document)
     from .pipeline import PLAUSIBILITY_SAMPLES
     findings = plausibility.check_inputs(config, imu.part(0, PLAUSIBILITY_SAMPLES), gnss,
@@ -89,10 +89,10 @@ def diagnose_log(document, imu, gnss, offsets=None, source="config", config_path
     if report.skipped is None:
         fit = tune.Fit(document, imu, gnss, ["time_offset"], source, progress, by_kind=True)
         if progress is not None:
-            progress.total = len(offsets) + 1 + diagnose.PARABOLA_RUNS
+            progress.total = len(offsets) + 1 + diagnose_offset.PARABOLA_RUNS
             progress.stage("time offset sweep")
-        sweep = diagnose.sweep_offsets(fit, fit.values["time_offset"], offsets)
-        offset = diagnose.time_offset_check(sweep, len(fit.reference))
+        sweep = diagnose_offset.sweep_offsets(fit, fit.values["time_offset"], offsets)
+        offset = diagnose_offset.time_offset_check(sweep, len(fit.reference))
         report.checks.append(offset)
         report.checks.append(diagnose.noise_check(fit, document, sweep,
                                                   tune.sigma_from_file(config, gnss),
@@ -173,7 +173,7 @@ def diagnose_files(imu_csv, gnss_csv, config_toml=None, offsets=None, json_out=N
                                             {"IMU": imu_csv, "GNSS": gnss_csv,
                                              "config": config_toml})
     if isinstance(offsets, str):
-        offsets = diagnose.parse_offsets(offsets)
+        offsets = diagnose_offset.parse_offsets(offsets)
     load_config(config_toml)                       # bad file or key: InputError, by name
     text = "" if config_toml is None else Path(config_toml).read_bytes().decode("utf-8")
     document = tomllib.loads(text)

@@ -125,11 +125,13 @@ class InnovationTerms:
     joint: [(time s, term nats, rows)] with term = -1/2 (dz^T S^-1 dz + log det S + m log 2 pi)
     of the update's GNSS rows together (S = H P^- H^T + R their block); with by_kind also
     terms[kind]: [(NIS, log det S, rows)] of each kind's own block (its marginal at that epoch;
-    scripts/innovation_likelihood.py)."""
+    scripts/innovation_likelihood.py) and innovations[kind]: [(time s, dz of its rows)] (m, m/s,
+    ins-gnss diagnose's autocorrelations)."""
 
     def __init__(self, by_kind=True):
         self.by_kind = by_kind
         self.terms = {kind: [] for kind, _ in KINDS}
+        self.innovations = {kind: [] for kind, _ in KINDS}
         self.joint = []
 
     def __call__(self, event):
@@ -156,6 +158,8 @@ class InnovationTerms:
                 S_k, d_k = S[k, k], d[k]
                 self.terms[kind].append((float(d_k @ np.linalg.solve(S_k, d_k)),
                                          float(np.linalg.slogdet(S_k)[1]), r.size))
+                self.innovations[kind].append((float(event.get("time", math.nan)),
+                                               np.array(d_k, float)))
                 offset += r.size
         sign, logdet = np.linalg.slogdet(S)
         term = -math.inf
@@ -238,14 +242,14 @@ def parse_keys(items) -> list:
 
 class Fit:
     """The coordinate ascent of the module docstring on one log (datafiles.ImuData, datafiles.GnssData) from a
-    config document; `progress` a progress.Bar (or None). With by_kind, each run's per-kind
-    figures (InnovationTerms.kind_figures) are kept in kind_figures, by the run's cache key."""
+    config document; `progress` a progress.Bar (or None). With by_kind, each run's hook (an
+    InnovationTerms with its per-kind terms) is kept in hooks, by the run's cache key."""
 
     def __init__(self, document, imu, gnss, keys, source="config", progress=None,
                  by_kind=False):
         self.document, self.imu, self.gnss, self.source = document, imu, gnss, source
         self.by_kind = by_kind
-        self.kind_figures = {}
+        self.hooks = {}
         self.keys = list(keys)
         self.values = {k: figure_value(document, FIGURES[k]) for k in FIGURES}
         self.cache = {}
@@ -276,11 +280,10 @@ class Fit:
         except (InputError, np.linalg.LinAlgError, FloatingPointError):
             if strict:
                 raise
-            hook.joint = []
-            hook.terms = {kind: [] for kind, _ in KINDS}
+            hook = InnovationTerms(by_kind=self.by_kind)
         self.runs += 1
         if self.by_kind:
-            self.kind_figures[key] = hook.kind_figures()
+            self.hooks[key] = hook
         if self.progress is not None:
             self.progress(1)
         times = np.array([round(t * 1e6) for t, _, _ in hook.joint], np.int64)
@@ -299,11 +302,15 @@ class Fit:
         self.cache[key] = log_l
         return log_l
 
+    def hook(self, values) -> InnovationTerms:
+        """The hook of the run with `values` (by_kind only), run first if it was not."""
+        self.log_likelihood(values)
+        return self.hooks[tuple(sorted(values.items()))]
+
     def kinds(self, values) -> dict:
         """The per-kind figures (InnovationTerms.kind_figures) of the run with `values`, run
         first if it was not (by_kind only)."""
-        self.log_likelihood(values)
-        return self.kind_figures.get(tuple(sorted(values.items())), {})
+        return self.hook(values).kind_figures()
 
     def _candidate(self, key, value):
         values = dict(self.values, **{key: value})

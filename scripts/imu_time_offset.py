@@ -7,7 +7,7 @@ fix used, and prints the mean and median NIS/dof of the position and velocity in
 every fix; then the offset where the log-likelihood of the innovations peaks, refined by
 parabolas, with its 1.92-nat interval. A clock offset the config lacks shows as innovations
 that shrink when the right offset is set. The runs and the peak are those of `ins-gnss
-diagnose` (ins_gnss/diagnose.py), which does this for any log:
+diagnose` (ins_gnss/diagnose_offset.py), which does this for any log:
 
     python scripts/imu_time_offset.py [LOG_DIR] [--offsets -0.12,-0.09,-0.064,-0.04,0,0.03]
 """
@@ -21,7 +21,7 @@ REPO = Path(__file__).resolve().parents[1]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
-from ins_gnss import datafiles, diagnose, tune  # noqa: E402
+from ins_gnss import datafiles, diagnose_offset, tune  # noqa: E402
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -48,8 +48,8 @@ def main(argv=None):
         print(f"  time_offset {offset:+.3f} s: " + ", ".join(
             f"{kind} {mean:.2f} / {median:.2f}" for kind, (_, _, median, mean) in kinds.items()))
     if len(set(offsets)) >= 3:
-        sweep = diagnose.sweep_offsets(fit, fit.values["time_offset"], offsets)
-        print("  " + diagnose.time_offset_check(sweep, len(fit.reference)).lines[-1])
+        sweep = diagnose_offset.sweep_offsets(fit, fit.values["time_offset"], offsets)
+        print("  " + diagnose_offset.time_offset_check(sweep, len(fit.reference)).lines[-1])
 
 
 if __name__ == "__main__":

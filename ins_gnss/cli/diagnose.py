@@ -6,7 +6,7 @@ from __future__ import annotations
 
 def add_subcommand(subparsers):
     """Register `diagnose` with func=run."""
-    from ..diagnose import OFFSET_SWEEP
+    from ..diagnose_offset import OFFSET_SWEEP
 
     p = subparsers.add_parser(
         "diagnose", help="check a log before tuning: rates, gaps, units, axes, latency, "

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from ins_gnss import cli, diagnose, simulate
+from ins_gnss import cli, diagnose_offset, simulate
 
 REPO = Path(__file__).resolve().parents[2]
 RTKLIB = REPO / "data" / "real" / "rtklibexplorer_drive"
@@ -72,6 +72,20 @@ def test_a_clean_log_has_no_finding(clean):
     assert "forward-right-down as configured" in out
     peak = float(re.search(r"peak ([-+]\d\.\d+) s \+- (\d\.\d+) s", out).group(1))
     assert abs(peak) < 0.005
+
+
+def test_a_clean_logs_innovations_are_white(clean, tmp_path):
+    """The simulator's fixes are white and the config its own: each kind's horizontal
+    innovations' autocorrelation at one fix and 1, 5, 10 s stays within 3/sqrt(N) (measured
+    |r| <= 0.08 over 179 fixes, where 3/sqrt(N) = 0.22)."""
+    code, _, err = _main(_args(clean, "--json", tmp_path / "d.json"))
+    assert code == 0, err
+    noise = json.loads((tmp_path / "d.json").read_text())["noise"]
+    for kind in ("position", "velocity"):
+        lags = noise[kind]["autocorrelation"]
+        assert [lag for lag, _ in lags] == [0.5, 1.0, 5.0, 10.0]
+        for lag, r in lags:
+            assert abs(r) < 3.0 / noise[kind]["fixes"] ** 0.5, (kind, lag, r)
 
 
 def test_an_imu_clock_written_early_is_found_with_its_config_line(clean, tmp_path):
@@ -147,10 +161,10 @@ def test_a_sweep_that_ends_before_the_peak_says_so(clean):
 
 
 def test_the_offset_sweep_parses_and_refuses(tmp_path, clean):
-    assert diagnose.parse_offsets("-0.1, 0,0.1") == [-0.1, 0.0, 0.1]
+    assert diagnose_offset.parse_offsets("-0.1, 0,0.1") == [-0.1, 0.0, 0.1]
     for bad in ("0,0.1", "a,b,c", "0,1,20", "0,nan,1"):
         with pytest.raises(Exception) as info:
-            diagnose.parse_offsets(bad)
+            diagnose_offset.parse_offsets(bad)
         assert "--offsets" in str(info.value)
 
 
