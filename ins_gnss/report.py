@@ -97,12 +97,18 @@ def truth_errors(solution: dict, truth: dict, points: int = rp.MAX_POINTS) -> Er
         InputError when no solution epoch lies inside the truth.
     """
     n = len(solution["time"])
-    gap = 3.0 * float(np.median(np.diff(truth["time"])))
+    t_truth = np.asarray(truth["time"], float)
+    gap = 3.0 * float(np.median(np.diff(t_truth)))
     out, parts, sums, counts, first_error = Errors(), {}, {}, {}, None
     for lo in range(0, n, ALIGN_CHUNK):
         chunk = {k: v[lo:lo + ALIGN_CHUNK] for k, v in solution.items()}
+        # the truth rows around the chunk only (align unwraps the angles of what it is given)
+        first = max(0, int(np.searchsorted(t_truth, chunk["time"][0], "right")) - 1)
+        last = min(t_truth.size, max(first + 2, int(np.searchsorted(t_truth, chunk["time"][-1],
+                                                                    "left")) + 1))
+        part = {k: v[first:last] for k, v in truth.items()}
         try:
-            al = ev.align(chunk, truth, max_truth_gap=gap)
+            al = ev.align(chunk, part, max_truth_gap=gap)
         except InputError as exc:            # this chunk lies outside the truth
             first_error = first_error or exc
             continue

@@ -53,7 +53,9 @@ def test_full_report_is_self_contained_with_every_panel(run_files, tmp_path):
                      "yaw error", "GNSS position innovations", "GNSS velocity innovations",
                      "gyro bias", "accelerometer bias"):
         assert any(t.startswith(expected) for t in titles), expected
-    assert all("S is not in the file" in t for t in titles if "innovations" in t)
+    has_s = report.sqrt_s(datafiles.read_table(run_files["quality"], ("time",)), "n") is not None
+    assert all(("with ±√S" if has_s else "S is not in the file") in t
+               for t in titles if "innovations" in t)
     assert len([a for a in r.figures["panels"].layout if a.startswith("yaxis")]) == len(titles)
     summary = dict((row[0], row[1:]) for row in r.summary)
     accepted = quality["time"].size - rejected
@@ -76,19 +78,29 @@ def test_truth_panels_and_rms_only_with_a_truth(run_files, tmp_path):
     assert sum("error" in t for t in with_truth.panel_titles) == 9
 
 
-def test_innovation_covariance_columns_draw_sqrt_s(run_files, tmp_path):
+@pytest.mark.parametrize("columns", ["S", "innov_std", None])
+def test_innovation_covariance_columns_draw_sqrt_s(run_files, tmp_path, columns):
+    """S_* (variances) or innov_std_* (sqrt S): +-sqrt(S) drawn; neither: the titles say so."""
     quality = datafiles.read_table(run_files["quality"], ("time",))
-    for a in ("n", "e", "d", "vn", "ve", "vd"):
-        quality[f"S_{a}"] = np.full(quality["time"].size, 4.0 if a in "ned" else 0.01)
+    quality = {k: v for k, v in quality.items() if not k.startswith(("innov_std_", "S_"))}
+    for a in ("n", "e", "d", "vn", "ve", "vd") if columns else ():
+        root = 2.0 if a in "ned" else 0.1
+        quality[f"{columns}_{a}"] = np.full(quality["time"].size,
+                                            root ** 2 if columns == "S" else root)
     quality["recovery"][5] = 1.0
-    path = tmp_path / "with_s.gnss.csv"
+    path = tmp_path / "copy.gnss.csv"
     datafiles.write_table(path, quality)
     r = report.write_report(run_files["solution"], tmp_path / "r.html", quality_csv=path)
     titles = [t for t in r.panel_titles if "innovations" in t]
-    assert len(titles) == 2 and all("with ±√S" in t for t in titles)
     roots = [t for t in r.figures["panels"].data if (t.name or "").startswith("±√S")]
-    assert len(roots) == 6
-    assert np.allclose(np.asarray(roots[0].y, float), 2.0)
+    assert len(titles) == 2
+    if columns:
+        assert all("with ±√S" in t for t in titles)
+        assert len(roots) == 6
+        assert np.allclose(np.asarray(roots[0].y, float), 2.0)
+        assert np.allclose(np.asarray(roots[3].y, float), 0.1)
+    else:
+        assert all("S is not in the file" in t for t in titles) and roots == []
     assert "recoveries (1)" in trace_names(r.figures["map"])
 
 
@@ -188,3 +200,21 @@ def test_missing_plotly_names_the_extra(run_files, tmp_path, capsys, monkeypatch
     code, _, err = run_cli(capsys, run_files["solution"], "-o", tmp_path / "r.html")
     assert code == 2 and len(err.splitlines()) == 1
     assert 'ins_gnss[report]' in err and "plotly" in err
+
+
+def test_chunked_truth_errors_equal_one_alignment_with_gaps_and_partial_cover(monkeypatch):
+    sol, truth = long_solution(rows=30_000)
+    keep = np.ones(truth["time"].size, bool)
+    keep[:4000] = False                                 # the truth starts later
+    keep[12_000:12_500] = False                         # and has a 2.5 s gap
+    keep[-3000:] = False                                # and ends earlier
+    truth = {k: v[keep] for k, v in truth.items()}
+    truth["yaw"] = np.mod(truth["yaw"] + np.linspace(0.0, 1000.0, truth["yaw"].size), 360.0)
+    monkeypatch.setattr(report, "ALIGN_CHUNK", 7000)
+    errors = report.truth_errors(sol, truth)
+    al = ev.align(sol, truth)
+    assert errors.epochs == al.time.size
+    for name in ("pos_n", "vel_e", "yaw", "horizontal", "att_angle"):
+        e = al.mag[name] if name in al.mag else al.err[name]
+        assert errors.rms[name] == pytest.approx(np.sqrt(np.mean(e ** 2)), rel=1e-9)
+        assert errors.peak[name] == pytest.approx(np.max(np.abs(e)), rel=1e-9)
