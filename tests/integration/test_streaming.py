@@ -8,12 +8,14 @@ import numpy as np
 import pytest
 
 from ins_gnss import datafiles, simulate
+from ins_gnss.engine_state import Checkpoint
 from ins_gnss.errors import InputError
 from ins_gnss.initialization import find_start
 from ins_gnss.limits import MAX_PLAUSIBLE_RATE
 from ins_gnss.navigator import UNIT_CHECK_SAMPLES, GnssObservation, Navigator
 from ins_gnss.error_model import OFF_DIAGONAL
 from ins_gnss.pipeline import navigate, observations, smooth_navigate
+from ins_gnss.update_log import UpdateLog
 
 from support.scenarios import as_inputs
 
@@ -99,20 +101,21 @@ def case_10hz():
 
 
 def counting_updates(monkeypatch):
-    """Count Navigator._update calls (every measurement applied, re-runs included) and
-    re-runs."""
+    """Count the measurements applied (an UpdateRecord each, re-runs included: a re-run cuts
+    the log back and appends again) and the re-runs (a checkpoint restored: engine_state's
+    Checkpoint.restored; an update that fails numerically restores one too, none does here)."""
     counts = {"updates": 0, "reruns": 0}
-    update, rerun = Navigator._update, Navigator._rerun_from_before
+    append, restored = UpdateLog.append, Checkpoint.restored
 
-    def counted_update(self, *args, **kwargs):
+    def counted_append(self, *args, **kwargs):
         counts["updates"] += 1
-        return update(self, *args, **kwargs)
+        return append(self, *args, **kwargs)
 
-    def counted_rerun(self, *args, **kwargs):
+    def counted_restore(self, *args, **kwargs):
         counts["reruns"] += 1
-        return rerun(self, *args, **kwargs)
-    monkeypatch.setattr(Navigator, "_update", counted_update)
-    monkeypatch.setattr(Navigator, "_rerun_from_before", counted_rerun)
+        return restored(self, *args, **kwargs)
+    monkeypatch.setattr(UpdateLog, "append", counted_append)
+    monkeypatch.setattr(Checkpoint, "restored", counted_restore)
     return counts
 
 
@@ -128,10 +131,12 @@ def test_fixes_late_by_two_fix_intervals_need_no_rerun(case_10hz, monkeypatch):
     stream(imu, gnss, config, late=0.0)              # each fix before the sample reaching it
     in_order = dict(counts)
     counts.update(updates=0, reruns=0)
-    _, sol, _ = stream(imu, gnss, config, late=0.1)
+    nav, sol, _ = stream(imu, gnss, config, late=0.1)
     assert in_order["reruns"] == 0 and counts["reruns"] == 0
-    # each fix applied once: all of them, but the last (less than 0.1 s before the end)
-    assert counts["updates"] == in_order["updates"] - 1 > 250
+    # each measurement applied once: all of them, but the last fix's (less than 0.1 s before
+    # the end)
+    assert counts["updates"] == len(nav.updates) > 500
+    assert in_order["updates"] - counts["updates"] in (1, 2)
     before_last = {k: v[sol["time"] < gnss.time[-1]] for k, v in sol.items()}
     assert position_difference(before_last, {k: v[:len(before_last["time"])]
                                              for k, v in batch.items()}) < 1e-6
@@ -164,9 +169,10 @@ def test_out_of_order_fixes_rerun_a_bounded_span(case_10hz, monkeypatch):
     nav.finish()
     sol = nav.take_solution()
     assert counts["reruns"] >= len(swapped) // 2 - 2
-    spacing_fixes = nav._checkpoint_spacing * 10.0          # 10 Hz fixes
+    spacing_fixes = nav.max_latency / 4.0 * 10.0     # checkpoint spacing, 10 Hz fixes
     # per re-run: the swapped pair again, plus at most the fixes of one spacing + the lateness
-    per_rerun = (counts["updates"] - len(nav.updates)) / counts["reruns"]
+    parts = len(nav.updates) / len(swapped)                  # measurements per fix
+    per_rerun = (counts["updates"] - len(nav.updates)) / parts / counts["reruns"]
     assert per_rerun <= 2 * (2 + spacing_fixes + 0.15 * 10.0), per_rerun
     assert position_difference(sol, batch) < 1e-6
 
