@@ -422,7 +422,7 @@ def build_figures(data: Inputs, points: int = rp.MAX_POINTS, map_points: int = r
     figures = {
         "map": rp.map_figure(track, data.outages, truth=data.truth, forward=data.forward,
                              gnss=data.gnss, rejected=rejected, recoveries=recoveries,
-                             points=map_points),
+                             points=min(map_points, points)),
         "panels": rp.panels_figure(panels, t0, data.outages),
     }
     return figures, [p.title for p in panels], summary_rows(data, errors, forward_errors)

@@ -94,15 +94,15 @@ def _zoom(lat, lon) -> float:
 
 
 def _log_ticks(lo: float, hi: float):
-    """Colour-bar ticks of a log10 scale from 10^lo to 10^hi: values 1, 2, 5 per decade, or
-    finer steps when that gives fewer than three ticks."""
-    for mantissas in ((1, 2, 5), (1, 1.5, 2, 3, 4, 5, 6, 8), tuple(range(10, 100))):
+    """Colour-bar ticks of a log10 scale from 10^lo to 10^hi: decades, or 1, 2, 5 per decade, or
+    finer steps when that gives fewer than three ticks; at most seven."""
+    for mantissas in ((1,), (1, 2, 5), (1, 1.5, 2, 3, 4, 5, 6, 8), tuple(range(10, 100))):
         vals = [m * 10.0 ** d for d in range(int(math.floor(lo)) - 2, int(math.ceil(hi)) + 1)
                 for m in mantissas]
         vals = [float(f"{v:.3g}") for v in vals if lo - 1e-9 <= math.log10(v) <= hi + 1e-9]
         if len(vals) >= 3:
             break
-    vals = vals or [10 ** lo]
+    vals = (vals or [10 ** lo])[::max(1, math.ceil(len(vals) / 7))]       # 7 ticks at most
     return [math.log10(v) for v in vals], [f"{v:g}" for v in vals]
 
 

@@ -218,3 +218,12 @@ def test_chunked_truth_errors_equal_one_alignment_with_gaps_and_partial_cover(mo
         e = al.mag[name] if name in al.mag else al.err[name]
         assert errors.rms[name] == pytest.approx(np.sqrt(np.mean(e ** 2)), rel=1e-9)
         assert errors.peak[name] == pytest.approx(np.max(np.abs(e)), rel=1e-9)
+
+
+@pytest.mark.parametrize("low, high", [(0.42, 0.59), (0.1, 1000.0), (0.3, 0.8), (0.3, 30.0)])
+def test_colour_bar_ticks_lie_inside_the_sigma_range(low, high):
+    where, text = rp._log_ticks(np.log10(low), np.log10(high))
+    values = [float(t) for t in text]
+    assert 3 <= len(values) <= 7
+    assert all(low * (1 - 1e-9) <= v <= high * (1 + 1e-9) for v in values)
+    assert np.allclose(where, np.log10(values))
