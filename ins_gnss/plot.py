@@ -6,8 +6,7 @@ Files written into OUTDIR (each only when its inputs exist):
   solution, the truth (if given), the GNSS fixes as dots (if given), the solution inside GNSS
   outages highlighted.
 * `position_error.png`, `velocity_error.png`, `attitude_error.png` -- three stacked panels
-  (north/east/down in m, m/s; roll/pitch/yaw in deg) against time since the first solution
-  epoch (s): the error solution - truth (evaluate.align: truth interpolated to the solution
+  (north/east/down in m, m/s; roll/pitch/yaw in deg) against time (s): the error solution - truth (evaluate.align: truth interpolated to the solution
   epochs, angles wrapped to (-180, 180]) with the filter's +-3 sigma envelope shaded. Without a
   truth, the +-3 sigma envelope alone. GNSS outages shaded grey. With `--forward FORWARD_CSV`
   (a smoothed run's forward solution) the forward error and its +-3 sigma (dashed) are drawn
@@ -17,12 +16,20 @@ Files written into OUTDIR (each only when its inputs exist):
   the truth has them.
 * `innovations.png` -- from a GNSS quality file (`time,accepted,nis,dof,innov_n,innov_e,innov_d`,
   `--quality`, the NAME.gnss.csv that `ins-gnss run` writes) or innovation columns in the
-  solution: north/east/down innovations (m), rejected fixes marked, and the normalised
+  solution: north/east/down position innovations (m) and, when the file has them
+  (`innov_vn,innov_ve,innov_vd`), velocity innovations (m/s), each with its ±√S band when the
+  file has `innov_std_*` (the predicted 1σ of the innovation), rejected fixes marked, and the
+  normalised
   innovation squared against each fix's own degrees of freedom (3: position, 6: position and
   velocity): its expected value dof and the gate in use, the chi-square(dof) quantile of
   `[gnss] gate_probability` (from `-c CONFIG`; default 0.9999). The filter raises that nominal
   gate by the recent median NIS/dof when it exceeds 1.5 (navigator.py), so a rejected fix lies
   above the line drawn, an accepted one may too.
+
+Every time axis of one plot_files call has one origin, the solution's first epoch t0, named on
+the axis ("time − 345600.000 s (s)"), the innovations' too. Every panel carries tick labels on
+both axes (shared time axes included; a log axis spanning less than two decades gets 1-2-5 or
+evenly spaced ticks, so a sigma that hardly changes still has numbers).
 
 Long logs are decimated before drawing (`decimate`): each curve keeps at most MAX_POINTS
 points, the minimum and maximum of each of MAX_POINTS / 2 consecutive buckets, so peaks and
@@ -85,7 +92,16 @@ def _shade_outages(ax, outages, t0, label=True):
 
 
 def _time_label(t0):
-    return f"time since start (s), t0 = {t0:.3f} s"
+    """The x label of every time axis: one origin for all figures of a plot_files call (the
+    solution's first epoch), named on the axis."""
+    return f"time − {t0:.3f} s (s)"
+
+
+def _label_every_panel(axes):
+    """Tick labels on both axes of every panel (shared x axes hide them on all but the
+    bottom row): each panel can be read alone."""
+    for ax in np.ravel(axes):
+        ax.tick_params(labelbottom=True, labelleft=True)
 
 
 def decimate(*curves, points=None):
@@ -113,12 +129,33 @@ def decimate(*curves, points=None):
     return idx[idx < n]
 
 
-def _plain_log_ticks(ax):
-    """Decade ticks labelled as plain numbers (0.01, 1, 100, 1e+04), unlabelled minor ticks."""
+def _plain_log_ticks(ax, values):
+    """Ticks of a log y axis labelled as plain numbers (0.01, 1, 100, 1e+04): decades when
+    `values` (the positive data drawn) span two decades or more, else 1-2-5 steps in each
+    decade when those give at least three ticks, else about five evenly spaced ticks (a sigma
+    that changes by less than a decade still gets numbers); unlabelled minor ticks."""
     from matplotlib import ticker
 
-    ax.yaxis.set_major_locator(ticker.LogLocator(base=10.0, numticks=12))
-    ax.yaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _: f"{v:g}"))
+    v = np.asarray(values, float)
+    v = v[np.isfinite(v) & (v > 0)]
+    lo, hi = (float(v.min()), float(v.max())) if v.size else (1.0, 10.0)
+    span = math.log10(hi / lo) if hi > lo else 0.0
+    if span >= 2.0:
+        major = ticker.LogLocator(base=10.0, numticks=12)
+    else:
+        steps = [m * 10.0 ** e for e in range(math.floor(math.log10(lo)) - 1,
+                                              math.ceil(math.log10(hi)) + 2) for m in (1, 2, 5)]
+        if sum(lo <= x <= hi for x in steps) >= 3:
+            major = ticker.LogLocator(base=10.0, subs=(1.0, 2.0, 5.0), numticks=30)
+        else:
+            major = ticker.MaxNLocator(nbins=5)
+            if hi > lo:
+                pad = 0.05 * (hi - lo)
+                ax.set_ylim(max(lo - pad, lo / 2.0), hi + pad)
+            else:
+                ax.set_ylim(lo / 1.2, hi * 1.2)
+    ax.yaxis.set_major_locator(major)
+    ax.yaxis.set_major_formatter(ticker.FuncFormatter(lambda x, _: f"{x:g}"))
     ax.yaxis.set_minor_formatter(ticker.NullFormatter())
 
 
@@ -183,13 +220,15 @@ def _sigma_of(solution, state):
     return solution.get(std_col)
 
 
-def plot_errors(kind, solution, path, aligned=None, outages=(), forward=None) -> Path | None:
+def plot_errors(kind, solution, path, aligned=None, outages=(), forward=None,
+                t0=None) -> Path | None:
     """<kind>_error.png for kind in position, velocity, attitude; None if nothing to show.
     forward: the forward filter's errors (_align_in_chunks) when `solution` is a smoothed run's:
-    both errors and both +-3 sigma envelopes are drawn."""
+    both errors and both +-3 sigma envelopes are drawn. t0: the time origin (s; default the
+    solution's first epoch)."""
     states, unit, title = _ERROR_KINDS[kind]
     t_all = solution["time"]
-    t0 = float(t_all[0])
+    t0 = float(t_all[0]) if t0 is None else float(t0)
     have_err = aligned is not None and any(s in aligned.err for s in states)
     have_sigma = any(_sigma_of(solution, s) is not None for s in states)
     if not have_err and not have_sigma:
@@ -239,14 +278,16 @@ def plot_errors(kind, solution, path, aligned=None, outages=(), forward=None) ->
                 k = decimate(s)
                 ax.semilogy(t_all[k] - t0, np.where(s[k] > 0, s[k], np.nan), color="C0",
                             lw=1.2, label="filter 1σ")
-                _plain_log_ticks(ax)
+                _plain_log_ticks(ax, s[k])
                 ax.set_title(f"{name}: filter 1σ ({reason}), last {s[-1]:.3g} {unit}",
                              fontsize=10, loc="left")
         if have_err:
             ax.axhline(0.0, color="k", lw=0.5)
         ax.set_ylabel(f"{name} ({unit})")
         ax.grid(True, which="both" if not have_err else "major", alpha=0.4)
-    axes[-1, 0].set_xlabel(_time_label(t0))
+    for ax in axes[:, 0]:
+        ax.set_xlabel(_time_label(t0) if ax is axes[-1, 0] else "")
+    _label_every_panel(axes)
     if have_err and forward is not None:     # the legend above the panels: forward curves fill them
         fig.subplots_adjust(top=0.88)
         axes[0, 0].legend(loc="lower right", bbox_to_anchor=(1.0, 1.12), fontsize=8, ncols=5,
@@ -270,11 +311,12 @@ def _robust_limits(e, sigma):
     return -top, top
 
 
-def plot_biases(solution, path, truth=None) -> Path | None:
-    """biases.png: gyro (deg/h) and accelerometer (mg) bias estimates with +-3 sigma."""
+def plot_biases(solution, path, truth=None, t0=None) -> Path | None:
+    """biases.png: gyro (deg/h) and accelerometer (mg) bias estimates with +-3 sigma; t0: the
+    time origin (s; default the solution's first epoch)."""
     if not any(f"gyro_bias_{a}" in solution or f"accel_bias_{a}" in solution for a in "xyz"):
         return None
-    t0 = float(solution["time"][0])
+    t0 = float(solution["time"][0]) if t0 is None else float(t0)
     fig, axes = _figure(3, 2, size=(12.0, 8.0))
     for col, (sensor, unit, scale) in enumerate((("gyro", "deg/h", 1.0 / ev.DEG_PER_HOUR),
                                                  ("accel", "mg", 1.0 / ev.MILLI_G))):
@@ -304,6 +346,7 @@ def plot_biases(solution, path, truth=None) -> Path | None:
                              f"estimate ({unit})", fontsize=11)
                 ax.legend(loc="upper right", fontsize=9, ncols=3)
         axes[-1, col].set_xlabel(_time_label(t0))
+    _label_every_panel(axes)
     return _save(fig, Path(path))
 
 
@@ -315,26 +358,54 @@ def nis_gate(dof, gate_probability=DEFAULT_GATE_PROBABILITY):
     return np.array([quantile[d] for d in dof])
 
 
-def plot_innovations(quality, path, gate_probability=DEFAULT_GATE_PROBABILITY) -> Path | None:
-    """innovations.png: GNSS position innovations (m) and NIS against each fix's dof, with the
-    nominal gate chi-square(dof) quantile `gate_probability`; rejected fixes marked. Legends sit
-    right of the panels, so they hide no point."""
+def plot_innovations(quality, path, gate_probability=DEFAULT_GATE_PROBABILITY,
+                     t0=None) -> Path | None:
+    """innovations.png: GNSS position innovations (m) and, when the file has them, velocity
+    innovations (m/s), each with its ±√S band when the file has `innov_std_*` (√ of the
+    innovation's predicted variance S = H P- Hᵀ + R, the S of its NIS: about 68 % of the
+    accepted innovations of a consistent filter lie inside, the share is written on each
+    panel), and the NIS against each fix's dof with the nominal gate chi-square(dof) quantile
+    `gate_probability`; rejected fixes marked. Legends sit right of the panels, so they hide
+    no point. t0: the time origin (s; default the first fix)."""
     if not all(f"innov_{a}" in quality for a in "ned"):
         return None
-    t0 = float(quality["time"][0])
+    t0 = float(quality["time"][0]) if t0 is None else float(t0)
     t = quality["time"] - t0
     accepted = quality["accepted"] > 0.5 if "accepted" in quality else np.ones(t.size, bool)
     has_nis = "nis" in quality
     dof = (np.asarray(quality["dof"], float) if "dof" in quality
            else np.full(t.size, 3.0))                      # a file without dof: position only
-    fig, axes = _figure(4 if has_nis else 3, margins=dict(left=0.08, right=0.80, bottom=0.07,
-                                                          top=0.93, hspace=0.32))
-    ok, bad = np.flatnonzero(accepted), np.flatnonzero(~accepted)
-    for ax, a, name in zip(axes[:3, 0], "ned", _AXIS_NAMES):
+    panels = [(a, name, "m") for a, name in zip("ned", _AXIS_NAMES)]
+    if all(f"innov_v{a}" in quality for a in "ned"):
+        panels += [(f"v{a}", f"{name} vel.", "m/s") for a, name in zip("ned", _AXIS_NAMES)]
+    rows = len(panels) + has_nis
+    fig, axes = _figure(rows, size=(10.0, 2.1 * rows), margins=dict(
+        left=0.08, right=0.80, bottom=0.5 / (2.1 * rows), top=1.0 - 0.55 / (2.1 * rows),
+        hspace=0.45))
+    counts = {}
+    for ax, (a, name, unit) in zip(axes[:, 0], panels):
         z = quality[f"innov_{a}"]
+        std = quality.get(f"innov_std_{a}")
+        finite = np.isfinite(z)
+        ok, bad = np.flatnonzero(accepted & finite), np.flatnonzero(~accepted & finite)
+        counts[unit] = (ok.size, bad.size)
+        sigma = None
+        if std is not None:
+            have = np.flatnonzero(finite & np.isfinite(std))
+            if have.size:
+                k = have[decimate(std[have])]
+                ax.fill_between(t[k], -std[k], std[k], color="C0", alpha=0.2, lw=0,
+                                label="±√S\n(predicted 1σ)")
+                sigma = std[have] / 3.0          # _robust_limits shows 3 x its median
+                inside = np.abs(z[ok]) <= std[ok]
+                if ok.size:
+                    ax.text(0.995, 0.96, f"{100.0 * np.mean(inside):.0f} % of accepted within "
+                            "±√S (68 % expected)", transform=ax.transAxes, ha="right",
+                            va="top", fontsize=8, zorder=6,
+                            bbox=dict(facecolor="white", alpha=0.8, lw=0, pad=1.5))
         k = ok[decimate(z[ok])] if ok.size else ok
         ax.plot(t[k], z[k], ".", ms=3, color="C0", label="accepted")
-        _, top = _robust_limits(z[ok] if ok.size else z, None)
+        _, top = _robust_limits(z[ok] if ok.size else z[finite], sigma)
         if bad.size:
             # show rejected fixes up to 10x the accepted spread; beyond, pinned to the edge
             top = max(top, min(1.05 * np.max(np.abs(z[bad])), 10.0 * top))
@@ -342,15 +413,21 @@ def plot_innovations(quality, path, gate_probability=DEFAULT_GATE_PROBABILITY) -
             ax.plot(t[k], np.clip(z[k], -top, top), "x", ms=6, mew=1.5, color="C3",
                     label="rejected\n(clipped to\nthe axes)")
         ax.axhline(0.0, color="k", lw=0.5)
-        ax.set_ylabel(f"{name} innovation (m)")
+        ax.set_ylabel(f"{name} ({unit})")
         ax.grid(True, alpha=0.4)
         ax.set_ylim(-1.1 * top, 1.1 * top)
     axes[0, 0].legend(**_LEGEND_OUTSIDE)
-    axes[0, 0].set_title(f"GNSS position innovations: {ok.size} accepted, {bad.size} rejected",
-                         fontsize=11)
+    ok_n, bad_n = counts["m"]
+    axes[0, 0].set_title(f"GNSS position innovations (m): {ok_n} accepted, {bad_n} rejected",
+                         fontsize=11, loc="left")
+    if "m/s" in counts:
+        ok_n, bad_n = counts["m/s"]
+        axes[3, 0].set_title(f"GNSS velocity innovations (m/s): {ok_n} accepted, {bad_n} "
+                             "rejected", fontsize=11, loc="left")
     if has_nis:
-        ax = axes[3, 0]
+        ax = axes[-1, 0]
         nis = np.maximum(quality["nis"], 1e-3)
+        ok, bad = np.flatnonzero(accepted), np.flatnonzero(~accepted)
         k = ok[decimate(np.log10(nis[ok]))] if ok.size else ok
         ax.semilogy(t[k], nis[k], ".", ms=3, color="C0", label="accepted")
         if bad.size:
@@ -365,10 +442,11 @@ def plot_innovations(quality, path, gate_probability=DEFAULT_GATE_PROBABILITY) -
         ax.set_ylabel("NIS (−)")
         ax.set_title(f"normalised innovation squared, {dofs} dof per fix", fontsize=10,
                      loc="left")
-        _plain_log_ticks(ax)
+        _plain_log_ticks(ax, np.concatenate((nis, gate, dof)))
         ax.grid(True, which="major", alpha=0.3)
         ax.legend(**_LEGEND_OUTSIDE)
     axes[-1, 0].set_xlabel(_time_label(t0))
+    _label_every_panel(axes)
     return _save(fig, Path(path))
 
 
@@ -466,12 +544,14 @@ def plot_files(solution_csv, outdir, truth_csv=None, gnss_csv=None, quality_csv=
             forward_aligned = _aligned(forward, truth, forward_csv, truth_csv)
     step()
     jobs = [("track.png", lambda p: plot_track(solution, p, truth, gnss, outages, forward))]
+    t0 = float(solution["time"][0])          # the time origin of every figure
     jobs += [(f"{kind}_error.png", lambda p, kind=kind: plot_errors(kind, solution, p, aligned,
-                                                                   outages, forward_aligned))
+                                                                   outages, forward_aligned, t0))
              for kind in _ERROR_KINDS]
-    jobs.append(("biases.png", lambda p: plot_biases(solution, p, truth)))
+    jobs.append(("biases.png", lambda p: plot_biases(solution, p, truth, t0)))
     source = quality if quality is not None else solution
-    jobs.append(("innovations.png", lambda p: plot_innovations(source, p, gate_probability)))
+    jobs.append(("innovations.png", lambda p: plot_innovations(source, p, gate_probability,
+                                                               t0)))
     written = []
     for name, draw in jobs:
         if progress is not None:

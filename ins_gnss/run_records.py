@@ -179,7 +179,9 @@ def gnss_quality(nav: Navigator) -> dict:
     """Per-fix quality columns: time, row (file line), accepted (1/0: every part of the fix was
     accepted), recovery (1/0), nis and dof (sums over the fix's parts), the position and velocity
     parts' own accepted_pos/accepted_vel and nis_pos/nis_vel, noise_scale, and the innovation
-    (measured minus predicted) in t, NED at the origin (m, m/s)."""
+    (measured minus predicted) in t, NED at the origin (m, m/s); last innov_std_* (m, m/s), the
+    root of the diagonal of each innovation's predicted covariance S = H P- H^T + R with the R
+    in use (the S of nis), for the same components."""
     parts = gnss_fix_records(nav)
     log = nav.updates
     table = update_records(nav, parts)
@@ -188,6 +190,7 @@ def gnss_quality(nav: Navigator) -> dict:
            "accepted": table.accepted.astype(float), "recovery": table.recovery.astype(float),
            "nis": table.nis, "dof": table.dof.astype(float), "noise_scale": table.noise_scale}
     innovation = np.full((n, 6), np.nan)
+    variance = np.full((n, 6), np.nan)
     part_columns = {}                    # accepted_pos, nis_pos, accepted_vel, nis_vel
     for p, suffix in enumerate(("pos", "vel")):
         have = np.flatnonzero(parts[:, p] >= 0)
@@ -195,6 +198,7 @@ def gnss_quality(nav: Navigator) -> dict:
             continue
         entries = parts[have, p]
         innovation[have, 3 * p:3 * p + 3] = [log.innovation(k) for k in entries.tolist()]
+        variance[have, 3 * p:3 * p + 3] = [log.innovation_variance(k) for k in entries.tolist()]
         for name in ("accepted", "nis"):
             part_columns[f"{name}_{suffix}"] = np.full(n, np.nan)
             part_columns[f"{name}_{suffix}"][have] = log.column(name)[entries]
@@ -204,6 +208,9 @@ def gnss_quality(nav: Navigator) -> dict:
     out.update(part_columns)             # after the innovations: the file's column order
     out["process_noise_scale"] = table.process_noise_scale
     out["weight"] = table.weight
+    for k, a in enumerate(("n", "e", "d", "vn", "ve", "vd")):    # added 2026-12-25: last
+        if np.isfinite(innovation[:, k]).any():
+            out[f"innov_std_{a}"] = np.sqrt(variance[:, k])
     return out
 
 

@@ -1,7 +1,8 @@
 """The per-measurement outcome log of a Navigator (Navigator.updates), held in columns.
 
 One entry per measurement handed to the gate: time (s), source row, NIS with the R in use and
-its degrees of freedom, the innovation (truth minus estimate in t), accepted / recovery flags,
+its degrees of freedom, the innovation (truth minus estimate in t) and the diagonal of its
+predicted covariance S = H P- H^T + R (R in use: the S of the NIS), accepted / recovery flags,
 the adaptive noise scale and the measurement kind. A ten-hour log at 1 Hz with position and
 velocity holds 72,000 entries: as UpdateRecord objects with their own innovation arrays that
 is ~25 MB of small Python objects (and as much again of malloc fragmentation); in these
@@ -10,6 +11,7 @@ UpdateRecord objects made on access; the columns themselves serve the batch read
 (pipeline.gnss_quality and the per-fix records)."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,6 +47,7 @@ class UpdateLog:
         self._n = 0
         self._cols = {name: np.empty(capacity, dtype) for name, dtype in _SCALARS}
         self._values = np.empty(3 * capacity)        # the innovations, back to back
+        self._variances = np.empty(3 * capacity)     # diag(S) of each, beside its values
         self._used = 0                               # values in use
         self.kinds: list[str] = []                   # kind_code -> kind
         self._codes: dict[str, int] = {}
@@ -53,13 +56,16 @@ class UpdateLog:
         return self._n
 
     def append(self, time, index, nis, dof, innovation, accepted=True, recovery=False,
-               noise_scale=1.0, kind="", process_scale=1.0, weight=1.0):
+               noise_scale=1.0, kind="", process_scale=1.0, weight=1.0, variance=None):
+        """Add one entry; `variance`: diag(S) of the innovation (units squared), NaN when
+        not given."""
         n = self._n
         if n == len(self._cols["time"]):
             self._cols = {k: np.resize(v, 2 * n) for k, v in self._cols.items()}
         size = len(innovation)
         if self._used + size > len(self._values):
             self._values = np.resize(self._values, 2 * (self._used + size))
+            self._variances = np.resize(self._variances, len(self._values))
         code = self._codes.get(kind)
         if code is None:
             code = self._codes[kind] = len(self.kinds)
@@ -70,6 +76,7 @@ class UpdateLog:
         c["noise_scale"][n], c["kind_code"][n], c["start"][n] = noise_scale, code, self._used
         c["process_scale"][n], c["weight"][n] = process_scale, weight
         self._values[self._used:self._used + size] = innovation
+        self._variances[self._used:self._used + size] = math.nan if variance is None else variance
         self._used += size
         self._n = n + 1
 
@@ -109,6 +116,11 @@ class UpdateLog:
     def innovation(self, k: int) -> np.ndarray:
         start = int(self._cols["start"][k])
         return self._values[start:start + int(self._cols["dof"][k])].copy()
+
+    def innovation_variance(self, k: int) -> np.ndarray:
+        """diag(S) of entry k's innovation (NaN where the update did not compute it)."""
+        start = int(self._cols["start"][k])
+        return self._variances[start:start + int(self._cols["dof"][k])].copy()
 
     def __getitem__(self, key):
         if isinstance(key, slice):

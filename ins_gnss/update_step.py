@@ -153,8 +153,8 @@ class UpdateStep:
             if decision == ACCEPT and self._robust and nis > huber_limit(dz.size):
                 o[8] = math.sqrt(huber_limit(dz.size) / nis)     # Huber: R / weight
             self._engine.updates.append(t, getattr(m, "index", -1), nis, dz.size, dz,
-                                decision != REJECT, decision == RECOVER, scale, m.kind,
-                                scales.alpha, o[8])
+                                        decision != REJECT, decision == RECOVER, scale, m.kind,
+                                        scales.alpha, o[8], np.diagonal(S))
             if decision == RECOVER and verdict != REANCHOR:
                 P = m.widen(P, dz, layout)
                 self._engine.recoveries += 1

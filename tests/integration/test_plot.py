@@ -1,5 +1,6 @@
 """plot: every PNG is written, is a real non-blank image, and nothing half-written is left."""
 import argparse
+import math
 
 import numpy as np
 import pytest
@@ -144,3 +145,140 @@ def test_innovations_gate_follows_each_fix_dof(files):
     quality = datafiles.read_table(files / "quality.csv")
     quality["dof"] = np.where(np.arange(quality["time"].size) % 2, 6.0, 3.0)
     assert_png(plot.plot_innovations(quality, files / "mixed.png", gate_probability=0.999))
+
+
+@pytest.fixture
+def drawn(monkeypatch):
+    """The figures plot writes, kept: {file name: matplotlib Figure} (rendered by _save)."""
+    figures = {}
+    save = plot._save
+
+    def keep(fig, path):
+        figures[path.name] = fig
+        return save(fig, path)
+    monkeypatch.setattr(plot, "_save", keep)
+    return figures
+
+
+def labelled(axis):
+    """The visible, non-empty major tick labels of a matplotlib Axis inside its view limits
+    (after a draw; a log locator also labels the decades beyond them, never drawn)."""
+    lo, hi = sorted(axis.get_view_interval())
+    return [t.get_text() for at, t in zip(axis.get_majorticklocs(), axis.get_majorticklabels())
+            if lo <= at <= hi and t.get_visible() and t.get_text()]
+
+
+def velocity_quality(files, shift=3.3):
+    """The fixture's quality file with velocity innovations and every innovation's sqrt(S),
+    its fixes `shift` s after the solution's first epoch."""
+    quality = datafiles.read_table(files / "quality.csv")
+    rng = np.random.default_rng(1)
+    n = quality["time"].size
+    quality["time"] = quality["time"] + shift
+    quality["dof"] = np.full(n, 6.0)
+    for a in ("vn", "ve", "vd"):
+        quality[f"innov_{a}"] = rng.normal(0.0, 0.05, n)
+    for a, s in (("n", 0.5), ("e", 0.5), ("d", 0.8), ("vn", 0.05), ("ve", 0.05), ("vd", 0.04)):
+        quality[f"innov_std_{a}"] = s * (1.0 + 0.2 * np.sin(np.arange(n)))
+    datafiles.write_table(files / "quality_v.csv", quality)
+    return quality
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("with_truth", [True, False])
+def test_every_axis_of_every_figure_has_tick_labels(files, drawn, with_truth):
+    """Every panel of every figure shows numbers on both axes: the sigma panels' log axes
+    whose data span less than a decade (pos_std_e constant, pos_std_n within one) and the
+    upper panels of shared time axes included."""
+    velocity_quality(files)
+    sol = datafiles.read_table(files / "solution.csv")
+    u = (sol["time"] - sol["time"][0]) / np.ptp(sol["time"])
+    sol["pos_std_e"] = 0.7 + 0.5 * u                  # within a decade: no decade tick inside
+    sol["vel_std_d"] = 0.05 * (1.0 + 0.02 * np.sin(20 * u))          # within 4 %
+    sol["pitch_std"] = 0.3 + 0.2 * u ** 2
+    datafiles.write_table(files / "narrow.csv", sol, {"time": "%.6f", "lat": "%.11f",
+                                                      "lon": "%.11f"})
+    written = plot.plot_files(files / "narrow.csv", files / "ticks",
+                              truth_csv=files / "truth.csv" if with_truth else None,
+                              gnss_csv=files / "gnss.csv", quality_csv=files / "quality_v.csv")
+    assert len(written) == 6 and sorted(drawn) == sorted(p.name for p in written)
+    for name, fig in drawn.items():
+        for k, ax in enumerate(fig.axes):
+            for which, axis in (("x", ax.xaxis), ("y", ax.yaxis)):
+                assert len(labelled(axis)) >= 2, (name, k, which, labelled(axis))
+
+
+def test_innovations_draw_velocity_with_sqrt_s_bands_on_the_solution_time_origin(files,
+                                                                               drawn):
+    """Six innovation panels (north/east/down position, then velocity) each with its +-sqrt(S)
+    band (the file's innov_std_*, extremes kept), the NIS panel last; every time axis of every
+    figure has the one origin, the solution's first epoch, named in the label."""
+    from matplotlib.collections import PolyCollection
+
+    quality = velocity_quality(files)
+    plot.plot_files(files / "solution.csv", files / "origin", truth_csv=files / "truth.csv",
+                    quality_csv=files / "quality_v.csv")
+    t0 = float(datafiles.read_table(files / "solution.csv")["time"][0])
+    axes = drawn["innovations.png"].axes
+    assert len(axes) == 7
+    for ax, a in zip(axes, ("n", "e", "d", "vn", "ve", "vd")):
+        bands = [c for c in ax.collections if isinstance(c, PolyCollection)]
+        assert len(bands) == 1
+        y = np.concatenate([p.vertices[:, 1] for p in bands[0].get_paths()])
+        assert y.max() == pytest.approx(quality[f"innov_std_{a}"].max(), rel=1e-9)
+        assert y.min() == pytest.approx(-quality[f"innov_std_{a}"].max(), rel=1e-9)
+        x = ax.lines[0].get_xdata()
+        accepted = quality["accepted"] > 0.5
+        assert x[0] == pytest.approx(quality["time"][accepted][0] - t0, abs=1e-9)
+    assert "velocity" in axes[3].get_title(loc="left")
+    label = f"time − {t0:.3f} s (s)"
+    for name in ("innovations.png", "position_error.png", "velocity_error.png",
+                 "attitude_error.png", "biases.png"):
+        labels = {ax.get_xlabel() for ax in drawn[name].axes} - {""}
+        assert labels == {label}, name
+
+
+def test_log_ticks_label_a_sigma_that_hardly_changes():
+    """A log axis over less than a decade still gets numbered ticks: evenly spaced for a
+    sigma within 5 %, 1-2-5 steps over a decade and a half, decades over more."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    for values, at_least in ((np.linspace(0.70, 0.73, 50), 3), (np.geomspace(0.3, 9.0, 50), 3),
+                             (np.geomspace(1e-3, 10.0, 50), 4), (np.full(50, 2.0), 3)):
+        fig = Figure()
+        FigureCanvasAgg(fig)
+        ax = fig.subplots()
+        ax.semilogy(np.arange(50), values)
+        plot._plain_log_ticks(ax, values)
+        fig.canvas.draw()
+        lo, hi = ax.get_ylim()
+        shown = [float(t.get_text()) for t in ax.get_yticklabels() if t.get_text()
+                 and lo <= t.get_position()[1] <= hi]
+        assert len(shown) >= at_least, (values[0], values[-1], shown)
+
+
+@pytest.mark.slow
+def test_run_writes_each_innovations_predicted_sigma_last(tmp_path):
+    """NAME.gnss.csv ends with innov_std_n..vd, sqrt(diag S) of each fix's innovation: after
+    the columns it had (their order kept), finite and positive wherever the innovation is,
+    and on a consistent simulated run the share of accepted innovations within +-sqrt(S) is
+    the Gaussian 68.3 % within 3 binomial sigmas (0.683 +- 3 sqrt(0.683 * 0.317 / N))."""
+    from ins_gnss.cli import main
+
+    assert main(["simulate", "-o", str(tmp_path), "--duration", "90", "--seed", "5", "-q"]) == 0
+    assert main(["run", str(tmp_path / "imu.csv"), str(tmp_path / "gnss.csv"), "-c",
+                 str(tmp_path / "config.toml"), "-o", str(tmp_path / "sol.csv"), "-q"]) == 0
+    header = (tmp_path / "sol.gnss.csv").read_text().splitlines()[0].split(",")
+    std = [f"innov_std_{a}" for a in ("n", "e", "d", "vn", "ve", "vd")]
+    assert header[-6:] == std and header.index("weight") == len(header) - 7
+    q = datafiles.read_table(tmp_path / "sol.gnss.csv")
+    ok = q["accepted"] > 0.5
+    within = []
+    for a in ("n", "e", "d", "vn", "ve", "vd"):
+        z, s = q[f"innov_{a}"], q[f"innov_std_{a}"]
+        assert np.array_equal(np.isfinite(z), np.isfinite(s)) and np.all(s[np.isfinite(s)] > 0)
+        within.append(np.abs(z[ok]) <= s[ok])
+    within = np.concatenate(within)
+    bound = 3.0 * math.sqrt(0.683 * 0.317 / within.size)
+    assert abs(within.mean() - 0.683) < bound, (within.mean(), within.size)
