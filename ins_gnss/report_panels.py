@@ -266,7 +266,7 @@ def panels_figure(panels: list, t0: float, outages=()):
                     type="log" if panel.log else "linear", exponentformat="power")
         top = axis.domain[1]
         fig.layout[legend] = dict(y=top, yanchor="top", x=1.01, xanchor="left",
-                                  font=dict(size=10), tracegroupgap=2)
+                                  font=dict(size=10), tracegroupgap=2, traceorder="normal")
     shapes = [dict(type="rect", xref="x", yref="paper", x0=start - t0, x1=end - t0, y0=0, y1=1,
                    fillcolor=OUTAGE_FILL, line=dict(width=0), layer="below")
               for start, end in list(outages)[:MAX_OUTAGE_SHAPES]]
