@@ -38,7 +38,7 @@ Placemark, gx:Track, altitudeMode and the SimpleArrayData elements; geojson: the
 FeatureCollection and the LineString Feature), and the per-point text is spliced in, made
 column by column with pyarrow's string kernels (decimal_text, time_text, _joined) in blocks
 of BLOCK_POINTS, in the element layout of the format. 720,000 rows take 1.4-2.4 s per format,
-reading the CSV included. Numbers are printed to
+reading the CSV included (3.5-5.8 s while other jobs loaded the machine). Numbers are printed to
 LATLON_DECIMALS, HEIGHT_DECIMALS and SIGMA_DECIMALS decimals, as the shortest text of the
 rounded value, never with an exponent.
 """
@@ -434,6 +434,8 @@ def kml_pieces(track: Track):
     for prop in track.properties:
         data.newgxsimplearraydata(prop.name, [f"@@value:{prop.name}@@"])
     document = kml.kml(format=False)
+    mode = "<altitudeMode>absolute</altitudeMode>"     # first in gx:Track (KML 2.2's order)
+    document = document.replace(mode, "", 1).replace("<gx:Track>", "<gx:Track>" + mode, 1)
     whole = document.index("<gx:coord>@@coord@@")
     document = (document[:whole] + "@@coord@@"
                 + document[document.index("</gx:coord>", whole) + len("</gx:coord>"):])

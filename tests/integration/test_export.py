@@ -132,6 +132,9 @@ def test_kml_read_back_by_lxml(solution, tmp_path):
     schema = root.find(f".//{KML}Schema")
     assert track.find(f".//{KML}SchemaData").get("schemaUrl") == "#" + schema.get("id")
     assert track.find(f"{KML}altitudeMode").text == "absolute"
+    order = [child.tag for child in track]               # KML 2.2: mode, when*, coord*, data
+    assert order[0] == f"{KML}altitudeMode" and order[-1] == f"{KML}ExtendedData"
+    assert order.index(f"{GX}coord") == order.index(f"{KML}when") + len(whens)
     times = [dt.datetime.fromisoformat(w.replace("Z", "+00:00")) for w in whens]
     check_points(read_solution(solution), coords[:, 1], coords[:, 0], coords[:, 2], times,
                  [float(v) for v in arrays["sigma_horizontal"]],
