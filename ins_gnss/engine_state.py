@@ -123,11 +123,12 @@ class EngineState:
 
     def copy(self) -> "EngineState":
         """A copy sharing nothing that the run changes in place but the append-only logs."""
-        get = self.__dict__
-        values = {name: get[name] for name in _KEPT}
+        values = dict(self.__dict__)
         for name in _COPIED:
-            values[name] = _copied(get[name])
-        return EngineState(**values)
+            values[name] = _copied(values[name])
+        new = object.__new__(EngineState)          # (the dataclass's __init__: 10x the cost)
+        new.__dict__ = values
+        return new
 
     def marks(self) -> dict:
         """{name: length} of the append-only logs (what truncate() cuts them back to)."""
