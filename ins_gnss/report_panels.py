@@ -115,7 +115,7 @@ def map_figure(track: dict, outages=(), truth=None, forward=None, gnss=None, rej
     track : dict
         time (s), lat, lon (deg) and sigma_h (m, or None) of every solution epoch.
     outages : list of (start, end)
-        GNSS outages, absolute times (s): the track inside each is drawn in red.
+        GNSS outages, absolute times (s): the track inside each gets a red band under it.
     truth, forward, gnss : dict or None
         time, lat, lon (deg) of the truth, the forward solution, the GNSS fixes.
     rejected, recoveries : dict or None
@@ -146,6 +146,20 @@ def map_figure(track: dict, outages=(), truth=None, forward=None, gnss=None, rej
                                     marker=dict(size=4, color="#2ca02c"), visible="legendonly",
                                     customdata=_f32(gnss["time"][k] - t[0]),
                                     hovertemplate="fix at t0+%{customdata:.2f} s<extra></extra>"))
+    # under the track: a red band around the coloured points, whose sigma still shows
+    if outages:
+        la, lo_, total = [], [], 0.0
+        for start, end in outages:
+            m = np.flatnonzero((t >= start) & (t <= end))
+            total += end - start
+            if m.size:
+                sub = m[decimate(lat[m], lon[m], points=max(8, points // (2 * len(outages))))]
+                la += [lat[sub], [np.nan]]
+                lo_ += [lon[sub], [np.nan]]
+        fig.add_trace(go.Scattermap(
+            lat=np.concatenate(la) if la else [], lon=np.concatenate(lo_) if lo_ else [],
+            mode="lines", line=dict(color="#d62728", width=11), opacity=0.75, hoverinfo="skip",
+            name=f"GNSS outages ({len(outages)}, {total:.1f} s)"))
     k = decimate(sigma if sigma is not None else lat, lat, lon, points=points)
     marker = dict(size=6, color="#1f77b4")
     name = "solution"
@@ -165,19 +179,6 @@ def map_figure(track: dict, outages=(), truth=None, forward=None, gnss=None, rej
         hover = "t0+%{customdata:.2f} s<extra></extra>"
     fig.add_trace(go.Scattermap(lat=lat[k], lon=lon[k], mode="markers", name=name,
                                 marker=marker, customdata=custom, hovertemplate=hover))
-    if outages:
-        la, lo_, total = [], [], 0.0
-        for start, end in outages:
-            m = np.flatnonzero((t >= start) & (t <= end))
-            total += end - start
-            if m.size:
-                sub = m[decimate(lat[m], lon[m], points=max(8, points // 4))]
-                la += [lat[sub], [np.nan]]
-                lo_ += [lon[sub], [np.nan]]
-        fig.add_trace(go.Scattermap(
-            lat=np.concatenate(la) if la else [], lon=np.concatenate(lo_) if lo_ else [],
-            mode="lines", line=dict(color="#d62728", width=5), hoverinfo="skip",
-            name=f"GNSS outages ({len(outages)}, {total:.1f} s)"))
     for what, one, fixes, colour, size in (("rejected fixes", "rejected fix", rejected,
                                             "#000000", 10),
                                            ("recoveries", "recovery", recoveries, "#e377c2", 13)):

@@ -49,6 +49,25 @@ def _tile_noise(message, failed_tiles) -> bool:
         "Failed to fetch" in message.text or "Failed to load resource" in message.text)
 
 
+def _map_draws_the_track(page, seconds=30.0) -> bool:
+    """Whether the middle of the map (between its legend and its colour bar: the WebGL canvas
+    alone) shows the track within `seconds`: more than 20 colours there (the sigma colour
+    scale, the rejected fixes, the outage band) on what is a blank background offline."""
+    import io
+
+    from PIL import Image
+
+    for _ in range(int(seconds / 0.5)):
+        with Image.open(io.BytesIO(page.locator("#map").screenshot())) as image:
+            w, h = image.size
+            middle = np.asarray(image.convert("RGB").crop((int(0.25 * w), int(0.15 * h),
+                                                           int(0.8 * w), int(0.85 * h))))
+        if len(np.unique(middle.reshape(-1, 3), axis=0)) > 20:
+            return True
+        page.wait_for_timeout(500)
+    return False
+
+
 @pytest.fixture(scope="module")
 def page_file(tmp_path_factory):
     folder = tmp_path_factory.mktemp("report_browser")
@@ -79,7 +98,8 @@ def test_the_report_renders_in_headless_chromium(page_file, tmp_path):
                 " && document.querySelectorAll('#map canvas').length > 0"
                 " && document.querySelectorAll('#panels .scatterlayer .trace').length > 0",
                 timeout=120_000)
-            page.wait_for_timeout(1500)                   # the map's first frames
+            page.locator("#map").scroll_into_view_if_needed()
+            assert _map_draws_the_track(page), "the map's canvas stayed blank for 30 s"
             dom = page.evaluate("""() => {
                 const map = document.getElementById('map'), panels = document.getElementById('panels');
                 const canvas = document.querySelector('#map canvas');
@@ -116,6 +136,7 @@ def test_the_report_renders_in_headless_chromium(page_file, tmp_path):
             page.wait_for_timeout(500)
             shot = tmp_path / "page.png"
             page.locator("#map").scroll_into_view_if_needed()
+            assert _map_draws_the_track(page)
             top = page.evaluate("() => document.getElementById('map').getBoundingClientRect()"
                                 ".top + window.scrollY")
             page.screenshot(path=str(shot), full_page=True,
