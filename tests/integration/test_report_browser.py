@@ -133,6 +133,17 @@ def test_the_report_renders_in_headless_chromium(page_file, tmp_path):
             assert all(r == pytest.approx([10, 20]) for r in ranges)
             page.evaluate("() => Plotly.relayout(document.getElementById('panels'), "
                           "{'xaxis.autorange': true})")
+            # a click in the map's legend (show the GNSS fixes): plotly re-plots the map, and
+            # offline its promise fails on the tiles again; the page handles that, no error
+            fixes = page.locator("#map .legend .traces", has_text="GNSS fixes")
+            fixes.click()
+            page.wait_for_function("() => document.getElementById('map')._fullData"
+                                   ".some(t => t.name.startsWith('GNSS fixes') && t.visible === true)")
+            fixes.click()                                  # and hidden again
+            page.wait_for_function("() => document.getElementById('map')._fullData"
+                                   ".some(t => t.name.startsWith('GNSS fixes') && t.visible === 'legendonly')")
+            page.wait_for_timeout(500)
+            page.mouse.move(0, 0)                          # no hover state in the picture
             page.wait_for_timeout(500)
             shot = tmp_path / "page.png"
             page.locator("#map").scroll_into_view_if_needed()
