@@ -95,7 +95,7 @@ def stop_periods(config: Config, imu_blocks, gnss, odometer) -> list:
     odo = None if odometer is None else (odometer.time, odometer.speed)
     rest = max(ODOMETER_REST_MIN, ODOMETER_REST_SIGMAS * vehicle.odometer_std)
     return stationary.stationary_periods_from_sums(
-        sums, config.imu, gnss=gnss, sigma_velocity=config.sigma_velocity, odometer=odo,
+        sums, config.imu, gnss=gnss, sigma_velocity=config.gnss.sigma_velocity, odometer=odo,
         odometer_rest_speed=rest)
 
 

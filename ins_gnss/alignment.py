@@ -32,7 +32,7 @@ import numpy as np
 import pymap3d
 
 from . import earth, frames
-from .config import ImuNoise
+from .config import ImuConfig
 from .errors import InputError
 from .stationary import (ACCEL_SHIFT_FLOOR, ACCEL_VARIATION_FLOOR, GNSS_REST_SPEED,  # noqa: F401
                          GYRO_SHIFT_FLOOR, GYRO_VARIATION_FLOOR, K_SIGMA, MIN_STATIONARY, SMOOTHING,
@@ -66,17 +66,17 @@ def level(f_mean_b):
     return math.atan2(-fy, -fz), math.atan2(fx, math.hypot(fy, fz))
 
 
-def _accel_bias_total(noise: ImuNoise):
+def _accel_bias_total(noise: ImuConfig):
     """1-sigma accelerometer bias (m/s^2): turn-on and Gauss-Markov parts in quadrature."""
     return math.hypot(noise.accel_bias_std, noise.accel_bias_markov_std)
 
 
-def _gyro_bias_total(noise: ImuNoise):
+def _gyro_bias_total(noise: ImuConfig):
     """1-sigma gyro bias (rad/s): turn-on and Gauss-Markov parts in quadrature."""
     return math.hypot(noise.gyro_bias_std, noise.gyro_bias_markov_std)
 
 
-def leveling_std(noise: ImuNoise, duration):
+def leveling_std(noise: ImuConfig, duration):
     """1-sigma (rad) of roll and pitch from levelling over `duration` s:
 
         sigma = sqrt(sigma_ba^2 + S_a / T) / g
@@ -112,7 +112,7 @@ def gyrocompass(omega_mean_b, roll, pitch, lat_rad):
     return math.atan2(-omega_h[1], omega_h[0]) % (2.0 * math.pi)
 
 
-def gyrocompass_std(noise: ImuNoise, duration, lat_rad):
+def gyrocompass_std(noise: ImuConfig, duration, lat_rad):
     """1-sigma (rad) of the gyrocompass yaw over `duration` s at latitude lat_rad (rad):
 
         sigma^2 = (sigma_bg^2 + S_g / T) / (Omega cos L)^2 + (sigma_level tan L)^2
@@ -130,7 +130,7 @@ def gyrocompass_std(noise: ImuNoise, duration, lat_rad):
     return math.sqrt(gyro + tilt)
 
 
-def can_gyrocompass(noise: ImuNoise, duration, lat_rad, max_std_deg=MAX_GYROCOMPASS_STD):
+def can_gyrocompass(noise: ImuConfig, duration, lat_rad, max_std_deg=MAX_GYROCOMPASS_STD):
     """True when gyrocompass_std(noise, duration, lat_rad) <= max_std_deg (deg, default 3):
     gyrocompassing is then better than a GNSS course (~2-5 deg) and needs no motion. In practice
     it needs a gyro bias below ~0.5 deg/h at mid latitudes (tactical to navigation grade)."""
@@ -397,7 +397,7 @@ def _bias_estimates(period, roll, pitch, lat_rad, height, noise, gyrocompassed):
     return gyro_bias, gyro_std, accel_bias, accel_std
 
 
-def align(imu, gnss, noise: ImuNoise, lat_rad=None, height=None, *, window=1.0,
+def align(imu, gnss, noise: ImuConfig, lat_rad=None, height=None, *, window=1.0,
           min_stationary=MIN_STATIONARY, rest_speed=GNSS_REST_SPEED,
           speed_threshold=SPEED_THRESHOLD, sideslip_std=SIDESLIP_STD,
           min_course_yaw_std=MIN_COURSE_YAW_STD, max_gyrocompass_std_deg=MAX_GYROCOMPASS_STD,

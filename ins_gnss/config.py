@@ -102,9 +102,10 @@ Extensions (ours):
 """
 from __future__ import annotations
 
+import copy
 import math
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -168,23 +169,44 @@ _POSITIVE = {"quality_position_std", "max_gap", "gate_probability", "bias_corr_t
              "sigma_scale", "covariance_interval", "nhc_std", "odometer_std"}
 
 
-@dataclass(frozen=True)
-class ImuNoise:
-    """IMU error model in SI: white-noise PSDs, initial bias sigmas, Gauss-Markov parameters."""
-    gyro_psd: float            # rad^2/s     (ARW [rad/sqrt(s)])^2
-    accel_psd: float           # (m/s)^2/s   (VRW [m/s/sqrt(s)])^2
-    gyro_bias_std: float       # rad/s
-    accel_bias_std: float      # m/s^2
-    gyro_bias_markov_std: float    # rad/s
-    accel_bias_markov_std: float   # m/s^2
-    bias_corr_time: float      # s
-    accel_scale_factor_std: float = 0.0   # dimensionless (1e-6 per ppm), random-constant prior
-    gyro_scale_factor_std: float = 0.0    # dimensionless
-    accel_misalignment_std: float = 0.0   # rad (1e-6 per ppm), each off-diagonal entry of M_a
-    gyro_misalignment_std: float = 0.0    # rad, each off-diagonal entry of M_g
-    estimate_misalignment: bool = True    # False: misalignment states are Schmidt-consider
-    gyro_vibration_gain: float = 0.0      # sqrt(s): extra angle random walk (rad/sqrt(s)) per
-                                          # rad/s of vibration ([imu] gyro_arw_per_vibration)
+def markov_driving_psd(sigma, tau):
+    """2 sigma^2 / tau: the white-noise PSD driving a first-order Gauss-Markov process of
+    steady-state 1-sigma `sigma` and correlation time tau (s) (docs/math.md, Eq. 20 and 22)."""
+    return 2.0 * sigma ** 2 / tau
+
+
+# The sections of a Config are these dataclasses, one field per key of the section in SI. None of
+# their fields has a default: the defaults live in _SCHEMA alone (datasheet units), and the
+# dataclasses are built by parse_config only (Config.with_values for a changed copy). A field
+# named as its key holds the key's value in SI; where SI or the frame gives it another name
+# (lever_arm -> lever_arm_b, gyro_arw -> gyro_psd), _FIELDS below says which field a key fills
+# and how its value becomes SI. The vectors are read-only arrays.
+
+@dataclass(frozen=True, eq=False)
+class ImuConfig:
+    """[imu] in SI: the IMU's error model (white-noise PSDs, initial bias sigmas, Gauss-Markov
+    parameters, scale-factor and misalignment priors), its axes and its clock.
+
+    The error-model part is what error_model.layout_for / noise_psd, alignment and stationary
+    take (`config.imu`).
+    """
+    mounting: np.ndarray           # rad roll, pitch, yaw of the IMU axes in the body frame
+    gyro_psd: float                # rad^2/s     (ARW [rad/sqrt(s)])^2 (gyro_arw)
+    accel_psd: float               # (m/s)^2/s   (VRW [m/s/sqrt(s)])^2 (accel_vrw)
+    gyro_bias_std: float           # rad/s       initial 1-sigma gyro bias
+    accel_bias_std: float          # m/s^2       initial 1-sigma accelerometer bias
+    gyro_bias_markov_std: float    # rad/s       Gauss-Markov 1-sigma (gyro_bias_instability)
+    accel_bias_markov_std: float   # m/s^2       Gauss-Markov 1-sigma (accel_bias_instability)
+    bias_corr_time: float          # s           Gauss-Markov correlation time (both sensors)
+    accel_scale_factor_std: float  # dimensionless (1e-6 per ppm), random-constant prior
+    gyro_scale_factor_std: float   # dimensionless
+    accel_misalignment_std: float  # rad (1e-6 per ppm), each off-diagonal entry of M_a
+    gyro_misalignment_std: float   # rad, each off-diagonal entry of M_g
+    estimate_misalignment: bool    # False: misalignment states are Schmidt-consider
+    gyro_vibration_gain: float     # sqrt(s): extra angle random walk (rad/sqrt(s)) per rad/s of
+                                   # vibration (gyro_arw_per_vibration)
+    time_offset: float             # s added to the IMU file's time stamps
+    max_gap: float                 # s: a longer IMU gap holds the fixes until a re-anchor
 
     @property
     def gyro_bias_psd(self):
@@ -197,60 +219,179 @@ class ImuNoise:
         return markov_driving_psd(self.accel_bias_markov_std, self.bias_corr_time)
 
 
-def markov_driving_psd(sigma, tau):
-    """2 sigma^2 / tau: the white-noise PSD driving a first-order Gauss-Markov process of
-    steady-state 1-sigma `sigma` and correlation time tau (s) (docs/math.md, Eq. 20 and 22)."""
-    return 2.0 * sigma ** 2 / tau
+@dataclass(frozen=True, eq=False)
+class GnssConfig:
+    """[gnss] in SI: the antenna's lever arm, the fixes' default sigmas and their scale, the gate
+    and the GNSS error model."""
+    lever_arm_b: np.ndarray        # m, body FRD, IMU to antenna (lever_arm)
+    sigma_horizontal: float        # m    1-sigma of a fix without sigma columns (north, east)
+    sigma_vertical: float          # m    (down)
+    sigma_velocity: float          # m/s  1-sigma of a GNSS velocity without sigma columns
+    sigma_scale: float             # factor on every fix's sigmas
+    use_velocity: bool             # use the velocity columns when the file has them
+    gate_probability: float        # chi-square gate on each fix's NIS (1 = no gating)
+    gate_max_rejections: int       # rejections in a row, at least, before P is widened
+    gate_recovery_time: float      # s rejecting before P is widened by hand (gating.py)
+    adaptive_noise: bool           # learn scales of R and Q from the innovations (adaptive.py)
+    correlation_time: float        # s of the fixes' Gauss-Markov position error (0: white)
+    correlated_fraction: float     # share (0..1) of each fix's position variance that is
+                                   # Gauss-Markov with correlation_time
+    velocity_latency: float        # s; a fix's velocity is that of time - velocity_latency
+
+
+@dataclass(frozen=True, eq=False)
+class InitialConfig:
+    """[initial] in SI: what is known of the start (None: absent from the file, found from the
+    data)."""
+    attitude: np.ndarray | None    # rad roll, pitch, yaw at the first IMU row
+    attitude_std: np.ndarray       # rad
+    velocity_n: np.ndarray | None  # m/s local NED (velocity)
+    velocity_std: np.ndarray       # m/s
+    origin: tuple | None           # (lat deg, lon deg, h m) of the tangent frame
+
+
+@dataclass(frozen=True, eq=False)
+class FilterConfig:
+    """[filter] in SI: the covariance interval, the initial position sigma, the latency window
+    and the quality flag's bound."""
+    covariance_interval: float     # s covariance propagation interval
+    position_std: float            # m initial position 1-sigma; 0 -> from the first fix
+    max_latency: float             # s a measurement may be pushed behind the IMU data
+    quality_position_std: float    # m: `quality` flags an epoch past it (horizontal 1-sigma)
 
 
 @dataclass(frozen=True, eq=False)
 class VehicleConfig:
     """[vehicle] in SI: which aids are on, their 1-sigmas (m/s), lever arms (m, body FRD, from
     the IMU) and the priors of their states (rad, dimensionless)."""
-    non_holonomic: bool = False
-    nhc_std: float = 0.1                          # m/s
-    nhc_lever_arm_b: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    nhc_mounting_std: float = 1.0 * DEG           # rad, pitch and yaw residual
-    zero_velocity: bool = False
-    odometer_std: float = 0.1                     # m/s
-    odometer_lever_arm_b: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    odometer_scale_std: float = 10000.0 * PPM     # dimensionless
+    non_holonomic: bool
+    nhc_std: float                 # m/s
+    nhc_lever_arm_b: np.ndarray    # m, body FRD (nhc_lever_arm)
+    nhc_mounting_std: float        # rad, pitch and yaw residual
+    zero_velocity: bool
+    odometer_std: float            # m/s
+    odometer_lever_arm_b: np.ndarray   # m, body FRD (odometer_lever_arm)
+    odometer_scale_std: float      # dimensionless (1e-6 per ppm)
 
 
 @dataclass(frozen=True)
 class Config:
-    """A validated configuration, SI inside. Angles in rad, positions of the origin in deg/m."""
-    imu: ImuNoise
-    lever_arm_b: np.ndarray            # m, body FRD
-    sigma_horizontal: float            # m
-    sigma_vertical: float              # m
-    sigma_velocity: float              # m/s
-    use_gnss_velocity: bool
-    gate_probability: float            # chi-square gate on each fix's NIS (1 = no gating)
-    gate_max_rejections: int           # rejections in a row, at least, before P is widened
-    gate_recovery_time: float          # s rejecting before P is widened by hand (gating.py)
-    adaptive_noise: bool               # scale R by the recent median NIS when fixes prove optimistic
-    mounting: np.ndarray               # rad roll, pitch, yaw of the IMU axes in the body frame
-    attitude: np.ndarray | None        # rad roll, pitch, yaw
-    attitude_std: np.ndarray           # rad
-    velocity_n: np.ndarray | None      # m/s local NED
-    velocity_std: np.ndarray           # m/s
-    origin: tuple | None               # (lat deg, lon deg, h m)
-    covariance_interval: float         # s
-    position_std: float                # m; 0 -> from the first fix
-    max_latency: float = 0.5           # s a measurement may be pushed behind the IMU data
-    gnss_correlation_time: float = 0.0     # s; 0: white fix errors (parse_config: default 10)
-    gnss_correlated_fraction: float = 0.0  # (parse_config: default 0.8) share of each fix's position variance that is
-                                           # Gauss-Markov with gnss_correlation_time
-    gnss_velocity_latency: float = 0.0     # s; a fix's velocity is that of time - latency
-    imu_time_offset: float = 0.0           # s added to the IMU file's time stamps
-    gnss_sigma_scale: float = 1.0          # factor on every fix's sigmas ([gnss] sigma_scale)
-    max_imu_gap: float = 2.0               # s: a longer IMU gap holds the fixes until a re-anchor
-    quality_position_std: float = DEFAULT_QUALITY_POSITION_STD   # m: `quality` flags past it
-    vehicle: VehicleConfig = field(default_factory=VehicleConfig)     # [vehicle] aiding
+    """A validated configuration, SI inside: one section dataclass per TOML table, each field
+    a key of it (ImuConfig, GnssConfig, InitialConfig, FilterConfig, VehicleConfig: their
+    fields say the units).
+
+        config.gnss.gate_probability, config.imu.gyro_psd, config.initial.origin
+
+    Built by parse_config / load_config only. A changed copy goes through the same checks, in
+    the file's units: ``config.with_values({"gnss": {"gate_probability": 1.0}})``.
+    `toml` is every key's value as the file gives it ({section: {key: value}}, datasheet
+    units; the default where the file has none, None where the key is absent).
+    """
+    imu: ImuConfig
+    gnss: GnssConfig
+    initial: InitialConfig
+    filter: FilterConfig
+    vehicle: VehicleConfig
+    toml: dict = field(repr=False)
 
     def __hash__(self):
         return id(self)
+
+    def with_values(self, changes: dict) -> "Config":
+        """This configuration with some keys changed, validated and converted as a file's.
+
+        Parameters
+        ----------
+        changes : dict
+            {section: {key: value}} in the TOML's keys and units (docs/configuration.md), e.g.
+            ``{"gnss": {"gate_probability": 1.0}, "imu": {"gyro_arw": 0.5}}``; a value None
+            makes the key absent (its default applies; [initial] attitude, velocity, origin:
+            found from the data).
+
+        Returns
+        -------
+        Config
+            parse_config of this config's `toml` with the changes in it.
+
+        Raises
+        ------
+        InputError
+            An unknown section or key, or a value out of its bounds (named).
+        """
+        document = copy.deepcopy(self.toml)
+        for section, table in changes.items():
+            if not isinstance(table, dict):
+                raise InputError(f"with_values: [{section}] must be a dict of keys, got "
+                                 f"{table!r}")
+            document.setdefault(section, {}).update(copy.deepcopy(table))
+        return parse_config({section: {key: value for key, value in table.items()
+                                       if value is not None}
+                             for section, table in document.items()}, "with_values")
+
+
+def _vector(value):
+    """A validated 3-vector as a read-only float array."""
+    vec = np.array(value, float)
+    vec.setflags(write=False)
+    return vec
+
+
+def _degrees(value):
+    """A 3-vector in deg as a read-only array in rad."""
+    return _vector(np.asarray(value, float) * DEG)
+
+
+def _optional(convert):
+    return lambda value: None if value is None else convert(value)
+
+
+# How each key that is not stored as is becomes its field: (field name, TOML value -> SI).
+# A key not listed fills the field of its name with its value unchanged (already SI).
+_FIELDS = {
+    "imu": {
+        "mounting": ("mounting", _degrees),
+        "gyro_arw": ("gyro_psd", lambda v: (v * DEG_PER_ROOT_HOUR) ** 2),
+        "accel_vrw": ("accel_psd", lambda v: (v * M_PER_S_PER_ROOT_HOUR) ** 2),
+        "gyro_bias_std": ("gyro_bias_std", lambda v: v * DEG_PER_HOUR),
+        "accel_bias_std": ("accel_bias_std", lambda v: v * MILLI_G),
+        "gyro_bias_instability": ("gyro_bias_markov_std", lambda v: v * DEG_PER_HOUR),
+        "accel_bias_instability": ("accel_bias_markov_std", lambda v: v * MILLI_G),
+        "accel_scale_factor_std": ("accel_scale_factor_std", lambda v: v * PPM),
+        "gyro_scale_factor_std": ("gyro_scale_factor_std", lambda v: v * PPM),
+        "accel_misalignment_std": ("accel_misalignment_std", lambda v: v * PPM),
+        "gyro_misalignment_std": ("gyro_misalignment_std", lambda v: v * PPM),
+        "gyro_arw_per_vibration": ("gyro_vibration_gain",
+                                   lambda v: v * DEG_PER_ROOT_HOUR / DEG),
+    },
+    "gnss": {"lever_arm": ("lever_arm_b", _vector)},
+    "initial": {
+        "attitude": ("attitude", _optional(_degrees)),
+        "attitude_std": ("attitude_std", _degrees),
+        "velocity": ("velocity_n", _optional(_vector)),
+        "velocity_std": ("velocity_std", _vector),
+        "origin": ("origin", _optional(lambda v: tuple(float(x) for x in v))),
+    },
+    "filter": {},
+    "vehicle": {
+        "nhc_lever_arm": ("nhc_lever_arm_b", _vector),
+        "nhc_mounting_std": ("nhc_mounting_std", lambda v: v * DEG),
+        "odometer_lever_arm": ("odometer_lever_arm_b", _vector),
+        "odometer_scale_std": ("odometer_scale_std", lambda v: v * PPM),
+    },
+}
+_SECTIONS = {"imu": ImuConfig, "gnss": GnssConfig, "initial": InitialConfig,
+             "filter": FilterConfig, "vehicle": VehicleConfig}
+
+
+def _field_of(section: str, key: str) -> str:
+    return _FIELDS[section].get(key, (key,))[0]
+
+
+# Each section's dataclass has exactly one field per key of the schema, and no other.
+for _section, _cls in _SECTIONS.items():
+    if [f.name for f in fields(_cls)] != [_field_of(_section, k) for k in _SCHEMA[_section]]:
+        raise RuntimeError(f"config.py: {_cls.__name__}'s fields are not [{_section}]'s keys")
+del _section, _cls
 
 
 def _number(value, where):
@@ -315,57 +456,16 @@ def parse_config(document: dict, source: str = "config") -> Config:
                 raise InputError(f"{source}: unknown key {key!r} in [{section}] "
                                  f"(known: {', '.join(_SCHEMA[section])})")
             values[section][key] = _validate(section, key, value, f"{source}: [{section}] {key}")
-    imu, gnss, initial, filt = values["imu"], values["gnss"], values["initial"], values["filter"]
-    car = values["vehicle"]
-    noise = ImuNoise(
-        gyro_psd=(imu["gyro_arw"] * DEG_PER_ROOT_HOUR) ** 2,
-        accel_psd=(imu["accel_vrw"] * M_PER_S_PER_ROOT_HOUR) ** 2,
-        gyro_bias_std=imu["gyro_bias_std"] * DEG_PER_HOUR,
-        accel_bias_std=imu["accel_bias_std"] * MILLI_G,
-        gyro_bias_markov_std=imu["gyro_bias_instability"] * DEG_PER_HOUR,
-        accel_bias_markov_std=imu["accel_bias_instability"] * MILLI_G,
-        bias_corr_time=imu["bias_corr_time"],
-        accel_scale_factor_std=imu["accel_scale_factor_std"] * PPM,
-        gyro_scale_factor_std=imu["gyro_scale_factor_std"] * PPM,
-        accel_misalignment_std=imu["accel_misalignment_std"] * PPM,
-        gyro_misalignment_std=imu["gyro_misalignment_std"] * PPM,
-        estimate_misalignment=imu["estimate_misalignment"],
-        gyro_vibration_gain=imu["gyro_arw_per_vibration"] * DEG_PER_ROOT_HOUR / DEG)
-    attitude = initial["attitude"]
-    velocity = initial["velocity"]
-    origin = initial["origin"]
-    return Config(
-        imu=noise,
-        lever_arm_b=np.asarray(gnss["lever_arm"], float),
-        sigma_horizontal=gnss["sigma_horizontal"], sigma_vertical=gnss["sigma_vertical"],
-        sigma_velocity=gnss["sigma_velocity"], use_gnss_velocity=gnss["use_velocity"],
-        gate_probability=gnss["gate_probability"],
-        gate_max_rejections=gnss["gate_max_rejections"],
-        gate_recovery_time=gnss["gate_recovery_time"],
-        adaptive_noise=gnss["adaptive_noise"],
-        mounting=np.asarray(imu["mounting"], float) * DEG,
-        attitude=None if attitude is None else np.asarray(attitude, float) * DEG,
-        attitude_std=np.asarray(initial["attitude_std"], float) * DEG,
-        velocity_n=None if velocity is None else np.asarray(velocity, float),
-        velocity_std=np.asarray(initial["velocity_std"], float),
-        origin=None if origin is None else tuple(float(v) for v in origin),
-        covariance_interval=filt["covariance_interval"],
-        position_std=filt["position_std"],
-        max_latency=filt["max_latency"],
-        gnss_correlation_time=gnss["correlation_time"],
-        gnss_correlated_fraction=gnss["correlated_fraction"],
-        gnss_velocity_latency=gnss["velocity_latency"],
-        imu_time_offset=imu["time_offset"],
-        gnss_sigma_scale=gnss["sigma_scale"],
-        max_imu_gap=imu["max_gap"],
-        quality_position_std=filt["quality_position_std"],
-        vehicle=VehicleConfig(
-            non_holonomic=car["non_holonomic"], nhc_std=car["nhc_std"],
-            nhc_lever_arm_b=np.asarray(car["nhc_lever_arm"], float),
-            nhc_mounting_std=car["nhc_mounting_std"] * DEG, zero_velocity=car["zero_velocity"],
-            odometer_std=car["odometer_std"],
-            odometer_lever_arm_b=np.asarray(car["odometer_lever_arm"], float),
-            odometer_scale_std=car["odometer_scale_std"] * PPM))
+    sections = {}
+    for section, cls in _SECTIONS.items():
+        converted = {}
+        for key, value in values[section].items():
+            name, convert = _FIELDS[section].get(key, (key, None))
+            converted[name] = value if convert is None else convert(value)
+        sections[section] = cls(**converted)
+    toml = {section: {key: copy.deepcopy(document.get(section, {}).get(key, default))
+                      for key, default in keys.items()} for section, keys in _SCHEMA.items()}
+    return Config(**sections, toml=toml)
 
 
 def load_config(path=None) -> Config:

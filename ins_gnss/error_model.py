@@ -87,7 +87,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kernels
-from .config import ImuNoise
+from .config import ImuConfig
 from .frames import skew
 
 PSI, VEL, POS, BA, BG = (slice(3 * i, 3 * i + 3) for i in range(5))
@@ -209,7 +209,7 @@ class StateLayout:
         return P0
 
 
-def layout_for(noise: ImuNoise, augmented=()) -> StateLayout:
+def layout_for(noise: ImuConfig, augmented=()) -> StateLayout:
     """The layout a configuration asks for: scale-factor states when either prior is nonzero,
     a misalignment block per sensor whose prior is nonzero (estimated unless
     noise.estimate_misalignment is false)."""
@@ -218,7 +218,7 @@ def layout_for(noise: ImuNoise, augmented=()) -> StateLayout:
                        getattr(noise, "estimate_misalignment", True))
 
 
-def n_states_for(noise: ImuNoise):
+def n_states_for(noise: ImuConfig):
     """21 when either scale-factor prior is nonzero, else 15."""
     return N_STATES_SF if (noise.accel_scale_factor_std > 0 or noise.gyro_scale_factor_std > 0) \
         else N_STATES
@@ -228,7 +228,7 @@ def n_noises(n_states):
     return N_NOISES + (n_states - N_STATES)
 
 
-def noise_psd(noise: ImuNoise, n_states=N_STATES):
+def noise_psd(noise: ImuConfig, n_states=N_STATES):
     """Diagonal of Q (12,): [accel white, gyro white, accel-bias drive, gyro-bias drive] PSDs;
     (18,) with the scale factors' (zero: random constants) appended."""
     q = [noise.accel_psd, noise.gyro_psd, noise.accel_bias_psd, noise.gyro_bias_psd]
@@ -237,7 +237,7 @@ def noise_psd(noise: ImuNoise, n_states=N_STATES):
     return np.repeat(q, 3)
 
 
-def noise_psd_for(layout: StateLayout, noise: ImuNoise):
+def noise_psd_for(layout: StateLayout, noise: ImuConfig):
     """Diagonal of Q for a layout: noise_psd, then each augmented block's drives (the
     misalignment states, random constants, have no driving noise)."""
     parts = ([noise_psd(noise, N_STATES_SF if layout.scale_factors else N_STATES)]

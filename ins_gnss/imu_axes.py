@@ -90,20 +90,20 @@ def imu_axes(config, imu: ImuData, gnss: GnssData, blocks: _Blocks | None = None
     naming the axes and the [imu] mounting that undoes them (composed with the configured
     one, C_imu_b) when the mean specific force of the first VERTICAL_WINDOW s lies more than
     AXES_OFF from the configured gravity direction; None without an [initial] attitude."""
-    if config.attitude is None:
+    if config.initial.attitude is None:
         return None
     b = blocks if blocks is not None else _blocks(imu, C_imu_b)
     if len(b.time) < 10:
         return None
     n = min(len(b.f), int(round(VERTICAL_WINDOW / BLOCK)))
     f = b.dv[:n].sum(axis=0) / b.dt[:n].sum()
-    roll, pitch = float(config.attitude[0]), float(config.attitude[1])
+    roll, pitch = float(config.initial.attitude[0]), float(config.initial.attitude[1])
     expected = np.array([math.sin(pitch), -math.sin(roll) * math.cos(pitch),
                          -math.cos(roll) * math.cos(pitch)])         # f_b / g at rest
     off = _angle(f, expected)
     if off <= AXES_OFF:
         return None
-    mounted = " after the configured [imu] mounting" if np.any(config.mounting) else ""
+    mounted = " after the configured [imu] mounting" if np.any(config.imu.mounting) else ""
     what = (f"the accelerometers put gravity {math.degrees(off):.0f} deg from where the "
             "[initial] attitude roll/pitch put it (mean specific force of the first "
             f"{VERTICAL_WINDOW:g} s: {f[0]:.2f}, {f[1]:.2f}, {f[2]:.2f} m/s^2 in body "

@@ -95,7 +95,7 @@ def initial_covariance(initial: InitialState, layout: em.StateLayout, noise, C_n
     ----------
     initial : InitialState
     layout : error_model.StateLayout
-    noise : config.ImuNoise
+    noise : config.ImuConfig
         The [imu] noise figures, SI.
     C_n_t : ndarray (3, 3)
         Local NED to t at the initial position (initial_nominal_state).

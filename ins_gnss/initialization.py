@@ -57,15 +57,16 @@ def fix_sigmas(config: Config, gnss: GnssData, k):
     where the file has no sigma columns: (3,) arrays for an index k, (m, 3) for a slice. Both
     sigmas are times [gnss] sigma_scale k (m, m/s): the fix's R is (k sigma)^2."""
     shape = np.shape(gnss.time[k]) + (3,)
-    scale = config.gnss_sigma_scale
+    fixes = config.gnss
+    scale = fixes.sigma_scale
     sigma = (gnss.sigma_ned[k] if gnss.sigma_ned is not None else np.broadcast_to(
-        [config.sigma_horizontal, config.sigma_horizontal, config.sigma_vertical], shape))
+        [fixes.sigma_horizontal, fixes.sigma_horizontal, fixes.sigma_vertical], shape))
     if scale != 1.0:
         sigma = sigma * scale
-    if gnss.vel_ned is None or not config.use_gnss_velocity:
+    if gnss.vel_ned is None or not fixes.use_velocity:
         return sigma, None, None
     sigma_v = (gnss.sigma_vel[k] if gnss.sigma_vel is not None
-               else np.full(shape, config.sigma_velocity))
+               else np.full(shape, fixes.sigma_velocity))
     if scale != 1.0:
         sigma_v = sigma_v * scale
     return sigma, gnss.vel_ned[k], sigma_v
@@ -153,7 +154,8 @@ def find_start(config: Config, imu: ImuData, gnss: GnssData, complete=True,
                          f"{t_first:.3f}..{t_last:.3f} s of {imu.path}: the fixes span "
                          f"{float(gnss.time[0]):.3f}..{float(gnss.time[-1]):.3f} s (the files "
                          "do not overlap)")
-    origin = config.origin or (float(gnss.lat[0]), float(gnss.lon[0]), float(gnss.height[0]))
+    given = config.initial                  # [initial]: what is known of the start
+    origin = given.origin or (float(gnss.lat[0]), float(gnss.lon[0]), float(gnss.height[0]))
     frame = frames.TangentialFrame(*origin)
     k_any = int(np.argmax(gnss.time >= t_first))
     C_n_t0 = frame.C_t_n(gnss.lat[k_any], gnss.lon[k_any]).T
@@ -161,7 +163,7 @@ def find_start(config: Config, imu: ImuData, gnss: GnssData, complete=True,
     found = None
     b_a, b_g = np.zeros(3), np.zeros(3)
     sigma_ba = sigma_bg = None
-    if config.attitude is None:
+    if given.attitude is None:
         try:
             t_ref, C_ref, attitude_std, (b_a, sigma_ba, b_g, sigma_bg), found = _self_align(
                 config, imu, gnss, frame, C_n_t0)
@@ -170,8 +172,8 @@ def find_start(config: Config, imu: ImuData, gnss: GnssData, complete=True,
                 raise
             raise NeedMoreImu from None         # decided on the whole log only
     else:
-        t_ref, C_ref, attitude_std = float(t_first), C_n_t0 @ frames.euler_to_dcm(*config.attitude), \
-            np.asarray(config.attitude_std, float)
+        t_ref, C_ref = float(t_first), C_n_t0 @ frames.euler_to_dcm(*given.attitude)
+        attitude_std = np.asarray(given.attitude_std, float)
     inside = np.flatnonzero((gnss.time >= t_ref) & (gnss.time < t_end))
     if inside.size == 0:
         if not complete:
@@ -186,7 +188,7 @@ def find_start(config: Config, imu: ImuData, gnss: GnssData, complete=True,
     C_n_t0 = frame.C_t_n(gnss.lat[k0], gnss.lon[k0]).T
 
     # Carry the attitude (and a configured velocity) from t_ref to the start fix.
-    v_ref_n = config.velocity_n if config.velocity_n is not None else np.zeros(3)
+    v_ref_n = given.velocity_n if given.velocity_n is not None else np.zeros(3)
     state = NavState(t_ref, C_ref, C_n_t0 @ v_ref_n, r_ta_t.copy(), b_a, b_g)
     state = _mechanize_between(state, imu, frame, t_start)
     elapsed = t_start - t_ref
@@ -196,19 +198,20 @@ def find_start(config: Config, imu: ImuData, gnss: GnssData, complete=True,
     att_var = attitude_std ** 2 + (gyro_sigma * elapsed) ** 2 + noise.gyro_psd * elapsed
     roll, pitch, yaw = (float(a) for a in frames.dcm_to_euler(C_n_t0.T @ state.C_b_t))
     sigma, vel, sigma_vel = fix_sigmas(config, gnss, k0)
-    if config.velocity_n is not None:
+    if given.velocity_n is not None:
         velocity_n = C_n_t0.T @ state.v_tb_t
         accel_sigma = noise.accel_bias_std if sigma_ba is None else float(np.max(sigma_ba))
-        velocity_std = np.sqrt(config.velocity_std ** 2 + (accel_sigma * elapsed) ** 2
+        velocity_std = np.sqrt(given.velocity_std ** 2 + (accel_sigma * elapsed) ** 2
                                + (9.81 * np.sqrt(att_var.max()) * elapsed) ** 2
                                + noise.accel_psd * elapsed)
     elif vel is not None:
         velocity_n, velocity_std = vel, sigma_vel     # antenna velocity; lever-arm rate ignored
     else:
         velocity_n, velocity_std = _fit_velocity(frame, gnss, config, k0)
-    r_tb_t = r_ta_t - state.C_b_t @ config.lever_arm_b
+    r_tb_t = r_ta_t - state.C_b_t @ config.gnss.lever_arm_b
     lat, lon, h = frame.to_geodetic(r_tb_t)
-    position_std = np.full(3, config.position_std) if config.position_std > 0 else sigma
+    position_std = (np.full(3, config.filter.position_std) if config.filter.position_std > 0
+                    else sigma)
     initial = InitialState(
         time=t_start, lat_deg=float(lat), lon_deg=float(lon), height=float(h),
         velocity_n=np.asarray(velocity_n, float), attitude=np.array([roll, pitch, yaw]),

@@ -96,7 +96,7 @@ class Navigator(Replay, Propagation, UpdateStep, StateReads):
         (position, velocity_ned, attitude, covariance, std, gyro_bias, accel_bias, time, state)
         and the final rows (take_solution), end with finish().
 
-    `frame` defaults to a TangentialFrame at config.origin, else at the initial position.
+    `frame` defaults to a TangentialFrame at config.initial.origin, else at the initial position.
     `previous_imu_time` is the end time of the IMU sample before the first one you will push,
     when that sample straddles the initial time (its increments are then cut to the part after
     the initial time); by default the first pushed sample's interval starts at initial.time.
@@ -124,11 +124,11 @@ class Navigator(Replay, Propagation, UpdateStep, StateReads):
         # default, docs/formats.md): the samples are taken as given, already shifted and in
         # body axes (pipeline.navigate shifts and rotates them itself, to align on them first).
         apply = bool(apply_imu_config)
-        self._time_offset = float(config.imu_time_offset) if apply else 0.0
-        self._C_imu_b = (frames.euler_to_dcm(*config.mounting)
-                         if apply and np.any(config.mounting) else None)
+        self._time_offset = float(config.imu.time_offset) if apply else 0.0
+        self._C_imu_b = (frames.euler_to_dcm(*config.imu.mounting)
+                         if apply and np.any(config.imu.mounting) else None)
         if frame is None:
-            origin = config.origin or (initial.lat_deg, initial.lon_deg, initial.height)
+            origin = config.initial.origin or (initial.lat_deg, initial.lon_deg, initial.height)
             frame = frames.TangentialFrame(*origin)
         self.frame = frame
         self.strapdown = Strapdown(frame)
@@ -137,9 +137,9 @@ class Navigator(Replay, Propagation, UpdateStep, StateReads):
         self.n_states = self.layout.n
         self._q_diag = em.noise_psd_for(self.layout, config.imu)
         self._vibration_gain2 = float(config.imu.gyro_vibration_gain) ** 2
-        self.lever_arm_b = np.asarray(config.lever_arm_b, float)
-        self.max_latency = float(config.max_latency)
-        self._interval = float(config.covariance_interval)
+        self.lever_arm_b = np.asarray(config.gnss.lever_arm_b, float)
+        self.max_latency = float(config.filter.max_latency)
+        self._interval = float(config.filter.covariance_interval)
         # a checkpoint at most every quarter of max_latency (a late measurement re-runs from
         # the last one before it): cheap streaming, short re-runs
         self._checkpoint_spacing = 0.25 * self.max_latency
@@ -149,7 +149,7 @@ class Navigator(Replay, Propagation, UpdateStep, StateReads):
         self._prior_variance = np.diag(P0).copy()   # what a re-anchor widens back to
         # the robust update's weights go with the gate: gate_probability = 1 uses every fix
         # with its R as given
-        self._robust = config.gate_probability < 1.0
+        self._robust = config.gnss.gate_probability < 1.0
         t0 = self._t0 = state.time
         raw_prev_time = float(t0 if previous_imu_time is None
                               else previous_imu_time + self._time_offset)
@@ -157,8 +157,8 @@ class Navigator(Replay, Propagation, UpdateStep, StateReads):
         self._engine = EngineState.at_start(
             state, ClosedLoopFilter(P0, self.layout.consider),
             self.strapdown.gravity_linearization(state.r_tb_t),
-            Gate(config.gate_probability, config.gate_recovery_time,
-                 config.gate_max_rejections, config.adaptive_noise), raw_prev_time)
+            Gate(config.gnss.gate_probability, config.gnss.gate_recovery_time,
+                 config.gnss.gate_max_rejections, config.gnss.adaptive_noise), raw_prev_time)
         self.output_interval = output_interval
 
         # the input side (INPUT_SIDE): what was pushed, what a re-run applies again
@@ -281,8 +281,8 @@ class Navigator(Replay, Propagation, UpdateStep, StateReads):
         become a GnssPosition and a GnssVelocity measurement, gated and recorded separately. A fix
         pushed twice is ignored the second time and counted once in self.duplicates."""
         self._push_fix(measurements_from(fix, self.frame, self.lever_arm_b,
-                                         self.config.gnss_correlated_fraction,
-                                         self.config.gnss_velocity_latency))
+                                         self.config.gnss.correlated_fraction,
+                                         self.config.gnss.velocity_latency))
 
     def push_gnss_array(self, time, lat_deg=None, lon_deg=None, height=None, sigma_ned=None,
                         velocity_n=None, sigma_velocity_ned=None, index=None):
@@ -310,8 +310,8 @@ class Navigator(Replay, Propagation, UpdateStep, StateReads):
         check_fixes(time, checks)
         for parts in measurements_from_arrays(time, position, velocity, self.frame,
                                               self.lever_arm_b, index,
-                                              self.config.gnss_correlated_fraction,
-                                              self.config.gnss_velocity_latency):
+                                              self.config.gnss.correlated_fraction,
+                                              self.config.gnss.velocity_latency):
             self._push_fix(parts)
 
     def _push_fix(self, parts):
@@ -319,7 +319,7 @@ class Navigator(Replay, Propagation, UpdateStep, StateReads):
         checked before any is queued, and a fix whose every part was pushed before counts once
         in self.duplicates. A velocity that [gnss] velocity_latency puts before the navigation's
         start is left out (the fix itself is not before it)."""
-        if self.config.gnss_velocity_latency != 0.0:
+        if self.config.gnss.velocity_latency != 0.0:
             parts = [m for m in parts
                      if m.kind != "gnss_velocity" or m.time >= self._t0 - _TIME_EPS]
         for m in parts:

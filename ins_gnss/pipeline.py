@@ -91,7 +91,7 @@ def start_from(config: Config, imu, gnss: datafiles.GnssData):
     while True:
         head, complete = imu.head(rows)
         try:
-            return find_start(config, mounted(head, config.mounting), gnss, complete,
+            return find_start(config, mounted(head, config.imu.mounting), gnss, complete,
                               imu.last_time)
         except NeedMoreImu:
             rows = 4 * len(head)
@@ -145,7 +145,7 @@ def navigate(config: Config, imu, gnss: datafiles.GnssData, sink=None,
 
     [imu] time_offset is added to the IMU's time stamps here (with_time_offset), so every run
     of a file (ins-gnss run, batch, the scripts) shifts them once."""
-    imu = with_time_offset(imu, config.imu_time_offset)
+    imu = with_time_offset(imu, config.imu.time_offset)
     start = start_from(config, imu, gnss)
     head, _ = imu.head(2)
     imu_first_time = float(head.time[0])
@@ -159,7 +159,7 @@ def navigate(config: Config, imu, gnss: datafiles.GnssData, sink=None,
         if vehicle.zero_velocity:
             source = (imu if isinstance(imu, datafiles.ImuData)
                       else datafiles.open_imu(imu.path, imu.time_offset))
-            periods = stop_periods(config, (mounted(b, config.mounting)
+            periods = stop_periods(config, (mounted(b, config.imu.mounting)
                                             for b in source.blocks(0, BLOCK_SAMPLES)),
                                    gnss, odometer)
         aiding = VehicleAiding(config, periods, odometer, start.initial.time)
@@ -173,7 +173,7 @@ def navigate(config: Config, imu, gnss: datafiles.GnssData, sink=None,
     epochs = 0
     last_imu_time = imu_first_time
     for block in imu.blocks(start.first_imu, BLOCK_SAMPLES):
-        block = mounted(block, config.mounting)
+        block = mounted(block, config.imu.mounting)
         last_fix = int(np.searchsorted(fix_times, block.time[-1], side="right"))
         if last_fix > next_fix:
             push_fixes(nav, config, gnss, slice(next_fix, last_fix))
@@ -226,7 +226,7 @@ def smooth_navigate(config: Config, imu, gnss: datafiles.GnssData, sink, forward
         nav = summary.navigator
         summary.epochs = 0
         for block in smooth(store, nav.layout, nav.frame,
-                            position_std_bound=config.quality_position_std):
+                            position_std_bound=config.filter.quality_position_std):
             sink(block)
             summary.epochs += len(block["time"])
         summary.smoothing = {"forward_s": forward_s, "backward_s": store.backward_seconds,
@@ -328,7 +328,7 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
     imu = datafiles.open_imu(imu_csv)
     gnss = datafiles.read_gnss(gnss_csv)
     odometer = None if odometer_csv is None else datafiles.read_odometer(odometer_csv)
-    C_imu_b = frames.euler_to_dcm(*config.mounting) if np.any(config.mounting) else None
+    C_imu_b = frames.euler_to_dcm(*config.imu.mounting) if np.any(config.imu.mounting) else None
     head, _ = imu.head(PLAUSIBILITY_SAMPLES)         # the checks look at the log's beginning
     findings = plausibility.check_inputs(config, head, gnss, C_imu_b)
     note = plausibility.latency_note(config, gnss)

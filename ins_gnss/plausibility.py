@@ -303,12 +303,12 @@ def start_heading(config, imu: ImuData, gnss: GnssData,
     """The configured yaw ([initial] attitude) against the GNSS course (heading_offset): off by
     > HEADING_OFF (and not reversing) while swapped lat/lon agree within HEADING_ON is
     decisive; off without that explanation is a hint only (crab angles, a wrong yaw)."""
-    if config.attitude is None:
+    if config.initial.attitude is None:
         return None
     b = blocks if blocks is not None else _blocks(imu)
     if len(b.time) < 10:
         return None
-    yaw0 = float(config.attitude[2])
+    yaw0 = float(config.initial.attitude[2])
     given = heading_offset(yaw0, b, gnss, gnss.lat, gnss.lon)
     if given is None or abs(given) < HEADING_OFF:
         return None

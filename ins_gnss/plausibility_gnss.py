@@ -171,12 +171,12 @@ def latency_note(config, gnss: GnssData) -> str | None:
     [gnss] velocity_latency says: an estimate with a standard error below LATENCY_RESOLVED
     that differs from the configured value by more than LATENCY_MARGIN and 4 standard errors.
     None when it agrees, cannot be resolved, or the velocity is not used."""
-    if not config.use_gnss_velocity:
+    if not config.gnss.use_velocity:
         return None
     found = velocity_latency(gnss)
     if found is None or not found.standard_error < LATENCY_RESOLVED:
         return None
-    configured = config.gnss_velocity_latency
+    configured = config.gnss.velocity_latency
     if abs(found.latency - configured) <= max(LATENCY_MARGIN, 4.0 * found.standard_error):
         return None
     return (f"{gnss.path}: the velocity columns lag the positions by {found.latency:.3f} +- "

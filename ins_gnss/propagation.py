@@ -359,7 +359,7 @@ class Propagation:
         P[em.VEL, em.VEL] += (C * f_T ** 2) @ C.T
         P[em.POS, em.POS] += (C * (f_T * T / 2.0) ** 2) @ C.T
         self._engine.filter.P = P
-        if T > self.config.max_imu_gap:
+        if T > self.config.imu.max_gap:
             # past [imu] max_gap the bridge is not trusted: the fixes from here on are held
             # until they show where the INS is (a re-anchor, reanchor.py), the yaw with them;
             # those held inside the gap judged the bridge, not the INS, and are forgotten

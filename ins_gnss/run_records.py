@@ -107,10 +107,10 @@ class RunSummary:
                 named = ", ".join(f"{b - a:.3f} s at t={a:.3f}" for a, b in gaps[:GAPS_NAMED])
                 more = len(gaps) - GAPS_NAMED
                 text += f" (each: {named}" + (f", and {more} more)" if more > 0 else ")")
-            long_gaps = [g for g in gaps if g[1] - g[0] > nav.config.max_imu_gap]
+            long_gaps = [g for g in gaps if g[1] - g[0] > nav.config.imu.max_gap]
             if long_gaps:
                 text += (f"; {len(long_gaps)} past [imu] max_gap "
-                         f"({nav.config.max_imu_gap:g} s): the fixes after them re-anchored the "
+                         f"({nav.config.imu.max_gap:g} s): the fixes after them re-anchored the "
                          "run (the solution's quality column flags the epochs before)")
         if self.aiding is not None:
             text += self.aiding.describe(nav.updates)
@@ -156,7 +156,7 @@ def gnss_fix_records(nav: Navigator) -> np.ndarray:
     # a fix is its source row, or where it has none its time in microseconds ([gnss]
     # velocity_latency applies the velocity part at the fix's time - latency: added back,
     # within a rounding step of the position part's, so a neighbouring key is tried too)
-    latency = nav.config.gnss_velocity_latency
+    latency = nav.config.gnss.velocity_latency
     velocity = GNSS_KINDS["gnss_velocity"]
     for k, code, t, i in zip(mine.tolist(), codes[mine].tolist(),
                              log.column("time")[mine].tolist(), log.column("index")[mine].tolist()):

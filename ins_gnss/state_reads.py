@@ -147,4 +147,4 @@ class StateReads:
         self._process(max(self._due_stop(), self._stop_after(horizon + self._interval)))
         data = self.recorder.take(horizon)
         return None if data is None else to_user_frames(self.frame, data,
-                                                        self.config.quality_position_std)
+                                                        self.config.filter.quality_position_std)

@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import ImuNoise
+from .config import ImuConfig
 from .units import DEG_PER_S                  # rad/s per deg/s
 
 SMOOTHING = 0.1                           # s, block length of the low-pass (block means)
@@ -98,7 +98,7 @@ def rolling(x, n):
     return mean, np.sqrt(var)
 
 
-def stationary_thresholds(noise: ImuNoise, window=1.0, smoothing=SMOOTHING, k_sigma=K_SIGMA,
+def stationary_thresholds(noise: ImuConfig, window=1.0, smoothing=SMOOTHING, k_sigma=K_SIGMA,
                           accel_floor=ACCEL_VARIATION_FLOOR, gyro_floor=GYRO_VARIATION_FLOOR,
                           accel_shift_floor=ACCEL_SHIFT_FLOOR, gyro_shift_floor=GYRO_SHIFT_FLOOR):
     """The four thresholds of the window and shift tests (m/s^2, rad/s, m/s^2, rad/s):
@@ -124,7 +124,7 @@ def stationary_thresholds(noise: ImuNoise, window=1.0, smoothing=SMOOTHING, k_si
             max(k_sigma * math.sqrt(2.0 * noise.gyro_psd / window), gyro_shift_floor))
 
 
-def gyro_level_threshold(noise: ImuNoise, window=1.0, k_sigma=K_SIGMA, floor=GYRO_LEVEL_FLOOR):
+def gyro_level_threshold(noise: ImuConfig, window=1.0, k_sigma=K_SIGMA, floor=GYRO_LEVEL_FLOOR):
     """max(k sqrt(sigma_b^2 + S_g / window), floor) (rad/s): how far a window's mean rate may be
     from zero at rest, sigma_b the gyro bias 1-sigma (turn-on and in-run), S_g the ARW PSD
     (the Earth rate, <= 0.004 deg/s, is left in: it is far below the floor)."""
@@ -195,7 +195,7 @@ def _grow(w: _Windows, p, ok, th_fshift, th_wshift):
     return n_win
 
 
-def detect_stationary(time, dtheta_b, dv_b, noise: ImuNoise, window=1.0, smoothing=SMOOTHING,
+def detect_stationary(time, dtheta_b, dv_b, noise: ImuConfig, window=1.0, smoothing=SMOOTHING,
                       min_duration=MIN_STATIONARY, k_sigma=K_SIGMA,
                       accel_floor=ACCEL_VARIATION_FLOOR, gyro_floor=GYRO_VARIATION_FLOOR,
                       accel_shift_floor=ACCEL_SHIFT_FLOOR, gyro_shift_floor=GYRO_SHIFT_FLOOR
@@ -344,7 +344,7 @@ class BlockSums:
         return out
 
 
-def detect_stationary_periods(time, dtheta_b, dv_b, noise: ImuNoise, gnss=None,
+def detect_stationary_periods(time, dtheta_b, dv_b, noise: ImuConfig, gnss=None,
                               sigma_velocity=0.2, odometer=None, odometer_rest_speed=0.05,
                               window=1.0, smoothing=SMOOTHING, min_duration=MIN_STATIONARY,
                               k_sigma=K_SIGMA, gyro_level=True) -> list[StationaryPeriod]:
@@ -368,7 +368,7 @@ def detect_stationary_periods(time, dtheta_b, dv_b, noise: ImuNoise, gnss=None,
                                         gyro_level)
 
 
-def stationary_periods_from_sums(sums: BlockSums, noise: ImuNoise, gnss=None, sigma_velocity=0.2,
+def stationary_periods_from_sums(sums: BlockSums, noise: ImuConfig, gnss=None, sigma_velocity=0.2,
                                  odometer=None, odometer_rest_speed=0.05, window=1.0,
                                  min_duration=MIN_STATIONARY, k_sigma=K_SIGMA,
                                  gyro_level=True) -> list[StationaryPeriod]:

@@ -430,7 +430,7 @@ class Fit:
 
 def sigma_from_file(config, gnss: datafiles.GnssData) -> bool:
     """Whether any sigma the run uses comes from the GNSS file (else all are [gnss] sigma_*)."""
-    velocity = gnss.vel_ned is not None and config.use_gnss_velocity
+    velocity = gnss.vel_ned is not None and config.gnss.use_velocity
     return gnss.sigma_ned is not None or (velocity and gnss.sigma_vel is not None)
 
 
@@ -556,9 +556,9 @@ def tune_files(imu_csv, gnss_csv, config_toml, output_toml, keys=None, passes=PA
     imu = datafiles.read_imu(imu_csv)
     gnss = datafiles.read_gnss(gnss_csv)
     C_imu_b = None
-    if np.any(config.mounting):
+    if np.any(config.imu.mounting):
         from .frames import euler_to_dcm
-        C_imu_b = euler_to_dcm(*config.mounting)
+        C_imu_b = euler_to_dcm(*config.imu.mounting)
     findings = plausibility.check_inputs(config, imu.part(0, pipeline.PLAUSIBILITY_SAMPLES),
                                          gnss, C_imu_b)
     decisive = [f for f in findings if f.decisive]

@@ -103,7 +103,7 @@ class UpdateStep:
         # inside a bridged IMU gap (its end not reached yet) the INS is the bridge: a fix there
         # teaches the noise scales nothing, and past [imu] max_gap it is held for the re-anchor
         in_gap = any(g.start < t <= g.end + _TIME_EPS for g in self._engine.pending_gaps)
-        if in_gap and any(g.length > self.config.max_imu_gap and g.start < t
+        if in_gap and any(g.length > self.config.imu.max_gap and g.start < t
                           for g in self._engine.pending_gaps) and not gate.hold_for_reanchor:
             gate.hold_for_reanchor = True
             gate.track.restart(t)
@@ -219,7 +219,7 @@ class UpdateStep:
                        else R + m.L_correlated @ m.L_correlated.T, dz_p=dz, index=m.index)
         v = track.last_velocity
         if v is not None and (v.index == m.index if m.index >= 0
-                              else abs(v.time + self.config.gnss_velocity_latency - m.time)
+                              else abs(v.time + self.config.gnss.velocity_latency - m.time)
                               < 1e-6):
             fix.v, fix.Rv, fix.v_ins, fix.v_ins_post = v.v, v.Rv, v.v_ins, v.v_ins_post
         if decision != REJECT:

@@ -33,7 +33,6 @@ aiding) or later data (`--smooth`, the fixed-interval smoother) can go below it.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import inspect
 import json
 import sys
@@ -104,11 +103,11 @@ def white_model(config):
     """The config with the filter told nothing of correlated GNSS error, scale factors,
     misalignment or vibration ([imu] gyro_arw_per_vibration): the 15-state engine before those
     models were added."""
-    imu = dataclasses.replace(config.imu, accel_scale_factor_std=0.0, gyro_scale_factor_std=0.0,
-                              accel_misalignment_std=0.0, gyro_misalignment_std=0.0,
-                              gyro_vibration_gain=0.0)
-    return dataclasses.replace(config, imu=imu, gnss_correlation_time=0.0,
-                               gnss_correlated_fraction=0.0)
+    return config.with_values({
+        "imu": {"accel_scale_factor_std": 0.0, "gyro_scale_factor_std": 0.0,
+                "accel_misalignment_std": 0.0, "gyro_misalignment_std": 0.0,
+                "gyro_arw_per_vibration": 0.0},
+        "gnss": {"correlation_time": 0.0, "correlated_fraction": 0.0}})
 
 
 def score(solution, truth, mask=None, start=0.0):

@@ -14,7 +14,6 @@ correlated part.
 """
 from __future__ import annotations
 
-import dataclasses
 import sys
 from pathlib import Path
 
@@ -71,8 +70,8 @@ def comma():
 
 def rtklib():
     folder = DATA / "rtklibexplorer_drive"
-    config = dataclasses.replace(white_model(load_config(folder / "config.toml")),
-                                 gate_probability=1.0)
+    config = white_model(load_config(folder / "config.toml")).with_values(
+        {"gnss": {"gate_probability": 1.0}})
     imu, gnss = datafiles.read_imu(folder / "imu.csv"), datafiles.read_gnss(folder / "gnss.csv")
     summary = pipeline.navigate(config, imu, gnss)
     q = pipeline.gnss_quality(summary.navigator)

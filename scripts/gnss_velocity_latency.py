@@ -24,7 +24,6 @@ autocorrelation of their horizontal components (mean of north and east).
 from __future__ import annotations
 
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -48,8 +47,9 @@ def innovation_figures(folder):
     median NIS/dof and lag-1 / lag-4 autocorrelation (horizontal, mean of north and east)."""
     config = load_config(folder / "config.toml")
     imu, gnss = datafiles.read_imu(folder / "imu.csv"), datafiles.read_gnss(folder / "gnss.csv")
-    for label, cfg in ((f"velocity_latency = {config.gnss_velocity_latency:g} s", config),
-                       ("velocity_latency = 0", replace(config, gnss_velocity_latency=0.0))):
+    without = config.with_values({"gnss": {"velocity_latency": 0.0}})
+    for label, cfg in ((f"velocity_latency = {config.gnss.velocity_latency:g} s", config),
+                       ("velocity_latency = 0", without)):
         log = pipeline.navigate(cfg, imu, gnss, sink=lambda block: None).navigator.updates
         parts = []
         for kind in log.kinds:

@@ -28,7 +28,6 @@ holds a config.toml, imu.csv and gnss.csv (e.g. what `ins-gnss simulate -o DIR` 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 from pathlib import Path
 
@@ -62,7 +61,7 @@ def likelihood(folder: Path, settings: list[str]) -> dict:
     if not any(item.startswith("gnss.adaptive_noise") for item in settings):
         # the likelihood of the figures as given: learnt noise scales would absorb the very
         # mis-tuning the sweep is to show (as ins-gnss tune fits them)
-        config = dataclasses.replace(config, adaptive_noise=False)
+        config = config.with_values({"gnss": {"adaptive_noise": False}})
     hook = UpdateTerms()
     pipeline.navigate(config, datafiles.read_imu(folder / "imu.csv"), datafiles.read_gnss(folder / "gnss.csv"),
                       epoch_log=hook)

@@ -13,7 +13,6 @@ horizontal RMS over the whole run, and the share of position epochs inside 3 sig
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -31,14 +30,11 @@ from ins_gnss import evaluate  # noqa: E402
 CASE = "car_mems_20min_outage"
 
 
-def _imu(config, **changes):
-    return dataclasses.replace(config, imu=dataclasses.replace(config.imu, **changes))
-
-
 MODELS = {
     "estimated": lambda c: c,
-    "consider": lambda c: _imu(c, estimate_misalignment=False),
-    "left out": lambda c: _imu(c, accel_misalignment_std=0.0, gyro_misalignment_std=0.0),
+    "consider": lambda c: c.with_values({"imu": {"estimate_misalignment": False}}),
+    "left out": lambda c: c.with_values({"imu": {"accel_misalignment_std": 0.0,
+                                                 "gyro_misalignment_std": 0.0}}),
 }
 
 

@@ -47,7 +47,7 @@ def run(args) -> int:
     gate = plot.DEFAULT_GATE_PROBABILITY
     if args.config is not None:
         from ..config import load_config
-        gate = load_config(args.config).gate_probability
+        gate = load_config(args.config).gnss.gate_probability
     with Bar("plotting", unit=" steps", quiet=args.quiet) as bar:
         written = plot.plot_files(args.solution, args.output, truth_csv=args.truth,
                                   gnss_csv=args.gnss, quality_csv=args.quality,

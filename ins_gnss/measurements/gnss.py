@@ -170,8 +170,8 @@ def correlated_error_states(config) -> tuple:
     """The augmented states the configuration's GNSS error model needs: the unit-variance
     Gauss-Markov position error u (3, correlation time [gnss] correlation_time) when both
     correlation_time and correlated_fraction are > 0, else none."""
-    tau = float(getattr(config, "gnss_correlation_time", 0.0))
-    share = float(getattr(config, "gnss_correlated_fraction", 0.0))
+    tau = float(config.gnss.correlation_time)
+    share = float(config.gnss.correlated_fraction)
     if tau > 0.0 and share > 0.0:
         return (AugmentedState(CORRELATED_ERROR_BLOCK, 3, 1.0, tau),)
     return ()

@@ -165,7 +165,7 @@ def _set_imu(out: Loaded, src: Source, stream, time):
 def _set_gnss(out: Loaded, src: Source, stream, time):
     """datafiles.GnssData; sigmas the source leaves unknown (NaN) take the config defaults."""
     datafiles.check_time(src.path, time, "GNSS time")
-    defaults = parse_config({}, "defaults")
+    defaults = parse_config({}, "defaults").gnss
     sigma, sigma_vel = stream.sigma_ned, stream.sigma_vel
     if sigma is not None and np.isnan(sigma).any():
         sigma = np.where(np.isnan(sigma), [defaults.sigma_horizontal, defaults.sigma_horizontal,

@@ -115,7 +115,7 @@ def test_round_trip_equals_the_csv_run(scenario, capsys, name):
     assert "time base: gps-tow" in out and f"gnss.csv: {FIXES} rows, 1 Hz" in out
     config = load_config(folder / "out" / "config.toml")         # a valid skeleton
     if name == "ros2-sqlite3":                                     # the lever arm from /tf_static
-        np.testing.assert_allclose(config.lever_arm_b, simulate.DEFAULT_LEVER_ARM, atol=1e-12)
+        np.testing.assert_allclose(config.gnss.lever_arm_b, simulate.DEFAULT_LEVER_ARM, atol=1e-12)
     solution = run_converted(root, folder / "out")
     ref = refs[ref_name]
     assert max_horizontal_difference(solution, ref) < tolerance
@@ -255,7 +255,7 @@ def test_static_transforms_compose_to_the_lever_arm(scenario, tmp_path, capsys):
     bag = W.write_bag(tmp_path / "tf", result, tf_static=tf)
     code, out, err = convert(capsys, bag, "-o", tmp_path / "out")
     assert code == 0, err
-    lever = load_config(tmp_path / "out" / "config.toml").lever_arm_b
+    lever = load_config(tmp_path / "out" / "config.toml").gnss.lever_arm_b
     np.testing.assert_allclose(lever, [-0.2, 0.5, -1.0], atol=1e-12)
     assert "lever arm: imu_link -> gps from /tf_static" in out
 

@@ -76,8 +76,7 @@ def test_imu_axes_with_a_mounting_already_set_are_named_in_its_terms(drive):
     R = frames.euler_to_dcm(0.0, 0.0, np.pi / 2)                    # the configured mounting
     to_imu = (R.T @ C).T                   # x_imu = R^T C x_b: R x_imu is FLU, not FRD
     imu = datafiles.ImuData(true.path, true.time, true.dtheta_b @ to_imu, true.dv_b @ to_imu, true.form)
-    config = load_config(drive / "config.toml")
-    config.mounting[:] = (0.0, 0.0, np.pi / 2)
+    config = load_config(drive / "config.toml").with_values({"imu": {"mounting": [0, 0, 90]}})
     findings = pl.check_inputs(config, imu, datafiles.read_gnss(drive / "gnss.csv"), R)
     roll, pitch, yaw = np.round(np.degrees(frames.dcm_to_euler(C @ R))).astype(int)
     assert (roll, pitch, yaw) == (180, 0, -90)

@@ -1,6 +1,5 @@
 """Real-log faults: outlier gating with recovery, IMU gaps, GNSS outside the IMU span,
 IMU mounting, and a long log's covariance."""
-import dataclasses
 
 import numpy as np
 import pytest
@@ -256,7 +255,7 @@ def test_ten_hour_log_keeps_the_covariance_positive_definite_and_honest():
     imu, gnss, config = as_inputs(result)
     # P propagated every 1 s instead of 0.1 s (36,000 covariance intervals, not 360,000): the
     # test is about P over hours, and the propagation cost is most of its run time
-    config = dataclasses.replace(config, covariance_interval=1.0)
+    config = config.with_values({"filter": {"covariance_interval": 1.0}})
     start = find_start(config, imu, gnss)
     events = []
     nav = Navigator(config, start.initial, frame=start.frame,
@@ -317,9 +316,9 @@ def test_the_push_api_with_apply_imu_config_gives_the_run_solution(tmp_path):
     config = load_config(cfg)
     raw = datafiles.read_imu(tmp_path / "imu_sensor.csv")
     gnss = datafiles.read_gnss(tmp_path / "gnss.csv")
-    start = start_from(config, with_time_offset(raw, config.imu_time_offset), gnss)
+    start = start_from(config, with_time_offset(raw, config.imu.time_offset), gnss)
     nav = Navigator(config, start.initial, frame=start.frame, record=True,
-                    previous_imu_time=start.previous_imu_time - config.imu_time_offset,
+                    previous_imu_time=start.previous_imu_time - config.imu.time_offset,
                     apply_imu_config=True)
     for fix in observations(config, gnss, range(start.next_fix, len(gnss))):
         nav.push_gnss(fix)

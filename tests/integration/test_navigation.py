@@ -127,14 +127,14 @@ def test_gyro_vibration_noise_adds_gain_squared_v_squared_t_to_the_attitude_vari
     the key (the extra white noise, Navigator._vibration), to 1e-6 of that; the vibration
     itself integrates to nothing (the attitude is that of the run without it to 1e-9 rad).
     With scale-factor states (the covariance's general path) as without (its diagonal one)."""
-    from dataclasses import replace
     from ins_gnss.initialization import find_start
     from ins_gnss.navigator import Navigator
+    from ins_gnss.units import DEG, DEG_PER_ROOT_HOUR
     from support.scenarios import as_inputs
     result = simulate.simulate(profile="stationary", duration=30.0, imu_rate=100.0,
                                gnss_rate=1.0, imu_errors="perfect", seed=3)
     imu, gnss, config = as_inputs(result)
-    config = replace(config, imu=replace(config.imu, gyro_scale_factor_std=scale_factor_ppm * 1e-6))
+    config = config.with_values({"imu": {"gyro_scale_factor_std": scale_factor_ppm}})
     A, gain = 0.01, 2e-3                    # rad/s, sqrt(s)
     dt = float(np.median(np.diff(imu.time)))
     start = find_start(config, imu, gnss)   # the alignment on the data without the vibration
@@ -145,7 +145,8 @@ def test_gyro_vibration_noise_adds_gain_squared_v_squared_t_to_the_attitude_vari
     vibrated = imu.dtheta_b + (sign * A * dt)[:, None]
 
     def run(g, increments):
-        cfg = replace(config, imu=replace(config.imu, gyro_vibration_gain=g))
+        cfg = config.with_values(         # g sqrt(s) as deg/sqrt(h) per deg/s
+            {"imu": {"gyro_arw_per_vibration": g * DEG / DEG_PER_ROOT_HOUR}})
         nav = Navigator(cfg, start.initial, frame=start.frame,
                         previous_imu_time=start.previous_imu_time)
         nav.push_imu_array(imu.time[k:stop], increments[k:stop], imu.dv_b[k:stop])

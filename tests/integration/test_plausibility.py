@@ -175,7 +175,7 @@ def test_real_logs_pass_with_margin(log):
         assert abs(turns.heading_ratio - 1.0) < 0.1
     if turns.speed_ratio is not None:              # rtklib: 1.02 over 784 blocks
         assert abs(turns.speed_ratio - 1.0) < 0.1
-    offset = pl.heading_offset(config.attitude[2], b, gnss, gnss.lat, gnss.lon)
+    offset = pl.heading_offset(config.initial.attitude[2], b, gnss, gnss.lat, gnss.lon)
     assert abs(offset) < pl.HEADING_OFF / 3       # psins -3.4, rtklib 13.8, comma 2.2 deg
     summary = pipeline.navigate(config, imu, gnss)
     stats = pl.summarize(pipeline.update_records(summary.navigator))
@@ -197,7 +197,7 @@ def test_aircraft_coordinated_turns_are_not_mistaken_for_degrees():
     windows where the GNSS shows acceleration are left out of the rotation test."""
     r = sim.simulate("aircraft", duration=300.0, imu_rate=100.0, seed=5)
     imu, gnss = r.imu, r.gnss
-    config = SimpleNamespace(attitude=None)
+    config = load_config()                      # no [initial] attitude
     assert not [f for f in pl.check_inputs(config, imu, gnss) if f.decisive]
     assert pl.gyro_vs_accelerometers(imu, gnss) is None
 
@@ -284,16 +284,16 @@ def test_velocity_latency_is_measured_from_the_fixes():
     acceleration gives the fit) and none in timely ones (|estimate| < 0.01 s); latency_note asks for it only when the config's
     velocity_latency is off by more than the margin, and not for 0.5 m fixes, whose estimate
     is not resolved."""
-    from dataclasses import replace
     _, lagged, config = _rtk_car(0.2)
     found = pl.velocity_latency(lagged)
     assert abs(found.latency - 0.2) < 4.0 * found.standard_error + 0.01, found
     assert found.standard_error < 0.005, found
     note = pl.latency_note(config, lagged)
     assert note is not None and "velocity_latency" in note and "gnss.csv" in note
-    assert pl.latency_note(replace(config, gnss_velocity_latency=found.latency),
-                                     lagged) is None
-    assert pl.latency_note(replace(config, use_gnss_velocity=False), lagged) is None
+    assert pl.latency_note(config.with_values({"gnss": {"velocity_latency": found.latency}}),
+                           lagged) is None
+    assert pl.latency_note(config.with_values({"gnss": {"use_velocity": False}}),
+                           lagged) is None
     _, timely, config = _rtk_car(0.0)
     found = pl.velocity_latency(timely)
     assert abs(found.latency) < 0.01, found

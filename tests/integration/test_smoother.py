@@ -11,7 +11,6 @@
 """
 import os
 import sys
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -307,7 +306,8 @@ def test_smoothed_solution_does_not_depend_on_the_covariance_grid(car):
     IMU sample (0.01 s) instead of every 0.1 s, the smoothed positions differ by < 2 cm (the
     difference of the two linearizations; the smoothed errors themselves are ~0.4 m)."""
     result, imu, gnss, config, _, coarse, _ = car
-    _, fine, _, _ = run_both(imu, gnss, replace(config, covariance_interval=0.01))
+    _, fine, _, _ = run_both(imu, gnss,
+                             config.with_values({"filter": {"covariance_interval": 0.01}}))
     np.testing.assert_array_equal(fine["time"], coarse["time"])
     from test_streaming import position_difference
     assert position_difference(fine, coarse) < 0.02, position_difference(fine, coarse)

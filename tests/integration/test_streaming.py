@@ -391,7 +391,7 @@ def test_too_late_is_refused(case):
     j = start.first_imu
     nav.push_imu_array(imu.time[j:j + 200], imu.dtheta_b[j:j + 200], imu.dv_b[j:j + 200])
     fix = next(iter(observations(config, gnss, [start.next_fix])))
-    assert fix.time < imu.time[j + 199] - config.max_latency
+    assert fix.time < imu.time[j + 199] - config.filter.max_latency
     with pytest.raises(ValueError, match="max_latency"):
         nav.push_gnss(fix)
 
@@ -463,7 +463,7 @@ def test_misalignment_estimates_move_towards_the_truth():
     assert forward["gyro_misalignment_std_xz"][-1] < 3000.0
     assert std["accel_misalignment_std_zy"] == pytest.approx(forward["accel_misalignment_std_zy"][-1],
                                                              rel=1e-9)
-    consider = replace(config, imu=replace(config.imu, estimate_misalignment=False))
+    consider = config.with_values({"imu": {"estimate_misalignment": False}})
     blocks = []
     nav = navigate(consider, imu, gnss, sink=blocks.append).navigator
     M_a, M_g = nav.misalignment
@@ -506,9 +506,10 @@ def test_velocity_latency_applies_the_velocity_where_it_was_measured():
                 update_records(summary.navigator))
 
     # the figures kept as given: the learnt noise scales would absorb part of the unmodelled lag
-    config = replace(config, adaptive_noise=False)
+    config = config.with_values({"gnss": {"adaptive_noise": False}})
     timely, _, _ = velocity_nis(gnss, config)
-    modelled, times, records = velocity_nis(lagged, replace(config, gnss_velocity_latency=latency))
+    modelled, times, records = velocity_nis(
+        lagged, config.with_values({"gnss": {"velocity_latency": latency}}))
     ignored, _, _ = velocity_nis(lagged, config)
     assert abs(modelled / timely - 1.0) < 0.25, (timely, modelled)
     assert ignored > 2.0 * timely, (timely, ignored)
@@ -523,7 +524,7 @@ def test_velocity_latency_streamed_late_gives_the_batch_solution(case):
     their velocity part 0.4 s late (a re-run from a checkpoint every time): the solution is the
     batch run's with the same key (1e-6 m), and differs from the run without it."""
     imu, gnss, config, batch, _ = case
-    lagged = replace(config, gnss_velocity_latency=0.3)
+    lagged = config.with_values({"gnss": {"velocity_latency": 0.3}})
     blocks = []
     summary = navigate(lagged, imu, gnss, sink=blocks.append)
     batch_lagged = {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
@@ -541,7 +542,7 @@ def test_gyro_vibration_noise_streamed_late_gives_the_batch_solution(case):
     checkpoint for each) give the batch run's solution and sigmas (1e-6), and the key changes
     them (the sigmas by more than 1 %)."""
     imu, gnss, config, batch, _ = case
-    vibrating = replace(config, imu=replace(config.imu, gyro_vibration_gain=0.2))
+    vibrating = config.with_values({"imu": {"gyro_arw_per_vibration": 12.0}})   # 0.2 sqrt(s)
     blocks = []
     navigate(vibrating, imu, gnss, sink=blocks.append)
     batch_vibrating = {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
@@ -559,7 +560,7 @@ def test_fixes_without_rows_make_one_record_each_with_a_velocity_latency(case):
     are the run with rows', fix for fix (times, NIS, acceptance)."""
     from ins_gnss.pipeline import update_records
     imu, gnss, config, _, _ = case
-    lagged = replace(config, gnss_velocity_latency=0.3)
+    lagged = config.with_values({"gnss": {"velocity_latency": 0.3}})
     start = find_start(lagged, imu, gnss)
 
     def records(strip_rows):
@@ -588,7 +589,7 @@ def test_imu_time_offset_shifts_the_imu_clock(case, tmp_path):
     are the shifted IMU epochs."""
     from ins_gnss import datafiles
     imu, gnss, config, _, _ = case
-    shifted = replace(config, imu_time_offset=0.05)
+    shifted = config.with_values({"imu": {"time_offset": 0.05}})
 
     def run(cfg, source):
         blocks = []

@@ -138,7 +138,7 @@ def test_sigma_scale_multiplies_every_fix_sigma(tmp_path):
     with_key = dict(document, gnss=dict(document["gnss"], sigma_scale=2.5))
     assert np.array_equal(latitudes(parse_config(with_key), gnss),
                           latitudes(parse_config(document), scaled))
-    assert load_config(None).gnss_sigma_scale == 1.0
+    assert load_config(None).gnss.sigma_scale == 1.0
 
 
 def test_the_config_is_written_back_with_its_layout_and_comments():

@@ -33,6 +33,7 @@ from ins_gnss import consistency, simulate, smoother
 from ins_gnss.initialization import find_start
 from ins_gnss.navigator import Navigator
 from ins_gnss.pipeline import observations
+from ins_gnss.units import DEG, DEG_PER_ROOT_HOUR
 
 from support.scenarios import as_inputs
 
@@ -42,25 +43,25 @@ SCENARIO = dict(profile="car", duration=240.0, imu_rate=50.0, gnss_rate=1.0, imu
                 align_gnss=True)
 
 
-SCALE_FACTOR_PRIOR = 3000e-6     # 1-sigma of the optional scale-factor states (3000 ppm)
+SCALE_FACTOR_PRIOR = 3000.0      # ppm: 1-sigma of the optional scale-factor states
 
 
 def run_errors(result, q_scale=1.0, r_scale=1.0, scale_factor_std=0.0, configure=None,
                covariance_interval=1.0, smooth=False):
     """(times, dx (m, n), P (m, n, n)) at every fix after the start, Q and R scaled; n = 15,
-    or 21 with scale-factor states of prior 1-sigma scale_factor_std (dimensionless; None: the
+    or 21 with scale-factor states of prior 1-sigma scale_factor_std (ppm; None: the
     scenario config's); configure(config) -> config changes the model further. With smooth,
     also the smoothed solution's (dx, P) there: (times, dx, P, dx_s, P_s)."""
     imu, gnss, config = as_inputs(result)
-    noise = config.imu
+    figures, root_q = config.toml["imu"], math.sqrt(q_scale)      # Q x q_scale: sigmas x root_q
     sf = {} if scale_factor_std is None else dict(accel_scale_factor_std=scale_factor_std,
                                                  gyro_scale_factor_std=scale_factor_std)
     # P propagated once per fix interval by default: shown not to change accuracy
     # (test_navigation.py), and 10x cheaper
-    config = replace(config, covariance_interval=covariance_interval, imu=replace(
-        noise, gyro_psd=noise.gyro_psd * q_scale, accel_psd=noise.accel_psd * q_scale,
-        gyro_bias_markov_std=noise.gyro_bias_markov_std * np.sqrt(q_scale),
-        accel_bias_markov_std=noise.accel_bias_markov_std * np.sqrt(q_scale), **sf))
+    config = config.with_values({"filter": {"covariance_interval": covariance_interval},
+                                 "imu": dict({k: figures[k] * root_q for k in (
+                                     "gyro_arw", "accel_vrw", "gyro_bias_instability",
+                                     "accel_bias_instability")}, **sf)})
     if configure is not None:
         config = configure(config)
     start = find_start(config, imu, gnss)
@@ -161,8 +162,8 @@ def test_monte_carlo_nees_of_the_smoothed_solution(smoothed_runs, states):
 @pytest.fixture(scope="module")
 def scale_factor_scenarios():
     """The same drives with 3000 ppm scale factors drawn per axis (the 21-state prior)."""
-    errors = simulate.ImuErrorModel.preset("mems", gyro_scale_factor=SCALE_FACTOR_PRIOR * 1e6,
-                                           accel_scale_factor=SCALE_FACTOR_PRIOR * 1e6)
+    errors = simulate.ImuErrorModel.preset("mems", gyro_scale_factor=SCALE_FACTOR_PRIOR,
+                                           accel_scale_factor=SCALE_FACTOR_PRIOR)
     return [simulate.simulate(seed=100 + k, **dict(SCENARIO, imu_errors=errors))
             for k in range(RUNS)]
 
@@ -194,7 +195,8 @@ def test_monte_carlo_nees_catches_mis_scaled_noise(scenarios, q_scale, r_scale):
     ([gnss] adaptive_noise = false: the default learns the scales, which the fixes' sigma x4
     it does well enough to pass), fails it."""
     inside, average, bounds = fraction_inside_bounds(
-        scenarios, q_scale, r_scale, configure=lambda c: replace(c, adaptive_noise=False))
+        scenarios, q_scale, r_scale,
+        configure=lambda c: c.with_values({"gnss": {"adaptive_noise": False}}))
     assert inside < 0.90, (inside, bounds, average.mean())
 
 
@@ -217,7 +219,7 @@ def test_monte_carlo_nees_over_three_bias_correlation_times(long_scenarios):
     15-state NEES inside the 99 % bounds on >= 90 % of the fixes, and the biases' own NEES
     never above its upper bound (the random-walk bias model is never optimistic)."""
     from ins_gnss.config import load_config
-    interval = load_config().covariance_interval
+    interval = load_config().filter.covariance_interval
     inside, average, bounds = fraction_inside_bounds(long_scenarios, covariance_interval=interval)
     assert inside >= 0.90, (inside, bounds, average.mean())
     _, avg_b, bounds_b = fraction_inside_bounds(long_scenarios, states=slice(9, 15),
@@ -246,16 +248,16 @@ def honest_scenarios():
 
 
 def ignore_correlation(config):
-    return replace(config, gnss_correlation_time=0.0, gnss_correlated_fraction=0.0)
+    return config.with_values({"gnss": {"correlation_time": 0.0, "correlated_fraction": 0.0}})
 
 
 def ignore_misalignment(config):
-    return replace(config, imu=replace(config.imu, accel_misalignment_std=0.0,
-                                       gyro_misalignment_std=0.0))
+    return config.with_values({"imu": {"accel_misalignment_std": 0.0,
+                                       "gyro_misalignment_std": 0.0}})
 
 
 def consider_misalignment(config):
-    return replace(config, imu=replace(config.imu, estimate_misalignment=False))
+    return config.with_values({"imu": {"estimate_misalignment": False}})
 
 
 @pytest.mark.slow
@@ -265,7 +267,7 @@ def test_monte_carlo_nees_with_correlated_gnss_and_misalignment(honest_scenarios
     its 99 % chi-square interval on >= 90 % of epochs: misalignment estimated (the default) or
     as Schmidt-consider states."""
     config = as_inputs(honest_scenarios[0])[2]
-    assert config.gnss_correlation_time == 30.0 and config.gnss_correlated_fraction == 0.6
+    assert config.gnss.correlation_time == 30.0 and config.gnss.correlated_fraction == 0.6
     assert config.imu.gyro_misalignment_std == pytest.approx(3e-3)
     assert config.imu.estimate_misalignment
     inside, average, bounds = fraction_inside_bounds(honest_scenarios, scale_factor_std=None,
@@ -300,8 +302,8 @@ def test_estimated_misalignment_states_are_consistent(honest_scenarios):
     assert low <= honest <= high, (honest, low, high)
 
     def tight_prior(config):
-        return replace(config, imu=replace(config.imu, accel_misalignment_std=1e-3,
-                                           gyro_misalignment_std=1e-3))
+        return config.with_values({"imu": {"accel_misalignment_std": 1000.0,      # ppm
+                                           "gyro_misalignment_std": 1000.0}})
     tight = np.mean([misalignment_nees(r, tight_prior) for r in honest_scenarios])
     assert tight > high, (tight, high)
 
@@ -329,9 +331,10 @@ def robot_scenarios():
 
 
 def ignore_scale_and_misalignment(config):
-    return replace(config, imu=replace(config.imu, accel_scale_factor_std=0.0,
-                                       gyro_scale_factor_std=0.0, accel_misalignment_std=0.0,
-                                       gyro_misalignment_std=0.0))
+    return config.with_values({"imu": {"accel_scale_factor_std": 0.0,
+                                       "gyro_scale_factor_std": 0.0,
+                                       "accel_misalignment_std": 0.0,
+                                       "gyro_misalignment_std": 0.0}})
 
 
 @pytest.mark.slow
@@ -384,7 +387,8 @@ def test_monte_carlo_nees_with_gnss_velocity_latency(lagged_scenarios, latency, 
     chi-square interval on >= 90 % of epochs (measured 100 %, mean 16.1 in [11.2, 19.4]); with
     the key at 0 (the lag ignored) it is not (15 %, mean 102)."""
     inside, average, bounds = fraction_inside_bounds(
-        lagged_scenarios, configure=lambda c: replace(c, gnss_velocity_latency=latency))
+        lagged_scenarios,
+        configure=lambda c: c.with_values({"gnss": {"velocity_latency": latency}}))
     assert (inside >= 0.90) == passes, (inside, bounds, average.mean())
 
 
@@ -429,8 +433,9 @@ def test_monte_carlo_nees_with_gyro_vibration_noise(vibrating_scenarios, modelle
     in [11.2, 19.4]); at 0 it is not (34 % and 1 %, mean 94.7)."""
     runs = []
     for result, gain in vibrating_scenarios:
-        configure = (lambda c, g=gain: replace(c, imu=replace(c.imu, gyro_vibration_gain=g))) \
-            if modelled else None
+        per_vibration = gain * DEG / DEG_PER_ROOT_HOUR     # sqrt(s) -> deg/sqrt(h) per deg/s
+        configure = (lambda c, g=per_vibration: c.with_values(
+            {"imu": {"gyro_arw_per_vibration": g}})) if modelled else None
         runs.append(run_errors(result, configure=configure))
     times = runs[0][0]
     inside, average, (low, high) = nees_inside_bounds([r[1:3] for r in runs])

@@ -23,17 +23,16 @@ REAL = Path("/work/shared/data/real")
 
 
 def noise_si(gyro_arw=0.0, accel_vrw=0.0, gyro_bias=0.0, accel_bias=0.0):
-    """ImuNoise from datasheet units (deg/sqrt(h), m/s/sqrt(h), deg/h, mg), no Gauss-Markov part."""
-    return config.ImuNoise(gyro_psd=(gyro_arw * config.DEG_PER_ROOT_HOUR) ** 2,
-                           accel_psd=(accel_vrw / 60.0) ** 2,
-                           gyro_bias_std=gyro_bias * DEG_H,
-                           accel_bias_std=accel_bias * config.MILLI_G,
-                           gyro_bias_markov_std=0.0, accel_bias_markov_std=0.0,
-                           bias_corr_time=1000.0)
+    """The [imu] model (config.ImuConfig) of these datasheet figures (deg/sqrt(h), m/s/sqrt(h),
+    deg/h, mg), no Gauss-Markov part."""
+    return config.parse_config({"imu": {
+        "gyro_arw": gyro_arw, "accel_vrw": accel_vrw, "gyro_bias_std": gyro_bias,
+        "accel_bias_std": accel_bias, "gyro_bias_instability": 0.0,
+        "accel_bias_instability": 0.0, "bias_corr_time": 1000.0}}).imu
 
 
 def noise_of_model(model):
-    """The config ImuNoise matching a simulator ImuErrorModel."""
+    """The config's [imu] model (config.ImuConfig) matching a simulator ImuErrorModel."""
     keys = ("gyro_arw", "accel_vrw", "gyro_bias_std", "accel_bias_std", "gyro_bias_instability",
             "accel_bias_instability", "bias_corr_time")
     return config.parse_config({"imu": {k: float(getattr(model, k)) for k in keys}}).imu

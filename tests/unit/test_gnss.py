@@ -77,8 +77,10 @@ def test_correlated_position_error_measurement(rng, frame, trial):
     u-block is sqrt(c) L (L = C_n^t diag(sigma)), R the white (1 - c) share, and H dx matches
     the finite difference of the nonlinear model in every state, u included."""
     from ins_gnss import error_model as em
+    from ins_gnss.config import load_config
     c, sigma, tau = 0.6, np.array([1.5, 2.0, 3.0]), 30.0
-    config = type("C", (), {"gnss_correlation_time": tau, "gnss_correlated_fraction": c})()
+    config = load_config().with_values({"gnss": {"correlation_time": tau,
+                                                 "correlated_fraction": c}})
     states = gnss.correlated_error_states(config)
     assert states == (em.AugmentedState(gnss.CORRELATED_ERROR_BLOCK, 3, 1.0, tau),)
     layout = em.StateLayout(augmented=states)

@@ -67,8 +67,6 @@ def test_adaptive_noise_is_summarized_from_the_columns():
     """Fixes whose file sigma is 4x too small, with [gnss] adaptive_noise: the per-fix table
     (pipeline.update_records, read from the log's columns) carries the noise scale, and the
     run's summary line reports it."""
-    from dataclasses import replace
-
     from ins_gnss import datafiles, simulate
     from ins_gnss.pipeline import gnss_quality, navigate, update_records
 
@@ -79,7 +77,7 @@ def test_adaptive_noise_is_summarized_from_the_columns():
     imu, gnss, config = as_inputs(result)
     gnss = datafiles.GnssData(gnss.path, gnss.time, gnss.lat, gnss.lon, gnss.height,
                        gnss.sigma_ned / 4.0, gnss.vel_ned, gnss.sigma_vel)
-    summary = navigate(replace(config, adaptive_noise=True), imu, gnss)
+    summary = navigate(config.with_values({"gnss": {"adaptive_noise": True}}), imu, gnss)
     table = update_records(summary.navigator)
     assert len(table) == len(list(table)) > 100
     assert table.noise_scale.max() > 4.0 and table.noise_scale.min() == 1.0
