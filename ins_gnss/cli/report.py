@@ -45,7 +45,16 @@ def run(args) -> int:
     from .extras import require
 
     check_output_file(args.output, "-o")             # before anything is read
-    require("plotly", "ins-gnss report")
+    plotly = require("plotly", "ins-gnss report")
+    from plotly import graph_objects
+
+    from ..errors import InputError
+    from .extras import install_hint
+
+    if not hasattr(graph_objects, "Scattermap"):       # plotly 5.24 brought the map traces
+        raise InputError(f"ins-gnss report needs plotly 5.24 or later (found "
+                         f"{getattr(plotly, '__version__', '?')}): {install_hint('plotly')} "
+                         "--upgrade")
     from .. import report
 
     written = report.write_report(args.solution, args.output, truth_csv=args.truth,

@@ -227,3 +227,15 @@ def test_colour_bar_ticks_lie_inside_the_sigma_range(low, high):
     assert 3 <= len(values) <= 7
     assert all(low * (1 - 1e-9) <= v <= high * (1 + 1e-9) for v in values)
     assert np.allclose(where, np.log10(values))
+
+
+def test_a_plotly_without_map_traces_is_named(run_files, tmp_path, capsys, monkeypatch):
+    import types
+
+    import plotly
+
+    monkeypatch.setattr(plotly, "graph_objects", types.SimpleNamespace(), raising=False)
+    monkeypatch.setattr(plotly, "__version__", "5.23.0")
+    code, _, err = run_cli(capsys, run_files["solution"], "-o", tmp_path / "r.html")
+    assert code == 2 and len(err.splitlines()) == 1 and "plotly 5.24 or later" in err
+    assert not (tmp_path / "r.html").exists()
