@@ -39,6 +39,7 @@ from .units import DEG_PER_HOUR, MILLI_G
 ALIGN_CHUNK = 100_000            # solution epochs aligned to the truth at a time
 QUALITY_REQUIRED = ("time", "accepted", "innov_n", "innov_e", "innov_d")
 AXES = {"pos": ("n", "e", "d"), "vel": ("vn", "ve", "vd")}
+FORWARD_DOT = "dot"              # the forward run's +-3 sigma in the error panels
 AXIS_NAMES = ("north", "east", "down")
 ERROR_STATES = (("pos_n", "north position", "m"), ("pos_e", "east position", "m"),
                 ("pos_d", "down position", "m"), ("vel_n", "north velocity", "m/s"),
@@ -244,8 +245,6 @@ def _error_panels(errors: Errors, forward: Errors | None, t0: float) -> list:
     return panels
 
 
-FORWARD_DOT = "dot"
-
 
 def _innovation_panels(quality: dict, t0: float, points: int) -> list:
     panels = []
@@ -328,7 +327,8 @@ def summary_rows(data: Inputs, errors: Errors | None, forward_errors: Errors | N
                      f"{np.median(sh):.3g} / {np.max(sh):.3g} / {sh[-1]:.3g} m"))
     if "quality" in sol:
         flagged = int(np.count_nonzero(np.asarray(sol["quality"]) != 0))
-        rows.append(("epochs flagged (quality ≠ 0)", f"{flagged:,} ({100.0 * flagged / t.size:.2f} %)"))
+        rows.append(("epochs flagged (quality ≠ 0)",
+                     f"{flagged:,} ({100.0 * flagged / t.size:.2f} %)"))
     if data.gnss is not None:
         rows.append(("GNSS fixes in the file", f"{data.gnss['time'].size:,}"))
     if data.outages:
@@ -338,9 +338,9 @@ def summary_rows(data: Inputs, errors: Errors | None, forward_errors: Errors | N
     q = data.quality
     if q is not None:
         n = q["time"].size
-        acc = _flag(q, "accepted")
-        rows.append(("fixes accepted / rejected",
-                     f"{int(acc.sum()):,} / {int(n - acc.sum()):,} ({100.0 * (n - acc.sum()) / max(n, 1):.2f} % rejected)"))
+        accepted = int(_flag(q, "accepted").sum())
+        rows.append(("fixes accepted / rejected", f"{accepted:,} / {n - accepted:,} "
+                     f"({100.0 * (n - accepted) / max(n, 1):.2f} % rejected)"))
         rec = _flag(q, "recovery")
         if rec is not None:
             rows.append(("recoveries (P widened by hand)", f"{int(rec.sum())}"))
@@ -352,11 +352,15 @@ def summary_rows(data: Inputs, errors: Errors | None, forward_errors: Errors | N
         for name, label, unit in MAGNITUDES + tuple((s, f"{n} error", u)
                                                     for s, n, u in ERROR_STATES):
             if name in errors.rms:
-                row = (f"{label}: RMS / max", f"{errors.rms[name]:.4g} / {errors.peak[name]:.4g} {unit}")
+                row = (f"{label}: RMS / max", _rms_max(errors, name, unit))
                 if forward_errors is not None and name in forward_errors.rms:
-                    row += (f"{forward_errors.rms[name]:.4g} / {forward_errors.peak[name]:.4g} {unit}",)
+                    row += (_rms_max(forward_errors, name, unit),)
                 rows.append(row)
     return rows
+
+
+def _rms_max(errors: Errors, name: str, unit: str) -> str:
+    return f"{errors.rms[name]:.4g} / {errors.peak[name]:.4g} {unit}"
 
 
 def _table_html(rows, forward: bool) -> str:

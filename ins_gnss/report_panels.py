@@ -88,7 +88,8 @@ def _go():
 def _zoom(lat, lon) -> float:
     """A web-map zoom level that fits the box of lat/lon (deg): 360 deg / 2^zoom per 512 px."""
     lat_span = float(np.nanmax(lat) - np.nanmin(lat))
-    lon_span = float(np.nanmax(lon) - np.nanmin(lon)) * math.cos(math.radians(float(np.nanmean(lat))))
+    lon_span = (float(np.nanmax(lon) - np.nanmin(lon))
+                * math.cos(math.radians(float(np.nanmean(lat)))))
     span = max(lat_span, lon_span, 1e-5)
     return float(np.clip(math.log2(360.0 / span) - 0.9, 1.0, 19.0))
 
@@ -185,7 +186,8 @@ def map_figure(track: dict, outages=(), truth=None, forward=None, gnss=None, rej
         if fixes is None:
             continue
         fig.add_trace(go.Scattermap(
-            lat=fixes["lat"], lon=fixes["lon"], mode="markers", name=f"{what} ({fixes['lat'].size})",
+            lat=fixes["lat"], lon=fixes["lon"], mode="markers",
+            name=f"{what} ({fixes['lat'].size})",
             marker=dict(size=size, color=colour), customdata=_f32(fixes["time"] - t[0]),
             hovertemplate=one + " at t0+%{customdata:.2f} s<extra></extra>"))
     fig.add_trace(go.Scattermap(lat=lat[:1], lon=lon[:1], mode="markers", name="start",

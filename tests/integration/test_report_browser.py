@@ -101,7 +101,8 @@ def test_the_report_renders_in_headless_chromium(page_file, tmp_path):
             page.locator("#map").scroll_into_view_if_needed()
             assert _map_draws_the_track(page), "the map's canvas stayed blank for 30 s"
             dom = page.evaluate("""() => {
-                const map = document.getElementById('map'), panels = document.getElementById('panels');
+                const map = document.getElementById('map');
+                const panels = document.getElementById('panels');
                 const canvas = document.querySelector('#map canvas');
                 return {
                   mapTraces: map._fullData.length, panelTraces: panels._fullData.length,
@@ -136,12 +137,12 @@ def test_the_report_renders_in_headless_chromium(page_file, tmp_path):
             # a click in the map's legend (show the GNSS fixes): plotly re-plots the map, and
             # offline its promise fails on the tiles again; the page handles that, no error
             fixes = page.locator("#map .legend .traces", has_text="GNSS fixes")
+            shown = ("() => document.getElementById('map')._fullData.some(t => "
+                     "t.name.startsWith('GNSS fixes') && t.visible === VISIBLE)")
             fixes.click()
-            page.wait_for_function("() => document.getElementById('map')._fullData"
-                                   ".some(t => t.name.startsWith('GNSS fixes') && t.visible === true)")
+            page.wait_for_function(shown.replace("VISIBLE", "true"))
             fixes.click()                                  # and hidden again
-            page.wait_for_function("() => document.getElementById('map')._fullData"
-                                   ".some(t => t.name.startsWith('GNSS fixes') && t.visible === 'legendonly')")
+            page.wait_for_function(shown.replace("VISIBLE", "'legendonly'"))
             page.wait_for_timeout(500)
             page.mouse.move(0, 0)                          # no hover state in the picture
             page.wait_for_timeout(500)
