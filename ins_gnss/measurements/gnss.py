@@ -41,6 +41,8 @@ from ..limits import (MAX_ABS_LAT_DEG, MAX_ABS_LON_DEG, MAX_PLAUSIBLE_GNSS_SIGMA
                       MAX_PLAUSIBLE_HEIGHT)
 from ..strapdown import NavState
 from .base import finite_time, finite_vector, positive_sigma, widened
+from .calibration import (calibrate_position, calibrate_velocity, effective_lever_arm,
+                          has_calibration)
 
 _I3 = np.eye(3)
 
@@ -292,6 +294,7 @@ def measurements_from_arrays(time, position, velocity, frame, lever_arm_b, index
         vel, sigma_v = velocity
         v_ta_t = np.einsum("mij,mj->mi", C_n_t, vel)
         R_v = (C_n_t * (sigma_v ** 2)[:, None, :]) @ np.swapaxes(C_n_t, 1, 2)
+        a_ta_t = velocity_rates(time, v_ta_t)
     out = []
     for k in range(m):
         t, row = float(time[k]), int(index[k])
@@ -300,7 +303,8 @@ def measurements_from_arrays(time, position, velocity, frame, lever_arm_b, index
             parts.append(GnssPosition(t, r_ta_t[k], R_r[k], lever, row,
                                       None if L is None else L[k]))
         if velocity is not None:
-            parts.append(GnssVelocity(t - velocity_latency, v_ta_t[k], R_v[k], lever, row))
+            parts.append(GnssVelocity(t - velocity_latency, v_ta_t[k], R_v[k], lever, row,
+                                      None if a_ta_t is None else a_ta_t[k]))
         out.append(parts)
     return out
 
@@ -322,13 +326,19 @@ class GnssPosition:
     def innovation(self, state: NavState, imu):
         layout = imu.layout
         L = self.L_correlated
+        lever = effective_lever_arm(self.lever_arm_b, state, layout)
         if L is None or CORRELATED_ERROR_BLOCK not in layout:
-            dz, H = position_innovation(state, self.r_ta_t, self.lever_arm_b, layout.n_sensor)
-            return dz, H, (self.R if L is None else self.R + L @ L.T)
-        block = layout[CORRELATED_ERROR_BLOCK]
-        dz, H = position_innovation(state, self.r_ta_t, self.lever_arm_b, block.stop)
-        H[:, block] = L
-        return dz - L @ state.aux[CORRELATED_ERROR_BLOCK], H, self.R
+            dz, H = position_innovation(state, self.r_ta_t, lever, layout.n_sensor)
+            R = self.R if L is None else self.R + L @ L.T
+        else:
+            block = layout[CORRELATED_ERROR_BLOCK]
+            dz, H = position_innovation(state, self.r_ta_t, lever, block.stop)
+            H[:, block] = L
+            dz, R = dz - L @ state.aux[CORRELATED_ERROR_BLOCK], self.R
+        if has_calibration(layout):
+            dz, H = calibrate_position(dz, H, state, imu, lever, antenna_velocity(
+                state, lever, imu.omega_ib_b, imu.omega_ie_t))
+        return dz, H, R
 
     def fingerprint(self):
         return (self.kind, self.time, self.r_ta_t.tobytes(), self.R.tobytes())
@@ -338,19 +348,56 @@ class GnssPosition:
         return widened(P, layout["r"], dz)
 
 
+MAX_RATE_SPAN = 2.5          # s: fixes further apart give no acceleration (velocity_rates)
+
+
+def velocity_rates(time, v_ta_t):
+    """The antenna's acceleration (m/s^2, t) at each fix from the fixes' own velocities: the
+    central difference (v_k+1 - v_k-1) / (t_k+1 - t_k-1), one-sided at an end or a gap, NaN
+    where no neighbour lies within MAX_RATE_SPAN; None for fewer than 2 fixes. It is the clock
+    offset state's velocity column (measurements/calibration.py): the IMU's specific force of
+    one sample carries the mount's vibration (m/s^2 on a car roof), whose noise in H would pull
+    the offset's estimate toward zero."""
+    m = len(time)
+    if m < 2:
+        return None
+    t = np.asarray(time, float)
+    dt = np.diff(t)
+    near = dt <= MAX_RATE_SPAN
+    slope = np.diff(v_ta_t, axis=0) / dt[:, None]
+    a = np.full((m, 3), np.nan)
+    before = np.concatenate(([False], near))           # fix k has a near fix k-1
+    after = np.concatenate((near, [False]))            # and k+1
+    both = before & after
+    k = np.flatnonzero(both)
+    a[k] = (v_ta_t[k + 1] - v_ta_t[k - 1]) / (t[k + 1] - t[k - 1])[:, None]
+    only_before = np.flatnonzero(before & ~after)
+    a[only_before] = slope[only_before - 1]
+    only_after = np.flatnonzero(after & ~before)
+    a[only_after] = slope[only_after]
+    return a
+
+
 @dataclass(eq=False, slots=True)
 class GnssVelocity:
-    """Antenna velocity v_ta_t (m/s, in t) with covariance R ((m/s)^2); lever arm l_b (m)."""
+    """Antenna velocity v_ta_t (m/s, in t) with covariance R ((m/s)^2); lever arm l_b (m);
+    a_ta_t (3,) m/s^2 or None: the antenna's acceleration from the neighbouring fixes
+    (velocity_rates), for the clock-offset state only."""
     time: float
     v_ta_t: np.ndarray
     R: np.ndarray
     lever_arm_b: np.ndarray
     index: int = -1
+    a_ta_t: np.ndarray | None = None
     kind = "gnss_velocity"
 
     def innovation(self, state: NavState, imu):
-        dz, H = velocity_innovation(state, self.v_ta_t, self.lever_arm_b, imu.omega_ib_b,
-                                    imu.omega_ie_t, layout=imu.layout)
+        layout = imu.layout
+        lever = effective_lever_arm(self.lever_arm_b, state, layout)
+        dz, H = velocity_innovation(state, self.v_ta_t, lever, imu.omega_ib_b,
+                                    imu.omega_ie_t, layout=layout)
+        if has_calibration(layout):
+            dz, H = calibrate_velocity(dz, H, state, imu, lever, self.a_ta_t)
         return dz, H, self.R
 
     def fingerprint(self):
