@@ -46,6 +46,10 @@ Extensions (ours):
     time_offset = 0                s    added to the IMU file's time stamps where a run reads them
                                         (pipeline.navigate): IMU time + time_offset = GNSS time,
                                         for an IMU clock that runs behind (< 0: ahead of) the fixes
+    time_offset_std = 0            s    prior 1-sigma of that offset: > 0 estimates it online, a
+                                        random-constant state starting at time_offset (the
+                                        solution's time_offset column; measurements/calibration.py);
+                                        0: time_offset is taken as exact
     [gnss]
     sigma_horizontal = 2.0         m    1-sigma of a fix without sigma columns (north, east)
     sigma_vertical = 4.0           m    1-sigma of a fix without sigma columns (down)
@@ -79,6 +83,10 @@ Extensions (ours):
                                         lags its position, docs/validation.md "GNSS velocity
                                         latency"): the velocity part is applied at time -
                                         velocity_latency
+    lever_arm_std                  m, body FRD: prior 1-sigma of each lever_arm component; given,
+                                   the lever arm is estimated online (3 random-constant states
+                                   starting at lever_arm: the solution's lever_arm_* columns);
+                                   absent: lever_arm is taken as exact
     [filter]
     covariance_interval = 0.1      s    covariance propagation interval (IMU samples accumulated)
     position_std = 0 (unset)       m    initial position 1-sigma; unset -> the first fix's sigma
@@ -99,6 +107,21 @@ Extensions (ours):
     odometer_lever_arm = [0, 0, 0] m, body FRD, IMU to the wheel (axle centre) the odometer measures
     odometer_scale_std = 10000     ppm  prior 1-sigma of the odometer scale factor (a random
                                         constant state; 0: the scale is taken as exact)
+    [heading]                           dual-antenna GNSS heading (`run --heading`)
+    baseline = [1, 0, 0]           m, body FRD, primary to secondary antenna
+    [barometer]                         barometric height (`run --barometer`)
+    sigma = 0.5                    m    1-sigma of one reading (the mean of each 0.5 s is applied
+                                        with sigma / sqrt(n))
+    bias_std = 2.0                 m    1-sigma of the Gauss-Markov bias left once the datum
+                                        offset is removed at the start (sensor_aiding.py)
+    bias_corr_time = 3600          s    its correlation time (weather moves it over hours)
+    [magnetometer]                      magnetic heading (`run --magnetometer`)
+    sigma = 0.5                    uT   1-sigma of each calibrated field component
+    hard_iron = [0, 0, 0]          uT, body FRD: the offset subtracted from each raw reading
+    soft_iron                      3x3 matrix A applied after it: m = A (raw - hard_iron);
+                                   absent: the identity
+    date                           YYYY-MM-DD: the date of the World Magnetic Model's field
+                                   (declination); needed with --magnetometer
 """
 from __future__ import annotations
 
@@ -113,7 +136,7 @@ import numpy as np
 from .errors import InputError
 from .limits import DEFAULT_QUALITY_POSITION_STD
 from .units import (DEG, DEG_PER_HOUR, DEG_PER_ROOT_HOUR,
-                    M_PER_S_PER_ROOT_HOUR, MILLI_G, PPM)
+                    M_PER_S_PER_ROOT_HOUR, MICRO_TESLA, MILLI_G, PPM)
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -127,13 +150,13 @@ _SCHEMA = {
             "bias_corr_time": 1000.0, "accel_scale_factor_std": 0.0, "gyro_scale_factor_std": 0.0,
             "accel_misalignment_std": 0.0, "gyro_misalignment_std": 0.0,
             "estimate_misalignment": True, "gyro_arw_per_vibration": 0.0, "time_offset": 0.0,
-            "max_gap": 2.0},
+            "max_gap": 2.0, "time_offset_std": 0.0},
     "gnss": {"lever_arm": [0.0, 0.0, 0.0], "sigma_horizontal": 2.0, "sigma_vertical": 4.0,
              "sigma_velocity": 0.2, "sigma_scale": 1.0, "use_velocity": True,
              "gate_probability": 0.9999,
              "gate_max_rejections": 5, "gate_recovery_time": 90.0, "adaptive_noise": True,
              "correlation_time": 10.0, "correlated_fraction": 0.8,
-             "velocity_latency": 0.0},
+             "velocity_latency": 0.0, "lever_arm_std": None},
     "initial": {"attitude": None, "attitude_std": [1.0, 1.0, 5.0], "velocity": None,
                 "velocity_std": [0.1, 0.1, 0.1], "origin": None},
     "filter": {"covariance_interval": 0.1, "position_std": 0.0, "max_latency": 0.5,
@@ -141,15 +164,19 @@ _SCHEMA = {
     "vehicle": {"non_holonomic": False, "nhc_std": 0.1, "nhc_lever_arm": [0.0, 0.0, 0.0],
                 "nhc_mounting_std": 1.0, "zero_velocity": False, "odometer_std": 0.1,
                 "odometer_lever_arm": [0.0, 0.0, 0.0], "odometer_scale_std": 10000.0},
+    "heading": {"baseline": [1.0, 0.0, 0.0]},
+    "barometer": {"sigma": 0.5, "bias_std": 2.0, "bias_corr_time": 3600.0},
+    "magnetometer": {"sigma": 0.5, "hard_iron": [0.0, 0.0, 0.0], "soft_iron": None,
+                     "date": None},
 }
 _VECTORS = {"mounting", "lever_arm", "attitude", "attitude_std", "velocity", "velocity_std", "origin",
-            "nhc_lever_arm", "odometer_lever_arm"}
+            "nhc_lever_arm", "odometer_lever_arm", "lever_arm_std", "baseline", "hard_iron"}
 _NON_NEGATIVE = {"gyro_arw", "accel_vrw", "gyro_bias_std", "accel_bias_std",
                  "gyro_bias_instability", "accel_bias_instability", "position_std",
                  "accel_scale_factor_std", "gyro_scale_factor_std", "gate_recovery_time",
                  "max_latency", "accel_misalignment_std", "gyro_misalignment_std",
                  "correlation_time", "nhc_mounting_std", "odometer_scale_std",
-                 "gyro_arw_per_vibration"}
+                 "gyro_arw_per_vibration", "time_offset_std"}
 # Upper bounds (config units) far beyond any inertial sensor or receiver, so that a value off by
 # orders of magnitude (a unit slip, 1e30) is refused by name instead of overflowing the
 # covariance: white noise 10 deg/s/sqrt(Hz) and 10 m/s^2/sqrt(Hz) (the worst MEMS: ~0.05 and
@@ -163,10 +190,12 @@ _PLAUSIBLE_MAX = {
     "gyro_arw_per_vibration": (100.0, "deg/sqrt(h) per deg/s"),
     "sigma_horizontal": (1.0e5, "m"), "sigma_vertical": (1.0e5, "m"),
     "sigma_velocity": (1000.0, "m/s"),
+    "time_offset_std": (10.0, "s"), "bias_std": (1.0e4, "m"), "sigma": (1.0e4, "m or uT"),
 }
 MAX_SIGMA_SCALE = 1000.0         # [gnss] sigma_scale: beyond this a unit slip, not a receiver
 _POSITIVE = {"quality_position_std", "max_gap", "gate_probability", "bias_corr_time", "sigma_horizontal", "sigma_vertical", "sigma_velocity",
-             "sigma_scale", "covariance_interval", "nhc_std", "odometer_std"}
+             "sigma_scale", "covariance_interval", "nhc_std", "odometer_std", "sigma", "bias_std",
+             "bias_corr_time"}
 
 
 def markov_driving_psd(sigma, tau):
@@ -207,6 +236,7 @@ class ImuConfig:
                                    # vibration (gyro_arw_per_vibration)
     time_offset: float             # s added to the IMU file's time stamps
     max_gap: float                 # s: a longer IMU gap holds the fixes until a re-anchor
+    time_offset_std: float         # s prior 1-sigma of the clock-offset state (0: none)
 
     @property
     def gyro_bias_psd(self):
@@ -237,6 +267,7 @@ class GnssConfig:
     correlated_fraction: float     # share (0..1) of each fix's position variance that is
                                    # Gauss-Markov with correlation_time
     velocity_latency: float        # s; a fix's velocity is that of time - velocity_latency
+    lever_arm_std: np.ndarray | None   # m prior 1-sigma of the lever-arm states (None: none)
 
 
 @dataclass(frozen=True, eq=False)
@@ -274,6 +305,29 @@ class VehicleConfig:
     odometer_scale_std: float      # dimensionless (1e-6 per ppm)
 
 
+@dataclass(frozen=True, eq=False)
+class HeadingConfig:
+    """[heading] in SI: the dual-antenna baseline."""
+    baseline_b: np.ndarray         # m, body FRD, primary to secondary antenna (baseline)
+
+
+@dataclass(frozen=True, eq=False)
+class BarometerConfig:
+    """[barometer] in SI: a reading's noise and its Gauss-Markov bias."""
+    sigma: float                   # m
+    bias_std: float                # m
+    bias_corr_time: float          # s
+
+
+@dataclass(frozen=True, eq=False)
+class MagnetometerConfig:
+    """[magnetometer] in SI: noise, calibration (m_b = A (raw - h_b)) and the field's date."""
+    sigma: float                   # T per component (sigma, uT in the file)
+    hard_iron_b: np.ndarray        # T, body FRD (hard_iron)
+    soft_iron: np.ndarray          # 3x3 A (identity when absent)
+    date: str | None               # YYYY-MM-DD for the World Magnetic Model
+
+
 @dataclass(frozen=True)
 class Config:
     """A validated configuration, SI inside: one section dataclass per TOML table, each field
@@ -292,6 +346,9 @@ class Config:
     initial: InitialConfig
     filter: FilterConfig
     vehicle: VehicleConfig
+    heading: HeadingConfig
+    barometer: BarometerConfig
+    magnetometer: MagnetometerConfig
     toml: dict = field(repr=False)
 
     def __hash__(self):
@@ -341,6 +398,13 @@ def _degrees(value):
     return _vector(np.asarray(value, float) * DEG)
 
 
+def _matrix(value):
+    """A validated 3x3 matrix as a read-only float array."""
+    m = np.array(value, float).reshape(3, 3)
+    m.setflags(write=False)
+    return m
+
+
 def _optional(convert):
     return lambda value: None if value is None else convert(value)
 
@@ -363,7 +427,7 @@ _FIELDS = {
         "gyro_arw_per_vibration": ("gyro_vibration_gain",
                                    lambda v: v * DEG_PER_ROOT_HOUR / DEG),
     },
-    "gnss": {"lever_arm": ("lever_arm_b", _vector)},
+    "gnss": {"lever_arm": ("lever_arm_b", _vector), "lever_arm_std": ("lever_arm_std", _optional(_vector))},
     "initial": {
         "attitude": ("attitude", _optional(_degrees)),
         "attitude_std": ("attitude_std", _degrees),
@@ -378,9 +442,18 @@ _FIELDS = {
         "odometer_lever_arm": ("odometer_lever_arm_b", _vector),
         "odometer_scale_std": ("odometer_scale_std", lambda v: v * PPM),
     },
+    "heading": {"baseline": ("baseline_b", _vector)},
+    "barometer": {},
+    "magnetometer": {
+        "sigma": ("sigma", lambda v: v * MICRO_TESLA),
+        "hard_iron": ("hard_iron_b", lambda v: _vector(np.asarray(v, float) * MICRO_TESLA)),
+        "soft_iron": ("soft_iron", lambda v: _matrix(np.eye(3) if v is None else v)),
+        "date": ("date", _optional(str)),
+    },
 }
 _SECTIONS = {"imu": ImuConfig, "gnss": GnssConfig, "initial": InitialConfig,
-             "filter": FilterConfig, "vehicle": VehicleConfig}
+             "filter": FilterConfig, "vehicle": VehicleConfig, "heading": HeadingConfig,
+             "barometer": BarometerConfig, "magnetometer": MagnetometerConfig}
 
 
 def _field_of(section: str, key: str) -> str:
@@ -402,12 +475,33 @@ def _number(value, where):
 
 def _validate(section: str, key: str, value, where: str):
     default = _SCHEMA[section][key]
+    if key == "soft_iron":
+        rows = value if isinstance(value, list) and len(value) == 3 else None
+        if rows is None or not all(isinstance(r, list) and len(r) == 3 for r in rows):
+            raise InputError(f"{where}: expected a 3x3 matrix [[a, b, c], [d, e, f], [g, h, i]], "
+                             f"got {value!r}")
+        matrix = np.array([[_number(v, where) for v in r] for r in rows])
+        if not np.linalg.det(matrix) > 0.1:
+            raise InputError(f"{where}: a calibration matrix near the identity (det > 0.1), "
+                             f"got det {np.linalg.det(matrix):.3g}")
+        return [list(map(float, r)) for r in matrix]
+    if key == "date":
+        text = value.isoformat() if hasattr(value, "isoformat") else value
+        try:
+            import datetime
+            datetime.date.fromisoformat(str(text))
+        except ValueError:
+            raise InputError(f"{where}: a date YYYY-MM-DD, got {value!r}") from None
+        return str(text)
     if key in _VECTORS:
         if not isinstance(value, list) or len(value) != 3:
             raise InputError(f"{where}: expected a list of 3 numbers, got {value!r}")
         vec = np.array([_number(v, where) for v in value])
         if key.endswith("_std") and np.any(vec <= 0):
             raise InputError(f"{where}: standard deviations must be > 0, got {value!r}")
+        if key == "baseline" and np.hypot(vec[0], vec[1]) < 0.05:
+            raise InputError(f"{where}: a baseline with at least 0.05 m across the body's x-y "
+                             f"plane (m, body FRD), got {value!r}")
         if key == "origin" and not (-90.0 <= vec[0] <= 90.0 and -180.0 <= vec[1] <= 360.0):
             raise InputError(f"{where}: latitude/longitude out of range (degrees?), got {value!r}")
         return vec

@@ -181,6 +181,10 @@ def rule(section: str, key: str, default) -> str:
     """The rule load_config applies to a key's value, found by asking parse_config itself:
     the bounds by bisection on the float line around an accepted value, whole numbers by a
     half-integer. Vectors and booleans by their type."""
+    if key == "soft_iron":
+        return "a 3x3 matrix (rows), det > 0.1"
+    if key == "date":
+        return "a date YYYY-MM-DD"
     vectors = getattr(_config, "_VECTORS", set())
     if key in vectors or isinstance(default, (list, tuple)) or default is None:
         return "3 numbers" + (", each > 0" if key.endswith("_std") else "")

@@ -25,15 +25,12 @@ time); a reading before the run's start or after its last IMU sample is not used
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
 from .errors import InputError
 from .measurements.barometer import BarometerHeight, barometer_state
 from .measurements.heading import DualAntennaHeading
 from .measurements.magnetometer import MagneticHeading
-from .units import MICRO_TESLA
 
 BAROMETER_INTERVAL = 0.5           # s
 MAGNETOMETER_INTERVAL = 0.5        # s
@@ -42,29 +39,17 @@ SENSOR_KINDS = ("heading", "barometer", "magnetometer")
 _TIME_EPS = 1e-9
 
 
-@dataclass(frozen=True)
-class SensorSettings:
-    """The sensors' figures in SI: heading baseline_b (m, body FRD, primary to secondary
-    antenna); barometer sigma (m), bias_std (m), bias_corr_time (s); magnetometer sigma (T per
-    component), hard_iron_b (T), soft_iron (3x3 calibration matrix: m_b = A (raw - h_b)), date
-    (YYYY-MM-DD for the field model)."""
-    heading_baseline_b: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0]))
-    barometer_sigma: float = 0.5
-    barometer_bias_std: float = 2.0
-    barometer_bias_corr_time: float = 3600.0
-    magnetometer_sigma: float = 0.5 * MICRO_TESLA
-    magnetometer_hard_iron_b: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    magnetometer_soft_iron: np.ndarray = field(default_factory=lambda: np.eye(3))
-    magnetometer_date: str | None = None
-
-
 class SensorAiding:
     """The measurements of the heading, barometer and magnetometer data given (each may be
     None) for each IMU block, in time order; `states` are the extra error states they need."""
 
-    def __init__(self, settings: SensorSettings, t_start, heading=None, barometer=None,
-                 magnetometer=None, gnss=None, start_geodetic=None):
-        self.settings = settings
+    def __init__(self, config, t_start, heading=None, barometer=None, magnetometer=None,
+                 gnss=None, start_geodetic=None):
+        """config: the run's Config ([heading], [barometer], [magnetometer] in SI); t_start (s)
+        the navigation's start; heading, barometer, magnetometer: sensor_files' data or None;
+        gnss (datafiles.GnssData or None) and start_geodetic (lat deg, lon deg, h m): where the
+        field model is evaluated and the barometer's datum is taken."""
+        self.config = config
         self.t_start = float(t_start)
         self._cursor = self.t_start - _TIME_EPS
         self.heading, self.barometer, self.magnetometer = heading, barometer, magnetometer
@@ -72,18 +57,18 @@ class SensorAiding:
         self.states = ()
         self.barometer_datum = 0.0          # m: barometer height minus ellipsoidal, at the start
         if barometer is not None:
-            self.states = (barometer_state(settings.barometer_bias_std,
-                                           settings.barometer_bias_corr_time),)
+            self.states = (barometer_state(config.barometer.bias_std,
+                                           config.barometer.bias_corr_time),)
             self._baro = self._barometer_means(barometer)
             if start_geodetic is not None and self._baro[0].size:
                 self.barometer_datum = float(self._baro[1][0] - start_geodetic[2])
                 self._baro = (self._baro[0], self._baro[1] - self.barometer_datum, self._baro[2])
         if magnetometer is not None:
-            if settings.magnetometer_date is None:
+            if config.magnetometer.date is None:
                 raise InputError("--magnetometer needs [magnetometer] date (YYYY-MM-DD) for the "
                                  "World Magnetic Model's field")
             self._mag = self._magnetometer_samples(magnetometer)
-            self._field = _FieldAlongTrack(settings.magnetometer_date, gnss, start_geodetic)
+            self._field = _FieldAlongTrack(config.magnetometer.date, gnss, start_geodetic)
 
     def _barometer_means(self, data):
         """(time, height, sigma) of each BAROMETER_INTERVAL's mean reading."""
@@ -96,7 +81,7 @@ class SensorAiding:
         sums_t = np.add.reduceat(time, first)
         sums_h = np.add.reduceat(height, first)
         return (sums_t / count, sums_h / count,
-                self.settings.barometer_sigma / np.sqrt(count))
+                self.config.barometer.sigma / np.sqrt(count))
 
     def _magnetometer_samples(self, data):
         """(time, calibrated m_b (T)) of the last reading of each MAGNETOMETER_INTERVAL."""
@@ -105,9 +90,8 @@ class SensorAiding:
         slot = np.floor((time - self.t_start) / MAGNETOMETER_INTERVAL + 1e-9)
         last = np.flatnonzero(np.append(np.diff(slot) != 0, True)) if slot.size else slot
         last = last.astype(int)
-        s = self.settings
-        calibrated = (raw[last] - s.magnetometer_hard_iron_b) @ np.asarray(
-            s.magnetometer_soft_iron, float).T
+        magnetometer = self.config.magnetometer
+        calibrated = (raw[last] - magnetometer.hard_iron_b) @ magnetometer.soft_iron.T
         return time[last], calibrated
 
     def block(self, block) -> list:
@@ -115,13 +99,12 @@ class SensorAiding:
         lo, hi = self._cursor, float(block.time[-1])
         self._cursor = max(lo, hi)
         out = []
-        s = self.settings
         if self.heading is not None:
             h = self.heading
             for i in _between(h.time, lo, hi):
                 out.append(DualAntennaHeading(
                     float(h.time[i]), float(h.heading[i]), float(h.sigma_heading[i]),
-                    s.heading_baseline_b,
+                    self.config.heading.baseline_b,
                     None if h.pitch is None else float(h.pitch[i]),
                     None if h.sigma_pitch is None else float(h.sigma_pitch[i]),
                     index=int(h.rows[i]) if h.rows is not None else -1))
@@ -131,7 +114,7 @@ class SensorAiding:
                     for i in _between(time, lo, hi)]
         if self.magnetometer is not None:
             time, m_b = self._mag
-            out += [MagneticHeading(float(time[i]), m_b[i], s.magnetometer_sigma,
+            out += [MagneticHeading(float(time[i]), m_b[i], self.config.magnetometer.sigma,
                                     self._field.at(float(time[i])))
                     for i in _between(time, lo, hi)]
         for m in out:

@@ -10,7 +10,8 @@ from ins_gnss.errors import InputError
 from ins_gnss.units import DEG, DEG_PER_ROOT_HOUR
 
 SECTIONS = {"imu": C.ImuConfig, "gnss": C.GnssConfig, "initial": C.InitialConfig,
-            "filter": C.FilterConfig, "vehicle": C.VehicleConfig}
+            "filter": C.FilterConfig, "vehicle": C.VehicleConfig, "heading": C.HeadingConfig,
+            "barometer": C.BarometerConfig, "magnetometer": C.MagnetometerConfig}
 
 
 def test_each_section_is_a_frozen_dataclass_of_its_keys_without_defaults():
@@ -76,3 +77,35 @@ def test_with_values_is_parse_config_of_the_changed_document():
 def test_with_values_checks_as_a_file_does(changes, named):
     with pytest.raises(InputError, match=named.replace("[", r"\[").replace("]", r"\]")):
         C.load_config().with_values(changes)
+
+
+def test_the_sensor_sections_in_si():
+    config = C.parse_config({
+        "gnss": {"lever_arm_std": [0.1, 0.1, 0.3]}, "imu": {"time_offset_std": 0.05},
+        "heading": {"baseline": [0.0, 1.2, 0.0]},
+        "magnetometer": {"sigma": 0.4, "hard_iron": [10.0, -5.0, 2.0],
+                         "soft_iron": [[1.02, 0.01, 0.0], [0.01, 0.98, 0.0], [0.0, 0.0, 1.0]],
+                         "date": "2026-06-01"}})
+    np.testing.assert_allclose(config.gnss.lever_arm_std, [0.1, 0.1, 0.3])
+    assert config.imu.time_offset_std == 0.05
+    np.testing.assert_allclose(config.magnetometer.hard_iron_b, [10e-6, -5e-6, 2e-6])
+    assert config.magnetometer.sigma == pytest.approx(0.4e-6)
+    assert config.magnetometer.soft_iron[0, 0] == 1.02 and config.magnetometer.date == "2026-06-01"
+    defaults = C.load_config()
+    assert defaults.gnss.lever_arm_std is None and defaults.imu.time_offset_std == 0.0
+    np.testing.assert_array_equal(defaults.magnetometer.soft_iron, np.eye(3))
+
+
+@pytest.mark.parametrize("section, key, value, match", [
+    ("gnss", "lever_arm_std", [0.1, 0.0, 0.1], "> 0"),
+    ("heading", "baseline", [0.0, 0.0, 1.0], "x-y"),
+    ("magnetometer", "soft_iron", [[1, 0], [0, 1]], "3x3"),
+    ("magnetometer", "soft_iron", [[0, 0, 0], [0, 1, 0], [0, 0, 1]], "det"),
+    ("magnetometer", "date", "25/12/2026", "YYYY-MM-DD"),
+    ("imu", "time_offset_std", -0.1, ">= 0"),
+    ("barometer", "sigma", 0.0, "> 0"),
+])
+def test_bad_sensor_keys_are_named(section, key, value, match):
+    with pytest.raises(InputError, match=match) as info:
+        C.parse_config({section: {key: value}}, "cfg.toml")
+    assert f"[{section}] {key}" in str(info.value)
