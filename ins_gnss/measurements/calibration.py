@@ -58,7 +58,9 @@ def effective_lever_arm(lever_arm_b, state, layout):
     return lever_arm_b
 
 
-def _widened(H, n):
+def _widened(H, layout):
+    """H with columns up to the last calibration block's."""
+    n = max(layout[name].stop for name in (LEVER_ARM, TIME_OFFSET) if name in layout)
     if H.shape[1] >= n:
         return H
     out = np.zeros((H.shape[0], n))
@@ -73,8 +75,7 @@ def calibrate_position(dz, H, state, imu, lever_arm_b, v_ta_t):
     has_lever, has_clock = LEVER_ARM in layout, TIME_OFFSET in layout
     if not (has_lever or has_clock):
         return dz, H
-    stop = max(layout[name].stop for name in (LEVER_ARM, TIME_OFFSET) if name in layout)
-    H = _widened(H, stop)
+    H = _widened(H, layout)
     if has_lever:
         H[:, layout[LEVER_ARM]] = state.C_b_t
     if has_clock:
@@ -92,8 +93,7 @@ def calibrate_velocity(dz, H, state, imu, lever_arm_b, a_ta_t=None):
     has_lever, has_clock = LEVER_ARM in layout, TIME_OFFSET in layout
     if not (has_lever or has_clock):
         return dz, H
-    stop = max(layout[name].stop for name in (LEVER_ARM, TIME_OFFSET) if name in layout)
-    H = _widened(H, stop)
+    H = _widened(H, layout)
     if has_lever:
         w = imu.omega_ib_b - state.C_b_t.T @ imu.omega_ie_t          # omega_tb_b
         H[:, layout[LEVER_ARM]] = state.C_b_t @ np.array([[0.0, -w[2], w[1]],

@@ -89,7 +89,13 @@ class DualAntennaHeading:
 
     def widen(self, P, dz, layout):
         """Gate recovery: the attitude's variances grown by the squared innovation."""
-        P = P.copy()
-        psi = layout["psi"]
-        P[psi, psi] += np.eye(3) * float(np.max(np.asarray(dz) ** 2))
-        return P
+        return widened_attitude(P, dz, layout)
+
+
+def widened_attitude(P, dz, layout):
+    """A copy of P whose attitude variances are grown by the largest squared angle of dz
+    (rad): the recovery of a kind that measures an angle of the attitude."""
+    P = P.copy()
+    psi = layout["psi"]
+    P[psi, psi] += np.eye(3) * float(np.max(np.asarray(dz) ** 2))
+    return P

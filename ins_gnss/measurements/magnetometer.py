@@ -34,7 +34,7 @@ import numpy as np
 from ..frames import dcm_to_euler, euler_error_jacobian
 from ..units import DEG
 from .base import finite_time, finite_vector, positive_sigma
-from .heading import wrap_angle
+from .heading import widened_attitude, wrap_angle
 
 MAX_MAGNITUDE_DEVIATION = 0.15       # share of the model's |B|
 MAX_DIP_DEVIATION = 5.0 * DEG        # rad
@@ -102,7 +102,4 @@ class MagneticHeading:
 
     def widen(self, P, dz, layout):
         """Gate recovery: the attitude's variances grown by the squared heading innovation."""
-        P = P.copy()
-        psi = layout["psi"]
-        P[psi, psi] += np.eye(3) * float(np.max(np.asarray(dz) ** 2))
-        return P
+        return widened_attitude(P, dz, layout)
