@@ -50,6 +50,7 @@ import pymap3d
 from . import evaluate as ev
 from . import datafiles
 from .consistency import chi_square_quantile
+from .decimation import extreme_indices
 from .errors import InputError
 
 DPI = 110
@@ -110,23 +111,9 @@ def decimate(*curves, points=None):
     union over the curves, plus the first and last sample. All indices when n <= points
     (default MAX_POINTS)."""
     points = MAX_POINTS if points is None else points
-    n = len(curves[0])
-    if n <= points:
-        return np.arange(n)
-    buckets = max(1, points // 2)
-    size = -(-n // buckets)
-    keep = [np.array([0, n - 1])]
-    rows = np.arange(buckets) * size
-    for y in curves:
-        y = np.asarray(y, float)
-        padded = np.full(buckets * size, np.nan)
-        padded[:n] = y
-        padded = padded.reshape(buckets, size)
-        finite = np.isfinite(padded)
-        keep.append(rows + np.argmin(np.where(finite, padded, np.inf), axis=1))
-        keep.append(rows + np.argmax(np.where(finite, padded, -np.inf), axis=1))
-    idx = np.unique(np.concatenate(keep))
-    return idx[idx < n]
+    if len(curves[0]) <= points:
+        return np.arange(len(curves[0]))
+    return extreme_indices(curves, points // 2)
 
 
 def _plain_log_ticks(ax, values):

@@ -26,6 +26,8 @@ import math
 
 import numpy as np
 
+from .decimation import extreme_indices
+
 MAX_POINTS = 4000                 # points per panel trace (display only)
 MAP_POINTS = 3000                 # points of the map's track
 ROW_HEIGHT = 190                  # px per panel
@@ -54,22 +56,9 @@ def decimate(*curves, points: int = MAX_POINTS) -> np.ndarray:
     numpy.ndarray of int
         Indices into the curves, increasing.
     """
-    n = len(curves[0])
-    if n <= points:
-        return np.arange(n)
-    buckets = max(1, points // (2 * len(curves)))
-    size = -(-n // buckets)
-    rows = np.arange(buckets) * size
-    keep = [np.array([0, n - 1])]
-    for y in curves:
-        padded = np.full(buckets * size, np.nan)
-        padded[:n] = np.asarray(y, float)
-        padded = padded.reshape(buckets, size)
-        finite = np.isfinite(padded)
-        keep.append(rows + np.argmin(np.where(finite, padded, np.inf), axis=1))
-        keep.append(rows + np.argmax(np.where(finite, padded, -np.inf), axis=1))
-    idx = np.unique(np.concatenate(keep))
-    return idx[idx < n]
+    if len(curves[0]) <= points:
+        return np.arange(len(curves[0]))
+    return extreme_indices(curves, points // (2 * len(curves)))
 
 
 def _f32(a):
