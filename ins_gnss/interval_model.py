@@ -14,7 +14,7 @@ F = F0 (error_model.constant_part: Earth rate, the gravity gradient Gamma of the
 gravity linearization, r_dot = v, the augmented decays) with the motion blocks written by
 error_model.system_matrices. F's time-varying blocks are written in two places only: in Python
 by system_matrices (interval_system_matrices below, which the Python twin of the kernel,
-kernels._interval_python, calls too) and in C by the kernel `interval` (_navkernels.c), which
+interval_python below, calls too) and in C by the kernel `interval` (_navkernels.c), which
 tests/unit/test_navkernels.py holds to the Python statement, and tests/unit/test_error_model.py
 holds system_matrices to a numerical Jacobian of the mechanization.
 
@@ -164,3 +164,21 @@ class IntervalModel:
             grown = max(m, 16 if stack is None else 2 * len(stack))
             stack = self._G_iso_kept = np.repeat(self.G_iso[None], grown, axis=0)
         return stack[:m]
+
+
+def interval_python(n, F0, dv_t, C_dt, T, q_diag, Phi, Q):
+    """The Python twin of the C kernel `interval`: Phi, Q_d of one covariance interval of length
+    T (s), F = F0 with the motion blocks of the mean specific force f = dv_t / T and the mean
+    attitude C = orthonormal(C_dt / T), written by interval_system_matrices
+    (error_model.system_matrices: the one Python statement of F's time-varying blocks, which the
+    C kernel writes again), G Q G^T = diag(q_diag); written into Phi, Q (n, n)."""
+    F, _ = interval_system_matrices(em.StateLayout(), np.array(F0, dtype=float).reshape(n, n),
+                                    np.array([float(T)]),
+                                    np.asarray(dv_t, dtype=float).reshape(1, 3),
+                                    np.asarray(C_dt, dtype=float).reshape(1, 3, 3))
+    kernels.PYTHON["discretize"](1, n, n, F, np.eye(n), q_diag, np.array([T]), Phi, Q)
+
+
+kernels.PYTHON["interval"] = interval_python          # the kernels' table of twins (tests)
+if kernels.interval is None:                         # no compiled extension: the twin runs
+    kernels.interval = interval_python

@@ -189,21 +189,6 @@ def _discretize_python(m, n, p, F, G, q_diag, T, Phi_0, Q_0):
             Q_0[k] = Phi @ Q_0[k - 1] @ Phi.T + Qd
 
 
-def _interval_python(n, F0, dv_t, C_dt, T, q_diag, Phi, Q):
-    """Phi, Q_d of one covariance interval of length T (s): F = F0 with the motion blocks of the
-    mean specific force f = dv_t / T and the mean attitude C = orthonormal(C_dt / T), written by
-    interval_model.interval_system_matrices (error_model.system_matrices: the one Python
-    statement of F's time-varying blocks, which the C kernel writes again), G Q G^T =
-    diag(q_diag); written into Phi, Q (n, n)."""
-    from .error_model import StateLayout                       # (they import this module)
-    from .interval_model import interval_system_matrices
-    F, _ = interval_system_matrices(StateLayout(), np.array(F0, dtype=float).reshape(n, n),
-                                    np.array([float(T)]),
-                                    np.asarray(dv_t, dtype=float).reshape(1, 3),
-                                    np.asarray(C_dt, dtype=float).reshape(1, 3, 3))
-    _discretize_python(1, n, n, F, np.eye(n), q_diag, np.array([T]), Phi, Q)
-
-
 # ---------------------------------------------------------------------------- user frames
 def _user_frames_python(n, stride, lat, lon, C_t_e, C_b_t, v_tb_t, P_compact, out):
     """Per row: C_t^n = C_e^n(lat, lon) C_t^e; v_n = C_t^n v; roll, pitch, yaw (deg, yaw in
@@ -241,9 +226,13 @@ def _user_frames_python(n, stride, lat, lon, C_t_e, C_b_t, v_tb_t, P_compact, ou
     out[:, 12:15] = np.sqrt(np.maximum(d, 0.0)) * _DEG
 
 
+# The Python twin of `interval` writes F with error_model.system_matrices, so it lives above
+# this module, in interval_model.py, which registers it here when it is imported (as
+# PYTHON["interval"], and as `interval` itself without the extension): this module imports
+# nothing of the model.
 PYTHON = {"mechanize": _mechanize_python, "discretize": _discretize_python,
-          "interval": _interval_python, "user_frames": _user_frames_python}
+          "user_frames": _user_frames_python}
 mechanize = EXTENSION.mechanize if EXTENSION is not None else _mechanize_python
 discretize = EXTENSION.discretize if EXTENSION is not None else _discretize_python
-interval = EXTENSION.interval if EXTENSION is not None else _interval_python
+interval = EXTENSION.interval if EXTENSION is not None else None    # interval_model sets it
 user_frames = EXTENSION.user_frames if EXTENSION is not None else _user_frames_python

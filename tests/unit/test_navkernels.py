@@ -17,6 +17,7 @@ import pytest
 
 from ins_gnss import compiled, frames, kernels, solution
 from ins_gnss import error_model as em
+from ins_gnss import interval_model  # noqa: F401 (registers the Python twin of interval)
 from ins_gnss import strapdown as sd
 
 from support.error_model_oracles import noise_matrix, system_matrix
