@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from . import frames, datafiles, plausibility, tables
+from . import frames, datafiles, plausibility, sensor_files, tables
 from . import outputs as out_files
 from .adaptive import tuning_note
 from .aiding import VehicleAiding, check_odometer, no_overlap, stop_periods
@@ -29,6 +29,7 @@ from .outages import UnaidedTail
 from .run_records import (GNSS_KINDS, FixRecord, FixTable, RunSummary,  # noqa: F401 (API)
                           gnss_fix_records, gnss_quality, noise_scales_text, quality_path,
                           update_records, write_events)
+from .sensor_aiding import SensorAiding
 from .smoother import EpochStore, smooth
 
 BLOCK_SAMPLES = 20000          # IMU samples fed (and solution rows written) per block
@@ -130,7 +131,8 @@ def with_time_offset(imu, time_offset):
 
 def navigate(config: Config, imu, gnss: datafiles.GnssData, sink=None,
              output_interval=None, progress=None, epoch_log=None,
-             odometer: datafiles.OdometerData | None = None) -> RunSummary:
+             odometer: datafiles.OdometerData | None = None, heading=None, barometer=None,
+             magnetometer=None) -> RunSummary:
     """Run the filter over a whole log: `imu` an datafiles.ImuData (arrays in memory) or an
     datafiles.ImuStream (a file read block by block); `sink(columns)` receives each block's solution
     rows: every IMU epoch, or with `output_interval` (s) the first IMU epoch at or after each
@@ -142,6 +144,10 @@ def navigate(config: Config, imu, gnss: datafiles.GnssData, sink=None,
     the block's fixes (aiding.VehicleAiding). With zero_velocity the stops are found first, over
     the whole log (aiding.stop_periods): an datafiles.ImuStream's file is then opened and read a second
     time (reduced to 0.1-s sums as it is read, never held in memory).
+
+    `heading`, `barometer`, `magnetometer` (sensor_files' data, each optional): the dual-antenna
+    heading, barometric height and magnetic heading measurements (sensor_aiding.SensorAiding:
+    its extra states go to the Navigator, its measurements are pushed before each block).
 
     [imu] time_offset is added to the IMU's time stamps here (with_time_offset), so every run
     of a file (ins-gnss run, batch, the scripts) shifts them once."""
@@ -163,10 +169,17 @@ def navigate(config: Config, imu, gnss: datafiles.GnssData, sink=None,
                                             for b in source.blocks(0, BLOCK_SAMPLES)),
                                    gnss, odometer)
         aiding = VehicleAiding(config, periods, odometer, start.initial.time)
+    sensors = None
+    if heading is not None or barometer is not None or magnetometer is not None:
+        initial = start.initial
+        sensors = SensorAiding(config, initial.time, heading=heading, barometer=barometer,
+                               magnetometer=magnetometer, gnss=gnss,
+                               start_geodetic=(initial.lat_deg, initial.lon_deg, initial.height))
     nav = Navigator(config, start.initial, frame=start.frame,
                     previous_imu_time=start.previous_imu_time, record=sink is not None,
                     output_interval=output_interval, epoch_log=epoch_log,
-                    states=vehicle_states(vehicle, odometer is not None),
+                    states=vehicle_states(vehicle, odometer is not None)
+                    + (sensors.states if sensors is not None else ()),
                     check_imu_units=False)           # the IMU reader checked them
     fix_times = gnss.time
     next_fix = start.next_fix
@@ -180,6 +193,9 @@ def navigate(config: Config, imu, gnss: datafiles.GnssData, sink=None,
         next_fix = max(next_fix, last_fix)
         if aiding is not None:
             for m in aiding.block(block):
+                nav.push_measurement(m)
+        if sensors is not None:
+            for m in sensors.block(block):
                 nav.push_measurement(m)
         last_imu_time = float(block.time[-1])
         nav.push_imu_array(block.time, block.dtheta_b, block.dv_b)
@@ -198,7 +214,7 @@ def navigate(config: Config, imu, gnss: datafiles.GnssData, sink=None,
     records = update_records(nav)
     rejected = int(np.count_nonzero(~records.accepted))
     return RunSummary(epochs, len(records) - rejected, describe(start), nav, rejected,
-                      len(gnss) - len(records) - 1, aiding=aiding)
+                      len(gnss) - len(records) - 1, aiding=aiding, sensors=sensors)
 
 
 def _drain(nav: Navigator, sink) -> int:
@@ -212,16 +228,19 @@ def _drain(nav: Navigator, sink) -> int:
 
 def smooth_navigate(config: Config, imu, gnss: datafiles.GnssData, sink, forward_sink=None,
                     output_interval=None, store_dir=None, progress=None,
-                    odometer: datafiles.OdometerData | None = None) -> RunSummary:
+                    odometer: datafiles.OdometerData | None = None, heading=None,
+                    barometer=None, magnetometer=None) -> RunSummary:
     """navigate(), then the fixed-interval smoother over its epoch log (smoother.py): `sink`
-    receives the smoothed solution's blocks, `forward_sink` (optional) the forward filter's.
+    receives the smoothed solution's blocks, `forward_sink` (optional) the forward filter's;
+    `heading`, `barometer`, `magnetometer` as navigate's (their updates are in the epoch log).
     The epoch log lives in a temporary directory (under store_dir, default the system's
     temporary folder) removed however the run ends. summary.epochs counts the smoothed rows;
     summary.smoothing holds the timings (s) and the store's size (MB)."""
     with EpochStore(store_dir) as store:
         started = time.perf_counter()
         summary = navigate(config, imu, gnss, forward_sink, output_interval, progress,
-                           epoch_log=store, odometer=odometer)
+                           epoch_log=store, odometer=odometer, heading=heading,
+                           barometer=barometer, magnetometer=magnetometer)
         forward_s = time.perf_counter() - started
         nav = summary.navigator
         summary.epochs = 0
@@ -248,7 +267,8 @@ def _warn(stream, finding: plausibility.Finding, kept: str) -> None:
 
 def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
               output_rate=None, force=False, warn=None, progress=None, smooth=False,
-              forward_output=None, odometer_csv=None) -> RunSummary:
+              forward_output=None, odometer_csv=None, heading_csv=None, barometer_csv=None,
+              magnetometer_csv=None) -> RunSummary:
     """`ins-gnss run`: read and validate everything first, then write the solution atomically.
     `output_rate` (Hz): write the first IMU epoch at or after each 1/output_rate s from the
     start instead of every IMU epoch. `smooth`: write the fixed-interval smoother's solution
@@ -289,6 +309,11 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
         With `smooth`: also write the forward solution there.
     odometer_csv : str or os.PathLike or None, optional
         ``time,speed`` (s, m/s) fused as odometer measurements.
+    heading_csv, barometer_csv, magnetometer_csv : str or os.PathLike or None, optional
+        Dual-antenna heading ``time,heading,sigma_heading[,pitch,sigma_pitch]`` (s, deg),
+        barometer ``time,pressure`` (Pa) or ``time,height`` (m) and magnetometer
+        ``time,mag_x,mag_y,mag_z`` (uT, body FRD) files (sensor_files.py), fused as
+        measurements (sensor_aiding.py; the magnetometer needs [magnetometer] date).
 
     Returns
     -------
@@ -304,7 +329,9 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
         each other and `force` is not given; nothing is written then.
     """
     warn = sys.stderr if warn is None else warn
-    inputs = {"IMU": imu_csv, "GNSS": gnss_csv, "config": config_toml, "odometer": odometer_csv}
+    inputs = {"IMU": imu_csv, "GNSS": gnss_csv, "config": config_toml, "odometer": odometer_csv,
+              "heading": heading_csv, "barometer": barometer_csv,
+              "magnetometer": magnetometer_csv}
     out_files.check_output_file(solution_csv, "-o")       # before anything is read
     out_files.check_output_files("-o", (quality_path(solution_csv),
                                         quality_path(solution_csv, "events")))
@@ -328,6 +355,16 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
     imu = datafiles.open_imu(imu_csv)
     gnss = datafiles.read_gnss(gnss_csv)
     odometer = None if odometer_csv is None else datafiles.read_odometer(odometer_csv)
+    if magnetometer_csv is not None and config.magnetometer.date is None:
+        raise InputError(f"{config_toml or 'the default configuration'}: [magnetometer] date "
+                         "(YYYY-MM-DD, the World Magnetic Model's epoch) is needed with "
+                         "--magnetometer")
+    sensor_data = {"heading": (None if heading_csv is None
+                               else sensor_files.read_heading(heading_csv)),
+                   "barometer": (None if barometer_csv is None
+                                 else sensor_files.read_barometer(barometer_csv)),
+                   "magnetometer": (None if magnetometer_csv is None
+                                    else sensor_files.read_magnetometer(magnetometer_csv))}
     C_imu_b = frames.euler_to_dcm(*config.imu.mounting) if np.any(config.imu.mounting) else None
     head, _ = imu.head(PLAUSIBILITY_SAMPLES)         # the checks look at the log's beginning
     findings = plausibility.check_inputs(config, head, gnss, C_imu_b)
@@ -351,10 +388,10 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
         tail = UnaidedTail(sink, gnss.time)          # watches the rows after the last fix
         if smooth:
             summary = smooth_navigate(config, imu, gnss, tail, forward_sink, interval,
-                                      progress=progress, odometer=odometer)
+                                      progress=progress, odometer=odometer, **sensor_data)
         else:
             summary = navigate(config, imu, gnss, tail, output_interval=interval,
-                               progress=progress, odometer=odometer)
+                               progress=progress, odometer=odometer, **sensor_data)
         if progress is not None:
             progress.close()                 # before any warning or summary line
         if sink.writer is None:

@@ -91,6 +91,7 @@ class RunSummary:
     warnings: list = field(default_factory=list)   # plausibility findings kept with --force
     smoothing: dict = field(default_factory=dict)  # smooth_navigate's timings and store size
     aiding: VehicleAiding | None = None            # the [vehicle] aids and odometer, if any
+    sensors: object = None          # sensor_aiding.SensorAiding: heading, barometer, magnetometer
 
     def describe(self) -> str:
         nav = self.navigator
@@ -114,6 +115,8 @@ class RunSummary:
                          "run (the solution's quality column flags the epochs before)")
         if self.aiding is not None:
             text += self.aiding.describe(nav.updates)
+        if self.sensors is not None:
+            text += self.sensors.describe(nav.updates)
         return text
 
 

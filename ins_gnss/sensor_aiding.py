@@ -123,6 +123,22 @@ class SensorAiding:
         return out
 
 
+    def describe(self, updates) -> str:
+        """The summary-line part: for each sensor given, its epochs applied by the filter and
+        rejected by the innovation gate (of the `updates` log, navigator.UpdateLog), e.g.
+        '; sensor updates: heading 300 applied (2 rejected), barometer 600 applied'."""
+        accepted = updates.column("accepted")
+        parts = []
+        for kind, data in zip(SENSOR_KINDS, (self.heading, self.barometer, self.magnetometer)):
+            if data is None:
+                continue
+            mine = updates.kind_mask(kind)
+            applied = int(np.count_nonzero(accepted[mine]))
+            rejected = int(np.count_nonzero(~accepted[mine]))
+            parts.append(f"{kind} {applied} applied ({rejected} rejected)")
+        return "; sensor updates: " + ", ".join(parts) if parts else ""
+
+
 class _FieldAlongTrack:
     """The field model's B_n (T, local NED) along the GNSS track (or at the start), evaluated
     every FIELD_MODEL_SPACING s and interpolated: it changes by ~0.01 deg per km."""

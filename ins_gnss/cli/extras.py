@@ -11,7 +11,7 @@ from ..errors import InputError
 EXTRAS = {"matplotlib": ("plot", "matplotlib"), "allantools": ("allan", "allantools"),
           "distributed": ("dask", "dask[distributed]"), "plotly": ("report", "plotly"),
           "simplekml": ("export", "simplekml"), "gpxpy": ("export", "gpxpy"),
-          "geojson": ("export", "geojson")}
+          "geojson": ("export", "geojson"), "pygeomag": ("magnetometer", "pygeomag")}
 
 
 def install_hint(module: str) -> str:

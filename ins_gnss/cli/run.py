@@ -19,6 +19,9 @@ IMU_CSV   header row, one row per sample, strictly increasing time (s); either f
 GNSS_CSV  time,lat,lon,height (s, deg, deg, m above the WGS-84 ellipsoid) of the antenna;
           optional sigma_n,sigma_e,sigma_d (m, 1 sigma), vel_n,vel_e,vel_d (m/s, local NED)
           and sigma_vn,sigma_ve,sigma_vd (m/s).
+HEADING_CSV, BARO_CSV, MAG_CSV (--heading, --barometer, --magnetometer; optional):
+          time,heading,sigma_heading[,pitch,sigma_pitch] (s, deg); time,pressure (Pa) or
+          time,height (m); time,mag_x,mag_y,mag_z (uT, body FRD), all on the GNSS time base.
 CONFIG    TOML in datasheet units: [imu] noise and bias figures, [gnss] lever_arm,
           [initial] attitude/velocity/origin, [filter]; every key optional, unknown keys are
           errors.
@@ -63,6 +66,18 @@ def add_subcommand(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--odometer", metavar="ODO_CSV", default=None,
                    help="odometer speeds `time,speed` (s, m/s signed) fused as measurements "
                         "([vehicle] odometer_std, odometer_lever_arm, odometer_scale_std)")
+    p.add_argument("--heading", metavar="HEADING_CSV", default=None,
+                   help="dual-antenna GNSS heading `time,heading,sigma_heading[,pitch,"
+                        "sigma_pitch]` (s, deg clockwise from true north, of the baseline "
+                        "[heading] baseline) fused as measurements")
+    p.add_argument("--barometer", metavar="BARO_CSV", default=None,
+                   help="barometer `time,pressure` (Pa) or `time,height` (m, any datum: the "
+                        "offset at the start is removed) fused as height measurements "
+                        "([barometer] sigma, bias_std, bias_corr_time)")
+    p.add_argument("--magnetometer", metavar="MAG_CSV", default=None,
+                   help="magnetometer `time,mag_x,mag_y,mag_z` (uT, body FRD, raw) fused as "
+                        "magnetic heading ([magnetometer] date needed; hard_iron, soft_iron, "
+                        "sigma; the magnetometer extra: pygeomag)")
     p.add_argument("--force", action="store_true",
                    help="navigate and keep the solution even when the files contradict "
                         "each other (the warning is still printed)")
@@ -83,9 +98,13 @@ def run(args) -> int:
     from ..progress import Bar
 
     rate = output_rate(args.output_rate)
+    if args.magnetometer is not None:
+        from .extras import require
+        require("pygeomag", "ins-gnss run --magnetometer")
     with Bar("navigating", unit=" rows", quiet=args.quiet, unit_scale=True) as bar:
         run_files(args.imu_csv, args.gnss_csv, args.config, args.output,
                   log=None if args.quiet else sys.stderr, output_rate=rate, force=args.force,
                   progress=bar, smooth=args.smooth, forward_output=args.forward_output,
-                  odometer_csv=args.odometer)
+                  odometer_csv=args.odometer, heading_csv=args.heading,
+                  barometer_csv=args.barometer, magnetometer_csv=args.magnetometer)
     return 0

@@ -137,6 +137,28 @@ def simulate_magnetometer(result: SimulationResult, date, rate=10.0, sigma_ut=0.
     return MagnetometerData(SIMULATED_PATH, time[rows], raw)
 
 
+def add_sensor_keys(config: dict, sensors: dict, start_height_std=0.0) -> None:
+    """Write the true figures of the simulated sensors into the config document (datasheet
+    units, as docs/formats.md): `sensors` maps 'heading', 'barometer', 'magnetometer' to the
+    keyword arguments their simulate_* function was given (the CLI's).
+
+    [barometer] bias_std is the bias left once the run removes the datum at its start
+    (sensor_aiding.py), whose offset is taken against the initial height: that height's error
+    (`start_height_std`, m: the first fix's vertical 1-sigma) joins the true Gauss-Markov
+    bias, bias_std = sqrt(bias_std_true^2 + start_height_std^2)."""
+    if "heading" in sensors:
+        config["heading"] = {"baseline": [float(v) for v in sensors["heading"]["baseline_b"]]}
+    if "barometer" in sensors:
+        b = sensors["barometer"]
+        config["barometer"] = {"sigma": float(b["sigma"]),
+                               "bias_std": float(np.hypot(b["bias_std"], start_height_std)),
+                               "bias_corr_time": float(b["bias_corr_time"])}
+    if "magnetometer" in sensors:
+        m = sensors["magnetometer"]
+        config["magnetometer"] = {"sigma": float(m["sigma_ut"]),
+                                  "hard_iron": [float(v) for v in m["hard_iron_ut"]],
+                                  "date": str(m["date"])}
+
 
 def write_heading(path, data: HeadingData) -> None:
     """heading.csv as docs/formats.md gives it: degrees."""

@@ -2,6 +2,7 @@
 (docs/formats.md schemas), and odometer.csv; the number formats they are written with."""
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -22,6 +23,8 @@ ANGLE_FORMAT = "%.12f"                  # deg; 1e-12 deg = 0.1 um on the Earth
 def _toml_value(value):
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, str):
+        return json.dumps(value)                 # a TOML basic string
     return repr(float(value))
 
 
@@ -61,10 +64,12 @@ WRITE_STAGES = 3
 
 
 def write_scenario(result: "SimulationResult", out_dir, imu_form="increments",
-                   include_origin=True, *, progress=None) -> dict:
+                   include_origin=True, *, progress=None, imu_time_offset=0.0) -> dict:
     """Write imu.csv, gnss.csv, truth.csv and config.toml (docs/formats.md schemas) into out_dir,
     each atomically; returns {name: path}. imu_form: 'increments' or 'rates'. progress: a
-    progress.Bar (or None), given WRITE_STAGES steps."""
+    progress.Bar (or None), given WRITE_STAGES steps. imu_time_offset S (s): imu.csv's stamps
+    are the GNSS times minus S (IMU time + S = GNSS time, the clock error that [imu]
+    time_offset corrects); the other files stay on the GNSS time base."""
     step = _stepper(progress)
     if imu_form not in ("increments", "rates"):
         raise InputError(f"imu_form (--form): expected 'increments' or 'rates', got {imu_form!r}")
@@ -76,7 +81,7 @@ def write_scenario(result: "SimulationResult", out_dir, imu_form="increments",
     imu = result.imu
     names = datafiles.IMU_INCREMENT_COLUMNS if imu_form == "increments" else datafiles.IMU_RATE_COLUMNS
     a, b = (imu.dtheta_b, imu.dv_b) if imu_form == "increments" else (imu.gyro, imu.accel)
-    columns = {names[0]: imu.time}
+    columns = {names[0]: imu.time if imu_time_offset == 0.0 else imu.time - imu_time_offset}
     columns.update({n: a[:, i] for i, n in enumerate(names[1:4])})
     columns.update({n: b[:, i] for i, n in enumerate(names[4:7])})
     datafiles.write_table(paths["imu"], columns, {n: TIME_FORMAT if n == "time" else DATA_FORMAT
