@@ -4,7 +4,8 @@ smoother.EpochStore, ins-gnss tune's likelihood, your own hook), in the order it
     PropagateEvent  P propagated from `start` (where P was P_start) over intervals ending at
                     `times` (m,); Phi, Q (m, n, n) composed from start
     RowsEvent       solution epochs (k,) and their nominal state before any update at their
-                    time, with the bias (scale-factor, misalignment) estimates they used
+                    time, with the bias (scale-factor, misalignment, calibration) estimates
+                    they used
     WidenEvent      P set by hand to P (no dynamics) at `time`, for `reason`: "imu_gap",
                     "gate_recovery" (with its measurement `kind`), "process_noise" (the learnt
                     Q scale grew), "reanchor"
@@ -65,7 +66,9 @@ class PropagateEvent(_Event):
 class RowsEvent(_Event):
     """Solution epochs `time` (k,) s and their nominal C_b_t (k, 3, 3), v_tb_t (k, 3) m/s,
     r_tb_t (k, 3) m before any update at their time; b_a (m/s^2), b_g (rad/s) (3,) and, with
-    those states, s_a, s_g (3,) and m_a, m_g (6,), the estimates they were mechanized with."""
+    those states, s_a, s_g (3,) and m_a, m_g (6,), the estimates they were mechanized with;
+    with calibration states lever_arm (3,) m, time_offset and time_shift (1,) s
+    (calibration_solution.row_values)."""
     time: np.ndarray
     C_b_t: np.ndarray
     v_tb_t: np.ndarray
@@ -76,6 +79,9 @@ class RowsEvent(_Event):
     s_g: Any = None
     m_a: Any = None
     m_g: Any = None
+    lever_arm: Any = None
+    time_offset: Any = None
+    time_shift: Any = None
     type: ClassVar[str] = "rows"
 
 

@@ -10,6 +10,7 @@ import numpy as np
 
 from . import error_model as em
 from . import frames
+from .measurements.calibration import with_initial_lever_arm
 from .strapdown import NavState
 
 __all__ = ["InitialState", "initial_nominal_state", "initial_covariance"]
@@ -89,7 +90,9 @@ def initial_covariance(initial: InitialState, layout: em.StateLayout, noise, C_n
     """P0 (n x n, layout's order, SI, Eq. 37): the attitude sigmas through the Euler-error
     Jacobian, velocity and position sigmas (NED) rotated to t; the bias variances turn-on plus
     in-run from `noise` (config's [imu] section) unless initial gives their sigmas; the scale
-    factors' and the misalignment and augmented blocks' priors.
+    factors' and the misalignment and augmented blocks' priors; with a lever-arm state
+    (measurements/calibration.py) the initial position's error coupled to it: the start is a
+    fix minus C_b_t l^, so P_rr += C P_ll C^T and P_rl = -C P_ll (with_initial_lever_arm).
 
     Parameters
     ----------
@@ -120,4 +123,6 @@ def initial_covariance(initial: InitialState, layout: em.StateLayout, noise, C_n
     if layout.scale_factors:
         P0[em.SA, em.SA] = np.eye(3) * noise.accel_scale_factor_std ** 2
         P0[em.SG, em.SG] = np.eye(3) * noise.gyro_scale_factor_std ** 2
-    return layout.initial_covariance_augmented(P0)
+    P0 = layout.initial_covariance_augmented(P0)
+    C_b_t = C_n_t @ frames.euler_to_dcm(*initial.attitude)
+    return with_initial_lever_arm(P0, layout, C_b_t)

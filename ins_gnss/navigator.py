@@ -45,6 +45,8 @@ from .gating import Gate
 from .initial_state import InitialState, initial_covariance, initial_nominal_state
 from .interval_model import IntervalModel
 from .limits import MAX_PLAUSIBLE_RATE
+from . import calibration_solution
+from .measurements.calibration import calibration_states
 from .measurements.gnss import (GnssObservation, check_fixes, correlated_error_states,
                                 measurements_from, measurements_from_arrays)
 from .push_checks import (UNIT_CHECK_SAMPLES, UnitCheck, check_measurement,  # noqa: F401
@@ -132,8 +134,14 @@ class Navigator(Replay, Propagation, UpdateStep, StateReads):
             frame = frames.TangentialFrame(*origin)
         self.frame = frame
         self.strapdown = Strapdown(frame)
-        self.layout = em.layout_for(config.imu,
-                                    augmented=correlated_error_states(config) + tuple(states))
+        # the calibration states the config asks for ([gnss] lever_arm_std, [imu]
+        # time_offset_std; measurements/calibration.py), unless `states` holds them already
+        own = {a.name for a in states}
+        calibration = tuple(a for a in calibration_states(config.gnss.lever_arm_std,
+                                                          config.imu.time_offset_std)
+                            if a.name not in own)
+        self.layout = em.layout_for(config.imu, augmented=correlated_error_states(config)
+                                    + calibration + tuple(states))
         self.n_states = self.layout.n
         self._q_diag = em.noise_psd_for(self.layout, config.imu)
         self._vibration_gain2 = float(config.imu.gyro_vibration_gain) ** 2
@@ -172,8 +180,11 @@ class Navigator(Replay, Propagation, UpdateStep, StateReads):
         self._fingerprints: dict = {}
         self._seq = 0
         self._finished = False
+        self._calibration_fields = tuple(
+            name for name, _ in calibration_solution.fields_for(self.layout))
         self.recorder = (Recorder(len(compact_index(self.n_states)), self.layout.scale_factors,
-                                  self.layout.misalignment_blocks)
+                                  self.layout.misalignment_blocks, self._calibration_fields,
+                                  self._calibration_values)
                          if record else None)
         self._compact_index = compact_index(self.n_states)
         # Phi and Q_d of the covariance intervals (its constant part of F follows the engine

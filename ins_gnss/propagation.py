@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 from . import error_model as em
-from . import imu_stream
+from . import calibration_solution, imu_stream
 from .events import PropagateEvent, RowsEvent, WidenEvent
 from .strapdown import end_state
 
@@ -198,7 +198,8 @@ class Propagation:
         if self.recorder is not None and kept:
             self.recorder.add(time[keep], chunk.C_b_t[keep], chunk.v_tb_t[keep],
                               chunk.r_tb_t[keep], state.b_a, state.b_g, state.s_a, state.s_g,
-                              state.m_a, state.m_g, self._engine.gate.hold_for_reanchor)
+                              state.m_a, state.m_g, self._engine.gate.hold_for_reanchor,
+                              self._calibration_values(state))
         if self._epoch_log is not None and kept:
             self._log_rows(time[keep], chunk.C_b_t[keep], chunk.v_tb_t[keep],
                            chunk.r_tb_t[keep], state)
@@ -279,8 +280,18 @@ class Propagation:
             extra["s_a"], extra["s_g"] = state.s_a.copy(), state.s_g.copy()
         for block in self.layout.misalignment_blocks:
             extra[block] = getattr(state, block).copy()
+        extra.update(self._calibration_values(state) or {})
         self._log_event(float(time[-1]), RowsEvent(time, C_b_t, v_tb_t, r_tb_t, state.b_a.copy(),
                                                    state.b_g.copy(), **extra))
+
+    def _calibration_values(self, state):
+        """The calibration values of rows mechanized from `state` (calibration_solution: the
+        lever arm used, the clock offset estimate and the time shift), None without those
+        states."""
+        if not self._calibration_fields:
+            return None
+        return calibration_solution.row_values(state.aux, self.layout, self.lever_arm_b,
+                                               self.config.imu.time_offset)
 
     def _close_open(self):
         """End the open covariance interval at the state's time (a measurement epoch, a gap's

@@ -104,7 +104,8 @@ Storage (bounded memory). EpochStore writes fixed-size float64 records to files 
 directory (removed on success, error and Ctrl-C: `with EpochStore() as store`, or cleanup()):
 per commit 3 n^2 + 3 n + 1 values (t_k, Phi_k, P-_k, P+_k, dx_k, y^_{k|k-1}, e^_{k|k}), per
 intermediate epoch n^2 + 2 n + 19 (tau_j, N_j, its forward mean, compact P_j), per row 22 (time,
-C_b_t, v_tb_t, r_tb_t, b_a, b_g; 28 with s_a, s_g; 6 more per misalignment block). Records
+C_b_t, v_tb_t, r_tb_t, b_a, b_g; 28 with s_a, s_g; 6 more per misalignment block, 3 with a
+lever-arm state, 2 with a clock-offset state: calibration_solution.py). Records
 are written and read with plain file I/O in blocks rather than through np.memmap, whose touched
 pages would count in the process's resident memory. Memory held: a few index arrays (8-24 bytes
 per epoch) and one block of records at a time.
@@ -126,7 +127,8 @@ from pathlib import Path
 import numpy as np
 
 from . import error_model as em
-from .smoother_backward import (BLOCK_ROWS, MISALIGNMENT_FIELDS, ROW_FIELDS,  # noqa: F401
+from .smoother_backward import (BLOCK_ROWS, CALIBRATION_FIELDS, MISALIGNMENT_FIELDS,  # noqa: F401
+                                ROW_FIELDS,
                                 SCALE_FIELDS, _TIME_EPS, BackwardPass, _Records, _symmetric,
                                 compose, decompose)  # compose: part of this module's API
 from .solution import DEFAULT_QUALITY_POSITION_STD, compact_index
@@ -277,7 +279,8 @@ class EpochStore(BackwardPass):
         if "rows" not in self._files:
             self.scale_factors = "s_a" in ev
             self._row_fields = (ROW_FIELDS + (SCALE_FIELDS if self.scale_factors else ())
-                                + tuple(f for f in MISALIGNMENT_FIELDS if f[0] in ev))
+                                + tuple(f for f in MISALIGNMENT_FIELDS if f[0] in ev)
+                                + tuple(f for f in CALIBRATION_FIELDS if f[0] in ev))
             self._files["rows"] = _Records(self.path / "rows.f64",
                                            sum(w for _, w in self._row_fields))
 

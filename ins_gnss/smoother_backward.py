@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from . import error_model as em
-from . import frames
+from . import calibration_solution, frames
 from .solution import DEFAULT_QUALITY_POSITION_STD, to_user_frames
 
 _TIME_EPS = 1e-9               # s: times closer than this are the same epoch
@@ -22,6 +22,7 @@ BLOCK_ROWS = 20000             # solution rows per output block
 ROW_FIELDS = (("time", 1), ("C_b_t", 9), ("v_tb_t", 3), ("r_tb_t", 3), ("b_a", 3), ("b_g", 3))
 SCALE_FIELDS = (("s_a", 3), ("s_g", 3))
 MISALIGNMENT_FIELDS = (("m_a", 6), ("m_g", 6))
+CALIBRATION_FIELDS = calibration_solution.FIELDS
 
 
 class _Records:
@@ -217,6 +218,7 @@ class BackwardPass:
             return
         epoch_time = np.frombuffer(self._epoch_time, dtype=np.float64)
         n = self.n
+        shifted_until = -np.inf       # the clock-offset states' shifted epochs kept increasing
         for lo in range(0, rows.count, block_rows):
             rec = rows.read(lo, min(rows.count, lo + block_rows))
             t = rec[:, 0]
@@ -231,7 +233,13 @@ class BackwardPass:
             P_compact = (1.0 - w) * a[:, 2 * n:] + w * b[:, 2 * n:]
             data = self._corrected(rec, dx, layout)
             data["P_compact"] = P_compact
-            yield data if frame is None else to_user_frames(frame, data, position_std_bound)
+            if frame is None:
+                yield data
+                continue
+            out = to_user_frames(frame, data, position_std_bound, layout)
+            out, shifted_until = calibration_solution.increasing(out, shifted_until)
+            if len(out["time"]):
+                yield out
 
     def _corrected(self, rec, dx, layout):
         """Row nominals (records) corrected by their error estimates dx (NavState.corrected,
@@ -253,4 +261,5 @@ class BackwardPass:
         for block, _ in MISALIGNMENT_FIELDS:        # consider states too: the smoother estimates
             if block in cols:                       # them (module docstring)
                 data[block] = cols[block] + dx[:, layout[block]]
+        data.update(calibration_solution.corrected(cols, dx, layout))
         return data

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import error_model as em
-from . import frames, kernels
+from . import calibration_solution, frames, kernels
 from .limits import DEFAULT_QUALITY_POSITION_STD  # noqa: F401 (the smoother's default)
 from .strapdown import NavState
 
@@ -39,7 +39,7 @@ class Recorder:
     the covariance of the rows later than t (both for a re-run from a checkpoint)."""
 
     KEYS = ("time", "C_b_t", "v_tb_t", "r_tb_t", "b_a", "b_g", "P_compact", "s_a", "s_g",
-            "m_a", "m_g", "held")
+            "m_a", "m_g", "held") + tuple(name for name, _ in calibration_solution.FIELDS)
     ROW_FIELDS = (0, 1, 2, 3, 6)       # one entry per row; the others are (3,) or (6,) per chunk
 
     @classmethod
@@ -47,33 +47,43 @@ class Recorder:
         """The chunk's rows `index` (a slice or mask), the per-chunk fields as they are."""
         return [a[index] if i in cls.ROW_FIELDS else a for i, a in enumerate(chunk)]
 
-    def __init__(self, width, scale_factors=False, misalignment=()):
+    def __init__(self, width, scale_factors=False, misalignment=(), calibration=(),
+                 calibration_values=None):
         self.width = width                      # values per compact P row
         self.scale_factors = scale_factors
         self.misalignment = tuple(misalignment)  # the layout's misalignment blocks: "m_a", "m_g"
+        # the calibration values the rows carry (calibration_solution.fields_for's names) and
+        # calibration_values(state), theirs for rows of `state` (replace_last)
+        self.calibration = tuple(calibration)
+        self.calibration_values = calibration_values
         self.keys = [i for i, key in enumerate(self.KEYS)
                      if i < 7 or (scale_factors and key in ("s_a", "s_g"))
-                     or key in self.misalignment or key == "held"]
+                     or key in self.misalignment or key == "held" or key in self.calibration]
         self.chunks = []                        # [time, C, v, r, b_a, b_g, P_compact, s_a, s_g,
                                                 #  m_a, m_g]
         self.filled = 0                         # rows (from the first held) whose P is known
         self._rows_total = 0
         self.taken_until = -np.inf
+        self.shifted_until = -np.inf            # the last solution time handed out, shifted by
+                                                # the clock-offset estimate (take_solution)
 
     def add(self, time, C_b_t, v_tb_t, r_tb_t, b_a, b_g, s_a=None, s_g=None, m_a=None,
-            m_g=None, held=False):
+            m_g=None, held=False, calibration=None):
         """Rows of mechanized samples, their P to follow (fill); b_a, b_g (and s_a, s_g) (3,)
         and m_a, m_g (6,) are the estimates they were mechanized with (kept once per call,
         expanded by take); `held`: mechanized from a bridged IMU gap past [imu] max_gap whose
-        re-anchor is still to come (the solution's `quality` column)."""
+        re-anchor is still to come (the solution's `quality` column); `calibration`: the
+        calibration values they carry (calibration_solution.row_values; None: none)."""
         if len(time) and time[0] <= self.taken_until:
             new = time > self.taken_until
             time, C_b_t, v_tb_t, r_tb_t = time[new], C_b_t[new], v_tb_t[new], r_tb_t[new]
         n = len(time)
         if n == 0:
             return
+        cal = calibration or {}
         self.chunks.append([time, C_b_t, v_tb_t, r_tb_t, b_a, b_g, np.empty((n, self.width)),
-                            s_a, s_g, m_a, m_g, np.array([float(held)])])
+                            s_a, s_g, m_a, m_g, np.array([float(held)])]
+                           + [cal.get(name) for name, _ in calibration_solution.FIELDS])
         self._rows_total += n
 
     def _rows(self):
@@ -134,6 +144,10 @@ class Recorder:
         c[4], c[5], c[7], c[8], c[9], c[10] = (state.b_a, state.b_g, state.s_a, state.s_g,
                                                state.m_a, state.m_g)
         c[11] = np.array([float(held)])
+        if self.calibration:
+            values = self.calibration_values(state)
+            for i, (name, _) in enumerate(calibration_solution.FIELDS, start=12):
+                c[i] = values.get(name)
 
     def truncate_after(self, t):
         """Forget the rows later than t (s)."""
@@ -201,7 +215,7 @@ def quality_flags(pos_std_n, pos_std_e, position_std_bound, held=None):
     return flags.astype(float)
 
 
-def to_user_frames(frame: frames.TangentialFrame, data, position_std_bound=None):
+def to_user_frames(frame: frames.TangentialFrame, data, position_std_bound=None, layout=None):
     """Convert recorded t-frame arrays into the solution columns of docs/formats.md (docs/math.md, Eq. 58).
 
     Position -> geodetic (deg, m); v_tb_t -> local NED (m/s); C_b_t -> roll/pitch/yaw of C_b^n
@@ -213,6 +227,9 @@ def to_user_frames(frame: frames.TangentialFrame, data, position_std_bound=None)
     axis i reads of the rate or force along axis j, ppm = urad) and their _std_ columns, for
     each sensor whose block the layout has; their compact-P entries follow the scale factors'
     (the layout's order). The rotations run in kernels.user_frames (row by row). With
+    calibration states (data has lever_arm and/or time_offset, `layout` the run's
+    error_model.StateLayout): lever_arm_x..z, time_offset and their _std_ columns, the time
+    column shifted by the clock-offset estimate (calibration_solution.add_columns). With
     position_std_bound (m), the `quality` column last (quality_flags; data's "held" if any).
     """
     lat, lon, h = frame.to_geodetic(data["r_tb_t"])
@@ -257,6 +274,7 @@ def to_user_frames(frame: frames.TangentialFrame, data, position_std_bound=None)
             out[f"{name}_{pair}"] = data[key][:, k] * 1e6
         for pair, k in zip(pairs, range(6)):
             out[f"{name}_std_{pair}"] = np.sqrt(np.maximum(var[:, k], 0.0)) * 1e6
+    calibration_solution.add_columns(out, data, layout)
     if position_std_bound is not None:
         out["quality"] = quality_flags(out["pos_std_n"], out["pos_std_e"], position_std_bound,
                                        data.get("held"))

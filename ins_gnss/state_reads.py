@@ -10,6 +10,8 @@ import numpy as np
 
 from . import error_model as em
 from . import frames
+from .measurements.calibration import TIME_OFFSET, effective_lever_arm
+from .calibration_solution import increasing
 from .solution import compact_covariance, to_user_frames
 from .propagation import _TIME_EPS, _steps
 from .strapdown import NavState, end_state
@@ -121,9 +123,31 @@ class StateReads:
         return em.misalignment_matrix(s.m_a), em.misalignment_matrix(s.m_g)
 
     @property
+    def lever_arm(self):
+        """The GNSS antenna's lever arm used (m, body FRD, IMU to antenna): [gnss] lever_arm
+        plus the estimate of the lever-arm state ([gnss] lever_arm_std), else [gnss] lever_arm;
+        its 1-sigma in std["lever_arm_std_x".."_z"]."""
+        self._process()
+        return np.array(effective_lever_arm(self.lever_arm_b, self._engine.nominal, self.layout),
+                        float)
+
+    @property
+    def time_offset(self):
+        """The IMU-to-GNSS clock offset (s; IMU time + offset = GNSS time): [imu] time_offset
+        plus the estimate of the clock-offset state ([imu] time_offset_std > 0), else [imu]
+        time_offset; its 1-sigma in std["time_offset_std"]. With the state, the solution's
+        epochs are the engine's (self.time) plus the state's estimate (docs/formats.md)."""
+        self._process()
+        offset = float(self.config.imu.time_offset)
+        if TIME_OFFSET in self.layout:
+            offset += float(self._engine.nominal.aux[TIME_OFFSET][0])
+        return offset
+
+    @property
     def std(self):
         """1-sigma values in user frames: dict of arrays (m NED, m/s NED, deg roll/pitch/yaw,
-        rad/s and m/s^2 for the biases)."""
+        rad/s and m/s^2 for the biases; with calibration states m for the lever arm and s for
+        the clock offset)."""
         self._process()
         s = self._engine.nominal
         data = {"time": np.array([s.time]), "C_b_t": s.C_b_t[None], "v_tb_t": s.v_tb_t[None],
@@ -133,7 +157,9 @@ class StateReads:
             data["s_a"], data["s_g"] = s.s_a[None], s.s_g[None]
         for block in self.layout.misalignment_blocks:
             data[block] = getattr(s, block)[None]
-        sol = to_user_frames(self.frame, data)
+        for name, value in (self._calibration_values(s) or {}).items():
+            data[name] = value[None]
+        sol = to_user_frames(self.frame, data, layout=self.layout)
         return {k: sol[k][0] for k in sol if "std" in k}
 
     def take_solution(self):
@@ -146,5 +172,12 @@ class StateReads:
         # is known once it closes), and no further: a fix pushed late then needs no re-run
         self._process(max(self._due_stop(), self._stop_after(horizon + self._interval)))
         data = self.recorder.take(horizon)
-        return None if data is None else to_user_frames(self.frame, data,
-                                                        self.config.filter.quality_position_std)
+        if data is None:
+            return None
+        out = to_user_frames(self.frame, data, self.config.filter.quality_position_std,
+                             self.layout)
+        if self._calibration_fields:         # shifted epochs kept strictly increasing
+            out, self.recorder.shifted_until = increasing(out, self.recorder.shifted_until)
+            if len(out["time"]) == 0:
+                return None
+        return out
