@@ -4,31 +4,18 @@ sigmas (the mean NEES of yaw or height, at one epoch every 10 s, inside the two-
 chi-square interval of that mean over seeds 5-7); and the command line: `ins-gnss simulate
 --heading --barometer --magnetometer` then `ins-gnss run --heading --barometer --magnetometer`
 (and --smooth), bad files, a missing [magnetometer] date or pygeomag, --true-lever-arm and
---true-time-offset. The figures are scripts/sensor_figures.py's (loaded from there, so the
-README's table and these tests run the same code)."""
-import importlib.util
+--true-time-offset. The cases are ins_gnss/sensor_protocols.py's, the protocol
+scripts/sensor_figures.py prints (the README's and docs/validation.md's figures)."""
 import sys
 import tomllib
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from ins_gnss import cli, datafiles
+from ins_gnss import sensor_protocols as figures
 
-REPO = Path(__file__).resolve().parents[2]
 SEEDS = (5, 6, 7)
-
-
-def _figures():
-    spec = importlib.util.spec_from_file_location("sensor_figures",
-                                                  REPO / "scripts" / "sensor_figures.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-figures = _figures()
 
 
 def assert_consistent(runs):
