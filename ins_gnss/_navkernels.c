@@ -10,7 +10,8 @@
  *                     Q_0k = Phi_k Q_0(k-1) Phi_k^T + Q_k, for any state count;
  *   interval(...)     Phi and Q_d of one covariance interval of the bias-only model with a
  *                     diagonal G Q G^T (every GNSS fix's), F built from the interval's sums;
- *   user_frames(...)  NED velocity, Euler angles and the rotated sigmas of each solution row.
+ *   user_frames(...)  NED velocity, Euler angles and the rotated sigmas of each solution row;
+ *   gnss_innovation(...)  a GNSS position or velocity fix's innovation and H (every fix's).
  *
  * Arrays arrive through the buffer protocol and the outputs are written into buffers the
  * caller allocated, so no numpy headers are needed. Every buffer must be C-contiguous float64
@@ -645,6 +646,101 @@ static PyObject *user_frames(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
+/* ------------------------------------------------------------------ GNSS innovations */
+/* gnss_innovation(kind, C_b_t (3,3), x_tb_t (3,), meas (3,), lever_b (3,), omega_ib_b (3,),
+   omega_ie_t (3,), dz out (3,), H out (3, ncols)): the loosely coupled GNSS fix's innovation
+   and H (measurements/gnss.py, Eq. 38-42), H zeroed first, then
+     kind 0, position (x = r_tb_t, ncols >= 9):  a = C l_b, dz = meas - (r + a),
+       H[:, psi] = -[a x], H[:, r] = I;
+     kind 1, velocity (x = v_tb_t, ncols >= 15): omega_tb_b = omega_ib_b - C^T omega_ie_t,
+       a = C (omega_tb_b x l_b), b = C l_b, dz = meas - (v + a),
+       H[:, psi] = -[a x] + [b x][omega_ie_t x] = -[a x] + omega_ie_t b^T - (b . omega_ie_t) I,
+       H[:, v] = I, H[:, b_g] = C [l_b x] (the bias-only model's; the caller overwrites it for
+       the motion-coupled models).
+   Every sum in the order of the Python twin (kernels._gnss_innovation_python), so the two
+   agree to the bit. */
+static PyObject *gnss_innovation(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *o[8];
+    Buf b[8];
+    int kind;
+    if (!PyArg_ParseTuple(args, "iOOOOOOOO", &kind, &o[0], &o[1], &o[2], &o[3], &o[4], &o[5],
+                          &o[6], &o[7]))
+        return NULL;
+    if (kind != 0 && kind != 1) {
+        PyErr_SetString(PyExc_ValueError, "gnss_innovation: kind must be 0 (position) or 1 "
+                        "(velocity)");
+        return NULL;
+    }
+    const Spec specs[8] = {{"C_b_t", 9, 0}, {"x_tb_t", 3, 0}, {"meas", 3, 0},
+                           {"lever_b", 3, 0}, {"omega_ib_b", 3, 0}, {"omega_ie_t", 3, 0},
+                           {"dz", 3, 0}, {"H", -1, 3}};
+    if (get_buffers(o, b, 8, 0xC0u, specs) < 0)
+        return NULL;
+    Py_ssize_t size = b[7].view.len / (Py_ssize_t)sizeof(double);
+    Py_ssize_t ncols = size / 3;
+    if (size % 3 != 0 || ncols < (kind == 0 ? 9 : 15)) {
+        PyErr_Format(PyExc_ValueError, "gnss_innovation: H must be (3, >= %d), got %zd values",
+                     kind == 0 ? 9 : 15, size);
+        release(b, 8);
+        return NULL;
+    }
+    const double *C = D(b[0]), *x = D(b[1]), *m = D(b[2]), *l = D(b[3]);
+    const double *w = D(b[4]), *wie = D(b[5]);
+    double *dz = D(b[6]), *H = D(b[7]);
+    memset(H, 0, (size_t)size * sizeof(double));
+    if (kind == 0) {
+        double a[3];
+        matvec3(C, l, a);
+        for (int i = 0; i < 3; i++)
+            dz[i] = m[i] - (x[i] + a[i]);
+        H[1] = a[2];                      /* -[a x] */
+        H[2] = -a[1];
+        H[ncols] = -a[2];
+        H[ncols + 2] = a[0];
+        H[2 * ncols] = a[1];
+        H[2 * ncols + 1] = -a[0];
+        for (int i = 0; i < 3; i++)
+            H[i * ncols + 6 + i] = 1.0;
+    } else {
+        double Ct_wie[3], omega_tb_b[3], cr[3], a[3], bl[3];
+        for (int i = 0; i < 3; i++)
+            Ct_wie[i] = C[i] * wie[0] + C[3 + i] * wie[1] + C[6 + i] * wie[2];
+        for (int i = 0; i < 3; i++)
+            omega_tb_b[i] = w[i] - Ct_wie[i];
+        cross3(omega_tb_b, l, cr);
+        matvec3(C, cr, a);
+        for (int i = 0; i < 3; i++)
+            dz[i] = m[i] - (x[i] + a[i]);
+        matvec3(C, l, bl);
+        double bw = bl[0] * wie[0] + bl[1] * wie[1] + bl[2] * wie[2];
+        double Hp[9];
+        for (int i = 0; i < 3; i++)
+            for (int j = 0; j < 3; j++)
+                Hp[3 * i + j] = wie[i] * bl[j] - (i == j ? bw : 0.0);
+        Hp[1] += a[2];
+        Hp[2] -= a[1];
+        Hp[3] -= a[2];
+        Hp[5] += a[0];
+        Hp[6] += a[1];
+        Hp[7] -= a[0];
+        for (int i = 0; i < 3; i++) {
+            double *row = H + i * ncols;
+            const double *Ci = C + 3 * i;
+            row[0] = Hp[3 * i];
+            row[1] = Hp[3 * i + 1];
+            row[2] = Hp[3 * i + 2];
+            row[3 + i] = 1.0;
+            row[12] = Ci[1] * l[2] - Ci[2] * l[1];      /* C [l_b x], by columns */
+            row[13] = Ci[2] * l[0] - Ci[0] * l[2];
+            row[14] = Ci[0] * l[1] - Ci[1] * l[0];
+        }
+    }
+    release(b, 8);
+    Py_RETURN_NONE;
+}
+
 /* ------------------------------------------------------------------ module */
 static PyMethodDef methods[] = {
     {"mechanize", mechanize, METH_VARARGS,
@@ -658,6 +754,9 @@ static PyMethodDef methods[] = {
     {"user_frames", user_frames, METH_VARARGS,
      "user_frames(n, stride, lat, lon, C_t_e, C_b_t, v_tb_t, P_compact, out): velocity, "
      "attitude and sigmas of n solution rows in local NED (out: n x 15)"},
+    {"gnss_innovation", gnss_innovation, METH_VARARGS,
+     "gnss_innovation(kind, C_b_t, x_tb_t, meas, lever_b, omega_ib_b, omega_ie_t, dz, H): a "
+     "GNSS position (kind 0) or velocity (kind 1) fix's innovation and H (written in place)"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_navkernels",

@@ -11,6 +11,9 @@ statement (the test oracle of the extension: tests/unit/test_navkernels.py compa
                                           (bias-only model, G Q G^T diagonal: every fix's)
     user_frames(n, stride, lat, lon, C_t_e, C_b_t, v_tb_t, P_compact, out)
                                           solution rows in local NED / Euler / sigmas
+    gnss_innovation(kind, C_b_t, x_tb_t, meas, lever_b, omega_ib_b, omega_ie_t, dz, H)
+                                          a GNSS position (kind 0) or velocity (1) fix's
+                                          innovation and H (measurements/gnss.py)
 
 Every argument is a C-contiguous float64 buffer of the documented size (the extension checks
 format, size and contiguity and raises ValueError otherwise); outputs are written in place.
@@ -226,13 +229,69 @@ def _user_frames_python(n, stride, lat, lon, C_t_e, C_b_t, v_tb_t, P_compact, ou
     out[:, 12:15] = np.sqrt(np.maximum(d, 0.0)) * _DEG
 
 
+# ---------------------------------------------------------------------------- GNSS innovations
+def _gnss_innovation_python(kind, C_b_t, x_tb_t, meas, lever_b, omega_ib_b, omega_ie_t, dz, H):
+    """The innovation dz (3,) and H (3, ncols), H zeroed first, of a GNSS fix (measurements/
+    gnss.py, Eq. 38-42). kind 0, position (x = r_tb_t, ncols >= 9): a = C l_b,
+    dz = meas - (r + a), H_psi = -[a x], H_r = I. kind 1, velocity (x = v_tb_t, ncols >= 15):
+    omega_tb_b = omega_ib_b - C^T omega_ie_t, a = C (omega_tb_b x l_b), b = C l_b,
+    dz = meas - (v + a), H_psi = -[a x] + omega_ie_t b^T - (b . omega_ie_t) I, H_v = I,
+    H_bg = C [l_b x] (the bias-only model's). Python floats: 3-vector algebra in them is
+    several times cheaper than numpy calls on (3,) arrays."""
+    if kind not in (0, 1):
+        raise ValueError("gnss_innovation: kind must be 0 (position) or 1 (velocity)")
+    H = H.reshape(3, -1)
+    if H.shape[1] < (9 if kind == 0 else 15):
+        raise ValueError(f"gnss_innovation: H must be (3, >= {9 if kind == 0 else 15})")
+    C = np.asarray(C_b_t, float).reshape(3, 3).tolist()
+    x, m = np.asarray(x_tb_t, float).tolist(), np.asarray(meas, float).tolist()
+    l = np.asarray(lever_b, float).tolist()
+    H[:] = 0.0
+    if kind == 0:
+        a = _matvec3(C, l)
+        dz[:] = (m[0] - (x[0] + a[0]), m[1] - (x[1] + a[1]), m[2] - (x[2] + a[2]))
+        H[:, :9] = ((0.0, a[2], -a[1], 0.0, 0.0, 0.0, 1.0, 0.0, 0.0),     # [-[a x], 0, I]
+                    (-a[2], 0.0, a[0], 0.0, 0.0, 0.0, 0.0, 1.0, 0.0),
+                    (a[1], -a[0], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0))
+        return
+    w, wie = np.asarray(omega_ib_b, float).tolist(), np.asarray(omega_ie_t, float).tolist()
+    Ct_wie = [C[0][i] * wie[0] + C[1][i] * wie[1] + C[2][i] * wie[2] for i in range(3)]
+    o = [w[0] - Ct_wie[0], w[1] - Ct_wie[1], w[2] - Ct_wie[2]]
+    a = _matvec3(C, [o[1] * l[2] - o[2] * l[1], o[2] * l[0] - o[0] * l[2],
+                     o[0] * l[1] - o[1] * l[0]])           # C (omega_tb_b x l_b)
+    dz[:] = (m[0] - (x[0] + a[0]), m[1] - (x[1] + a[1]), m[2] - (x[2] + a[2]))
+    b = _matvec3(C, l)
+    bw = b[0] * wie[0] + b[1] * wie[1] + b[2] * wie[2]
+    # -[a x] + [b x][omega_ie_t x], and [b x][w x] = w b^T - (b . w) I
+    H_psi = [[wie[i] * b[j] - (bw if i == j else 0.0) for j in range(3)] for i in range(3)]
+    H_psi[0][1] += a[2]
+    H_psi[0][2] -= a[1]
+    H_psi[1][0] -= a[2]
+    H_psi[1][2] += a[0]
+    H_psi[2][0] += a[1]
+    H_psi[2][1] -= a[0]
+    H[:, 0:3] = H_psi
+    H[:, 3:6] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    H[:, 12:15] = [[C[i][1] * l[2] - C[i][2] * l[1], C[i][2] * l[0] - C[i][0] * l[2],
+                    C[i][0] * l[1] - C[i][1] * l[0]] for i in range(3)]     # C [l_b x]
+
+
+def _matvec3(C, x):
+    """C x for C (3 x 3) and x (3,) given as float lists."""
+    return [C[0][0] * x[0] + C[0][1] * x[1] + C[0][2] * x[2],
+            C[1][0] * x[0] + C[1][1] * x[1] + C[1][2] * x[2],
+            C[2][0] * x[0] + C[2][1] * x[1] + C[2][2] * x[2]]
+
+
 # The Python twin of `interval` writes F with error_model.system_matrices, so it lives above
 # this module, in interval_model.py, which registers it here when it is imported (as
 # PYTHON["interval"], and as `interval` itself without the extension): this module imports
 # nothing of the model.
 PYTHON = {"mechanize": _mechanize_python, "discretize": _discretize_python,
-          "user_frames": _user_frames_python}
+          "user_frames": _user_frames_python, "gnss_innovation": _gnss_innovation_python}
 mechanize = EXTENSION.mechanize if EXTENSION is not None else _mechanize_python
 discretize = EXTENSION.discretize if EXTENSION is not None else _discretize_python
 interval = EXTENSION.interval if EXTENSION is not None else None    # interval_model sets it
 user_frames = EXTENSION.user_frames if EXTENSION is not None else _user_frames_python
+# (an extension built before this kernel existed has no gnss_innovation: the twin then)
+gnss_innovation = getattr(EXTENSION, "gnss_innovation", _gnss_innovation_python)

@@ -33,9 +33,10 @@ import numpy as np
 
 import math
 
-from ..error_model import (BG, N_STATES, N_STATES_SF, POS, PSI, SG, VEL, AugmentedState,
+from ..error_model import (BG, N_STATES, N_STATES_SF, SG, AugmentedState,
                            StateLayout, misalignment_jacobian, times_correction)
-from ..frames import as_floats, skew
+from .. import kernels
+from ..frames import skew
 from ..limits import (MAX_ABS_LAT_DEG, MAX_ABS_LON_DEG, MAX_PLAUSIBLE_GNSS_SIGMA,
                       MAX_PLAUSIBLE_GNSS_VELOCITY, MAX_PLAUSIBLE_GNSS_VELOCITY_SIGMA,
                       MAX_PLAUSIBLE_HEIGHT)
@@ -44,7 +45,7 @@ from .base import finite_time, finite_vector, positive_sigma, widened
 from .calibration import (calibrate_position, calibrate_velocity, effective_lever_arm,
                           has_calibration)
 
-_I3 = np.eye(3)
+_ZERO3 = np.zeros(3)          # the position kernel's unused angular rates
 
 
 def antenna_position(state: NavState, lever_arm_b):
@@ -58,27 +59,16 @@ def antenna_velocity(state: NavState, lever_arm_b, omega_ib_b, omega_ie_t):
     return state.v_tb_t + state.C_b_t @ np.cross(omega_tb_b, lever_arm_b)
 
 
-def _rotate(C, x):
-    """C x for C (3 x 3) and x (3,) given as float lists."""
-    return [C[0][0] * x[0] + C[0][1] * x[1] + C[0][2] * x[2],
-            C[1][0] * x[0] + C[1][1] * x[1] + C[1][2] * x[2],
-            C[2][0] * x[0] + C[2][1] * x[1] + C[2][2] * x[2]]
-
-
-def _cross(a, b):
-    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-
-
 def position_innovation(state: NavState, r_ta_t_meas, lever_arm_b, n_states=N_STATES):
-    """(dz (3,), H (3, n_states)) for a measured antenna position in t."""
-    C = as_floats(state.C_b_t)
-    a = _rotate(C, as_floats(lever_arm_b))                 # lever_t = C^ l_b
-    r, m = as_floats(state.r_tb_t), as_floats(r_ta_t_meas)
-    dz = np.array((m[0] - (r[0] + a[0]), m[1] - (r[1] + a[1]), m[2] - (r[2] + a[2])))
-    H = np.zeros((3, n_states))
-    H[:, :9] = ((0.0, a[2], -a[1], 0.0, 0.0, 0.0, 1.0, 0.0, 0.0),     # [-[lever_t x], 0, I]
-                (-a[2], 0.0, a[0], 0.0, 0.0, 0.0, 0.0, 1.0, 0.0),
-                (a[1], -a[0], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0))
+    """(dz (3,), H (3, n_states)) for a measured antenna position in t (kernels.gnss_innovation,
+    kind 0: dz = r~_ta_t - (r^_tb_t + C^ l_b), H = [-[(C^ l_b) x], 0, I, 0...])."""
+    dz, H = np.empty(3), np.empty((3, n_states))
+    try:
+        kernels.gnss_innovation(0, state.C_b_t, state.r_tb_t, r_ta_t_meas, lever_arm_b, _ZERO3,
+                                _ZERO3, dz, H)
+    except (ValueError, BufferError, TypeError):     # not C-contiguous float64 (3,) arrays
+        kernels.PYTHON["gnss_innovation"](0, state.C_b_t, state.r_tb_t, r_ta_t_meas,
+                                          lever_arm_b, _ZERO3, _ZERO3, dz, H)
     return dz, H
 
 
@@ -88,37 +78,22 @@ def velocity_innovation(state: NavState, v_ta_t_meas, lever_arm_b, omega_ib_b, o
     With a layout, H has layout.n_sensor columns (scale-factor and misalignment blocks filled)."""
     if layout is None:
         layout = StateLayout(n_states == N_STATES_SF)
-    C = as_floats(state.C_b_t)
-    l, w, wie = as_floats(lever_arm_b), as_floats(omega_ib_b), as_floats(omega_ie_t)
-    Ct_wie = [C[0][i] * wie[0] + C[1][i] * wie[1] + C[2][i] * wie[2] for i in range(3)]
-    omega_tb_b = [w[0] - Ct_wie[0], w[1] - Ct_wie[1], w[2] - Ct_wie[2]]
-    a = _rotate(C, _cross(omega_tb_b, l))                  # lever_rate_t = C^ (omega_tb_b x l_b)
-    v, m = as_floats(state.v_tb_t), as_floats(v_ta_t_meas)
-    dz = np.array((m[0] - (v[0] + a[0]), m[1] - (v[1] + a[1]), m[2] - (v[2] + a[2])))
-    b = _rotate(C, l)                                      # C^ l_b
-    bw = b[0] * wie[0] + b[1] * wie[1] + b[2] * wie[2]
-    # H_psi = -[a x] + [b x][omega_ie_t x], and [b x][w x] = w b^T - (b . w) I
-    H_psi = [[wie[i] * b[j] - (bw if i == j else 0.0) for j in range(3)] for i in range(3)]
-    H_psi[0][1] += a[2]
-    H_psi[0][2] -= a[1]
-    H_psi[1][0] -= a[2]
-    H_psi[1][2] += a[0]
-    H_psi[2][0] += a[1]
-    H_psi[2][1] -= a[0]
-    H = np.zeros((3, layout.n_sensor))
-    H[:, PSI] = H_psi
-    H[:, VEL] = _I3
+    # dz, H_psi, H_v and the bias-only model's H_bg = C^ [l_b x]: kernels.gnss_innovation,
+    # kind 1 (lever_rate_t = C^ (omega_tb_b x l_b); H_psi = -[a x] + [b x][omega_ie_t x])
+    dz, H = np.empty(3), np.empty((3, layout.n_sensor))
+    try:
+        kernels.gnss_innovation(1, state.C_b_t, state.v_tb_t, v_ta_t_meas, lever_arm_b,
+                                omega_ib_b, omega_ie_t, dz, H)
+    except (ValueError, BufferError, TypeError):     # not C-contiguous float64 (3,) arrays
+        kernels.PYTHON["gnss_innovation"](1, state.C_b_t, state.v_tb_t, v_ta_t_meas,
+                                          lever_arm_b, omega_ib_b, omega_ie_t, dz, H)
     if layout.motion_coupled:
-        C_arr = state.C_b_t
-        CLD = times_correction(C_arr @ skew(lever_arm_b), state.s_g, state.m_g)
+        CLD = times_correction(state.C_b_t @ skew(lever_arm_b), state.s_g, state.m_g)
         H[:, BG] = CLD
         if layout.scale_factors:
             H[:, SG] = CLD * omega_ib_b
         if "m_g" in layout:
             H[:, layout["m_g"]] = CLD @ misalignment_jacobian(omega_ib_b)
-    else:                                                  # H_bg = C^ [l_b x], by columns
-        H[:, BG] = [[C[i][1] * l[2] - C[i][2] * l[1], C[i][2] * l[0] - C[i][0] * l[2],
-                     C[i][0] * l[1] - C[i][1] * l[0]] for i in range(3)]
     return dz, H
 
 

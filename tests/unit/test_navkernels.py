@@ -353,6 +353,60 @@ def test_user_frames_refuses_wrong_buffers(rng, frame):
             KERNELS.user_frames(n, 33, *bad)
 
 
+def _gnss_inputs(rng):
+    return (random_rotation(rng), rng.normal(0.0, 50.0, 3), rng.normal(0.0, 50.0, 3),
+            rng.normal(0.0, 1.0, 3), rng.normal(0.0, 0.5, 3), rng.normal(0.0, 7.3e-5, 3))
+
+
+@needs_kernels
+@pytest.mark.parametrize("kind, ncols", [(0, 9), (0, 18), (1, 15), (1, 18), (1, 21)])
+def test_gnss_innovation_matches_python(rng, kind, ncols):
+    """The same IEEE operations in the same order: the C and the Python innovation and H agree
+    to the bit (what keeps a run's outputs byte-identical with and without the extension), and
+    both agree with the equations written with numpy (measurements/gnss.py's module doc)."""
+    for _ in range(50):
+        C, x, meas, lever, w, wie = _gnss_inputs(rng)
+        out = [(np.full(3, np.nan), np.full((3, ncols), np.nan)) for _ in range(2)]
+        KERNELS.gnss_innovation(kind, C, x, meas, lever, w, wie, *out[0])
+        kernels.PYTHON["gnss_innovation"](kind, C, x, meas, lever, w, wie, *out[1])
+        np.testing.assert_array_equal(out[0][0], out[1][0])
+        np.testing.assert_array_equal(out[0][1], out[1][1])
+        H_expected = np.zeros((3, ncols))
+        if kind == 0:
+            a = C @ lever
+            dz_expected = meas - (x + a)
+            H_expected[:, 0:3], H_expected[:, 6:9] = -frames.skew(a), np.eye(3)
+        else:
+            a = C @ np.cross(w - C.T @ wie, lever)
+            dz_expected = meas - (x + a)
+            H_expected[:, 0:3] = -frames.skew(a) + frames.skew(C @ lever) @ frames.skew(wie)
+            H_expected[:, 3:6], H_expected[:, 12:15] = np.eye(3), C @ frames.skew(lever)
+        np.testing.assert_allclose(out[0][0], dz_expected, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(out[0][1], H_expected, rtol=0, atol=1e-12)
+
+
+@needs_kernels
+def test_gnss_innovation_refuses_wrong_buffers(rng):
+    C, x, meas, lever, w, wie = _gnss_inputs(rng)
+    args = [C, x, meas, lever, w, wie, np.empty(3), np.empty((3, 15))]
+    KERNELS.gnss_innovation(1, *args)
+    for kind, H in ((1, np.empty((3, 14))), (0, np.empty((3, 8))), (0, np.empty(28)),
+                    (2, np.empty((3, 15)))):
+        with pytest.raises(ValueError):
+            KERNELS.gnss_innovation(kind, *args[:7], H)
+    for k, wrong in ((0, np.eye(4)), (6, np.empty(4)), (3, np.zeros(3, dtype=np.int64))):
+        bad = list(args)
+        bad[k] = wrong
+        with pytest.raises(ValueError):
+            KERNELS.gnss_innovation(1, *bad)
+    with pytest.raises((ValueError, BufferError)):  # an output must be C-contiguous
+        KERNELS.gnss_innovation(1, *args[:7], np.empty((15, 3)).T)
+    readonly = np.empty(3)
+    readonly.flags.writeable = False
+    with pytest.raises((ValueError, BufferError)):
+        KERNELS.gnss_innovation(1, *args[:6], readonly, args[7])
+
+
 def test_disabled_means_python(monkeypatch):
     """INS_GNSS_NO_COMPILED=1 turns the extension off."""
     monkeypatch.setattr(compiled, "DISABLED", True)
@@ -402,7 +456,7 @@ def test_kernels_are_built_where_a_compiler_exists():
 
 SANITIZED_TESTS = ("test_mechanize_matches_python or test_mechanize_refuses or "
                    "test_discretize or test_interval or test_user_frames_match or "
-                   "test_user_frames_refuses")
+                   "test_user_frames_refuses or test_gnss_innovation")
 
 
 @pytest.mark.slow
