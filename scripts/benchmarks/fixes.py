@@ -19,6 +19,20 @@ Seeded simulated logs, cached beside speed.py's (--cache-dir):
          10 Hz (every 20th sample; the 10 Hz benchmark case): IMU samples per second of CPU time of the loop (time.process_time).
          streaming 20 Hz: the same with the 20 Hz fixes, over the log's first STREAM_20HZ_SAMPLES
          samples (15 s: a version that re-runs from old checkpoints takes minutes over them).
+* targets (--targets, instead of the cases above): the speed contract's ratios, each measured
+         in one run with its two sides interleaved (the default [gnss] correlation model, 18
+         states, as `Navigator(...).layout.n` says for a default config):
+         - filterpy's bare KalmanFilter.predict() + update() (as filterpy ships it, its own
+           np.linalg.inv) for the run's state size and a 6-row (position + velocity) and a
+           3-row (position only) fix, µs of CPU time a pair, in the same interpreter as
+         - the engine's whole cost per extra fix: the 20 Hz run minus the 1 Hz run on the same
+           200 Hz IMU, divided by the extra fixes (cli.main in one interpreter, CPU time by
+           time.process_time, the two runs alternated --repeat times; medians), and the ratio
+           of the two (target <= 3);
+         - `ins-gnss run` end to end of the 20 Hz against the 1 Hz file, each a fresh process,
+           alternated, the median of the pair ratios (wall and CPU; target <= 1.5);
+         - `ins-gnss run` on a 10 s log against `python -c "import filterpy.kalman"`, each a
+           fresh process, alternated, the median of the pair ratios (target <= 1.3).
 * pieces (--pieces, instead of the cases above): where an extra fix's time goes. The 1 Hz and
          the 20 Hz runs of the rates log, in one interpreter, each engine function of PIECES
          wrapped in a timer; per piece the time (inclusive of the pieces it calls) of the 20 Hz
@@ -29,14 +43,18 @@ Each case runs in a fresh subprocess; best of --repeat. No assertions: it prints
 
     python scripts/benchmarks/fixes.py [--repeat 3] [--json] [--baseline ROOT]
     python scripts/benchmarks/fixes.py --pieces [--json] [--package-root ROOT]
+    python scripts/benchmarks/fixes.py --targets [--repeat 5] [--json] [--package-root ROOT]
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import statistics
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
@@ -56,7 +74,8 @@ def generate(root: Path) -> dict:
     folders = {}
     for name, kwargs in (("rates", dict(profile="car", duration=600.0, gnss_rate=20.0, seed=21)),
                          ("aircraft", dict(profile="aircraft", duration=900.0, gnss_rate=5.0,
-                                           seed=22))):
+                                           seed=22)),
+                         ("short", dict(profile="car", duration=10.0, gnss_rate=1.0, seed=23))):
         folder = root / f"fixes_{name}_v{CACHE_VERSION}"
         folders[name] = folder
         if (folder / "done").exists():
@@ -246,6 +265,137 @@ def filterpy_floor(env):
     return tuple(float(v) for v in p.stdout.split())
 
 
+# ------------------------------------------------------------------------------ --targets
+TARGETS_RUN = r"""
+import json, statistics, sys, time
+import numpy as np
+from filterpy.kalman import KalmanFilter
+from ins_gnss import cli
+from ins_gnss.config import load_config
+from ins_gnss.initial_state import InitialState
+from ins_gnss.navigator import Navigator
+folder, config, repeat = sys.argv[1], sys.argv[2], int(sys.argv[3])
+ones = np.ones(3)
+n = Navigator(load_config(config), InitialState(0.0, 35.0, 139.0, 40.0, np.zeros(3), np.zeros(3),
+                                                ones, 0.1 * ones, 0.01 * ones)).layout.n
+rng = np.random.default_rng(0)
+A = rng.normal(size=(n, n)); P0 = A @ A.T + np.eye(n)
+F, Q = np.eye(n) + 0.01 * rng.normal(size=(n, n)), 1e-4 * np.eye(n)
+def bare(m, count=2000):
+    # filterpy as it ships: predict(F, Q) then update(z, R, H) of an m-row fix
+    kf = KalmanFilter(dim_x=n, dim_z=m)
+    H, R, z = rng.normal(size=(m, n)), np.eye(m), rng.normal(size=(m, 1))
+    best = float("inf")
+    for _ in range(5):
+        c = time.process_time()
+        for _ in range(count):
+            kf.x = np.zeros((n, 1)); kf.P = P0
+            kf.predict(F=F, Q=Q)
+            kf.update(z, R=R, H=H)
+        best = min(best, (time.process_time() - c) / count)
+    return 1e6 * best
+def run(rate):
+    c = time.process_time()
+    code = cli.main(["run", folder + "/imu.csv", folder + f"/gnss_{rate}hz.csv", "-c", config,
+                     "-o", f"sol_{rate}.csv", "-q"])
+    if code:
+        raise SystemExit(f"ins-gnss run exited {code}")
+    return time.process_time() - c
+run(1)                                             # warm: imports, caches
+out = {"n": n, "t1": [], "t20": [], "bare6": [], "bare3": []}
+for _ in range(repeat):
+    out["bare6"].append(bare(6)); out["bare3"].append(bare(3))
+    out["t1"].append(run(1)); out["t20"].append(run(20))
+print(json.dumps(out))
+"""
+
+
+def _timed_process(argv, env, cwd) -> tuple[float, float]:
+    """(wall s, CPU s: user + system of the child) of one fresh process."""
+    before = os.times()
+    t = time.perf_counter()
+    p = subprocess.run(argv, env=env, capture_output=True, text=True, cwd=cwd)
+    wall = time.perf_counter() - t
+    after = os.times()
+    if p.returncode:
+        raise RuntimeError(p.stderr[-800:])
+    return wall, (after.children_user - before.children_user
+                  + after.children_system - before.children_system)
+
+
+def _paired(a_argv, b_argv, env, cwd, repeat) -> dict:
+    """A and B alternated `repeat` times (after one warm-up pair): per pair the ratio A / B of
+    wall and of CPU time; medians of the times and of the ratios."""
+    _timed_process(a_argv, env, cwd), _timed_process(b_argv, env, cwd)
+    rows = []
+    for _ in range(repeat):
+        rows.append(_timed_process(a_argv, env, cwd) + _timed_process(b_argv, env, cwd))
+    med = lambda values: statistics.median(values)
+    return {"a_wall": med([r[0] for r in rows]), "a_cpu": med([r[1] for r in rows]),
+            "b_wall": med([r[2] for r in rows]), "b_cpu": med([r[3] for r in rows]),
+            "ratio_wall": med([r[0] / r[2] for r in rows]),
+            "ratio_cpu": med([r[1] / r[3] for r in rows]), "pairs": len(rows)}
+
+
+def _ins_gnss_run(folder, gnss, config, output) -> list:
+    """argv of `ins-gnss run` (the console script's entry point) in a fresh interpreter."""
+    return [sys.executable, "-c", "import sys; from ins_gnss.cli import console_main; "
+            "sys.exit(console_main())", "run", str(folder / "imu.csv"), str(folder / gnss),
+            "-c", str(config), "-o", str(output), "-q"]
+
+
+def measure_targets(folders, env, repeat) -> dict:
+    """The --targets figures (module doc)."""
+    rates, short = folders["rates"], folders["short"]
+    config = default_gnss_config(rates)
+    fixes = {rate: sum(1 for _ in open(rates / f"gnss_{rate}hz.csv")) - 1 for rate in (1, 20)}
+    extra = fixes[20] - fixes[1]
+    with tempfile.TemporaryDirectory() as tmp:
+        p = subprocess.run([sys.executable, "-c", TARGETS_RUN, str(rates), str(config),
+                            str(repeat)], env=env, capture_output=True, text=True, cwd=tmp)
+        if p.returncode:
+            raise RuntimeError(p.stderr[-800:])
+        inproc = json.loads(p.stdout.strip().splitlines()[-1])
+        per_fix = [1e6 * (b - a) / extra for a, b in zip(inproc["t1"], inproc["t20"])]
+        e2e = _paired(_ins_gnss_run(rates, "gnss_20hz.csv", config, Path(tmp) / "a.csv"),
+                      _ins_gnss_run(rates, "gnss_1hz.csv", config, Path(tmp) / "b.csv"),
+                      env, tmp, repeat)
+        startup = _paired(_ins_gnss_run(short, "gnss.csv", default_gnss_config(short),
+                                        Path(tmp) / "c.csv"),
+                          [sys.executable, "-c", "import filterpy.kalman"], env, tmp,
+                          max(repeat, 5))
+    bare6, bare3 = statistics.median(inproc["bare6"]), statistics.median(inproc["bare3"])
+    fix = statistics.median(per_fix)
+    return {"states": inproc["n"], "fixes": fixes, "filterpy_bare_us": {"6": bare6, "3": bare3},
+            "per_extra_fix_us": fix, "per_extra_fix_all_us": per_fix,
+            "per_fix_over_filterpy": fix / bare6,
+            "in_process_cpu_s": {"1 Hz": statistics.median(inproc["t1"]),
+                                 "20 Hz": statistics.median(inproc["t20"])},
+            "e2e_20hz_over_1hz": e2e, "run_10s_over_filterpy_import": startup}
+
+
+def print_targets(t):
+    n = t["states"]
+    print(f"filterpy KalmanFilter alone, {n} states, predict() + update() (CPU, median of the "
+          f"runs' best of 5 x 2000): {t['filterpy_bare_us']['6']:.0f} us with a 6-row fix "
+          f"(position + velocity), {t['filterpy_bare_us']['3']:.0f} us with a 3-row one")
+    print(f"engine, whole cost per extra fix (10 min 200 Hz log, 20 Hz minus 1 Hz fixes, "
+          f"{t['fixes'][20] - t['fixes'][1]} extra, {n} states, CPU, median of "
+          f"{len(t['per_extra_fix_all_us'])}): {t['per_extra_fix_us']:.0f} us "
+          f"(1 Hz {t['in_process_cpu_s']['1 Hz']:.2f} s, 20 Hz "
+          f"{t['in_process_cpu_s']['20 Hz']:.2f} s in one interpreter)")
+    print(f"  ratio to filterpy's bare predict + update (6 rows): "
+          f"{t['per_fix_over_filterpy']:.2f} (target <= 3)")
+    e = t["e2e_20hz_over_1hz"]
+    print(f"`ins-gnss run` end to end, 20 Hz / 1 Hz fixes (median of {e['pairs']} alternated "
+          f"pairs): wall {e['ratio_wall']:.2f}, CPU {e['ratio_cpu']:.2f} (target <= 1.5; "
+          f"{e['a_wall']:.2f} s / {e['b_wall']:.2f} s wall)")
+    s = t["run_10s_over_filterpy_import"]
+    print(f"`ins-gnss run` on a 10 s log / `python -c \"import filterpy.kalman\"` (median of "
+          f"{s['pairs']} alternated pairs): wall {s['ratio_wall']:.2f}, CPU "
+          f"{s['ratio_cpu']:.2f} (target <= 1.3; {s['a_wall']:.2f} s / {s['b_wall']:.2f} s wall)")
+
+
 def vibration_config(folder: Path) -> Path:
     """The log's config with [imu] gyro_arw_per_vibration = VIBRATION_K, written beside it."""
     text = (folder / "config.toml").read_text()
@@ -296,12 +446,15 @@ def measure(folders, envs, repeat) -> dict:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--repeat", type=int)
     parser.add_argument("--cache-dir")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--package-root", default=str(REPO))
     parser.add_argument("--pieces", action="store_true",
                         help="where an extra fix's time goes, piece by piece (only that)")
+    parser.add_argument("--targets", action="store_true",
+                        help="the speed contract's ratios, each in one interleaved run (only "
+                             "that; --repeat alternations, 5 by default here)")
     parser.add_argument("--baseline", metavar="ROOT",
                         help="also measure the ins_gnss package in ROOT (e.g. the previous "
                              "version, its kernels built in place), interleaved, with ratios")
@@ -310,6 +463,14 @@ def main(argv=None) -> int:
     root.mkdir(parents=True, exist_ok=True)
     folders = generate(root)
     envs = {"this": _env_for(args.package_root)}
+    if args.targets:
+        targets = measure_targets(folders, envs["this"], args.repeat or 5)
+        if args.json:
+            print(json.dumps({"machine": machine(envs["this"]), "targets": targets}, indent=1))
+        else:
+            print_targets(targets)
+        return 0
+    args.repeat = args.repeat or 3
     if args.pieces:
         pieces = measure_pieces(folders["rates"], envs["this"])
         if args.json:
