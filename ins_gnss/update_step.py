@@ -11,7 +11,6 @@ import math
 import numpy as np
 
 from . import error_model as em
-from .engine_state import Checkpoint
 from .events import UpdateEvent, WidenEvent
 from .filter import solve
 from .gating import ACCEPT, RECOVER, REJECT, huber_limit
@@ -24,6 +23,16 @@ from .reanchor import (COURSE_SPEED, COURSE_YAW_STD, HOLD_YAW_STD, REANCHOR,
 _TIME_EPS = 1e-9               # s: times closer than this are the same epoch
 RUN_LESSON = 4.0               # the most one re-anchored run may move a noise scale by
 _GNSS_KINDS = ("gnss_position", "gnss_velocity")
+
+
+def _all_finite(*arrays) -> bool:
+    """Every value of every array finite: a sum is finite only if all its terms are (a NaN or
+    an infinity carries through it), so one sum per array decides, and only a sum that
+    overflowed from finite values needs the element-wise test."""
+    for a in arrays:
+        if not math.isfinite(a.sum()) and not np.isfinite(a).all():
+            return False
+    return True
 
 
 class UpdateStep:
@@ -48,19 +57,25 @@ class UpdateStep:
     def _update_safely(self, measurements):
         """_update, or where it fails numerically (a singular innovation covariance, a
         non-finite state or P after it) the state, P, the gate's memory and the logs as they
-        were before it (the engine state restored from a copy taken before it, as a
-        checkpoint is), each measurement recorded as refused (nis nan) and the reason kept in
+        were before it (the engine fields _update changes restored from copies taken before
+        it: the filter, the gate, the nominal state, the recoveries, aux_time; the logs cut
+        back to their marks), each measurement recorded as refused (nis nan) and the reason kept in
         `numerical_refusals` (time, kind, reason): the run goes on without them."""
-        saved = Checkpoint.of(self._engine)
+        engine = self._engine
+        # what _update changes (the rest of the engine state it only reads): about half the
+        # cost of a whole checkpoint (Checkpoint.of copies every field)
+        saved = (engine.filter.copy(), engine.gate.copy(), engine.nominal, engine.recoveries,
+                 engine.aux_time, engine.marks())
         try:
             self._update(measurements)
-            s = self._engine.nominal
-            if not (np.isfinite(self._engine.filter.P).all() and np.isfinite(s.C_b_t).all()
-                    and np.isfinite(s.v_tb_t).all() and np.isfinite(s.r_tb_t).all()):
+            s = engine.nominal
+            if not _all_finite(engine.filter.P, s.C_b_t, s.v_tb_t, s.r_tb_t):
                 raise np.linalg.LinAlgError("the update gave a non-finite state or covariance")
         except np.linalg.LinAlgError as error:
-            self._engine = saved.restored()
-            t = self._engine.nominal.time
+            (engine.filter, engine.gate, engine.nominal, engine.recoveries, engine.aux_time,
+             marks) = saved
+            engine.truncate(marks)
+            t = engine.nominal.time
             for m in measurements:
                 size = getattr(m, "size", 3)
                 self._engine.updates.append(t, getattr(m, "index", -1), math.nan, size,
