@@ -4,6 +4,7 @@ solution columns and time shift they bring, the API against `ins-gnss run`, a Mo
 and the rtklib drive's clock offset. The figures are docs/validation.md's
 (scripts/calibration_figures.py prints them)."""
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -185,7 +186,7 @@ def test_calibration_states_nees_monte_carlo():
 def test_rtklib_drive_finds_its_clock_offset():
     """rtklibexplorer_drive with its config but [imu] time_offset = 0 and time_offset_std =
     0.1 s instead of the fitted -0.08 s: the estimate ends within 10 ms of it."""
-    folder = protocols.Path(__file__).resolve().parents[2] / "data" / "real" / "rtklibexplorer_drive"
+    folder = Path(__file__).resolve().parents[2] / "data" / "real" / "rtklibexplorer_drive"
     config = load_config(folder / "config.toml").with_values(
         {"imu": {"time_offset": 0.0, "time_offset_std": 0.1}})
     solution, _ = protocols.solve(folder, config=config)
