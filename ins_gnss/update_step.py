@@ -169,7 +169,7 @@ class UpdateStep:
                 o[8] = math.sqrt(huber_limit(dz.size) / nis)     # Huber: R / weight
             self._engine.updates.append(t, getattr(m, "index", -1), nis, dz.size, dz,
                                         decision != REJECT, decision == RECOVER, scale, m.kind,
-                                        scales.alpha, o[8], np.diagonal(S))
+                                        scales.alpha, o[8], S.diagonal())
             if decision == RECOVER and verdict != REANCHOR:
                 P = m.widen(P, dz, layout)
                 self._engine.recoveries += 1
