@@ -37,9 +37,11 @@ class Case:
     truth: dict
 
 
-def car_case(seed=1, duration=400.0) -> Case:
-    """The turning MEMS car (CAR) over `duration` s with the true lever arm LEVER_ARM_B."""
-    result = simulate.simulate(duration=duration, seed=seed, lever_arm_b=LEVER_ARM_B, **CAR)
+def car_case(seed=1, duration=400.0, imu_errors="mems") -> Case:
+    """The turning car (CAR; its IMU `imu_errors`, a preset name) over `duration` s with the
+    true lever arm LEVER_ARM_B."""
+    result = simulate.simulate(duration=duration, seed=seed, lever_arm_b=LEVER_ARM_B,
+                               **dict(CAR, imu_errors=imu_errors))
     return Case(result, truth_table(result))
 
 

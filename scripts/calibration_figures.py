@@ -51,6 +51,14 @@ def car_figures():
           f"{rms(clock) / rms(right):.2f})")
     print(f"smoothed: right {100 * rms(right_s):.2f} cm; lever arm ratio "
           f"{rms(lever_s) / rms(right_s):.2f}; clock ratio {rms(clock_s) / rms(right_s):.2f}")
+    for imu in ("tactical", "perfect"):          # the same car, another IMU: the lever arm
+        case = cp.car_case(seed=1, duration=400.0, imu_errors=imu)      # from the truth
+        sol = cp.run(case, lever_arm_std=0.5)
+        free, exact = cp.horizontal_rms(sol, case), cp.horizontal_rms(cp.run(case), case)
+        e = np.array([cp.final(sol, f"lever_arm_{a}") for a in "xyz"]) - cp.LEVER_ARM_B
+        print(f"{imu} IMU, lever arm from the truth: error x {1000 * e[0]:+.1f} y "
+              f"{1000 * e[1]:+.1f} z {1000 * e[2]:+.1f} mm; horizontal RMS {100 * free:.2f} vs "
+              f"{100 * exact:.2f} cm exact (ratio {free / exact:.2f})")
 
 
 def nees_figures(seeds=range(11, 19), lever_std=0.1, clock_std=0.02, duration=300.0):

@@ -68,9 +68,9 @@ def test_time_offset_run_as_accurate_as_the_right_clock(car, right, late_clock):
 
 
 @pytest.mark.xfail(strict=True, reason="measured 1.84 (after 60 s; 1.35 after 200 s): the "
-                   "estimate settles 1.8 cm short in x, also when started at the truth "
-                   "(a centimetre-level effect the filter does not model, which a free lever "
-                   "arm absorbs: docs/validation.md)")
+                   "estimate's own 0.9 cm sigma (a perfect IMU gives 1.47) and an IMU error "
+                   "it absorbs (1.8 cm in x, also when started at the truth): "
+                   "docs/validation.md's known limit")
 def test_lever_arm_run_as_accurate_as_the_right_lever_arm(car, right, from_zero):
     """The lever arm from zero: horizontal RMS within 1.1x of the run given the right one."""
     ratio = cp.horizontal_rms(from_zero, car) / cp.horizontal_rms(right, car)
