@@ -26,11 +26,10 @@ _GNSS_KINDS = ("gnss_position", "gnss_velocity")
 
 
 def _all_finite(*arrays) -> bool:
-    """Every value of every array finite: a sum is finite only if all its terms are (a NaN or
-    an infinity carries through it), so one sum per array decides, and only a sum that
-    overflowed from finite values needs the element-wise test."""
+    """Every value of every array finite (no sum-based shortcut: a sum that overflows or meets
+    inf - inf warns, where np.isfinite stays silent)."""
     for a in arrays:
-        if not math.isfinite(a.sum()) and not np.isfinite(a).all():
+        if not np.isfinite(a).all():
             return False
     return True
 

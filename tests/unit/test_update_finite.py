@@ -1,5 +1,7 @@
 """update_step._all_finite, the check after every update that the state and P stayed finite
 (a failing one rolls the update back: tests/integration/test_streaming.py)."""
+import warnings
+
 import numpy as np
 
 from ins_gnss.update_step import _all_finite
@@ -14,8 +16,9 @@ def test_all_finite_is_numpys_elementwise_test():
             Q = P.copy()
             Q.flat[k] = bad
             assert not _all_finite(r, Q) and not np.isfinite(Q).all()
-    # finite values whose sum overflows: still finite, by the element-wise test
+    # finite values whose sum would overflow are finite, and the test warns of nothing
     huge = np.full(4, 1e308)
-    assert not np.isfinite(huge.sum()) and _all_finite(huge, r)
-    cancel = np.array([np.inf, -np.inf, 1.0])                 # a sum of nan
-    assert not _all_finite(cancel)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert _all_finite(huge, r)
+        assert not _all_finite(np.array([np.inf, -np.inf, 1.0]))
