@@ -190,9 +190,12 @@ _PLAUSIBLE_MAX = {
     "gyro_arw_per_vibration": (100.0, "deg/sqrt(h) per deg/s"),
     "sigma_horizontal": (1.0e5, "m"), "sigma_vertical": (1.0e5, "m"),
     "sigma_velocity": (1000.0, "m/s"),
-    "time_offset_std": (10.0, "s"), "bias_std": (1.0e4, "m"), "sigma": (1.0e4, "m or uT"),
+    "bias_std": (1.0e4, "m"), "sigma": (1.0e4, "m or uT"),
 }
 MAX_SIGMA_SCALE = 1000.0         # [gnss] sigma_scale: beyond this a unit slip, not a receiver
+MAX_TIME_OFFSET_STD = 0.5        # s: [imu] time_offset_std (r(t - tau) ~ r - v tau holds to
+                                 # a tau^2 / 2 of 0.1 m at 0.5 s and 0.8 m/s^2)
+MAX_HARD_IRON = 1000.0           # uT: [magnetometer] hard_iron (sensor_files.MAX_FIELD)
 _POSITIVE = {"quality_position_std", "max_gap", "gate_probability", "bias_corr_time", "sigma_horizontal", "sigma_vertical", "sigma_velocity",
              "sigma_scale", "covariance_interval", "nhc_std", "odometer_std", "sigma", "bias_std",
              "bias_corr_time"}
@@ -499,6 +502,9 @@ def _validate(section: str, key: str, value, where: str):
         vec = np.array([_number(v, where) for v in value])
         if key.endswith("_std") and np.any(vec <= 0):
             raise InputError(f"{where}: standard deviations must be > 0, got {value!r}")
+        if key == "hard_iron" and np.max(np.abs(vec)) > MAX_HARD_IRON:
+            raise InputError(f"{where}: a hard-iron offset within {MAX_HARD_IRON:g} uT (the "
+                             f"readings are bounded there: nT / 1000?), got {value!r}")
         if key == "baseline" and np.hypot(vec[0], vec[1]) < 0.05:
             raise InputError(f"{where}: a baseline with at least 0.05 m across the body's x-y "
                              f"plane (m, body FRD), got {value!r}")
@@ -512,6 +518,10 @@ def _validate(section: str, key: str, value, where: str):
     number = _number(value, where)
     if key == "correlated_fraction" and not 0.0 <= number <= 1.0:
         raise InputError(f"{where}: a share of the variance in [0, 1], got {value!r}")
+    if key == "time_offset_std" and number > MAX_TIME_OFFSET_STD:
+        raise InputError(f"{where}: a clock-offset prior within {MAX_TIME_OFFSET_STD:g} s (the "
+                         f"state's model is first order in the offset: measure a larger one "
+                         f"with ins-gnss diagnose and give it as time_offset), got {value!r}")
     if key == "time_offset" and abs(number) > 10.0:
         raise InputError(f"{where}: an IMU clock offset in s within [-10, 10], got {value!r}")
     if key == "velocity_latency" and abs(number) > 1.0:

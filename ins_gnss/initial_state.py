@@ -37,6 +37,11 @@ class InitialState:
         Initial estimates, rad/s and m/s^2 (default 0).
     gyro_bias_std, accel_bias_std : ndarray (3,) or None, optional
         Their 1-sigma; None takes the [imu] turn-on and instability figures.
+    from_antenna_fix : bool, optional
+        True when the position is a GNSS fix minus C_b_t l (the antenna's, moved to the IMU
+        with the configured lever arm: initialization.find_start), so that its error carries
+        the lever arm's (a lever-arm state's prior is coupled to it); False (default) for an
+        IMU position known by itself (surveyed).
 
     Returns
     -------
@@ -56,6 +61,7 @@ class InitialState:
     accel_bias: np.ndarray = field(default_factory=lambda: np.zeros(3))    # m/s^2
     gyro_bias_std: np.ndarray | None = None     # rad/s; None -> [imu] turn-on + instability
     accel_bias_std: np.ndarray | None = None    # m/s^2; None -> [imu] turn-on + instability
+    from_antenna_fix: bool = False              # position = fix - C_b_t l (see above)
 
 
 def initial_nominal_state(initial: InitialState, frame, layout: em.StateLayout):
@@ -91,8 +97,9 @@ def initial_covariance(initial: InitialState, layout: em.StateLayout, noise, C_n
     Jacobian, velocity and position sigmas (NED) rotated to t; the bias variances turn-on plus
     in-run from `noise` (config's [imu] section) unless initial gives their sigmas; the scale
     factors' and the misalignment and augmented blocks' priors; with a lever-arm state
-    (measurements/calibration.py) the initial position's error coupled to it: the start is a
-    fix minus C_b_t l^, so P_rr += C P_ll C^T and P_rl = -C P_ll (with_initial_lever_arm).
+    (measurements/calibration.py) and a start from an antenna fix (initial.from_antenna_fix)
+    the initial position's error coupled to it: the start is a fix minus C_b_t l^, so
+    P_rr += C P_ll C^T and P_rl = -C P_ll (with_initial_lever_arm).
 
     Parameters
     ----------
@@ -124,5 +131,7 @@ def initial_covariance(initial: InitialState, layout: em.StateLayout, noise, C_n
         P0[em.SA, em.SA] = np.eye(3) * noise.accel_scale_factor_std ** 2
         P0[em.SG, em.SG] = np.eye(3) * noise.gyro_scale_factor_std ** 2
     P0 = layout.initial_covariance_augmented(P0)
+    if not initial.from_antenna_fix:
+        return P0
     C_b_t = C_n_t @ frames.euler_to_dcm(*initial.attitude)
     return with_initial_lever_arm(P0, layout, C_b_t)

@@ -217,7 +217,7 @@ def find_start(config: Config, imu: ImuData, gnss: GnssData, complete=True,
         velocity_n=np.asarray(velocity_n, float), attitude=np.array([roll, pitch, yaw]),
         position_std=np.asarray(position_std, float), velocity_std=np.asarray(velocity_std, float),
         attitude_std=np.sqrt(att_var), gyro_bias=b_g, accel_bias=b_a,
-        gyro_bias_std=sigma_bg, accel_bias_std=sigma_ba)
+        gyro_bias_std=sigma_bg, accel_bias_std=sigma_ba, from_antenna_fix=True)
     j = int(np.searchsorted(imu.time, t_start, side="right"))  # time[j-1] <= t_start < time[j]
     return Start(initial, j, float(imu.time[j - 1]), frame, next_fix=k0 + 1, alignment=found)
 

@@ -54,26 +54,39 @@ class UpdateStep:
                                        self._engine.gate.hold_for_reanchor)
 
     def _update_safely(self, measurements):
-        """_update, or where it fails numerically (a singular innovation covariance, a
-        non-finite state or P after it) the state, P, the gate's memory and the logs as they
-        were before it (the engine fields _update changes restored from copies taken before
+        """_update, or where it fails (numerically: a singular innovation covariance, a
+        non-finite state or P after it; or a measurement's innovation raises) the state, P, the
+        gate's memory and the logs as they were before it (the engine fields _update changes restored from copies taken before
         it: the filter, the gate, the nominal state, the recoveries, aux_time; the logs cut
         back to their marks), each measurement recorded as refused (nis nan) and the reason kept in
-        `numerical_refusals` (time, kind, reason): the run goes on without them."""
+        `numerical_refusals` (time, kind, reason): the run goes on without them. When an
+        innovation raised, the epoch's measurements are applied one at a time, so that only
+        the one that raised is refused."""
         engine = self._engine
         # what _update changes (the rest of the engine state it only reads): about half the
         # cost of a whole checkpoint (Checkpoint.of copies every field)
         saved = (engine.filter.copy(), engine.gate.copy(), engine.nominal, engine.recoveries,
                  engine.aux_time, engine.marks())
         try:
-            self._update(measurements)
+            tracked = self._update(measurements)
             s = engine.nominal
             if not _all_finite(engine.filter.P, s.C_b_t, s.v_tb_t, s.r_tb_t):
                 raise np.linalg.LinAlgError("the update gave a non-finite state or covariance")
-        except np.linalg.LinAlgError as error:
+            for fix in tracked or ():
+                fix.v_ins_post = s.v_tb_t          # the nominal velocity after the update
+        except Exception as error:          # noqa: BLE001 - a measurement's own failure too
             (engine.filter, engine.gate, engine.nominal, engine.recoveries, engine.aux_time,
              marks) = saved
             engine.truncate(marks)
+            if not isinstance(error, np.linalg.LinAlgError):
+                # a measurement whose innovation raised (a user's kind, a barometer pushed to a
+                # Navigator without its bias state): the epoch's others are applied one by one,
+                # so only the failing one is refused, with its error as the reason
+                error = f"{type(error).__name__}: {error}"
+                if len(measurements) > 1:
+                    for m in measurements:
+                        self._update_safely([m])
+                    return
             t = engine.nominal.time
             for m in measurements:
                 size = getattr(m, "size", 3)
@@ -201,13 +214,15 @@ class UpdateStep:
         dx = self._engine.filter.update(dz, H, R)
         self._engine.nominal = state.corrected(dx, layout)
         self._engine.aux_time = t
-        if position is not None and position.v_ins is not None:
-            position.v_ins_post = self._engine.nominal.v_tb_t
-        velocity = gate.track.last_velocity
-        if velocity is not None and velocity.time == t:     # made by this epoch
-            velocity.v_ins_post = self._engine.nominal.v_tb_t
         if self._epoch_log is not None:
             self._log_event(t, UpdateEvent(t, P_prior, self._engine.filter.P.copy(), dx, dz, H, R))
+        # the fix track's post-update velocities are set once the update is known finite
+        # (_update_safely): its rollback copy shares these fixes
+        velocity = gate.track.last_velocity
+        return [f for f in (position if position is not None and position.v_ins is not None
+                            else None,
+                            velocity if velocity is not None and velocity.time == t else None)
+                if f is not None]
 
     def _follow_track(self, outcomes, state):
         """Add this epoch's GNSS fix to the fixes' own track (reanchor.FixTrack): the position

@@ -49,8 +49,7 @@ def pressure_altitude(pressure_pa):
 
 
 def barometer_state(bias_std, bias_corr_time) -> AugmentedState:
-    """The BARO_BIAS block: 1 component, 1-sigma bias_std (m), correlation time (s; inf: a
-    random constant)."""
+    """The BARO_BIAS block: 1 component, 1-sigma bias_std (m), correlation time (s)."""
     return AugmentedState(BARO_BIAS, 1, sigma=float(bias_std), tau=float(bias_corr_time))
 
 

@@ -64,8 +64,9 @@ class DualAntennaHeading:
             positive_sigma("DualAntennaHeading", "sigma_pitch", self.sigma_pitch, 1)
 
     def fingerprint(self):
-        return (self.kind, float(self.time), float(self.heading),
-                None if self.pitch is None else float(self.pitch))
+        return (self.kind, float(self.time), float(self.heading), float(self.sigma_heading),
+                np.asarray(self.baseline_b, float).tobytes(),
+                None if self.pitch is None else (float(self.pitch), float(self.sigma_pitch)))
 
     def innovation(self, state, imu):
         lat, lon, _ = imu.frame.to_geodetic(state.r_tb_t)

@@ -61,7 +61,8 @@ class MagneticHeading:
             raise ValueError("MagneticHeading: the model's field has no horizontal part here")
 
     def fingerprint(self):
-        return (self.kind, float(self.time), np.asarray(self.mag_b, float).tobytes())
+        return (self.kind, float(self.time), np.asarray(self.mag_b, float).tobytes(),
+                float(self.sigma), np.asarray(self.field_n, float).tobytes())
 
     def disturbed(self, roll, pitch) -> bool:
         """Whether the reading's magnitude or dip (with the given tilt) is off the model's."""

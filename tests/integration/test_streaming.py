@@ -659,3 +659,37 @@ def test_a_numerical_failure_in_an_update_is_refused_and_the_run_goes_on(case):
     # P: the refused measurement's epoch still ended a covariance interval there (a finer
     # discretization by 1e-6 relative); a half-applied update would move it by orders more
     np.testing.assert_allclose(nav.covariance, nav_clean.covariance, rtol=1e-4, atol=1e-15)
+
+
+def test_a_measurement_whose_innovation_raises_is_refused_alone(case):
+    """A barometer reading pushed to a Navigator without the barometer's bias state, at the
+    time of a GNSS fix: its innovation raises a ValueError inside the update. Only it is
+    refused (the reason kept), the fix of the same epoch is applied, and the run ends as the
+    run without it. Before, the error escaped a later push_imu and the fix was lost."""
+    from ins_gnss.measurements.barometer import BarometerHeight
+    imu, gnss, config, batch, _ = case
+    nav_clean, clean, _ = stream(imu, gnss, config, late=0.0)
+    start = find_start(config, imu, gnss)
+    nav = Navigator(config, start.initial, frame=start.frame,
+                    previous_imu_time=start.previous_imu_time, record=True)
+    fixes = list(observations(config, gnss, range(start.next_fix, len(gnss))))
+    t_bad = fixes[20].time
+    k, pushed = 0, False
+    for i in range(start.first_imu, len(imu)):
+        t = imu.time[i]
+        while k < len(fixes) and fixes[k].time <= t + 1e-12:
+            nav.push_gnss(fixes[k])
+            k += 1
+        if not pushed and t >= t_bad:
+            nav.push_measurement(BarometerHeight(t_bad, 40.0, 0.5))
+            pushed = True
+        nav.push_imu(t, imu.dtheta_b[i], imu.dv_b[i])
+    nav.finish()
+    solution = nav.take_solution()
+    assert [r[1] for r in nav.numerical_refusals] == ["barometer"]
+    assert "baro_bias" in nav.numerical_refusals[0][2]
+    assert nav.updates.kind_mask("barometer").sum() == 1
+    assert len(nav.updates) == len(nav_clean.updates) + 1
+    # that epoch's position and velocity parts are applied one after the other (relinearized
+    # in between) instead of stacked: micrometres; a lost fix moves the track by centimetres
+    assert position_difference(solution, clean) < 1e-4

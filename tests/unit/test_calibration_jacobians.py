@@ -76,3 +76,22 @@ def test_without_calibration_states_nothing_changes(frame):
     ((0.0, 0.0, 0.0), 0.0, [])])
 def test_calibration_states_follow_the_config(lever_std, tau_std, names):
     assert [s.name for s in calibration_states(lever_std, tau_std)] == names
+
+
+def test_velocity_rates_are_the_fixes_own_accelerations():
+    """On v(t) = v0 + a t + j t^2 / 2 the central difference is exact for a and j = 0 and
+    second order otherwise; an end or a gap past MAX_RATE_SPAN takes the one-sided slope; a
+    fix with no neighbour within it is NaN; one fix gives None."""
+    from ins_gnss.measurements.gnss import MAX_RATE_SPAN, velocity_rates
+    a = np.array([0.5, -1.0, 0.2])
+    t = np.array([0.0, 1.0, 2.0, 3.0, 3.0 + MAX_RATE_SPAN + 1.0, 20.0, 21.0])
+    v = np.array([1.0, 2.0, 3.0]) + t[:, None] * a
+    rates = velocity_rates(t, v)
+    np.testing.assert_allclose(rates[[0, 1, 2, 3, 5, 6]], np.tile(a, (6, 1)), atol=1e-12)
+    assert np.all(np.isnan(rates[4]))                   # 3.5 s and more from both neighbours
+    jerk = np.array([0.0, 0.3, 0.0])
+    v2 = v + 0.5 * t[:, None] ** 2 * jerk
+    rates2 = velocity_rates(t, v2)
+    np.testing.assert_allclose(rates2[1], a + jerk * t[1], atol=1e-12)   # central: exact
+    assert abs(rates2[0][1] - (a[1] + jerk[1] * t[0])) > 0.1              # one-sided: lags
+    assert velocity_rates(t[:1], v[:1]) is None

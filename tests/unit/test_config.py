@@ -103,6 +103,8 @@ def test_the_sensor_sections_in_si():
     ("magnetometer", "soft_iron", [[0, 0, 0], [0, 1, 0], [0, 0, 1]], "det"),
     ("magnetometer", "date", "25/12/2026", "YYYY-MM-DD"),
     ("imu", "time_offset_std", -0.1, ">= 0"),
+    ("imu", "time_offset_std", 1.0, "first order"),
+    ("magnetometer", "hard_iron", [2000.0, 0.0, 0.0], "hard-iron"),
     ("barometer", "sigma", 0.0, "> 0"),
 ])
 def test_bad_sensor_keys_are_named(section, key, value, match):
