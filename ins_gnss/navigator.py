@@ -296,11 +296,14 @@ class Navigator(Replay, Propagation, UpdateStep, StateReads):
                                          self.config.gnss.velocity_latency))
 
     def push_gnss_array(self, time, lat_deg=None, lon_deg=None, height=None, sigma_ned=None,
-                        velocity_n=None, sigma_velocity_ned=None, index=None):
+                        velocity_n=None, sigma_velocity_ned=None, index=None, acceleration_n=None):
         """Many GNSS fixes at once (what push_gnss does for each, with the conversions done for
         all of them together): time (m,) s; lat_deg, lon_deg (deg), height (m) (m,) and
         sigma_ned (m, 3) m, or None for velocity-only fixes; velocity_n, sigma_velocity_ned
-        (m, 3) m/s or None; index (m,) source rows. ValueError naming the field and fix for a
+        (m, 3) m/s or None; index (m,) source rows; acceleration_n (m, 3) m/s^2 or None: the
+        antenna's acceleration (local NED) for the clock-offset state's velocity column
+        (measurements.gnss.velocity_rates of the whole file; None: of these fixes, NaN: the
+        IMU's). ValueError naming the field and fix for a
         value that is not finite or beyond its bound (measurements.gnss.check_fixes: those of
         the file reader), or a sigma <= 0."""
         time = np.asarray(time, float).ravel()
@@ -322,7 +325,9 @@ class Navigator(Replay, Propagation, UpdateStep, StateReads):
         for parts in measurements_from_arrays(time, position, velocity, self.frame,
                                               self.lever_arm_b, index,
                                               self.config.gnss.correlated_fraction,
-                                              self.config.gnss.velocity_latency):
+                                              self.config.gnss.velocity_latency,
+                                              None if acceleration_n is None else
+                                              np.asarray(acceleration_n, float).reshape(m, 3)):
             self._push_fix(parts)
 
     def _push_fix(self, parts):

@@ -23,6 +23,7 @@ from .aiding import VehicleAiding, check_odometer, no_overlap, stop_periods
 from .config import Config, load_config
 from .errors import InputError
 from .initialization import NeedMoreImu, describe, find_start, fix_sigmas
+from .measurements.gnss import velocity_rates
 from .measurements.vehicle import vehicle_states
 from .navigator import GnssObservation, Navigator
 from .outages import UnaidedTail
@@ -106,13 +107,26 @@ def observations(config: Config, gnss: datafiles.GnssData, indices):
                               float(gnss.height[k]), sigma, vel, sigma_vel, int(gnss.rows[k]))
 
 
-def push_fixes(nav: Navigator, config: Config, gnss: datafiles.GnssData, rows: slice):
+def push_fixes(nav: Navigator, config: Config, gnss: datafiles.GnssData, rows: slice,
+               acceleration_n=None):
     """Push the fixes gnss[rows] to the navigator in one call (Navigator.push_gnss_array), with
     the file's sigmas or the config's defaults, and velocity when the file has it and
-    [gnss] use_velocity is on (initialization.fix_sigmas)."""
+    [gnss] use_velocity is on (initialization.fix_sigmas); acceleration_n: the whole file's
+    (fix_accelerations), of which rows' are given."""
     sigma, vel, sigma_vel = fix_sigmas(config, gnss, rows)
     nav.push_gnss_array(gnss.time[rows], gnss.lat[rows], gnss.lon[rows], gnss.height[rows], sigma,
-                        vel, sigma_vel, gnss.rows[rows])
+                        vel, sigma_vel, gnss.rows[rows],
+                        None if acceleration_n is None or vel is None else acceleration_n[rows])
+
+
+def fix_accelerations(config: Config, gnss: datafiles.GnssData):
+    """The antennas' accelerations (m/s^2, local NED) from the whole file's velocities
+    (measurements.gnss.velocity_rates) when the clock-offset state needs them ([imu]
+    time_offset_std > 0 and the file's velocities used), else None: computed once, so the
+    solution does not depend on where the IMU blocks cut the fixes."""
+    if config.imu.time_offset_std > 0 and gnss.vel_ned is not None and config.gnss.use_velocity:
+        return velocity_rates(gnss.time, gnss.vel_ned)
+    return None
 
 
 def with_time_offset(imu, time_offset):
@@ -183,13 +197,14 @@ def navigate(config: Config, imu, gnss: datafiles.GnssData, sink=None,
                     check_imu_units=False)           # the IMU reader checked them
     fix_times = gnss.time
     next_fix = start.next_fix
+    accelerations = fix_accelerations(config, gnss)
     epochs = 0
     last_imu_time = imu_first_time
     for block in imu.blocks(start.first_imu, BLOCK_SAMPLES):
         block = mounted(block, config.imu.mounting)
         last_fix = int(np.searchsorted(fix_times, block.time[-1], side="right"))
         if last_fix > next_fix:
-            push_fixes(nav, config, gnss, slice(next_fix, last_fix))
+            push_fixes(nav, config, gnss, slice(next_fix, last_fix), accelerations)
         next_fix = max(next_fix, last_fix)
         if aiding is not None:
             for m in aiding.block(block):

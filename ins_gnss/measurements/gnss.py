@@ -228,7 +228,7 @@ def measurements_from(fix: GnssObservation, frame, lever_arm_b, correlated_fract
 
 
 def measurements_from_arrays(time, position, velocity, frame, lever_arm_b, index=None,
-                             correlated_fraction=0.0, velocity_latency=0.0):
+                             correlated_fraction=0.0, velocity_latency=0.0, acceleration_n=None):
     """GNSS fixes given as arrays -> per fix the list [GnssPosition, GnssVelocity] (either may be
     absent), converted to the t frame of `frame` at once:
 
@@ -246,7 +246,10 @@ def measurements_from_arrays(time, position, velocity, frame, lever_arm_b, index
     The values must be finite and the sigmas > 0 (the callers check: the readers, or
     measurements_from). A velocity-only fix is rotated with the NED at the frame's origin (its
     own position is unknown; across a tangential frame's span the two differ by < 1e-3 rad per
-    6 km)."""
+    6 km). acceleration_n (m, 3) m/s^2 local NED or None: the antenna's
+    acceleration at each fix for the clock-offset state (velocity_rates over the whole file,
+    so that a fix at the edge of a pushed block is not differenced one-sided); None: from
+    these fixes' own velocities."""
     m = len(time)
     lever = np.asarray(lever_arm_b, float)
     index = np.full(m, -1) if index is None else np.asarray(index)
@@ -269,7 +272,8 @@ def measurements_from_arrays(time, position, velocity, frame, lever_arm_b, index
         vel, sigma_v = velocity
         v_ta_t = np.einsum("mij,mj->mi", C_n_t, vel)
         R_v = (C_n_t * (sigma_v ** 2)[:, None, :]) @ np.swapaxes(C_n_t, 1, 2)
-        a_ta_t = velocity_rates(time, v_ta_t)
+        a_ta_t = (velocity_rates(time, v_ta_t) if acceleration_n is None
+                  else np.einsum("mij,mj->mi", C_n_t, np.asarray(acceleration_n, float)))
     out = []
     for k in range(m):
         t, row = float(time[k]), int(index[k])

@@ -13,7 +13,8 @@ from scipy.stats import chi2
 from ins_gnss import calibration_protocol as cp
 from ins_gnss import datafiles, protocols, simulate
 from ins_gnss.config import load_config
-from ins_gnss.pipeline import push_fixes, run_files, start_from, with_time_offset
+from ins_gnss.pipeline import (fix_accelerations, push_fixes, run_files, start_from,
+                               with_time_offset)
 
 CAL_COLUMNS = ["lever_arm_x", "lever_arm_y", "lever_arm_z", "lever_arm_std_x",
                "lever_arm_std_y", "lever_arm_std_z", "time_offset", "time_offset_std"]
@@ -128,9 +129,10 @@ def test_the_api_and_run_give_the_same_solution(tmp_path):
     nav = Navigator(config, start.initial, frame=start.frame, record=True,
                     previous_imu_time=start.previous_imu_time - config.imu.time_offset,
                     apply_imu_config=True)
-    # as an array, as the run pushes them (the clock column of a velocity fix is the fixes'
-    # own velocity change then; a fix pushed alone takes the IMU's acceleration)
-    push_fixes(nav, config, gnss, slice(start.next_fix, len(gnss)))
+    # as an array with the whole file's accelerations, as the run pushes them (the clock
+    # column of a velocity fix; a fix pushed alone takes the IMU's acceleration)
+    push_fixes(nav, config, gnss, slice(start.next_fix, len(gnss)),
+               fix_accelerations(config, gnss))
     k = start.first_imu
     nav.push_imu_array(raw.time[k:], raw.dtheta_b[k:], raw.dv_b[k:])
     nav.finish()
@@ -191,3 +193,16 @@ def test_rtklib_drive_finds_its_clock_offset():
         {"imu": {"time_offset": 0.0, "time_offset_std": 0.1}})
     solution, _ = protocols.solve(folder, config=config)
     assert abs(solution["time_offset"][-1] - (-0.08)) < 0.010, solution["time_offset"][-1]
+
+
+def test_the_clock_state_does_not_depend_on_where_the_blocks_cut_the_fixes(car, monkeypatch):
+    """The fixes' accelerations (the clock column of a velocity fix) are differenced over the
+    whole file once (pipeline.fix_accelerations): with IMU blocks of 20,000 or of 1,500 samples
+    the solution is the same. Before, a fix at a block's edge took a one-sided difference."""
+    from ins_gnss import pipeline
+    first = cp.run(car, imu_shift=cp.TRUE_TIME_OFFSET, time_offset_std=0.1)
+    monkeypatch.setattr(pipeline, "BLOCK_SAMPLES", 1500)
+    again = cp.run(car, imu_shift=cp.TRUE_TIME_OFFSET, time_offset_std=0.1)
+    assert len(first["time"]) == len(again["time"])
+    for name in ("time", "lat", "lon", "time_offset"):
+        np.testing.assert_allclose(again[name], first[name], rtol=0, atol=1e-9, err_msg=name)
