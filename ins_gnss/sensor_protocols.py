@@ -80,6 +80,19 @@ def chi2_interval(n, dof=1, probability=0.95):
     return (stats.chi2.ppf(tail, n * dof) / n, stats.chi2.ppf(1.0 - tail, n * dof) / n)
 
 
+def _yaw_without_and_with(result, sensors, sections):
+    """Yaw RMS (deg) of the run without and with `sensors` (navigate's keywords; `sections` the
+    config sections they need), and the yaw NEES samples with them."""
+    out = {}
+    for name, given, config in (("without", {}, {}), ("with", sensors, sections)):
+        sol, rows, _ = navigate(result, config, **given)
+        t, err, std = yaw_errors(result, sol, rows)
+        out[name] = float(np.sqrt(np.mean(err ** 2)))
+        if name == "with":
+            out["nees"] = nees_samples(t, err, std, result.t0)
+    return out
+
+
 def heading_case(seed):
     """The robot without and with the dual-antenna heading.
 
@@ -96,16 +109,8 @@ def heading_case(seed):
     result = robot(seed)
     heading = aiding_sensors.simulate_heading(result, rate=1.0, baseline_b=(1.0, 0.0, 0.0),
                                               sigma_deg=0.1)
-    out = {}
-    for name, sensors, sections in (("without", {}, {}),
-                                    ("with", {"heading": heading},
-                                     {"heading": {"baseline": [1.0, 0.0, 0.0]}})):
-        sol, rows, _ = navigate(result, sections, **sensors)
-        t, err, std = yaw_errors(result, sol, rows)
-        out[name] = float(np.sqrt(np.mean(err ** 2)))
-        if name == "with":
-            out["nees"] = nees_samples(t, err, std, result.t0)
-    return out
+    return _yaw_without_and_with(result, {"heading": heading},
+                                 {"heading": {"baseline": [1.0, 0.0, 0.0]}})
 
 
 def magnetometer_case(seed):
@@ -124,17 +129,8 @@ def magnetometer_case(seed):
     result = robot(seed, gnss_velocity=False)
     mag = aiding_sensors.simulate_magnetometer(result, MAGNETOMETER_DATE, rate=10.0,
                                                sigma_ut=0.2)
-    out = {}
-    for name, sensors, sections in (("without", {}, {}),
-                                    ("with", {"magnetometer": mag},
-                                     {"magnetometer": {"date": MAGNETOMETER_DATE,
-                                                       "sigma": 0.2}})):
-        sol, rows, _ = navigate(result, sections, **sensors)
-        t, err, std = yaw_errors(result, sol, rows)
-        out[name] = float(np.sqrt(np.mean(err ** 2)))
-        if name == "with":
-            out["nees"] = nees_samples(t, err, std, result.t0)
-    return out
+    return _yaw_without_and_with(result, {"magnetometer": mag},
+                                 {"magnetometer": {"date": MAGNETOMETER_DATE, "sigma": 0.2}})
 
 
 def vertical_drift(result, sol, rows):

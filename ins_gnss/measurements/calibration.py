@@ -29,6 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..error_model import AugmentedState
+from ..frames import skew
 
 LEVER_ARM = "lever_arm"          # augmented state: lever-arm correction (m, body FRD)
 TIME_OFFSET = "time_offset"      # augmented state: clock-offset correction (s)
@@ -68,47 +69,40 @@ def _widened(H, layout):
     return out
 
 
-def calibrate_position(dz, H, state, imu, lever_arm_b, v_ta_t):
-    """dz, H of a position fix with the LEVER_ARM and TIME_OFFSET columns (module docstring);
-    v_ta_t: the antenna's nominal velocity (m/s, t)."""
-    layout = imu.layout
-    has_lever, has_clock = LEVER_ARM in layout, TIME_OFFSET in layout
-    if not (has_lever or has_clock):
-        return dz, H
+def _calibrated(dz, H, state, layout, lever_columns, rate):
+    """dz, H with the LEVER_ARM columns lever_columns() and the TIME_OFFSET column -rate()
+    (dz then predicts the antenna at t - tau^: dz + rate tau^); each callable is evaluated only
+    when its block is in the layout (the callers check has_calibration first)."""
     H = _widened(H, layout)
-    if has_lever:
-        H[:, layout[LEVER_ARM]] = state.C_b_t
-    if has_clock:
-        tau = float(state.aux[TIME_OFFSET][0])
-        dz = dz + v_ta_t * tau
-        H[:, layout[TIME_OFFSET]] = -v_ta_t[:, None]
+    if LEVER_ARM in layout:
+        H[:, layout[LEVER_ARM]] = lever_columns()
+    if TIME_OFFSET in layout:
+        r = rate()
+        dz = dz + r * float(state.aux[TIME_OFFSET][0])
+        H[:, layout[TIME_OFFSET]] = -r[:, None]
     return dz, H
 
 
-def calibrate_velocity(dz, H, state, imu, lever_arm_b, a_ta_t=None):
-    """dz, H of a velocity fix with the LEVER_ARM and TIME_OFFSET columns (module docstring);
-    a_ta_t: the antenna's acceleration from the fixes (m/s^2, t; gnss.velocity_rates), else
-    (None or NaN) the model's a_tb_t from the IMU's specific force."""
-    layout = imu.layout
-    has_lever, has_clock = LEVER_ARM in layout, TIME_OFFSET in layout
-    if not (has_lever or has_clock):
-        return dz, H
-    H = _widened(H, layout)
-    if has_lever:
-        w = imu.omega_ib_b - state.C_b_t.T @ imu.omega_ie_t          # omega_tb_b
-        H[:, layout[LEVER_ARM]] = state.C_b_t @ np.array([[0.0, -w[2], w[1]],
-                                                          [w[2], 0.0, -w[0]],
-                                                          [-w[1], w[0], 0.0]])
-    if has_clock:
+def calibrate_position(dz, H, state, imu, v_ta_t):
+    """dz, H of a position fix with the LEVER_ARM (C_b_t) and TIME_OFFSET (-v_ta_t) columns
+    (module docstring); v_ta_t: a callable giving the antenna's nominal velocity (m/s, t)."""
+    return _calibrated(dz, H, state, imu.layout, lambda: state.C_b_t, v_ta_t)
+
+
+def calibrate_velocity(dz, H, state, imu, a_ta_t=None):
+    """dz, H of a velocity fix with the LEVER_ARM (C_b_t [omega_tb_b x]) and TIME_OFFSET (-a)
+    columns (module docstring); a_ta_t: the antenna's acceleration from the fixes (m/s^2, t;
+    gnss.velocity_rates), else (None or NaN) the model's a_tb_t from the IMU's specific force."""
+    def lever_columns():
+        return state.C_b_t @ skew(imu.omega_ib_b - state.C_b_t.T @ imu.omega_ie_t)
+
+    def acceleration():
         if a_ta_t is not None and np.all(np.isfinite(a_ta_t)):
-            a = np.asarray(a_ta_t, float)
-        else:
-            a = (state.C_b_t @ imu.f_ib_b + imu.frame.gravity_t(state.r_tb_t)
-                 - 2.0 * np.cross(imu.omega_ie_t, state.v_tb_t))
-        tau = float(state.aux[TIME_OFFSET][0])
-        dz = dz + a * tau
-        H[:, layout[TIME_OFFSET]] = -a[:, None]
-    return dz, H
+            return np.asarray(a_ta_t, float)
+        return (state.C_b_t @ imu.f_ib_b + imu.frame.gravity_t(state.r_tb_t)
+                - 2.0 * np.cross(imu.omega_ie_t, state.v_tb_t))
+
+    return _calibrated(dz, H, state, imu.layout, lever_columns, acceleration)
 
 
 def with_initial_lever_arm(P0, layout, C_b_t):

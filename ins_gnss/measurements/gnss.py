@@ -315,7 +315,7 @@ class GnssPosition:
             H[:, block] = L
             dz, R = dz - L @ state.aux[CORRELATED_ERROR_BLOCK], self.R
         if has_calibration(layout):
-            dz, H = calibrate_position(dz, H, state, imu, lever, antenna_velocity(
+            dz, H = calibrate_position(dz, H, state, imu, lambda: antenna_velocity(
                 state, lever, imu.omega_ib_b, imu.omega_ie_t))
         return dz, H, R
 
@@ -376,7 +376,7 @@ class GnssVelocity:
         dz, H = velocity_innovation(state, self.v_ta_t, lever, imu.omega_ib_b,
                                     imu.omega_ie_t, layout=layout)
         if has_calibration(layout):
-            dz, H = calibrate_velocity(dz, H, state, imu, lever, self.a_ta_t)
+            dz, H = calibrate_velocity(dz, H, state, imu, self.a_ta_t)
         return dz, H, self.R
 
     def fingerprint(self):
