@@ -627,6 +627,28 @@ class _Singular:
         return (self.kind, self.time)
 
 
+def _streamed_with(imu, gnss, config, when, make):
+    """The case streamed sample by sample with one extra measurement make(t) pushed at
+    t = when(fixes), the first IMU sample at or after it: (the Navigator, its solution)."""
+    start = find_start(config, imu, gnss)
+    nav = Navigator(config, start.initial, frame=start.frame,
+                    previous_imu_time=start.previous_imu_time, record=True)
+    fixes = list(observations(config, gnss, range(start.next_fix, len(gnss))))
+    t_extra = when(fixes)
+    k, pushed = 0, False
+    for i in range(start.first_imu, len(imu)):
+        t = imu.time[i]
+        while k < len(fixes) and fixes[k].time <= t + 1e-12:
+            nav.push_gnss(fixes[k])
+            k += 1
+        if not pushed and t >= t_extra:
+            nav.push_measurement(make(t_extra))
+            pushed = True
+        nav.push_imu(t, imu.dtheta_b[i], imu.dv_b[i])
+    nav.finish()
+    return nav, nav.take_solution()
+
+
 def test_a_numerical_failure_in_an_update_is_refused_and_the_run_goes_on(case):
     """A measurement whose S is singular, pushed into a streamed run: the update that holds it
     fails inside, the state and P are those of the run without it, it is recorded as refused
@@ -634,23 +656,8 @@ def test_a_numerical_failure_in_an_update_is_refused_and_the_run_goes_on(case):
     the LinAlgError escaped push_measurement with the state half-updated."""
     imu, gnss, config, batch, _ = case
     nav_clean, clean, _ = stream(imu, gnss, config, late=0.0)
-    start = find_start(config, imu, gnss)
-    nav = Navigator(config, start.initial, frame=start.frame,
-                    previous_imu_time=start.previous_imu_time, record=True)
-    fixes = list(observations(config, gnss, range(start.next_fix, len(gnss))))
-    t_bad = fixes[20].time + 0.5
-    k, blocks, pushed = 0, [], False
-    for i in range(start.first_imu, len(imu)):
-        t = imu.time[i]
-        while k < len(fixes) and fixes[k].time <= t + 1e-12:
-            nav.push_gnss(fixes[k])
-            k += 1
-        if not pushed and t >= t_bad:
-            nav.push_measurement(_Singular(t_bad))
-            pushed = True
-        nav.push_imu(t, imu.dtheta_b[i], imu.dv_b[i])
-    nav.finish()
-    solution = nav.take_solution()
+    nav, solution = _streamed_with(imu, gnss, config, lambda fixes: fixes[20].time + 0.5,
+                                   _Singular)
     assert [r[1] for r in nav.numerical_refusals] == ["singular"]
     refused = nav.updates.kind_mask("singular")
     assert refused.sum() == 1 and not nav.updates.column("accepted")[refused][0]
@@ -669,23 +676,8 @@ def test_a_measurement_whose_innovation_raises_is_refused_alone(case):
     from ins_gnss.measurements.barometer import BarometerHeight
     imu, gnss, config, batch, _ = case
     nav_clean, clean, _ = stream(imu, gnss, config, late=0.0)
-    start = find_start(config, imu, gnss)
-    nav = Navigator(config, start.initial, frame=start.frame,
-                    previous_imu_time=start.previous_imu_time, record=True)
-    fixes = list(observations(config, gnss, range(start.next_fix, len(gnss))))
-    t_bad = fixes[20].time
-    k, pushed = 0, False
-    for i in range(start.first_imu, len(imu)):
-        t = imu.time[i]
-        while k < len(fixes) and fixes[k].time <= t + 1e-12:
-            nav.push_gnss(fixes[k])
-            k += 1
-        if not pushed and t >= t_bad:
-            nav.push_measurement(BarometerHeight(t_bad, 40.0, 0.5))
-            pushed = True
-        nav.push_imu(t, imu.dtheta_b[i], imu.dv_b[i])
-    nav.finish()
-    solution = nav.take_solution()
+    nav, solution = _streamed_with(imu, gnss, config, lambda fixes: fixes[20].time,
+                                   lambda t: BarometerHeight(t, 40.0, 0.5))
     assert [r[1] for r in nav.numerical_refusals] == ["barometer"]
     assert "baro_bias" in nav.numerical_refusals[0][2]
     assert nav.updates.kind_mask("barometer").sum() == 1
