@@ -26,6 +26,14 @@ w_k . w_(k-1) / dof over consecutive measurements of a kind. Then, per measureme
     m < 0 (S too large), rho < -RHO: gain too high  -> alpha *= exp(step) (less Q)
     m < 0,               rho >= -RHO: gain too low  -> beta_k *= exp(step) (less R)
 
+Only kinds that observe the IMU's drift through the vehicle's motion (the GNSS fixes) may move
+alpha. A kind that sees one angle or the height alone (magnetometer, dual-antenna heading,
+barometer: the measurement's informs_process_noise = False) moves only its own beta: its
+typical error is slowly varying (hard iron turning with the body, a baseline's multipath, a
+pressure front), which makes its innovations correlated exactly as a too-low gain would, and
+read as Q's fault it would scale the whole IMU's noise for one mis-calibrated sensor (a 20 uT
+hard iron drove alpha to SCALE_MAX and R's scale to SCALE_MIN, the yaw lost).
+
 The step uses the measurement's own l (not m), so the scale stops moving as soon as the
 innovations fit: there is no integrator to wind up. Both scales stay within [SCALE_MIN,
 SCALE_MAX]. This is the covariance matching of Mohamed & Schwarz (1999), reduced to one scalar
@@ -104,11 +112,13 @@ class NoiseScales:
         s = self.kinds.get(kind)
         return 1.0 if s is None else s.beta
 
-    def learn(self, kind, time, dz, S, nis, accepted, learnable=True) -> None:
+    def learn(self, kind, time, dz, S, nis, accepted, learnable=True,
+              informs_process_noise=True) -> None:
         """One measurement of `kind` at `time` (s): innovation dz, its covariance S (with the
         scales in use), NIS, and whether the gate accepted it. Updates the level, the
         whiteness (from consecutive accepted measurements only: a rejected one is not fed
-        back, so the next innovation repeats it) and one of the scales."""
+        back, so the next innovation repeats it) and one of the scales; only beta when
+        `informs_process_noise` is False (module docstring)."""
         if not self.enabled or not learnable or not math.isfinite(nis):
             return
         dof = dz.size
@@ -134,12 +144,13 @@ class NoiseScales:
         white_known = s.pairs >= MIN_PAIRS
         if abs(s.level) > DEADBAND:
             step = GAIN * ell
-            gain_wrong = white_known and (s.rho > RHO if s.level > 0.0 else s.rho < -RHO)
+            gain_wrong = informs_process_noise and white_known and (
+                s.rho > RHO if s.level > 0.0 else s.rho < -RHO)
             if gain_wrong:
                 self.alpha = _bounded(self.alpha * math.exp(step))
             else:
                 s.beta = _bounded(s.beta * math.exp(step))
-        elif white_known and abs(s.rho) > RHO:
+        elif informs_process_noise and white_known and abs(s.rho) > RHO:
             # the level fits but the gain does not: move Q against R, S about as it is
             shift = math.exp(SHIFT_GAIN * (s.rho - math.copysign(RHO, s.rho)))
             self.alpha = _bounded(self.alpha * shift)

@@ -163,7 +163,8 @@ class UpdateStep:
         for m, dz, H, R, S, nis, decision, scale, _ in outcomes:
             learnable = not in_gap and not (gate.hold_for_reanchor and m.kind in _GNSS_KINDS) \
                 and not (m.kind == "gnss_position" and gate.track.broken)
-            scales.learn(m.kind, t, dz, S, nis, decision != REJECT, learnable)
+            scales.learn(m.kind, t, dz, S, nis, decision != REJECT, learnable,
+                         getattr(m, "informs_process_noise", True))
         if scales.alpha > alpha_before:
             # Q's scale grew: so does the IMU states' P at once, by the root of the factor (the
             # steady state's order), so that S answers now and the scale does not overshoot

@@ -63,6 +63,7 @@ class BarometerHeight:
     sigma: float
     index: int = -1
     kind = "barometer"
+    informs_process_noise = False     # its errors move its own R's scale only (adaptive.py)
 
     def validate(self):
         finite_time("BarometerHeight", self.time)

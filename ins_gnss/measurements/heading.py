@@ -48,6 +48,7 @@ class DualAntennaHeading:
     sigma_pitch: float | None = None
     index: int = -1
     kind = "heading"
+    informs_process_noise = False     # its errors move its own R's scale only (adaptive.py)
 
     def validate(self):
         finite_time("DualAntennaHeading", self.time)

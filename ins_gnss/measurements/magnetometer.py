@@ -51,6 +51,7 @@ class MagneticHeading:
     field_n: np.ndarray
     index: int = -1
     kind = "magnetometer"
+    informs_process_noise = False     # its errors move its own R's scale only (adaptive.py)
 
     def validate(self):
         finite_time("MagneticHeading", self.time)
