@@ -118,6 +118,8 @@ Extensions (ours):
     [magnetometer]                      magnetic heading (`run --magnetometer`)
     sigma = 0.5                    uT   1-sigma of each calibrated field component
     hard_iron = [0, 0, 0]          uT, body FRD: the offset subtracted from each raw reading
+    hard_iron_std                  uT, body FRD: prior 1-sigma of each hard_iron component; given,
+                                   three hard-iron states are estimated from the headings
     soft_iron                      3x3 matrix A applied after it: m = A (raw - hard_iron);
                                    absent: the identity
     date                           YYYY-MM-DD: the date of the World Magnetic Model's field
@@ -166,11 +168,13 @@ _SCHEMA = {
                 "odometer_lever_arm": [0.0, 0.0, 0.0], "odometer_scale_std": 10000.0},
     "heading": {"baseline": [1.0, 0.0, 0.0]},
     "barometer": {"sigma": 0.5, "bias_std": 2.0, "bias_corr_time": 3600.0},
-    "magnetometer": {"sigma": 0.5, "hard_iron": [0.0, 0.0, 0.0], "soft_iron": None,
+    "magnetometer": {"sigma": 0.5, "hard_iron": [0.0, 0.0, 0.0], "hard_iron_std": None,
+                     "soft_iron": None,
                      "date": None},
 }
 _VECTORS = {"mounting", "lever_arm", "attitude", "attitude_std", "velocity", "velocity_std", "origin",
-            "nhc_lever_arm", "odometer_lever_arm", "lever_arm_std", "baseline", "hard_iron"}
+            "nhc_lever_arm", "odometer_lever_arm", "lever_arm_std", "baseline", "hard_iron",
+            "hard_iron_std"}
 _NON_NEGATIVE = {"gyro_arw", "accel_vrw", "gyro_bias_std", "accel_bias_std",
                  "gyro_bias_instability", "accel_bias_instability", "position_std",
                  "accel_scale_factor_std", "gyro_scale_factor_std", "gate_recovery_time",
@@ -327,6 +331,7 @@ class MagnetometerConfig:
     """[magnetometer] in SI: noise, calibration (m_b = A (raw - h_b)) and the field's date."""
     sigma: float                   # T per component (sigma, uT in the file)
     hard_iron_b: np.ndarray        # T, body FRD (hard_iron)
+    hard_iron_std_b: np.ndarray | None   # T prior 1-sigma of the hard-iron states (None: none)
     soft_iron: np.ndarray          # 3x3 A (identity when absent)
     date: str | None               # YYYY-MM-DD for the World Magnetic Model
 
@@ -450,6 +455,8 @@ _FIELDS = {
     "magnetometer": {
         "sigma": ("sigma", lambda v: v * MICRO_TESLA),
         "hard_iron": ("hard_iron_b", lambda v: _vector(np.asarray(v, float) * MICRO_TESLA)),
+        "hard_iron_std": ("hard_iron_std_b",
+                          _optional(lambda v: _vector(np.asarray(v, float) * MICRO_TESLA))),
         "soft_iron": ("soft_iron", lambda v: _matrix(np.eye(3) if v is None else v)),
         "date": ("date", _optional(str)),
     },
@@ -502,7 +509,7 @@ def _validate(section: str, key: str, value, where: str):
         vec = np.array([_number(v, where) for v in value])
         if key.endswith("_std") and np.any(vec <= 0):
             raise InputError(f"{where}: standard deviations must be > 0, got {value!r}")
-        if key == "hard_iron" and np.max(np.abs(vec)) > MAX_HARD_IRON:
+        if key.startswith("hard_iron") and np.max(np.abs(vec)) > MAX_HARD_IRON:
             raise InputError(f"{where}: a hard-iron offset within {MAX_HARD_IRON:g} uT (the "
                              f"readings are bounded there: nT / 1000?), got {value!r}")
         if key == "baseline" and np.hypot(vec[0], vec[1]) < 0.05:

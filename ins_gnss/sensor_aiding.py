@@ -28,12 +28,18 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import InputError
+from .units import MICRO_TESLA
 from .measurements.barometer import BarometerHeight, barometer_state
 from .measurements.heading import DualAntennaHeading
-from .measurements.magnetometer import MagneticHeading
+from .magnetometer_calibration import calibration_misfit, fit_hard_iron
+from .measurements.magnetometer import MagneticHeading, magnetometer_state
 
 BAROMETER_INTERVAL = 0.5           # s
 MAGNETOMETER_INTERVAL = 0.5        # s
+# the sphere fit's sigma is of the noise it sees; a residual soft iron or a field anomaly
+# biases it beyond that, so the states start with this many of its sigmas
+FIT_SIGMA_FACTOR = 3.0
+MISFIT_NOTE_FACTOR = 5.0    # readings this many sigmas off the field's sphere get a note
 FIELD_MODEL_SPACING = 10.0         # s between evaluations of the field model along the track
 SENSOR_KINDS = ("heading", "barometer", "magnetometer")
 _TIME_EPS = 1e-9
@@ -55,6 +61,8 @@ class SensorAiding:
         self.heading, self.barometer, self.magnetometer = heading, barometer, magnetometer
         self.epochs = {kind: 0 for kind in SENSOR_KINDS}
         self.states = ()
+        self.hard_iron_fit_b = None        # T: the sphere fit's start of the hard-iron states
+        self.magnetometer_misfit = None    # T: the readings off the field's sphere (a note)
         self.barometer_datum = 0.0          # m: barometer height minus ellipsoidal, at the start
         if barometer is not None:
             self.states = (barometer_state(config.barometer.bias_std,
@@ -69,6 +77,11 @@ class SensorAiding:
                                  "World Magnetic Model's field")
             self._mag = self._magnetometer_samples(magnetometer)
             self._field = _FieldAlongTrack(config.magnetometer.date, gnss, start_geodetic)
+            if config.magnetometer.hard_iron_std_b is not None:
+                self.states += (magnetometer_state(self._start_hard_iron()),)
+            time, m_b = self._mag
+            self.magnetometer_misfit = calibration_misfit(
+                m_b, np.linalg.norm(self._field.along(time), axis=1))
 
     def _barometer_means(self, data):
         """(time, height, sigma) of each BAROMETER_INTERVAL's mean reading."""
@@ -94,6 +107,24 @@ class SensorAiding:
         calibrated = (raw[last] - magnetometer.hard_iron_b) @ magnetometer.soft_iron.T
         return time[last], calibrated
 
+    def _start_hard_iron(self):
+        """The MAG_HARD_IRON states' prior 1-sigma (3,) T: [magnetometer] hard_iron_std, or,
+        where the readings' sphere fit (magnetometer_calibration.py) determines the hard iron
+        better, the fit's sigma times FIT_SIGMA_FACTOR, the readings then corrected by the fit
+        (the states start from it: self.hard_iron_fit_b)."""
+        magnetometer = self.config.magnetometer
+        prior = np.asarray(magnetometer.hard_iron_std_b, float)
+        time, m_b = self._mag
+        fit = fit_hard_iron(m_b, np.linalg.norm(self._field.along(time), axis=1))
+        if fit is None:
+            return prior
+        h_b, sigma_b = fit.raw_axes(magnetometer.soft_iron)
+        if not np.all(FIT_SIGMA_FACTOR * sigma_b < prior):
+            return prior
+        self.hard_iron_fit_b = h_b
+        self._mag = (time, m_b - fit.g)
+        return FIT_SIGMA_FACTOR * sigma_b
+
     def block(self, block) -> list:
         """The measurements with time in (the previous block's end, this block's end]."""
         lo, hi = self._cursor, float(block.time[-1])
@@ -114,8 +145,10 @@ class SensorAiding:
                     for i in _between(time, lo, hi)]
         if self.magnetometer is not None:
             time, m_b = self._mag
-            out += [MagneticHeading(float(time[i]), m_b[i], self.config.magnetometer.sigma,
-                                    self._field.at(float(time[i])))
+            magnetometer = self.config.magnetometer
+            out += [MagneticHeading(float(time[i]), m_b[i], magnetometer.sigma,
+                                    self._field.at(float(time[i])),
+                                    soft_iron=magnetometer.soft_iron)
                     for i in _between(time, lo, hi)]
         for m in out:
             self.epochs[m.kind] += 1
@@ -136,7 +169,21 @@ class SensorAiding:
             applied = int(np.count_nonzero(accepted[mine]))
             rejected = int(np.count_nonzero(~accepted[mine]))
             parts.append(f"{kind} {applied} applied ({rejected} rejected)")
-        return "; sensor updates: " + ", ".join(parts) if parts else ""
+        return ("; sensor updates: " + ", ".join(parts) if parts else "") + self._magnetometer_note()
+
+    def _magnetometer_note(self) -> str:
+        """The hard iron the states started from, and a calibration that does not fit."""
+        text = ""
+        if self.hard_iron_fit_b is not None:
+            h = ", ".join(f"{v / MICRO_TESLA:+.2f}" for v in self.hard_iron_fit_b)
+            text += f"; magnetometer hard iron started from the readings' sphere fit ({h}) uT"
+        misfit, sigma = self.magnetometer_misfit, self.config.magnetometer.sigma
+        if misfit is not None and misfit > MISFIT_NOTE_FACTOR * sigma:
+            text += (f"; the magnetometer's readings lie {misfit / MICRO_TESLA:.2g} uT (robust "
+                     f"RMS) off the field model's magnitude, {misfit / sigma:.0f}x its sigma: a "
+                     f"hard or soft iron the config lacks (hard_iron_std estimates the hard "
+                     f"iron) or a local anomaly")
+        return text
 
 
 class _FieldAlongTrack:
@@ -160,6 +207,11 @@ class _FieldAlongTrack:
 
     def at(self, t) -> np.ndarray:
         return np.array([np.interp(t, self._time, self._field[:, i]) for i in range(3)])
+
+    def along(self, times) -> np.ndarray:
+        """B_n (n, 3) T at each of `times` (s)."""
+        return np.column_stack([np.interp(times, self._time, self._field[:, i])
+                                for i in range(3)])
 
 
 def _between(time, lo, hi):

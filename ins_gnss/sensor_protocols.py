@@ -10,6 +10,8 @@ with and without each sensor through pipeline.navigate.
                               Gauss-Markov bias of 1 h, 30 m datum)
     magnetometer_case(seed)   the robot, fixes without velocity: yaw RMS (deg) without / with a
                               10 Hz magnetometer (0.2 uT, the WMM at MAGNETOMETER_DATE)
+    hard_iron_case(seed)      the same magnetometer with a 20 uT hard iron the config lacks:
+                              as configured, and with [magnetometer] hard_iron_std
 
 Each returns {"without", "with", "nees"}: nees the squared error over the solution's variance
 (yaw_std^2 or pos_std_d^2) with the sensor, at one epoch every NEES_SPACING s after NEES_SKIP s.
@@ -131,6 +133,58 @@ def magnetometer_case(seed):
                                                sigma_ut=0.2)
     return _yaw_without_and_with(result, {"magnetometer": mag},
                                  {"magnetometer": {"date": MAGNETOMETER_DATE, "sigma": 0.2}})
+
+
+HARD_IRON_UT = (20.0, 0.0, 0.0)      # uT: about the robot's horizontal field (19 uT)
+HARD_IRON_STD_UT = 30.0              # uT: [magnetometer] hard_iron_std of the user who
+                                     # does not know the magnetometer's calibration
+
+
+def hard_iron_case(seed, hard_iron_ut=HARD_IRON_UT):
+    """The robot (fixes without velocity) with a magnetometer whose hard iron the config
+    lacks ([magnetometer] hard_iron = 0): without the magnetometer, with it as configured, and
+    with [magnetometer] hard_iron_std = HARD_IRON_STD_UT (the states, from the sphere fit).
+
+    Parameters
+    ----------
+    seed : int
+        The simulation's seed.
+    hard_iron_ut : 3 floats
+        The magnetometer's true hard iron (uT, body FRD).
+
+    Returns
+    -------
+    dict
+        "without", "configured", "with": yaw RMS (deg); "alpha": Q's learnt scale in the
+        configured run; "nees": the yaw NEES samples with the states; "error", "sigma": the
+        estimated hard iron (fit + states) minus the truth, and its 1-sigma (uT, 3 each).
+    """
+    from .measurements.magnetometer import MAG_HARD_IRON
+    from .units import MICRO_TESLA
+
+    result = robot(seed, gnss_velocity=False)
+    mag = aiding_sensors.simulate_magnetometer(result, MAGNETOMETER_DATE, rate=10.0,
+                                               sigma_ut=0.2, hard_iron_ut=hard_iron_ut)
+    section = {"date": MAGNETOMETER_DATE, "sigma": 0.2}
+    out = {}
+    for name, sensors, sections in (
+            ("without", {}, {}),
+            ("configured", {"magnetometer": mag}, {"magnetometer": section}),
+            ("with", {"magnetometer": mag},
+             {"magnetometer": dict(section, hard_iron_std=[HARD_IRON_STD_UT] * 3)})):
+        sol, rows, summary = navigate(result, sections, **sensors)
+        t, err, std = yaw_errors(result, sol, rows)
+        out[name] = float(np.sqrt(np.mean(err ** 2)))
+        nav = summary.navigator
+        if name == "configured":
+            out["alpha"] = nav.gate.scales.alpha
+        if name == "with":
+            out["nees"] = nees_samples(t, err, std, result.t0)
+            fit = summary.sensors.hard_iron_fit_b
+            h = nav.state.aux[MAG_HARD_IRON] + (0.0 if fit is None else fit)
+            out["error"] = h / MICRO_TESLA - np.asarray(hard_iron_ut, float)
+            out["sigma"] = np.sqrt(np.diag(nav.covariance)[nav.layout[MAG_HARD_IRON]]) / MICRO_TESLA
+    return out
 
 
 def vertical_drift(result, sol, rows):

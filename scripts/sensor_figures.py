@@ -10,13 +10,16 @@ without the sensor, from seeded simulations, navigated through pipeline.navigate
                    bias_std 3.16 = sqrt(1^2 + 3^2): the bias and the start height's error)
     magnetometer   the robot with fixes without velocity: yaw RMS without / with a magnetometer
                    (10 Hz, 0.2 uT per axis, the World Magnetic Model at 2026-06-01)
+    hard_iron      the same magnetometer with a 20 uT hard iron the config lacks: yaw RMS
+                   without it, as configured, and with [magnetometer] hard_iron_std = 30 uT
+                   (the sphere fit and the hard-iron states), the hard iron's error and sigma
 
 Beside each: the mean NEES of the sensor's state with it (yaw or height error squared over the
 solution's variance, at one epoch every NEES_SPACING s after the first NEES_SKIP s), and the
 two-sided 95 % chi-square interval of that mean for as many epochs (which treats the sampled
 epochs as independent: an indication, not a test).
 
-Usage: python scripts/sensor_figures.py [--seeds N] [--which heading,barometer,magnetometer]
+Usage: python scripts/sensor_figures.py [--seeds N] [--which heading,barometer,magnetometer,hard_iron]
 (default 1 seed each, seed 5; about 30 s on a 2-core machine)
 """
 import argparse
@@ -29,13 +32,13 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from ins_gnss.sensor_protocols import (barometer_case, chi2_interval,  # noqa: E402
-                                       heading_case, magnetometer_case)
+                                       hard_iron_case, heading_case, magnetometer_case)
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=1)
-    parser.add_argument("--which", default="heading,barometer,magnetometer")
+    parser.add_argument("--which", default="heading,barometer,magnetometer,hard_iron")
     args = parser.parse_args(argv)
     seeds = range(5, 5 + args.seeds)
     cases = []
@@ -58,6 +61,17 @@ def main(argv=None):
         with_ = ", ".join(f"{r['with']:.2f}" for r in runs)
         print(f"| {label} | {without} | {with_} | {nees.mean():.2f} ({low:.2f}-{high:.2f}, "
               f"{nees.size} epochs) |")
+    if "hard_iron" in which:
+        print("\nmagnetometer with a 20 uT hard iron the config lacks, robot without GNSS velocity:")
+        for seed in seeds:
+            r = hard_iron_case(seed)
+            low, high = chi2_interval(r["nees"].size)
+            print(f"seed {seed}: yaw RMS without the magnetometer {r['without']:.2f} deg, as "
+                  f"configured {r['configured']:.2f} deg (Q's learnt scale {r['alpha']:.3g}), "
+                  f"with hard_iron_std {r['with']:.2f} deg (NEES {r['nees'].mean():.2f}, "
+                  f"{low:.2f}-{high:.2f}); hard iron error "
+                  + " ".join(f"{e:+.3f}" for e in r["error"]) + " uT, 1-sigma "
+                  + " ".join(f"{v:.3f}" for v in r["sigma"]) + " uT")
 
 
 if __name__ == "__main__":

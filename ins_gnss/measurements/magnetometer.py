@@ -18,6 +18,19 @@ and H = (-f_phi, -f_theta, 1) E^-1 C^n_t on the attitude block, E = frames.euler
 (delta_psi^n = E (d phi, d theta, d psi)) and C^n_t the tangential-to-local-NED rotation. R is
 sigma^2 / |m_lev,NE|^2 (each field component's noise sigma across the horizontal field).
 
+Hard-iron states ([magnetometer] hard_iron_std; magnetometer_state): the hard iron used is then
+[magnetometer] hard_iron + the MAG_HARD_IRON state's nominal value h^ (T, body FRD, a random
+constant starting at zero), the reading m_b = A (raw - hard_iron - h^), and with the error
+dh = h - h^ (truth minus estimate) the reading is the true field plus A dh, so
+
+    dz += J A dh,      J = d psi_m / d m_b = (X dY/dm - Y dX/dm) / (X^2 + Y^2),
+    dX/dm = (cos theta, sin phi sin theta, cos phi sin theta),  dY/dm = (0, -cos phi, sin phi)
+
+A hard iron turns with the body, so its heading error goes round with the yaw (J A dh changes
+sign over a half turn) while a yaw error stays: a vehicle that turns separates the two, and
+GNSS sees the yaw in between. Level, J has no vertical part: the z component is observed only
+through the tilt.
+
 Robust to local disturbances (steel, motors, buildings): a reading whose field magnitude or dip
 differs from the model's by more than MAX_MAGNITUDE_DEVIATION or MAX_DIP_DEVIATION gets
 DISTURBED_VARIANCE_FACTOR times its variance (it still passes the gate, it moves nothing);
@@ -31,25 +44,37 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..error_model import AugmentedState
 from ..frames import dcm_to_euler, euler_error_jacobian
 from ..units import DEG
 from .base import finite_time, finite_vector, positive_sigma
 from .heading import widened_attitude, wrap_angle
 
+MAG_HARD_IRON = "mag_hard_iron"     # augmented state: hard-iron correction (T, body FRD)
 MAX_MAGNITUDE_DEVIATION = 0.15       # share of the model's |B|
 MAX_DIP_DEVIATION = 5.0 * DEG        # rad
 DISTURBED_VARIANCE_FACTOR = 1.0e4
 
 
+def magnetometer_state(hard_iron_std_b) -> AugmentedState:
+    """The MAG_HARD_IRON block: 3 components (body FRD), prior 1-sigma hard_iron_std_b (3,) T,
+    a random constant (its heading error changes as the body turns; module docstring)."""
+    sigma = np.maximum(np.asarray(hard_iron_std_b, float), 1e-12)      # a zero axis: ~fixed
+    return AugmentedState(MAG_HARD_IRON, 3, sigma=tuple(sigma.tolist()))
+
+
 @dataclass(frozen=True)
 class MagneticHeading:
     """time (s, IMU time base), mag_b (3,) calibrated field (T, body FRD), sigma (T, 1-sigma of
-    each component), field_n (3,) the model's field (T, local NED) at the place and date."""
+    each component), field_n (3,) the model's field (T, local NED) at the place and date;
+    soft_iron the 3x3 A the reading was calibrated with (identity when None), which maps the
+    MAG_HARD_IRON state into the reading when the layout has it."""
     time: float
     mag_b: np.ndarray
     sigma: float
     field_n: np.ndarray
     index: int = -1
+    soft_iron: np.ndarray | None = None
     kind = "magnetometer"
     informs_process_noise = False     # its errors move its own R's scale only (adaptive.py)
 
@@ -60,14 +85,31 @@ class MagneticHeading:
         b = finite_vector("MagneticHeading", "field_n", self.field_n, 3)
         if not math.hypot(b[0], b[1]) > 0.0:
             raise ValueError("MagneticHeading: the model's field has no horizontal part here")
+        if self.soft_iron is not None:
+            A = np.asarray(self.soft_iron, float)
+            if A.shape != (3, 3) or not np.all(np.isfinite(A)):
+                raise ValueError("MagneticHeading: soft_iron must be a finite 3x3 matrix")
 
     def fingerprint(self):
         return (self.kind, float(self.time), np.asarray(self.mag_b, float).tobytes(),
-                float(self.sigma), np.asarray(self.field_n, float).tobytes())
+                float(self.sigma), np.asarray(self.field_n, float).tobytes(),
+                None if self.soft_iron is None else np.asarray(self.soft_iron, float).tobytes())
 
-    def disturbed(self, roll, pitch) -> bool:
-        """Whether the reading's magnitude or dip (with the given tilt) is off the model's."""
+    def _soft_iron(self):
+        return np.eye(3) if self.soft_iron is None else np.asarray(self.soft_iron, float)
+
+    def reading(self, state, layout) -> np.ndarray:
+        """The calibrated field (T, body FRD) with the MAG_HARD_IRON state's estimate taken
+        out when the layout has it: mag_b - A h^."""
         m = np.asarray(self.mag_b, float)
+        if MAG_HARD_IRON in layout:
+            m = m - self._soft_iron() @ state.aux[MAG_HARD_IRON]
+        return m
+
+    def disturbed(self, roll, pitch, m=None) -> bool:
+        """Whether the reading's magnitude or dip (with the given tilt) is off the model's;
+        `m` the reading to screen (mag_b when None)."""
+        m = np.asarray(self.mag_b if m is None else m, float)
         b = np.asarray(self.field_n, float)
         norm_m, norm_b = float(np.linalg.norm(m)), float(np.linalg.norm(b))
         if abs(norm_m - norm_b) > MAX_MAGNITUDE_DEVIATION * norm_b:
@@ -81,7 +123,9 @@ class MagneticHeading:
         lat, lon, _ = imu.frame.to_geodetic(state.r_tb_t)
         C_t_n = imu.frame.C_t_n(float(lat), float(lon))
         roll, pitch, yaw = (float(a) for a in dcm_to_euler(C_t_n @ state.C_b_t))
-        mx, my, mz = np.asarray(self.mag_b, float).tolist()
+        layout = imu.layout
+        m_b = self.reading(state, layout)
+        mx, my, mz = m_b.tolist()
         sr, cr, sp, cp = math.sin(roll), math.cos(roll), math.sin(pitch), math.cos(pitch)
         X = mx * cp + (my * sr + mz * cr) * sp
         Y = -(my * cr - mz * sr)
@@ -94,11 +138,15 @@ class MagneticHeading:
         declination = math.atan2(b[1], b[0])
         dz = wrap_angle(math.atan2(Y, X) + declination - yaw)
         H_euler = np.array([-f_roll, -f_pitch, 1.0])
-        H = np.zeros((1, imu.layout.n))
-        H[0, imu.layout["psi"]] = H_euler @ np.linalg.solve(euler_error_jacobian(roll, pitch, yaw),
-                                                            C_t_n)
+        H = np.zeros((1, layout.n))
+        H[0, layout["psi"]] = H_euler @ np.linalg.solve(euler_error_jacobian(roll, pitch, yaw),
+                                                        C_t_n)
+        if MAG_HARD_IRON in layout:
+            dX_dm = np.array([cp, sr * sp, cr * sp])
+            dY_dm = np.array([0.0, -cr, sr])
+            H[0, layout[MAG_HARD_IRON]] = ((X * dY_dm - Y * dX_dm) / h2) @ self._soft_iron()
         variance = float(self.sigma) ** 2 / h2
-        if self.disturbed(roll, pitch):
+        if self.disturbed(roll, pitch, m_b):
             variance *= DISTURBED_VARIANCE_FACTOR
         return np.array([dz]), H, np.array([[variance]])
 

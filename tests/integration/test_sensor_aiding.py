@@ -66,6 +66,23 @@ def test_each_sensor_is_consistent_over_seeds(kind):
 
 
 @pytest.mark.slow
+def test_an_unmodelled_hard_iron_costs_accuracy_not_the_track():
+    """A 20 uT hard iron (the robot's horizontal field is 19 uT) the config lacks. As
+    configured: the magnetometer moves only its own R's scale, Q's stays at 1 (it went to the
+    1e4 bound when the magnetometer's correlated innovations could move it, yaw RMS 34.6 deg),
+    and the yaw RMS is 7.5 deg (1.06 without the magnetometer; the track is kept, not the
+    magnetometer's accuracy). With [magnetometer] hard_iron_std the sphere fit and the states
+    take it out: yaw RMS 0.35 deg, the hard iron within 0.02 uT, the yaw NEES in its
+    interval."""
+    r = figures.hard_iron_case(5)
+    assert r["alpha"] < 2.0, r["alpha"]
+    assert r["configured"] < 10.0, r["configured"]
+    assert r["with"] <= 0.5 and r["with"] < r["without"] / 2, r
+    assert np.all(np.abs(r["error"]) < 0.2), r["error"]
+    assert np.all(np.abs(r["error"]) < 4.0 * r["sigma"] + 0.01), (r["error"], r["sigma"])
+    assert_consistent([r])
+
+
 def test_barometer_halves_the_mems_car_drift_too():
     """MEMS car (its drift without: 0.8-3.7 m) over six seeds; height NEES near 1."""
     runs = [figures.barometer_case(seed, "mems") for seed in range(5, 11)]

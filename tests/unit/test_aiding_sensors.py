@@ -14,7 +14,8 @@ from ins_gnss.measurements import ImuContext
 from ins_gnss.measurements.barometer import (BARO_BIAS, BarometerHeight, barometer_state,
                                              pressure_altitude)
 from ins_gnss.measurements.heading import DualAntennaHeading
-from ins_gnss.measurements.magnetometer import (DISTURBED_VARIANCE_FACTOR, MagneticHeading)
+from ins_gnss.measurements.magnetometer import (DISTURBED_VARIANCE_FACTOR, MAG_HARD_IRON,
+                                                MagneticHeading, magnetometer_state)
 from ins_gnss.strapdown import NavState
 from ins_gnss.units import DEG, MICRO_TESLA
 
@@ -154,6 +155,35 @@ def test_magnetometer_jacobian_carries_the_tilt(frame, rng, attitude):
     yaw_only = np.linalg.solve(E, C_t_n @ dx[layout["psi"]])[2]
     assert abs(dz[0] - yaw_only) > 0.1 * abs(dz[0] - H[0] @ dx) + 1e-5, \
         "the tilt error does not move dz: the test would not see a yaw-only H"
+
+
+@pytest.mark.parametrize("attitude", [(0.0, 0.0, 10.0), (15.0, -10.0, 130.0),
+                                      (-20.0, 25.0, -170.0)])
+def test_magnetometer_jacobian_with_hard_iron_states(frame, rng, attitude):
+    """With the MAG_HARD_IRON block the reading is the true field plus A h (h the state's true
+    value, A a soft iron): H's hard-iron columns, with the tilt, match the numerical Jacobian;
+    a level body's heading does not see the vertical hard iron."""
+    layout = _layout(magnetometer_state(np.full(3, 20.0 * MICRO_TESLA)))
+    A = np.eye(3) + rng.normal(0.0, 0.05, (3, 3))
+    estimate = _state(frame, attitude)
+    estimate.aux[MAG_HARD_IRON] = np.array([8.0, -5.0, 3.0]) * MICRO_TESLA
+    dx = np.zeros(layout.n)
+    dx[layout["psi"]] = rng.normal(0.0, 1e-3, 3)
+    dx[layout[MAG_HARD_IRON]] = rng.normal(0.0, 0.02, 3) * MICRO_TESLA
+
+    def make(truth):
+        return MagneticHeading(0.0, _field_b(truth, frame) + A @ truth.aux[MAG_HARD_IRON],
+                               0.1e-6, FIELD_N, soft_iron=A)
+
+    dz, H = _check_jacobian(make, estimate, layout, frame, dx)
+    columns = H[0, layout[MAG_HARD_IRON]]
+    assert np.abs(columns[:2] @ np.linalg.inv(A)[:2, :2]).max() > 1e3, "no hard-iron columns"
+    if attitude[:2] == (0.0, 0.0):
+        assert abs((columns @ np.linalg.inv(A))[2]) < 1e-9 * np.abs(columns).max()
+    # the hard iron alone moves dz by H's columns (the attitude exact)
+    dx[layout["psi"]] = 0.0
+    dz, H = _check_jacobian(make, estimate, layout, frame, dx)
+    assert abs(dz[0]) > 1e-4
 
 
 def test_magnetometer_true_heading_uses_the_declination(frame):

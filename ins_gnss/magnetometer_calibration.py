@@ -1,0 +1,121 @@
+"""A starting hard iron from the magnetometer's own readings: the sphere fit a magnetometer
+calibration does, with the field model's magnitude.
+
+A hard iron g (T, in the calibrated axes: g = A h for the raw-axis offset h, A the soft iron)
+shifts every calibrated reading m_i = A (raw_i - hard_iron) off the sphere of the field's
+magnitude |B_i| (the World Magnetic Model's, magnetic_field.py), whatever the body's
+attitude, so
+
+    r_i(g) = |m_i - g| - |B_i| = e_i,        d r_i / d g = -(m_i - g)^T / |m_i - g|
+
+is solved for g by Gauss-Newton from g = 0 (the configured calibration), each residual
+weighted by Huber's weight on its size against the fit's own robust scale (a reading near
+steel, a field anomaly, moves the fit little). The covariance is s^2 (J^T W J)^-1 with s^2
+the weighted residual variance. A vehicle that turns through a full circle in yaw determines
+all three axes (the z axis through the known magnitude); one that only drives straight
+determines none, and the fit says so by its covariance (fit_hard_iron returns None beyond
+MAX_CONDITION).
+
+The Kalman filter's MAG_HARD_IRON states (measurements/magnetometer.py) then start from g
+instead of from a hard iron that may be the size of the horizontal field: their heading
+measurement is linearized at the estimate, and a 20 uT start error makes heading errors of
+tens of degrees that no linearization follows (the fit keeps the states in the region
+where it holds).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+HUBER_K = 1.5                # residuals beyond HUBER_K robust scales get weight k / |r|
+MAX_ITERATIONS = 20
+MIN_READINGS = 20
+MAX_CONDITION = 1.0e4        # cond(J^T W J) beyond this: some axis not determined by the turns
+MEDIAN_CHI2_1 = 0.454936423119572   # median of chi-square(1)
+STEP_TOLERANCE = 1.0e-10     # T: the iteration stops once the step is below this (0.1 nT)
+
+
+@dataclass(frozen=True)
+class HardIronFit:
+    """g (3,) T in the calibrated axes, its covariance (3, 3) T^2, the readings used, the
+    weighted residual RMS s (T)."""
+    g: np.ndarray
+    covariance: np.ndarray
+    readings: int
+    residual_rms: float
+
+    def raw_axes(self, soft_iron) -> tuple:
+        """(h (3,) T, its 1-sigma (3,) T) in the raw axes: h = A^-1 g."""
+        A_inv = np.linalg.inv(np.asarray(soft_iron, float))
+        return A_inv @ self.g, np.sqrt(np.diag(A_inv @ self.covariance @ A_inv.T))
+
+
+def calibration_misfit(m_b, field_norm) -> float:
+    """How far the calibrated readings m_b (n, 3) T lie off the field model's sphere
+    field_norm (n,) T: the robust RMS sqrt(median(r^2) / median(chi2_1)) of r = |m| - |B|
+    (T; 0 with no readings). A hard or soft iron the calibration lacks, or a local anomaly,
+    puts the readings off the sphere by more than the sensor's noise ([magnetometer] sigma):
+    the run's summary then says so (sensor_aiding.SensorAiding.describe). It is not used as
+    R: the misfit is a slowly varying error, and a larger R on readings whose error does not
+    average out still pulls the yaw to their mean (a 20 uT hard iron: yaw RMS 7 -> 24 deg)."""
+    m_b = np.asarray(m_b, float)
+    if not len(m_b):
+        return 0.0
+    r = np.linalg.norm(m_b, axis=1) - np.asarray(field_norm, float)
+    r = r[np.isfinite(r)]
+    return float(np.sqrt(np.median(r ** 2) / MEDIAN_CHI2_1)) if r.size else 0.0
+
+
+def _huber_weights(r, scale):
+    a = np.abs(r) / scale
+    return np.where(a <= HUBER_K, 1.0, HUBER_K / np.maximum(a, 1e-300))
+
+
+def fit_hard_iron(m_b, field_norm) -> HardIronFit | None:
+    """The hard iron g (T, calibrated axes) that puts the readings m_b (n, 3) T on the spheres
+    of radius field_norm (n,) T (module docstring), or None when fewer than MIN_READINGS
+    readings or the turns leave an axis undetermined.
+
+    Parameters
+    ----------
+    m_b : (n, 3) array
+        Calibrated readings (T, body FRD).
+    field_norm : (n,) array
+        The field model's magnitude at each reading (T).
+
+    Returns
+    -------
+    HardIronFit or None
+    """
+    m_b = np.asarray(m_b, float)
+    field_norm = np.asarray(field_norm, float)
+    keep = np.all(np.isfinite(m_b), axis=1) & np.isfinite(field_norm)
+    m_b, field_norm = m_b[keep], field_norm[keep]
+    if len(m_b) < MIN_READINGS:
+        return None
+    g = np.zeros(3)
+    weights = np.ones(len(m_b))
+    for _ in range(MAX_ITERATIONS):
+        d = m_b - g
+        norm = np.linalg.norm(d, axis=1)
+        r = norm - field_norm
+        scale = max(1.4826 * float(np.median(np.abs(r - np.median(r)))), 1e-12)
+        weights = _huber_weights(r, scale)
+        J = -d / norm[:, None]
+        JtWJ = (J * weights[:, None]).T @ J
+        if not np.linalg.cond(JtWJ) < MAX_CONDITION:
+            return None
+        step = np.linalg.solve(JtWJ, -(J * weights[:, None]).T @ r)
+        g = g + step
+        if np.linalg.norm(step) < STEP_TOLERANCE:
+            break
+    d = m_b - g
+    norm = np.linalg.norm(d, axis=1)
+    r = norm - field_norm
+    J = -d / norm[:, None]
+    JtWJ = (J * weights[:, None]).T @ J
+    if not np.linalg.cond(JtWJ) < MAX_CONDITION:
+        return None
+    s2 = float(np.sum(weights * r ** 2) / max(np.sum(weights) - 3.0, 1.0))
+    return HardIronFit(g, s2 * np.linalg.inv(JtWJ), len(m_b), float(np.sqrt(s2)))

@@ -1,0 +1,63 @@
+"""The magnetometer's sphere fit (magnetometer_calibration.py): a hard iron recovered from a
+body that turns in yaw with a little tilt, its covariance against the scatter of seeded fits,
+robust to a few disturbed readings; None for a body that does not turn; the misfit."""
+import numpy as np
+import pytest
+
+from ins_gnss import frames
+from ins_gnss.magnetometer_calibration import calibration_misfit, fit_hard_iron
+from ins_gnss.units import DEG, MICRO_TESLA
+
+FIELD_N = np.array([18.48, -4.20, 49.44]) * MICRO_TESLA
+NOISE = 0.2 * MICRO_TESLA
+
+
+def _readings(rng, g, yaw_span_deg=360.0, n=400, disturbed=0, tilt_deg=3.0):
+    yaw = np.linspace(0.0, yaw_span_deg * DEG, n)
+    roll, pitch = rng.normal(0.0, tilt_deg * DEG, n), rng.normal(0.0, tilt_deg * DEG, n)
+    m = np.array([frames.euler_to_dcm(a, b, c).T @ FIELD_N for a, b, c in zip(roll, pitch, yaw)])
+    m += g + NOISE * rng.standard_normal(m.shape)
+    m[:disturbed] += 15.0 * MICRO_TESLA               # near steel
+    return m, np.full(n, np.linalg.norm(FIELD_N))
+
+
+def test_a_turning_body_gives_the_hard_iron_and_its_sigma(rng):
+    g = np.array([20.0, -8.0, 5.0]) * MICRO_TESLA
+    errors, sigmas = [], []
+    for _ in range(40):
+        m, norm = _readings(rng, g)
+        fit = fit_hard_iron(m, norm)
+        errors.append(fit.g - g)
+        sigmas.append(np.sqrt(np.diag(fit.covariance)))
+    errors, sigmas = np.array(errors), np.array(sigmas)
+    assert np.all(np.abs(errors) < 4.5 * sigmas)           # 40 x 3 draws: P(fail) ~ 1e-3
+    # the covariance is the scatter's: the RMS error over the mean sigma within 0.7-1.4
+    ratio = np.sqrt(np.mean(errors ** 2, axis=0)) / sigmas.mean(axis=0)
+    assert np.all((ratio > 0.7) & (ratio < 1.4)), ratio
+    fit = fit_hard_iron(*_readings(rng, g))
+    h, sigma = fit.raw_axes(np.diag([1.1, 0.9, 1.0]))
+    np.testing.assert_allclose(h, fit.g / [1.1, 0.9, 1.0])
+    assert sigma.shape == (3,)
+
+
+def test_disturbed_readings_move_the_fit_little(rng):
+    g = np.array([20.0, -8.0, 5.0]) * MICRO_TESLA
+    fit = fit_hard_iron(*_readings(rng, g, disturbed=20))     # 5 % of the readings, 15 uT off
+    assert np.abs(fit.g - g).max() < 0.5 * MICRO_TESLA
+
+
+def test_a_body_that_does_not_turn_gives_none(rng):
+    g = np.array([20.0, -8.0, 5.0]) * MICRO_TESLA
+    assert fit_hard_iron(*_readings(rng, g, yaw_span_deg=2.0, tilt_deg=0.0)) is None
+    assert fit_hard_iron(*_readings(rng, g, n=10)) is None
+
+
+@pytest.mark.parametrize("g_ut, expected_ut", [((0.0, 0.0, 0.0), 0.2), ((20.0, 0.0, 0.0), 5.0)])
+def test_the_misfit_sees_a_calibration_the_config_lacks(rng, g_ut, expected_ut):
+    m, norm = _readings(rng, np.array(g_ut) * MICRO_TESLA)
+    misfit = calibration_misfit(m, norm) / MICRO_TESLA
+    if expected_ut < 1.0:
+        assert misfit == pytest.approx(expected_ut, rel=0.2)
+    else:
+        assert misfit > expected_ut
+    assert calibration_misfit(np.empty((0, 3)), np.empty(0)) == 0.0
