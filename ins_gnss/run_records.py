@@ -150,19 +150,27 @@ def gnss_fix_records(nav: Navigator) -> np.ndarray:
     position and the velocity record of each fix (-1 for a part the fix does not have), the
     fixes in the order of their first record (time order)."""
     log = nav.updates
-    fixes, where = [], {}
     kind_of = {log.kinds.index(k): part for k, part in GNSS_KINDS.items() if k in log.kinds}
     if not kind_of:
         return np.zeros((0, 2), np.intp)
     codes = log.column("kind_code")
     mine = np.flatnonzero(np.isin(codes, list(kind_of)))
-    # a fix is its source row, or where it has none its time in microseconds ([gnss]
-    # velocity_latency applies the velocity part at the fix's time - latency: added back,
-    # within a rounding step of the position part's, so a neighbouring key is tried too)
-    latency = nav.config.gnss.velocity_latency
+    fast = _fix_records_by_row(mine, codes[mine], log.column("index")[mine], kind_of)
+    if fast is not None:
+        return fast
+    return _fix_records_by_key(mine, codes[mine], log.column("time")[mine],
+                               log.column("index")[mine], kind_of,
+                               nav.config.gnss.velocity_latency)
+
+
+def _fix_records_by_key(mine, codes, times, rows, kind_of, latency):
+    """gnss_fix_records' grouping, record by record: a fix is its source row, or where it has
+    none its time in microseconds ([gnss] velocity_latency applies the velocity part at the
+    fix's time - latency: added back, within a rounding step of the position part's, so a
+    neighbouring key is tried too); a part a fix has already starts a new fix."""
+    fixes, where = [], {}
     velocity = GNSS_KINDS["gnss_velocity"]
-    for k, code, t, i in zip(mine.tolist(), codes[mine].tolist(),
-                             log.column("time")[mine].tolist(), log.column("index")[mine].tolist()):
+    for k, code, t, i in zip(mine.tolist(), codes.tolist(), times.tolist(), rows.tolist()):
         part = kind_of[code]
         if i >= 0:
             candidates = [("row", i)]
@@ -176,6 +184,26 @@ def gnss_fix_records(nav: Navigator) -> np.ndarray:
             fixes.append([-1, -1])
         fixes[slot][part] = k
     return np.array(fixes, dtype=np.intp).reshape(-1, 2)
+
+
+def _fix_records_by_row(mine, codes, rows, kind_of):
+    """gnss_fix_records' grouping in array operations for the common case, every part with its
+    source row and no row with a part twice: a fix is then its row, the fixes in the order of
+    their rows' first records (what _fix_records_by_key gives then). None otherwise."""
+    if mine.size == 0 or rows.min() < 0:
+        return None
+    part = np.zeros(mine.size, np.intp)
+    for code, p in kind_of.items():
+        part[codes == code] = p
+    unique, first, slot = np.unique(rows, return_index=True, return_inverse=True)
+    if np.unique(2 * slot + part).size != mine.size:       # a row with a part twice
+        return None
+    order = np.argsort(first, kind="stable")     # the fixes in their first record's order
+    rank = np.empty(unique.size, np.intp)
+    rank[order] = np.arange(unique.size)
+    fixes = np.full((unique.size, 2), -1, np.intp)
+    fixes[rank[slot], part] = mine
+    return fixes
 
 
 def gnss_quality(nav: Navigator) -> dict:
@@ -200,8 +228,8 @@ def gnss_quality(nav: Navigator) -> dict:
         if have.size == 0:
             continue
         entries = parts[have, p]
-        innovation[have, 3 * p:3 * p + 3] = [log.innovation(k) for k in entries.tolist()]
-        variance[have, 3 * p:3 * p + 3] = [log.innovation_variance(k) for k in entries.tolist()]
+        innovation[have, 3 * p:3 * p + 3], variance[have, 3 * p:3 * p + 3] = \
+            log.innovations(entries, 3)
         for name in ("accepted", "nis"):
             part_columns[f"{name}_{suffix}"] = np.full(n, np.nan)
             part_columns[f"{name}_{suffix}"][have] = log.column(name)[entries]

@@ -192,9 +192,12 @@ class Recorder:
         self.filled -= taken
         self._rows_total -= taken
         self.taken_until = max(self.taken_until, float(out[-1][0][-1]))
-        return {self.KEYS[i]: np.concatenate([c[i] if i in self.ROW_FIELDS
-                                              else np.broadcast_to(c[i], (len(c[0]), len(c[i])))
-                                              for c in out])
+        # the per-chunk fields repeated over their chunks' rows (one np.repeat, not a
+        # broadcast view per chunk: at 20 Hz fixes a chunk is a few rows)
+        counts = [len(c[0]) for c in out]
+        return {self.KEYS[i]: (np.concatenate([c[i] for c in out]) if i in self.ROW_FIELDS
+                               else np.repeat(np.array([c[i] for c in out], dtype=float),
+                                              counts, axis=0))
                 for i in self.keys}
 
 

@@ -122,6 +122,16 @@ class UpdateLog:
         start = int(self._cols["start"][k])
         return self._variances[start:start + int(self._cols["dof"][k])].copy()
 
+    def innovations(self, entries, dof: int):
+        """(innovations, diag(S)) of `entries` (m,), each of `dof` values: two (m, dof)
+        arrays (the rows of innovation(k) and innovation_variance(k)); ValueError for an entry
+        of another size."""
+        entries = np.asarray(entries, np.intp)
+        if np.count_nonzero(self._cols["dof"][:self._n][entries] != dof):
+            raise ValueError(f"UpdateLog.innovations: an entry without {dof} values")
+        at = self._cols["start"][:self._n][entries][:, None] + np.arange(dof)
+        return self._values[at], self._variances[at]
+
     def __getitem__(self, key):
         if isinstance(key, slice):
             return [self[k] for k in range(*key.indices(self._n))]
