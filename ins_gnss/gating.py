@@ -21,10 +21,18 @@ gate_recovery_time seconds (at least gate_max_rejections times, with no REACCEPT
 in a row since the run of rejections began) is P widened by hand (the measurement's `widen`, e.g. the position variance by the squared innovation) and the
 measurement applied: a persistent step in the fixes is then followed, while a fault shorter than
 gate_recovery_time is coasted through.
+
+A kind that observes the attitude alone (DEFERS_TO_GNSS: a dual-antenna heading, a magnetometer)
+recovers only when no GNSS fix was accepted since its rejections began. While the fixes agree
+with the INS, an attitude sensor that keeps disagreeing with both is the one that is wrong (a
+baseline configured 90 or 180 deg off, antennas swapped, a magnetometer near steel), and
+widening the attitude to follow it would hand it the yaw: the robot's yaw then went to the
+heading's wrong 90 deg, the fixes' noise scales to their bounds and the position 230 m off.
 """
 from __future__ import annotations
 
 import bisect
+import math
 import collections
 from dataclasses import dataclass, field
 
@@ -36,6 +44,8 @@ WINDOW = 30                    # accepted measurements in the median of the inno
 ADAPT_THRESHOLD = 1.5          # median ratio above which the gate (or R) is scaled: a consistent
                                # filter exceeds it over 30 fixes with probability < 1e-3
 MIN_WINDOW = WINDOW // 2       # accepted measurements before the ratio is trusted
+DEFERS_TO_GNSS = frozenset({"heading", "magnetometer"})   # attitude-only kinds (module doc)
+ANCHOR_KINDS = frozenset({"gnss_position", "gnss_velocity"})
 REACCEPT_RUN = 3               # acceptances in a row that end a run of rejections: one fix that
                                # slips through a grown P does not restart the recovery clock
 
@@ -110,6 +120,7 @@ class Gate:
         self.track = FixTrack()
         self.reanchors = 0
         self.hold_for_reanchor = False
+        self.gnss_accepted_at = -math.inf      # s: the last GNSS fix the test accepted
 
     def copy(self) -> "Gate":
         """The same settings with a copy of the memory (what the engine's checkpoints keep)."""
@@ -159,11 +170,15 @@ class Gate:
             state.rejected += 1
             state.accepted_in_a_row = 0
             if (can_recover and state.rejected >= self.min_rejections
-                    and time - state.rejecting_since >= self.recovery_time):
+                    and time - state.rejecting_since >= self.recovery_time
+                    and not (kind in DEFERS_TO_GNSS
+                             and self.gnss_accepted_at >= state.rejecting_since)):
                 state.rejected = 0
                 return RECOVER
             return REJECT
         state.accepted_in_a_row += 1
+        if kind in ANCHOR_KINDS:
+            self.gnss_accepted_at = time
         if state.accepted_in_a_row >= REACCEPT_RUN:
             state.rejected = 0
         # the window feeds ratio(), which adaptive_noise replaces by its learnt scales

@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import InputError
-from .units import MICRO_TESLA
+from .units import DEG, MICRO_TESLA
 from .measurements.barometer import BarometerHeight, barometer_state
 from .measurements.heading import DualAntennaHeading
 from .magnetometer_calibration import calibration_misfit, fit_hard_iron
@@ -161,7 +161,7 @@ class SensorAiding:
         rejected by the innovation gate (of the `updates` log, navigator.UpdateLog), e.g.
         '; sensor updates: heading 300 applied (2 rejected), barometer 600 applied'."""
         accepted = updates.column("accepted")
-        parts = []
+        parts, notes = [], []
         for kind, data in zip(SENSOR_KINDS, (self.heading, self.barometer, self.magnetometer)):
             if data is None:
                 continue
@@ -169,7 +169,16 @@ class SensorAiding:
             applied = int(np.count_nonzero(accepted[mine]))
             rejected = int(np.count_nonzero(~accepted[mine]))
             parts.append(f"{kind} {applied} applied ({rejected} rejected)")
-        return ("; sensor updates: " + ", ".join(parts) if parts else "") + self._magnetometer_note()
+            if kind != "barometer" and rejected > applied:
+                refused = np.flatnonzero(mine & ~accepted)
+                angles = np.array([updates.innovation(int(k))[0] for k in refused])
+                dz = np.arctan2(np.mean(np.sin(angles)), np.mean(np.cos(angles))) / DEG
+                notes.append(f"; the {kind} disagrees with the GNSS-aided attitude by a mean "
+                             f"{dz:+.1f} deg at its rejected epochs: "
+                             + ("[heading] baseline or the antennas' order?" if kind == "heading"
+                                else "its calibration or a disturbed field?"))
+        return (("; sensor updates: " + ", ".join(parts) if parts else "") + "".join(notes)
+                + self._magnetometer_note())
 
     def _magnetometer_note(self) -> str:
         """The hard iron the states started from, and a calibration that does not fit."""

@@ -10,6 +10,7 @@ with and without each sensor through pipeline.navigate.
                               Gauss-Markov bias of 1 h, 30 m datum)
     magnetometer_case(seed)   the robot, fixes without velocity: yaw RMS (deg) without / with a
                               10 Hz magnetometer (0.2 uT, the WMM at MAGNETOMETER_DATE)
+    wrong_baseline_case(seed) the heading with its baseline configured the wrong way round
     hard_iron_case(seed)      the same magnetometer with a 20 uT hard iron the config lacks:
                               as configured, and with [magnetometer] hard_iron_std
 
@@ -133,6 +134,37 @@ def magnetometer_case(seed):
                                                sigma_ut=0.2)
     return _yaw_without_and_with(result, {"magnetometer": mag},
                                  {"magnetometer": {"date": MAGNETOMETER_DATE, "sigma": 0.2}})
+
+
+def wrong_baseline_case(seed, configured=(-1.0, 0.0, 0.0)):
+    """The robot of heading_case with [heading] baseline = `configured` while the antennas'
+    baseline is (1, 0, 0) m (the default configured: the antennas' order swapped).
+
+    Parameters
+    ----------
+    seed : int
+        The simulation's seed.
+    configured : 3 floats
+        The [heading] baseline the config gives (m, body FRD).
+
+    Returns
+    -------
+    dict
+        "without", "with": yaw RMS (deg); "recoveries": the run's gate recoveries with the
+        heading; "summary": its sensor part of the summary line.
+    """
+    result = robot(seed)
+    heading = aiding_sensors.simulate_heading(result, rate=1.0, baseline_b=(1.0, 0.0, 0.0),
+                                              sigma_deg=0.1)
+    out = {}
+    for name, sensors, sections in (("without", {}, {}),
+                                    ("with", {"heading": heading},
+                                     {"heading": {"baseline": [float(v) for v in configured]}})):
+        sol, rows, summary = navigate(result, sections, **sensors)
+        out[name] = float(np.sqrt(np.mean(yaw_errors(result, sol, rows)[1] ** 2)))
+    out["recoveries"] = summary.navigator.recoveries
+    out["summary"] = summary.sensors.describe(summary.navigator.updates)
+    return out
 
 
 HARD_IRON_UT = (20.0, 0.0, 0.0)      # uT: about the robot's horizontal field (19 uT)

@@ -66,6 +66,22 @@ def test_each_sensor_is_consistent_over_seeds(kind):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("configured", [(-1.0, 0.0, 0.0), (0.0, 1.0, 0.0)])
+def test_a_heading_configured_the_wrong_way_is_refused_not_followed(configured):
+    """The antennas' order swapped (180 deg) or the baseline configured across the body (90
+    deg): while the fixes agree with the INS the heading's gate does not recover, so the yaw
+    is the run's without the heading (1.39 deg; it went to the heading's 90 / 180 deg, the
+    position 20 / 230 m off, when a lasting disagreement widened the attitude), and the
+    summary names the disagreement."""
+    r = figures.wrong_baseline_case(5, configured)
+    assert r["recoveries"] == 0
+    assert r["with"] == pytest.approx(r["without"], rel=0.1), r
+    expected = 180.0 if configured[0] < 0 else 90.0
+    angle = float(r["summary"].split("by a mean ")[1].split(" deg")[0])
+    assert abs(abs(angle) - expected) < 5.0, r["summary"]
+    assert "[heading] baseline" in r["summary"]
+
+
 def test_an_unmodelled_hard_iron_costs_accuracy_not_the_track():
     """A 20 uT hard iron (the robot's horizontal field is 19 uT) the config lacks. As
     configured: the magnetometer moves only its own R's scale, Q's stays at 1 (it went to the
