@@ -11,6 +11,7 @@ with and without each sensor through pipeline.navigate.
     magnetometer_case(seed)   the robot, fixes without velocity: yaw RMS (deg) without / with a
                               10 Hz magnetometer (0.2 uT, the WMM at MAGNETOMETER_DATE)
     wrong_baseline_case(seed) the heading with its baseline configured the wrong way round
+    heading_clock_case(seed)  the heading with the IMU's stamps 50 ms early, the clock state on
     hard_iron_case(seed)      the same magnetometer with a 20 uT hard iron the config lacks:
                               as configured, and with [magnetometer] hard_iron_std
 
@@ -165,6 +166,42 @@ def wrong_baseline_case(seed, configured=(-1.0, 0.0, 0.0)):
     out["recoveries"] = summary.navigator.recoveries
     out["summary"] = summary.sensors.describe(summary.navigator.updates)
     return out
+
+
+def heading_clock_case(seed, imu_shift=0.05, time_offset_std=0.1):
+    """The robot of heading_case, its IMU stamps `imu_shift` s early (the heading and the fixes
+    on the GNSS clock), navigated with [imu] time_offset_std: the heading predicted at the
+    engine's t - tau^ (measurements/calibration.at_clock_offset).
+
+    Parameters
+    ----------
+    seed : int
+        The simulation's seed.
+    imu_shift : float
+        s: how early the IMU's stamps read.
+    time_offset_std : float
+        s: [imu] time_offset_std.
+
+    Returns
+    -------
+    dict
+        "yaw": yaw RMS (deg); "tau", "tau_std": the clock offset's last estimate and 1-sigma (s).
+    """
+    from .datafiles import ImuData
+
+    result = robot(seed)
+    heading = aiding_sensors.simulate_heading(result, rate=1.0, baseline_b=(1.0, 0.0, 0.0),
+                                              sigma_deg=0.1)
+    document = deepcopy(result.config)
+    document["heading"] = {"baseline": [1.0, 0.0, 0.0]}
+    document["imu"]["time_offset_std"] = float(time_offset_std)
+    imu = result.imu
+    imu = ImuData(imu.path, imu.time - imu_shift, imu.dtheta_b, imu.dv_b, imu.form)
+    sol, _ = solution_columns(parse_config(document, "sim"), imu, result.gnss, heading=heading)
+    rows = np.searchsorted(result.truth.time, sol["time"] - 1e-6).clip(0, result.truth.time.size - 1)
+    err = (sol["yaw"] - result.truth.euler_deg[rows, 2] + 180.0) % 360.0 - 180.0
+    return {"yaw": float(np.sqrt(np.mean(err ** 2))), "tau": float(sol["time_offset"][-1]),
+            "tau_std": float(sol["time_offset_std"][-1])}
 
 
 HARD_IRON_UT = (20.0, 0.0, 0.0)      # uT: about the robot's horizontal field (19 uT)

@@ -28,6 +28,7 @@ import numpy as np
 
 from ..error_model import AugmentedState
 from .base import finite_time, positive_sigma, widened
+from .calibration import at_clock_offset
 
 BARO_BIAS = "baro_bias"              # augmented state: barometer height bias b (m)
 
@@ -80,8 +81,11 @@ class BarometerHeight:
         bias = float(state.aux[BARO_BIAS][0])
         dz = np.array([self.height - (float(h) + bias)])
         H = np.zeros((1, layout.n))
-        H[0, layout["r"]] = -imu.frame.C_t_n(float(lat), float(lon))[2]
+        down_t = imu.frame.C_t_n(float(lat), float(lon))[2]
+        H[0, layout["r"]] = -down_t
         H[0, layout[BARO_BIAS]] = 1.0
+        dz, H = at_clock_offset(dz, H, state, layout,
+                                lambda: np.array([-float(down_t @ state.v_tb_t)]))
         return dz, H, np.array([[float(self.sigma) ** 2]])
 
     def widen(self, P, dz, layout):

@@ -83,6 +83,20 @@ def _calibrated(dz, H, state, layout, lever_columns, rate):
     return dz, H
 
 
+def at_clock_offset(dz, H, state, layout, rate):
+    """dz, H of an aiding sensor on the GNSS clock (a dual-antenna heading, a barometer, a
+    magnetometer: docs/formats.md) with the TIME_OFFSET column: the reading stamped t was
+    made at the engine's t - tau, so with rate = dz_pred/dt (the predicted measurement's rate,
+    per row) dz + rate tau^ and H_tau = -rate, as for a fix (module docstring); unchanged
+    without the state."""
+    if TIME_OFFSET not in layout:
+        return dz, H
+    r = np.asarray(rate(), float)
+    H = _widened(H, layout)
+    H[:, layout[TIME_OFFSET]] = -r[:, None]
+    return dz + r * float(state.aux[TIME_OFFSET][0]), H
+
+
 def calibrate_position(dz, H, state, imu, v_ta_t):
     """dz, H of a position fix with the LEVER_ARM (C_b_t) and TIME_OFFSET (-v_ta_t) columns
     (module docstring); v_ta_t: a callable giving the antenna's nominal velocity (m/s, t)."""

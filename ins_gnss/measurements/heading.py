@@ -26,6 +26,7 @@ import numpy as np
 
 from ..frames import skew
 from .base import finite_time, finite_vector, positive_sigma
+from .calibration import at_clock_offset
 
 MIN_BASELINE = 0.05          # m: shorter baselines give no usable heading
 
@@ -87,7 +88,14 @@ class DualAntennaHeading:
         d_b_d_psi = -skew(b_n) @ C_t_n
         H = np.zeros((len(rows), imu.layout.n))
         H[:, imu.layout["psi"]] = np.array(rows) @ d_b_d_psi
-        return np.array(dz), H, np.diag(var)
+
+        def rate():          # d/dt of the angles: b_n turns with omega_tb_b
+            omega_tb_b = imu.omega_ib_b - state.C_b_t.T @ imu.omega_ie_t
+            b_dot_n = C_t_n @ (state.C_b_t @ np.cross(omega_tb_b, self.baseline_b))
+            return np.array(rows) @ b_dot_n
+
+        dz, H = at_clock_offset(np.array(dz), H, state, imu.layout, rate)
+        return dz, H, np.diag(var)
 
     def widen(self, P, dz, layout):
         """Gate recovery: the attitude's variances grown by the squared innovation."""

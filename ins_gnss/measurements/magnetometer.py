@@ -48,6 +48,7 @@ from ..error_model import AugmentedState
 from ..frames import dcm_to_euler, euler_error_jacobian
 from ..units import DEG
 from .base import finite_time, finite_vector, positive_sigma
+from .calibration import at_clock_offset
 from .heading import widened_attitude, wrap_angle
 
 MAG_HARD_IRON = "mag_hard_iron"     # augmented state: hard-iron correction (T, body FRD)
@@ -145,10 +146,19 @@ class MagneticHeading:
             dX_dm = np.array([cp, sr * sp, cr * sp])
             dY_dm = np.array([0.0, -cr, sr])
             H[0, layout[MAG_HARD_IRON]] = ((X * dY_dm - Y * dX_dm) / h2) @ self._soft_iron()
+        def rate():
+            # the measured heading's rate: H_euler times the Euler angles' rates (omega_tb_b
+            # in the body), the levelling's tilt being the estimate's at t
+            wx, wy, wz = (imu.omega_ib_b - state.C_b_t.T @ imu.omega_ie_t).tolist()
+            euler_rates = np.array([wx + (sr * wy + cr * wz) * sp / cp, cr * wy - sr * wz,
+                                    (sr * wy + cr * wz) / cp])
+            return np.array([H_euler @ euler_rates])
+
+        dz, H = at_clock_offset(np.array([dz]), H, state, layout, rate)
         variance = float(self.sigma) ** 2 / h2
         if self.disturbed(roll, pitch, m_b):
             variance *= DISTURBED_VARIANCE_FACTOR
-        return np.array([dz]), H, np.array([[variance]])
+        return dz, H, np.array([[variance]])
 
     def widen(self, P, dz, layout):
         """Gate recovery: the attitude's variances grown by the squared heading innovation."""

@@ -82,6 +82,16 @@ def test_a_heading_configured_the_wrong_way_is_refused_not_followed(configured):
     assert "[heading] baseline" in r["summary"]
 
 
+def test_the_heading_is_predicted_at_the_clock_offset():
+    """The robot's IMU stamps 50 ms early, the heading and the fixes on the GNSS clock, [imu]
+    time_offset_std = 0.1 s: the heading predicted at the engine's t - tau^ gives the clock
+    offset (49.9 +- 0.6 ms) and the yaw RMS 0.105 deg; predicted at t (before) they were
+    22 +- 24 ms and 0.27 deg (0.57 without the clock state)."""
+    r = figures.heading_clock_case(5)
+    assert abs(r["tau"] - 0.05) < 0.005 and abs(r["tau"] - 0.05) < 3.0 * r["tau_std"], r
+    assert r["yaw"] <= 0.15, r
+
+
 def test_an_unmodelled_hard_iron_costs_accuracy_not_the_track():
     """A 20 uT hard iron (the robot's horizontal field is 19 uT) the config lacks. As
     configured: the magnetometer moves only its own R's scale, Q's stays at 1 (it went to the

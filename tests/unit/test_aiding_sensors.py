@@ -217,3 +217,65 @@ def test_a_disturbed_field_is_down_weighted(frame):
         assert reading.disturbed(2.0 * DEG, 1.0 * DEG)
         assert reading.innovation(estimate, ctx)[2][0, 0] > 0.1 * DISTURBED_VARIANCE_FACTOR * base
     assert not MagneticHeading(0.0, clean, 0.1e-6, FIELD_N).disturbed(2.0 * DEG, 1.0 * DEG)
+
+
+def _clock_case(frame, attitude, make):
+    """The estimate (turning: omega_ib_b, moving: v_tb_t) with a TIME_OFFSET state at tau^,
+    and the reading `make(state)` of the truth a clock offset tau later: the state
+    propagated back by tau (C_b_t exp(-[omega_tb_b x] tau), r - v tau)."""
+    from ins_gnss.measurements.calibration import calibration_states
+    layout = _layout(barometer_state(2.0, 3600.0), magnetometer_state(np.full(3, 1e-6)),
+                     *calibration_states(time_offset_std=0.1))
+    estimate = _state(frame, attitude)
+    estimate.v_tb_t[:] = (4.0, -3.0, 0.8)
+    estimate.aux[MAG_HARD_IRON] = np.zeros(3)
+    omega_ib_b = np.array([0.1, -0.2, 0.5])
+    ctx = ImuContext(0.0, estimate.C_b_t, omega_ib_b, np.zeros(3), frame.omega_ie_t, frame,
+                     layout)
+    omega_tb_b = omega_ib_b - estimate.C_b_t.T @ frame.omega_ie_t
+
+    def reading(tau):
+        back = NavState(0.0, estimate.C_b_t @ frames.rotation_matrix(-omega_tb_b * tau),
+                        estimate.v_tb_t.copy(), estimate.r_tb_t - estimate.v_tb_t * tau,
+                        aux=estimate.aux)
+        return make(back)
+
+    return layout, estimate, ctx, reading
+
+
+@pytest.mark.parametrize("kind", ["heading", "barometer", "magnetometer"])
+def test_the_clock_offset_column_of_each_sensor(frame, kind):
+    """A reading stamped on the GNSS clock was made at the engine's t - tau: with tau^ = 0
+    and a true tau of 1 ms, dz = H_tau tau (a rate times -tau, against the reading made from
+    the state propagated back); with tau^ = 20 ms and the reading made 20 ms back, dz ~ 0."""
+    from ins_gnss.measurements.calibration import TIME_OFFSET
+
+    def make(state):
+        if kind == "heading":
+            b_n = _ned(frame, state) @ np.array([1.0, 0.0, 0.0])
+            return DualAntennaHeading(0.0, math.atan2(b_n[1], b_n[0]), 0.001 * DEG,
+                                      np.array([1.0, 0.0, 0.0]),
+                                      pitch=math.atan2(-b_n[2], math.hypot(*b_n[:2])),
+                                      sigma_pitch=0.001 * DEG)
+        if kind == "barometer":
+            return BarometerHeight(0.0, float(frame.to_geodetic(state.r_tb_t)[2]), 0.01)
+        return MagneticHeading(0.0, _field_b(state, frame), 0.1e-6, FIELD_N)
+
+    layout, estimate, ctx, reading = _clock_case(frame, (5.0, -3.0, 40.0), make)
+    estimate.aux[BARO_BIAS] = np.zeros(1)
+    estimate.aux[TIME_OFFSET] = np.zeros(1)
+    tau = 1e-3
+    dz, H, _ = reading(tau).innovation(estimate, ctx)
+    H_tau = H[:, layout[TIME_OFFSET]][:, 0]
+    assert np.all(np.abs(H_tau) > 1e-3), H_tau                     # the rates are not zero
+    np.testing.assert_allclose(dz, H_tau * tau, rtol=2e-2, atol=1e-9)
+    estimate.aux[TIME_OFFSET] = np.array([0.02])
+    dz, _, _ = reading(0.02).innovation(estimate, ctx)
+    dz_plain, _, _ = reading(0.02).innovation(
+        estimate, ctx._replace(layout=_layout(barometer_state(2.0, 3600.0))))
+    assert np.abs(dz).max() < 0.05 * np.abs(dz_plain).max(), (dz, dz_plain)
+
+
+def _ned(frame, state):
+    lat, lon, _ = frame.to_geodetic(state.r_tb_t)
+    return frame.C_t_n(float(lat), float(lon)) @ state.C_b_t
