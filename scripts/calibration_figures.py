@@ -5,6 +5,7 @@ given the right values; the Monte-Carlo NEES of tests/integration/test_calibrati
 and rtklibexplorer_drive with time_offset_std = 0.1 s instead of its fitted -0.08 s.
 
     python scripts/calibration_figures.py
+    python scripts/calibration_figures.py --durations     # 400, 900, 1200 s drives, seeds 1-3
 """
 from __future__ import annotations
 
@@ -86,7 +87,36 @@ def rtklib_figure():
           f" the shipped fitted value -0.08 s)")
 
 
-def main():
+def duration_figures(durations=(400.0, 900.0, 1200.0), seeds=(1, 2, 3)):
+    """The lever arm from zero on longer drives: the horizontal RMS ratio to the exact lever
+    arm's run after SKIP and after 200 s, smoothed, and calibrating then fixing (the same data
+    again with lever_arm = the last estimate, no lever_arm_std)."""
+    print("| duration | ratio after 60 s | after 200 s | smoothed | calibrate, then fix | "
+          "horizontal 1-sigma |")
+    print("|---|---|---|---|---|---|")
+    for duration in durations:
+        cols = [[], [], [], []]
+        for seed in seeds:
+            case = cp.car_case(seed=seed, duration=duration)
+            right, right_s = cp.run(case), cp.run(case, smooth=True)
+            free = cp.run(case, lever_arm=(0.0, 0.0, 0.0), lever_arm_std=0.5)
+            free_s = cp.run(case, lever_arm=(0.0, 0.0, 0.0), lever_arm_std=0.5, smooth=True)
+            fixed = cp.run(case, lever_arm=[cp.final(free, f"lever_arm_{a}") for a in "xyz"])
+            rms = lambda sol, skip=cp.SKIP: cp.horizontal_rms(sol, case, skip)   # noqa: E731
+            cols[0].append(rms(free) / rms(right))
+            cols[1].append(rms(free, 200.0) / rms(right, 200.0))
+            cols[2].append(rms(free_s) / rms(right_s))
+            cols[3].append(rms(fixed) / rms(right))
+            sigma = cp.final(free, "lever_arm_std_x")
+        text = " | ".join(", ".join(f"{v:.3f}" for v in col) for col in cols)
+        print(f"| {duration:.0f} s | {text} | {100 * sigma:.1f} cm |")
+
+
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else argv
+    if "--durations" in argv:
+        duration_figures()
+        return 0
     car_figures()
     nees_figures()
     rtklib_figure()
