@@ -24,6 +24,9 @@ figure, its uncertainty where it has one, and the config line to write when the 
    fixes' error correlation the model misses where it is not ([gnss] correlation_time,
    correlated_fraction, velocity_latency).
 
+5-7. The aiding sensors' files, when given (--magnetometer, --barometer, --heading):
+   diagnose_sensors.py, without a filter run.
+
 Checks 3 and 4 run the filter; they are left out when check 1 or 2 found a decisive mistake,
 the IMU's axes are wrong or the [initial] attitude yaw is 180 deg off (the runs, with the
 figures as given and a 5-deg yaw sigma, would only measure that). Sign convention throughout:

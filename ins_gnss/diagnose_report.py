@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import datafiles, diagnose, diagnose_offset, plausibility, tune
+from . import (datafiles, diagnose, diagnose_offset, diagnose_sensors, plausibility,
+               sensor_files, tune)
 from . import outputs as out_files
 from .config import load_config, parse_config
 
@@ -45,7 +46,7 @@ class Report:
 
 
 def diagnose_log(document, imu, gnss, offsets=None, source="config", config_path=None,
-                 progress=None) -> Report:
+                 progress=None, sensors=None) -> Report:
     """Every check of diagnose.py on a log (datafiles.ImuData, GnssData) with a config document
     (a TOML dict; {} for the defaults).
 
@@ -63,6 +64,9 @@ def diagnose_log(document, imu, gnss, offsets=None, source="config", config_path
         Shown in the report.
     progress : progress.Bar or None, optional
         Advanced by one per filter run.
+    sensors : dict or None, optional
+        {"heading": ..., "barometer": ..., "magnetometer": ...}: sensor_files' data to check
+        (diagnose_sensors.py), each optional.
 
     Returns
     -------
@@ -78,6 +82,8 @@ def diagnose_log(document, imu, gnss, offsets=None, source="config", config_path
     report = Report(str(imu.path), str(gnss.path), config_path)
     report.checks.append(diagnose.imu_check(config, document, imu, gnss, findings))
     report.checks.append(diagnose.gnss_check(config, document, gnss, findings))
+    report.checks += diagnose_sensors.sensor_checks(config, imu, C_imu_b, gnss,
+                                                    **(sensors or {}))
     decisive = [f for f in findings if f.decisive]
     if decisive:
         report.skipped = "a decisive mistake above (the runs would only measure it)"
@@ -147,7 +153,8 @@ def report_json(report: Report) -> dict:
     """The figures machine-readably (docs/formats.md lists the keys): version, inputs, one
     object per check by its key (imu, gnss, time_offset, noise), the findings and the runs."""
     keys = {"IMU": "imu", "GNSS": "gnss", "IMU-GNSS time offset": "time_offset",
-            "noise figures": "noise"}
+            "noise figures": "noise", "magnetometer": "magnetometer",
+            "barometer": "barometer", "dual-antenna heading": "heading"}
     out = {"version": JSON_VERSION, "imu_file": report.imu_path, "gnss_file": report.gnss_path,
            "config_file": report.config_path}
     for check in report.checks:
@@ -163,10 +170,12 @@ def report_json(report: Report) -> dict:
 
 
 def diagnose_files(imu_csv, gnss_csv, config_toml=None, offsets=None, json_out=None,
-                   progress=None, out=None) -> Report:
+                   progress=None, out=None, heading=None, barometer=None,
+                   magnetometer=None) -> Report:
     """`ins-gnss diagnose`: check --json (before anything is read), read the config and the
     files, run the checks, print the report on `out` (default sys.stdout) and write the JSON
-    file atomically. `offsets`: --offsets text or a sequence of s. InputError on bad input."""
+    file atomically. `offsets`: --offsets text or a sequence of s; heading, barometer,
+    magnetometer: the sensor files' paths or None. InputError on bad input."""
     if json_out is not None:
         out_files.check_output_file(json_out, "--json")
         out_files.refuse_overwriting_inputs(f"--json {json_out}", {"JSON file": json_out},
@@ -179,8 +188,13 @@ def diagnose_files(imu_csv, gnss_csv, config_toml=None, offsets=None, json_out=N
     document = tomllib.loads(text)
     imu = datafiles.read_imu(imu_csv)
     gnss = datafiles.read_gnss(gnss_csv)
+    sensors = {}
+    for kind, path in (("heading", heading), ("barometer", barometer),
+                       ("magnetometer", magnetometer)):
+        if path is not None:
+            sensors[kind] = getattr(sensor_files, f"read_{kind}")(path)
     report = diagnose_log(document, imu, gnss, offsets, str(config_toml or "defaults"),
-                          None if config_toml is None else str(config_toml), progress)
+                          None if config_toml is None else str(config_toml), progress, sensors)
     if progress is not None:
         progress.close()
     (sys.stdout if out is None else out).write(format_report(report))

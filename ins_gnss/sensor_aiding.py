@@ -76,7 +76,7 @@ class SensorAiding:
                 raise InputError("--magnetometer needs [magnetometer] date (YYYY-MM-DD) for the "
                                  "World Magnetic Model's field")
             self._mag = self._magnetometer_samples(magnetometer)
-            self._field = _FieldAlongTrack(config.magnetometer.date, gnss, start_geodetic)
+            self._field = FieldAlongTrack(config.magnetometer.date, gnss, start_geodetic)
             if config.magnetometer.hard_iron_std_b is not None:
                 self.states += (magnetometer_state(self._start_hard_iron()),)
             time, m_b = self._mag
@@ -195,7 +195,7 @@ class SensorAiding:
         return text
 
 
-class _FieldAlongTrack:
+class FieldAlongTrack:
     """The field model's B_n (T, local NED) along the GNSS track (or at the start), evaluated
     every FIELD_MODEL_SPACING s and interpolated: it changes by ~0.01 deg per km."""
 

@@ -1,6 +1,7 @@
 """`ins-gnss diagnose`: what a log shows before it is tuned (ins_gnss/diagnose.py): IMU and
 GNSS rates, gaps, units and axes, the GNSS velocity latency, the IMU-GNSS time offset by the
-likelihood of the fixes' innovations, and the median NIS/dof with the config's figures."""
+likelihood of the fixes' innovations, the median NIS/dof with the config's figures, and the
+aiding sensors' files (ins_gnss/diagnose_sensors.py)."""
 from __future__ import annotations
 
 
@@ -29,6 +30,16 @@ def add_subcommand(subparsers):
                         "= form: --offsets=-0.1,0,0.1)")
     p.add_argument("--json", metavar="OUT.json", default=None,
                    help="also write the figures as JSON (atomically)")
+    p.add_argument("--heading", metavar="HEADING_CSV", default=None,
+                   help="dual-antenna heading file: its heading against the GNSS course over "
+                        "ground and the [heading] baseline")
+    p.add_argument("--barometer", metavar="BARO_CSV", default=None,
+                   help="barometer file: its datum and the scale of its heights against the "
+                        "fixes' (feet?)")
+    p.add_argument("--magnetometer", metavar="MAG_CSV", default=None,
+                   help="magnetometer file: its readings against the field model's magnitude "
+                        "and dip, the sphere fit's hard iron, its axes' handedness against "
+                        "the gyro (the magnetometer extra: pygeomag)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
     return p
@@ -38,7 +49,11 @@ def run(args) -> int:
     from ..diagnose_report import diagnose_files
     from ..progress import Bar
 
+    if args.magnetometer is not None:
+        from .extras import require
+        require("pygeomag", "ins-gnss diagnose --magnetometer")
     with Bar("diagnosing", unit=" runs", quiet=args.quiet) as bar:
         diagnose_files(args.imu_csv, args.gnss_csv, args.config, args.offsets, args.json,
-                       progress=bar)
+                       progress=bar, heading=args.heading, barometer=args.barometer,
+                       magnetometer=args.magnetometer)
     return 0
