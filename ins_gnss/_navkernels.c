@@ -11,7 +11,9 @@
  *   interval(...)     Phi and Q_d of one covariance interval of the bias-only model with a
  *                     diagonal G Q G^T (every GNSS fix's), F built from the interval's sums;
  *   user_frames(...)  NED velocity, Euler angles and the rotated sigmas of each solution row;
- *   gnss_innovation(...)  a GNSS position or velocity fix's innovation and H (every fix's).
+ *   gnss_innovation(...)  a GNSS position or velocity fix's innovation and H (every fix's);
+ *   all_finite(...), symmetrize(...), correction(...)  the update's epilogue: the finite check,
+ *                     P's symmetrization and the closed-loop correction's rotation and sums.
  *
  * Arrays arrive through the buffer protocol and the outputs are written into buffers the
  * caller allocated, so no numpy headers are needed. Every buffer must be C-contiguous float64
@@ -741,6 +743,113 @@ static PyObject *gnss_innovation(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
+/* ------------------------------------------------------------------ the update's epilogue */
+/* all_finite(a, b, ...): whether every value of every float64 buffer is finite (what
+   all(np.isfinite(x).all() for x in arrays) says, in one call: the check after every update). */
+static PyObject *all_finite(PyObject *self, PyObject *args)
+{
+    (void)self;
+    Py_ssize_t count = PyTuple_GET_SIZE(args);
+    int finite = 1;
+    for (Py_ssize_t k = 0; k < count && finite; k++) {
+        Buf b;
+        memset(&b, 0, sizeof b);
+        const Spec spec = {"all_finite", -1, 0};
+        Py_ssize_t size = get_buffer(PyTuple_GET_ITEM(args, k), &b, 0, &spec);
+        if (size < 0) {
+            release(&b, 1);
+            return NULL;
+        }
+        const double *x = D(b);
+        for (Py_ssize_t i = 0; i < size; i++)
+            if (!isfinite(x[i])) {
+                finite = 0;
+                break;
+            }
+        release(&b, 1);
+    }
+    return PyBool_FromLong(finite);
+}
+
+/* symmetrize(n, P): P <- (P + P^T) / 2 in place, P (n, n); each pair's sum once (IEEE addition
+   commutes: what P += P.T.copy(); P *= 0.5 gives). */
+static PyObject *symmetrize(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *o[1];
+    Buf b[1];
+    Py_ssize_t n;
+    if (!PyArg_ParseTuple(args, "nO", &n, &o[0]))
+        return NULL;
+    if (n < 0 || n > 4096) {
+        PyErr_SetString(PyExc_ValueError, "symmetrize: n must be in [0, 4096]");
+        return NULL;
+    }
+    const Spec specs[1] = {{"P", n * n, 0}};
+    if (get_buffers(o, b, 1, 0x1u, specs) < 0)
+        return NULL;
+    double *P = D(b[0]);
+    for (Py_ssize_t i = 0; i < n; i++)
+        for (Py_ssize_t j = i; j < n; j++) {
+            double s = (P[i * n + j] + P[j * n + i]) * 0.5;
+            P[i * n + j] = s;
+            P[j * n + i] = s;
+        }
+    release(b, 1);
+    Py_RETURN_NONE;
+}
+
+/* correction(dx, v, r, b_a, b_g, R, out): the closed-loop correction's rotation and sums
+   (strapdown.NavState.corrected): R = exp([dpsi x]) by frames.rotation_matrix's Rodrigues
+   (a = sin|dpsi| / |dpsi|, b = (1 - cos|dpsi|) / |dpsi|^2; a = 1, b = 1/2 below |dpsi|^2 =
+   1e-16), dpsi = dx[0:3]; out = (v + dx[3:6], r + dx[6:9], b_a + dx[9:12], b_g + dx[12:15]).
+   dx has at least 15 values. */
+static PyObject *correction(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *o[7];
+    Buf b[7];
+    if (!PyArg_ParseTuple(args, "OOOOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6]))
+        return NULL;
+    const Spec specs[7] = {{"dx", -1, 0}, {"v", 3, 0}, {"r", 3, 0}, {"b_a", 3, 0},
+                           {"b_g", 3, 0}, {"R", 9, 0}, {"out", 12, 0}};
+    if (get_buffers(o, b, 7, 0x60u, specs) < 0)
+        return NULL;
+    if (b[0].view.len / (Py_ssize_t)sizeof(double) < 15) {
+        PyErr_SetString(PyExc_ValueError, "correction: dx must have at least 15 values");
+        release(b, 7);
+        return NULL;
+    }
+    const double *dx = D(b[0]);
+    double *R = D(b[5]), *out = D(b[6]);
+    double x = dx[0], y = dx[1], z = dx[2];
+    double angle2 = x * x + y * y + z * z, a, c;
+    if (angle2 < 1e-16) {
+        a = 1.0;
+        c = 0.5;
+    } else {
+        double angle = sqrt(angle2);
+        a = sin(angle) / angle;
+        c = (1.0 - cos(angle)) / angle2;
+    }
+    R[0] = 1.0 + c * (x * x - angle2);
+    R[1] = -a * z + c * x * y;
+    R[2] = a * y + c * x * z;
+    R[3] = a * z + c * x * y;
+    R[4] = 1.0 + c * (y * y - angle2);
+    R[5] = -a * x + c * y * z;
+    R[6] = -a * y + c * x * z;
+    R[7] = a * x + c * y * z;
+    R[8] = 1.0 + c * (z * z - angle2);
+    for (int k = 0; k < 4; k++) {
+        const double *base = D(b[1 + k]);
+        for (int i = 0; i < 3; i++)
+            out[3 * k + i] = base[i] + dx[3 + 3 * k + i];
+    }
+    release(b, 7);
+    Py_RETURN_NONE;
+}
+
 /* ------------------------------------------------------------------ module */
 static PyMethodDef methods[] = {
     {"mechanize", mechanize, METH_VARARGS,
@@ -757,6 +866,13 @@ static PyMethodDef methods[] = {
     {"gnss_innovation", gnss_innovation, METH_VARARGS,
      "gnss_innovation(kind, C_b_t, x_tb_t, meas, lever_b, omega_ib_b, omega_ie_t, dz, H): a "
      "GNSS position (kind 0) or velocity (kind 1) fix's innovation and H (written in place)"},
+    {"all_finite", all_finite, METH_VARARGS,
+     "all_finite(a, b, ...): whether every value of every float64 buffer is finite"},
+    {"symmetrize", symmetrize, METH_VARARGS,
+     "symmetrize(n, P): P <- (P + P^T) / 2 in place, P (n, n)"},
+    {"correction", correction, METH_VARARGS,
+     "correction(dx, v, r, b_a, b_g, R, out): the closed-loop correction's rotation "
+     "exp([dx[0:3] x]) into R and the corrected v, r, b_a, b_g into out (12)"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_navkernels",

@@ -24,6 +24,8 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 from scipy.linalg.lapack import dgesv
 
+from . import kernels
+
 _IDENTITY = {}
 
 
@@ -113,6 +115,9 @@ class ClosedLoopFilter:
 
 
 def _symmetrize(P):
-    """P <- (P + P^T) / 2 in place (P is filterpy's freshly computed array, shared with nobody)."""
-    P += P.T.copy()
-    P *= 0.5
+    """P <- (P + P^T) / 2 in place (P is filterpy's freshly computed array, shared with nobody),
+    by the compiled kernel (its Python twin: P += P.T.copy(); P *= 0.5, the same values)."""
+    try:
+        kernels.symmetrize(P.shape[0], P)
+    except (BufferError, ValueError, TypeError):        # not C-contiguous float64: the twin
+        kernels.PYTHON["symmetrize"](P.shape[0], P)

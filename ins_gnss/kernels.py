@@ -14,6 +14,11 @@ statement (the test oracle of the extension: tests/unit/test_navkernels.py compa
     gnss_innovation(kind, C_b_t, x_tb_t, meas, lever_b, omega_ib_b, omega_ie_t, dz, H)
                                           a GNSS position (kind 0) or velocity (1) fix's
                                           innovation and H (measurements/gnss.py)
+    all_finite(a, b, ...)                 whether every value of the arrays is finite
+    symmetrize(n, P)                      P <- (P + P^T) / 2 in place
+    correction(dx, v, r, b_a, b_g, R, out)
+                                          the closed-loop correction's rotation exp([dpsi x])
+                                          and corrected v, r, b_a, b_g (NavState.corrected)
 
 Every argument is a C-contiguous float64 buffer of the documented size (the extension checks
 format, size and contiguity and raises ValueError otherwise); outputs are written in place.
@@ -283,15 +288,58 @@ def _matvec3(C, x):
             C[2][0] * x[0] + C[2][1] * x[1] + C[2][2] * x[2]]
 
 
+# ---------------------------------------------------------------------------- the update's epilogue
+def _all_finite_python(*arrays):
+    """Whether every value of every array is finite (np.isfinite: silent on inf and NaN)."""
+    for a in arrays:
+        if not np.isfinite(a).all():
+            return False
+    return True
+
+
+def _symmetrize_python(n, P):
+    """P <- (P + P^T) / 2 in place, P (n, n) C-contiguous."""
+    P = P.reshape(n, n)
+    P += P.T.copy()
+    P *= 0.5
+
+
+def _correction_python(dx, v, r, b_a, b_g, R, out):
+    """The closed-loop correction's rotation and sums (strapdown.NavState.corrected):
+    R (9,) = exp([dpsi x]) of dpsi = dx[0:3] by frames.rotation_matrix's Rodrigues,
+    out (12,) = (v + dx[3:6], r + dx[6:9], b_a + dx[9:12], b_g + dx[12:15])."""
+    dx = np.asarray(dx, float).reshape(-1)
+    if dx.size < 15:
+        raise ValueError("correction: dx must have at least 15 values")
+    x, y, z = dx[0:3].tolist()
+    angle2 = x * x + y * y + z * z
+    if angle2 < 1e-16:
+        a, b = 1.0, 0.5
+    else:
+        angle = math.sqrt(angle2)
+        a, b = math.sin(angle) / angle, (1.0 - math.cos(angle)) / angle2
+    R.reshape(9)[:] = (1.0 + b * (x * x - angle2), -a * z + b * x * y, a * y + b * x * z,
+                       a * z + b * x * y, 1.0 + b * (y * y - angle2), -a * x + b * y * z,
+                       -a * y + b * x * z, a * x + b * y * z, 1.0 + b * (z * z - angle2))
+    out = out.reshape(12)
+    for k, base in enumerate((v, r, b_a, b_g)):
+        out[3 * k:3 * k + 3] = np.asarray(base, float).reshape(3) + dx[3 + 3 * k:6 + 3 * k]
+
+
 # The Python twin of `interval` writes F with error_model.system_matrices, so it lives above
 # this module, in interval_model.py, which registers it here when it is imported (as
 # PYTHON["interval"], and as `interval` itself without the extension): this module imports
 # nothing of the model.
 PYTHON = {"mechanize": _mechanize_python, "discretize": _discretize_python,
-          "user_frames": _user_frames_python, "gnss_innovation": _gnss_innovation_python}
+          "user_frames": _user_frames_python, "gnss_innovation": _gnss_innovation_python,
+          "all_finite": _all_finite_python, "symmetrize": _symmetrize_python,
+          "correction": _correction_python}
 mechanize = EXTENSION.mechanize if EXTENSION is not None else _mechanize_python
 discretize = EXTENSION.discretize if EXTENSION is not None else _discretize_python
 interval = EXTENSION.interval if EXTENSION is not None else None    # interval_model sets it
 user_frames = EXTENSION.user_frames if EXTENSION is not None else _user_frames_python
 # (an extension built before this kernel existed has no gnss_innovation: the twin then)
 gnss_innovation = getattr(EXTENSION, "gnss_innovation", _gnss_innovation_python)
+all_finite = getattr(EXTENSION, "all_finite", _all_finite_python)
+symmetrize = getattr(EXTENSION, "symmetrize", _symmetrize_python)
+correction = getattr(EXTENSION, "correction", _correction_python)

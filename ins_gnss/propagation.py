@@ -121,19 +121,22 @@ class Propagation:
             event = ((g < len(gap_ends) and gap_ends[g] == end - 1)
                      or (r < len(relin_at) and relin_at[r] == end - 1))
             t_meas = self._pending[0][0] if self._pending else math.inf
-            j = int(np.searchsorted(time, t_meas - _TIME_EPS, side="left"))
+            j = int(time.searchsorted(t_meas - _TIME_EPS))   # (side left; the method: no dispatch)
             if j < end:
                 if abs(time[j] - t_meas) <= _TIME_EPS:
                     end, event = j + 1, True    # the measurement is at a sample: run through it
                 else:                           # inside sample j: split it at the measurement
                     prior = time[j - 1] if j > i else self._engine.nominal.time
                     fraction = (t_meas - prior) / (time[j] - prior)
-                    rate_before = self._mechanize(
-                        np.concatenate((time[i:j], [t_meas])),
-                        np.concatenate((dtheta[i:j], dtheta[j:j + 1] * fraction)),
-                        np.concatenate((dv[i:j], dv[j:j + 1] * fraction)),
-                        np.concatenate((keep[i:j], [False])), close_at_end=True,
-                        previous_rate=split_rate)
+                    # samples i..j, the last one cut at the measurement (copies: a slice's
+                    # copy and one row written cost a third of np.concatenate)
+                    part_time, part_keep = time[i:j + 1].copy(), keep[i:j + 1].copy()
+                    part_dtheta, part_dv = dtheta[i:j + 1].copy(), dv[i:j + 1].copy()
+                    part_time[-1], part_keep[-1] = t_meas, False
+                    part_dtheta[-1] *= fraction
+                    part_dv[-1] *= fraction
+                    rate_before = self._mechanize(part_time, part_dtheta, part_dv, part_keep,
+                                                  close_at_end=True, previous_rate=split_rate)
                     split_rate = rate_before
                     dtheta[j] *= 1.0 - fraction
                     dv[j] *= 1.0 - fraction
@@ -211,12 +214,12 @@ class Propagation:
             vib = self._vibration(chunk.omega_ib_b[0] if first else previous_rate,
                                   chunk.omega_ib_b, dt)
         ends = self._interval_ends(time)
-        if close_at_end and (not ends or ends[-1] != len(time) - 1):
-            ends.append(len(time) - 1)
-        ends = np.array(ends, dtype=np.intp)
+        last = len(time) - 1
+        if close_at_end and (not ends or ends[-1] != last):
+            ends.append(last)
         op = self._engine.open
         scale_factors = self.layout.motion_coupled          # F needs the body-frame f, omega
-        if ends.size == 0 or (ends.size == 1 and ends[0] == len(time) - 1):
+        if not ends or (len(ends) == 1 and ends[0] == last):
             # every sample joins the open interval; the last one may close it (a measurement
             # epoch), its length then taken from its ends like the intervals below
             op.T += float(time[-1] - state.time)
@@ -226,10 +229,11 @@ class Propagation:
                 op.f_dt, op.w_dt = op.f_dt + dt @ chunk.f_ib_b, op.w_dt + dt @ chunk.omega_ib_b
             if vib is not None:
                 op.vib_dt += float(vib.sum())
-            if ends.size:
+            if ends:
                 op.T = float(time[-1] - op.t_start)
                 self._close_open()
             return rate_before_last
+        ends = np.array(ends, dtype=np.intp)
         C_dt = chunk.C_b_t * dt[:, None, None]
         f_dt = chunk.f_ib_b * dt[:, None] if scale_factors else None
         w_dt = chunk.omega_ib_b * dt[:, None] if scale_factors else None
@@ -347,11 +351,11 @@ class Propagation:
 
     def _scaled_Q(self, Q):
         """Q (m, n, n) with the IMU's states' block times the learnt process-noise scale
-        (adaptive.py; the augmented states, e.g. the fixes' correlated error, keep theirs)."""
+        (adaptive.py; the augmented states, e.g. the fixes' correlated error, keep theirs), in
+        place: Q is IntervalModel.matrices' own new array."""
         alpha = self._engine.gate.scales.alpha
         if alpha == 1.0:
             return Q
-        Q = Q.copy()
         ns = self.layout.n_sensor
         Q[:, :ns, :ns] *= alpha
         return Q

@@ -104,8 +104,12 @@ class Replay:
                                                  and self._applied_at(self._engine.nominal.time)):
             self._rerun_from_before(t, entries)
             return True
+        pending = self._pending
         for entry in entries:
-            bisect.insort(self._pending, entry, key=lambda e: (e[0], e[1]))
+            if not pending or (entry[0], entry[1]) >= (pending[-1][0], pending[-1][1]):
+                pending.append(entry)     # after every queued one (where insort puts it too)
+            else:
+                bisect.insort(pending, entry, key=lambda e: (e[0], e[1]))
         if t <= self._latest_imu_time + _TIME_EPS:
             self._process(self._due_stop())
         return True

@@ -94,10 +94,16 @@ class NavState:
             if layout.estimate_misalignment:
                 for block in layout.misalignment_blocks:
                     m[block] = m[block] + dx[layout[block]]
-        return NavState(self.time, frames.rotation_matrix(dx[0:3]).dot(self.C_b_t),
-                        self.v_tb_t + dx[3:6], self.r_tb_t + dx[6:9],
-                        self.b_a + dx[9:12], self.b_g + dx[12:15], s_a, s_g, aux, m["m_a"],
-                        m["m_g"])
+        # exp([dpsi x]) (frames.rotation_matrix's Rodrigues) and the four sums in one kernel
+        # call; the product with C_b_t stays numpy's
+        R, out = np.empty((3, 3)), np.empty(12)
+        try:
+            kernels.correction(dx, self.v_tb_t, self.r_tb_t, self.b_a, self.b_g, R, out)
+        except (BufferError, ValueError, TypeError):    # not C-contiguous float64: the twin
+            kernels.PYTHON["correction"](dx, self.v_tb_t, self.r_tb_t, self.b_a, self.b_g, R,
+                                         out)
+        return NavState(self.time, R.dot(self.C_b_t), out[0:3], out[3:6], out[6:9], out[9:12],
+                        s_a, s_g, aux, m["m_a"], m["m_g"])
 
 
 @dataclass
@@ -126,6 +132,9 @@ class Strapdown:
     def __init__(self, frame: frames.TangentialFrame):
         self.frame = frame
         self.omega_ie_t = frame.omega_ie_t
+        # the kernel's gravity buffer for the last linearization asked for (by identity: the
+        # engine's gravity tuple, replaced whole at a relinearization), a cache of no effect
+        self._gravity, self._gravity_packed = None, None
 
     def mechanize(self, state: NavState, time, dtheta_b, dv_b, gravity=None,
                   previous=None) -> ChunkResult:
@@ -153,8 +162,12 @@ class Strapdown:
             packed[22:28] = 0.0
         history = (np.zeros(kernels.HISTORY_LEN) if previous is None else
                    np.concatenate(((1.0,), previous[0], previous[1])))
-        r_ref, g_ref, Gamma = gravity
-        grav = np.concatenate((self.omega_ie_t, r_ref, g_ref, np.ravel(Gamma)))
+        if gravity is not self._gravity:
+            r_ref, g_ref, Gamma = gravity
+            self._gravity_packed = np.concatenate((self.omega_ie_t, r_ref, g_ref,
+                                                   np.ravel(Gamma)))
+            self._gravity = gravity
+        grav = self._gravity_packed
         C_b_t = np.empty((n, 3, 3))
         v, r, dv_t, omega, f = (np.empty((n, 3)) for _ in range(5))
         kernels.mechanize(time, np.ascontiguousarray(dtheta_b, dtype=float),

@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from . import error_model as em
+from . import kernels
 from .events import UpdateEvent, WidenEvent
 from .filter import solve
 from .gating import ACCEPT, RECOVER, REJECT, huber_limit
@@ -26,12 +27,13 @@ _GNSS_KINDS = ("gnss_position", "gnss_velocity")
 
 
 def _all_finite(*arrays) -> bool:
-    """Every value of every array finite (no sum-based shortcut: a sum that overflows or meets
-    inf - inf warns, where np.isfinite stays silent)."""
-    for a in arrays:
-        if not np.isfinite(a).all():
-            return False
-    return True
+    """Every value of every array finite, in one call of the compiled kernel (its Python twin:
+    np.isfinite per array; no sum-based shortcut: a sum that overflows or meets inf - inf
+    warns, where np.isfinite stays silent)."""
+    try:
+        return kernels.all_finite(*arrays)
+    except (BufferError, ValueError, TypeError):      # not C-contiguous float64: the twin
+        return kernels.PYTHON["all_finite"](*arrays)
 
 
 class UpdateStep:
@@ -42,9 +44,11 @@ class UpdateStep:
         t_state = self._engine.nominal.time
         if not self._pending or self._pending[0][0] > t_state + _TIME_EPS:
             return
-        batch = []
-        while self._pending and self._pending[0][0] <= t_state + _TIME_EPS:
-            batch.append(self._pending.pop(0))
+        pending, k = self._pending, 1
+        while k < len(pending) and pending[k][0] <= t_state + _TIME_EPS:
+            k += 1
+        batch = pending[:k]
+        del pending[:k]                   # (one move of the queue, not one per measurement)
         self._close_open()
         self._update_safely([e[2] for e in batch])
         self._history.extend(batch)
@@ -129,7 +133,8 @@ class UpdateStep:
         scales = gate.scales
         # inside a bridged IMU gap (its end not reached yet) the INS is the bridge: a fix there
         # teaches the noise scales nothing, and past [imu] max_gap it is held for the re-anchor
-        in_gap = any(g.start < t <= g.end + _TIME_EPS for g in self._engine.pending_gaps)
+        in_gap = bool(self._engine.pending_gaps) and any(
+            g.start < t <= g.end + _TIME_EPS for g in self._engine.pending_gaps)
         if in_gap and any(g.length > self.config.imu.max_gap and g.start < t
                           for g in self._engine.pending_gaps) and not gate.hold_for_reanchor:
             gate.hold_for_reanchor = True

@@ -407,6 +407,70 @@ def test_gnss_innovation_refuses_wrong_buffers(rng):
         KERNELS.gnss_innovation(1, *args[:6], readonly, args[7])
 
 
+@needs_kernels
+def test_epilogue_kernels_match_python(rng):
+    """all_finite, symmetrize and correction (the update's epilogue) against their twins, to the
+    bit, and against what they replace: np.isfinite, P += P.T.copy(); P *= 0.5 (what the
+    filter did before), frames.rotation_matrix and numpy's sums (so a run's outputs stay
+    byte-identical)."""
+    for _ in range(50):
+        arrays = [rng.normal(size=size) for size in (324, 9, 3, 3)]
+        assert KERNELS.all_finite(*arrays) and kernels.PYTHON["all_finite"](*arrays)
+        for bad in (np.inf, -np.inf, np.nan):
+            k = rng.integers(4)
+            i = rng.integers(arrays[k].size)
+            spoiled = [a.copy() for a in arrays]
+            spoiled[k][i] = bad
+            assert not KERNELS.all_finite(*spoiled)
+            assert not kernels.PYTHON["all_finite"](*spoiled)
+        A = rng.normal(size=(18, 18))
+        P = [A.copy(), A.copy(), A.copy()]
+        KERNELS.symmetrize(18, P[0])
+        kernels.PYTHON["symmetrize"](18, P[1])
+        P[2] += P[2].T.copy()
+        P[2] *= 0.5
+        np.testing.assert_array_equal(P[0], P[1])
+        np.testing.assert_array_equal(P[0], P[2])
+        for scale in (1.0, 1e-3, 1e-9):                 # 1e-9: below the series threshold
+            dx = rng.normal(size=18) * scale
+            v, r, b_a, b_g = (rng.normal(size=3) for _ in range(4))
+            out = [(np.full((3, 3), np.nan), np.full(12, np.nan)) for _ in range(2)]
+            KERNELS.correction(dx, v, r, b_a, b_g, *out[0])
+            kernels.PYTHON["correction"](dx, v, r, b_a, b_g, *out[1])
+            np.testing.assert_array_equal(out[0][0], out[1][0])
+            np.testing.assert_array_equal(out[0][1], out[1][1])
+            np.testing.assert_array_equal(out[0][0], frames.rotation_matrix(dx[0:3]))
+            np.testing.assert_array_equal(
+                out[0][1], np.concatenate((v + dx[3:6], r + dx[6:9], b_a + dx[9:12],
+                                           b_g + dx[12:15])))
+
+
+@needs_kernels
+def test_epilogue_kernels_refuse_wrong_buffers(rng):
+    with pytest.raises(ValueError):
+        KERNELS.all_finite(np.zeros(3, dtype=np.int64))
+    with pytest.raises((ValueError, BufferError)):
+        KERNELS.all_finite(np.eye(3).T[:, :2])            # not C-contiguous
+    with pytest.raises(ValueError):
+        KERNELS.symmetrize(4, np.eye(3))
+    with pytest.raises(ValueError):
+        KERNELS.symmetrize(-1, np.eye(3))
+    readonly = np.eye(3)
+    readonly.flags.writeable = False
+    with pytest.raises((ValueError, BufferError)):
+        KERNELS.symmetrize(3, readonly)
+    args = [rng.normal(size=15)] + [rng.normal(size=3) for _ in range(4)] + [np.empty(9),
+                                                                             np.empty(12)]
+    KERNELS.correction(*args)
+    for k, wrong in ((0, np.empty(14)), (1, np.empty(4)), (5, np.empty(8)), (6, np.empty(13))):
+        bad = list(args)
+        bad[k] = wrong
+        with pytest.raises(ValueError):
+            KERNELS.correction(*bad)
+    with pytest.raises((ValueError, BufferError)):
+        KERNELS.correction(*args[:6], readonly)        # out read-only (and of 9 values)
+
+
 def test_disabled_means_python(monkeypatch):
     """INS_GNSS_NO_COMPILED=1 turns the extension off."""
     monkeypatch.setattr(compiled, "DISABLED", True)
@@ -456,7 +520,8 @@ def test_kernels_are_built_where_a_compiler_exists():
 
 SANITIZED_TESTS = ("test_mechanize_matches_python or test_mechanize_refuses or "
                    "test_discretize or test_interval or test_user_frames_match or "
-                   "test_user_frames_refuses or test_gnss_innovation")
+                   "test_user_frames_refuses or test_gnss_innovation or "
+                   "test_epilogue_kernels")
 
 
 @pytest.mark.slow
