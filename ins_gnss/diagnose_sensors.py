@@ -33,7 +33,7 @@ import math
 import numpy as np
 
 from .diagnose import Check, Finding
-from .magnetometer_calibration import calibration_misfit, fit_hard_iron
+from .magnetometer_calibration import calibration_misfit, down_b, fit_hard_iron
 from .units import DEG, MICRO_TESLA
 
 HARD_IRON_FINDING = 1.0e-6     # T: a fitted hard iron this far from the config's is a finding
@@ -41,7 +41,6 @@ DIP_FINDING = 10.0 * DEG       # rad
 HANDEDNESS_SPACING = 1.0       # s between the readings whose heading change is compared
 MIN_TURN = 2.0 * DEG           # rad: intervals turning less are left out of the slope
 MIN_TOTAL_TURN = 90.0 * DEG    # rad: less turning in all, no handedness verdict
-DOWN_WINDOW = 0.5              # s either side of a reading: the IMU samples of its "down"
 MIN_HEIGHT_SPREAD = 3.0        # m: the fixes' heights' standard deviation for a scale check
 FEET = 1.0 / 0.3048            # a height file in feet changes this many times the metres
 MIN_SPEED = 1.0                # m/s: the course over ground is the heading's reference above it
@@ -58,19 +57,6 @@ def _body_imu(imu, C_imu_b, time_offset):
     """(time on the GNSS clock, dtheta_b, dv_b) of the IMU in body axes."""
     C = np.eye(3) if C_imu_b is None else C_imu_b
     return imu.time + time_offset, imu.dtheta_b @ C.T, imu.dv_b @ C.T
-
-
-def _down_b(t_imu, dv_b, times):
-    """The body's down unit vector at each of `times`: -sum(dv) over +-DOWN_WINDOW, normed."""
-    cum = np.vstack((np.zeros(3), np.cumsum(dv_b, axis=0)))
-    lo = np.searchsorted(t_imu, times - DOWN_WINDOW)
-    hi = np.searchsorted(t_imu, times + DOWN_WINDOW)
-    f = cum[hi] - cum[lo]
-    norm = np.linalg.norm(f, axis=1)
-    good = (hi > lo) & (norm > 0.0)
-    d = np.full((len(times), 3), np.nan)
-    d[good] = -f[good] / norm[good, None]
-    return d
 
 
 def _heading_levelled(m_b, d_b):
@@ -91,7 +77,7 @@ def handedness_slope(t_imu, dtheta_b, dv_b, time, m_b):
     k = np.searchsorted(time, grid).clip(0, len(time) - 1)
     k = np.unique(k)
     t = time[k]
-    d = _down_b(t_imu, dv_b, t)
+    d = down_b(t_imu, dv_b, t)
     psi = _heading_levelled(m_b[k], d)
     cum = np.vstack((np.zeros(3), np.cumsum(dtheta_b, axis=0)))
     i = np.searchsorted(t_imu, t)
@@ -129,7 +115,7 @@ def magnetometer_check(config, imu, C_imu_b, gnss, data) -> Check:
                                       "its declination)", '[magnetometer] date = "YYYY-MM-DD"'))
     else:
         field_n = FieldAlongTrack(cfg.date, gnss, None).along(time)
-        fitted = _field_checks(check, cfg, m_b, field_n, _down_b(t_imu, dv_b, time))
+        fitted = _field_checks(check, cfg, m_b, field_n, down_b(t_imu, dv_b, time))
     slope, total = handedness_slope(t_imu, dtheta_b, dv_b, time, fitted)
     check.figures.update(handedness_slope=slope, turned_deg=total / DEG)
     if math.isnan(slope):

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+DOWN_WINDOW = 0.5            # s either side of a reading: the IMU samples of its down
 HUBER_K = 1.5                # residuals beyond HUBER_K robust scales get weight k / |r|
 MAX_ITERATIONS = 20
 MIN_READINGS = 20
@@ -65,6 +66,21 @@ def calibration_misfit(m_b, field_norm) -> float:
     r = np.linalg.norm(m_b, axis=1) - np.asarray(field_norm, float)
     r = r[np.isfinite(r)]
     return float(np.sqrt(np.median(r ** 2) / MEDIAN_CHI2_1)) if r.size else 0.0
+
+
+def down_b(t_imu, dv_b, times, window=DOWN_WINDOW):
+    """The body's down unit vector (n, 3) at each of `times` (s, the IMU's clock): -sum(dv_b)
+    over the IMU samples within +-window s, normed (the body at rest or cruising: its mean
+    specific force is -g); NaN where no sample lies within it."""
+    cum = np.vstack((np.zeros(3), np.cumsum(dv_b, axis=0)))
+    lo = np.searchsorted(t_imu, np.asarray(times) - window)
+    hi = np.searchsorted(t_imu, np.asarray(times) + window)
+    f = cum[hi] - cum[lo]
+    norm = np.linalg.norm(f, axis=1)
+    good = (hi > lo) & (norm > 0.0)
+    d = np.full((len(lo), 3), np.nan)
+    d[good] = -f[good] / norm[good, None]
+    return d
 
 
 def _huber_weights(r, scale):

@@ -172,6 +172,9 @@ class SensorAiding:
             if kind != "barometer" and rejected > applied:
                 refused = np.flatnonzero(mine & ~accepted)
                 angles = np.array([updates.innovation(int(k))[0] for k in refused])
+                angles = angles[np.isfinite(angles)]        # (a non-finite innovation: NaN)
+                if not angles.size:
+                    continue
                 dz = np.arctan2(np.mean(np.sin(angles)), np.mean(np.cos(angles))) / DEG
                 notes.append(f"; the {kind} disagrees with the GNSS-aided attitude by a mean "
                              f"{dz:+.1f} deg at its rejected epochs: "
