@@ -90,10 +90,11 @@ class KindScale:
     last_time: float = -math.inf
     count: int = 0
     pairs: int = 0
+    rejected: int = 0
 
     def copy(self) -> "KindScale":
         return KindScale(self.beta, self.level, self.rho, self.last_w, self.last_time, self.count,
-                         self.pairs)
+                         self.pairs, self.rejected)
 
 
 @dataclass
@@ -141,6 +142,7 @@ class NoiseScales:
             s.last_w, s.last_time = w, time
         else:
             s.last_w = None
+            s.rejected += 1
         white_known = s.pairs >= MIN_PAIRS
         if abs(s.level) > DEADBAND:
             step = GAIN * ell
@@ -185,6 +187,8 @@ def tuning_note(scales: NoiseScales) -> str | None:
         return None
     parts = []
     for kind, s in sorted(scales.kinds.items()):
+        if 2 * s.rejected > s.count:
+            continue         # refused more often than applied: its own note names it, not R
         if s.beta > NOTE_FACTOR or s.beta < 1.0 / NOTE_FACTOR:
             name = kind.replace("gnss_", "the fixes' ").replace("_", " ")
             parts.append(f"{name} sigma look {math.sqrt(max(s.beta, 1 / s.beta)):.1f}x "

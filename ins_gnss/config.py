@@ -118,8 +118,9 @@ Extensions (ours):
     [magnetometer]                      magnetic heading (`run --magnetometer`)
     sigma = 0.5                    uT   1-sigma of each calibrated field component
     hard_iron = [0, 0, 0]          uT, body FRD: the offset subtracted from each raw reading
-    hard_iron_std                  uT, body FRD: prior 1-sigma of each hard_iron component; given,
-                                   three hard-iron states are estimated from the headings
+                                   (each within 1000)
+    hard_iron_std                  uT, body FRD: prior 1-sigma of each hard_iron component (each
+                                   within 1000); given, three hard-iron states are estimated
     soft_iron                      3x3 matrix A applied after it: m = A (raw - hard_iron);
                                    absent: the identity
     date                           YYYY-MM-DD: the date of the World Magnetic Model's field
@@ -128,13 +129,13 @@ Extensions (ours):
 from __future__ import annotations
 
 import copy
-import math
 import sys
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
 
+from .config_values import validated
 from .errors import InputError
 from .limits import DEFAULT_QUALITY_POSITION_STD
 from .units import (DEG, DEG_PER_HOUR, DEG_PER_ROOT_HOUR,
@@ -172,39 +173,6 @@ _SCHEMA = {
                      "soft_iron": None,
                      "date": None},
 }
-_VECTORS = {"mounting", "lever_arm", "attitude", "attitude_std", "velocity", "velocity_std", "origin",
-            "nhc_lever_arm", "odometer_lever_arm", "lever_arm_std", "baseline", "hard_iron",
-            "hard_iron_std"}
-_NON_NEGATIVE = {"gyro_arw", "accel_vrw", "gyro_bias_std", "accel_bias_std",
-                 "gyro_bias_instability", "accel_bias_instability", "position_std",
-                 "accel_scale_factor_std", "gyro_scale_factor_std", "gate_recovery_time",
-                 "max_latency", "accel_misalignment_std", "gyro_misalignment_std",
-                 "correlation_time", "nhc_mounting_std", "odometer_scale_std",
-                 "gyro_arw_per_vibration", "time_offset_std"}
-# Upper bounds (config units) far beyond any inertial sensor or receiver, so that a value off by
-# orders of magnitude (a unit slip, 1e30) is refused by name instead of overflowing the
-# covariance: white noise 10 deg/s/sqrt(Hz) and 10 m/s^2/sqrt(Hz) (the worst MEMS: ~0.05 and
-# ~0.003), biases 100 deg/s and 2 g, scale factors 100 %, misalignment 0.1 rad (5.7 deg).
-_PLAUSIBLE_MAX = {
-    "gyro_arw": (600.0, "deg/sqrt(h)"), "accel_vrw": (600.0, "m/s/sqrt(h)"),
-    "gyro_bias_std": (360000.0, "deg/h"), "gyro_bias_instability": (360000.0, "deg/h"),
-    "accel_bias_std": (2000.0, "mg"), "accel_bias_instability": (2000.0, "mg"),
-    "gyro_scale_factor_std": (1.0e6, "ppm"), "accel_scale_factor_std": (1.0e6, "ppm"),
-    "gyro_misalignment_std": (1.0e5, "ppm"), "accel_misalignment_std": (1.0e5, "ppm"),
-    "gyro_arw_per_vibration": (100.0, "deg/sqrt(h) per deg/s"),
-    "sigma_horizontal": (1.0e5, "m"), "sigma_vertical": (1.0e5, "m"),
-    "sigma_velocity": (1000.0, "m/s"),
-    "bias_std": (1.0e4, "m"), "sigma": (1.0e4, "m or uT"),
-}
-MAX_SIGMA_SCALE = 1000.0         # [gnss] sigma_scale: beyond this a unit slip, not a receiver
-MAX_TIME_OFFSET_STD = 0.5        # s: [imu] time_offset_std (r(t - tau) ~ r - v tau holds to
-                                 # a tau^2 / 2 of 0.1 m at 0.5 s and 0.8 m/s^2)
-MAX_HARD_IRON = 1000.0           # uT: [magnetometer] hard_iron (sensor_files.MAX_FIELD)
-_POSITIVE = {"quality_position_std", "max_gap", "gate_probability", "bias_corr_time", "sigma_horizontal", "sigma_vertical", "sigma_velocity",
-             "sigma_scale", "covariance_interval", "nhc_std", "odometer_std", "sigma", "bias_std",
-             "bias_corr_time"}
-
-
 def markov_driving_psd(sigma, tau):
     """2 sigma^2 / tau: the white-noise PSD driving a first-order Gauss-Markov process of
     steady-state 1-sigma `sigma` and correlation time tau (s) (docs/math.md, Eq. 20 and 22)."""
@@ -477,82 +445,6 @@ for _section, _cls in _SECTIONS.items():
 del _section, _cls
 
 
-def _number(value, where):
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise InputError(f"{where}: expected a finite number, got {value!r}")
-    return float(value)
-
-
-def _validate(section: str, key: str, value, where: str):
-    default = _SCHEMA[section][key]
-    if key == "soft_iron":
-        rows = value if isinstance(value, list) and len(value) == 3 else None
-        if rows is None or not all(isinstance(r, list) and len(r) == 3 for r in rows):
-            raise InputError(f"{where}: expected a 3x3 matrix [[a, b, c], [d, e, f], [g, h, i]], "
-                             f"got {value!r}")
-        matrix = np.array([[_number(v, where) for v in r] for r in rows])
-        if not np.linalg.det(matrix) > 0.1:
-            raise InputError(f"{where}: a calibration matrix near the identity (det > 0.1), "
-                             f"got det {np.linalg.det(matrix):.3g}")
-        return [list(map(float, r)) for r in matrix]
-    if key == "date":
-        text = value.isoformat() if hasattr(value, "isoformat") else value
-        try:
-            import datetime
-            datetime.date.fromisoformat(str(text))
-        except ValueError:
-            raise InputError(f"{where}: a date YYYY-MM-DD, got {value!r}") from None
-        return str(text)
-    if key in _VECTORS:
-        if not isinstance(value, list) or len(value) != 3:
-            raise InputError(f"{where}: expected a list of 3 numbers, got {value!r}")
-        vec = np.array([_number(v, where) for v in value])
-        if key.endswith("_std") and np.any(vec <= 0):
-            raise InputError(f"{where}: standard deviations must be > 0, got {value!r}")
-        if key.startswith("hard_iron") and np.max(np.abs(vec)) > MAX_HARD_IRON:
-            raise InputError(f"{where}: a hard-iron offset within {MAX_HARD_IRON:g} uT (the "
-                             f"readings are bounded there: nT / 1000?), got {value!r}")
-        if key == "baseline" and np.hypot(vec[0], vec[1]) < 0.05:
-            raise InputError(f"{where}: a baseline with at least 0.05 m across the body's x-y "
-                             f"plane (m, body FRD), got {value!r}")
-        if key == "origin" and not (-90.0 <= vec[0] <= 90.0 and -180.0 <= vec[1] <= 360.0):
-            raise InputError(f"{where}: latitude/longitude out of range (degrees?), got {value!r}")
-        return vec
-    if isinstance(default, bool):
-        if not isinstance(value, bool):
-            raise InputError(f"{where}: expected true or false, got {value!r}")
-        return value
-    number = _number(value, where)
-    if key == "correlated_fraction" and not 0.0 <= number <= 1.0:
-        raise InputError(f"{where}: a share of the variance in [0, 1], got {value!r}")
-    if key == "time_offset_std" and number > MAX_TIME_OFFSET_STD:
-        raise InputError(f"{where}: a clock-offset prior within {MAX_TIME_OFFSET_STD:g} s (the "
-                         f"state's model is first order in the offset: measure a larger one "
-                         f"with ins-gnss diagnose and give it as time_offset), got {value!r}")
-    if key == "time_offset" and abs(number) > 10.0:
-        raise InputError(f"{where}: an IMU clock offset in s within [-10, 10], got {value!r}")
-    if key == "velocity_latency" and abs(number) > 1.0:
-        raise InputError(f"{where}: a latency in s within [-1, 1], got {value!r}")
-    if key == "sigma_scale" and number > MAX_SIGMA_SCALE:
-        raise InputError(f"{where}: a factor on the fixes' sigmas in (0, {MAX_SIGMA_SCALE:g}], "
-                         f"got {value!r}")
-    if key == "gate_probability" and number > 1.0:
-        raise InputError(f"{where}: a probability in (0, 1], got {value!r}")
-    if key == "gate_max_rejections":
-        if number != int(number) or number < 0:
-            raise InputError(f"{where}: a whole number >= 0, got {value!r}")
-        return int(number)
-    if key in _NON_NEGATIVE and number < 0:
-        raise InputError(f"{where}: must be >= 0, got {value!r}")
-    if key in _POSITIVE and number <= 0:
-        raise InputError(f"{where}: must be > 0, got {value!r}")
-    if key in _PLAUSIBLE_MAX and number > _PLAUSIBLE_MAX[key][0]:
-        limit, unit = _PLAUSIBLE_MAX[key]
-        raise InputError(f"{where}: {value!r} {unit} is beyond any sensor (at most {limit:g} "
-                         f"{unit}); check the units")
-    return number
-
-
 def parse_config(document: dict, source: str = "config") -> Config:
     """Validate a parsed TOML document (unknown sections/keys are errors) and convert to SI."""
     values = {s: dict(keys) for s, keys in _SCHEMA.items()}
@@ -566,7 +458,8 @@ def parse_config(document: dict, source: str = "config") -> Config:
             if key not in _SCHEMA[section]:
                 raise InputError(f"{source}: unknown key {key!r} in [{section}] "
                                  f"(known: {', '.join(_SCHEMA[section])})")
-            values[section][key] = _validate(section, key, value, f"{source}: [{section}] {key}")
+            values[section][key] = validated(key, value, _SCHEMA[section][key],
+                                             f"{source}: [{section}] {key}")
     sections = {}
     for section, cls in _SECTIONS.items():
         converted = {}

@@ -9,7 +9,7 @@ lines of the form
     key = default                  units   meaning,
                                            continued on lines indented further
 
-and the rules a value must follow from the sets `config` validates with (`_VECTORS`,
+and the rules a value must follow from the sets `config_values` validates with (`_VECTORS`,
 `_POSITIVE`, `_NON_NEGATIVE`, `_PLAUSIBLE_MAX`). A key of the schema that the docstring does not
 document, a documented key the schema does not have, or a documented default that differs from
 the schema's is an error (ConfigDocsError), so neither can change without the other.
@@ -31,6 +31,7 @@ import sys
 from pathlib import Path
 
 from . import config as _config
+from .config_values import _VECTORS
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -185,7 +186,7 @@ def rule(section: str, key: str, default) -> str:
         return "a 3x3 matrix (rows), det > 0.1"
     if key == "date":
         return "a date YYYY-MM-DD"
-    vectors = getattr(_config, "_VECTORS", set())
+    vectors = _VECTORS
     if key in vectors or isinstance(default, (list, tuple)) or default is None:
         return "3 numbers" + (", each > 0" if key.endswith("_std") else "")
     if isinstance(default, bool):

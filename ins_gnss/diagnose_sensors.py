@@ -34,6 +34,7 @@ import numpy as np
 
 from .diagnose import Check, Finding
 from .magnetometer_calibration import calibration_misfit, down_b, fit_hard_iron
+from .measurements.magnetometer import MAX_MAGNITUDE_DEVIATION
 from .units import DEG, MICRO_TESLA
 
 HARD_IRON_FINDING = 1.0e-6     # T: a fitted hard iron this far from the config's is a finding
@@ -131,9 +132,19 @@ def magnetometer_check(config, imu, C_imu_b, gnss, data) -> Check:
     return check
 
 
+def _median_dip(m_b, d_b):
+    """The median dip (rad) of readings m_b about the body's down d_b (NaN rows left out)."""
+    good = np.all(np.isfinite(d_b), axis=1)
+    dip = np.arcsin(np.clip(np.einsum("ij,ij->i", m_b[good], d_b[good])
+                            / np.linalg.norm(m_b[good], axis=1), -1.0, 1.0))
+    return float(np.median(dip)) if dip.size else math.nan
+
+
 def _field_checks(check, cfg, m_b, field_n, d_b):
-    """The magnitude, sphere-fit and dip parts of check 5; returns the readings with the
-    fitted hard iron taken out (m_b where the fit leaves an axis undetermined)."""
+    """The magnitude, dip and sphere-fit parts of check 5; returns the readings with the
+    fitted hard iron taken out (m_b where there is no fit). A dip of the wrong sign with the
+    magnitude right is a z axis that points up (a flip leaves |m| alone; a vertical hard iron
+    beyond -B_d, which also turns the dip's sign, moves it): no hard iron is fitted then."""
     norm_b = np.linalg.norm(field_n, axis=1)
     misfit = calibration_misfit(m_b, norm_b)
     check.lines.append(f"off the field model's magnitude ({np.median(norm_b) / MICRO_TESLA:.1f} "
@@ -141,7 +152,21 @@ def _field_checks(check, cfg, m_b, field_n, d_b):
                        f"{misfit / cfg.sigma:.1f}x [magnetometer] sigma")
     check.figures.update(misfit_ut=misfit / MICRO_TESLA,
                          field_ut=float(np.median(norm_b)) / MICRO_TESLA)
-    fit = fit_hard_iron(m_b, norm_b)
+    model_dip = float(np.median(np.arctan2(field_n[:, 2],
+                                           np.hypot(field_n[:, 0], field_n[:, 1]))))
+    dip = _median_dip(m_b, d_b)
+    check.figures["model_dip_deg"] = model_dip / DEG
+    if (abs(model_dip) > DIP_FINDING and dip * model_dip < 0.0
+            and misfit < MAX_MAGNITUDE_DEVIATION * float(np.median(norm_b))):
+        check.lines.append(f"dip {dip / DEG:+.1f} deg (median) against the model's "
+                           f"{model_dip / DEG:+.1f}")
+        check.figures["dip_deg"] = dip / DEG
+        check.findings.append(Finding("magnetometer", (
+            f"the field's dip in the body is {dip / DEG:+.0f} deg where the model's is "
+            f"{model_dip / DEG:+.0f}, its magnitude right: the magnetometer's z axis points "
+            f"up; the file must be body FRD (z down)")))
+        return m_b
+    fit = fit_hard_iron(m_b, norm_b, field_n[:, 2])
     if fit is None:
         check.lines.append("sphere fit: the turns leave an axis undetermined")
     else:
@@ -159,23 +184,13 @@ def _field_checks(check, cfg, m_b, field_n, d_b):
                 f"{np.linalg.norm(h_b) / MICRO_TESLA:.1f} uT from the config's (or estimate "
                 f"it: hard_iron_std)"), f"[magnetometer] hard_iron = [{_fmt(total_b)}]"))
         m_b = m_b - fit.g
-    good = np.all(np.isfinite(d_b), axis=1)
-    dip = np.arcsin(np.clip(np.einsum("ij,ij->i", m_b[good], d_b[good])
-                            / np.linalg.norm(m_b[good], axis=1), -1.0, 1.0))
-    model_dip = float(np.median(np.arctan2(field_n[:, 2],
-                                           np.hypot(field_n[:, 0], field_n[:, 1]))))
-    median_dip = float(np.median(dip)) if dip.size else math.nan
-    check.lines.append(f"dip {median_dip / DEG:+.1f} deg (median) against the model's "
-                       f"{model_dip / DEG:+.1f}")
-    check.figures.update(dip_deg=median_dip / DEG, model_dip_deg=model_dip / DEG)
-    if abs(model_dip) > DIP_FINDING and median_dip * model_dip < 0.0:
+        dip = _median_dip(m_b, d_b)
+    check.lines.append(f"dip {dip / DEG:+.1f} deg (median{'' if fit is None else ', the fit taken out'}) "
+                       f"against the model's {model_dip / DEG:+.1f}")
+    check.figures["dip_deg"] = dip / DEG
+    if abs(dip - model_dip) > DIP_FINDING:
         check.findings.append(Finding("magnetometer", (
-            f"the field's dip in the body is {median_dip / DEG:+.0f} deg where the model's is "
-            f"{model_dip / DEG:+.0f}: the magnetometer's z axis points up; the file must be "
-            f"body FRD (z down)")))
-    elif abs(median_dip - model_dip) > DIP_FINDING:
-        check.findings.append(Finding("magnetometer", (
-            f"the field's dip in the body is {(median_dip - model_dip) / DEG:+.0f} deg off the "
+            f"the field's dip in the body is {(dip - model_dip) / DEG:+.0f} deg off the "
             f"model's: the axes, a soft iron or a local anomaly")))
     return m_b
 

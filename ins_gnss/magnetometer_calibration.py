@@ -31,6 +31,7 @@ import numpy as np
 DOWN_WINDOW = 0.5            # s either side of a reading: the IMU samples of its down
 HUBER_K = 1.5                # residuals beyond HUBER_K robust scales get weight k / |r|
 MAX_ITERATIONS = 20
+MIN_DOWN_SHARE = 0.1         # |B_d| / |B| above which the fit's dip sign is checked
 MIN_READINGS = 20
 MAX_CONDITION = 1.0e4        # cond(J^T W J) beyond this: some axis not determined by the turns
 MEDIAN_CHI2_1 = 0.454936423119572   # median of chi-square(1)
@@ -88,7 +89,7 @@ def _huber_weights(r, scale):
     return np.where(a <= HUBER_K, 1.0, HUBER_K / np.maximum(a, 1e-300))
 
 
-def fit_hard_iron(m_b, field_norm) -> HardIronFit | None:
+def fit_hard_iron(m_b, field_norm, field_down=None) -> HardIronFit | None:
     """The hard iron g (T, calibrated axes) that puts the readings m_b (n, 3) T on the spheres
     of radius field_norm (n,) T (module docstring), or None when fewer than MIN_READINGS
     readings or the turns leave an axis undetermined.
@@ -99,6 +100,13 @@ def fit_hard_iron(m_b, field_norm) -> HardIronFit | None:
         Calibrated readings (T, body FRD).
     field_norm : (n,) array
         The field model's magnitude at each reading (T).
+    field_down : (n,) array or None
+        The model field's down component at each reading (T, local NED). Given, the fit starts
+        from the vertical hard iron median(m_z) - median(B_d) of a body near level (z down),
+        and a fit whose readings' median z component (less the fit's) has the opposite sign to
+        B_d is refused (None): the magnitude alone fits two vertical offsets as well when the
+        body stays level, m_z - g_z = +-B_d, and a start at 0 takes the nearer, which for a
+        vertical hard iron beyond -B_d is the wrong one.
 
     Returns
     -------
@@ -111,6 +119,9 @@ def fit_hard_iron(m_b, field_norm) -> HardIronFit | None:
     if len(m_b) < MIN_READINGS:
         return None
     g = np.zeros(3)
+    if field_down is not None:
+        field_down = np.asarray(field_down, float)[keep]
+        g[2] = float(np.median(m_b[:, 2]) - np.median(field_down))
     weights = np.ones(len(m_b))
     for _ in range(MAX_ITERATIONS):
         d = m_b - g
@@ -133,5 +144,9 @@ def fit_hard_iron(m_b, field_norm) -> HardIronFit | None:
     JtWJ = (J * weights[:, None]).T @ J
     if not np.linalg.cond(JtWJ) < MAX_CONDITION:
         return None
+    if field_down is not None:
+        down, model = float(np.median(m_b[:, 2] - g[2])), float(np.median(field_down))
+        if abs(model) > MIN_DOWN_SHARE * float(np.median(field_norm)) and down * model <= 0.0:
+            return None
     s2 = float(np.sum(weights * r ** 2) / max(np.sum(weights) - 3.0, 1.0))
     return HardIronFit(g, s2 * np.linalg.inv(JtWJ), len(m_b), float(np.sqrt(s2)))

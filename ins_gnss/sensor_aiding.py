@@ -39,6 +39,12 @@ MAGNETOMETER_INTERVAL = 0.5        # s
 # the sphere fit's sigma is of the noise it sees; a residual soft iron or a field anomaly
 # biases it beyond that, so the states start with this many of its sigmas
 FIT_SIGMA_FACTOR = 3.0
+# T: the field model's magnitude error near the ground (the WMM's global 1-sigma of F is about
+# 0.15 uT; crustal anomalies and a vehicle's own steel add up to a few uT) moves the fitted hard
+# iron about one to one (a 1 uT error in |B| moves the vertical one by 1.07 uT where the dip is
+# 49 deg), which the fit's own sigma does not see: the states start with at least this
+START_SIGMA_FLOOR = 1.0e-6
+Q_NOTE_SCALE = 16.0         # Q's learnt scale beyond this while a heading sensor is applied
 MISFIT_NOTE_FACTOR = 5.0    # readings this many sigmas off the field's sphere get a note
 FIELD_MODEL_SPACING = 10.0         # s between evaluations of the field model along the track
 SENSOR_KINDS = ("heading", "barometer", "magnetometer")
@@ -110,20 +116,24 @@ class SensorAiding:
     def _start_hard_iron(self):
         """The MAG_HARD_IRON states' prior 1-sigma (3,) T: [magnetometer] hard_iron_std, or,
         where the readings' sphere fit (magnetometer_calibration.py) determines the hard iron
-        better, the fit's sigma times FIT_SIGMA_FACTOR, the readings then corrected by the fit
-        (the states start from it: self.hard_iron_fit_b)."""
+        better, the fit's sigma times FIT_SIGMA_FACTOR (at least START_SIGMA_FLOOR), the
+        readings then corrected by the fit (the states start from it: self.hard_iron_fit_b).
+        The fit takes every reading of the run, later ones too: the forward solution's start
+        is a calibration made from the whole file."""
         magnetometer = self.config.magnetometer
         prior = np.asarray(magnetometer.hard_iron_std_b, float)
         time, m_b = self._mag
-        fit = fit_hard_iron(m_b, np.linalg.norm(self._field.along(time), axis=1))
+        field_n = self._field.along(time)
+        fit = fit_hard_iron(m_b, np.linalg.norm(field_n, axis=1), field_n[:, 2])
         if fit is None:
             return prior
         h_b, sigma_b = fit.raw_axes(magnetometer.soft_iron)
-        if not np.all(FIT_SIGMA_FACTOR * sigma_b < prior):
+        sigma_b = np.maximum(FIT_SIGMA_FACTOR * sigma_b, START_SIGMA_FLOOR)
+        if not np.all(sigma_b < prior):
             return prior
         self.hard_iron_fit_b = h_b
         self._mag = (time, m_b - fit.g)
-        return FIT_SIGMA_FACTOR * sigma_b
+        return sigma_b
 
     def block(self, block) -> list:
         """The measurements with time in (the previous block's end, this block's end]."""
@@ -169,6 +179,14 @@ class SensorAiding:
             applied = int(np.count_nonzero(accepted[mine]))
             rejected = int(np.count_nonzero(~accepted[mine]))
             parts.append(f"{kind} {applied} applied ({rejected} rejected)")
+            if kind != "barometer" and applied >= rejected and applied:
+                q_scale = float(updates.column("process_scale")[mine].max())
+                if q_scale > Q_NOTE_SCALE:
+                    notes.append(f"; Q's noise scale grew to x{q_scale:.3g} while the {kind} was "
+                                 f"applied: it may disagree with the fixes by some degrees ("
+                                 + ("the [heading] baseline's azimuth? `ins-gnss diagnose "
+                                    "--heading` compares it with the course over ground)"
+                                    if kind == "heading" else "its calibration?)"))
             if kind != "barometer" and rejected > applied:
                 refused = np.flatnonzero(mine & ~accepted)
                 angles = np.array([updates.innovation(int(k))[0] for k in refused])
@@ -178,8 +196,10 @@ class SensorAiding:
                 dz = np.arctan2(np.mean(np.sin(angles)), np.mean(np.cos(angles))) / DEG
                 notes.append(f"; the {kind} disagrees with the GNSS-aided attitude by a mean "
                              f"{dz:+.1f} deg at its rejected epochs: "
-                             + ("[heading] baseline or the antennas' order?" if kind == "heading"
-                                else "its calibration or a disturbed field?"))
+                             + ("the [heading] baseline, the antennas' order, or the [initial] "
+                                "attitude's yaw?" if kind == "heading"
+                                else "its calibration, a disturbed field, or the [initial] "
+                                "attitude's yaw?"))
         return (("; sensor updates: " + ", ".join(parts) if parts else "") + "".join(notes)
                 + self._magnetometer_note())
 

@@ -92,10 +92,10 @@ def duration_figures(durations=(400.0, 900.0, 1200.0), seeds=(1, 2, 3)):
     arm's run after SKIP and after 200 s, smoothed, and calibrating then fixing (the same data
     again with lever_arm = the last estimate, no lever_arm_std)."""
     print("| duration | ratio after 60 s | after 200 s | smoothed | calibrate, then fix | "
-          "horizontal 1-sigma |")
+          "x 1-sigma |")
     print("|---|---|---|---|---|---|")
     for duration in durations:
-        cols = [[], [], [], []]
+        cols, sigmas = [[], [], [], []], []
         for seed in seeds:
             case = cp.car_case(seed=seed, duration=duration)
             right, right_s = cp.run(case), cp.run(case, smooth=True)
@@ -107,9 +107,10 @@ def duration_figures(durations=(400.0, 900.0, 1200.0), seeds=(1, 2, 3)):
             cols[1].append(rms(free, 200.0) / rms(right, 200.0))
             cols[2].append(rms(free_s) / rms(right_s))
             cols[3].append(rms(fixed) / rms(right))
-            sigma = cp.final(free, "lever_arm_std_x")
+            sigmas.append(cp.final(free, "lever_arm_std_x"))
         text = " | ".join(", ".join(f"{v:.3f}" for v in col) for col in cols)
-        print(f"| {duration:.0f} s | {text} | {100 * sigma:.1f} cm |")
+        print(f"| {duration:.0f} s | {text} | "
+              + ", ".join(f"{100 * v:.1f}" for v in sigmas) + " cm |")
 
 
 def main(argv=None):

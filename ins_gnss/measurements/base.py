@@ -18,6 +18,12 @@ the nominal values of augmented states), `imu` the ImuContext below. Optional me
     widen(P, dz, layout) -> P                     the prior P widened to admit dz, used by
                                                   gate recovery; absent: no recovery, the
                                                   kind is readmitted only by P's own growth
+    informs_process_noise: bool = True            False: its innovations move only its own
+                                                  R's noise scale, never Q's (adaptive.py;
+                                                  a sensor of one angle or the height alone)
+
+A kind named in gating.DEFERS_TO_GNSS (heading, magnetometer) gets no gate recovery while GNSS
+fixes are accepted (gating.py).
 
 Navigator.push_measurement does the rest for every kind: the IMU interval is split at `time`,
 the innovation gated on S = H P H^T + R, the update applied with filterpy, the error fed back

@@ -127,3 +127,14 @@ def test_a_bad_sensor_file_exits_2_in_one_line(car, tmp_path):
     code, out, err = _main(["diagnose", car / "imu.csv", car / "gnss.csv", "-c",
                             car / "config.toml", "--magnetometer", bad, "-q"])
     assert code == 2 and err.count("\n") == 1 and "mag.csv" in err, err
+
+
+def test_a_vertical_hard_iron_beyond_the_field_is_not_a_z_axis_up(robot):
+    """-60 uT vertical (beyond -B_d, 35 uT): the dip as calibrated has the wrong sign, as a z
+    axis up would give, but the magnitude is far off: the fit's hard_iron line, no z finding."""
+    result, config, _ = robot
+    mag = aiding_sensors.simulate_magnetometer(result, "2026-06-01", rate=10.0, sigma_ut=0.2,
+                                               hard_iron_ut=(5.0, 0.0, -60.0))
+    check, = sensor_checks(config, result.imu, None, result.gnss, magnetometer=mag)
+    lines = [f.config_line for f in check.findings]
+    assert lines == ["[magnetometer] hard_iron = [5.0, 0.0, -60.0]"], lines

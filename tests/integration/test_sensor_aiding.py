@@ -65,7 +65,6 @@ def test_each_sensor_is_consistent_over_seeds(kind):
     assert_consistent(runs)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("configured", [(-1.0, 0.0, 0.0), (0.0, 1.0, 0.0)])
 def test_a_heading_configured_the_wrong_way_is_refused_not_followed(configured):
     """The antennas' order swapped (180 deg) or the baseline configured across the body (90
@@ -92,19 +91,29 @@ def test_the_heading_is_predicted_at_the_clock_offset():
     assert r["yaw"] <= 0.15, r
 
 
+def test_a_heading_some_degrees_off_is_named():
+    """A baseline configured 10 deg off ([1, 0.176, 0]): the headings pass the gate and take the
+    yaw 10 deg off; the fixes' velocities then push Q's scale to x19.6, and the summary says
+    so and names diagnose --heading."""
+    r = figures.wrong_baseline_case(5, (1.0, 0.176, 0.0))
+    assert "Q's noise scale grew" in r["summary"] and "diagnose --heading" in r["summary"], r
+
+
+@pytest.mark.slow
 def test_an_unmodelled_hard_iron_costs_accuracy_not_the_track():
     """A 20 uT hard iron (the robot's horizontal field is 19 uT) the config lacks. As
     configured: the magnetometer moves only its own R's scale, Q's stays at 1 (it went to the
     1e4 bound when the magnetometer's correlated innovations could move it, yaw RMS 34.6 deg),
     and the yaw RMS is 7.5 deg (1.06 without the magnetometer; the track is kept, not the
     magnetometer's accuracy). With [magnetometer] hard_iron_std the sphere fit and the states
-    take it out: yaw RMS 0.35 deg, the hard iron within 0.02 uT, the yaw NEES in its
-    interval."""
+    take it out: yaw RMS 0.41 deg, the hard iron within 0.02 uT horizontally and 0.34 uT
+    vertically (its sigma 0.67 uT: the start's floor for the field model's error), the yaw
+    NEES in its interval."""
     r = figures.hard_iron_case(5)
     assert r["alpha"] < 2.0, r["alpha"]
     assert r["configured"] < 10.0, r["configured"]
     assert r["with"] <= 0.5 and r["with"] < r["without"] / 2, r
-    assert np.all(np.abs(r["error"]) < 0.2), r["error"]
+    assert np.all(np.abs(r["error"][:2]) < 0.1) and abs(r["error"][2]) < 1.0, r["error"]
     assert np.all(np.abs(r["error"]) < 4.0 * r["sigma"] + 0.01), (r["error"], r["sigma"])
     assert_consistent([r])
 

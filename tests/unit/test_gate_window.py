@@ -40,3 +40,26 @@ def test_gate_ratio_uses_the_window_median_above_the_threshold():
     for k in range(WINDOW):                            # a consistent filter: back to 1
         gate.decide("gnss_position", 100.0 + k, dof * per_dof, dof, dof * per_dof)
     assert gate.ratio("gnss_position") == 1.0
+
+
+def test_an_attitude_sensor_recovers_only_while_no_fix_agrees():
+    """A heading rejected for gate_recovery_time (5 times at least) recovers when no GNSS fix
+    was accepted since its rejections began (an outage: the INS drifted, the sensor may be
+    right), and keeps being rejected when one was (the fixes agree with the INS)."""
+    for fix_accepted, expected in ((False, gating.RECOVER), (True, gating.REJECT)):
+        gate = Gate(0.99, 10.0, 5)
+        gate.decide("gnss_position", 0.0, 1.0, 3, 1.0)            # accepted before the run
+        decisions = []
+        for k in range(11):                 # t = 1 .. 11 s: 10 s of rejections at the last
+            t = 1.0 + k
+            if fix_accepted and k == 3:
+                gate.decide("gnss_position", t, 1.0, 3, 1.0)
+            elif k == 3:                    # another sensor agreeing is not a fix agreeing
+                gate.decide("barometer", t, 1.0, 1, 1.0)
+            decisions.append(gate.decide("heading", t, 1e4, 1, 1e4))
+        assert decisions[-1] == expected, decisions
+        assert gating.RECOVER not in decisions[:-1]
+        # a GNSS kind recovers whatever the others did
+        for k in range(11):
+            last = gate.decide("gnss_velocity", 20.0 + k, 1e4, 3, 1e4)
+        assert last == gating.RECOVER

@@ -35,9 +35,9 @@ def test_a_turning_body_gives_the_hard_iron_and_its_sigma(rng):
     ratio = np.sqrt(np.mean(errors ** 2, axis=0)) / sigmas.mean(axis=0)
     assert np.all((ratio > 0.7) & (ratio < 1.4)), ratio
     fit = fit_hard_iron(*_readings(rng, g))
-    h, sigma = fit.raw_axes(np.diag([1.1, 0.9, 1.0]))
+    h, sigma = fit.raw_axes(np.diag([1.1, 0.9, 1.0]))      # g = A h: h and its sigma, A^-1 g
     np.testing.assert_allclose(h, fit.g / [1.1, 0.9, 1.0])
-    assert sigma.shape == (3,)
+    np.testing.assert_allclose(sigma, np.sqrt(np.diag(fit.covariance)) / [1.1, 0.9, 1.0])
 
 
 def test_disturbed_readings_move_the_fit_little(rng):
@@ -61,3 +61,17 @@ def test_the_misfit_sees_a_calibration_the_config_lacks(rng, g_ut, expected_ut):
     else:
         assert misfit > expected_ut
     assert calibration_misfit(np.empty((0, 3)), np.empty(0)) == 0.0
+
+
+@pytest.mark.parametrize("g_z_ut", [-60.0, -40.0, 30.0, 80.0])
+def test_a_level_body_gets_the_vertical_hard_iron_of_the_right_root(rng, g_z_ut):
+    """A body that stays near level fits the magnitude with m_z - g_z = +-B_d alike: with the
+    model's down component the fit starts on the right root (a start at 0 took the other for a
+    vertical hard iron beyond -B_d: -60 uT came out +38.7 uT)."""
+    g = np.array([5.0, 0.0, g_z_ut]) * MICRO_TESLA
+    m, norm = _readings(rng, g, tilt_deg=1.0)
+    fit = fit_hard_iron(m, norm, np.full(len(norm), FIELD_N[2]))
+    np.testing.assert_allclose(fit.g, g, atol=0.2 * MICRO_TESLA)
+    wrong = fit_hard_iron(m, norm)                         # no down component: from 0
+    if g_z_ut < -FIELD_N[2] / MICRO_TESLA:
+        assert wrong is None or abs(wrong.g[2] - g[2]) > 10 * MICRO_TESLA
