@@ -109,6 +109,8 @@ Extensions (ours):
                                         constant state; 0: the scale is taken as exact)
     [heading]                           dual-antenna GNSS heading (`run --heading`)
     baseline = [1, 0, 0]           m, body FRD, primary to secondary antenna
+    azimuth_std = 0                deg  prior 1-sigma of the baseline's azimuth in the body (its
+                                        mounting error); > 0 adds a state that estimates it
     [barometer]                         barometric height (`run --barometer`)
     sigma = 0.5                    m    1-sigma of one reading (the mean of each 0.5 s is applied
                                         with sigma / sqrt(n))
@@ -167,7 +169,7 @@ _SCHEMA = {
     "vehicle": {"non_holonomic": False, "nhc_std": 0.1, "nhc_lever_arm": [0.0, 0.0, 0.0],
                 "nhc_mounting_std": 1.0, "zero_velocity": False, "odometer_std": 0.1,
                 "odometer_lever_arm": [0.0, 0.0, 0.0], "odometer_scale_std": 10000.0},
-    "heading": {"baseline": [1.0, 0.0, 0.0]},
+    "heading": {"baseline": [1.0, 0.0, 0.0], "azimuth_std": 0.0},
     "barometer": {"sigma": 0.5, "bias_std": 2.0, "bias_corr_time": 3600.0},
     "magnetometer": {"sigma": 0.5, "hard_iron": [0.0, 0.0, 0.0], "hard_iron_std": None,
                      "soft_iron": None,
@@ -282,8 +284,9 @@ class VehicleConfig:
 
 @dataclass(frozen=True, eq=False)
 class HeadingConfig:
-    """[heading] in SI: the dual-antenna baseline."""
+    """[heading] in SI: the dual-antenna baseline and its azimuth's prior sigma."""
     baseline_b: np.ndarray         # m, body FRD, primary to secondary antenna (baseline)
+    azimuth_std: float             # rad, prior 1-sigma of the baseline's azimuth (0: none)
 
 
 @dataclass(frozen=True, eq=False)
@@ -418,7 +421,7 @@ _FIELDS = {
         "odometer_lever_arm": ("odometer_lever_arm_b", _vector),
         "odometer_scale_std": ("odometer_scale_std", lambda v: v * PPM),
     },
-    "heading": {"baseline": ("baseline_b", _vector)},
+    "heading": {"baseline": ("baseline_b", _vector), "azimuth_std": ("azimuth_std", lambda v: v * DEG)},
     "barometer": {},
     "magnetometer": {
         "sigma": ("sigma", lambda v: v * MICRO_TESLA),

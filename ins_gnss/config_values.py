@@ -18,7 +18,7 @@ _NON_NEGATIVE = {"gyro_arw", "accel_vrw", "gyro_bias_std", "accel_bias_std",
                  "accel_scale_factor_std", "gyro_scale_factor_std", "gate_recovery_time",
                  "max_latency", "accel_misalignment_std", "gyro_misalignment_std",
                  "correlation_time", "nhc_mounting_std", "odometer_scale_std",
-                 "gyro_arw_per_vibration", "time_offset_std"}
+                 "gyro_arw_per_vibration", "time_offset_std", "azimuth_std"}
 # Upper bounds (config units) far beyond any inertial sensor or receiver, so that a value off by
 # orders of magnitude (a unit slip, 1e30) is refused by name instead of overflowing the
 # covariance: white noise 10 deg/s/sqrt(Hz) and 10 m/s^2/sqrt(Hz) (the worst MEMS: ~0.05 and
@@ -32,7 +32,7 @@ _PLAUSIBLE_MAX = {
     "gyro_arw_per_vibration": (100.0, "deg/sqrt(h) per deg/s"),
     "sigma_horizontal": (1.0e5, "m"), "sigma_vertical": (1.0e5, "m"),
     "sigma_velocity": (1000.0, "m/s"),
-    "bias_std": (1.0e4, "m"), "sigma": (1.0e4, "m or uT"),
+    "bias_std": (1.0e4, "m"), "sigma": (1.0e4, "m or uT"), "azimuth_std": (180.0, "deg"),
 }
 MAX_SIGMA_SCALE = 1000.0         # [gnss] sigma_scale: beyond this a unit slip, not a receiver
 MAX_TIME_OFFSET_STD = 0.5        # s: [imu] time_offset_std (r(t - tau) ~ r - v tau holds to

@@ -30,7 +30,7 @@ import numpy as np
 from .errors import InputError
 from .units import DEG, MICRO_TESLA
 from .measurements.barometer import BarometerHeight, barometer_state
-from .measurements.heading import DualAntennaHeading
+from .measurements.heading import DualAntennaHeading, heading_state
 from .magnetometer_calibration import calibration_misfit, fit_hard_iron
 from .measurements.magnetometer import MagneticHeading, magnetometer_state
 
@@ -70,8 +70,10 @@ class SensorAiding:
         self.hard_iron_fit_b = None        # T: the sphere fit's start of the hard-iron states
         self.magnetometer_misfit = None    # T: the readings off the field's sphere (a note)
         self.barometer_datum = 0.0          # m: barometer height minus ellipsoidal, at the start
+        if heading is not None and config.heading.azimuth_std > 0.0:
+            self.states += (heading_state(config.heading.azimuth_std),)
         if barometer is not None:
-            self.states = (barometer_state(config.barometer.bias_std,
+            self.states += (barometer_state(config.barometer.bias_std,
                                            config.barometer.bias_corr_time),)
             self._baro = self._barometer_means(barometer)
             if start_geodetic is not None and self._baro[0].size:

@@ -12,6 +12,8 @@ with and without each sensor through pipeline.navigate.
                               10 Hz magnetometer (0.2 uT, the WMM at MAGNETOMETER_DATE)
     wrong_baseline_case(seed) the heading with its baseline configured the wrong way round
     heading_clock_case(seed)  the heading with the IMU's stamps 50 ms early, the clock state on
+    azimuth_case(seed)        a MEMS car's heading with its baseline configured 10 deg off,
+                              with and without [heading] azimuth_std
     hard_iron_case(seed)      the same magnetometer with a 20 uT hard iron the config lacks:
                               as configured, and with [magnetometer] hard_iron_std
 
@@ -165,6 +167,58 @@ def wrong_baseline_case(seed, configured=(-1.0, 0.0, 0.0)):
         out[name] = float(np.sqrt(np.mean(yaw_errors(result, sol, rows)[1] ** 2)))
     out["recoveries"] = summary.navigator.recoveries
     out["summary"] = summary.sensors.describe(summary.navigator.updates)
+    return out
+
+
+AZIMUTH_ERROR_BASELINE = (1.0, 0.176, 0.0)   # m: configured 10 deg off the antennas' (1, 0, 0)
+
+
+def azimuth_case(seed, configured=AZIMUTH_ERROR_BASELINE, azimuth_std_deg=20.0):
+    """The MEMS car (400 s, fixes 1 Hz with velocity) with a 1 Hz dual-antenna heading (0.1
+    deg) whose baseline the config gives `configured` (10 deg off the antennas' (1, 0, 0)):
+    without the heading, with it as configured, and with [heading] azimuth_std.
+
+    Parameters
+    ----------
+    seed : int
+        The simulation's seed.
+    configured : 3 floats
+        The [heading] baseline of the config (m, body FRD).
+    azimuth_std_deg : float
+        [heading] azimuth_std of the third run (deg).
+
+    Returns
+    -------
+    dict
+        "without", "configured", "with": yaw RMS after 100 s (deg); "alpha_configured",
+        "alpha_with": Q's learnt scale; "azimuth", "azimuth_std": the third run's estimate of
+        the azimuth error and its 1-sigma (deg); "truth": the true azimuth error (deg).
+    """
+    from .measurements.heading import HEADING_AZIMUTH
+
+    result = simulate.simulate(profile="car", duration=400, imu_rate=100, gnss_rate=1,
+                               imu_errors="mems", seed=seed)
+    heading = aiding_sensors.simulate_heading(result, rate=1.0, baseline_b=(1.0, 0.0, 0.0),
+                                              sigma_deg=0.1)
+    baseline = [float(v) for v in configured]
+    out = {"truth": -float(np.degrees(np.arctan2(baseline[1], baseline[0])))}
+    for name, sensors, section in (
+            ("without", {}, {}),
+            ("configured", {"heading": heading}, {"heading": {"baseline": baseline}}),
+            ("with", {"heading": heading}, {"heading": {"baseline": baseline,
+                                                        "azimuth_std": azimuth_std_deg}})):
+        sol, rows, summary = navigate(result, section, **sensors)
+        t, err, _ = yaw_errors(result, sol, rows)
+        late = t > t[0] + 100.0
+        out[name] = float(np.sqrt(np.mean(err[late] ** 2)))
+        nav = summary.navigator
+        out[f"alpha_{name}"] = nav.gate.scales.alpha
+        if name == "configured":
+            out["summary"] = summary.sensors.describe(nav.updates)
+        if name == "with":
+            i = nav.layout[HEADING_AZIMUTH]
+            out["azimuth"] = float(np.degrees(nav.state.aux[HEADING_AZIMUTH][0]))
+            out["azimuth_std"] = float(np.degrees(np.sqrt(nav.covariance[i, i][0, 0])))
     return out
 
 

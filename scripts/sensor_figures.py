@@ -10,6 +10,9 @@ without the sensor, from seeded simulations, navigated through pipeline.navigate
                    bias_std 3.16 = sqrt(1^2 + 3^2): the bias and the start height's error)
     magnetometer   the robot with fixes without velocity: yaw RMS without / with a magnetometer
                    (10 Hz, 0.2 uT per axis, the World Magnetic Model at 2026-06-01)
+    azimuth        a MEMS car's heading whose baseline the config gives 10 deg off: yaw RMS
+                   without it, as configured and with [heading] azimuth_std = 20 deg (seeds
+                   3, 4, 5)
     hard_iron      the same magnetometer with a 20 uT hard iron the config lacks: yaw RMS
                    without it, as configured, and with [magnetometer] hard_iron_std = 30 uT
                    (the sphere fit and the hard-iron states), the hard iron's error and sigma
@@ -19,7 +22,7 @@ solution's variance, at one epoch every NEES_SPACING s after the first NEES_SKIP
 two-sided 95 % chi-square interval of that mean for as many epochs (which treats the sampled
 epochs as independent: an indication, not a test).
 
-Usage: python scripts/sensor_figures.py [--seeds N] [--which heading,barometer,magnetometer,hard_iron]
+Usage: python scripts/sensor_figures.py [--seeds N] [--which heading,barometer,magnetometer,hard_iron,azimuth]
 (default 1 seed each, seed 5; about 30 s on a 2-core machine)
 """
 import argparse
@@ -31,14 +34,15 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from ins_gnss.sensor_protocols import (barometer_case, chi2_interval,  # noqa: E402
-                                       hard_iron_case, heading_case, magnetometer_case)
+from ins_gnss.sensor_protocols import (azimuth_case, barometer_case,  # noqa: E402
+                                       chi2_interval, hard_iron_case, heading_case,
+                                       magnetometer_case)
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=1)
-    parser.add_argument("--which", default="heading,barometer,magnetometer,hard_iron")
+    parser.add_argument("--which", default="heading,barometer,magnetometer,hard_iron,azimuth")
     args = parser.parse_args(argv)
     seeds = range(5, 5 + args.seeds)
     cases = []
@@ -72,6 +76,14 @@ def main(argv=None):
                   f"{low:.2f}-{high:.2f}); hard iron error "
                   + " ".join(f"{e:+.3f}" for e in r["error"]) + " uT, 1-sigma "
                   + " ".join(f"{v:.3f}" for v in r["sigma"]) + " uT")
+    if "azimuth" in which:
+        print("\nMEMS car, the heading's baseline configured 10 deg off, yaw RMS after 100 s:")
+        for seed in seeds:
+            r = azimuth_case(seed - 2)                 # seeds 3, 4, 5 (the car's)
+            print(f"seed {seed - 2}: no heading {r['without']:.2f} deg, as configured "
+                  f"{r['configured']:.2f} deg (Q x{r['alpha_configured']:.0f}), with "
+                  f"azimuth_std 20 deg {r['with']:.2f} deg; azimuth error {r['azimuth']:+.2f} +- "
+                  f"{r['azimuth_std']:.2f} deg (truth {r['truth']:+.2f})")
 
 
 if __name__ == "__main__":

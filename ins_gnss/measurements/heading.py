@@ -14,8 +14,16 @@ delta b_n = -[b^_n x] C^n_t delta_psi, so, truth minus estimate (angles wrapped 
     H_psi = (d angle / d b_n) (-[b^_n x] C^n_t)
 
 The rotation of local NED with position (C^n_t's derivative, ~1.6e-7 rad per m) is left out of
-H: over a baseline's noise (0.1 deg = 1.7e-3 rad) it is nothing. The baseline is taken as
-calibrated (its own misalignment would be a heading bias; give it in l_b).
+H: over a baseline's noise (0.1 deg = 1.7e-3 rad) it is nothing.
+
+The baseline's azimuth in the body ([heading] azimuth_std; heading_state): its mounting error a
+(rad, about the body's z axis) is then a random-constant state whose estimate a^ rotates the
+configured baseline, l_b(a^) = Rz(a^) l_b, and with da = a - a^ (truth minus estimate)
+
+    delta b_n = C^n_t C^_b_t (e_z x l_b(a^)) da,     H_a = (d angle / d b_n) C^n_t C^_b_t (e_z x l_b)
+
+(for a level body d heading / da = 1). A heading alone cannot tell a from the yaw; the fixes'
+velocities and accelerations see the yaw, and so separate the two as the vehicle moves.
 """
 from __future__ import annotations
 
@@ -24,11 +32,25 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..error_model import AugmentedState
 from ..frames import skew
 from .base import finite_time, finite_vector, positive_sigma
 from .calibration import at_clock_offset
 
 MIN_BASELINE = 0.05          # m: shorter baselines give no usable heading
+HEADING_AZIMUTH = "heading_azimuth"   # augmented state: the baseline's azimuth error (rad)
+
+
+def heading_state(azimuth_std) -> AugmentedState:
+    """The HEADING_AZIMUTH block: 1 component, prior 1-sigma azimuth_std (rad), a random
+    constant (module docstring)."""
+    return AugmentedState(HEADING_AZIMUTH, 1, sigma=float(azimuth_std))
+
+
+def _rotated_z(baseline_b, angle):
+    c, s = math.cos(angle), math.sin(angle)
+    x, y, z = (float(v) for v in baseline_b)
+    return np.array([c * x - s * y, s * x + c * y, z])
 
 
 def wrap_angle(a):
@@ -71,9 +93,13 @@ class DualAntennaHeading:
                 None if self.pitch is None else (float(self.pitch), float(self.sigma_pitch)))
 
     def innovation(self, state, imu):
+        layout = imu.layout
         lat, lon, _ = imu.frame.to_geodetic(state.r_tb_t)
         C_t_n = imu.frame.C_t_n(float(lat), float(lon))
-        b_n = C_t_n @ (state.C_b_t @ np.asarray(self.baseline_b, float))
+        baseline_b = np.asarray(self.baseline_b, float)
+        if HEADING_AZIMUTH in layout:
+            baseline_b = _rotated_z(baseline_b, float(state.aux[HEADING_AZIMUTH][0]))
+        b_n = C_t_n @ (state.C_b_t @ baseline_b)
         n, e, d = b_n.tolist()
         h2 = n * n + e * e
         h = math.sqrt(h2)
@@ -86,15 +112,18 @@ class DualAntennaHeading:
             dz.append(wrap_angle(float(self.pitch) - math.atan2(-d, h)))
             var.append(float(self.sigma_pitch) ** 2)
         d_b_d_psi = -skew(b_n) @ C_t_n
-        H = np.zeros((len(rows), imu.layout.n))
-        H[:, imu.layout["psi"]] = np.array(rows) @ d_b_d_psi
+        H = np.zeros((len(rows), layout.n))
+        H[:, layout["psi"]] = np.array(rows) @ d_b_d_psi
+        if HEADING_AZIMUTH in layout:
+            turned_n = C_t_n @ (state.C_b_t @ np.array([-baseline_b[1], baseline_b[0], 0.0]))
+            H[:, layout[HEADING_AZIMUTH]] = (np.array(rows) @ turned_n)[:, None]
 
         def rate():          # d/dt of the angles: b_n turns with omega_tb_b
             omega_tb_b = imu.omega_ib_b - state.C_b_t.T @ imu.omega_ie_t
-            b_dot_n = C_t_n @ (state.C_b_t @ np.cross(omega_tb_b, self.baseline_b))
+            b_dot_n = C_t_n @ (state.C_b_t @ np.cross(omega_tb_b, baseline_b))
             return np.array(rows) @ b_dot_n
 
-        dz, H = at_clock_offset(np.array(dz), H, state, imu.layout, rate)
+        dz, H = at_clock_offset(np.array(dz), H, state, layout, rate)
         return dz, H, np.diag(var)
 
     def widen(self, P, dz, layout):

@@ -81,6 +81,19 @@ def test_a_heading_configured_the_wrong_way_is_refused_not_followed(configured):
     assert "[heading] baseline" in r["summary"]
 
 
+def test_the_baseline_azimuth_state_takes_a_mounting_error():
+    """The MEMS car's heading baseline configured 10 deg off ([1, 0.176, 0]). As configured the
+    headings pass the gate and hold the yaw 10 deg off while the fixes' velocities drive Q's
+    scale to the thousands (and the summary says so); with [heading] azimuth_std = 20 the state
+    finds -9.89 +- 0.04 deg (true -9.98) and the yaw RMS after 100 s is 0.11 deg (0.13 without
+    the heading), Q's scale 1."""
+    r = figures.azimuth_case(3)
+    assert r["configured"] > 5.0 and r["alpha_configured"] > 16.0, r
+    assert "Q's noise scale grew" in r["summary"]
+    assert abs(r["azimuth"] - r["truth"]) < 0.3 and r["azimuth_std"] < 0.2, r
+    assert r["with"] <= 0.2 and r["alpha_with"] < 2.0, r
+
+
 def test_the_heading_is_predicted_at_the_clock_offset():
     """The robot's IMU stamps 50 ms early, the heading and the fixes on the GNSS clock, [imu]
     time_offset_std = 0.1 s: the heading predicted at the engine's t - tau^ gives the clock

@@ -112,6 +112,35 @@ def test_heading_jacobian(frame, rng, attitude, baseline):
     assert dz.shape == (2,) and np.all(np.abs(dz) < 0.01)
 
 
+@pytest.mark.parametrize("attitude, baseline", [((0, 0, 45), (1.0, 0.0, 0.0)),
+                                                ((10, -5, 179.9), (0.3, 1.2, -0.1)),
+                                                ((-3, 20, -90), (-1.0, 0.2, 0.05))])
+def test_heading_jacobian_with_the_azimuth_state(frame, rng, attitude, baseline):
+    """The baseline's azimuth error a (HEADING_AZIMUTH): the antennas' true baseline is the
+    configured one turned by a about the body's z axis; H's azimuth column, with the tilt,
+    matches the numerical Jacobian (level: d heading / da = 1)."""
+    from ins_gnss.measurements.heading import HEADING_AZIMUTH, _rotated_z, heading_state
+    layout = _layout(heading_state(5.0 * DEG))
+    estimate = _state(frame, attitude)
+    estimate.aux[HEADING_AZIMUTH] = np.array([3.0 * DEG])
+    baseline_b = np.array(baseline)
+    dx = np.zeros(layout.n)
+    dx[layout["psi"]] = rng.normal(0.0, 1e-3, 3)
+    dx[layout[HEADING_AZIMUTH]] = 2e-3
+
+    def make(truth):
+        true_b = _rotated_z(baseline_b, float(truth.aux[HEADING_AZIMUTH][0]))
+        heading, pitch = _baseline_angles(truth, frame, true_b)
+        return DualAntennaHeading(0.0, heading, 0.1 * DEG, baseline_b, pitch, 0.2 * DEG)
+
+    dz, H = _check_jacobian(make, estimate, layout, frame, dx)
+    if attitude[:2] == (0, 0):
+        assert H[0, layout[HEADING_AZIMUTH]][0] == pytest.approx(1.0)
+    dx[layout["psi"]] = 0.0                    # the azimuth alone moves dz by its column
+    dz, H = _check_jacobian(make, estimate, layout, frame, dx)
+    assert abs(dz[0]) > 1e-3
+
+
 def test_heading_wraps_across_north(frame):
     """A baseline 0.1 deg west of north measured 0.1 deg east of it: dz = +0.2 deg, not -359.8."""
     layout = _layout()
