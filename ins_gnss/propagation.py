@@ -28,6 +28,19 @@ def _steps(first, x):
     return out
 
 
+def _kept_rows(keep, kept, time, chunk):
+    """Copies of the kept rows' time, C_b_t, v_tb_t, r_tb_t (copies: the recorder writes into its
+    rows, the state shares the chunk's last one): every row, or all but the first part of a
+    split sample, by a slice's copy (a third of a boolean mask's cost), else by the mask;
+    `kept` = np.count_nonzero(keep) > 0."""
+    n = len(keep)
+    if kept == n or (kept == n - 1 and not keep[-1]):
+        rows = slice(None) if kept == n else slice(None, -1)
+        return (time[rows].copy(), chunk.C_b_t[rows].copy(), chunk.v_tb_t[rows].copy(),
+                chunk.r_tb_t[rows].copy())
+    return time[keep], chunk.C_b_t[keep], chunk.v_tb_t[keep], chunk.r_tb_t[keep]
+
+
 class OpenInterval:
     """Sums over the mechanized samples since the last covariance epoch t_start: the duration
     T (s), the specific-force velocity increment in t (m/s), the attitude integral C_b_t dt (s)
@@ -199,13 +212,13 @@ class Propagation:
         self._engine.rates = (chunk.omega_ib_b[-1], chunk.f_ib_b[-1])
         kept = np.count_nonzero(keep)      # (ndarray.any costs 3x as much: every fix passes here)
         if self.recorder is not None and kept:
-            self.recorder.add(time[keep], chunk.C_b_t[keep], chunk.v_tb_t[keep],
-                              chunk.r_tb_t[keep], state.b_a, state.b_g, state.s_a, state.s_g,
-                              state.m_a, state.m_g, self._engine.gate.hold_for_reanchor,
-                              self._calibration_values(state))
+            self.recorder.add(*_kept_rows(keep, kept, time, chunk), state.b_a, state.b_g,
+                              state.s_a, state.s_g, state.m_a, state.m_g,
+                              self._engine.gate.hold_for_reanchor, self._calibration_values(state))
         if self._epoch_log is not None and kept:
-            self._log_rows(time[keep], chunk.C_b_t[keep], chunk.v_tb_t[keep],
-                           chunk.r_tb_t[keep], state)
+            # copies of their own: the recorder writes the update into its last row, the log
+            # keeps the rows as mechanized
+            self._log_rows(*_kept_rows(keep, kept, time, chunk), state)
         dt = _steps(state.time, time)
         vib = None
         if self._vibration_gain2:
