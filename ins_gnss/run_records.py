@@ -116,7 +116,7 @@ class RunSummary:
         if self.aiding is not None:
             text += self.aiding.describe(nav.updates)
         if self.sensors is not None:
-            text += self.sensors.describe(nav.updates)
+            text += self.sensors.describe(nav.updates, nav)
         return text
 
 

@@ -25,14 +25,16 @@ time); a reading before the run's start or after its last IMU sample is not used
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .errors import InputError
 from .units import DEG, MICRO_TESLA
 from .measurements.barometer import BarometerHeight, barometer_state
-from .measurements.heading import DualAntennaHeading, heading_state
+from .measurements.heading import HEADING_AZIMUTH, DualAntennaHeading, heading_state
 from .magnetometer_calibration import calibration_misfit, fit_hard_iron
-from .measurements.magnetometer import MagneticHeading, magnetometer_state
+from .measurements.magnetometer import MAG_HARD_IRON, MagneticHeading, magnetometer_state
 
 BAROMETER_INTERVAL = 0.5           # s
 MAGNETOMETER_INTERVAL = 0.5        # s
@@ -168,10 +170,12 @@ class SensorAiding:
         return out
 
 
-    def describe(self, updates) -> str:
+    def describe(self, updates, navigator=None) -> str:
         """The summary-line part: for each sensor given, its epochs applied by the filter and
         rejected by the innovation gate (of the `updates` log, navigator.UpdateLog), e.g.
-        '; sensor updates: heading 300 applied (2 rejected), barometer 600 applied'."""
+        '; sensor updates: heading 300 applied (2 rejected), barometer 600 applied', the notes
+        on them, and with the Navigator at the end the sensors' calibration states' estimates
+        (the hard iron, the baseline's azimuth error) with their 1-sigma."""
         accepted = updates.column("accepted")
         parts, notes = [], []
         for kind, data in zip(SENSOR_KINDS, (self.heading, self.barometer, self.magnetometer)):
@@ -203,7 +207,30 @@ class SensorAiding:
                                 else "its calibration, a disturbed field, or the [initial] "
                                 "attitude's yaw?"))
         return (("; sensor updates: " + ", ".join(parts) if parts else "") + "".join(notes)
-                + self._magnetometer_note())
+                + self._magnetometer_note() + self._estimates(navigator))
+
+    def _estimates(self, navigator) -> str:
+        """'; magnetometer hard iron at the end (x, y, z) +- (..) uT; heading baseline azimuth
+        error a +- s deg' for the calibration states the Navigator has, or ''. The hard iron is
+        the one used at the end: [magnetometer] hard_iron + the fit's start + the state's."""
+        if navigator is None:
+            return ""
+        layout, text = navigator.layout, ""
+        if MAG_HARD_IRON not in layout and HEADING_AZIMUTH not in layout:
+            return ""
+        aux, variance = navigator.state.aux, np.diag(navigator.covariance)
+        if MAG_HARD_IRON in layout:
+            h = (self.config.magnetometer.hard_iron_b + aux[MAG_HARD_IRON]
+                 + (0.0 if self.hard_iron_fit_b is None else self.hard_iron_fit_b))
+            sigma = np.sqrt(variance[layout[MAG_HARD_IRON]])
+            text += ("; magnetometer hard iron at the end ("
+                     + ", ".join(f"{v / MICRO_TESLA:+.2f}" for v in h) + ") +- ("
+                     + ", ".join(f"{v / MICRO_TESLA:.2f}" for v in sigma) + ") uT")
+        if HEADING_AZIMUTH in layout:
+            a, var = float(aux[HEADING_AZIMUTH][0]), float(variance[layout[HEADING_AZIMUTH]][0])
+            text += (f"; heading baseline azimuth error at the end {a / DEG:+.2f} +- "
+                     f"{math.sqrt(var) / DEG:.2f} deg")
+        return text
 
     def _magnetometer_note(self) -> str:
         """The hard iron the states started from, and a calibration that does not fit."""
