@@ -6,7 +6,8 @@ against the IMU, the fixes and the config, without a filter run (diagnose.py's c
      of |m| - |B|, magnetometer_calibration.calibration_misfit), against [magnetometer] sigma;
    - the sphere fit's hard iron (magnetometer_calibration.fit_hard_iron) and its 1-sigma: a
      finding with the `hard_iron` line when it is more than HARD_IRON_FINDING off the config's
-     (and 3 sigma);
+     (and 3 sigma); its horizontal soft iron (the ellipticity e of the readings' circle), a
+     finding with the `soft_iron` line beyond ELLIPTICITY_FINDING (and 3 sigma);
    - the field's dip in the body against the model's, with "down" from the IMU's mean specific
      force around each reading (d_b = -f_b / |f_b|, the body at rest or cruising): the opposite
      sign says the z axis points up, a difference over DIP_FINDING the axes or a soft iron;
@@ -38,6 +39,7 @@ from .measurements.magnetometer import MAX_MAGNITUDE_DEVIATION
 from .units import DEG, MICRO_TESLA
 
 HARD_IRON_FINDING = 1.0e-6     # T: a fitted hard iron this far from the config's is a finding
+ELLIPTICITY_FINDING = 0.01     # a horizontal soft iron e beyond this (0.3 deg of heading)
 DIP_FINDING = 10.0 * DEG       # rad
 HANDEDNESS_SPACING = 1.0       # s between the readings whose heading change is compared
 MIN_TURN = 2.0 * DEG           # rad: intervals turning less are left out of the slope
@@ -166,7 +168,7 @@ def _field_checks(check, cfg, m_b, field_n, d_b):
             f"{model_dip / DEG:+.0f}, its magnitude right: the magnetometer's z axis points "
             f"up; the file must be body FRD (z down)")))
         return m_b
-    fit = fit_hard_iron(m_b, norm_b, field_n[:, 2])
+    fit = fit_hard_iron(m_b, norm_b, field_n[:, 2], ellipticity=True)
     if fit is None:
         check.lines.append("sphere fit: the turns leave an axis undetermined")
     else:
@@ -183,6 +185,18 @@ def _field_checks(check, cfg, m_b, field_n, d_b):
                 f"the readings' sphere fit puts the hard iron "
                 f"{np.linalg.norm(h_b) / MICRO_TESLA:.1f} uT from the config's (or estimate "
                 f"it: hard_iron_std)"), f"[magnetometer] hard_iron = [{_fmt(total_b)}]"))
+        check.lines.append(f"horizontal soft iron: ellipticity e {fit.ellipticity:+.4f} +- "
+                           f"{fit.ellipticity_std:.4f} (the readings scaled by diag(1 + e/2, "
+                           f"1 - e/2, 1))")
+        check.figures.update(ellipticity=fit.ellipticity, ellipticity_std=fit.ellipticity_std)
+        if abs(fit.ellipticity) > max(ELLIPTICITY_FINDING, 3.0 * fit.ellipticity_std):
+            A = fit.scale() @ cfg.soft_iron
+            check.findings.append(Finding("magnetometer", (
+                f"the readings' horizontal circle is an ellipse (e {fit.ellipticity:+.3f}): a "
+                f"soft iron the config lacks, up to {abs(fit.ellipticity) / 2 / DEG:.1f} deg "
+                f"of heading"), "[magnetometer] soft_iron = ["
+                + ", ".join("[" + ", ".join(f"{round(v, 4) + 0.0:.4f}" for v in row) + "]"
+                            for row in A) + "]"))
         m_b = m_b - fit.g
         dip = _median_dip(m_b, d_b)
     check.lines.append(f"dip {dip / DEG:+.1f} deg (median{'' if fit is None else ', the fit taken out'}) "

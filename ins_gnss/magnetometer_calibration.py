@@ -24,6 +24,7 @@ where it holds).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,11 +42,17 @@ STEP_TOLERANCE = 1.0e-10     # T: the iteration stops once the step is below thi
 @dataclass(frozen=True)
 class HardIronFit:
     """g (3,) T in the calibrated axes, its covariance (3, 3) T^2, the readings used, the
-    weighted residual RMS s (T)."""
+    weighted residual RMS s (T), and with ellipticity the horizontal soft iron e."""
     g: np.ndarray
     covariance: np.ndarray
     readings: int
     residual_rms: float
+    ellipticity: float = 0.0           # e of fit_hard_iron(ellipticity=True), and its 1-sigma
+    ellipticity_std: float = 0.0
+
+    def scale(self) -> np.ndarray:
+        """S = diag(1 + e/2, 1 - e/2, 1): the fitted readings are S (m - g)."""
+        return np.diag([1.0 + self.ellipticity / 2.0, 1.0 - self.ellipticity / 2.0, 1.0])
 
     def raw_axes(self, soft_iron) -> tuple:
         """(h (3,) T, its 1-sigma (3,) T) in the raw axes: h = A^-1 g."""
@@ -89,7 +96,7 @@ def _huber_weights(r, scale):
     return np.where(a <= HUBER_K, 1.0, HUBER_K / np.maximum(a, 1e-300))
 
 
-def fit_hard_iron(m_b, field_norm, field_down=None) -> HardIronFit | None:
+def fit_hard_iron(m_b, field_norm, field_down=None, ellipticity=False) -> HardIronFit | None:
     """The hard iron g (T, calibrated axes) that puts the readings m_b (n, 3) T on the spheres
     of radius field_norm (n,) T (module docstring), or None when fewer than MIN_READINGS
     readings or the turns leave an axis undetermined.
@@ -108,6 +115,14 @@ def fit_hard_iron(m_b, field_norm, field_down=None) -> HardIronFit | None:
         body stays level, m_z - g_z = +-B_d, and a start at 0 takes the nearer, which for a
         vertical hard iron beyond -B_d is the wrong one.
 
+    ellipticity : bool
+        Also fit the x-y soft iron that a body turning in yaw sees: the readings scaled by
+        S = diag(1 + e/2, 1 - e/2, 1) before the sphere (e the ellipticity of their horizontal
+        circle). A heading error of a scale difference e goes round twice a turn (e/2 rad at
+        most), and a uniform horizontal scale changes no heading, so e is the soft iron that
+        matters and the one such turns determine (with the vertical scale it is one figure
+        with g_z and the magnitude).
+
     Returns
     -------
     HardIronFit or None
@@ -122,25 +137,35 @@ def fit_hard_iron(m_b, field_norm, field_down=None) -> HardIronFit | None:
     if field_down is not None:
         field_down = np.asarray(field_down, float)[keep]
         g[2] = float(np.median(m_b[:, 2]) - np.median(field_down))
+    unit = float(np.median(field_norm))      # T: e is solved as e * unit, a field like g
+    e = 0.0
     weights = np.ones(len(m_b))
-    for _ in range(MAX_ITERATIONS):
+
+    def jacobian():
+        s_diag = np.array([1.0 + e / 2.0, 1.0 - e / 2.0, 1.0])
         d = m_b - g
-        norm = np.linalg.norm(d, axis=1)
-        r = norm - field_norm
+        u = d * s_diag
+        norm = np.linalg.norm(u, axis=1)
+        J = -(u * s_diag) / norm[:, None]
+        if ellipticity:
+            J_e = (u[:, 0] * d[:, 0] - u[:, 1] * d[:, 1]) / (2.0 * norm) / unit
+            J = np.column_stack((J, J_e))
+        return J, norm - field_norm
+
+    for _ in range(MAX_ITERATIONS):
+        J, r = jacobian()
         scale = max(1.4826 * float(np.median(np.abs(r - np.median(r)))), 1e-12)
         weights = _huber_weights(r, scale)
-        J = -d / norm[:, None]
         JtWJ = (J * weights[:, None]).T @ J
         if not np.linalg.cond(JtWJ) < MAX_CONDITION:
             return None
         step = np.linalg.solve(JtWJ, -(J * weights[:, None]).T @ r)
-        g = g + step
+        g = g + step[:3]
+        if ellipticity:
+            e += float(step[3]) / unit
         if np.linalg.norm(step) < STEP_TOLERANCE:
             break
-    d = m_b - g
-    norm = np.linalg.norm(d, axis=1)
-    r = norm - field_norm
-    J = -d / norm[:, None]
+    J, r = jacobian()
     JtWJ = (J * weights[:, None]).T @ J
     if not np.linalg.cond(JtWJ) < MAX_CONDITION:
         return None
@@ -148,5 +173,7 @@ def fit_hard_iron(m_b, field_norm, field_down=None) -> HardIronFit | None:
         down, model = float(np.median(m_b[:, 2] - g[2])), float(np.median(field_down))
         if abs(model) > MIN_DOWN_SHARE * float(np.median(field_norm)) and down * model <= 0.0:
             return None
-    s2 = float(np.sum(weights * r ** 2) / max(np.sum(weights) - 3.0, 1.0))
-    return HardIronFit(g, s2 * np.linalg.inv(JtWJ), len(m_b), float(np.sqrt(s2)))
+    s2 = float(np.sum(weights * r ** 2) / max(np.sum(weights) - J.shape[1], 1.0))
+    covariance = s2 * np.linalg.inv(JtWJ)
+    e_std = math.sqrt(covariance[3, 3]) / unit if ellipticity else 0.0
+    return HardIronFit(g, covariance[:3, :3], len(m_b), float(np.sqrt(s2)), e, e_std)

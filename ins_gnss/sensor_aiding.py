@@ -70,6 +70,8 @@ class SensorAiding:
         self.epochs = {kind: 0 for kind in SENSOR_KINDS}
         self.states = ()
         self.hard_iron_fit_b = None        # T: the sphere fit's start of the hard-iron states
+        self.ellipticity_fit = None        # the fit's horizontal soft iron e, where applied
+        self.soft_iron = config.magnetometer.soft_iron   # A the readings are calibrated with
         self.magnetometer_misfit = None    # T: the readings off the field's sphere (a note)
         self.barometer_datum = 0.0          # m: barometer height minus ellipsoidal, at the start
         if heading is not None and config.heading.azimuth_std > 0.0:
@@ -121,14 +123,17 @@ class SensorAiding:
         """The MAG_HARD_IRON states' prior 1-sigma (3,) T: [magnetometer] hard_iron_std, or,
         where the readings' sphere fit (magnetometer_calibration.py) determines the hard iron
         better, the fit's sigma times FIT_SIGMA_FACTOR (at least START_SIGMA_FLOOR), the
-        readings then corrected by the fit (the states start from it: self.hard_iron_fit_b).
+        readings then corrected by the fit (the states start from it: self.hard_iron_fit_b),
+        and by its horizontal soft iron S where the fit tells it from zero by FIT_SIGMA_FACTOR
+        sigmas (the readings S (m - g), the measurements' soft iron S A: self.soft_iron).
         The fit takes every reading of the run, later ones too: the forward solution's start
         is a calibration made from the whole file."""
         magnetometer = self.config.magnetometer
         prior = np.asarray(magnetometer.hard_iron_std_b, float)
         time, m_b = self._mag
         field_n = self._field.along(time)
-        fit = fit_hard_iron(m_b, np.linalg.norm(field_n, axis=1), field_n[:, 2])
+        fit = fit_hard_iron(m_b, np.linalg.norm(field_n, axis=1), field_n[:, 2],
+                            ellipticity=True)
         if fit is None:
             return prior
         h_b, sigma_b = fit.raw_axes(magnetometer.soft_iron)
@@ -136,7 +141,12 @@ class SensorAiding:
         if not np.all(sigma_b < prior):
             return prior
         self.hard_iron_fit_b = h_b
-        self._mag = (time, m_b - fit.g)
+        if abs(fit.ellipticity) > FIT_SIGMA_FACTOR * fit.ellipticity_std:
+            self.ellipticity_fit = fit.ellipticity
+            self.soft_iron = fit.scale() @ magnetometer.soft_iron
+            self._mag = (time, (m_b - fit.g) @ fit.scale().T)
+        else:
+            self._mag = (time, m_b - fit.g)
         return sigma_b
 
     def block(self, block) -> list:
@@ -162,7 +172,7 @@ class SensorAiding:
             magnetometer = self.config.magnetometer
             out += [MagneticHeading(float(time[i]), m_b[i], magnetometer.sigma,
                                     self._field.at(float(time[i])),
-                                    soft_iron=magnetometer.soft_iron)
+                                    soft_iron=self.soft_iron)
                     for i in _between(time, lo, hi)]
         for m in out:
             self.epochs[m.kind] += 1
@@ -238,6 +248,9 @@ class SensorAiding:
         if self.hard_iron_fit_b is not None:
             h = ", ".join(f"{v / MICRO_TESLA:+.2f}" for v in self.hard_iron_fit_b)
             text += f"; magnetometer hard iron started from the readings' sphere fit ({h}) uT"
+            if self.ellipticity_fit is not None:
+                text += (f", with a horizontal soft iron diag(1 + e/2, 1 - e/2, 1), e = "
+                         f"{self.ellipticity_fit:+.4f}")
         misfit, sigma = self.magnetometer_misfit, self.config.magnetometer.sigma
         if misfit is not None and misfit > MISFIT_NOTE_FACTOR * sigma:
             text += (f"; the magnetometer's readings lie {misfit / MICRO_TESLA:.2g} uT (robust "

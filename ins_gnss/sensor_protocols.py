@@ -263,7 +263,7 @@ HARD_IRON_STD_UT = 30.0              # uT: [magnetometer] hard_iron_std of the u
                                      # does not know the magnetometer's calibration
 
 
-def hard_iron_case(seed, hard_iron_ut=HARD_IRON_UT):
+def hard_iron_case(seed, hard_iron_ut=HARD_IRON_UT, soft_iron=None):
     """The robot (fixes without velocity) with a magnetometer whose hard iron the config
     lacks ([magnetometer] hard_iron = 0): without the magnetometer, with it as configured, and
     with [magnetometer] hard_iron_std = HARD_IRON_STD_UT (the states, from the sphere fit).
@@ -274,6 +274,8 @@ def hard_iron_case(seed, hard_iron_ut=HARD_IRON_UT):
         The simulation's seed.
     hard_iron_ut : 3 floats
         The magnetometer's true hard iron (uT, body FRD).
+    soft_iron : (3, 3) array or None
+        The magnetometer's true soft iron A (the config's is the identity).
 
     Returns
     -------
@@ -287,7 +289,8 @@ def hard_iron_case(seed, hard_iron_ut=HARD_IRON_UT):
 
     result = robot(seed, gnss_velocity=False)
     mag = aiding_sensors.simulate_magnetometer(result, MAGNETOMETER_DATE, rate=10.0,
-                                               sigma_ut=0.2, hard_iron_ut=hard_iron_ut)
+                                               sigma_ut=0.2, hard_iron_ut=hard_iron_ut,
+                                               soft_iron=soft_iron)
     section = {"date": MAGNETOMETER_DATE, "sigma": 0.2}
     out = {}
     for name, sensors, sections in (

@@ -138,3 +138,15 @@ def test_a_vertical_hard_iron_beyond_the_field_is_not_a_z_axis_up(robot):
     check, = sensor_checks(config, result.imu, None, result.gnss, magnetometer=mag)
     lines = [f.config_line for f in check.findings]
     assert lines == ["[magnetometer] hard_iron = [5.0, 0.0, -60.0]"], lines
+
+
+def test_a_soft_iron_gets_its_config_line(robot):
+    """x and y of the readings scaled by 1/1.05 and 1/0.95: the `soft_iron` line to write is
+    diag(1 + e/2, 1 - e/2, 1), e = 0.1 (the config's A being the identity)."""
+    result, config, mag = robot
+    squeezed = MagnetometerData(mag.path, mag.time, mag.mag_b / [1.05, 0.95, 1.0])
+    check, = sensor_checks(config, result.imu, None, result.gnss, magnetometer=squeezed)
+    assert check.figures["ellipticity"] == pytest.approx(0.1, abs=0.01)
+    line = next(f.config_line for f in check.findings if "soft_iron" in (f.config_line or ""))
+    rows = json.loads(line.split(" = ", 1)[1])
+    np.testing.assert_allclose(rows, np.diag([1.05, 0.95, 1.0]), atol=0.005)

@@ -104,6 +104,16 @@ def test_the_heading_is_predicted_at_the_clock_offset():
     assert r["yaw"] <= 0.15, r
 
 
+def test_a_soft_iron_the_config_lacks_is_fitted():
+    """The magnetometer's x and y scaled 1.1 and 0.9 (a soft iron; the config says none) beside
+    the 20 uT hard iron: the sphere fit's ellipticity takes it out with the hard iron (the
+    states alone, before, gave 3.5 deg): yaw RMS 0.35 deg, the yaw NEES in its interval."""
+    r = figures.hard_iron_case(7, soft_iron=np.diag([1.1, 0.9, 1.0]))
+    assert r["with"] <= 0.5, r
+    assert np.all(np.abs(r["error"][:2]) < 0.1), r["error"]
+    assert_consistent([r])
+
+
 def test_a_heading_some_degrees_off_is_named():
     """A baseline configured 10 deg off ([1, 0.176, 0]): the headings pass the gate and take the
     yaw 10 deg off; the fixes' velocities then push Q's scale to x19.6, and the summary says
@@ -119,7 +129,7 @@ def test_an_unmodelled_hard_iron_costs_accuracy_not_the_track():
     1e4 bound when the magnetometer's correlated innovations could move it, yaw RMS 34.6 deg),
     and the yaw RMS is 7.5 deg (1.06 without the magnetometer; the track is kept, not the
     magnetometer's accuracy). With [magnetometer] hard_iron_std the sphere fit and the states
-    take it out: yaw RMS 0.41 deg, the hard iron within 0.02 uT horizontally and 0.34 uT
+    take it out: yaw RMS 0.40 deg, the hard iron within 0.02 uT horizontally and 0.35 uT
     vertically (its sigma 0.67 uT: the start's floor for the field model's error), the yaw
     NEES in its interval."""
     r = figures.hard_iron_case(5)

@@ -75,3 +75,20 @@ def test_a_level_body_gets_the_vertical_hard_iron_of_the_right_root(rng, g_z_ut)
     wrong = fit_hard_iron(m, norm)                         # no down component: from 0
     if g_z_ut < -FIELD_N[2] / MICRO_TESLA:
         assert wrong is None or abs(wrong.g[2] - g[2]) > 10 * MICRO_TESLA
+
+
+def test_the_ellipticity_of_a_horizontal_soft_iron(rng):
+    """Readings whose x and y are scaled by 1/1.05 and 1/0.95 (a soft iron S = diag(1.05,
+    0.95, 1) undone by the fit): e = 0.1 within 3 sigma, the hard iron as without it; e ~ 0
+    for readings without one."""
+    g = np.array([20.0, -8.0, 5.0]) * MICRO_TESLA
+    m, norm = _readings(rng, g)
+    down = np.full(len(norm), FIELD_N[2])
+    plain = fit_hard_iron(m, norm, down, ellipticity=True)
+    assert abs(plain.ellipticity) < 3.0 * plain.ellipticity_std
+    squeezed = (m - g) / [1.05, 0.95, 1.0] + g
+    fit = fit_hard_iron(squeezed, norm, down, ellipticity=True)
+    assert abs(fit.ellipticity - 0.1) < 3.0 * fit.ellipticity_std and fit.ellipticity_std < 0.01
+    np.testing.assert_allclose(fit.g, g, atol=0.2 * MICRO_TESLA)
+    np.testing.assert_allclose(fit.scale(), np.diag([1.0 + fit.ellipticity / 2,
+                                                     1.0 - fit.ellipticity / 2, 1.0]))
