@@ -168,7 +168,8 @@ def _field_checks(check, cfg, m_b, field_n, d_b):
             f"{model_dip / DEG:+.0f}, its magnitude right: the magnetometer's z axis points "
             f"up; the file must be body FRD (z down)")))
         return m_b
-    fit = fit_hard_iron(m_b, norm_b, field_n[:, 2], ellipticity=True)
+    fit = (fit_hard_iron(m_b, norm_b, field_n[:, 2], ellipticity=True)
+           or fit_hard_iron(m_b, norm_b, field_n[:, 2]))         # too few turns for e
     if fit is None:
         check.lines.append("sphere fit: the turns leave an axis undetermined")
     else:
@@ -185,11 +186,14 @@ def _field_checks(check, cfg, m_b, field_n, d_b):
                 f"the readings' sphere fit puts the hard iron "
                 f"{np.linalg.norm(h_b) / MICRO_TESLA:.1f} uT from the config's (or estimate "
                 f"it: hard_iron_std)"), f"[magnetometer] hard_iron = [{_fmt(total_b)}]"))
-        check.lines.append(f"horizontal soft iron: ellipticity e {fit.ellipticity:+.4f} +- "
-                           f"{fit.ellipticity_std:.4f} (the readings scaled by diag(1 + e/2, "
-                           f"1 - e/2, 1))")
-        check.figures.update(ellipticity=fit.ellipticity, ellipticity_std=fit.ellipticity_std)
-        if abs(fit.ellipticity) > max(ELLIPTICITY_FINDING, 3.0 * fit.ellipticity_std):
+        if fit.ellipticity_std > 0.0:            # (a fit without it: too few turns)
+            check.lines.append(f"horizontal soft iron: ellipticity e {fit.ellipticity:+.4f} "
+                               f"+- {fit.ellipticity_std:.4f} (the readings scaled by "
+                               f"diag(1 + e/2, 1 - e/2, 1))")
+            check.figures.update(ellipticity=fit.ellipticity,
+                                 ellipticity_std=fit.ellipticity_std)
+        if fit.ellipticity_std > 0.0 and abs(fit.ellipticity) > max(
+                ELLIPTICITY_FINDING, 3.0 * fit.ellipticity_std):
             A = fit.scale() @ cfg.soft_iron
             check.findings.append(Finding("magnetometer", (
                 f"the readings' horizontal circle is an ellipse (e {fit.ellipticity:+.3f}): a "

@@ -132,8 +132,9 @@ class SensorAiding:
         prior = np.asarray(magnetometer.hard_iron_std_b, float)
         time, m_b = self._mag
         field_n = self._field.along(time)
-        fit = fit_hard_iron(m_b, np.linalg.norm(field_n, axis=1), field_n[:, 2],
-                            ellipticity=True)
+        norm_b = np.linalg.norm(field_n, axis=1)
+        fit = (fit_hard_iron(m_b, norm_b, field_n[:, 2], ellipticity=True)
+               or fit_hard_iron(m_b, norm_b, field_n[:, 2]))     # too few turns for e
         if fit is None:
             return prior
         h_b, sigma_b = fit.raw_axes(magnetometer.soft_iron)
