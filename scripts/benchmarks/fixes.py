@@ -38,12 +38,19 @@ Seeded simulated logs, cached beside speed.py's (--cache-dir):
          wrapped in a timer; per piece the time (inclusive of the pieces it calls) of the 20 Hz
          run minus the 1 Hz run's, divided by the extra fixes. The wrappers add ~0.5 us a call,
          so the run is slower than unwrapped; read the shares.
+* instructions (--instructions, instead of the cases above): the engine's cost per extra fix in
+         machine instructions, which do not depend on the machine's load (CPU times on a shared
+         machine move by a third between runs): `ins-gnss run` under valgrind's callgrind
+         (valgrind on PATH) on the rates log's first INSTRUCTIONS_SECONDS s with the 1 Hz and
+         the 20 Hz fixes (the default [gnss] model, 18 states; PYTHONHASHSEED=0), (I(20 Hz) -
+         I(1 Hz)) / extra fixes. A few minutes: the interpreter runs ~50x slower under it.
 
 Each case runs in a fresh subprocess; best of --repeat. No assertions: it prints the figures.
 
     python scripts/benchmarks/fixes.py [--repeat 3] [--json] [--baseline ROOT]
     python scripts/benchmarks/fixes.py --pieces [--json] [--package-root ROOT]
     python scripts/benchmarks/fixes.py --targets [--repeat 5] [--json] [--package-root ROOT]
+    python scripts/benchmarks/fixes.py --instructions [--json] [--package-root ROOT]
 """
 from __future__ import annotations
 
@@ -396,6 +403,63 @@ def print_targets(t):
           f"{s['ratio_cpu']:.2f} (target <= 1.3; {s['a_wall']:.2f} s / {s['b_wall']:.2f} s wall)")
 
 
+# ------------------------------------------------------------------------------ --instructions
+INSTRUCTIONS_SECONDS = 30.0    # s of the rates log run under callgrind
+
+
+def cut_rates_log(rates: Path) -> Path:
+    """The rates log's first INSTRUCTIONS_SECONDS s (IMU rows, the 1 Hz and 20 Hz fixes before
+    its end, the default [gnss] config), written once beside it."""
+    folder = rates / f"first_{INSTRUCTIONS_SECONDS:g}s"
+    if (folder / "done").exists():
+        return folder
+    folder.mkdir(exist_ok=True)
+    with open(rates / "imu.csv") as fh:
+        header = fh.readline()
+        first = fh.readline()
+        t0 = float(first.split(",")[0])
+        rows = [first]
+        for line in fh:
+            if float(line.split(",")[0]) > t0 + INSTRUCTIONS_SECONDS + 1e-9:
+                break
+            rows.append(line)
+    (folder / "imu.csv").write_text(header + "".join(rows))
+    for rate in (1, 20):
+        lines = (rates / f"gnss_{rate}hz.csv").read_text().splitlines(keepends=True)
+        (folder / f"gnss_{rate}hz.csv").write_text(lines[0] + "".join(
+            line for line in lines[1:]
+            if float(line.split(",")[0]) <= t0 + INSTRUCTIONS_SECONDS - 1.0))
+    (folder / "config.toml").write_text(default_gnss_config(rates).read_text())
+    (folder / "done").write_text("ok\n")
+    return folder
+
+
+def measure_instructions(rates: Path, env) -> dict:
+    """The --instructions figures (module doc)."""
+    import shutil
+    if shutil.which("valgrind") is None:
+        raise RuntimeError("--instructions needs valgrind on PATH")
+    folder = cut_rates_log(rates)
+    env = dict(env, PYTHONHASHSEED="0")
+    out = {"seconds": INSTRUCTIONS_SECONDS}
+    with tempfile.TemporaryDirectory() as tmp:
+        for rate in (1, 20):
+            p = subprocess.run(["valgrind", "--tool=callgrind", "--cache-sim=no",
+                                f"--callgrind-out-file={tmp}/callgrind.out", sys.executable,
+                                "-m", "ins_gnss", "run", str(folder / "imu.csv"),
+                                str(folder / f"gnss_{rate}hz.csv"), "-c",
+                                str(folder / "config.toml"), "-o", f"{tmp}/sol.csv", "-q"],
+                               env=env, capture_output=True, text=True, cwd=tmp)
+            collected = [line for line in p.stderr.splitlines() if "Collected :" in line]
+            if p.returncode or not collected:
+                raise RuntimeError(p.stderr[-800:])
+            out[f"instructions_{rate}hz"] = int(collected[-1].split(":")[-1])
+            out[f"fixes_{rate}hz"] = sum(1 for _ in open(folder / f"gnss_{rate}hz.csv")) - 1
+    extra = out["fixes_20hz"] - out["fixes_1hz"]
+    out["per_extra_fix"] = (out["instructions_20hz"] - out["instructions_1hz"]) / extra
+    return out
+
+
 def vibration_config(folder: Path) -> Path:
     """The log's config with [imu] gyro_arw_per_vibration = VIBRATION_K, written beside it."""
     text = (folder / "config.toml").read_text()
@@ -455,6 +519,9 @@ def main(argv=None) -> int:
     parser.add_argument("--targets", action="store_true",
                         help="the speed contract's ratios, each in one interleaved run (only "
                              "that; --repeat alternations, 5 by default here)")
+    parser.add_argument("--instructions", action="store_true",
+                        help="the engine's instructions per extra fix under valgrind's "
+                             "callgrind, independent of the machine's load (only that)")
     parser.add_argument("--baseline", metavar="ROOT",
                         help="also measure the ins_gnss package in ROOT (e.g. the previous "
                              "version, its kernels built in place), interleaved, with ratios")
@@ -469,6 +536,18 @@ def main(argv=None) -> int:
             print(json.dumps({"machine": machine(envs["this"]), "targets": targets}, indent=1))
         else:
             print_targets(targets)
+        return 0
+    if args.instructions:
+        result = measure_instructions(folders["rates"], envs["this"])
+        if args.json:
+            print(json.dumps({"machine": machine(envs["this"]), "instructions": result},
+                             indent=1))
+        else:
+            print(f"engine, instructions per extra fix (callgrind; the rates log's first "
+                  f"{result['seconds']:g} s, {result['fixes_1hz']} / {result['fixes_20hz']} "
+                  f"fixes at 1 / 20 Hz, 18 states): {result['per_extra_fix'] / 1e6:.3f} M "
+                  f"({result['instructions_1hz'] / 1e9:.3f} / "
+                  f"{result['instructions_20hz'] / 1e9:.3f} G in all)")
         return 0
     args.repeat = args.repeat or 3
     if args.pieces:
