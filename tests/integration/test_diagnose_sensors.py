@@ -49,6 +49,7 @@ def _diagnose(folder, config_text, *extra):
                   "--magnetometer", folder / "magnetometer.csv", "-q", *extra])
 
 
+@pytest.mark.slow
 def test_the_config_lines_for_a_hard_iron_and_a_swapped_baseline(car):
     text = (car / "config.toml").read_text()
     assert "hard_iron = [15.0, -5.0, 3.0]" in text and "baseline = [1.0, 0.0, 0.0]" in text
@@ -121,6 +122,7 @@ def test_a_barometer_in_feet():
     assert not check.findings and check.figures["scale"] == pytest.approx(1.0, abs=0.15)
 
 
+@pytest.mark.slow
 def test_a_bad_sensor_file_exits_2_in_one_line(car, tmp_path):
     bad = tmp_path / "mag.csv"
     bad.write_text("time,mag_x,mag_y,mag_z\n1,2,3\n")

@@ -141,6 +141,7 @@ def test_an_unmodelled_hard_iron_costs_accuracy_not_the_track():
     assert_consistent([r])
 
 
+@pytest.mark.slow
 def test_barometer_halves_the_mems_car_drift_too():
     """MEMS car (its drift without: 0.8-3.7 m) over six seeds; height NEES near 1."""
     runs = [figures.barometer_case(seed, "mems") for seed in range(5, 11)]
