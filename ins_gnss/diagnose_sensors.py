@@ -34,7 +34,8 @@ import math
 import numpy as np
 
 from .diagnose import Check, Finding
-from .magnetometer_calibration import calibration_misfit, down_b, fit_hard_iron
+from .magnetometer_calibration import (calibration_fit, calibration_misfit, down_b,
+                                       fit_hard_iron, z_axis_up)
 from .measurements.magnetometer import MAX_MAGNITUDE_DEVIATION
 from .units import DEG, MICRO_TESLA
 
@@ -158,20 +159,22 @@ def _field_checks(check, cfg, m_b, field_n, d_b):
                                            np.hypot(field_n[:, 0], field_n[:, 1]))))
     dip = _median_dip(m_b, d_b)
     check.figures["model_dip_deg"] = model_dip / DEG
-    if (abs(model_dip) > DIP_FINDING and dip * model_dip < 0.0
-            and misfit < MAX_MAGNITUDE_DEVIATION * float(np.median(norm_b))):
+    wrong_sign = abs(model_dip) > DIP_FINDING and dip * model_dip < 0.0
+    if (wrong_sign and misfit < MAX_MAGNITUDE_DEVIATION * float(np.median(norm_b))) \
+            or z_axis_up(m_b, norm_b, field_n[:, 2]):
         check.lines.append(f"dip {dip / DEG:+.1f} deg (median) against the model's "
                            f"{model_dip / DEG:+.1f}")
         check.figures["dip_deg"] = dip / DEG
         check.findings.append(Finding("magnetometer", (
             f"the field's dip in the body is {dip / DEG:+.0f} deg where the model's is "
-            f"{model_dip / DEG:+.0f}, its magnitude right: the magnetometer's z axis points "
-            f"up; the file must be body FRD (z down)")))
+            f"{model_dip / DEG:+.0f}, and the readings fit the field with their z negated: "
+            f"the magnetometer's z axis points up; the file must be body FRD (z down)")))
         return m_b
-    fit = (fit_hard_iron(m_b, norm_b, field_n[:, 2], ellipticity=True)
-           or fit_hard_iron(m_b, norm_b, field_n[:, 2]))         # too few turns for e
+    fit = calibration_fit(m_b, norm_b, field_n[:, 2])
+    shaped = fit_hard_iron(m_b, norm_b, field_n[:, 2], ellipticity=True)
     if fit is None:
-        check.lines.append("sphere fit: the turns leave an axis undetermined")
+        check.lines.append("sphere fit: none (the turns leave an axis undetermined, or the "
+                           "fit's dip has the model's opposite sign)")
     else:
         h_b, sigma_b = fit.raw_axes(cfg.soft_iron)
         total_b = cfg.hard_iron_b + h_b
@@ -186,18 +189,20 @@ def _field_checks(check, cfg, m_b, field_n, d_b):
                 f"the readings' sphere fit puts the hard iron "
                 f"{np.linalg.norm(h_b) / MICRO_TESLA:.1f} uT from the config's (or estimate "
                 f"it: hard_iron_std)"), f"[magnetometer] hard_iron = [{_fmt(total_b)}]"))
-        if fit.ellipticity_std > 0.0:            # (a fit without it: too few turns)
-            check.lines.append(f"horizontal soft iron: ellipticity e {fit.ellipticity:+.4f} "
-                               f"+- {fit.ellipticity_std:.4f} (the readings scaled by "
-                               f"diag(1 + e/2, 1 - e/2, 1))")
-            check.figures.update(ellipticity=fit.ellipticity,
-                                 ellipticity_std=fit.ellipticity_std)
-        if fit.ellipticity_std > 0.0 and abs(fit.ellipticity) > max(
-                ELLIPTICITY_FINDING, 3.0 * fit.ellipticity_std):
+        if shaped is not None:
+            check.lines.append(f"horizontal soft iron: e {shaped.ellipticity:+.4f} +- "
+                               f"{shaped.ellipticity_std:.4f}, f {shaped.skew:+.4f} +- "
+                               f"{shaped.skew_std:.4f} (the readings scaled by [[1 + e/2, f/2], "
+                               f"[f/2, 1 - e/2]])")
+            check.figures.update(ellipticity=shaped.ellipticity,
+                                 ellipticity_std=shaped.ellipticity_std, skew=shaped.skew,
+                                 skew_std=shaped.skew_std)
+        if fit.shaped and np.hypot(fit.ellipticity, fit.skew) > ELLIPTICITY_FINDING:
             A = fit.scale() @ cfg.soft_iron
+            size = np.hypot(fit.ellipticity, fit.skew)
             check.findings.append(Finding("magnetometer", (
-                f"the readings' horizontal circle is an ellipse (e {fit.ellipticity:+.3f}): a "
-                f"soft iron the config lacks, up to {abs(fit.ellipticity) / 2 / DEG:.1f} deg "
+                f"the readings' horizontal circle is an ellipse (e {fit.ellipticity:+.3f}, f "
+                f"{fit.skew:+.3f}): a soft iron the config lacks, up to {size / 2 / DEG:.1f} deg "
                 f"of heading"), "[magnetometer] soft_iron = ["
                 + ", ".join("[" + ", ".join(f"{round(v, 4) + 0.0:.4f}" for v in row) + "]"
                             for row in A) + "]"))

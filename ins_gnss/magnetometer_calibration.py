@@ -24,7 +24,6 @@ where it holds).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,6 +33,7 @@ HUBER_K = 1.5                # residuals beyond HUBER_K robust scales get weight
 MAX_ITERATIONS = 20
 MIN_DOWN_SHARE = 0.1         # |B_d| / |B| above which the fit's dip sign is checked
 MIN_READINGS = 20
+Z_UP_RATIO = 0.5             # z negated fits with this share of the residual: z is up
 MAX_CONDITION = 1.0e4        # cond(J^T W J) beyond this: some axis not determined by the turns
 MEDIAN_CHI2_1 = 0.454936423119572   # median of chi-square(1)
 STEP_TOLERANCE = 1.0e-10     # T: the iteration stops once the step is below this (0.1 nT)
@@ -42,17 +42,29 @@ STEP_TOLERANCE = 1.0e-10     # T: the iteration stops once the step is below thi
 @dataclass(frozen=True)
 class HardIronFit:
     """g (3,) T in the calibrated axes, its covariance (3, 3) T^2, the readings used, the
-    weighted residual RMS s (T), and with ellipticity the horizontal soft iron e."""
+    weighted residual RMS s (T); with `shaped` the horizontal soft iron (e, f) and their
+    1-sigma (fit_hard_iron(ellipticity=True))."""
     g: np.ndarray
     covariance: np.ndarray
     readings: int
     residual_rms: float
-    ellipticity: float = 0.0           # e of fit_hard_iron(ellipticity=True), and its 1-sigma
+    shaped: bool = False
+    ellipticity: float = 0.0           # e: x against y
+    skew: float = 0.0                  # f: the ellipse's axes at 45 deg to x and y
     ellipticity_std: float = 0.0
+    skew_std: float = 0.0
 
     def scale(self) -> np.ndarray:
-        """S = diag(1 + e/2, 1 - e/2, 1): the fitted readings are S (m - g)."""
-        return np.diag([1.0 + self.ellipticity / 2.0, 1.0 - self.ellipticity / 2.0, 1.0])
+        """S = [[1 + e/2, f/2, 0], [f/2, 1 - e/2, 0], [0, 0, 1]]: the fitted readings are
+        S (m - g)."""
+        e, f = self.ellipticity, self.skew
+        return np.array([[1.0 + e / 2.0, f / 2.0, 0.0], [f / 2.0, 1.0 - e / 2.0, 0.0],
+                         [0.0, 0.0, 1.0]])
+
+    def soft_iron_significant(self, sigmas=3.0) -> bool:
+        """Whether e or f is over `sigmas` of its 1-sigma (False for a fit without them)."""
+        return self.shaped and (abs(self.ellipticity) > sigmas * self.ellipticity_std
+                                or abs(self.skew) > sigmas * self.skew_std)
 
     def raw_axes(self, soft_iron) -> tuple:
         """(h (3,) T, its 1-sigma (3,) T) in the raw axes: h = A^-1 g."""
@@ -114,14 +126,15 @@ def fit_hard_iron(m_b, field_norm, field_down=None, ellipticity=False) -> HardIr
         B_d is refused (None): the magnitude alone fits two vertical offsets as well when the
         body stays level, m_z - g_z = +-B_d, and a start at 0 takes the nearer, which for a
         vertical hard iron beyond -B_d is the wrong one.
-
     ellipticity : bool
-        Also fit the x-y soft iron that a body turning in yaw sees: the readings scaled by
-        S = diag(1 + e/2, 1 - e/2, 1) before the sphere (e the ellipticity of their horizontal
-        circle). A heading error of a scale difference e goes round twice a turn (e/2 rad at
-        most), and a uniform horizontal scale changes no heading, so e is the soft iron that
-        matters and the one such turns determine (with the vertical scale it is one figure
-        with g_z and the magnitude).
+        Also fit the horizontal soft iron that a body turning in yaw shows: the readings scaled
+        by the symmetric S = [[1 + e/2, f/2, 0], [f/2, 1 - e/2, 0], [0, 0, 1]] before the
+        sphere, (e, f) the ellipse of their horizontal circle (e along x and y, f at 45 deg).
+        Its heading error goes round twice a turn (up to |(e, f)|/2 rad); a uniform
+        horizontal scale changes no heading, and with the vertical scale it is one figure with
+        g_z and the magnitude, so (e, f) is the soft iron such turns determine and the one
+        that moves the heading. The fit's 1-sigma of (e, f) is not carried into the filter
+        (0.004, about 0.1 deg of heading, on a 300 s robot).
 
     Returns
     -------
@@ -130,26 +143,32 @@ def fit_hard_iron(m_b, field_norm, field_down=None, ellipticity=False) -> HardIr
     m_b = np.asarray(m_b, float)
     field_norm = np.asarray(field_norm, float)
     keep = np.all(np.isfinite(m_b), axis=1) & np.isfinite(field_norm)
+    if field_down is not None:
+        field_down = np.asarray(field_down, float)
+        keep &= np.isfinite(field_down)
+        field_down = field_down[keep]
     m_b, field_norm = m_b[keep], field_norm[keep]
     if len(m_b) < MIN_READINGS:
         return None
     g = np.zeros(3)
     if field_down is not None:
-        field_down = np.asarray(field_down, float)[keep]
         g[2] = float(np.median(m_b[:, 2]) - np.median(field_down))
-    unit = float(np.median(field_norm))      # T: e is solved as e * unit, a field like g
-    e = 0.0
+    unit = float(np.median(field_norm))      # T: e and f are solved as e * unit, like g
+    shape = np.zeros(2)                      # (e, f)
     weights = np.ones(len(m_b))
 
     def jacobian():
-        s_diag = np.array([1.0 + e / 2.0, 1.0 - e / 2.0, 1.0])
+        e, f = shape
+        S = np.array([[1.0 + e / 2.0, f / 2.0, 0.0], [f / 2.0, 1.0 - e / 2.0, 0.0],
+                      [0.0, 0.0, 1.0]])
         d = m_b - g
-        u = d * s_diag
+        u = d @ S.T
         norm = np.linalg.norm(u, axis=1)
-        J = -(u * s_diag) / norm[:, None]
+        J = -(u @ S) / norm[:, None]
         if ellipticity:
             J_e = (u[:, 0] * d[:, 0] - u[:, 1] * d[:, 1]) / (2.0 * norm) / unit
-            J = np.column_stack((J, J_e))
+            J_f = (u[:, 0] * d[:, 1] + u[:, 1] * d[:, 0]) / (2.0 * norm) / unit
+            J = np.column_stack((J, J_e, J_f))
         return J, norm - field_norm
 
     for _ in range(MAX_ITERATIONS):
@@ -162,7 +181,7 @@ def fit_hard_iron(m_b, field_norm, field_down=None, ellipticity=False) -> HardIr
         step = np.linalg.solve(JtWJ, -(J * weights[:, None]).T @ r)
         g = g + step[:3]
         if ellipticity:
-            e += float(step[3]) / unit
+            shape = shape + step[3:] / unit
         if np.linalg.norm(step) < STEP_TOLERANCE:
             break
     J, r = jacobian()
@@ -175,5 +194,30 @@ def fit_hard_iron(m_b, field_norm, field_down=None, ellipticity=False) -> HardIr
             return None
     s2 = float(np.sum(weights * r ** 2) / max(np.sum(weights) - J.shape[1], 1.0))
     covariance = s2 * np.linalg.inv(JtWJ)
-    e_std = math.sqrt(covariance[3, 3]) / unit if ellipticity else 0.0
-    return HardIronFit(g, covariance[:3, :3], len(m_b), float(np.sqrt(s2)), e, e_std)
+    if not ellipticity:
+        return HardIronFit(g, covariance, len(m_b), float(np.sqrt(s2)))
+    shape_std = np.sqrt(np.diag(covariance)[3:]) / unit
+    return HardIronFit(g, covariance[:3, :3], len(m_b), float(np.sqrt(s2)), True,
+                       float(shape[0]), float(shape[1]), float(shape_std[0]),
+                       float(shape_std[1]))
+
+
+def calibration_fit(m_b, field_norm, field_down) -> HardIronFit | None:
+    """The hard iron, with the horizontal soft iron where it is over 3 sigma: the fit with
+    (e, f), else the hard iron alone (the soft iron not shown, or too few turns for it)."""
+    fit = fit_hard_iron(m_b, field_norm, field_down, ellipticity=True)
+    if fit is not None and fit.soft_iron_significant():
+        return fit
+    return fit_hard_iron(m_b, field_norm, field_down) or fit
+
+
+def z_axis_up(m_b, field_norm, field_down) -> bool:
+    """Whether the readings fit the field much better with their z negated (a z axis that
+    points up): a level body's flipped z is fitted as well by a vertical hard iron of -2 B_d,
+    but the body's tilt then leaves residuals the flipped readings do not (Z_UP_RATIO)."""
+    flipped = np.asarray(m_b, float) * [1.0, 1.0, -1.0]
+    as_given = fit_hard_iron(m_b, field_norm, field_down)
+    upside = fit_hard_iron(flipped, field_norm, field_down)
+    if upside is None:
+        return False
+    return as_given is None or upside.residual_rms < Z_UP_RATIO * as_given.residual_rms

@@ -33,7 +33,7 @@ from .errors import InputError
 from .units import DEG, MICRO_TESLA
 from .measurements.barometer import BarometerHeight, barometer_state
 from .measurements.heading import HEADING_AZIMUTH, DualAntennaHeading, heading_state
-from .magnetometer_calibration import calibration_misfit, fit_hard_iron
+from .magnetometer_calibration import calibration_fit, calibration_misfit, z_axis_up
 from .measurements.magnetometer import MAG_HARD_IRON, MagneticHeading, magnetometer_state
 
 BAROMETER_INTERVAL = 0.5           # s
@@ -70,7 +70,9 @@ class SensorAiding:
         self.epochs = {kind: 0 for kind in SENSOR_KINDS}
         self.states = ()
         self.hard_iron_fit_b = None        # T: the sphere fit's start of the hard-iron states
-        self.ellipticity_fit = None        # the fit's horizontal soft iron e, where applied
+        self.ellipticity_fit = None        # the fit's horizontal soft iron (e, f), where applied
+        self.z_axis_up = False             # the readings fit far better with z negated
+        self.magnetometer_sigma = config.magnetometer.sigma   # T, with the soft iron's own
         self.soft_iron = config.magnetometer.soft_iron   # A the readings are calibrated with
         self.magnetometer_misfit = None    # T: the readings off the field's sphere (a note)
         self.barometer_datum = 0.0          # m: barometer height minus ellipsoidal, at the start
@@ -124,8 +126,9 @@ class SensorAiding:
         where the readings' sphere fit (magnetometer_calibration.py) determines the hard iron
         better, the fit's sigma times FIT_SIGMA_FACTOR (at least START_SIGMA_FLOOR), the
         readings then corrected by the fit (the states start from it: self.hard_iron_fit_b),
-        and by its horizontal soft iron S where the fit tells it from zero by FIT_SIGMA_FACTOR
-        sigmas (the readings S (m - g), the measurements' soft iron S A: self.soft_iron).
+        and by its horizontal soft iron S where the fit tells it from zero by 3 sigmas
+        (calibration_fit; the readings S (m - g), the measurements' soft iron S A:
+        self.soft_iron). Readings that fit far better with z negated (z_axis_up) get no fit.
         The fit takes every reading of the run, later ones too: the forward solution's start
         is a calibration made from the whole file."""
         magnetometer = self.config.magnetometer
@@ -133,8 +136,10 @@ class SensorAiding:
         time, m_b = self._mag
         field_n = self._field.along(time)
         norm_b = np.linalg.norm(field_n, axis=1)
-        fit = (fit_hard_iron(m_b, norm_b, field_n[:, 2], ellipticity=True)
-               or fit_hard_iron(m_b, norm_b, field_n[:, 2]))     # too few turns for e
+        if z_axis_up(m_b, norm_b, field_n[:, 2]):
+            self.z_axis_up = True              # no fit: the note says so
+            return prior
+        fit = calibration_fit(m_b, norm_b, field_n[:, 2])
         if fit is None:
             return prior
         h_b, sigma_b = fit.raw_axes(magnetometer.soft_iron)
@@ -142,8 +147,14 @@ class SensorAiding:
         if not np.all(sigma_b < prior):
             return prior
         self.hard_iron_fit_b = h_b
-        if abs(fit.ellipticity) > FIT_SIGMA_FACTOR * fit.ellipticity_std:
-            self.ellipticity_fit = fit.ellipticity
+        if fit.soft_iron_significant():
+            # the soft iron's own 1-sigma is a heading error of up to |sigma_(e,f)| / 2 rad,
+            # a field error across the horizontal field of about |B_NE| times that
+            shape_sigma = float(np.hypot(fit.ellipticity_std, fit.skew_std))
+            horizontal = float(np.median(np.hypot(field_n[:, 0], field_n[:, 1])))
+            self.magnetometer_sigma = float(np.hypot(magnetometer.sigma,
+                                                     horizontal * shape_sigma / 2.0))
+            self.ellipticity_fit = (fit.ellipticity, fit.skew)
             self.soft_iron = fit.scale() @ magnetometer.soft_iron
             self._mag = (time, (m_b - fit.g) @ fit.scale().T)
         else:
@@ -170,8 +181,7 @@ class SensorAiding:
                     for i in _between(time, lo, hi)]
         if self.magnetometer is not None:
             time, m_b = self._mag
-            magnetometer = self.config.magnetometer
-            out += [MagneticHeading(float(time[i]), m_b[i], magnetometer.sigma,
+            out += [MagneticHeading(float(time[i]), m_b[i], self.magnetometer_sigma,
                                     self._field.at(float(time[i])),
                                     soft_iron=self.soft_iron)
                     for i in _between(time, lo, hi)]
@@ -250,8 +260,12 @@ class SensorAiding:
             h = ", ".join(f"{v / MICRO_TESLA:+.2f}" for v in self.hard_iron_fit_b)
             text += f"; magnetometer hard iron started from the readings' sphere fit ({h}) uT"
             if self.ellipticity_fit is not None:
-                text += (f", with a horizontal soft iron diag(1 + e/2, 1 - e/2, 1), e = "
-                         f"{self.ellipticity_fit:+.4f}")
+                text += (f", with a horizontal soft iron [[1 + e/2, f/2], [f/2, 1 - e/2]], "
+                         f"e = {self.ellipticity_fit[0]:+.4f}, f = {self.ellipticity_fit[1]:+.4f}")
+        if self.z_axis_up:
+            text += ("; the magnetometer's readings fit the field far better with their z "
+                     "negated: its z axis points up? (the file must be body FRD; no hard-iron "
+                     "fit made)")
         misfit, sigma = self.magnetometer_misfit, self.config.magnetometer.sigma
         if misfit is not None and misfit > MISFIT_NOTE_FACTOR * sigma:
             text += (f"; the magnetometer's readings lie {misfit / MICRO_TESLA:.2g} uT (robust "

@@ -282,7 +282,8 @@ def hard_iron_case(seed, hard_iron_ut=HARD_IRON_UT, soft_iron=None):
     dict
         "without", "configured", "with": yaw RMS (deg); "alpha": Q's learnt scale in the
         configured run; "nees": the yaw NEES samples with the states; "error", "sigma": the
-        estimated hard iron (fit + states) minus the truth, and its 1-sigma (uT, 3 each).
+        estimated hard iron (fit + states) minus the truth, and its 1-sigma (uT, 3 each);
+        "summary": the sensors' part of the summary line with the states.
     """
     from .measurements.magnetometer import MAG_HARD_IRON
     from .units import MICRO_TESLA
@@ -306,6 +307,7 @@ def hard_iron_case(seed, hard_iron_ut=HARD_IRON_UT, soft_iron=None):
             out["alpha"] = nav.gate.scales.alpha
         if name == "with":
             out["nees"] = nees_samples(t, err, std, result.t0)
+            out["summary"] = summary.sensors.describe(nav.updates, nav)
             fit = summary.sensors.hard_iron_fit_b
             h = nav.state.aux[MAG_HARD_IRON] + (0.0 if fit is None else fit)
             out["error"] = h / MICRO_TESLA - np.asarray(hard_iron_ut, float)

@@ -152,3 +152,17 @@ def test_a_soft_iron_gets_its_config_line(robot):
     line = next(f.config_line for f in check.findings if "soft_iron" in (f.config_line or ""))
     rows = json.loads(line.split(" = ", 1)[1])
     np.testing.assert_allclose(rows, np.diag([1.05, 0.95, 1.0]), atol=0.005)
+
+
+def test_a_z_axis_up_with_a_large_hard_iron_is_still_z_up(robot):
+    """z negated beside a [30, -10, 0] uT hard iron: the magnitude is far off (no small-misfit
+    z-up), and a vertical hard iron of -2 B_d fits it level; the body's tilt tells them apart:
+    a z-up finding, and no hard_iron line (it was [30.7, -10.3, -98.8])."""
+    result, config, _ = robot
+    mag = aiding_sensors.simulate_magnetometer(result, "2026-06-01", rate=10.0, sigma_ut=0.2,
+                                               hard_iron_ut=(30.0, -10.0, 0.0))
+    flipped = MagnetometerData(mag.path, mag.time, mag.mag_b * [1.0, 1.0, -1.0])
+    check, = sensor_checks(config, result.imu, None, result.gnss, magnetometer=flipped)
+    texts = " ".join(f.text for f in check.findings)
+    assert "z axis points up" in texts, texts
+    assert not any("hard_iron" in (f.config_line or "") for f in check.findings)

@@ -6,6 +6,7 @@ chi-square interval of that mean over seeds 5-7); and the command line: `ins-gns
 (and --smooth), bad files, a missing [magnetometer] date or pygeomag, --true-lever-arm and
 --true-time-offset. The cases are ins_gnss/sensor_protocols.py's, the protocol
 scripts/sensor_figures.py prints (the README's and docs/validation.md's figures)."""
+import re
 import sys
 import tomllib
 
@@ -106,12 +107,26 @@ def test_the_heading_is_predicted_at_the_clock_offset():
 
 def test_a_soft_iron_the_config_lacks_is_fitted():
     """The magnetometer's x and y scaled 1.1 and 0.9 (a soft iron; the config says none) beside
-    the 20 uT hard iron: the sphere fit's ellipticity takes it out with the hard iron (the
-    states alone, before, gave 3.5 deg): yaw RMS 0.35 deg, the yaw NEES in its interval."""
+    the 20 uT hard iron: the sphere fit's horizontal soft iron takes it out with the hard iron
+    (the states alone, before, gave 3.5 deg): yaw RMS 0.37 deg for seed 7."""
     r = figures.hard_iron_case(7, soft_iron=np.diag([1.1, 0.9, 1.0]))
     assert r["with"] <= 0.5, r
     assert np.all(np.abs(r["error"][:2]) < 0.1), r["error"]
-    assert_consistent([r])
+    # the summary: the soft iron's e and f, the hard iron used at the end (true 20, 0, 0 uT)
+    found = re.search(r"e = ([-+.\d]+), f = ([-+.\d]+)", r["summary"])
+    assert found and abs(float(found.group(1)) - 0.2) < 0.02, r["summary"]
+    end = re.search(r"hard iron at the end \(([^)]*)\) \+- \(([^)]*)\) uT", r["summary"])
+    h = np.array([float(v) for v in end.group(1).split(",")])
+    np.testing.assert_allclose(h[:2], [20.0, 0.0], atol=0.1)
+
+
+@pytest.mark.slow
+def test_a_fitted_soft_iron_keeps_the_yaw_sigma_honest_over_seeds():
+    """The same over seeds 5-7: yaw RMS 0.63, 0.39, 0.37 deg, and the pooled yaw NEES inside
+    its 99 % interval (1.17, 0.83, 1.84 per seed: one seed's 27 epochs are too few alone)."""
+    runs = [figures.hard_iron_case(seed, soft_iron=np.diag([1.1, 0.9, 1.0])) for seed in SEEDS]
+    assert all(r["with"] <= 0.7 for r in runs), [r["with"] for r in runs]
+    assert_consistent(runs)
 
 
 def test_a_heading_some_degrees_off_is_named():
@@ -129,7 +144,7 @@ def test_an_unmodelled_hard_iron_costs_accuracy_not_the_track():
     1e4 bound when the magnetometer's correlated innovations could move it, yaw RMS 34.6 deg),
     and the yaw RMS is 7.5 deg (1.06 without the magnetometer; the track is kept, not the
     magnetometer's accuracy). With [magnetometer] hard_iron_std the sphere fit and the states
-    take it out: yaw RMS 0.40 deg, the hard iron within 0.02 uT horizontally and 0.35 uT
+    take it out: yaw RMS 0.41 deg, the hard iron within 0.02 uT horizontally and 0.34 uT
     vertically (its sigma 0.67 uT: the start's floor for the field model's error), the yaw
     NEES in its interval."""
     r = figures.hard_iron_case(5)

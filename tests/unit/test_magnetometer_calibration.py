@@ -90,5 +90,34 @@ def test_the_ellipticity_of_a_horizontal_soft_iron(rng):
     fit = fit_hard_iron(squeezed, norm, down, ellipticity=True)
     assert abs(fit.ellipticity - 0.1) < 3.0 * fit.ellipticity_std and fit.ellipticity_std < 0.01
     np.testing.assert_allclose(fit.g, g, atol=0.2 * MICRO_TESLA)
-    np.testing.assert_allclose(fit.scale(), np.diag([1.0 + fit.ellipticity / 2,
-                                                     1.0 - fit.ellipticity / 2, 1.0]))
+    assert abs(fit.skew) < 3.0 * fit.skew_std and fit.soft_iron_significant()
+    on_sphere = np.linalg.norm((squeezed - fit.g) @ fit.scale().T, axis=1)
+    assert np.std(on_sphere - norm) < 0.3 * MICRO_TESLA       # the noise, 0.2 uT a component
+
+
+def test_a_soft_iron_at_45_degrees_is_the_skew(rng):
+    """An ellipse whose axes lie at 45 deg to x and y ([[1, .05], [.05, 1]] applied to the
+    readings): f takes it (e alone did not: 2.9 deg of heading were left)."""
+    g = np.array([20.0, -8.0, 5.0]) * MICRO_TESLA
+    m, norm = _readings(rng, g)
+    D = np.array([[1.0, 0.05, 0.0], [0.05, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    skewed = (m - g) @ D.T + g
+    fit = fit_hard_iron(skewed, norm, np.full(len(norm), FIELD_N[2]), ellipticity=True)
+    np.testing.assert_allclose(fit.scale()[:2, :2] @ D[:2, :2] / fit.scale()[0, 0],
+                               np.eye(2), atol=0.01)
+    assert abs(fit.skew + 0.1) < 3.0 * fit.skew_std
+
+
+def test_a_z_axis_up_is_told_from_a_vertical_hard_iron(rng):
+    """z negated with a 30 uT horizontal hard iron: the flipped readings fit far better (the
+    tilt's residuals), so z is up; a true -60 uT vertical hard iron is not."""
+    from ins_gnss.magnetometer_calibration import z_axis_up
+    down = None
+    m, norm = _readings(rng, np.array([30.0, -10.0, 0.0]) * MICRO_TESLA, tilt_deg=3.0)
+    down = np.full(len(norm), FIELD_N[2])
+    assert z_axis_up(m * [1.0, 1.0, -1.0], norm, down)
+    m, norm = _readings(rng, np.array([5.0, 0.0, -60.0]) * MICRO_TESLA, tilt_deg=3.0)
+    assert not z_axis_up(m, norm, down)
+    nan_down = down.copy()
+    nan_down[3] = np.nan                                       # a NaN is left out, no error
+    assert fit_hard_iron(m, norm, nan_down) is not None
