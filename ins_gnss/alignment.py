@@ -34,6 +34,7 @@ import pymap3d
 from . import earth, frames
 from .config import ImuConfig
 from .errors import InputError
+from .frames import wrap_pi
 from .stationary import (ACCEL_SHIFT_FLOOR, ACCEL_VARIATION_FLOOR, GNSS_REST_SPEED,  # noqa: F401
                          GYRO_SHIFT_FLOOR, GYRO_VARIATION_FLOOR, K_SIGMA, MIN_STATIONARY, SMOOTHING,
                          StationaryPeriod, detect_stationary, stationary_thresholds)
@@ -198,11 +199,6 @@ def course_over_ground(gnss, baseline=COURSE_BASELINE, sigma_velocity=0.2, sigma
     return CourseSeries(0.5 * (time[k] + time[j]), course, speed, std, "positions")
 
 
-def _wrap(angle):
-    """Angle (rad) wrapped to [-pi, pi)."""
-    return (np.asarray(angle) + math.pi) % (2.0 * math.pi) - math.pi
-
-
 def course_at(gnss, t, baseline=COURSE_BASELINE, sigma_velocity=0.2, sigma_position=2.0):
     """(time, course rad, speed m/s, course_std rad) of the course epoch nearest to t (s)."""
     series = course_over_ground(gnss, baseline, sigma_velocity, sigma_position)
@@ -243,7 +239,7 @@ def yaw_from_gnss(gnss, speed_threshold=SPEED_THRESHOLD, sideslip_std=SIDESLIP_S
     rate2 = 0.0                                  # squared course rate beyond its noise
     if k + 1 < series.time.size and series.speed[k + 1] > 0.5 * speed_threshold:
         step = series.time[k + 1] - series.time[k]
-        rate2 = max(0.0, (float(_wrap(series.course[k + 1] - series.course[k])) ** 2
+        rate2 = max(0.0, (float(wrap_pi(series.course[k + 1] - series.course[k])) ** 2
                           - series.course_std[k] ** 2 - series.course_std[k + 1] ** 2)) / step ** 2
     std = math.sqrt(series.course_std[k] ** 2 + sideslip_std ** 2 + rate2 * timing_std ** 2)
     return float(series.time[k]), float(series.course[k]), std

@@ -21,7 +21,8 @@ against the IMU, the fixes and the config, without a filter run (diagnose.py's c
    metres, 3.28 for feet; the datum (the mean difference) and the residual's standard
    deviation.
 7. Dual-antenna heading: the heading minus the GNSS course over ground where the speed exceeds
-   MIN_SPEED, its mode (the densest MODE_BIN, then the circular mean within MODE_WINDOW of it,
+   MIN_SPEED (alignment.course_over_ground: the fixes' velocities, else their positions),
+   its mode (the densest MODE_BIN, then the circular mean within MODE_WINDOW of it,
    so that reversing leaves it alone), against the configured baseline's azimuth in the body:
    a vehicle that drives forward points along its course, so the mode is that azimuth.
 
@@ -33,7 +34,9 @@ import math
 
 import numpy as np
 
+from .alignment import course_over_ground
 from .diagnose import Check, Finding
+from .frames import wrap_pi
 from .magnetometer_calibration import (calibration_fit, calibration_misfit, down_b,
                                        fit_hard_iron, z_axis_up)
 from .measurements.magnetometer import MAX_MAGNITUDE_DEVIATION
@@ -86,7 +89,7 @@ def handedness_slope(t_imu, dtheta_b, dv_b, time, m_b):
     cum = np.vstack((np.zeros(3), np.cumsum(dtheta_b, axis=0)))
     i = np.searchsorted(t_imu, t)
     turn = np.einsum("ij,ij->i", cum[i[1:]] - cum[i[:-1]], (d[1:] + d[:-1]) / 2.0)
-    change = (psi[1:] - psi[:-1] + math.pi) % (2.0 * math.pi) - math.pi
+    change = wrap_pi(psi[1:] - psi[:-1])
     use = np.isfinite(turn) & np.isfinite(change) & (np.abs(turn) > MIN_TURN)
     total = float(np.sum(np.abs(turn[use])))
     if total < MIN_TOTAL_TURN:
@@ -260,28 +263,16 @@ def barometer_check(config, gnss, data) -> Check:
     return check
 
 
-def _course(gnss):
-    """(time, course rad, speed m/s) of the fixes: from their velocity, else their positions."""
-    if gnss.vel_ned is not None:
-        v = gnss.vel_ned
-        return gnss.time, np.arctan2(v[:, 1], v[:, 0]), np.hypot(v[:, 0], v[:, 1])
-    lat = np.radians(gnss.lat)
-    north = np.diff(lat) * 6.371e6
-    east = np.diff(np.radians(gnss.lon)) * 6.371e6 * np.cos(lat[1:])
-    dt = np.diff(gnss.time)
-    t = (gnss.time[1:] + gnss.time[:-1]) / 2.0
-    return t, np.arctan2(east, north), np.hypot(north, east) / np.maximum(dt, 1e-9)
-
-
 def heading_check(config, gnss, data) -> Check:
     """Check 7 (module docstring) of sensor_files.HeadingData `data`."""
     check = Check("dual-antenna heading")
-    t, course, speed = _course(gnss)
+    series = course_over_ground(gnss)
+    t, course, speed = series.time, series.course, series.speed
     k = np.searchsorted(t, data.time).clip(1, len(t) - 1)
     k = np.where(np.abs(t[k - 1] - data.time) < np.abs(t[k] - data.time), k - 1, k)
     near = np.abs(t[k] - data.time) <= 0.5
     moving = near & (speed[k] > MIN_SPEED)
-    diff = (data.heading[moving] - course[k[moving]] + math.pi) % (2 * math.pi) - math.pi
+    diff = wrap_pi(data.heading[moving] - course[k[moving]])
     check.lines.append(f"{len(data.time)} readings, {int(moving.sum())} while moving over "
                        f"{MIN_SPEED:g} m/s")
     check.figures.update(readings=len(data.time), moving=int(moving.sum()))
@@ -290,7 +281,7 @@ def heading_check(config, gnss, data) -> Check:
         return check
     bins = np.floor((diff + math.pi) / MODE_BIN).astype(int)
     mode = (np.bincount(bins).argmax() + 0.5) * MODE_BIN - math.pi
-    close = np.abs((diff - mode + math.pi) % (2 * math.pi) - math.pi) <= MODE_WINDOW
+    close = np.abs(wrap_pi(diff - mode)) <= MODE_WINDOW
     mean = math.atan2(np.mean(np.sin(diff[close])), np.mean(np.cos(diff[close])))
     b = config.heading.baseline_b
     expected = math.atan2(b[1], b[0])
@@ -299,7 +290,7 @@ def heading_check(config, gnss, data) -> Check:
                        f"deg); the [heading] baseline's azimuth in the body "
                        f"{expected / DEG:+.1f} deg")
     check.figures.update(heading_minus_course_deg=mean / DEG, baseline_azimuth_deg=expected / DEG)
-    off = (mean - expected + math.pi) % (2 * math.pi) - math.pi
+    off = float(wrap_pi(mean - expected))
     if abs(off) > 10.0 * DEG:
         length = math.hypot(b[0], b[1])
         fix = [length * math.cos(mean), length * math.sin(mean), float(b[2])]

@@ -22,6 +22,11 @@ def as_floats(v):
     return v.tolist() if isinstance(v, np.ndarray) else np.asarray(v, float).tolist()
 
 
+def wrap_pi(angle):
+    """Angle (rad, scalar or array) wrapped to [-pi, pi)."""
+    return (np.asarray(angle) + math.pi) % (2.0 * math.pi) - math.pi
+
+
 def skew(v):
     """[v x]: the matrix with [v x] w = v x w."""
     x, y, z = as_floats(v)

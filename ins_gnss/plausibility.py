@@ -48,9 +48,10 @@ import numpy as np
 from . import alignment
 from .errors import Finding, PlausibilityError  # noqa: F401 (API: plausibility.Finding, ...)
 from .datafiles import GnssData, ImuData
+from .frames import wrap_pi
 from .plausibility_gnss import (  # noqa: F401 (API: plausibility.velocity_latency, ...)
     AGREE, DISAGREE, LATENCY_MARGIN, LATENCY_MIN_PAIRS, LATENCY_RESOLVED, MIN_DISPLACEMENT,
-    MIN_SPANS, SPAN, LatencyEstimate, _displacement, _hypotheses, _spans, _wrap, latency_note,
+    MIN_SPANS, SPAN, LatencyEstimate, _displacement, _hypotheses, _spans, latency_note,
     positions_vs_velocity, radian_box, velocity_latency, velocity_misfits)
 from .imu_blocks import (  # noqa: F401 (API: plausibility.BLOCK, ...)
     BLOCK, MIN_LATERAL, MIN_SPEED, MIN_TURN_RATE, MIN_TURNS, MIN_WINDOWS, TURN_SPAN,
@@ -226,7 +227,7 @@ def turn_evidence(b: _Blocks, gnss: GnssData, lat, lon, use_velocity=True) -> Tu
         q = q[p]
         good = ((t[q] - t[p] <= 1.5 * TURN_SPAN) & (speed[p] > MIN_SPEED)
                 & (speed[q] > MIN_SPEED) & (std[p] < MAX_COURSE_STD) & (std[q] < MAX_COURSE_STD))
-        d_chi = _wrap(chi[q] - chi[p])
+        d_chi = wrap_pi(chi[q] - chi[p])
         d_yaw = np.interp(t[q], t_yaw, yaw) - np.interp(t[p], t_yaw, yaw)
         turns = good & (np.abs(d_chi) > MIN_COURSE_CHANGE) & (np.abs(d_yaw) > 1e-6)
         n_heading = int(turns.sum())
@@ -295,7 +296,7 @@ def heading_offset(yaw0, b: _Blocks, gnss: GnssData, lat, lon, use_velocity=True
           & (series.speed > MIN_SPEED) & (series.course_std < HEADING_COURSE_STD))
     if ok.sum() < MIN_TURNS:
         return None
-    return float(np.median(_wrap(series.course[ok] - np.interp(series.time[ok], t_yaw, yaw))))
+    return float(np.median(wrap_pi(series.course[ok] - np.interp(series.time[ok], t_yaw, yaw))))
 
 
 def start_heading(config, imu: ImuData, gnss: GnssData,

@@ -12,6 +12,7 @@ import numpy as np
 
 from . import earth
 from .errors import Finding
+from .frames import wrap_pi
 from .datafiles import GnssData
 from .units import DEG, RAD_TO_DEG
 
@@ -28,10 +29,6 @@ LATENCY_MIN_PAIRS = 100
 LATENCY_RESOLVED = 0.01    # s: standard error below which an estimate counts (RTK fixes at
                            # 4 Hz: 0.001 s; 0.5 m fixes at 1 Hz: 0.4 s)
 LATENCY_MARGIN = 0.02      # s between the estimate and the config's value worth a note
-
-
-def _wrap(angle):
-    return (np.asarray(angle) + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _hypotheses(gnss: GnssData):
@@ -103,7 +100,7 @@ def positions_vs_velocity(gnss: GnssData) -> Finding | None:
     misfit, given, d_vel = measured
     travel = np.linalg.norm(d_vel, axis=1)
     scale = float(np.median(np.linalg.norm(given, axis=1) / travel))
-    turn = np.degrees(np.abs(_wrap(np.arctan2(given[:, 1], given[:, 0])
+    turn = np.degrees(np.abs(wrap_pi(np.arctan2(given[:, 1], given[:, 0])
                                    - np.arctan2(d_vel[:, 1], d_vel[:, 0]))))
     what = (f"lat/lon and the file's own vel_n,vel_e disagree over {len(travel)} spans of "
             f"{SPAN:g} s (the positions move {scale:.3g} x as far, {np.median(turn):.0f} deg "
