@@ -54,16 +54,28 @@ def car(seed, imu):
                              imu_errors=imu, seed=seed, outages=[OUTAGE])
 
 
-def navigate(result, sections=None, **sensors):
-    """pipeline.navigate on a simulated result (its config with `sections` added); the
-    solution as columns, time-aligned with result.truth (both at every IMU epoch), and the
-    run summary."""
+def navigate(result, sections=None, imu=None, **sensors):
+    """pipeline.navigate on a simulated result (its config with `sections` added; `imu` in
+    place of result.imu, e.g. its stamps shifted); the solution as columns, time-aligned
+    with result.truth (both at every IMU epoch; a row past the truth's end takes its last),
+    and the run summary."""
     document = deepcopy(result.config)
     document.update(sections or {})
-    sol, summary = solution_columns(parse_config(document, "sim"), result.imu, result.gnss,
-                                    **sensors)
-    rows = np.searchsorted(result.truth.time, sol["time"] - 1e-6)
+    sol, summary = solution_columns(parse_config(document, "sim"),
+                                    result.imu if imu is None else imu, result.gnss, **sensors)
+    rows = np.searchsorted(result.truth.time, sol["time"] - 1e-6).clip(
+        0, result.truth.time.size - 1)
     return sol, rows, summary
+
+
+def robot_heading(result):
+    """The cases' dual-antenna heading of `result`: 1 Hz, 0.1 deg, baseline (1, 0, 0) m."""
+    return aiding_sensors.simulate_heading(result, rate=1.0, baseline_b=(1.0, 0.0, 0.0),
+                                           sigma_deg=0.1)
+
+
+def _rms(x):
+    return float(np.sqrt(np.mean(np.asarray(x) ** 2)))
 
 
 def yaw_errors(result, sol, rows):
@@ -93,7 +105,7 @@ def _yaw_without_and_with(result, sensors, sections):
     for name, given, config in (("without", {}, {}), ("with", sensors, sections)):
         sol, rows, _ = navigate(result, config, **given)
         t, err, std = yaw_errors(result, sol, rows)
-        out[name] = float(np.sqrt(np.mean(err ** 2)))
+        out[name] = _rms(err)
         if name == "with":
             out["nees"] = nees_samples(t, err, std, result.t0)
     return out
@@ -113,8 +125,7 @@ def heading_case(seed):
         "without", "with": yaw RMS (deg); "nees": the yaw NEES samples with the heading.
     """
     result = robot(seed)
-    heading = aiding_sensors.simulate_heading(result, rate=1.0, baseline_b=(1.0, 0.0, 0.0),
-                                              sigma_deg=0.1)
+    heading = robot_heading(result)
     return _yaw_without_and_with(result, {"heading": heading},
                                  {"heading": {"baseline": [1.0, 0.0, 0.0]}})
 
@@ -157,14 +168,13 @@ def wrong_baseline_case(seed, configured=(-1.0, 0.0, 0.0)):
         heading; "summary": its sensor part of the summary line.
     """
     result = robot(seed)
-    heading = aiding_sensors.simulate_heading(result, rate=1.0, baseline_b=(1.0, 0.0, 0.0),
-                                              sigma_deg=0.1)
+    heading = robot_heading(result)
     out = {}
     for name, sensors, sections in (("without", {}, {}),
                                     ("with", {"heading": heading},
                                      {"heading": {"baseline": [float(v) for v in configured]}})):
         sol, rows, summary = navigate(result, sections, **sensors)
-        out[name] = float(np.sqrt(np.mean(yaw_errors(result, sol, rows)[1] ** 2)))
+        out[name] = _rms(yaw_errors(result, sol, rows)[1])
     out["recoveries"] = summary.navigator.recoveries
     out["summary"] = summary.sensors.describe(summary.navigator.updates)
     return out
@@ -198,8 +208,7 @@ def azimuth_case(seed, configured=AZIMUTH_ERROR_BASELINE, azimuth_std_deg=20.0):
 
     result = simulate.simulate(profile="car", duration=400, imu_rate=100, gnss_rate=1,
                                imu_errors="mems", seed=seed)
-    heading = aiding_sensors.simulate_heading(result, rate=1.0, baseline_b=(1.0, 0.0, 0.0),
-                                              sigma_deg=0.1)
+    heading = robot_heading(result)
     baseline = [float(v) for v in configured]
     out = {"truth": -float(np.degrees(np.arctan2(baseline[1], baseline[0])))}
     for name, sensors, section in (
@@ -210,7 +219,7 @@ def azimuth_case(seed, configured=AZIMUTH_ERROR_BASELINE, azimuth_std_deg=20.0):
         sol, rows, summary = navigate(result, section, **sensors)
         t, err, _ = yaw_errors(result, sol, rows)
         late = t > t[0] + 100.0
-        out[name] = float(np.sqrt(np.mean(err[late] ** 2)))
+        out[name] = _rms(err[late])
         nav = summary.navigator
         out[f"alpha_{name}"] = nav.gate.scales.alpha
         if name == "configured":
@@ -244,17 +253,13 @@ def heading_clock_case(seed, imu_shift=0.05, time_offset_std=0.1):
     from .datafiles import ImuData
 
     result = robot(seed)
-    heading = aiding_sensors.simulate_heading(result, rate=1.0, baseline_b=(1.0, 0.0, 0.0),
-                                              sigma_deg=0.1)
-    document = deepcopy(result.config)
-    document["heading"] = {"baseline": [1.0, 0.0, 0.0]}
-    document["imu"]["time_offset_std"] = float(time_offset_std)
     imu = result.imu
-    imu = ImuData(imu.path, imu.time - imu_shift, imu.dtheta_b, imu.dv_b, imu.form)
-    sol, _ = solution_columns(parse_config(document, "sim"), imu, result.gnss, heading=heading)
-    rows = np.searchsorted(result.truth.time, sol["time"] - 1e-6).clip(0, result.truth.time.size - 1)
-    err = (sol["yaw"] - result.truth.euler_deg[rows, 2] + 180.0) % 360.0 - 180.0
-    return {"yaw": float(np.sqrt(np.mean(err ** 2))), "tau": float(sol["time_offset"][-1]),
+    sol, rows, _ = navigate(
+        result, {"heading": {"baseline": [1.0, 0.0, 0.0]},
+                 "imu": dict(result.config["imu"], time_offset_std=float(time_offset_std))},
+        imu=ImuData(imu.path, imu.time - imu_shift, imu.dtheta_b, imu.dv_b, imu.form),
+        heading=robot_heading(result))
+    return {"yaw": _rms(yaw_errors(result, sol, rows)[1]), "tau": float(sol["time_offset"][-1]),
             "tau_std": float(sol["time_offset_std"][-1])}
 
 
@@ -301,7 +306,7 @@ def hard_iron_case(seed, hard_iron_ut=HARD_IRON_UT, soft_iron=None):
              {"magnetometer": dict(section, hard_iron_std=[HARD_IRON_STD_UT] * 3)})):
         sol, rows, summary = navigate(result, sections, **sensors)
         t, err, std = yaw_errors(result, sol, rows)
-        out[name] = float(np.sqrt(np.mean(err ** 2)))
+        out[name] = _rms(err)
         nav = summary.navigator
         if name == "configured":
             out["alpha"] = nav.gate.scales.alpha
