@@ -90,12 +90,13 @@ class SensorAiding:
                 raise InputError("--magnetometer needs [magnetometer] date (YYYY-MM-DD) for the "
                                  "World Magnetic Model's field")
             self._mag = self._magnetometer_samples(magnetometer)
-            self._field = FieldAlongTrack(config.magnetometer.date, gnss, start_geodetic)
+            # the model's field at each reading, once (the fit, the misfit and the headings)
+            self._mag_field_n = FieldAlongTrack(config.magnetometer.date, gnss,
+                                                start_geodetic).along(self._mag[0])
             if config.magnetometer.hard_iron_std_b is not None:
                 self.states += (magnetometer_state(self._start_hard_iron()),)
-            time, m_b = self._mag
             self.magnetometer_misfit = calibration_misfit(
-                m_b, np.linalg.norm(self._field.along(time), axis=1))
+                self._mag[1], np.linalg.norm(self._mag_field_n, axis=1))
 
     def _barometer_means(self, data):
         """(time, height, sigma) of each BAROMETER_INTERVAL's mean reading."""
@@ -134,7 +135,7 @@ class SensorAiding:
         magnetometer = self.config.magnetometer
         prior = np.asarray(magnetometer.hard_iron_std_b, float)
         time, m_b = self._mag
-        field_n = self._field.along(time)
+        field_n = self._mag_field_n
         norm_b = np.linalg.norm(field_n, axis=1)
         if z_axis_up(m_b, norm_b, field_n[:, 2]):
             self.z_axis_up = True              # no fit: the note says so
@@ -182,7 +183,7 @@ class SensorAiding:
         if self.magnetometer is not None:
             time, m_b = self._mag
             out += [MagneticHeading(float(time[i]), m_b[i], self.magnetometer_sigma,
-                                    self._field.at(float(time[i])),
+                                    self._mag_field_n[i],
                                     soft_iron=self.soft_iron)
                     for i in _between(time, lo, hi)]
         for m in out:
@@ -293,9 +294,6 @@ class FieldAlongTrack:
             lat, lon, h = start_geodetic
             self._time = np.array([0.0])
             self._field = model.field_ned(lat, lon, h)[None]
-
-    def at(self, t) -> np.ndarray:
-        return np.array([np.interp(t, self._time, self._field[:, i]) for i in range(3)])
 
     def along(self, times) -> np.ndarray:
         """B_n (n, 3) T at each of `times` (s)."""
