@@ -22,8 +22,8 @@ in a row since the run of rejections began) is P widened by hand (the measuremen
 measurement applied: a persistent step in the fixes is then followed, while a fault shorter than
 gate_recovery_time is coasted through.
 
-A kind that observes the attitude alone (DEFERS_TO_GNSS: a dual-antenna heading, a magnetometer)
-recovers only when no GNSS fix was accepted since its rejections began. While the fixes agree
+A measurement that observes the attitude alone (defers_to_fixes = True: a dual-antenna heading,
+a magnetometer) recovers only when no GNSS fix was accepted since its rejections began. While the fixes agree
 with the INS, an attitude sensor that keeps disagreeing with both is the one that is wrong (a
 baseline configured 90 or 180 deg off, antennas swapped, a magnetometer near steel), and
 widening the attitude to follow it would hand it the yaw: the robot's yaw then went to the
@@ -44,7 +44,6 @@ WINDOW = 30                    # accepted measurements in the median of the inno
 ADAPT_THRESHOLD = 1.5          # median ratio above which the gate (or R) is scaled: a consistent
                                # filter exceeds it over 30 fixes with probability < 1e-3
 MIN_WINDOW = WINDOW // 2       # accepted measurements before the ratio is trusted
-DEFERS_TO_GNSS = frozenset({"heading", "magnetometer"})   # attitude-only kinds (module doc)
 ANCHOR_KINDS = frozenset({"gnss_position", "gnss_velocity"})
 REACCEPT_RUN = 3               # acceptances in a row that end a run of rejections: one fix that
                                # slips through a grown P does not restart the recovery clock
@@ -153,10 +152,11 @@ class Gate:
         return self.scales.beta(kind) if self.adaptive_noise else 1.0
 
     def decide(self, kind, time, nis, dof, nis_file, ratio=None, gated=True,
-               can_recover=True) -> str:
+               can_recover=True, defers_to_fixes=False) -> str:
         """ACCEPT, REJECT or RECOVER for a measurement of `kind` at `time` (s) whose NIS is `nis`
         with the R in use (nis_file: with the measurement's own R, for the ratio window);
-        `ratio`: self.ratio(kind), if the caller has it."""
+        `ratio`: self.ratio(kind), if the caller has it; `defers_to_fixes`: no recovery while
+        GNSS fixes are accepted (module docstring)."""
         state = self.kinds.get(kind)
         if state is None:
             state = self.kinds[kind] = KindState()
@@ -171,7 +171,7 @@ class Gate:
             state.accepted_in_a_row = 0
             if (can_recover and state.rejected >= self.min_rejections
                     and time - state.rejecting_since >= self.recovery_time
-                    and not (kind in DEFERS_TO_GNSS
+                    and not (defers_to_fixes
                              and self.gnss_accepted_at >= state.rejecting_since)):
                 state.rejected = 0
                 return RECOVER

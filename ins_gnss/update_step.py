@@ -155,7 +155,8 @@ class UpdateStep:
                     decision = REJECT                       # held until the re-anchor
                 else:
                     decision = gate.decide(kind, t, nis, dof, nis_file, ratio,
-                                           getattr(m, "gated", True), hasattr(m, "widen"))
+                                           getattr(m, "gated", True), hasattr(m, "widen"),
+                                           getattr(m, "defers_to_fixes", False))
             else:
                 nis_file = nis = math.nan
                 decision = REJECT

@@ -21,9 +21,9 @@ the nominal values of augmented states), `imu` the ImuContext below. Optional me
     informs_process_noise: bool = True            False: its innovations move only its own
                                                   R's noise scale, never Q's (adaptive.py;
                                                   a sensor of one angle or the height alone)
-
-A kind named in gating.DEFERS_TO_GNSS (heading, magnetometer) gets no gate recovery while GNSS
-fixes are accepted (gating.py).
+    defers_to_fixes: bool = False                 True: no gate recovery while GNSS fixes
+                                                  are accepted (gating.py; a sensor of the
+                                                  attitude alone: heading, magnetometer)
 
 Navigator.push_measurement does the rest for every kind: the IMU interval is split at `time`,
 the innovation gated on S = H P H^T + R, the update applied with filterpy, the error fed back

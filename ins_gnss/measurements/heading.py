@@ -72,6 +72,7 @@ class DualAntennaHeading:
     index: int = -1
     kind = "heading"
     informs_process_noise = False     # its errors move its own R's scale only (adaptive.py)
+    defers_to_fixes = True            # no gate recovery while fixes agree (gating.py)
 
     def validate(self):
         finite_time("DualAntennaHeading", self.time)

@@ -78,6 +78,7 @@ class MagneticHeading:
     soft_iron: np.ndarray | None = None
     kind = "magnetometer"
     informs_process_noise = False     # its errors move its own R's scale only (adaptive.py)
+    defers_to_fixes = True            # no gate recovery while fixes agree (gating.py)
 
     def validate(self):
         finite_time("MagneticHeading", self.time)

@@ -56,7 +56,7 @@ def test_an_attitude_sensor_recovers_only_while_no_fix_agrees():
                 gate.decide("gnss_position", t, 1.0, 3, 1.0)
             elif k == 3:                    # another sensor agreeing is not a fix agreeing
                 gate.decide("barometer", t, 1.0, 1, 1.0)
-            decisions.append(gate.decide("heading", t, 1e4, 1, 1e4))
+            decisions.append(gate.decide("heading", t, 1e4, 1, 1e4, defers_to_fixes=True))
         assert decisions[-1] == expected, decisions
         assert gating.RECOVER not in decisions[:-1]
         # a GNSS kind recovers whatever the others did
