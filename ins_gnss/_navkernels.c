@@ -13,7 +13,9 @@
  *   user_frames(...)  NED velocity, Euler angles and the rotated sigmas of each solution row;
  *   gnss_innovation(...)  a GNSS position or velocity fix's innovation and H (every fix's);
  *   all_finite(...), symmetrize(...), correction(...)  the update's epilogue: the finite check,
- *                     P's symmetrization and the closed-loop correction's rotation and sums.
+ *                     P's symmetrization and the closed-loop correction's rotation and sums;
+ *   gate_statistics(...)  an epoch's S = H P H^T + R and NIS per measurement (the gate's
+ *                     statistic), through the BLAS and LAPACK routines numpy and scipy call.
  *
  * Arrays arrive through the buffer protocol and the outputs are written into buffers the
  * caller allocated, so no numpy headers are needed. Every buffer must be C-contiguous float64
@@ -850,6 +852,179 @@ static PyObject *correction(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
+
+/* ------------------------------------------------------------------ the gate's statistic */
+/* BLAS dgemm and LAPACK dgesv as scipy exports them (scipy.linalg.cython_blas and
+   cython_lapack, the libraries numpy's products and scipy.linalg.lapack.dgesv reach): the
+   routines the Python twin's H.dot(P).dot(H.T) and filter.solve call, so that the two agree
+   to the bit. Loaded at the first call (scipy is imported by filterpy already). */
+typedef void (*dgemm_fn)(char *, char *, int *, int *, int *, double *, double *, int *,
+                         double *, int *, double *, double *, int *);
+typedef void (*dgesv_fn)(int *, int *, double *, int *, int *, double *, int *, int *);
+static dgemm_fn blas_dgemm = NULL;
+static dgesv_fn lapack_dgesv = NULL;
+
+static void *scipy_routine(const char *module_name, const char *routine)
+{
+    void *pointer = NULL;
+    PyObject *module = PyImport_ImportModule(module_name);
+    if (module == NULL)
+        return NULL;
+    PyObject *capi = PyObject_GetAttrString(module, "__pyx_capi__");
+    Py_DECREF(module);
+    if (capi == NULL)
+        return NULL;
+    PyObject *capsule = PyDict_GetItemString(capi, routine);     /* borrowed */
+    if (capsule == NULL)
+        PyErr_Format(PyExc_ImportError, "%s has no %s", module_name, routine);
+    else
+        pointer = PyCapsule_GetPointer(capsule, PyCapsule_GetName(capsule));
+    Py_DECREF(capi);
+    return pointer;
+}
+
+static int load_linear_algebra(void)
+{
+    if (blas_dgemm != NULL && lapack_dgesv != NULL)
+        return 0;
+    blas_dgemm = (dgemm_fn)scipy_routine("scipy.linalg.cython_blas", "dgemm");
+    if (blas_dgemm == NULL)
+        return -1;
+    lapack_dgesv = (dgesv_fn)scipy_routine("scipy.linalg.cython_lapack", "dgesv");
+    return lapack_dgesv == NULL ? -1 : 0;
+}
+
+#define MAX_GATE_ROWS 64
+
+/* x^T A^-1 x by dgesv on copies (A row-major (m, m), taken column-major as the Python twin's
+   f2py call takes it), the dot product summed in order; 0 or dgesv's info > 0 (singular). */
+static int quadratic_form(const double *A, const double *x, int m, double *out)
+{
+    double a[MAX_GATE_ROWS * MAX_GATE_ROWS], y[MAX_GATE_ROWS];
+    int ipiv[MAX_GATE_ROWS], nrhs = 1, lda = m, info = 0;
+    for (int i = 0; i < m; i++) {
+        y[i] = x[i];
+        for (int j = 0; j < m; j++)
+            a[i + j * m] = A[i * m + j];
+    }
+    lapack_dgesv(&m, &nrhs, a, &lda, ipiv, y, &lda, &info);
+    if (info > 0)
+        return info;
+    double q = 0.0;
+    for (int i = 0; i < m; i++)
+        q += x[i] * y[i];
+    *out = q;
+    return 0;
+}
+
+/* gate_statistics(P, H, nis, dz_1, R_1, scale_1, S_1, dz_2, ...): the innovation gate's
+   statistics of the k measurements of one epoch (update_step), stacked in H (m, n) with
+   m = the sum of their sizes: HPH^T = H P H^T, and per measurement j of size d_j (its rows of
+   H), S_j = HPH^T[j, j] + R_j and NIS_file = dz_j^T S_j^-1 dz_j; with scale_j != 1 then
+   S_j <- S_j + (scale_j - 1) R_j and NIS = dz_j^T S_j^-1 dz_j (else NIS = NIS_file). Written:
+   S_j (d_j, d_j) and nis (2 k) = (NIS_file, NIS) per measurement; a dz_j with a value that is
+   not finite gives NaN for both and S_j unscaled. Returns 0, or j (1-based) when S_j is
+   singular (the twin's LinAlgError). */
+static PyObject *gate_statistics(PyObject *self, PyObject *args)
+{
+    (void)self;
+    Py_ssize_t nargs = PyTuple_GET_SIZE(args);
+    if (nargs < 7 || (nargs - 3) % 4 != 0) {
+        PyErr_SetString(PyExc_TypeError, "gate_statistics(P, H, nis, dz_1, R_1, scale_1, S_1, "
+                        "...): one (dz, R, scale, S) per measurement");
+        return NULL;
+    }
+    if (load_linear_algebra() < 0)
+        return NULL;
+    int k = (int)((nargs - 3) / 4);
+    Buf head[3];
+    PyObject *o[3] = {PyTuple_GET_ITEM(args, 0), PyTuple_GET_ITEM(args, 1),
+                      PyTuple_GET_ITEM(args, 2)};
+    const Spec specs[3] = {{"P", -1, 0}, {"H", -1, 0}, {"nis", 2 * (Py_ssize_t)k, 0}};
+    if (get_buffers(o, head, 3, 0x4u, specs) < 0)
+        return NULL;
+    Py_ssize_t p_size = head[0].view.len / (Py_ssize_t)sizeof(double);
+    Py_ssize_t h_size = head[1].view.len / (Py_ssize_t)sizeof(double);
+    int n = (int)sqrt((double)p_size);
+    if (n <= 0 || (Py_ssize_t)n * n != p_size || n > 4096 || h_size % n != 0
+        || h_size / n > MAX_GATE_ROWS) {
+        PyErr_Format(PyExc_ValueError, "gate_statistics: P must be (n, n) and H (m <= %d, n), "
+                     "got %zd and %zd values", MAX_GATE_ROWS, p_size, h_size);
+        release(head, 3);
+        return NULL;
+    }
+    int m = (int)(h_size / n);
+    const double *P = D(head[0]), *H = D(head[1]);
+    double *nis = D(head[2]);
+    double *HP = PyMem_Malloc((size_t)m * (size_t)n * sizeof(double));
+    double HPHt[MAX_GATE_ROWS * MAX_GATE_ROWS];
+    if (HP == NULL) {
+        release(head, 3);
+        return PyErr_NoMemory();
+    }
+    /* HP = H P and HPH^T = HP H^T, row-major, as numpy's row-major calls reach dgemm: the
+       column-major (H P)^T = P^T H^T, and (HP H^T)^T = H HP^T */
+    {
+        char N = 'N', T = 'T';
+        double one = 1.0, zero = 0.0;
+        blas_dgemm(&N, &N, &n, &m, &n, &one, (double *)P, &n, (double *)H, &n, &zero, HP, &n);
+        blas_dgemm(&T, &N, &m, &m, &n, &one, (double *)H, &n, HP, &n, &zero, HPHt, &m);
+    }
+    PyMem_Free(HP);
+    int row = 0, status = 0;
+    for (int j = 0; j < k && status == 0; j++) {
+        PyObject *scale_obj = PyTuple_GET_ITEM(args, 3 + 4 * j + 2);
+        double scale = PyFloat_AsDouble(scale_obj);
+        if (scale == -1.0 && PyErr_Occurred()) {
+            status = -1;
+            break;
+        }
+        Buf b[3];
+        PyObject *ob[3] = {PyTuple_GET_ITEM(args, 3 + 4 * j), PyTuple_GET_ITEM(args, 3 + 4 * j + 1),
+                           PyTuple_GET_ITEM(args, 3 + 4 * j + 3)};
+        const Spec bs[3] = {{"dz", -1, 0}, {"R", -1, 0}, {"S", -1, 0}};
+        if (get_buffers(ob, b, 3, 0x4u, bs) < 0) {
+            status = -1;
+            break;
+        }
+        int d = (int)(b[0].view.len / (Py_ssize_t)sizeof(double));
+        if (d <= 0 || row + d > m || b[1].view.len != (Py_ssize_t)(d * d * sizeof(double))
+            || b[2].view.len != (Py_ssize_t)(d * d * sizeof(double))) {
+            PyErr_Format(PyExc_ValueError, "gate_statistics: measurement %d: dz (d,), R and S "
+                         "(d, d) within H's %d rows", j + 1, m);
+            release(b, 3);
+            status = -1;
+            break;
+        }
+        const double *dz = D(b[0]), *R = D(b[1]);
+        double *S = D(b[2]);
+        for (int r = 0; r < d; r++)
+            for (int c = 0; c < d; c++)
+                S[r * d + c] = HPHt[(row + r) * m + row + c] + R[r * d + c];
+        int finite = 1;
+        for (int r = 0; r < d; r++)
+            finite &= isfinite(dz[r]) != 0;
+        if (!finite) {
+            nis[2 * j] = nis[2 * j + 1] = NAN;
+        } else if (quadratic_form(S, dz, d, &nis[2 * j]) != 0) {
+            status = j + 1;
+        } else if (scale != 1.0) {
+            for (int i = 0; i < d * d; i++)
+                S[i] = S[i] + (scale - 1.0) * R[i];
+            if (quadratic_form(S, dz, d, &nis[2 * j + 1]) != 0)
+                status = j + 1;
+        } else {
+            nis[2 * j + 1] = nis[2 * j];
+        }
+        release(b, 3);
+        row += d;
+    }
+    release(head, 3);
+    if (status < 0)
+        return NULL;
+    return PyLong_FromLong(status);
+}
+
 /* ------------------------------------------------------------------ module */
 static PyMethodDef methods[] = {
     {"mechanize", mechanize, METH_VARARGS,
@@ -873,6 +1048,10 @@ static PyMethodDef methods[] = {
     {"correction", correction, METH_VARARGS,
      "correction(dx, v, r, b_a, b_g, R, out): the closed-loop correction's rotation "
      "exp([dx[0:3] x]) into R and the corrected v, r, b_a, b_g into out (12)"},
+    {"gate_statistics", gate_statistics, METH_VARARGS,
+     "gate_statistics(P, H, nis, dz_1, R_1, scale_1, S_1, ...): S and the NIS (with the "
+     "measurement's R and with the scaled one) of each measurement of an epoch; 0 or the "
+     "1-based index of a singular S"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_navkernels",

@@ -126,18 +126,28 @@ class NoiseScales:
         s = self.kinds.get(kind)
         if s is None:
             s = self.kinds[kind] = KindScale()
-        ell = math.log(max(nis, 1e-12)) - _EXPECTED.get(dof, math.log(dof))
-        ell = min(CLIP, max(-CLIP, ell))
-        s.level += RATE * (min(LEVEL_CLIP, max(-LEVEL_CLIP, ell)) - s.level)
+        # (the clips as conditional expressions, not min/max calls: the same values, every fix)
+        ell = math.log(nis if nis >= 1e-12 else 1e-12) - _EXPECTED.get(dof, math.log(dof))
+        ell = CLIP if ell >= CLIP else (-CLIP if ell < -CLIP else ell)
+        s.level += RATE * ((LEVEL_CLIP if ell >= LEVEL_CLIP else
+                            (-LEVEL_CLIP if ell < -LEVEL_CLIP else ell)) - s.level)
         s.count += 1
         if accepted:
             # each component over its own sigma (the whitening that the lag products need;
             # a full Cholesky whitening costs 4x as much per fix and moves rho by < 0.01)
-            w = [min(W_CLIP, max(-W_CLIP, z / math.sqrt(v))) if v > 0.0 else 0.0
-                 for z, v in zip(dz.tolist(), S.diagonal().tolist())]
+            w = []
+            for z, v in zip(dz.tolist(), S.diagonal().tolist()):
+                if v > 0.0:
+                    x = z / math.sqrt(v)
+                    w.append(W_CLIP if x >= W_CLIP else (-W_CLIP if x < -W_CLIP else x))
+                else:
+                    w.append(0.0)
             last = s.last_w
             if last is not None and len(last) == dof and time - s.last_time <= MAX_PAIR_GAP:
-                s.rho += RHO_RATE * (sum(a * b for a, b in zip(w, last)) / dof - s.rho)
+                lag = 0
+                for a, b in zip(w, last):
+                    lag += a * b
+                s.rho += RHO_RATE * (lag / dof - s.rho)
                 s.pairs += 1
             s.last_w, s.last_time = w, time
         else:

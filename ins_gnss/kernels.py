@@ -19,6 +19,10 @@ statement (the test oracle of the extension: tests/unit/test_navkernels.py compa
     correction(dx, v, r, b_a, b_g, R, out)
                                           the closed-loop correction's rotation exp([dpsi x])
                                           and corrected v, r, b_a, b_g (NavState.corrected)
+    gate_statistics(P, H, nis, dz_1, R_1, scale_1, S_1, ...)
+                                          an epoch's S = H P H^T + R and NIS per measurement
+                                          (the gate's statistic, update_step.py), through the
+                                          BLAS and LAPACK routines numpy and scipy call
 
 Every argument is a C-contiguous float64 buffer of the documented size (the extension checks
 format, size and contiguity and raises ValueError otherwise); outputs are written in place.
@@ -326,6 +330,42 @@ def _correction_python(dx, v, r, b_a, b_g, R, out):
         out[3 * k:3 * k + 3] = np.asarray(base, float).reshape(3) + dx[3 + 3 * k:6 + 3 * k]
 
 
+def _gate_statistics_python(P, H, nis, *parts):
+    """The innovation gate's statistics of one epoch's measurements, stacked in H (m, n):
+    HPH^T = H P H^T; per measurement j, parts[4j:4j+4] = (dz_j (d,), R_j (d, d), scale_j,
+    S_j (d, d) written): S_j = HPH^T[j, j] + R_j, nis[2j] = dz_j^T S_j^-1 dz_j (LAPACK dgesv,
+    what np.linalg.solve calls); with scale_j != 1 then S_j <- S_j + (scale_j - 1) R_j and
+    nis[2j + 1] the same form with it (else nis[2j]). A dz_j with a value that is not finite
+    gives NaN for both, S_j unscaled. Returns 0, or j + 1 when S_j is singular."""
+    from scipy.linalg.lapack import dgesv      # (scipy: imported by filterpy already)
+    if not parts or len(parts) % 4:
+        raise TypeError("gate_statistics(P, H, nis, dz_1, R_1, scale_1, S_1, ...): one "
+                        "(dz, R, scale, S) per measurement")
+    HPHt = H.dot(P).dot(H.T)
+    row = 0
+    for j in range(len(parts) // 4):
+        dz, R, scale, S = parts[4 * j:4 * j + 4]
+        d = dz.size
+        S[...] = HPHt[row:row + d, row:row + d] + R
+        row += d
+        if not all(map(math.isfinite, dz.tolist())):
+            nis[2 * j] = nis[2 * j + 1] = math.nan
+            continue
+        x, info = dgesv(S, dz)[2:]
+        if info > 0:
+            return j + 1
+        nis[2 * j] = float(dz.dot(x))
+        if scale == 1.0:
+            nis[2 * j + 1] = nis[2 * j]
+            continue
+        S[...] = S + (scale - 1.0) * R
+        x, info = dgesv(S, dz)[2:]
+        if info > 0:
+            return j + 1
+        nis[2 * j + 1] = float(dz.dot(x))
+    return 0
+
+
 # The Python twin of `interval` writes F with error_model.system_matrices, so it lives above
 # this module, in interval_model.py, which registers it here when it is imported (as
 # PYTHON["interval"], and as `interval` itself without the extension): this module imports
@@ -333,7 +373,7 @@ def _correction_python(dx, v, r, b_a, b_g, R, out):
 PYTHON = {"mechanize": _mechanize_python, "discretize": _discretize_python,
           "user_frames": _user_frames_python, "gnss_innovation": _gnss_innovation_python,
           "all_finite": _all_finite_python, "symmetrize": _symmetrize_python,
-          "correction": _correction_python}
+          "correction": _correction_python, "gate_statistics": _gate_statistics_python}
 mechanize = EXTENSION.mechanize if EXTENSION is not None else _mechanize_python
 discretize = EXTENSION.discretize if EXTENSION is not None else _discretize_python
 interval = EXTENSION.interval if EXTENSION is not None else None    # interval_model sets it
@@ -343,3 +383,4 @@ gnss_innovation = getattr(EXTENSION, "gnss_innovation", _gnss_innovation_python)
 all_finite = getattr(EXTENSION, "all_finite", _all_finite_python)
 symmetrize = getattr(EXTENSION, "symmetrize", _symmetrize_python)
 correction = getattr(EXTENSION, "correction", _correction_python)
+gate_statistics = getattr(EXTENSION, "gate_statistics", _gate_statistics_python)

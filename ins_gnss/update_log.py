@@ -34,9 +34,15 @@ class UpdateRecord:
     weight: float = 1.0           # the robust update's weight: R applied = R used / weight
 
 
+BUFFERED = 256                 # entries appended before they move into the columns
 _SCALARS = (("time", float), ("index", np.int64), ("nis", float), ("dof", np.int32),
             ("accepted", bool), ("recovery", bool), ("noise_scale", float), ("kind_code", np.int16),
             ("start", np.int64), ("process_scale", float), ("weight", float))
+
+
+# the order of an appended entry's tuple (its ninth item, the entry's size, gives "start")
+_BUFFER_ORDER = ("time", "index", "nis", "dof", "accepted", "recovery", "noise_scale",
+                 "kind_code", "_size", "process_scale", "weight")
 
 
 class UpdateLog:
@@ -51,37 +57,68 @@ class UpdateLog:
         self._used = 0                               # values in use
         self.kinds: list[str] = []                   # kind_code -> kind
         self._codes: dict[str, int] = {}
+        # entries appended since the last flush, as Python tuples and floats: one tuple per
+        # entry costs a third of eleven numpy item stores (every fix appends two); moved into
+        # the columns every BUFFERED entries and before anything reads or cuts the log
+        self._rows: list[tuple] = []
+        self._row_values: list[float] = []
+        self._row_variances: list[float] = []
 
     def __len__(self) -> int:
-        return self._n
+        return self._n + len(self._rows)
 
     def append(self, time, index, nis, dof, innovation, accepted=True, recovery=False,
                noise_scale=1.0, kind="", process_scale=1.0, weight=1.0, variance=None):
         """Add one entry; `variance`: diag(S) of the innovation (units squared), NaN when
         not given."""
-        n = self._n
-        if n == len(self._cols["time"]):
-            self._cols = {k: np.resize(v, 2 * n) for k, v in self._cols.items()}
-        size = len(innovation)
-        if self._used + size > len(self._values):
-            self._values = np.resize(self._values, 2 * (self._used + size))
-            self._variances = np.resize(self._variances, len(self._values))
         code = self._codes.get(kind)
         if code is None:
             code = self._codes[kind] = len(self.kinds)
             self.kinds.append(kind)
+        values = innovation.tolist() if isinstance(innovation, np.ndarray) else \
+            [float(v) for v in innovation]
+        self._rows.append((time, index, nis, dof, accepted, recovery, noise_scale, code,
+                           len(values), process_scale, weight))
+        self._row_values.extend(values)
+        if variance is None:
+            self._row_variances.extend([math.nan] * len(values))
+        else:
+            self._row_variances.extend(variance.tolist() if isinstance(variance, np.ndarray)
+                                       else [float(v) for v in variance])
+        if len(self._rows) >= BUFFERED:
+            self._flush()
+
+    def _flush(self):
+        """Move the buffered entries into the columns (their values converted as numpy's item
+        stores convert them: the same numbers)."""
+        rows = self._rows
+        if not rows:
+            return
+        m, n = len(rows), self._n
+        size = len(self._row_values)
+        if n + m > len(self._cols["time"]):
+            grown = max(2 * len(self._cols["time"]), n + m)
+            self._cols = {k: np.resize(v, grown) for k, v in self._cols.items()}
+        if self._used + size > len(self._values):
+            self._values = np.resize(self._values, 2 * (self._used + size))
+            self._variances = np.resize(self._variances, len(self._values))
         c = self._cols
-        c["time"][n], c["index"][n], c["nis"][n], c["dof"][n] = time, index, nis, dof
-        c["accepted"][n], c["recovery"][n] = accepted, recovery
-        c["noise_scale"][n], c["kind_code"][n], c["start"][n] = noise_scale, code, self._used
-        c["process_scale"][n], c["weight"][n] = process_scale, weight
-        self._values[self._used:self._used + size] = innovation
-        self._variances[self._used:self._used + size] = math.nan if variance is None else variance
+        # column by column from the tuples (each through its own dtype, as item stores do)
+        columns = list(zip(*rows))
+        for name, values in zip(_BUFFER_ORDER, columns):
+            if name != "_size":
+                c[name][n:n + m] = values
+        sizes = np.asarray(columns[8], np.int64)
+        c["start"][n:n + m] = self._used + np.concatenate(([0], np.cumsum(sizes[:-1])))
+        self._values[self._used:self._used + size] = self._row_values
+        self._variances[self._used:self._used + size] = self._row_variances
         self._used += size
-        self._n = n + 1
+        self._n = n + m
+        self._rows, self._row_values, self._row_variances = [], [], []
 
     def truncate(self, n: int):
         """Keep the first n entries."""
+        self._flush()
         if 0 <= n < self._n:
             self._n = n
             self._used = int(self._cols["start"][n])
@@ -96,12 +133,14 @@ class UpdateLog:
         """One column (a read-only view) of the entries: time, index, nis, dof, accepted,
         recovery, noise_scale, process_scale, weight or kind_code (kinds[kind_code] is the
         kind)."""
+        self._flush()
         view = self._cols[name][:self._n]
         view.flags.writeable = False
         return view
 
     def kind_mask(self, kind: str) -> np.ndarray:
         """Which entries are of `kind` (bool, len(self))."""
+        self._flush()
         code = self._codes.get(kind)
         if code is None:
             return np.zeros(self._n, bool)
@@ -114,11 +153,13 @@ class UpdateLog:
         return self.column("nis")[mask] / self.column("dof")[mask]
 
     def innovation(self, k: int) -> np.ndarray:
+        self._flush()
         start = int(self._cols["start"][k])
         return self._values[start:start + int(self._cols["dof"][k])].copy()
 
     def innovation_variance(self, k: int) -> np.ndarray:
         """diag(S) of entry k's innovation (NaN where the update did not compute it)."""
+        self._flush()
         start = int(self._cols["start"][k])
         return self._variances[start:start + int(self._cols["dof"][k])].copy()
 
@@ -126,6 +167,7 @@ class UpdateLog:
         """(innovations, diag(S)) of `entries` (m,), each of `dof` values: two (m, dof)
         arrays (the rows of innovation(k) and innovation_variance(k)); ValueError for an entry
         of another size."""
+        self._flush()
         entries = np.asarray(entries, np.intp)
         if np.count_nonzero(self._cols["dof"][:self._n][entries] != dof):
             raise ValueError(f"UpdateLog.innovations: an entry without {dof} values")
@@ -133,6 +175,7 @@ class UpdateLog:
         return self._values[at], self._variances[at]
 
     def __getitem__(self, key):
+        self._flush()
         if isinstance(key, slice):
             return [self[k] for k in range(*key.indices(self._n))]
         k = int(key)
@@ -148,8 +191,10 @@ class UpdateLog:
                             float(c["weight"][k]))
 
     def __iter__(self):
+        self._flush()
         for k in range(self._n):
             yield self[k]
 
     def __repr__(self):
+        self._flush()
         return f"UpdateLog({self._n} entries, kinds {self.kinds})"

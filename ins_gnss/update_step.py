@@ -13,7 +13,6 @@ import numpy as np
 from . import error_model as em
 from . import kernels
 from .events import UpdateEvent, WidenEvent
-from .filter import solve
 from .gating import ACCEPT, RECOVER, REJECT, huber_limit
 from .measurements.base import ImuContext, padded
 from .reanchor import (COURSE_SPEED, COURSE_YAW_STD, HOLD_YAW_STD, REANCHOR,
@@ -24,6 +23,15 @@ from .reanchor import (COURSE_SPEED, COURSE_YAW_STD, HOLD_YAW_STD, REANCHOR,
 _TIME_EPS = 1e-9               # s: times closer than this are the same epoch
 RUN_LESSON = 4.0               # the most one re-anchored run may move a noise scale by
 _GNSS_KINDS = ("gnss_position", "gnss_velocity")
+
+
+def _gate_statistics(arguments) -> int:
+    """kernels.gate_statistics(*arguments), or its Python twin where an argument is not what
+    the compiled kernel takes (not C-contiguous float64, an R given as a scalar)."""
+    try:
+        return kernels.gate_statistics(*arguments)
+    except (BufferError, ValueError, TypeError):
+        return kernels.PYTHON["gate_statistics"](*arguments)
 
 
 def _all_finite(*arrays) -> bool:
@@ -128,7 +136,6 @@ class UpdateStep:
                           np.asarray(R, float)))
         H_all = parts[0][2] if len(parts) == 1 else np.concatenate([p[2] for p in parts])
         P = self._engine.filter.P
-        HPHt = H_all.dot(P).dot(H_all.T)
         gate = self._engine.gate
         scales = gate.scales
         # inside a bridged IMU gap (its end not reached yet) the INS is the bridge: a fix there
@@ -139,27 +146,31 @@ class UpdateStep:
                           for g in self._engine.pending_gaps) and not gate.hold_for_reanchor:
             gate.hold_for_reanchor = True
             gate.track.restart(t)
-        outcomes, row = [], 0
+        # the gate's statistic of every part at once (kernels.gate_statistics): S = H P H^T + R
+        # with R scaled by the learnt noise scale, and the NIS with the file's R and with it
+        statistics = [P, H_all, np.empty(2 * len(parts))]
         for m, dz, H, R in parts:
+            statistics += (dz, R, gate.noise_scale(m.kind), np.empty((dz.size, dz.size)))
+        nis_pairs = statistics[2]
+        if _gate_statistics(statistics) != 0:
+            raise np.linalg.LinAlgError("Singular matrix")
+        outcomes = []
+        for j, (m, dz, H, R) in enumerate(parts):
             kind, dof = m.kind, dz.size
-            S = HPHt[row:row + dof, row:row + dof] + R
-            row += dof
+            scale, S = statistics[5 + 4 * j], statistics[6 + 4 * j]
             ratio = gate.ratio(kind)
-            scale = gate.noise_scale(kind)
-            if all(map(math.isfinite, dz.tolist())):       # (np.isfinite().all(): 4x)
-                nis_file = float(dz.dot(solve(S, dz)))
-                if scale != 1.0:
-                    S = S + (scale - 1.0) * R
-                nis = nis_file if scale == 1.0 else float(dz.dot(solve(S, dz)))
+            nis_file, nis = nis_pairs[2 * j], nis_pairs[2 * j + 1]
+            if nis_file != nis_file and not all(map(math.isfinite, dz.tolist())):
+                nis_file = nis = math.nan                   # (a NaN S goes to the gate)
+                decision = REJECT
+            else:
+                nis_file, nis = float(nis_file), float(nis)
                 if gate.hold_for_reanchor and kind in _GNSS_KINDS:
                     decision = REJECT                       # held until the re-anchor
                 else:
                     decision = gate.decide(kind, t, nis, dof, nis_file, ratio,
                                            getattr(m, "gated", True), hasattr(m, "widen"),
                                            getattr(m, "defers_to_fixes", False))
-            else:
-                nis_file = nis = math.nan
-                decision = REJECT
             outcomes.append([m, dz, H, R if scale == 1.0 else R * scale, S, nis, decision,
                              scale, 1.0])
         alpha_before = scales.alpha

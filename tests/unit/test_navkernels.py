@@ -471,6 +471,93 @@ def test_epilogue_kernels_refuse_wrong_buffers(rng):
         KERNELS.correction(*args[:6], readonly)        # out read-only (and of 9 values)
 
 
+def _gate_inputs(rng, n, sizes, nan_rate=0.05):
+    """P (n, n), H stacked (m, n) and per measurement (dz, R, scale): a mix of scales of 1
+    and not, an occasional dz with a NaN."""
+    A = rng.normal(size=(n, n)) * 10.0 ** rng.uniform(-3, 3, n)
+    P = A @ A.T
+    H = rng.normal(size=(sum(sizes), n)) * (rng.random((sum(sizes), n)) < 0.5)
+    parts = []
+    for d in sizes:
+        dz = rng.normal(size=d)
+        if rng.random() < nan_rate:
+            dz[rng.integers(d)] = np.nan
+        B = rng.normal(size=(d, d))
+        scale = 1.0 if rng.random() < 0.3 else float(rng.uniform(0.1, 10.0))
+        parts.append((dz, B @ B.T + 0.1 * np.eye(d), scale))
+    return P, H, parts
+
+
+def _gate_with(implementation, P, H, parts):
+    nis = np.full(2 * len(parts), -1.0)
+    args = [P, H, nis]
+    for dz, R, scale in parts:
+        args += (dz, R, scale, np.full((dz.size, dz.size), -1.0))
+    return implementation(*args), nis, args[6::4]
+
+
+@needs_kernels
+@pytest.mark.parametrize("n, sizes", [(15, [3, 3]), (18, [3]), (21, [1, 2, 3]), (24, [6]),
+                                      (18, [12]), (15, [2, 1, 1])])
+def test_gate_statistics_matches_python(rng, n, sizes):
+    """The gate's statistic (S and both NIS of each measurement of an epoch) against its twin
+    to the bit, and against what update_step computed before it: H.dot(P).dot(H.T), each
+    block + R, NIS by filter.solve (np.linalg.solve's dgesv) with the file's R and with R
+    scaled, NaN for a dz that is not finite; so a run's outputs stay byte-identical."""
+    import math
+    from ins_gnss.filter import solve
+    for _ in range(60):
+        P, H, parts = _gate_inputs(rng, n, sizes)
+        status_c, nis_c, S_c = _gate_with(KERNELS.gate_statistics, P, H, parts)
+        status_p, nis_p, S_p = _gate_with(kernels.PYTHON["gate_statistics"], P, H, parts)
+        assert status_c == status_p == 0
+        np.testing.assert_array_equal(nis_c, nis_p)
+        HPHt, row = H.dot(P).dot(H.T), 0
+        for j, (dz, R, scale) in enumerate(parts):
+            np.testing.assert_array_equal(S_c[j], S_p[j])
+            S = HPHt[row:row + dz.size, row:row + dz.size] + R
+            row += dz.size
+            if all(map(math.isfinite, dz.tolist())):
+                nis_file = float(dz.dot(solve(S, dz)))
+                if scale != 1.0:
+                    S = S + (scale - 1.0) * R
+                nis = nis_file if scale == 1.0 else float(dz.dot(solve(S, dz)))
+            else:
+                nis_file = nis = math.nan
+            np.testing.assert_array_equal(S_c[j], S)
+            np.testing.assert_array_equal(nis_c[2 * j:2 * j + 2], [nis_file, nis])
+
+
+@needs_kernels
+def test_gate_statistics_reports_a_singular_s_and_refuses_wrong_buffers(rng):
+    """A singular S is reported by its measurement's 1-based index (the twin's too); buffers
+    of the wrong size, dtype or layout are refused (update_step then takes the twin)."""
+    P, H, parts = _gate_inputs(rng, 15, [3, 3], nan_rate=0.0)
+    H[3:] = 0.0
+    parts[1] = (parts[1][0], np.zeros((3, 3)), 1.0)
+    assert _gate_with(KERNELS.gate_statistics, P, H, parts)[0] == 2
+    assert _gate_with(kernels.PYTHON["gate_statistics"], P, H, parts)[0] == 2
+    P, H, parts = _gate_inputs(rng, 15, [3], nan_rate=0.0)
+    dz, R, scale = parts[0]
+    good = [P, H, np.empty(2), dz, R, scale, np.empty((3, 3))]
+    assert KERNELS.gate_statistics(*good) == 0
+    for k, wrong in ((0, np.eye(14)), (1, np.ones((3, 14))), (2, np.empty(3)), (3, np.ones(4)),
+                     (4, np.eye(2)), (6, np.empty((2, 2))), (4, np.eye(3, dtype=np.float32)),
+                     (4, np.eye(3).T[:, ::-1])):
+        bad = list(good)
+        bad[k] = wrong
+        with pytest.raises((ValueError, BufferError)):
+            KERNELS.gate_statistics(*bad)
+    with pytest.raises(TypeError):
+        KERNELS.gate_statistics(*good[:6])
+    with pytest.raises(TypeError):
+        KERNELS.gate_statistics(*good[:5], "1.0", good[6])
+    readonly = np.empty((3, 3))
+    readonly.flags.writeable = False
+    with pytest.raises((ValueError, BufferError)):
+        KERNELS.gate_statistics(*good[:6], readonly)
+
+
 def test_disabled_means_python(monkeypatch):
     """INS_GNSS_NO_COMPILED=1 turns the extension off."""
     monkeypatch.setattr(compiled, "DISABLED", True)
@@ -521,7 +608,7 @@ def test_kernels_are_built_where_a_compiler_exists():
 SANITIZED_TESTS = ("test_mechanize_matches_python or test_mechanize_refuses or "
                    "test_discretize or test_interval or test_user_frames_match or "
                    "test_user_frames_refuses or test_gnss_innovation or "
-                   "test_epilogue_kernels")
+                   "test_epilogue_kernels or test_gate_statistics")
 
 
 @pytest.mark.slow

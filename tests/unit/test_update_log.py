@@ -87,3 +87,33 @@ def test_adaptive_noise_is_summarized_from_the_columns():
     quality = gnss_quality(summary.navigator)
     np.testing.assert_array_equal(quality["noise_scale"], table.noise_scale)
     assert [r.noise_scale for r in table] == table.noise_scale.tolist()
+
+
+def test_buffered_entries_read_and_cut_like_stored_ones():
+    """Entries are buffered before they move into the columns (update_log.BUFFERED): a read or
+    a cut between two moves sees every entry, a cut inside the buffer or the columns keeps
+    exactly the first k, and the innovations' diag(S) follow their entries."""
+    from ins_gnss.update_log import BUFFERED
+    rng = np.random.default_rng(5)
+    records = _records(3 * BUFFERED, rng)
+    variances = [rng.random(r.dof) for r in records]
+    log = UpdateLog(capacity=8)
+    for cut, (r, v) in enumerate(zip(records, variances)):
+        log.append(r.time, r.index, r.nis, r.dof, r.innovation, r.accepted, r.recovery,
+                   r.noise_scale, r.kind, variance=v)
+        if cut == BUFFERED + 40:
+            assert len(log) == cut + 1
+            _same(log[-1], r)                              # read while buffered
+            np.testing.assert_array_equal(log.innovation_variance(cut), v)
+    assert len(log) == len(records)
+    for keep in (2 * BUFFERED + 10, BUFFERED + 3, 17):     # in the buffer, then the columns
+        del log[keep:]
+        assert len(log) == keep
+    for r, v in zip(records[17:], variances[17:]):
+        log.append(r.time, r.index, r.nis, r.dof, r.innovation, r.accepted, r.recovery,
+                   r.noise_scale, r.kind, variance=v)
+    assert len(log) == len(records)
+    for k, (a, r) in enumerate(zip(log, records)):
+        _same(a, r)
+        np.testing.assert_array_equal(log.innovation_variance(k), variances[k])
+    np.testing.assert_array_equal(log.column("dof"), [r.dof for r in records])
