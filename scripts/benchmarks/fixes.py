@@ -32,7 +32,9 @@ Seeded simulated logs, cached beside speed.py's (--cache-dir):
          - `ins-gnss run` end to end of the 20 Hz against the 1 Hz file, each a fresh process,
            alternated, the median of the pair ratios (wall and CPU; target <= 1.5);
          - `ins-gnss run` on a 10 s log against `python -c "import filterpy.kalman"`, each a
-           fresh process, alternated, the median of the pair ratios (target <= 1.3).
+           fresh process, alternated, the median of the pair ratios (target <= 1.3);
+         - `ins-gnss run` on the aircraft log (15 min, 200 Hz IMU, 5 Hz fixes, its own config)
+           against `python -c "import filterpy.kalman"`, the same way (target <= 2).
 * pieces (--pieces, instead of the cases above): where an extra fix's time goes. The 1 Hz and
          the 20 Hz runs of the rates log, in one interpreter, each engine function of PIECES
          wrapped in a timer; per piece the time (inclusive of the pieces it calls) of the 20 Hz
@@ -353,7 +355,7 @@ def _ins_gnss_run(folder, gnss, config, output) -> list:
 
 def measure_targets(folders, env, repeat) -> dict:
     """The --targets figures (module doc)."""
-    rates, short = folders["rates"], folders["short"]
+    rates, short, air = folders["rates"], folders["short"], folders["aircraft"]
     config = default_gnss_config(rates)
     fixes = {rate: sum(1 for _ in open(rates / f"gnss_{rate}hz.csv")) - 1 for rate in (1, 20)}
     extra = fixes[20] - fixes[1]
@@ -371,6 +373,9 @@ def measure_targets(folders, env, repeat) -> dict:
                                         Path(tmp) / "c.csv"),
                           [sys.executable, "-c", "import filterpy.kalman"], env, tmp,
                           max(repeat, 5))
+        aircraft = _paired(_ins_gnss_run(air, "gnss.csv", air / "config.toml",
+                                         Path(tmp) / "d.csv"),
+                           [sys.executable, "-c", "import filterpy.kalman"], env, tmp, repeat)
     bare6, bare3 = statistics.median(inproc["bare6"]), statistics.median(inproc["bare3"])
     fix = statistics.median(per_fix)
     return {"states": inproc["n"], "fixes": fixes, "filterpy_bare_us": {"6": bare6, "3": bare3},
@@ -378,7 +383,8 @@ def measure_targets(folders, env, repeat) -> dict:
             "per_fix_over_filterpy": fix / bare6,
             "in_process_cpu_s": {"1 Hz": statistics.median(inproc["t1"]),
                                  "20 Hz": statistics.median(inproc["t20"])},
-            "e2e_20hz_over_1hz": e2e, "run_10s_over_filterpy_import": startup}
+            "e2e_20hz_over_1hz": e2e, "run_10s_over_filterpy_import": startup,
+            "aircraft_over_filterpy_import": aircraft}
 
 
 def print_targets(t):
@@ -401,6 +407,11 @@ def print_targets(t):
     print(f"`ins-gnss run` on a 10 s log / `python -c \"import filterpy.kalman\"` (median of "
           f"{s['pairs']} alternated pairs): wall {s['ratio_wall']:.2f}, CPU "
           f"{s['ratio_cpu']:.2f} (target <= 1.3; {s['a_wall']:.2f} s / {s['b_wall']:.2f} s wall)")
+    a = t["aircraft_over_filterpy_import"]
+    print(f"`ins-gnss run` on the aircraft log (15 min, 200 Hz IMU, 5 Hz fixes) / `python -c "
+          f"\"import filterpy.kalman\"` (median of {a['pairs']} alternated pairs): wall "
+          f"{a['ratio_wall']:.2f}, CPU {a['ratio_cpu']:.2f} (target <= 2; {a['a_wall']:.2f} s / "
+          f"{a['b_wall']:.2f} s wall)")
 
 
 # ------------------------------------------------------------------------------ --instructions
