@@ -110,12 +110,32 @@ class NominalInterval:
             if self.previous_block is not None:
                 out[i:i + take] = self.previous_block
                 self.current = self.current + tuple(dt[i:i + take].tolist())
+                if i + take < n:
+                    self._whole_blocks(dt[i + take:], out[i + take:])
+                return out
             else:                                         # first block: median of those before
                 for k in range(i, i + take):
                     out[k] = float(np.median(self.current)) if self.current else math.nan
                     self.current = self.current + (float(dt[k]),)
             i += take
         return out
+
+    def _whole_blocks(self, dt, out):
+        """nominal() for samples that begin a block, the block before them complete (in
+        self.current): out[k] = the median of block k // BLOCK - 1 of the stream, the blocks'
+        medians in one np.median over rows (the same two middle values averaged as np.median
+        of each block: the same bits), and the state as the sample-by-sample roll-over leaves
+        it (the last block, complete or not, in self.current)."""
+        m = len(dt)
+        blocks = -(-m // BLOCK)                           # begun here, the last maybe partial
+        medians = np.empty(blocks)
+        medians[0] = float(np.median(self.current))
+        if blocks > 1:
+            medians[1:] = np.median(dt[:BLOCK * (blocks - 1)].reshape(blocks - 1, BLOCK), axis=1)
+        out[:] = np.repeat(medians, BLOCK)[:m]
+        self.previous_block = float(medians[-1])
+        self.block_start += BLOCK * blocks
+        self.current = tuple(dt[BLOCK * (blocks - 1):].tolist())
 
 
 @dataclass(frozen=True)

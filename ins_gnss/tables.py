@@ -484,6 +484,8 @@ def row_numbers(blocks) -> np.ndarray:
 # ---------------------------------------------------------------------------------- writing
 _FORMAT = re.compile(r"%\.(\d+)([feEg])|%d")
 _EXACT = 2.0 ** 52             # |x| 10^k below this: x 10^k has a fractional part to round
+_EXACT_POWERS = 22             # 10^k is a double exactly for k <= 22
+_POWERS_OF_TEN = np.array([float(10 ** k) for k in range(_EXACT_POWERS + 1)])  # = 10.0 ** k
 
 
 def rounded(x, fmt: str):
@@ -510,11 +512,15 @@ def rounded(x, fmt: str):
     ok = np.isfinite(ax) & (ax > 0)
     exponent = np.floor(np.log10(np.where(ok, ax, 1.0))).astype(np.int64)
     k = significant - 1 - exponent
-    scale = 10.0 ** np.abs(k)
+    far = np.abs(k)
+    scale = _POWERS_OF_TEN[np.minimum(far, _EXACT_POWERS)]   # |k| > 22: replaced below
     with np.errstate(over="ignore", invalid="ignore"):
-        r = np.where(k >= 0, np.rint(x * scale) / scale, np.rint(x / scale) * scale)
+        r = np.rint(x * scale) / scale                  # k >= 0: all the solution's values
+        below = np.flatnonzero(k < 0)
+        if below.size:
+            r[below] = np.rint(x[below] / scale[below]) * scale[below]
     r = np.where(ok & np.isfinite(r), r, x)
-    for i in np.flatnonzero(ok & (np.abs(k) > 22)):     # 10^k inexact: Python's exact printf
+    for i in np.flatnonzero(ok & (far > _EXACT_POWERS)):  # 10^k inexact: Python's exact printf
         r[i] = float(f"{x[i]:.{significant - 1}e}")
     return r
 
