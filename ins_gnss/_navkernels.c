@@ -299,16 +299,40 @@ static PyObject *mechanize(PyObject *self, PyObject *args)
 }
 
 /* ------------------------------------------------------------------ discretize */
-/* out = A @ B for n x n matrices, skipping A's zeros (F and its products are sparse) */
-static inline void matmul_sparse_left(const double *A, const double *B, double *out, int n)
+/* The nonzeros of a square matrix A (n x n), row by row (compressed sparse rows): row i's
+   column indices are cols[start[i]] .. cols[start[i + 1] - 1], ascending. Found without a
+   branch per element, whose pattern the processor cannot predict. cols holds n * n ints. */
+typedef struct {
+    int *start;                 /* n + 1 */
+    int *cols;                  /* up to n * n */
+} Rows;
+
+static inline void nonzeros(const double *A, int n, Rows rows)
+{
+    int count = 0;
+    for (int i = 0; i < n; i++) {
+        rows.start[i] = count;
+        const double *arow = A + i * n;
+        for (int k = 0; k < n; k++) {
+            rows.cols[count] = k;
+            count += arow[k] != 0.0;
+        }
+    }
+    rows.start[n] = count;
+}
+
+/* out = A @ B for n x n matrices over A's nonzeros (`rows`, from nonzeros(A)): F and its
+   products are sparse. Each output element sums over k in ascending order, as the dense
+   product does (a zero term adds nothing), so the two agree to the bit. */
+static inline void matmul_rows(const double *A, Rows rows, const double *B, double *out, int n)
 {
     memset(out, 0, (size_t)n * n * sizeof(double));
     for (int i = 0; i < n; i++) {
         double *row = out + i * n;
-        for (int k = 0; k < n; k++) {
-            double a = A[i * n + k];
-            if (a == 0.0)
-                continue;
+        const double *arow = A + i * n;
+        for (int c = rows.start[i]; c < rows.start[i + 1]; c++) {
+            const int k = rows.cols[c];
+            const double a = arow[k];
             const double *brow = B + k * n;
             for (int j = 0; j < n; j++)
                 row[j] += a * brow[j];
@@ -323,13 +347,29 @@ static inline void transpose(const double *A, double *out, int n)
             out[j * n + i] = A[i * n + j];
 }
 
-/* out = A X A^T (work: two n x n scratch matrices) */
-static inline void congruence(const double *A, const double *X, double *out, double *w1, double *w2, int n)
+/* out = A X A^T (work: two n x n scratch matrices; rows: A's nonzeros) */
+static inline void congruence(const double *A, Rows rows, const double *X, double *out,
+                              double *w1, double *w2, int n)
 {
-    matmul_sparse_left(A, X, w1, n);        /* A X */
+    matmul_rows(A, rows, X, w1, n);         /* A X */
     transpose(w1, w2, n);                   /* X^T A^T */
-    matmul_sparse_left(A, w2, w1, n);       /* A X^T A^T = (A X A^T)^T */
+    matmul_rows(A, rows, w2, w1, n);        /* A X^T A^T = (A X A^T)^T */
     transpose(w1, out, n);
+}
+
+/* The index memory of one Rows for n states (n + 1 + n * n ints), or NULL (MemoryError set) */
+static int *rows_memory(int n)
+{
+    int *memory = PyMem_Malloc(((size_t)n * n + (size_t)n + 1) * sizeof(int));
+    if (memory == NULL)
+        PyErr_NoMemory();
+    return memory;
+}
+
+static inline Rows rows_in(int *memory, int n)
+{
+    Rows rows = {memory, memory + n + 1};
+    return rows;
 }
 
 #define TAYLOR_STEP 0.125   /* s: error_model.TAYLOR_STEP */
@@ -349,7 +389,7 @@ static inline void congruence(const double *A, const double *X, double *out, dou
 #endif
 
 static ALWAYS_INLINE void discretize_one(const double *F, const double *G, const double *q, double T,
-                           int n, int p, double *Phi, double *Qd, double *work)
+                           int n, int p, double *Phi, double *Qd, double *work, Rows rows)
 {
     const int nn = n * n;
     double *Fh = work, *term = work + nn, *S = work + 2 * nn, *B = work + 3 * nn, *t1 = work + 4 * nn;
@@ -384,15 +424,16 @@ static ALWAYS_INLINE void discretize_one(const double *F, const double *G, const
     }
     for (int i = 0; i < n; i++)
         Phi[i * n + i] += 1.0;
+    nonzeros(Fh, n, rows);                  /* the left factor of the series' products */
     for (int k = 2; k <= TAYLOR_ORDER; k++) {
-        matmul_sparse_left(Fh, term, B, n);     /* (F h)^k / k! */
+        matmul_rows(Fh, rows, term, B, n);      /* (F h)^k / k! */
         for (int i = 0; i < nn; i++) {
             term[i] = B[i] / k;
             Phi[i] += term[i];
         }
     }
     for (int k = 1; k < TAYLOR_ORDER; k++) {
-        matmul_sparse_left(Fh, S, B, n);        /* S_(k+1) */
+        matmul_rows(Fh, rows, S, B, n);         /* S_(k+1) */
         for (int i = 0; i < n; i++)
             for (int j = 0; j < n; j++)
                 S[i * n + j] = (B[i * n + j] + B[j * n + i]) / (k + 1);
@@ -400,10 +441,11 @@ static ALWAYS_INLINE void discretize_one(const double *F, const double *G, const
             Qd[i] += S[i];
     }
     for (int d = 0; d < doublings; d++) {
-        congruence(Phi, Qd, t1, term, B, n);
+        nonzeros(Phi, n, rows);
+        congruence(Phi, rows, Qd, t1, term, B, n);
         for (int i = 0; i < nn; i++)
             Qd[i] += t1[i];
-        matmul_sparse_left(Phi, Phi, t1, n);
+        matmul_rows(Phi, rows, Phi, t1, n);
         memcpy(Phi, t1, (size_t)nn * sizeof(double));
     }
     for (int i = 0; i < n; i++)
@@ -417,18 +459,19 @@ static ALWAYS_INLINE void discretize_one(const double *F, const double *G, const
    P_out and Q_out. work: 12 n x n matrices. */
 static ALWAYS_INLINE void discretize_step(const double *F, const double *G, const double *q,
                                           double T, int n, int p, Py_ssize_t k, double *P_out,
-                                          double *Q_out, double *work)
+                                          double *Q_out, double *work, Rows rows)
 {
     const int nn = n * n;
     double *Phi = work + 10 * nn, *Qd = work + 11 * nn;
-    discretize_one(F, G, q, T, n, p, Phi, Qd, work);
+    discretize_one(F, G, q, T, n, p, Phi, Qd, work, rows);
     if (k == 0) {
         memcpy(P_out, Phi, (size_t)nn * sizeof(double));
         memcpy(Q_out, Qd, (size_t)nn * sizeof(double));
         return;
     }
-    matmul_sparse_left(Phi, P_out - nn, P_out, n);
-    congruence(Phi, Q_out - nn, Q_out, work, work + nn, n);
+    nonzeros(Phi, n, rows);
+    matmul_rows(Phi, rows, P_out - nn, P_out, n);
+    congruence(Phi, rows, Q_out - nn, Q_out, work, work + nn, n);
     for (int i = 0; i < nn; i++)
         Q_out[i] += Qd[i];
 }
@@ -460,27 +503,32 @@ static PyObject *discretize(PyObject *self, PyObject *args)
     const double *F = D(b[0]), *G = D(b[1]), *q = D(b[2]), *T = D(b[3]);
     double *Phi0 = D(b[4]), *Q0 = D(b[5]);
     double *work = PyMem_Malloc((size_t)(12 * nn) * sizeof(double));
-    if (work == NULL) {
+    int *index = rows_memory(n);
+    if (work == NULL || index == NULL) {
+        PyMem_Free(work);
+        PyMem_Free(index);
         release(b, 6);
-        return PyErr_NoMemory();
+        return work == NULL ? PyErr_NoMemory() : NULL;
     }
+    const Rows rows = rows_in(index, n);
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t k = 0; k < m; k++) {
         if (n == 15 && p == 12)         /* the 15-state filter: sizes known to the compiler */
             discretize_step(F + k * nn, G + k * n * p, q, T[k], 15, 12, k, Phi0 + k * nn,
-                            Q0 + k * nn, work);
+                            Q0 + k * nn, work, rows);
         else if (n == 15 && p == 15)    /* the same with G Q G^T diagonal (G = I, Navigator) */
             discretize_step(F + k * nn, G + k * n * p, q, T[k], 15, 15, k, Phi0 + k * nn,
-                            Q0 + k * nn, work);
+                            Q0 + k * nn, work, rows);
         else if (n == 18 && p == 18)    /* with the correlated GNSS error states (the default) */
             discretize_step(F + k * nn, G + k * n * p, q, T[k], 18, 18, k, Phi0 + k * nn,
-                            Q0 + k * nn, work);
+                            Q0 + k * nn, work, rows);
         else
             discretize_step(F + k * nn, G + k * n * p, q, T[k], n, p, k, Phi0 + k * nn,
-                            Q0 + k * nn, work);
+                            Q0 + k * nn, work, rows);
     }
     Py_END_ALLOW_THREADS
     PyMem_Free(work);
+    PyMem_Free(index);
     release(b, 6);
     Py_RETURN_NONE;
 }
@@ -514,10 +562,14 @@ static PyObject *interval(PyObject *self, PyObject *args)
     const double *F0 = D(b[0]), *dv_t = D(b[1]), *C_dt = D(b[2]), *q = D(b[3]);
     double *Phi = D(b[4]), *Q = D(b[5]);
     double *work = PyMem_Malloc((size_t)(14 * nn) * sizeof(double));
-    if (work == NULL) {
+    int *index = rows_memory(n);
+    if (work == NULL || index == NULL) {
+        PyMem_Free(work);
+        PyMem_Free(index);
         release(b, 6);
-        return PyErr_NoMemory();
+        return work == NULL ? PyErr_NoMemory() : NULL;
     }
+    const Rows rows = rows_in(index, n);
     double *F = work + 12 * nn, *G = work + 13 * nn;
     Py_BEGIN_ALLOW_THREADS
     const double inv_T = 1.0 / T;
@@ -544,13 +596,14 @@ static PyObject *interval(PyObject *self, PyObject *args)
     for (int i = 0; i < n; i++)
         G[i * n + i] = 1.0;
     if (n == 15)
-        discretize_step(F, G, q, T, 15, 15, 0, Phi, Q, work);
+        discretize_step(F, G, q, T, 15, 15, 0, Phi, Q, work, rows);
     else if (n == 18)
-        discretize_step(F, G, q, T, 18, 18, 0, Phi, Q, work);
+        discretize_step(F, G, q, T, 18, 18, 0, Phi, Q, work, rows);
     else
-        discretize_step(F, G, q, T, n, n, 0, Phi, Q, work);
+        discretize_step(F, G, q, T, n, n, 0, Phi, Q, work, rows);
     Py_END_ALLOW_THREADS
     PyMem_Free(work);
+    PyMem_Free(index);
     release(b, 6);
     Py_RETURN_NONE;
 }
