@@ -798,6 +798,47 @@ static PyObject *gnss_innovation(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
+/* ------------------------------------------------------------------ BLAS and LAPACK */
+/* BLAS dgemm and LAPACK dgesv as scipy exports them (scipy.linalg.cython_blas and
+   cython_lapack, the libraries numpy's products and scipy.linalg.lapack.dgesv reach): the
+   routines the Python twin's H.dot(P).dot(H.T) and filter.solve call, so that the two agree
+   to the bit. Loaded at the first call (scipy is imported by filterpy already). */
+typedef void (*dgemm_fn)(char *, char *, int *, int *, int *, double *, double *, int *,
+                         double *, int *, double *, double *, int *);
+typedef void (*dgesv_fn)(int *, int *, double *, int *, int *, double *, int *, int *);
+static dgemm_fn blas_dgemm = NULL;
+static dgesv_fn lapack_dgesv = NULL;
+
+static void *scipy_routine(const char *module_name, const char *routine)
+{
+    void *pointer = NULL;
+    PyObject *module = PyImport_ImportModule(module_name);
+    if (module == NULL)
+        return NULL;
+    PyObject *capi = PyObject_GetAttrString(module, "__pyx_capi__");
+    Py_DECREF(module);
+    if (capi == NULL)
+        return NULL;
+    PyObject *capsule = PyDict_GetItemString(capi, routine);     /* borrowed */
+    if (capsule == NULL)
+        PyErr_Format(PyExc_ImportError, "%s has no %s", module_name, routine);
+    else
+        pointer = PyCapsule_GetPointer(capsule, PyCapsule_GetName(capsule));
+    Py_DECREF(capi);
+    return pointer;
+}
+
+static int load_linear_algebra(void)
+{
+    if (blas_dgemm != NULL && lapack_dgesv != NULL)
+        return 0;
+    blas_dgemm = (dgemm_fn)scipy_routine("scipy.linalg.cython_blas", "dgemm");
+    if (blas_dgemm == NULL)
+        return -1;
+    lapack_dgesv = (dgesv_fn)scipy_routine("scipy.linalg.cython_lapack", "dgesv");
+    return lapack_dgesv == NULL ? -1 : 0;
+}
+
 /* ------------------------------------------------------------------ the update's epilogue */
 /* all_finite(a, b, ...): whether every value of every float64 buffer is finite (what
    all(np.isfinite(x).all() for x in arrays) says, in one call: the check after every update). */
@@ -854,29 +895,34 @@ static PyObject *symmetrize(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
-/* correction(dx, v, r, b_a, b_g, R, out): the closed-loop correction's rotation and sums
-   (strapdown.NavState.corrected): R = exp([dpsi x]) by frames.rotation_matrix's Rodrigues
-   (a = sin|dpsi| / |dpsi|, b = (1 - cos|dpsi|) / |dpsi|^2; a = 1, b = 1/2 below |dpsi|^2 =
-   1e-16), dpsi = dx[0:3]; out = (v + dx[3:6], r + dx[6:9], b_a + dx[9:12], b_g + dx[12:15]).
+/* correction(dx, v, r, b_a, b_g, C_b_t, C_out, out): the closed-loop correction's rotation
+   and sums (strapdown.NavState.corrected): R = exp([dpsi x]) by frames.rotation_matrix's
+   Rodrigues (a = sin|dpsi| / |dpsi|, b = (1 - cos|dpsi|) / |dpsi|^2; a = 1, b = 1/2 below
+   |dpsi|^2 = 1e-16), dpsi = dx[0:3]; C_out = R C_b_t (Eq. 25) by BLAS dgemm, the product
+   ndarray.dot computes; out = (v + dx[3:6], r + dx[6:9], b_a + dx[9:12], b_g + dx[12:15]).
    dx has at least 15 values. */
 static PyObject *correction(PyObject *self, PyObject *args)
 {
     (void)self;
-    PyObject *o[7];
-    Buf b[7];
-    if (!PyArg_ParseTuple(args, "OOOOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6]))
+    PyObject *o[8];
+    Buf b[8];
+    if (!PyArg_ParseTuple(args, "OOOOOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6],
+                          &o[7]))
         return NULL;
-    const Spec specs[7] = {{"dx", -1, 0}, {"v", 3, 0}, {"r", 3, 0}, {"b_a", 3, 0},
-                           {"b_g", 3, 0}, {"R", 9, 0}, {"out", 12, 0}};
-    if (get_buffers(o, b, 7, 0x60u, specs) < 0)
+    if (load_linear_algebra() < 0)
+        return NULL;
+    const Spec specs[8] = {{"dx", -1, 0}, {"v", 3, 0}, {"r", 3, 0}, {"b_a", 3, 0},
+                           {"b_g", 3, 0}, {"C_b_t", 9, 0}, {"C_out", 9, 0}, {"out", 12, 0}};
+    if (get_buffers(o, b, 8, 0xC0u, specs) < 0)
         return NULL;
     if (b[0].view.len / (Py_ssize_t)sizeof(double) < 15) {
         PyErr_SetString(PyExc_ValueError, "correction: dx must have at least 15 values");
-        release(b, 7);
+        release(b, 8);
         return NULL;
     }
     const double *dx = D(b[0]);
-    double *R = D(b[5]), *out = D(b[6]);
+    double *C = D(b[5]), *C_out = D(b[6]), *out = D(b[7]);
+    double R[9];
     double x = dx[0], y = dx[1], z = dx[2];
     double angle2 = x * x + y * y + z * z, a, c;
     if (angle2 < 1e-16) {
@@ -896,57 +942,25 @@ static PyObject *correction(PyObject *self, PyObject *args)
     R[6] = -a * y + c * x * z;
     R[7] = a * x + c * y * z;
     R[8] = 1.0 + c * (z * z - angle2);
+    {                                   /* row-major R C as column-major (R C)^T = C^T R^T */
+        char N = 'N';
+        int three = 3;
+        double one = 1.0, zero = 0.0;
+        double product[9];              /* (C_out may be C_b_t itself) */
+        blas_dgemm(&N, &N, &three, &three, &three, &one, C, &three, R, &three, &zero, product,
+                   &three);
+        memcpy(C_out, product, sizeof product);
+    }
     for (int k = 0; k < 4; k++) {
         const double *base = D(b[1 + k]);
         for (int i = 0; i < 3; i++)
             out[3 * k + i] = base[i] + dx[3 + 3 * k + i];
     }
-    release(b, 7);
+    release(b, 8);
     Py_RETURN_NONE;
 }
 
-
 /* ------------------------------------------------------------------ the gate's statistic */
-/* BLAS dgemm and LAPACK dgesv as scipy exports them (scipy.linalg.cython_blas and
-   cython_lapack, the libraries numpy's products and scipy.linalg.lapack.dgesv reach): the
-   routines the Python twin's H.dot(P).dot(H.T) and filter.solve call, so that the two agree
-   to the bit. Loaded at the first call (scipy is imported by filterpy already). */
-typedef void (*dgemm_fn)(char *, char *, int *, int *, int *, double *, double *, int *,
-                         double *, int *, double *, double *, int *);
-typedef void (*dgesv_fn)(int *, int *, double *, int *, int *, double *, int *, int *);
-static dgemm_fn blas_dgemm = NULL;
-static dgesv_fn lapack_dgesv = NULL;
-
-static void *scipy_routine(const char *module_name, const char *routine)
-{
-    void *pointer = NULL;
-    PyObject *module = PyImport_ImportModule(module_name);
-    if (module == NULL)
-        return NULL;
-    PyObject *capi = PyObject_GetAttrString(module, "__pyx_capi__");
-    Py_DECREF(module);
-    if (capi == NULL)
-        return NULL;
-    PyObject *capsule = PyDict_GetItemString(capi, routine);     /* borrowed */
-    if (capsule == NULL)
-        PyErr_Format(PyExc_ImportError, "%s has no %s", module_name, routine);
-    else
-        pointer = PyCapsule_GetPointer(capsule, PyCapsule_GetName(capsule));
-    Py_DECREF(capi);
-    return pointer;
-}
-
-static int load_linear_algebra(void)
-{
-    if (blas_dgemm != NULL && lapack_dgesv != NULL)
-        return 0;
-    blas_dgemm = (dgemm_fn)scipy_routine("scipy.linalg.cython_blas", "dgemm");
-    if (blas_dgemm == NULL)
-        return -1;
-    lapack_dgesv = (dgesv_fn)scipy_routine("scipy.linalg.cython_lapack", "dgesv");
-    return lapack_dgesv == NULL ? -1 : 0;
-}
-
 #define MAX_GATE_ROWS 64
 
 /* x^T A^-1 x by dgesv on copies (A row-major (m, m), taken column-major as the Python twin's
@@ -1078,6 +1092,7 @@ static PyObject *gate_statistics(PyObject *self, PyObject *args)
     return PyLong_FromLong(status);
 }
 
+
 /* ------------------------------------------------------------------ module */
 static PyMethodDef methods[] = {
     {"mechanize", mechanize, METH_VARARGS,
@@ -1099,8 +1114,8 @@ static PyMethodDef methods[] = {
     {"symmetrize", symmetrize, METH_VARARGS,
      "symmetrize(n, P): P <- (P + P^T) / 2 in place, P (n, n)"},
     {"correction", correction, METH_VARARGS,
-     "correction(dx, v, r, b_a, b_g, R, out): the closed-loop correction's rotation "
-     "exp([dx[0:3] x]) into R and the corrected v, r, b_a, b_g into out (12)"},
+     "correction(dx, v, r, b_a, b_g, C_b_t, C_out, out): the closed-loop correction "
+     "exp([dx[0:3] x]) C_b_t into C_out and the corrected v, r, b_a, b_g into out (12)"},
     {"gate_statistics", gate_statistics, METH_VARARGS,
      "gate_statistics(P, H, nis, dz_1, R_1, scale_1, S_1, ...): S and the NIS (with the "
      "measurement's R and with the scaled one) of each measurement of an epoch; 0 or the "

@@ -16,9 +16,9 @@ statement (the test oracle of the extension: tests/unit/test_navkernels.py compa
                                           innovation and H (measurements/gnss.py)
     all_finite(a, b, ...)                 whether every value of the arrays is finite
     symmetrize(n, P)                      P <- (P + P^T) / 2 in place
-    correction(dx, v, r, b_a, b_g, R, out)
-                                          the closed-loop correction's rotation exp([dpsi x])
-                                          and corrected v, r, b_a, b_g (NavState.corrected)
+    correction(dx, v, r, b_a, b_g, C_b_t, C_out, out)
+                                          the closed-loop correction exp([dpsi x]) C_b_t and
+                                          corrected v, r, b_a, b_g (NavState.corrected)
     gate_statistics(P, H, nis, dz_1, R_1, scale_1, S_1, ...)
                                           an epoch's S = H P H^T + R and NIS per measurement
                                           (the gate's statistic, update_step.py), through the
@@ -308,9 +308,10 @@ def _symmetrize_python(n, P):
     P *= 0.5
 
 
-def _correction_python(dx, v, r, b_a, b_g, R, out):
+def _correction_python(dx, v, r, b_a, b_g, C_b_t, C_out, out):
     """The closed-loop correction's rotation and sums (strapdown.NavState.corrected):
-    R (9,) = exp([dpsi x]) of dpsi = dx[0:3] by frames.rotation_matrix's Rodrigues,
+    C_out (3, 3) = exp([dpsi x]) C_b_t with exp([dpsi x]) of dpsi = dx[0:3] by
+    frames.rotation_matrix's Rodrigues and the product by ndarray.dot (BLAS dgemm),
     out (12,) = (v + dx[3:6], r + dx[6:9], b_a + dx[9:12], b_g + dx[12:15])."""
     dx = np.asarray(dx, float).reshape(-1)
     if dx.size < 15:
@@ -322,9 +323,10 @@ def _correction_python(dx, v, r, b_a, b_g, R, out):
     else:
         angle = math.sqrt(angle2)
         a, b = math.sin(angle) / angle, (1.0 - math.cos(angle)) / angle2
-    R.reshape(9)[:] = (1.0 + b * (x * x - angle2), -a * z + b * x * y, a * y + b * x * z,
-                       a * z + b * x * y, 1.0 + b * (y * y - angle2), -a * x + b * y * z,
-                       -a * y + b * x * z, a * x + b * y * z, 1.0 + b * (z * z - angle2))
+    R = np.array([[1.0 + b * (x * x - angle2), -a * z + b * x * y, a * y + b * x * z],
+                  [a * z + b * x * y, 1.0 + b * (y * y - angle2), -a * x + b * y * z],
+                  [-a * y + b * x * z, a * x + b * y * z, 1.0 + b * (z * z - angle2)]])
+    C_out.reshape(3, 3)[:] = R.dot(np.asarray(C_b_t, float).reshape(3, 3))
     out = out.reshape(12)
     for k, base in enumerate((v, r, b_a, b_g)):
         out[3 * k:3 * k + 3] = np.asarray(base, float).reshape(3) + dx[3 + 3 * k:6 + 3 * k]

@@ -434,12 +434,14 @@ def test_epilogue_kernels_match_python(rng):
         for scale in (1.0, 1e-3, 1e-9):                 # 1e-9: below the series threshold
             dx = rng.normal(size=18) * scale
             v, r, b_a, b_g = (rng.normal(size=3) for _ in range(4))
+            C_b_t = random_rotation(rng)
             out = [(np.full((3, 3), np.nan), np.full(12, np.nan)) for _ in range(2)]
-            KERNELS.correction(dx, v, r, b_a, b_g, *out[0])
-            kernels.PYTHON["correction"](dx, v, r, b_a, b_g, *out[1])
+            KERNELS.correction(dx, v, r, b_a, b_g, C_b_t, *out[0])
+            kernels.PYTHON["correction"](dx, v, r, b_a, b_g, C_b_t, *out[1])
             np.testing.assert_array_equal(out[0][0], out[1][0])
             np.testing.assert_array_equal(out[0][1], out[1][1])
-            np.testing.assert_array_equal(out[0][0], frames.rotation_matrix(dx[0:3]))
+            np.testing.assert_array_equal(out[0][0],
+                                          frames.rotation_matrix(dx[0:3]).dot(C_b_t))
             np.testing.assert_array_equal(
                 out[0][1], np.concatenate((v + dx[3:6], r + dx[6:9], b_a + dx[9:12],
                                            b_g + dx[12:15])))
@@ -459,16 +461,19 @@ def test_epilogue_kernels_refuse_wrong_buffers(rng):
     readonly.flags.writeable = False
     with pytest.raises((ValueError, BufferError)):
         KERNELS.symmetrize(3, readonly)
-    args = [rng.normal(size=15)] + [rng.normal(size=3) for _ in range(4)] + [np.empty(9),
-                                                                             np.empty(12)]
+    args = [rng.normal(size=15)] + [rng.normal(size=3) for _ in range(4)] + [
+        np.eye(3), np.empty(9), np.empty(12)]
     KERNELS.correction(*args)
-    for k, wrong in ((0, np.empty(14)), (1, np.empty(4)), (5, np.empty(8)), (6, np.empty(13))):
+    for k, wrong in ((0, np.empty(14)), (1, np.empty(4)), (5, np.empty(8)), (6, np.empty(8)),
+                     (7, np.empty(13))):
         bad = list(args)
         bad[k] = wrong
         with pytest.raises(ValueError):
             KERNELS.correction(*bad)
     with pytest.raises((ValueError, BufferError)):
-        KERNELS.correction(*args[:6], readonly)        # out read-only (and of 9 values)
+        KERNELS.correction(*args[:6], readonly, args[7])   # C_out read-only
+    with pytest.raises((ValueError, BufferError)):
+        KERNELS.correction(*args[:5], np.eye(3).T[:, ::-1], *args[6:])   # not C-contiguous
 
 
 def _gate_inputs(rng, n, sizes, nan_rate=0.05):
