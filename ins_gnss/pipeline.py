@@ -32,6 +32,7 @@ from .run_records import (GNSS_KINDS, FixRecord, FixTable, RunSummary,  # noqa: 
                           update_records, write_events)
 from .sensor_aiding import SensorAiding
 from .smoother import EpochStore, smooth
+from .stack_room import with_stack_room
 
 BLOCK_SAMPLES = 20000          # IMU samples fed (and solution rows written) per block
 PLAUSIBILITY_SAMPLES = 1 << 18  # IMU samples the pre-run plausibility checks read (22 min at 200 Hz)
@@ -164,7 +165,16 @@ def navigate(config: Config, imu, gnss: datafiles.GnssData, sink=None,
     its extra states go to the Navigator, its measurements are pushed before each block).
 
     [imu] time_offset is added to the IMU's time stamps here (with_time_offset), so every run
-    of a file (ins-gnss run, batch, the scripts) shifts them once."""
+    of a file (ins-gnss run, batch, the scripts) shifts them once.
+
+    The run's frames start a data-stack chunk of their own (stack_room.with_stack_room)."""
+    return with_stack_room(_navigate, config, imu, gnss, sink, output_interval, progress,
+                           epoch_log, odometer, heading, barometer, magnetometer)
+
+
+def _navigate(config, imu, gnss, sink, output_interval, progress, epoch_log, odometer,
+              heading, barometer, magnetometer) -> RunSummary:
+    """navigate()'s work."""
     imu = with_time_offset(imu, config.imu.time_offset)
     start = start_from(config, imu, gnss)
     head, _ = imu.head(2)

@@ -6,6 +6,7 @@ import math
 import sys
 
 from ..errors import InputError
+from ..stack_room import with_stack_room
 
 RUN_DESCRIPTION = """\
 Navigate: fuse IMU_CSV and GNSS_CSV into SOLUTION_CSV (and SOLUTION.gnss.csv beside it: one row
@@ -93,7 +94,13 @@ def add_subcommand(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
-    """Run `ins-gnss run` from parsed arguments; bad input raises InputError."""
+    """Run `ins-gnss run` from parsed arguments; bad input raises InputError. The package's
+    import and the run happen in a data-stack chunk of their own (stack_room.py: ~0.3 s less
+    CPU for the import on CPython 3.11)."""
+    return with_stack_room(_run, args)
+
+
+def _run(args) -> int:
     from ..pipeline import run_files
     from ..progress import Bar
 
