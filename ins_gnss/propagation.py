@@ -316,9 +316,8 @@ class Propagation:
         op = self._engine.open
         if op.T <= 0.0:
             return
-        one = lambda v: v[None]
-        self._propagate(np.array([self._engine.nominal.time]), np.array([op.T]), one(op.dv_t),
-                        one(op.C_dt), one(op.f_dt), one(op.w_dt), self._engine.nominal,
+        self._propagate(np.array([self._engine.nominal.time]), np.array([op.T]), op.dv_t[None],
+                        op.C_dt[None], op.f_dt[None], op.w_dt[None], self._engine.nominal,
                         self._open_vibration(op))
         self._engine.open = OpenInterval(self._engine.nominal.time)
 

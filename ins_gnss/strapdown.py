@@ -170,7 +170,7 @@ class Strapdown:
             self._gravity = gravity
         grav = self._gravity_packed
         C_b_t = np.empty((n, 3, 3))
-        v, r, dv_t, omega, f = (np.empty((n, 3)) for _ in range(5))
+        v, r, dv_t, omega, f = np.empty((5, n, 3))     # (one allocation, five contiguous rows)
         kernels.mechanize(time, np.ascontiguousarray(dtheta_b, dtype=float),
                           np.ascontiguousarray(dv_b, dtype=float), packed, history, grav,
                           C_b_t, v, r, dv_t, omega, f)

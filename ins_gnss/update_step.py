@@ -129,11 +129,13 @@ class UpdateStep:
         layout = self.layout
         ctx = ImuContext(t, state.C_b_t, self._engine.rates[0], self._engine.rates[1],
                          self.strapdown.omega_ie_t, self.frame, layout)
-        parts = []
+        parts, n = [], layout.n
         for m in measurements:
             dz, H, R = m.innovation(state, ctx)
-            parts.append((m, np.asarray(dz, float).ravel(), padded(H, layout.n),
-                          np.asarray(R, float)))
+            if type(H) is not np.ndarray or H.ndim != 2 or H.shape[1] != n \
+                    or H.dtype != np.float64:
+                H = padded(H, n)                  # (the GNSS fixes' H is (m, n) already)
+            parts.append((m, np.asarray(dz, float).ravel(), H, np.asarray(R, float)))
         H_all = parts[0][2] if len(parts) == 1 else np.concatenate([p[2] for p in parts])
         P = self._engine.filter.P
         gate = self._engine.gate
