@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from . import frames, datafiles, plausibility, sensor_files, tables
+from . import frames, datafiles, plausibility, tables
 from . import outputs as out_files
 from .adaptive import tuning_note
 from .aiding import VehicleAiding, check_odometer, no_overlap, stop_periods
@@ -30,8 +30,6 @@ from .outages import UnaidedTail
 from .run_records import (GNSS_KINDS, FixRecord, FixTable, RunSummary,  # noqa: F401 (API)
                           gnss_fix_records, gnss_quality, noise_scales_text, quality_path,
                           update_records, write_events)
-from .sensor_aiding import SensorAiding
-from .smoother import EpochStore, smooth
 from .stack_room import with_stack_room
 
 BLOCK_SAMPLES = 20000          # IMU samples fed (and solution rows written) per block
@@ -195,6 +193,7 @@ def _navigate(config, imu, gnss, sink, output_interval, progress, epoch_log, odo
         aiding = VehicleAiding(config, periods, odometer, start.initial.time)
     sensors = None
     if heading is not None or barometer is not None or magnetometer is not None:
+        from .sensor_aiding import SensorAiding      # only with those sensors (import time)
         initial = start.initial
         sensors = SensorAiding(config, initial.time, heading=heading, barometer=barometer,
                                magnetometer=magnetometer, gnss=gnss,
@@ -261,6 +260,7 @@ def smooth_navigate(config: Config, imu, gnss: datafiles.GnssData, sink, forward
     The epoch log lives in a temporary directory (under store_dir, default the system's
     temporary folder) removed however the run ends. summary.epochs counts the smoothed rows;
     summary.smoothing holds the timings (s) and the store's size (MB)."""
+    from .smoother import EpochStore, smooth         # only for a smoothed run (import time)
     with EpochStore(store_dir) as store:
         started = time.perf_counter()
         summary = navigate(config, imu, gnss, forward_sink, output_interval, progress,
@@ -384,6 +384,8 @@ def run_files(imu_csv, gnss_csv, config_toml, solution_csv, log=sys.stderr,
         raise InputError(f"{config_toml or 'the default configuration'}: [magnetometer] date "
                          "(YYYY-MM-DD, the World Magnetic Model's epoch) is needed with "
                          "--magnetometer")
+    if heading_csv is not None or barometer_csv is not None or magnetometer_csv is not None:
+        from . import sensor_files                   # only with those files (import time)
     sensor_data = {"heading": (None if heading_csv is None
                                else sensor_files.read_heading(heading_csv)),
                    "barometer": (None if barometer_csv is None

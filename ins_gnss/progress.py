@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import sys
 
-from tqdm import tqdm
-
 
 class Bar:
     """A tqdm bar or, when disabled, nothing: `bar.total = n` sets the total, `bar(n)` adds n
@@ -29,6 +27,7 @@ class Bar:
 
     def _get(self):
         if self._bar is None and self.enabled and not self._closed:
+            from tqdm import tqdm                  # only for a bar drawn (import time)
             self._bar = tqdm(total=self._total, **self._options)
         return self._bar
 

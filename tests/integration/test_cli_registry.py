@@ -103,3 +103,7 @@ def test_run_imports_no_other_subcommand_and_no_extra(tmp_path):
     loaded_cli = {m for m in modules if m.startswith("ins_gnss.cli.")}
     assert loaded_cli == {"ins_gnss.cli.run"}
     assert not [m for m in modules if m.split(".")[0] in EXTRA_LIBRARIES]
+    # what only other options need stays unimported: the sensors' files and aiding (--heading,
+    # --barometer, --magnetometer), the smoother (--smooth), tqdm (a bar only on a terminal)
+    assert not {"ins_gnss.sensor_files", "ins_gnss.sensor_aiding", "ins_gnss.smoother",
+                "tqdm"} & set(modules)
