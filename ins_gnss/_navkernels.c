@@ -15,7 +15,8 @@
  *   all_finite(...), symmetrize(...), correction(...)  the update's epilogue: the finite check,
  *                     P's symmetrization and the closed-loop correction's rotation and sums;
  *   gate_statistics(...)  an epoch's S = H P H^T + R and NIS per measurement (the gate's
- *                     statistic), through the BLAS and LAPACK routines numpy and scipy call.
+ *                     statistic), through the BLAS and LAPACK routines numpy and scipy call;
+ *   learn_scale(...)  one measurement's lesson for the online noise scales (adaptive.py).
  *
  * Arrays arrive through the buffer protocol and the outputs are written into buffers the
  * caller allocated, so no numpy headers are needed. Every buffer must be C-contiguous float64
@@ -1093,6 +1094,193 @@ static PyObject *gate_statistics(PyObject *self, PyObject *args)
 }
 
 
+
+/* ------------------------------------------------------------------ the noise scales */
+/* adaptive.py's constants (the module's LEARN_CONSTANTS, which a test holds to adaptive's) */
+#define LS_CLIP 3.0
+#define LS_LEVEL_CLIP 1.5
+#define LS_RATE 0.1
+#define LS_RHO_RATE 0.02
+#define LS_MIN_PAIRS 20
+#define LS_SHIFT_GAIN 0.3
+#define LS_DEADBAND 0.5
+#define LS_GAIN 0.05
+#define LS_RHO 0.15
+#define LS_W_CLIP 3.0
+#define LS_SCALE_MIN 1e-2
+#define LS_SCALE_MAX 1e4
+#define LS_MAX_PAIR_GAP 5.0
+#define LS_MAX_DOF 64
+
+static inline double ls_clip(double x, double limit)      /* min(limit, max(-limit, x)) */
+{
+    return x >= limit ? limit : (x < -limit ? -limit : x);
+}
+
+static inline double ls_bounded(double x)           /* min(SCALE_MAX, max(SCALE_MIN, x)) */
+{
+    double y = x > LS_SCALE_MIN ? x : LS_SCALE_MIN;
+    return y < LS_SCALE_MAX ? y : LS_SCALE_MAX;
+}
+
+/* KindScale's attribute names, interned once (PyObject_GetAttrString makes a string a call) */
+enum {LS_LEVEL, LS_RHO_NAME, LS_LAST_TIME, LS_BETA, LS_COUNT, LS_PAIRS, LS_REJECTED, LS_LAST_W,
+      LS_NAMES};
+static PyObject *ls_names[LS_NAMES];
+
+static int intern_names(void)
+{
+    static const char *names[LS_NAMES] = {"level", "rho", "last_time", "beta", "count",
+                                          "pairs", "rejected", "last_w"};
+    for (int i = 0; i < LS_NAMES; i++)
+        if (ls_names[i] == NULL && (ls_names[i] = PyUnicode_InternFromString(names[i])) == NULL)
+            return -1;
+    return 0;
+}
+
+static int get_double_attr(PyObject *o, int name, double *out)
+{
+    PyObject *v = PyObject_GetAttr(o, ls_names[name]);
+    if (v == NULL)
+        return -1;
+    *out = PyFloat_AsDouble(v);
+    Py_DECREF(v);
+    return (*out == -1.0 && PyErr_Occurred()) ? -1 : 0;
+}
+
+static int get_long_attr(PyObject *o, int name, long *out)
+{
+    PyObject *v = PyObject_GetAttr(o, ls_names[name]);
+    if (v == NULL)
+        return -1;
+    *out = PyLong_AsLong(v);
+    Py_DECREF(v);
+    return (*out == -1 && PyErr_Occurred()) ? -1 : 0;
+}
+
+static int set_double_attr(PyObject *o, int name, double value)
+{
+    PyObject *v = PyFloat_FromDouble(value);
+    if (v == NULL)
+        return -1;
+    int status = PyObject_SetAttr(o, ls_names[name], v);
+    Py_DECREF(v);
+    return status;
+}
+
+static int set_long_attr(PyObject *o, int name, long value)
+{
+    PyObject *v = PyLong_FromLong(value);
+    if (v == NULL)
+        return -1;
+    int status = PyObject_SetAttr(o, ls_names[name], v);
+    Py_DECREF(v);
+    return status;
+}
+
+/* learn_scale(s, dz, S, nis, accepted, time, informs_process_noise, expected, alpha): one
+   measurement's lesson for the online noise scales (adaptive.NoiseScales.learn, whose Python
+   twin adaptive._learn_scale is this statement for statement): s is the kind's KindScale
+   (beta, level, rho, last_w, last_time, count, pairs, rejected read and written), dz (d,) the
+   innovation, S (d, d) its covariance, nis its NIS (finite), expected E[log chi2(d)], alpha
+   Q's scale; returns the new alpha. */
+static PyObject *learn_scale(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *s, *o[2];
+    Buf b[2];
+    double nis, time, expected, alpha;
+    int accepted, informs;
+    if (!PyArg_ParseTuple(args, "OOOdpdpdd", &s, &o[0], &o[1], &nis, &accepted, &time,
+                          &informs, &expected, &alpha))
+        return NULL;
+    const Spec specs[2] = {{"dz", -1, 0}, {"S", -1, 0}};
+    if (get_buffers(o, b, 2, 0x0u, specs) < 0)
+        return NULL;
+    Py_ssize_t dof = b[0].view.len / (Py_ssize_t)sizeof(double);
+    if (dof < 1 || dof > LS_MAX_DOF || b[1].view.len != (Py_ssize_t)(dof * dof * sizeof(double))) {
+        PyErr_Format(PyExc_ValueError, "learn_scale: dz must have 1 to %d values and S be "
+                     "(d, d)", LS_MAX_DOF);
+        release(b, 2);
+        return NULL;
+    }
+    double w[LS_MAX_DOF];
+    const double *dz = D(b[0]), *S = D(b[1]);
+    for (Py_ssize_t i = 0; i < dof; i++) {
+        double v = S[i * dof + i];
+        w[i] = v > 0.0 ? ls_clip(dz[i] / sqrt(v), LS_W_CLIP) : 0.0;
+    }
+    release(b, 2);
+    double level, rho, last_time, beta;
+    long count, pairs, rejected;
+    if (get_double_attr(s, LS_LEVEL, &level) < 0 || get_double_attr(s, LS_RHO_NAME, &rho) < 0
+        || get_double_attr(s, LS_LAST_TIME, &last_time) < 0
+        || get_double_attr(s, LS_BETA, &beta) < 0 || get_long_attr(s, LS_COUNT, &count) < 0
+        || get_long_attr(s, LS_PAIRS, &pairs) < 0 || get_long_attr(s, LS_REJECTED, &rejected) < 0)
+        return NULL;
+    double ell = log(nis >= 1e-12 ? nis : 1e-12) - expected;
+    ell = ls_clip(ell, LS_CLIP);
+    level += LS_RATE * (ls_clip(ell, LS_LEVEL_CLIP) - level);
+    count += 1;
+    if (accepted) {
+        PyObject *last = PyObject_GetAttr(s, ls_names[LS_LAST_W]);
+        if (last == NULL)
+            return NULL;
+        if (last != Py_None && PyList_Check(last) && PyList_GET_SIZE(last) == dof
+            && time - last_time <= LS_MAX_PAIR_GAP) {
+            double lag = 0.0;
+            for (Py_ssize_t i = 0; i < dof; i++) {
+                double a = PyFloat_AsDouble(PyList_GET_ITEM(last, i));
+                if (a == -1.0 && PyErr_Occurred()) {
+                    Py_DECREF(last);
+                    return NULL;
+                }
+                lag += w[i] * a;
+            }
+            rho += LS_RHO_RATE * (lag / (double)dof - rho);
+            pairs += 1;
+        }
+        Py_DECREF(last);
+        PyObject *list = PyList_New(dof);
+        if (list == NULL)
+            return NULL;
+        for (Py_ssize_t i = 0; i < dof; i++) {
+            PyObject *v = PyFloat_FromDouble(w[i]);
+            if (v == NULL) {
+                Py_DECREF(list);
+                return NULL;
+            }
+            PyList_SET_ITEM(list, i, v);
+        }
+        int status = PyObject_SetAttr(s, ls_names[LS_LAST_W], list);
+        Py_DECREF(list);
+        if (status < 0 || set_double_attr(s, LS_LAST_TIME, time) < 0)
+            return NULL;
+    } else {
+        if (PyObject_SetAttr(s, ls_names[LS_LAST_W], Py_None) < 0)
+            return NULL;
+        rejected += 1;
+    }
+    int white_known = pairs >= LS_MIN_PAIRS;
+    if (fabs(level) > LS_DEADBAND) {
+        double step = LS_GAIN * ell;
+        int gain_wrong = informs && white_known && (level > 0.0 ? rho > LS_RHO : rho < -LS_RHO);
+        if (gain_wrong)
+            alpha = ls_bounded(alpha * exp(step));
+        else
+            beta = ls_bounded(beta * exp(step));
+    } else if (informs && white_known && fabs(rho) > LS_RHO) {
+        double shift = exp(LS_SHIFT_GAIN * (rho - copysign(LS_RHO, rho)));
+        alpha = ls_bounded(alpha * shift);
+        beta = ls_bounded(beta / shift);
+    }
+    if (set_double_attr(s, LS_LEVEL, level) < 0 || set_double_attr(s, LS_RHO_NAME, rho) < 0
+        || set_double_attr(s, LS_BETA, beta) < 0 || set_long_attr(s, LS_COUNT, count) < 0
+        || set_long_attr(s, LS_PAIRS, pairs) < 0 || set_long_attr(s, LS_REJECTED, rejected) < 0)
+        return NULL;
+    return PyFloat_FromDouble(alpha);
+}
+
 /* ------------------------------------------------------------------ module */
 static PyMethodDef methods[] = {
     {"mechanize", mechanize, METH_VARARGS,
@@ -1120,6 +1308,10 @@ static PyMethodDef methods[] = {
      "gate_statistics(P, H, nis, dz_1, R_1, scale_1, S_1, ...): S and the NIS (with the "
      "measurement's R and with the scaled one) of each measurement of an epoch; 0 or the "
      "1-based index of a singular S"},
+    {"learn_scale", learn_scale, METH_VARARGS,
+     "learn_scale(s, dz, S, nis, accepted, time, informs_process_noise, expected, alpha): one "
+     "measurement's lesson for the noise scales (s: the kind's KindScale, updated); the new "
+     "alpha"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_navkernels",
@@ -1128,5 +1320,21 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_navkernels",
 
 PyMODINIT_FUNC PyInit__navkernels(void)
 {
-    return PyModule_Create(&module);
+    if (intern_names() < 0)
+        return NULL;
+    PyObject *m = PyModule_Create(&module);
+    if (m == NULL)
+        return NULL;
+    PyObject *constants = Py_BuildValue(
+        "{s:d,s:d,s:d,s:d,s:i,s:d,s:d,s:d,s:d,s:d,s:d,s:d,s:d}", "CLIP", LS_CLIP,
+        "LEVEL_CLIP", LS_LEVEL_CLIP, "RATE", LS_RATE, "RHO_RATE", LS_RHO_RATE,
+        "MIN_PAIRS", LS_MIN_PAIRS, "SHIFT_GAIN", LS_SHIFT_GAIN, "DEADBAND", LS_DEADBAND,
+        "GAIN", LS_GAIN, "RHO", LS_RHO, "W_CLIP", LS_W_CLIP, "SCALE_MIN", LS_SCALE_MIN,
+        "SCALE_MAX", LS_SCALE_MAX, "MAX_PAIR_GAP", LS_MAX_PAIR_GAP);
+    if (constants == NULL || PyModule_AddObject(m, "LEARN_CONSTANTS", constants) < 0) {
+        Py_XDECREF(constants);
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
 }

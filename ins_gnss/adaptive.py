@@ -48,6 +48,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from . import kernels
+
 
 CLIP = 3.0                 # |l| beyond this counts as this (a factor e^3 = 20 in NIS)
 LEVEL_CLIP = 1.5           # |l| beyond this counts as this in m: one outlier moves m by 0.15
@@ -122,51 +124,16 @@ class NoiseScales:
         `informs_process_noise` is False (module docstring)."""
         if not self.enabled or not learnable or not math.isfinite(nis):
             return
-        dof = dz.size
         s = self.kinds.get(kind)
         if s is None:
             s = self.kinds[kind] = KindScale()
-        # (the clips as conditional expressions, not min/max calls: the same values, every fix)
-        ell = math.log(nis if nis >= 1e-12 else 1e-12) - _EXPECTED.get(dof, math.log(dof))
-        ell = CLIP if ell >= CLIP else (-CLIP if ell < -CLIP else ell)
-        s.level += RATE * ((LEVEL_CLIP if ell >= LEVEL_CLIP else
-                            (-LEVEL_CLIP if ell < -LEVEL_CLIP else ell)) - s.level)
-        s.count += 1
-        if accepted:
-            # each component over its own sigma (the whitening that the lag products need;
-            # a full Cholesky whitening costs 4x as much per fix and moves rho by < 0.01)
-            w = []
-            for z, v in zip(dz.tolist(), S.diagonal().tolist()):
-                if v > 0.0:
-                    x = z / math.sqrt(v)
-                    w.append(W_CLIP if x >= W_CLIP else (-W_CLIP if x < -W_CLIP else x))
-                else:
-                    w.append(0.0)
-            last = s.last_w
-            if last is not None and len(last) == dof and time - s.last_time <= MAX_PAIR_GAP:
-                lag = 0
-                for a, b in zip(w, last):
-                    lag += a * b
-                s.rho += RHO_RATE * (lag / dof - s.rho)
-                s.pairs += 1
-            s.last_w, s.last_time = w, time
-        else:
-            s.last_w = None
-            s.rejected += 1
-        white_known = s.pairs >= MIN_PAIRS
-        if abs(s.level) > DEADBAND:
-            step = GAIN * ell
-            gain_wrong = informs_process_noise and white_known and (
-                s.rho > RHO if s.level > 0.0 else s.rho < -RHO)
-            if gain_wrong:
-                self.alpha = _bounded(self.alpha * math.exp(step))
-            else:
-                s.beta = _bounded(s.beta * math.exp(step))
-        elif informs_process_noise and white_known and abs(s.rho) > RHO:
-            # the level fits but the gain does not: move Q against R, S about as it is
-            shift = math.exp(SHIFT_GAIN * (s.rho - math.copysign(RHO, s.rho)))
-            self.alpha = _bounded(self.alpha * shift)
-            s.beta = _bounded(s.beta / shift)
+        dof = dz.size
+        args = (s, dz, S, nis, accepted, time, informs_process_noise,
+                _EXPECTED.get(dof, math.log(dof)), self.alpha)
+        try:
+            self.alpha = kernels.learn_scale(*args)
+        except (BufferError, ValueError, TypeError):    # not C-contiguous float64: the twin
+            self.alpha = _learn_scale(*args)
 
     def bounded_by(self, before: "NoiseScales", factor: float) -> None:
         """Keep every scale within `factor` (either way) of its value in `before`."""
@@ -181,8 +148,66 @@ class NoiseScales:
             s.last_w = None
 
 
+def _learn_scale(s: KindScale, dz, S, nis, accepted, time, informs_process_noise, expected,
+                 alpha) -> float:
+    """One measurement's lesson (NoiseScales.learn, module docstring): s the kind's KindScale
+    (updated), dz (d,) the innovation, S (d, d) its covariance with the scales in use, nis its
+    NIS (finite), expected = E[log chi2(d)], alpha Q's scale; returns the new alpha. The
+    Python twin of the compiled kernels.learn_scale, statement for statement."""
+    dof = dz.size
+    # (the clips as conditional expressions, not min/max calls: the same values, every fix)
+    ell = math.log(nis if nis >= 1e-12 else 1e-12) - expected
+    ell = CLIP if ell >= CLIP else (-CLIP if ell < -CLIP else ell)
+    s.level += RATE * ((LEVEL_CLIP if ell >= LEVEL_CLIP else
+                        (-LEVEL_CLIP if ell < -LEVEL_CLIP else ell)) - s.level)
+    s.count += 1
+    if accepted:
+        # each component over its own sigma (the whitening that the lag products need;
+        # a full Cholesky whitening costs 4x as much per fix and moves rho by < 0.01)
+        w = []
+        for z, v in zip(dz.tolist(), S.diagonal().tolist()):
+            if v > 0.0:
+                x = z / math.sqrt(v)
+                w.append(W_CLIP if x >= W_CLIP else (-W_CLIP if x < -W_CLIP else x))
+            else:
+                w.append(0.0)
+        last = s.last_w
+        if last is not None and len(last) == dof and time - s.last_time <= MAX_PAIR_GAP:
+            lag = 0.0
+            for a, b in zip(w, last):
+                lag += a * b
+            s.rho += RHO_RATE * (lag / dof - s.rho)
+            s.pairs += 1
+        s.last_w, s.last_time = w, time
+    else:
+        s.last_w = None
+        s.rejected += 1
+    white_known = s.pairs >= MIN_PAIRS
+    if abs(s.level) > DEADBAND:
+        step = GAIN * ell
+        gain_wrong = informs_process_noise and white_known and (
+            s.rho > RHO if s.level > 0.0 else s.rho < -RHO)
+        if gain_wrong:
+            alpha = _bounded(alpha * math.exp(step))
+        else:
+            s.beta = _bounded(s.beta * math.exp(step))
+    elif informs_process_noise and white_known and abs(s.rho) > RHO:
+        # the level fits but the gain does not: move Q against R, S about as it is
+        shift = math.exp(SHIFT_GAIN * (s.rho - math.copysign(RHO, s.rho)))
+        alpha = _bounded(alpha * shift)
+        s.beta = _bounded(s.beta / shift)
+    return alpha
+
+
 def _bounded(x):
-    return min(SCALE_MAX, max(SCALE_MIN, x))
+    """min(SCALE_MAX, max(SCALE_MIN, x)) (NaN: SCALE_MIN, as max and min take it)."""
+    y = x if x > SCALE_MIN else SCALE_MIN
+    return y if y < SCALE_MAX else SCALE_MAX
+
+
+kernels.PYTHON["learn_scale"] = _learn_scale     # the kernels' table of twins (tests)
+if not hasattr(kernels, "learn_scale"):          # no compiled extension (or an older one)
+    kernels.learn_scale = _learn_scale
 
 
 NOTE_FACTOR = 4.0          # a learnt scale beyond this (or below its inverse) is worth a note

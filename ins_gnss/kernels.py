@@ -19,6 +19,9 @@ statement (the test oracle of the extension: tests/unit/test_navkernels.py compa
     correction(dx, v, r, b_a, b_g, C_b_t, C_out, out)
                                           the closed-loop correction exp([dpsi x]) C_b_t and
                                           corrected v, r, b_a, b_g (NavState.corrected)
+    learn_scale(s, dz, S, nis, accepted, time, informs_process_noise, expected, alpha)
+                                          one measurement's lesson for the noise scales
+                                          (adaptive.py, where its twin lives)
     gate_statistics(P, H, nis, dz_1, R_1, scale_1, S_1, ...)
                                           an epoch's S = H P H^T + R and NIS per measurement
                                           (the gate's statistic, update_step.py), through the
@@ -386,3 +389,5 @@ all_finite = getattr(EXTENSION, "all_finite", _all_finite_python)
 symmetrize = getattr(EXTENSION, "symmetrize", _symmetrize_python)
 correction = getattr(EXTENSION, "correction", _correction_python)
 gate_statistics = getattr(EXTENSION, "gate_statistics", _gate_statistics_python)
+if EXTENSION is not None and hasattr(EXTENSION, "learn_scale"):
+    learn_scale = EXTENSION.learn_scale     # (its twin lives in adaptive.py, which registers it)

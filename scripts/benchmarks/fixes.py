@@ -44,8 +44,11 @@ Seeded simulated logs, cached beside speed.py's (--cache-dir):
          machine instructions, which do not depend on the machine's load (CPU times on a shared
          machine move by a third between runs): `ins-gnss run` under valgrind's callgrind
          (valgrind on PATH) on the rates log's first INSTRUCTIONS_SECONDS s with the 1 Hz and
-         the 20 Hz fixes (the default [gnss] model, 18 states; PYTHONHASHSEED=0), (I(20 Hz) -
-         I(1 Hz)) / extra fixes. A few minutes: the interpreter runs ~50x slower under it.
+         the 20 Hz fixes (the default [gnss] model, 18 states; PYTHONHASHSEED=0, one thread
+         per library: OPENBLAS_NUM_THREADS, OMP_NUM_THREADS, POLARS_MAX_THREADS = 1), (I(20 Hz) -
+         I(1 Hz)) / extra fixes; and filterpy's bare predict() + update() pair (the run's state
+         count, a 6-row fix) counted the same way, with the ratio of the two. A few minutes:
+         the interpreter runs ~50x slower under it.
 
 Each case runs in a fresh subprocess; best of --repeat. No assertions: it prints the figures.
 
@@ -451,7 +454,11 @@ def measure_instructions(rates: Path, env) -> dict:
     if shutil.which("valgrind") is None:
         raise RuntimeError("--instructions needs valgrind on PATH")
     folder = cut_rates_log(rates)
-    env = dict(env, PYTHONHASHSEED="0")
+    # one thread per library pool: an idle pool's threads spin for a scheduler-dependent while
+    # (OpenBLAS's server alone counted tens of M instructions a run), which made the count move
+    # by up to 0.15 M a fix between runs; the matrices here are too small for threads to matter
+    env = dict(env, PYTHONHASHSEED="0", OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
+               POLARS_MAX_THREADS="1")
     out = {"seconds": INSTRUCTIONS_SECONDS}
     with tempfile.TemporaryDirectory() as tmp:
         for rate in (1, 20):
@@ -468,7 +475,45 @@ def measure_instructions(rates: Path, env) -> dict:
             out[f"fixes_{rate}hz"] = sum(1 for _ in open(folder / f"gnss_{rate}hz.csv")) - 1
     extra = out["fixes_20hz"] - out["fixes_1hz"]
     out["per_extra_fix"] = (out["instructions_20hz"] - out["instructions_1hz"]) / extra
+    # filterpy's bare predict() + update() for the same state size and a 6-row fix, counted
+    # the same way: (I(BARE_PAIRS + 10 pairs) - I(10 pairs)) / BARE_PAIRS
+    counts = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for pairs in (10, 10 + BARE_PAIRS):
+            p = subprocess.run(["valgrind", "--tool=callgrind", "--cache-sim=no",
+                                "--callgrind-out-file=/dev/null", sys.executable, "-c",
+                                BARE_RUN, str(folder / "config.toml"), str(pairs)],
+                               env=env, capture_output=True, text=True, cwd=tmp)
+            collected = [line for line in p.stderr.splitlines() if "Collected :" in line]
+            if p.returncode or not collected:
+                raise RuntimeError(p.stderr[-800:])
+            counts.append(int(collected[-1].split(":")[-1]))
+    out["filterpy_bare_pair"] = (counts[1] - counts[0]) / BARE_PAIRS
+    out["per_fix_over_filterpy"] = out["per_extra_fix"] / out["filterpy_bare_pair"]
     return out
+
+
+BARE_PAIRS = 2000
+BARE_RUN = r"""
+import sys
+import numpy as np
+from filterpy.kalman import KalmanFilter
+from ins_gnss.config import load_config
+from ins_gnss.initial_state import InitialState
+from ins_gnss.navigator import Navigator
+ones = np.ones(3)
+n = Navigator(load_config(sys.argv[1]), InitialState(0.0, 35.0, 139.0, 40.0, np.zeros(3),
+              np.zeros(3), ones, 0.1 * ones, 0.01 * ones)).layout.n
+rng = np.random.default_rng(0)
+A = rng.normal(size=(n, n)); P0 = A @ A.T + np.eye(n)
+F, Q = np.eye(n) + 0.01 * rng.normal(size=(n, n)), 1e-4 * np.eye(n)
+kf = KalmanFilter(dim_x=n, dim_z=6)
+H, R, z = rng.normal(size=(6, n)), np.eye(6), rng.normal(size=(6, 1))
+for _ in range(int(sys.argv[2])):
+    kf.x = np.zeros((n, 1)); kf.P = P0
+    kf.predict(F=F, Q=Q)
+    kf.update(z, R=R, H=H)
+"""
 
 
 def vibration_config(folder: Path) -> Path:
@@ -559,6 +604,9 @@ def main(argv=None) -> int:
                   f"fixes at 1 / 20 Hz, 18 states): {result['per_extra_fix'] / 1e6:.3f} M "
                   f"({result['instructions_1hz'] / 1e9:.3f} / "
                   f"{result['instructions_20hz'] / 1e9:.3f} G in all)")
+            print(f"filterpy's bare predict() + update() (the same states, a 6-row fix), counted "
+                  f"the same way: {result['filterpy_bare_pair'] / 1e6:.3f} M a pair; the "
+                  f"ratio: {result['per_fix_over_filterpy']:.2f}")
         return 0
     args.repeat = args.repeat or 3
     if args.pieces:

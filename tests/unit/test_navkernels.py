@@ -5,6 +5,7 @@ covariance and user-frame kernels to rounding (numpy's matrix products sum in an
 Also: every buffer is checked (format 'd', size, shape, contiguity, writability), and the
 kernel tests run clean under AddressSanitizer and UndefinedBehaviorSanitizer.
 """
+import math
 import os
 import shutil
 import subprocess
@@ -563,6 +564,66 @@ def test_gate_statistics_reports_a_singular_s_and_refuses_wrong_buffers(rng):
         KERNELS.gate_statistics(*good[:6], readonly)
 
 
+@needs_kernels
+def test_learn_scale_matches_python(rng):
+    """The noise scales' lesson (adaptive.NoiseScales.learn) compiled and its Python twin, to
+    the bit over long random sequences that take every branch: accepted and rejected, pairs
+    over and beyond MAX_PAIR_GAP, levels inside and outside the dead band, positively and
+    negatively correlated innovations (alpha moved), a variance of zero, the bounds reached;
+    and the kernel's constants are adaptive.py's."""
+    from ins_gnss import adaptive
+    constants = KERNELS.LEARN_CONSTANTS
+    for name, value in constants.items():
+        assert getattr(adaptive, name) == value, name
+    branches = set()
+    for trial in range(40):
+        scales = [adaptive.KindScale(), adaptive.KindScale()]
+        alphas = [1.0, 1.0]
+        lag = rng.uniform(-0.9, 0.9)            # the innovations' correlation
+        size = float(10.0 ** rng.uniform(-2, 2))  # NIS level: the scale must move
+        dof = int(rng.choice([1, 2, 3, 6]))
+        previous = rng.normal(size=dof)
+        time = 0.0
+        for k in range(150):
+            time += float(rng.choice([0.05, 1.0, 6.0], p=[0.45, 0.5, 0.05]))
+            dz = lag * previous + math.sqrt(1 - lag * lag) * rng.normal(size=dof)
+            previous = dz
+            dz = dz * math.sqrt(size)
+            S = np.diag(rng.uniform(0.5, 2.0, dof))
+            if rng.random() < 0.05:
+                S[0, 0] = 0.0
+            nis = float(max(1e-15, dz.dot(dz / np.maximum(np.diag(S), 1e-9))))
+            accepted = bool(rng.random() < 0.9)
+            informs = bool(trial % 4)
+            expected = adaptive._EXPECTED[dof]
+            for j, implementation in enumerate((KERNELS.learn_scale, adaptive._learn_scale)):
+                alphas[j] = implementation(scales[j], dz, S, nis, accepted, time, informs,
+                                           expected, alphas[j])
+            a, b = scales
+            assert alphas[0] == alphas[1]
+            assert (a.beta, a.level, a.rho, a.last_time, a.count, a.pairs, a.rejected) == \
+                   (b.beta, b.level, b.rho, b.last_time, b.count, b.pairs, b.rejected)
+            assert a.last_w == b.last_w
+            branches.add((alphas[0] != 1.0, a.beta != 1.0, a.pairs >= adaptive.MIN_PAIRS))
+    assert {(True, True, True), (False, True, False)} <= branches
+
+
+@needs_kernels
+def test_learn_scale_refuses_wrong_buffers(rng):
+    from ins_gnss import adaptive
+    s = adaptive.KindScale()
+    good = [s, np.ones(3), np.eye(3), 2.0, True, 1.0, True, 1.0, 1.0]
+    assert KERNELS.learn_scale(*good) == 1.0 and s.count == 1
+    for k, wrong in ((1, np.ones(0)), (2, np.eye(2)), (1, np.ones(3, np.float32)),
+                     (2, np.eye(3).T[:, ::-1])):
+        bad = list(good)
+        bad[k] = wrong
+        with pytest.raises((ValueError, BufferError)):
+            KERNELS.learn_scale(*bad)
+    with pytest.raises(AttributeError):
+        KERNELS.learn_scale(object(), *good[1:])
+
+
 def test_disabled_means_python(monkeypatch):
     """INS_GNSS_NO_COMPILED=1 turns the extension off."""
     monkeypatch.setattr(compiled, "DISABLED", True)
@@ -613,7 +674,7 @@ def test_kernels_are_built_where_a_compiler_exists():
 SANITIZED_TESTS = ("test_mechanize_matches_python or test_mechanize_refuses or "
                    "test_discretize or test_interval or test_user_frames_match or "
                    "test_user_frames_refuses or test_gnss_innovation or "
-                   "test_epilogue_kernels or test_gate_statistics")
+                   "test_epilogue_kernels or test_gate_statistics or test_learn_scale")
 
 
 @pytest.mark.slow
