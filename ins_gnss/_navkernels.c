@@ -16,7 +16,8 @@
  *                     P's symmetrization and the closed-loop correction's rotation and sums;
  *   gate_statistics(...)  an epoch's S = H P H^T + R and NIS per measurement (the gate's
  *                     statistic), through the BLAS and LAPACK routines numpy and scipy call;
- *   learn_scale(...)  one measurement's lesson for the online noise scales (adaptive.py).
+ *   learn_scale(...)  one measurement's lesson for the online noise scales (adaptive.py);
+ *   orthonormalize(...)  the nearest rotation to a 3 x 3 matrix (frames.orthonormalize).
  *
  * Arrays arrive through the buffer protocol and the outputs are written into buffers the
  * caller allocated, so no numpy headers are needed. Every buffer must be C-contiguous float64
@@ -1281,6 +1282,40 @@ static PyObject *learn_scale(PyObject *self, PyObject *args)
     return PyFloat_FromDouble(alpha);
 }
 
+
+/* orthonormalize(C, out): out = C (3/2 I - 1/2 C^T C), the nearest rotation to a 3 x 3 C by
+   one polar step (frames.orthonormalize), both products by BLAS dgemm as ndarray.dot computes
+   them (C^T C, which numpy takes to dsyrk, has the same bits for 3 x 3: the test holds the
+   kernel to the numpy statement). */
+static PyObject *orthonormalize(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *o[2];
+    Buf b[2];
+    if (!PyArg_ParseTuple(args, "OO", &o[0], &o[1]))
+        return NULL;
+    if (load_linear_algebra() < 0)
+        return NULL;
+    const Spec specs[2] = {{"C", 9, 0}, {"out", 9, 0}};
+    if (get_buffers(o, b, 2, 0x2u, specs) < 0)
+        return NULL;
+    double C[9], CtC[9], M[9], product[9];
+    memcpy(C, D(b[0]), sizeof C);       /* (out may be C itself) */
+    char N = 'N', T = 'T';
+    int three = 3;
+    double one = 1.0, zero = 0.0;
+    /* row-major C^T C as column-major (C^T C)^T = C^T C: op(A) = C^T stored as C's memory
+       read column-major is C^T, so (C^T)(C^T)^T... = dgemm('N', 'T') on C's memory */
+    blas_dgemm(&N, &T, &three, &three, &three, &one, C, &three, C, &three, &zero, CtC, &three);
+    for (int i = 0; i < 9; i++)
+        M[i] = (i % 4 == 0 ? 1.5 : 0.0) - 0.5 * CtC[i];
+    /* row-major C M as column-major (C M)^T = M^T C^T */
+    blas_dgemm(&N, &N, &three, &three, &three, &one, M, &three, C, &three, &zero, product, &three);
+    memcpy(D(b[1]), product, sizeof product);
+    release(b, 2);
+    Py_RETURN_NONE;
+}
+
 /* ------------------------------------------------------------------ module */
 static PyMethodDef methods[] = {
     {"mechanize", mechanize, METH_VARARGS,
@@ -1312,6 +1347,8 @@ static PyMethodDef methods[] = {
      "learn_scale(s, dz, S, nis, accepted, time, informs_process_noise, expected, alpha): one "
      "measurement's lesson for the noise scales (s: the kind's KindScale, updated); the new "
      "alpha"},
+    {"orthonormalize", orthonormalize, METH_VARARGS,
+     "orthonormalize(C, out): out = C (3/2 I - 1/2 C^T C) for a 3 x 3 C (frames.orthonormalize)"},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_navkernels",

@@ -22,6 +22,7 @@ statement (the test oracle of the extension: tests/unit/test_navkernels.py compa
     learn_scale(s, dz, S, nis, accepted, time, informs_process_noise, expected, alpha)
                                           one measurement's lesson for the noise scales
                                           (adaptive.py, where its twin lives)
+    orthonormalize(C, out)                the nearest rotation to a 3 x 3 C, one polar step
     gate_statistics(P, H, nis, dz_1, R_1, scale_1, S_1, ...)
                                           an epoch's S = H P H^T + R and NIS per measurement
                                           (the gate's statistic, update_step.py), through the
@@ -371,6 +372,16 @@ def _gate_statistics_python(P, H, nis, *parts):
     return 0
 
 
+_HALF_THREE_I = 1.5 * np.eye(3)
+
+
+def _orthonormalize_python(C, out):
+    """out = C (3/2 I - 1/2 C^T C): the nearest rotation to a 3 x 3 C by one polar step
+    (frames.orthonormalize), by ndarray.dot."""
+    C = np.asarray(C, float).reshape(3, 3)
+    out.reshape(3, 3)[:] = C.dot(_HALF_THREE_I - 0.5 * C.T.dot(C))
+
+
 # The Python twin of `interval` writes F with error_model.system_matrices, so it lives above
 # this module, in interval_model.py, which registers it here when it is imported (as
 # PYTHON["interval"], and as `interval` itself without the extension): this module imports
@@ -378,7 +389,8 @@ def _gate_statistics_python(P, H, nis, *parts):
 PYTHON = {"mechanize": _mechanize_python, "discretize": _discretize_python,
           "user_frames": _user_frames_python, "gnss_innovation": _gnss_innovation_python,
           "all_finite": _all_finite_python, "symmetrize": _symmetrize_python,
-          "correction": _correction_python, "gate_statistics": _gate_statistics_python}
+          "correction": _correction_python, "gate_statistics": _gate_statistics_python,
+          "orthonormalize": _orthonormalize_python}
 mechanize = EXTENSION.mechanize if EXTENSION is not None else _mechanize_python
 discretize = EXTENSION.discretize if EXTENSION is not None else _discretize_python
 interval = EXTENSION.interval if EXTENSION is not None else None    # interval_model sets it
@@ -389,5 +401,6 @@ all_finite = getattr(EXTENSION, "all_finite", _all_finite_python)
 symmetrize = getattr(EXTENSION, "symmetrize", _symmetrize_python)
 correction = getattr(EXTENSION, "correction", _correction_python)
 gate_statistics = getattr(EXTENSION, "gate_statistics", _gate_statistics_python)
+orthonormalize = getattr(EXTENSION, "orthonormalize", _orthonormalize_python)
 if EXTENSION is not None and hasattr(EXTENSION, "learn_scale"):
     learn_scale = EXTENSION.learn_scale     # (its twin lives in adaptive.py, which registers it)

@@ -66,7 +66,7 @@ REANCHOR, BREAK, WAIT = "reanchor", "break", "wait"
 _PAIR_LIMIT = chi_square_quantile(PAIR_PROBABILITY, 3)
 
 
-@dataclass
+@dataclass(slots=True)
 class TrackFix:
     """One GNSS fix as the track test needs it: time (s), antenna position p (3,) m and its
     covariance Rp (3, 3) m^2 (None: velocity only), velocity v (3,) m/s and Rv (None: position

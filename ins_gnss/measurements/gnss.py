@@ -301,6 +301,7 @@ class GnssPosition:
     index: int = -1
     L_correlated: np.ndarray | None = None
     kind = "gnss_position"
+    validate = None               # checked where made (measurements_from, check_fixes)
 
     def innovation(self, state: NavState, imu):
         layout = imu.layout
@@ -369,6 +370,7 @@ class GnssVelocity:
     index: int = -1
     a_ta_t: np.ndarray | None = None
     kind = "gnss_velocity"
+    validate = None               # checked where made (measurements_from, check_fixes)
 
     def innovation(self, state: NavState, imu):
         layout = imu.layout

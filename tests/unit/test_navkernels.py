@@ -624,6 +624,31 @@ def test_learn_scale_refuses_wrong_buffers(rng):
         KERNELS.learn_scale(object(), *good[1:])
 
 
+@needs_kernels
+def test_orthonormalize_matches_python(rng):
+    """The polar step C (3/2 I - 1/2 C^T C) compiled (BLAS products), its twin and
+    frames.orthonormalize's numpy statement, to the bit, for near-rotations and any 3 x 3."""
+    half = 1.5 * np.eye(3)
+    for k in range(3000):
+        C = random_rotation(rng) + rng.normal(size=(3, 3)) * 10.0 ** rng.uniform(-12, -2)
+        if k % 50 == 0:
+            C = rng.normal(size=(3, 3))
+        out = [np.full((3, 3), np.nan), np.full((3, 3), np.nan)]
+        KERNELS.orthonormalize(C, out[0])
+        kernels.PYTHON["orthonormalize"](C, out[1])
+        expected = C.dot(half - 0.5 * C.T.dot(C))
+        np.testing.assert_array_equal(out[0], expected)
+        np.testing.assert_array_equal(out[1], expected)
+        np.testing.assert_array_equal(frames.orthonormalize(C), expected)
+    C = random_rotation(rng)
+    np.testing.assert_array_equal(frames.orthonormalize(C.T), C.T.dot(half - 0.5 * C.dot(C.T)))
+    for wrong in (np.eye(2), np.eye(3, dtype=np.float32)):
+        with pytest.raises(ValueError):
+            KERNELS.orthonormalize(wrong, np.empty((3, 3)))
+    with pytest.raises((ValueError, BufferError)):
+        KERNELS.orthonormalize(np.eye(3).T[:, ::-1], np.empty((3, 3)))
+
+
 def test_disabled_means_python(monkeypatch):
     """INS_GNSS_NO_COMPILED=1 turns the extension off."""
     monkeypatch.setattr(compiled, "DISABLED", True)
@@ -674,7 +699,8 @@ def test_kernels_are_built_where_a_compiler_exists():
 SANITIZED_TESTS = ("test_mechanize_matches_python or test_mechanize_refuses or "
                    "test_discretize or test_interval or test_user_frames_match or "
                    "test_user_frames_refuses or test_gnss_innovation or "
-                   "test_epilogue_kernels or test_gate_statistics or test_learn_scale")
+                   "test_epilogue_kernels or test_gate_statistics or test_learn_scale or "
+                   "test_orthonormalize")
 
 
 @pytest.mark.slow
