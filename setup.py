@@ -11,8 +11,12 @@ from setuptools import Extension, setup
 # -ffp-contract=off: no fused multiply-add contraction, so the results do not depend on the
 # CPU and agree with the Python implementation to rounding.
 FLAGS = [] if sys.platform == "win32" else ["-O3", "-ffp-contract=off"]
+# one extension in four translation units (ins_gnss/_navkernels.c: the module; the header
+# _navkernels.h what they share)
+SOURCES = ["ins_gnss/_navkernels.c", "ins_gnss/_navkernels_strapdown.c",
+           "ins_gnss/_navkernels_covariance.c", "ins_gnss/_navkernels_update.c"]
 
 setup(ext_modules=[
-    Extension("ins_gnss._navkernels", ["ins_gnss/_navkernels.c"], optional=True,
-              extra_compile_args=FLAGS),
+    Extension("ins_gnss._navkernels", SOURCES, depends=["ins_gnss/_navkernels.h"],
+              optional=True, extra_compile_args=FLAGS),
 ])

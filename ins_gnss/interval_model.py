@@ -14,7 +14,7 @@ F = F0 (error_model.constant_part: Earth rate, the gravity gradient Gamma of the
 gravity linearization, r_dot = v, the augmented decays) with the motion blocks written by
 error_model.system_matrices. F's time-varying blocks are written in two places only: in Python
 by system_matrices (interval_system_matrices below, which the Python twin of the kernel,
-interval_python below, calls too) and in C by the kernel `interval` (_navkernels.c), which
+interval_python below, calls too) and in C by the kernel `interval` (_navkernels_covariance.c), which
 tests/unit/test_navkernels.py holds to the Python statement, and tests/unit/test_error_model.py
 holds system_matrices to a numerical Jacobian of the mechanization.
 

@@ -1,4 +1,4 @@
-"""The compiled kernels (ins_gnss/_navkernels.c) against their Python implementation
+"""The compiled kernels (ins_gnss/_navkernels*.c) against their Python implementation
 (ins_gnss/kernels.py), which is the same algorithm statement for statement: the strapdown agrees
 to the last bit or nearly (the same IEEE operations in the same order, the same libm), the
 covariance and user-frame kernels to rounding (numpy's matrix products sum in another order).
@@ -705,7 +705,8 @@ SANITIZED_TESTS = ("test_mechanize_matches_python or test_mechanize_refuses or "
 
 @pytest.mark.slow
 def test_kernels_clean_under_address_and_undefined_behaviour_sanitizers(tmp_path):
-    """Build _navkernels.c with -fsanitize=address,undefined (every UB report fatal) and run the
+    """Build the extension's sources (ins_gnss/_navkernels*.c) with -fsanitize=address,undefined
+    (every UB report fatal) and run the
     kernel tests above in a subprocess against that build (the ASan runtime preloaded, since
     the Python interpreter itself is not instrumented). Skipped where there is no compiler or
     its sanitizer runtimes are missing."""
@@ -732,7 +733,8 @@ def test_kernels_clean_under_address_and_undefined_behaviour_sanitizers(tmp_path
     build = subprocess.run(
         [cc, "-shared", "-fPIC", "-O1", "-g", "-fno-omit-frame-pointer", "-ffp-contract=off",
          "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
-         f"-I{sysconfig.get_paths()['include']}", str(REPO / "ins_gnss" / "_navkernels.c"),
+         f"-I{sysconfig.get_paths()['include']}",
+         *(str(p) for p in sorted((REPO / "ins_gnss").glob("_navkernels*.c"))),
          "-o", str(target), "-lm"], capture_output=True, text=True)
     if build.returncode != 0:
         pytest.skip(f"the sanitizer build failed (no sanitizer support?): {build.stderr[-500:]}")
