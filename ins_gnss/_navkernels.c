@@ -15,7 +15,7 @@
  *   all_finite(...), symmetrize(...), correction(...)  the update's epilogue: the finite check,
  *                     P's symmetrization and the closed-loop correction's rotation and sums;
  *   gate_statistics(...)  an epoch's S = H P H^T + R and NIS per measurement (the gate's
- *                     statistic), through the BLAS and LAPACK routines numpy and scipy call;
+ *                     statistic), through scipy's BLAS and LAPACK (see _navkernels.h);
  *   learn_scale(...)  one measurement's lesson for the online noise scales (adaptive.py);
  *   orthonormalize(...)  the nearest rotation to a 3 x 3 matrix (frames.orthonormalize).
  *
@@ -102,13 +102,18 @@ static void *scipy_routine(const char *module_name, const char *routine)
         return NULL;
     PyObject *capi = PyObject_GetAttrString(module, "__pyx_capi__");
     Py_DECREF(module);
-    if (capi == NULL)
+    if (capi == NULL) {                 /* (an ImportError, the callers' cue for the twin) */
+        PyErr_Clear();
+        PyErr_Format(PyExc_ImportError, "%s exports no C routines", module_name);
         return NULL;
+    }
     PyObject *capsule = PyDict_GetItemString(capi, routine);     /* borrowed */
     if (capsule == NULL)
         PyErr_Format(PyExc_ImportError, "%s has no %s", module_name, routine);
-    else
-        pointer = PyCapsule_GetPointer(capsule, PyCapsule_GetName(capsule));
+    else if ((pointer = PyCapsule_GetPointer(capsule, PyCapsule_GetName(capsule))) == NULL) {
+        PyErr_Clear();
+        PyErr_Format(PyExc_ImportError, "%s: %s is not a C routine", module_name, routine);
+    }
     Py_DECREF(capi);
     return pointer;
 }

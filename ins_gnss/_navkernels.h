@@ -63,9 +63,10 @@ static inline void matvec3(const double *A, const double *x, double *out)
 
 /* ------------------------------------------------------------------ BLAS and LAPACK */
 /* BLAS dgemm and LAPACK dgesv as scipy exports them (scipy.linalg.cython_blas and
-   cython_lapack, the libraries numpy's products and scipy.linalg.lapack.dgesv reach): the
-   routines the Python twin's H.dot(P).dot(H.T) and filter.solve call, so that the two agree
-   to the bit. Loaded at the first call (scipy is imported by filterpy already). */
+   cython_lapack): the LAPACK filter.solve calls, and an OpenBLAS that rounds the kernels'
+   products as numpy's ndarray.dot does with the pip wheels (the tests check it), so that a
+   kernel and its Python twin agree to the bit. Loaded at the first call (scipy is imported by
+   filterpy already); a failure is an ImportError, the callers' cue for the twin. */
 typedef void (*dgemm_fn)(char *, char *, int *, int *, int *, double *, double *, int *,
                          double *, int *, double *, double *, int *);
 typedef void (*dgesv_fn)(int *, int *, double *, int *, int *, double *, int *, int *);

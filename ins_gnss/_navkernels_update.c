@@ -61,8 +61,8 @@ PyObject *symmetrize(PyObject *self, PyObject *args)
 /* correction(dx, v, r, b_a, b_g, C_b_t, C_out, out): the closed-loop correction's rotation
    and sums (strapdown.NavState.corrected): R = exp([dpsi x]) by frames.rotation_matrix's
    Rodrigues (a = sin|dpsi| / |dpsi|, b = (1 - cos|dpsi|) / |dpsi|^2; a = 1, b = 1/2 below
-   |dpsi|^2 = 1e-16), dpsi = dx[0:3]; C_out = R C_b_t (Eq. 25) by BLAS dgemm, the product
-   ndarray.dot computes; out = (v + dx[3:6], r + dx[6:9], b_a + dx[9:12], b_g + dx[12:15]).
+   |dpsi|^2 = 1e-16), dpsi = dx[0:3]; C_out = R C_b_t (Eq. 25) by scipy's BLAS dgemm
+   (ndarray.dot's bits with the pip wheels: _navkernels.h); out = (v + dx[3:6], r + dx[6:9], b_a + dx[9:12], b_g + dx[12:15]).
    dx has at least 15 values. */
 PyObject *correction(PyObject *self, PyObject *args)
 {
@@ -125,6 +125,7 @@ PyObject *correction(PyObject *self, PyObject *args)
 
 /* ------------------------------------------------------------------ the gate's statistic */
 #define MAX_GATE_ROWS 64
+#define MAX_SEQUENTIAL_DOT 16   /* = update_step.MAX_SEQUENTIAL_DOT */
 
 /* x^T A^-1 x by dgesv on copies (A row-major (m, m), taken column-major as the Python twin's
    f2py call takes it), the dot product summed in order; 0 or dgesv's info > 0 (singular). */
@@ -184,6 +185,13 @@ PyObject *gate_statistics(PyObject *self, PyObject *args)
         return NULL;
     }
     int m = (int)(h_size / n);
+    if (m < 2) {
+        /* numpy takes a one-row H to dgemv and ddot, whose sums differ from dgemm's */
+        PyErr_SetString(PyExc_ValueError, "gate_statistics: H must have 2 rows or more (the "
+                        "Python twin takes one row)");
+        release(head, 3);
+        return NULL;
+    }
     const double *P = D(head[0]), *H = D(head[1]);
     double *nis = D(head[2]);
     double *HP = PyMem_Malloc((size_t)m * (size_t)n * sizeof(double));
@@ -218,10 +226,12 @@ PyObject *gate_statistics(PyObject *self, PyObject *args)
             break;
         }
         int d = (int)(b[0].view.len / (Py_ssize_t)sizeof(double));
-        if (d <= 0 || row + d > m || b[1].view.len != (Py_ssize_t)(d * d * sizeof(double))
+        /* d < MAX_SEQUENTIAL_DOT: numpy's ddot sums a shorter vector term by term, as here */
+        if (d <= 0 || d >= MAX_SEQUENTIAL_DOT || row + d > m
+            || b[1].view.len != (Py_ssize_t)(d * d * sizeof(double))
             || b[2].view.len != (Py_ssize_t)(d * d * sizeof(double))) {
-            PyErr_Format(PyExc_ValueError, "gate_statistics: measurement %d: dz (d,), R and S "
-                         "(d, d) within H's %d rows", j + 1, m);
+            PyErr_Format(PyExc_ValueError, "gate_statistics: measurement %d: dz (d < %d,), R "
+                         "and S (d, d) within H's %d rows", j + 1, MAX_SEQUENTIAL_DOT, m);
             release(b, 3);
             status = -1;
             break;
@@ -384,17 +394,25 @@ PyObject *learn_scale(PyObject *self, PyObject *args)
     ell = ls_clip(ell, LS_CLIP);
     level += LS_RATE * (ls_clip(ell, LS_LEVEL_CLIP) - level);
     count += 1;
+    PyObject *new_last = Py_None;           /* the new last_w (a new list when accepted) */
+    Py_INCREF(Py_None);
     if (accepted) {
         PyObject *last = PyObject_GetAttr(s, ls_names[LS_LAST_W]);
-        if (last == NULL)
+        if (last == NULL) {
+            Py_DECREF(new_last);
             return NULL;
+        }
         if (last != Py_None && PyList_Check(last) && PyList_GET_SIZE(last) == dof
             && time - last_time <= LS_MAX_PAIR_GAP) {
             double lag = 0.0;
             for (Py_ssize_t i = 0; i < dof; i++) {
-                double a = PyFloat_AsDouble(PyList_GET_ITEM(last, i));
+                PyObject *item = PyList_GET_ITEM(last, i);
+                Py_INCREF(item);                /* (its __float__ may run code) */
+                double a = PyFloat_AsDouble(item);
+                Py_DECREF(item);
                 if (a == -1.0 && PyErr_Occurred()) {
                     Py_DECREF(last);
+                    Py_DECREF(new_last);
                     return NULL;
                 }
                 lag += w[i] * a;
@@ -403,24 +421,20 @@ PyObject *learn_scale(PyObject *self, PyObject *args)
             pairs += 1;
         }
         Py_DECREF(last);
-        PyObject *list = PyList_New(dof);
-        if (list == NULL)
+        Py_DECREF(new_last);
+        new_last = PyList_New(dof);
+        if (new_last == NULL)
             return NULL;
         for (Py_ssize_t i = 0; i < dof; i++) {
             PyObject *v = PyFloat_FromDouble(w[i]);
             if (v == NULL) {
-                Py_DECREF(list);
+                Py_DECREF(new_last);
                 return NULL;
             }
-            PyList_SET_ITEM(list, i, v);
+            PyList_SET_ITEM(new_last, i, v);
         }
-        int status = PyObject_SetAttr(s, ls_names[LS_LAST_W], list);
-        Py_DECREF(list);
-        if (status < 0 || set_double_attr(s, LS_LAST_TIME, time) < 0)
-            return NULL;
+        last_time = time;
     } else {
-        if (PyObject_SetAttr(s, ls_names[LS_LAST_W], Py_None) < 0)
-            return NULL;
         rejected += 1;
     }
     int white_known = pairs >= LS_MIN_PAIRS;
@@ -436,17 +450,30 @@ PyObject *learn_scale(PyObject *self, PyObject *args)
         alpha = ls_bounded(alpha * shift);
         beta = ls_bounded(beta / shift);
     }
-    if (set_double_attr(s, LS_LEVEL, level) < 0 || set_double_attr(s, LS_RHO_NAME, rho) < 0
+    /* every attribute written here, after everything that can fail but these writes (a
+       KindScale that refuses one is a programming error: RuntimeError, not the twin's cue) */
+    int status = PyObject_SetAttr(s, ls_names[LS_LAST_W], new_last);
+    Py_DECREF(new_last);
+    if (status < 0 || set_double_attr(s, LS_LAST_TIME, last_time) < 0
+        || set_double_attr(s, LS_LEVEL, level) < 0 || set_double_attr(s, LS_RHO_NAME, rho) < 0
         || set_double_attr(s, LS_BETA, beta) < 0 || set_long_attr(s, LS_COUNT, count) < 0
-        || set_long_attr(s, LS_PAIRS, pairs) < 0 || set_long_attr(s, LS_REJECTED, rejected) < 0)
+        || set_long_attr(s, LS_PAIRS, pairs) < 0 || set_long_attr(s, LS_REJECTED, rejected) < 0) {
+        PyObject *type, *value, *traceback;
+        PyErr_Fetch(&type, &value, &traceback);
+        PyErr_Format(PyExc_RuntimeError, "learn_scale: the KindScale refused a new value "
+                     "(its other attributes may be updated)");
+        Py_XDECREF(type);
+        Py_XDECREF(value);
+        Py_XDECREF(traceback);
         return NULL;
+    }
     return PyFloat_FromDouble(alpha);
 }
 
 
 /* orthonormalize(C, out): out = C (3/2 I - 1/2 C^T C), the nearest rotation to a 3 x 3 C by
-   one polar step (frames.orthonormalize), both products by BLAS dgemm as ndarray.dot computes
-   them (C^T C, which numpy takes to dsyrk, has the same bits for 3 x 3: the test holds the
+   one polar step (frames.orthonormalize), both products by scipy's BLAS dgemm (C^T C, which
+   numpy takes to dsyrk, has the same bits for 3 x 3 with the pip wheels: the test holds the
    kernel to the numpy statement). */
 PyObject *orthonormalize(PyObject *self, PyObject *args)
 {

@@ -89,13 +89,13 @@ def rotation_vector(C):
 
 def orthonormalize(C):
     """The nearest rotation matrix to C (3 x 3), C (3/2 I - 1/2 C^T C): the polar decomposition
-    by one symmetric correction step. The compiled kernels.orthonormalize (its products by the
-    BLAS routine ndarray.dot calls: the same values) where C is C-contiguous float64, else
-    ndarray.dot."""
+    by one symmetric correction step. The compiled kernels.orthonormalize (its products by
+    scipy's BLAS dgemm: ndarray.dot's bits with the pip wheels) where C is C-contiguous
+    float64, else ndarray.dot."""
     out = np.empty((3, 3))
     try:
         kernels.orthonormalize(C, out)
-    except (BufferError, ValueError, TypeError):
+    except (BufferError, ValueError, TypeError, ImportError):   # (ImportError: no BLAS found)
         return C.dot(_HALF_THREE_I - 0.5 * C.T.dot(C))
     return out
 

@@ -25,8 +25,8 @@ statement (the test oracle of the extension: tests/unit/test_navkernels.py compa
     orthonormalize(C, out)                the nearest rotation to a 3 x 3 C, one polar step
     gate_statistics(P, H, nis, dz_1, R_1, scale_1, S_1, ...)
                                           an epoch's S = H P H^T + R and NIS per measurement
-                                          (the gate's statistic, update_step.py), through the
-                                          BLAS and LAPACK routines numpy and scipy call
+                                          (the gate's statistic, update_step.py), through
+                                          scipy's BLAS and LAPACK
 
 Every argument is a C-contiguous float64 buffer of the documented size (the extension checks
 format, size and contiguity and raises ValueError otherwise); outputs are written in place.

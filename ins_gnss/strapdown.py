@@ -94,13 +94,13 @@ class NavState:
             if layout.estimate_misalignment:
                 for block in layout.misalignment_blocks:
                     m[block] = m[block] + dx[layout[block]]
-        # exp([dpsi x]) C_b_t (frames.rotation_matrix's Rodrigues, the product by the BLAS
-        # routine ndarray.dot calls) and the four sums in one kernel call
+        # exp([dpsi x]) C_b_t (frames.rotation_matrix's Rodrigues, the product by scipy's BLAS
+        # dgemm: ndarray.dot's bits with the pip wheels) and the four sums in one kernel call
         C, out = np.empty((3, 3)), np.empty(12)
         try:
             kernels.correction(dx, self.v_tb_t, self.r_tb_t, self.b_a, self.b_g, self.C_b_t, C,
                                out)
-        except (BufferError, ValueError, TypeError):    # not C-contiguous float64: the twin
+        except (BufferError, ValueError, TypeError, ImportError):   # the twin: not C-contiguous
             kernels.PYTHON["correction"](dx, self.v_tb_t, self.r_tb_t, self.b_a, self.b_g,
                                          self.C_b_t, C, out)
         return NavState(self.time, C, out[0:3], out[3:6], out[6:9], out[9:12],

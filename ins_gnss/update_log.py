@@ -127,7 +127,7 @@ class UpdateLog:
         if not (isinstance(key, slice) and key.step is None and key.stop is None):
             raise TypeError("UpdateLog: only `del log[k:]` (forget the last entries) is supported")
         start = 0 if key.start is None else key.start
-        self.truncate(start if start >= 0 else max(0, self._n + start))
+        self.truncate(start if start >= 0 else max(0, len(self) + start))
 
     def column(self, name: str) -> np.ndarray:
         """One column (a read-only view) of the entries: time, index, nis, dof, accepted,

@@ -25,13 +25,20 @@ RUN_LESSON = 4.0               # the most one re-anchored run may move a noise s
 _GNSS_KINDS = ("gnss_position", "gnss_velocity")
 
 
+MAX_SEQUENTIAL_DOT = 16        # numpy's ddot sums a shorter vector term by term (the kernel's)
+
+
 def _gate_statistics(arguments) -> int:
-    """kernels.gate_statistics(*arguments), or its Python twin where an argument is not what
-    the compiled kernel takes (not C-contiguous float64, an R given as a scalar)."""
-    try:
-        return kernels.gate_statistics(*arguments)
-    except (BufferError, ValueError, TypeError):
-        return kernels.PYTHON["gate_statistics"](*arguments)
+    """kernels.gate_statistics(*arguments), or its Python twin where the compiled kernel's
+    sums would not be numpy's: a one-row H (numpy's dgemv and ddot), a measurement of
+    MAX_SEQUENTIAL_DOT values or more (its vectorized ddot); and where an argument is not what
+    the kernel takes (not C-contiguous float64, an R given as a scalar)."""
+    if arguments[1].shape[0] > 1 and max(dz.size for dz in arguments[3::4]) < MAX_SEQUENTIAL_DOT:
+        try:
+            return kernels.gate_statistics(*arguments)
+        except (BufferError, ValueError, TypeError, ImportError):
+            pass
+    return kernels.PYTHON["gate_statistics"](*arguments)
 
 
 def _all_finite(*arrays) -> bool:

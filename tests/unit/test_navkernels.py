@@ -30,6 +30,32 @@ needs_kernels = pytest.mark.skipif(KERNELS is None, reason="ins_gnss._navkernels
 REPO = Path(__file__).resolve().parents[2]
 
 
+def _blas_bits_agree() -> bool:
+    """Whether scipy's BLAS (the kernels' dgemm: scipy.linalg.cython_blas) and numpy's
+    (ndarray.dot) give the same bits for the kernels' products here. They do for numpy's and
+    scipy's pip wheels (two builds of OpenBLAS); two other libraries may round differently."""
+    from scipy.linalg import blas
+    rng = np.random.default_rng(0)
+    for m, k in ((6, 18), (3, 3), (2, 15)):
+        for _ in range(20):
+            A, B = rng.normal(size=(m, k)), rng.normal(size=(k, k))
+            if not np.array_equal(A.dot(B), blas.dgemm(1.0, A, B)):
+                return False
+    return True
+
+
+BLAS_BITS_AGREE = _blas_bits_agree()
+
+
+def _assert_blas_equal(actual, expected):
+    """Equal to the bit where numpy's and scipy's BLAS agree (BLAS_BITS_AGREE), else to a few
+    units in the last place (the same sums, rounded by another library)."""
+    if BLAS_BITS_AGREE:
+        np.testing.assert_array_equal(actual, expected)
+    else:
+        np.testing.assert_allclose(actual, expected, rtol=1e-12, atol=0)
+
+
 def _random_chunk(rng, n, steady):
     dt = np.full(n, 0.005) if steady else rng.uniform(0.002, 0.02, n)
     time = 100.0 + np.cumsum(dt)
@@ -439,10 +465,9 @@ def test_epilogue_kernels_match_python(rng):
             out = [(np.full((3, 3), np.nan), np.full(12, np.nan)) for _ in range(2)]
             KERNELS.correction(dx, v, r, b_a, b_g, C_b_t, *out[0])
             kernels.PYTHON["correction"](dx, v, r, b_a, b_g, C_b_t, *out[1])
-            np.testing.assert_array_equal(out[0][0], out[1][0])
+            _assert_blas_equal(out[0][0], out[1][0])
             np.testing.assert_array_equal(out[0][1], out[1][1])
-            np.testing.assert_array_equal(out[0][0],
-                                          frames.rotation_matrix(dx[0:3]).dot(C_b_t))
+            _assert_blas_equal(out[0][0], frames.rotation_matrix(dx[0:3]).dot(C_b_t))
             np.testing.assert_array_equal(
                 out[0][1], np.concatenate((v + dx[3:6], r + dx[6:9], b_a + dx[9:12],
                                            b_g + dx[12:15])))
@@ -504,7 +529,7 @@ def _gate_with(implementation, P, H, parts):
 
 @needs_kernels
 @pytest.mark.parametrize("n, sizes", [(15, [3, 3]), (18, [3]), (21, [1, 2, 3]), (24, [6]),
-                                      (18, [12]), (15, [2, 1, 1])])
+                                      (18, [12]), (15, [2, 1, 1]), (18, [15])])
 def test_gate_statistics_matches_python(rng, n, sizes):
     """The gate's statistic (S and both NIS of each measurement of an epoch) against its twin
     to the bit, and against what update_step computed before it: H.dot(P).dot(H.T), each
@@ -517,10 +542,10 @@ def test_gate_statistics_matches_python(rng, n, sizes):
         status_c, nis_c, S_c = _gate_with(KERNELS.gate_statistics, P, H, parts)
         status_p, nis_p, S_p = _gate_with(kernels.PYTHON["gate_statistics"], P, H, parts)
         assert status_c == status_p == 0
-        np.testing.assert_array_equal(nis_c, nis_p)
+        _assert_blas_equal(nis_c, nis_p)
         HPHt, row = H.dot(P).dot(H.T), 0
         for j, (dz, R, scale) in enumerate(parts):
-            np.testing.assert_array_equal(S_c[j], S_p[j])
+            _assert_blas_equal(S_c[j], S_p[j])
             S = HPHt[row:row + dz.size, row:row + dz.size] + R
             row += dz.size
             if all(map(math.isfinite, dz.tolist())):
@@ -530,8 +555,41 @@ def test_gate_statistics_matches_python(rng, n, sizes):
                 nis = nis_file if scale == 1.0 else float(dz.dot(solve(S, dz)))
             else:
                 nis_file = nis = math.nan
-            np.testing.assert_array_equal(S_c[j], S)
-            np.testing.assert_array_equal(nis_c[2 * j:2 * j + 2], [nis_file, nis])
+            _assert_blas_equal(S_c[j], S)
+            _assert_blas_equal(nis_c[2 * j:2 * j + 2], [nis_file, nis])
+
+
+@needs_kernels
+@pytest.mark.parametrize("n, sizes", [(15, [1]), (18, [1]), (21, [1]), (18, [16]), (18, [3, 20])])
+def test_gate_statistics_leaves_numpys_other_paths_to_the_twin(rng, n, sizes):
+    """numpy takes a one-row H to dgemv and ddot, and sums a dot product of 16 values or more
+    with its vectorized ddot: the kernel refuses both (its dgemm and its running sum would
+    round differently) and update_step's call takes the twin, which is numpy's statement and
+    gives the bits the update computed before the kernel (a barometer's, a magnetometer's
+    one-row epoch)."""
+    import math
+    from ins_gnss import update_step
+    from ins_gnss.filter import solve
+    for _ in range(40):
+        P, H, parts = _gate_inputs(rng, n, sizes, nan_rate=0.0)
+        if H.shape[0] == 1:
+            H[0, rng.integers(n, size=3)] = rng.normal(size=3)    # a few nonzeros, as a sensor's
+        with pytest.raises(ValueError):
+            _gate_with(KERNELS.gate_statistics, P, H, parts)
+        status, nis, S_out = _gate_with(lambda *a: update_step._gate_statistics(list(a)), P, H,
+                                        parts)
+        assert status == 0
+        HPHt, row = H.dot(P).dot(H.T), 0
+        for j, (dz, R, scale) in enumerate(parts):
+            S = HPHt[row:row + dz.size, row:row + dz.size] + R
+            row += dz.size
+            nis_file = float(dz.dot(solve(S, dz)))
+            if scale != 1.0:
+                S = S + (scale - 1.0) * R
+            expected = nis_file if scale == 1.0 else float(dz.dot(solve(S, dz)))
+            assert math.isfinite(expected)
+            np.testing.assert_array_equal(S_out[j], S)
+            np.testing.assert_array_equal(nis[2 * j:2 * j + 2], [nis_file, expected])
 
 
 @needs_kernels
@@ -637,9 +695,9 @@ def test_orthonormalize_matches_python(rng):
         KERNELS.orthonormalize(C, out[0])
         kernels.PYTHON["orthonormalize"](C, out[1])
         expected = C.dot(half - 0.5 * C.T.dot(C))
-        np.testing.assert_array_equal(out[0], expected)
+        _assert_blas_equal(out[0], expected)
         np.testing.assert_array_equal(out[1], expected)
-        np.testing.assert_array_equal(frames.orthonormalize(C), expected)
+        _assert_blas_equal(frames.orthonormalize(C), expected)
     C = random_rotation(rng)
     np.testing.assert_array_equal(frames.orthonormalize(C.T), C.T.dot(half - 0.5 * C.dot(C.T)))
     for wrong in (np.eye(2), np.eye(3, dtype=np.float32)):

@@ -117,3 +117,19 @@ def test_buffered_entries_read_and_cut_like_stored_ones():
         _same(a, r)
         np.testing.assert_array_equal(log.innovation_variance(k), variances[k])
     np.testing.assert_array_equal(log.column("dof"), [r.dof for r in records])
+
+
+def test_a_negative_cut_counts_the_buffered_entries():
+    """del log[-k:] forgets the last k entries, buffered or not."""
+    records = _records(300, np.random.default_rng(9))
+    log = UpdateLog()
+    for r in records[:5]:
+        _append(log, r)
+    del log[-2:]
+    assert len(log) == 3 and [e.time for e in log] == [r.time for r in records[:3]]
+    for r in records[3:]:
+        _append(log, r)
+    del log[-40:]                       # across the move into the columns (256)
+    assert len(log) == 260
+    for a, b in zip(log, records[:260]):
+        _same(a, b)
