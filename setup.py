@@ -11,12 +11,13 @@ from setuptools import Extension, setup
 # -ffp-contract=off: no fused multiply-add contraction, so the results do not depend on the
 # CPU and agree with the Python implementation to rounding.
 FLAGS = [] if sys.platform == "win32" else ["-O3", "-ffp-contract=off"]
-# one extension in four translation units (ins_gnss/_navkernels.c: the module; the header
-# _navkernels.h what they share)
-SOURCES = ["ins_gnss/_navkernels.c", "ins_gnss/_navkernels_strapdown.c",
-           "ins_gnss/_navkernels_covariance.c", "ins_gnss/_navkernels_update.c"]
+# one extension in five translation units (ins_gnss/_navkernels.c: the module; the header
+# _navkernels_common.h what they share)
+SOURCES = ["ins_gnss/_navkernels.c", "ins_gnss/_navkernels_common.c",
+           "ins_gnss/_navkernels_strapdown.c", "ins_gnss/_navkernels_covariance.c",
+           "ins_gnss/_navkernels_update.c"]
 
 setup(ext_modules=[
-    Extension("ins_gnss._navkernels", SOURCES, depends=["ins_gnss/_navkernels.h"],
+    Extension("ins_gnss._navkernels", SOURCES, depends=["ins_gnss/_navkernels_common.h"],
               optional=True, extra_compile_args=FLAGS),
 ])

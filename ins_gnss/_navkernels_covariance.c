@@ -1,6 +1,6 @@
 /* The covariance kernels: Phi and Q_d by the Taylor series
  * (_navkernels extension: the module and its conventions are in _navkernels.c). */
-#include "_navkernels.h"
+#include "_navkernels_common.h"
 
 /* ------------------------------------------------------------------ discretize */
 /* The nonzeros of a square matrix A (n x n), row by row (compressed sparse rows): row i's

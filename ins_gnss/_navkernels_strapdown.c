@@ -1,6 +1,6 @@
 /* The strapdown, the solution rows' user frames and the GNSS innovations
  * (_navkernels extension: the module and its conventions are in _navkernels.c). */
-#include "_navkernels.h"
+#include "_navkernels_common.h"
 
 /* exp([phi x]) = I + a K + b K^2, a = sin(t)/t, b = (1 - cos t)/t^2 = 2 sin^2(t/2)/t^2 */
 static void rodrigues(const double *phi, double *R)

@@ -1,6 +1,6 @@
 /* The update's kernels: its epilogue, the gate's statistic, the noise scales' lesson, the
  * polar step (_navkernels extension: the module and its conventions are in _navkernels.c). */
-#include "_navkernels.h"
+#include "_navkernels_common.h"
 
 /* ------------------------------------------------------------------ the update's epilogue */
 /* all_finite(a, b, ...): whether every value of every float64 buffer is finite (what
@@ -62,8 +62,9 @@ PyObject *symmetrize(PyObject *self, PyObject *args)
    and sums (strapdown.NavState.corrected): R = exp([dpsi x]) by frames.rotation_matrix's
    Rodrigues (a = sin|dpsi| / |dpsi|, b = (1 - cos|dpsi|) / |dpsi|^2; a = 1, b = 1/2 below
    |dpsi|^2 = 1e-16), dpsi = dx[0:3]; C_out = R C_b_t (Eq. 25) by scipy's BLAS dgemm
-   (ndarray.dot's bits with the pip wheels: _navkernels.h); out = (v + dx[3:6], r + dx[6:9], b_a + dx[9:12], b_g + dx[12:15]).
-   dx has at least 15 values. */
+   (ndarray.dot's bits with the pip wheels: _navkernels_common.h);
+   out = (v + dx[3:6], r + dx[6:9], b_a + dx[9:12], b_g + dx[12:15]). dx has at least 15
+   values. */
 PyObject *correction(PyObject *self, PyObject *args)
 {
     (void)self;

@@ -1,9 +1,10 @@
-/* What the translation units of the _navkernels extension share (_navkernels.c: the module,
- * its buffer checks and the BLAS / LAPACK loader; _navkernels_strapdown.c, _covariance.c and
- * _update.c: the kernels). Every function declared here is hidden from other libraries.
+/* What the translation units of the _navkernels extension share (_navkernels.c: the module;
+ * _navkernels_common.c: the buffer checks and the BLAS / LAPACK loader; _navkernels_strapdown.c,
+ * _covariance.c and _update.c: the kernels). Every function declared here is hidden from other
+ * libraries.
  */
-#ifndef INS_GNSS_NAVKERNELS_H
-#define INS_GNSS_NAVKERNELS_H
+#ifndef INS_GNSS_NAVKERNELS_COMMON_H
+#define INS_GNSS_NAVKERNELS_COMMON_H
 
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
