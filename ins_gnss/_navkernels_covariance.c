@@ -61,19 +61,19 @@ static inline void congruence(const double *A, Rows rows, const double *X, doubl
     transpose(w1, out, n);
 }
 
-/* The index memory of one Rows for n states (n + 1 + n * n ints), or NULL (MemoryError set) */
-static int *rows_memory(int n)
+/* One block for a call's work: `doubles` float64 values, then the index memory of one Rows
+   for n states (n + 1 + n * n ints, set in *rows); NULL with MemoryError set. One PyMem_Free. */
+static double *work_memory(size_t doubles, int n, Rows *rows)
 {
-    int *memory = PyMem_Malloc(((size_t)n * n + (size_t)n + 1) * sizeof(int));
-    if (memory == NULL)
+    double *work = PyMem_Malloc(doubles * sizeof(double)
+                                + ((size_t)n * n + (size_t)n + 1) * sizeof(int));
+    if (work == NULL) {
         PyErr_NoMemory();
-    return memory;
-}
-
-static inline Rows rows_in(int *memory, int n)
-{
-    Rows rows = {memory, memory + n + 1};
-    return rows;
+        return NULL;
+    }
+    rows->start = (int *)(work + doubles);
+    rows->cols = rows->start + n + 1;
+    return work;
 }
 
 #define TAYLOR_STEP 0.125   /* s: error_model.TAYLOR_STEP */
@@ -206,15 +206,12 @@ PyObject *discretize(PyObject *self, PyObject *args)
         return NULL;
     const double *F = D(b[0]), *G = D(b[1]), *q = D(b[2]), *T = D(b[3]);
     double *Phi0 = D(b[4]), *Q0 = D(b[5]);
-    double *work = PyMem_Malloc((size_t)(12 * nn) * sizeof(double));
-    int *index = rows_memory(n);
-    if (work == NULL || index == NULL) {
-        PyMem_Free(work);
-        PyMem_Free(index);
+    Rows rows;
+    double *work = work_memory((size_t)(12 * nn), n, &rows);
+    if (work == NULL) {
         release(b, 6);
-        return work == NULL ? PyErr_NoMemory() : NULL;
+        return NULL;
     }
-    const Rows rows = rows_in(index, n);
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t k = 0; k < m; k++) {
         if (n == 15 && p == 12)         /* the 15-state filter: sizes known to the compiler */
@@ -232,7 +229,6 @@ PyObject *discretize(PyObject *self, PyObject *args)
     }
     Py_END_ALLOW_THREADS
     PyMem_Free(work);
-    PyMem_Free(index);
     release(b, 6);
     Py_RETURN_NONE;
 }
@@ -265,15 +261,12 @@ PyObject *interval(PyObject *self, PyObject *args)
         return NULL;
     const double *F0 = D(b[0]), *dv_t = D(b[1]), *C_dt = D(b[2]), *q = D(b[3]);
     double *Phi = D(b[4]), *Q = D(b[5]);
-    double *work = PyMem_Malloc((size_t)(14 * nn) * sizeof(double));
-    int *index = rows_memory(n);
-    if (work == NULL || index == NULL) {
-        PyMem_Free(work);
-        PyMem_Free(index);
+    Rows rows;
+    double *work = work_memory((size_t)(14 * nn), n, &rows);
+    if (work == NULL) {
         release(b, 6);
-        return work == NULL ? PyErr_NoMemory() : NULL;
+        return NULL;
     }
-    const Rows rows = rows_in(index, n);
     double *F = work + 12 * nn, *G = work + 13 * nn;
     Py_BEGIN_ALLOW_THREADS
     const double inv_T = 1.0 / T;
@@ -307,7 +300,6 @@ PyObject *interval(PyObject *self, PyObject *args)
         discretize_step(F, G, q, T, n, n, 0, Phi, Q, work, rows);
     Py_END_ALLOW_THREADS
     PyMem_Free(work);
-    PyMem_Free(index);
     release(b, 6);
     Py_RETURN_NONE;
 }

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pymap3d
 
-from . import earth, kernels
+from . import earth
 from .units import DEG  # noqa: F401 (frames.DEG: rad per degree)
 _HALF_THREE_I = 1.5 * np.eye(3)
 
@@ -89,15 +89,9 @@ def rotation_vector(C):
 
 def orthonormalize(C):
     """The nearest rotation matrix to C (3 x 3), C (3/2 I - 1/2 C^T C): the polar decomposition
-    by one symmetric correction step. The compiled kernels.orthonormalize (its products by
-    scipy's BLAS dgemm: ndarray.dot's bits with the pip wheels) where C is C-contiguous
-    float64, else ndarray.dot."""
-    out = np.empty((3, 3))
-    try:
-        kernels.orthonormalize(C, out)
-    except (BufferError, ValueError, TypeError, ImportError):   # (ImportError: no BLAS found)
-        return C.dot(_HALF_THREE_I - 0.5 * C.T.dot(C))
-    return out
+    by one symmetric correction step. ndarray.dot: the same product as @ for 3 x 3 at half its
+    call overhead (kernels.orthonormalize is the compiled twin, for the hot path)."""
+    return C.dot(_HALF_THREE_I - 0.5 * C.T.dot(C))
 
 
 def euler_to_dcm(roll, pitch, yaw):

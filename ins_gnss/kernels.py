@@ -28,7 +28,9 @@ statement (the test oracle of the extension: tests/unit/test_navkernels.py compa
                                           (the gate's statistic, update_step.py), through
                                           scipy's BLAS and LAPACK
 
-Every argument is a C-contiguous float64 buffer of the documented size (the extension checks
+The twins of the correction and the polar step call frames.rotation_matrix and
+frames.orthonormalize, the package's one statement of each. Every argument is a C-contiguous
+float64 buffer of the documented size (the extension checks
 format, size and contiguity and raises ValueError otherwise); outputs are written in place.
 The equations are in the docstrings of strapdown.py, error_model.py and solution.py.
 """
@@ -38,7 +40,7 @@ import math
 
 import numpy as np
 
-from . import compiled
+from . import compiled, frames
 from .units import RAD_TO_DEG as _DEG
 
 EXTENSION = compiled.load("_navkernels")     # None: the Python implementation below
@@ -314,23 +316,13 @@ def _symmetrize_python(n, P):
 
 def _correction_python(dx, v, r, b_a, b_g, C_b_t, C_out, out):
     """The closed-loop correction's rotation and sums (strapdown.NavState.corrected):
-    C_out (3, 3) = exp([dpsi x]) C_b_t with exp([dpsi x]) of dpsi = dx[0:3] by
-    frames.rotation_matrix's Rodrigues and the product by ndarray.dot (BLAS dgemm),
-    out (12,) = (v + dx[3:6], r + dx[6:9], b_a + dx[9:12], b_g + dx[12:15])."""
+    C_out (3, 3) = exp([dpsi x]) C_b_t, dpsi = dx[0:3], by frames.rotation_matrix and
+    ndarray.dot, out (12,) = (v + dx[3:6], r + dx[6:9], b_a + dx[9:12], b_g + dx[12:15])."""
     dx = np.asarray(dx, float).reshape(-1)
     if dx.size < 15:
         raise ValueError("correction: dx must have at least 15 values")
-    x, y, z = dx[0:3].tolist()
-    angle2 = x * x + y * y + z * z
-    if angle2 < 1e-16:
-        a, b = 1.0, 0.5
-    else:
-        angle = math.sqrt(angle2)
-        a, b = math.sin(angle) / angle, (1.0 - math.cos(angle)) / angle2
-    R = np.array([[1.0 + b * (x * x - angle2), -a * z + b * x * y, a * y + b * x * z],
-                  [a * z + b * x * y, 1.0 + b * (y * y - angle2), -a * x + b * y * z],
-                  [-a * y + b * x * z, a * x + b * y * z, 1.0 + b * (z * z - angle2)]])
-    C_out.reshape(3, 3)[:] = R.dot(np.asarray(C_b_t, float).reshape(3, 3))
+    C_out.reshape(3, 3)[:] = frames.rotation_matrix(dx[0:3]).dot(
+        np.asarray(C_b_t, float).reshape(3, 3))
     out = out.reshape(12)
     for k, base in enumerate((v, r, b_a, b_g)):
         out[3 * k:3 * k + 3] = np.asarray(base, float).reshape(3) + dx[3 + 3 * k:6 + 3 * k]
@@ -372,14 +364,9 @@ def _gate_statistics_python(P, H, nis, *parts):
     return 0
 
 
-_HALF_THREE_I = 1.5 * np.eye(3)
-
-
 def _orthonormalize_python(C, out):
-    """out = C (3/2 I - 1/2 C^T C): the nearest rotation to a 3 x 3 C by one polar step
-    (frames.orthonormalize), by ndarray.dot."""
-    C = np.asarray(C, float).reshape(3, 3)
-    out.reshape(3, 3)[:] = C.dot(_HALF_THREE_I - 0.5 * C.T.dot(C))
+    """out = frames.orthonormalize(C): the nearest rotation to a 3 x 3 C by one polar step."""
+    out.reshape(3, 3)[:] = frames.orthonormalize(np.asarray(C, float).reshape(3, 3))
 
 
 # The Python twin of `interval` writes F with error_model.system_matrices, so it lives above

@@ -187,6 +187,13 @@ def end_state(state: NavState, chunk: ChunkResult) -> NavState:
     """The NavState at the last sample of a chunk (biases, scale factors and the augmented
     states' nominal values unchanged and shared with `state`: no NavState array is ever
     modified in place, corrections make new ones)."""
-    return NavState(float(chunk.time[-1]), frames.orthonormalize(chunk.C_b_t[-1]),
-                    chunk.v_tb_t[-1], chunk.r_tb_t[-1], state.b_a, state.b_g, state.s_a,
-                    state.s_g, state.aux, state.m_a, state.m_g)
+    # frames.orthonormalize by its compiled twin (the same bits), or itself where the kernel
+    # does not take the array
+    C_b_t = np.empty((3, 3))
+    try:
+        kernels.orthonormalize(chunk.C_b_t[-1], C_b_t)
+    except (BufferError, ValueError, TypeError, ImportError):
+        C_b_t = frames.orthonormalize(chunk.C_b_t[-1])
+    return NavState(float(chunk.time[-1]), C_b_t, chunk.v_tb_t[-1], chunk.r_tb_t[-1],
+                    state.b_a, state.b_g, state.s_a, state.s_g, state.aux, state.m_a,
+                    state.m_g)
