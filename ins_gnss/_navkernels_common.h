@@ -55,6 +55,23 @@ static inline void matmul3(const double *A, const double *B, double *out)
             out[3 * i + j] = A[3 * i] * B[j] + A[3 * i + 1] * B[3 + j] + A[3 * i + 2] * B[6 + j];
 }
 
+/* R = I + a K + b K^2 with K = [phi x] and K^2 = phi phi^T - t2 I (t2 = |phi|^2), written out:
+   the rotation both Rodrigues forms (the strapdown's series and the correction's
+   frames.rotation_matrix) end in, a and b their own */
+static inline void rodrigues_terms(const double *phi, double t2, double a, double b, double *R)
+{
+    double x = phi[0], y = phi[1], z = phi[2];
+    R[0] = 1.0 + b * (x * x - t2);
+    R[1] = -a * z + b * x * y;
+    R[2] = a * y + b * x * z;
+    R[3] = a * z + b * x * y;
+    R[4] = 1.0 + b * (y * y - t2);
+    R[5] = -a * x + b * y * z;
+    R[6] = -a * y + b * x * z;
+    R[7] = a * x + b * y * z;
+    R[8] = 1.0 + b * (z * z - t2);
+}
+
 static inline void matvec3(const double *A, const double *x, double *out)
 {
     for (int i = 0; i < 3; i++)

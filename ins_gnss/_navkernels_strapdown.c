@@ -15,17 +15,7 @@ static void rodrigues(const double *phi, double *R)
         a = sin(t) / t;
         b = 2.0 * s * s / t2;
     }
-    double x = phi[0], y = phi[1], z = phi[2];
-    /* K^2 = phi phi^T - t2 I */
-    R[0] = 1.0 + b * (x * x - t2);
-    R[1] = -a * z + b * x * y;
-    R[2] = a * y + b * x * z;
-    R[3] = a * z + b * x * y;
-    R[4] = 1.0 + b * (y * y - t2);
-    R[5] = -a * x + b * y * z;
-    R[6] = -a * y + b * x * z;
-    R[7] = a * x + b * y * z;
-    R[8] = 1.0 + b * (z * z - t2);
+    rodrigues_terms(phi, t2, a, b, R);
 }
 
 /* exp(-[w x] tau) for the Earth rate w: I - sin(|w| tau) K + 2 sin^2(|w| tau / 2) K^2, K = [u x] */

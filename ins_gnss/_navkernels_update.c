@@ -97,15 +97,7 @@ PyObject *correction(PyObject *self, PyObject *args)
         a = sin(angle) / angle;
         c = (1.0 - cos(angle)) / angle2;
     }
-    R[0] = 1.0 + c * (x * x - angle2);
-    R[1] = -a * z + c * x * y;
-    R[2] = a * y + c * x * z;
-    R[3] = a * z + c * x * y;
-    R[4] = 1.0 + c * (y * y - angle2);
-    R[5] = -a * x + c * y * z;
-    R[6] = -a * y + c * x * z;
-    R[7] = a * x + c * y * z;
-    R[8] = 1.0 + c * (z * z - angle2);
+    rodrigues_terms(dx, angle2, a, c, R);
     {                                   /* row-major R C as column-major (R C)^T = C^T R^T */
         char N = 'N';
         int three = 3;
